@@ -1,0 +1,440 @@
+//! A calibration from reference pairs: the fit, every pair's residual and leave-one-out
+//! residual, outliers, check-point statistics and the sensor pose.
+
+use nalgebra::{Matrix4, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::fit::{self, FitError, Model, Observation, SolveOptions, Transform};
+use crate::geodesy::{Geodetic, LocalFrame};
+use crate::pairs::{Pair, Source};
+use crate::pose::SensorPose;
+
+/// The outlier rule: a pair is flagged when its leave-one-out offset exceeds
+/// `OUTLIER_FACTOR` × the median leave-one-out offset of the fit pairs, `OUTLIER_FACTOR` ×
+/// its own σ (√(2σ_h² + σ_v²), the source's default σ when none is given), and
+/// `OUTLIER_FLOOR_M`, so that neither centimetre scatter nor a basemap click's metre-level
+/// uncertainty is called a mis-click.
+pub const OUTLIER_FACTOR: f64 = 3.0;
+pub const OUTLIER_FLOOR_M: f64 = 0.05;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibrateOptions {
+    pub model: Model,
+    /// Origin of the local ENU frame; default: the centroid of the fit pairs' references.
+    pub origin: Option<Geodetic>,
+    /// Height of the LiDAR origin above the ground (the origin's height), metres: the
+    /// vertical for the horizontal model when no pair has a height.
+    pub sensor_height_m: Option<f64>,
+    /// Horizontal model: fit a scale too.
+    pub horizontal_scale: bool,
+}
+
+impl CalibrateOptions {
+    pub fn new(model: Model) -> Self {
+        Self {
+            model,
+            origin: None,
+            sensor_height_m: None,
+            horizontal_scale: false,
+        }
+    }
+}
+
+/// An offset transformed-LiDAR minus reference, in ENU metres; `u` is `None` when the
+/// reference has no height.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Residual {
+    pub e: f64,
+    pub n: f64,
+    pub u: Option<f64>,
+}
+
+impl Residual {
+    pub fn horizontal_m(&self) -> f64 {
+        self.e.hypot(self.n)
+    }
+
+    pub fn total_m(&self) -> Option<f64> {
+        self.u.map(|u| self.e.hypot(self.n).hypot(u))
+    }
+
+    /// The 3-D length where a height exists, else the horizontal length.
+    pub fn offset_m(&self) -> f64 {
+        self.total_m().unwrap_or_else(|| self.horizontal_m())
+    }
+
+    pub fn to_array(&self) -> [Option<f64>; 3] {
+        [Some(self.e), Some(self.n), self.u]
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairResult {
+    /// The pair's index in the input.
+    pub index: usize,
+    pub residual: Residual,
+    /// Residual when the pair is predicted by a fit without it (for check and disabled pairs
+    /// the plain residual, which already is out of sample). `None` when the remaining pairs
+    /// cannot be fitted.
+    pub loo_residual: Option<Residual>,
+    pub outlier: bool,
+}
+
+/// Root-mean-square offsets in metres. `vertical` and `total` are `None` with no heights.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Rmse {
+    pub horizontal: f64,
+    pub vertical: Option<f64>,
+    pub total: Option<f64>,
+}
+
+impl Rmse {
+    pub fn of<'a>(residuals: impl Iterator<Item = &'a Residual>) -> Option<Self> {
+        let (mut h2, mut nh, mut v2, mut nv) = (0.0, 0usize, 0.0, 0usize);
+        for r in residuals {
+            h2 += r.e * r.e + r.n * r.n;
+            nh += 1;
+            if let Some(u) = r.u {
+                v2 += u * u;
+                nv += 1;
+            }
+        }
+        if nh == 0 {
+            return None;
+        }
+        let horizontal = (h2 / nh as f64).sqrt();
+        let vertical = (nv > 0).then(|| (v2 / nv as f64).sqrt());
+        Some(Self {
+            horizontal,
+            vertical,
+            total: vertical.map(|v| horizontal.hypot(v)),
+        })
+    }
+}
+
+/// Offsets of the check points (role `check`, not used by the fit).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckStats {
+    pub count: usize,
+    pub rmse_m: Rmse,
+    pub mean_horizontal_m: f64,
+    pub max_horizontal_m: f64,
+    pub mean_offset_m: f64,
+    pub max_offset_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    pub model: Model,
+    pub frame: LocalFrame,
+    pub transform: Transform,
+    pub ecef_from_lidar: Matrix4<f64>,
+    pub sensor: SensorPose,
+    /// True when the fit used σ-derived weights.
+    pub weighted: bool,
+    pub rmse: Rmse,
+    pub loo_rmse: Option<Rmse>,
+    pub check: Option<CheckStats>,
+    pub pairs: Vec<PairResult>,
+    pub warnings: Vec<String>,
+}
+
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum CalibrateError {
+    #[error(transparent)]
+    Fit(#[from] FitError),
+    #[error("the {model} model needs an ellipsoidal height on every fit pair; {} have none ({}); give heights, set those pairs to role `check`, or use the horizontal model", ids.len(), ids.join(", "))]
+    MissingHeights { model: Model, ids: Vec<String> },
+    #[error("pair `{id}` has a non-finite coordinate")]
+    NotFinite { id: String },
+}
+
+/// Default 1-σ (horizontal, vertical) by source, metres, for pairs without σ when some
+/// pairs have one: survey GNSS (Trimble R2 class, with the click), a basemap click, other.
+fn default_sigma(source: Source) -> (f64, f64) {
+    match source {
+        Source::Gnss => (0.02, 0.03),
+        Source::Map => (0.5, 1.0),
+        Source::Manual => (0.05, 0.05),
+    }
+}
+
+pub fn calibrate(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+) -> Result<Calibration, CalibrateError> {
+    let model = options.model;
+    for p in pairs {
+        if !(p.point_in_lidar.iter().all(|v| v.is_finite())
+            && p.lat_deg.is_finite()
+            && p.lon_deg.is_finite()
+            && p.h_m.is_none_or(f64::is_finite))
+        {
+            return Err(CalibrateError::NotFinite { id: p.id.clone() });
+        }
+    }
+    let fit_idx: Vec<usize> = (0..pairs.len()).filter(|&i| pairs[i].is_fit()).collect();
+    if fit_idx.len() < model.min_pairs() {
+        return Err(FitError::TooFewPairs {
+            model,
+            needed: model.min_pairs(),
+            got: fit_idx.len(),
+        }
+        .into());
+    }
+    if model.needs_heights() {
+        let ids: Vec<String> = fit_idx
+            .iter()
+            .filter(|&&i| pairs[i].h_m.is_none())
+            .map(|&i| pairs[i].id.clone())
+            .collect();
+        if !ids.is_empty() {
+            return Err(CalibrateError::MissingHeights { model, ids });
+        }
+    }
+
+    let mut warnings = Vec::new();
+    let frame = LocalFrame::new(
+        options
+            .origin
+            .unwrap_or_else(|| centroid_origin(fit_idx.iter().map(|&i| &pairs[i]), &mut warnings)),
+    );
+    let weighted = pairs
+        .iter()
+        .any(|p| p.sigma_h_m.is_some() || p.sigma_v_m.is_some());
+    let obs: Vec<Observation> = pairs
+        .iter()
+        .map(|p| observation(p, &frame, weighted))
+        .collect();
+    let fit_obs: Vec<Observation> = fit_idx.iter().map(|&i| obs[i]).collect();
+
+    // The horizontal model's fallback vertical: the sensor height above the origin (ground).
+    let solve_options = SolveOptions {
+        horizontal_scale: options.horizontal_scale,
+        sensor_up_m: options.sensor_height_m,
+    };
+    let transform = fit::solve(model, &fit_obs, &solve_options)?;
+    if transform.condition_number > model.condition_warning() {
+        warnings.push(condition_warning(model, transform.condition_number));
+    }
+    if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
+        warnings.push(format!(
+            "no fit pair has a height: the sensor is placed {:.2} m above the frame origin's height ({:.2} m)",
+            options.sensor_height_m.unwrap_or_default(),
+            frame.origin().h_m
+        ));
+    }
+
+    let residual_of = |t: &Transform, i: usize| -> Residual {
+        let d: Vector3<f64> = t.apply(&obs[i].point_in_lidar) - obs[i].point_in_enu;
+        Residual {
+            e: d.x,
+            n: d.y,
+            u: obs[i].has_height.then_some(d.z),
+        }
+    };
+
+    let mut results: Vec<PairResult> = (0..pairs.len())
+        .map(|i| PairResult {
+            index: i,
+            residual: residual_of(&transform, i),
+            loo_residual: None,
+            outlier: false,
+        })
+        .collect();
+    let mut loo_failures = 0;
+    for (k, &i) in fit_idx.iter().enumerate() {
+        let others: Vec<Observation> = fit_obs
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k)
+            .map(|(_, o)| *o)
+            .collect();
+        match fit::solve(model, &others, &solve_options) {
+            Ok(t) => results[i].loo_residual = Some(residual_of(&t, i)),
+            Err(_) => loo_failures += 1,
+        }
+    }
+    for r in results.iter_mut() {
+        if !pairs[r.index].is_fit() {
+            r.loo_residual = Some(r.residual);
+        }
+    }
+    if loo_failures > 0 {
+        warnings.push(format!(
+            "{loo_failures} of {} fit pairs have no leave-one-out residual: without them the rest cannot be fitted; add pairs",
+            fit_idx.len()
+        ));
+    }
+
+    flag_outliers(pairs, &mut results, model, &mut warnings);
+
+    let rmse = Rmse::of(fit_idx.iter().map(|&i| &results[i].residual)).unwrap_or_default();
+    let loo_rmse = Rmse::of(
+        fit_idx
+            .iter()
+            .filter_map(|&i| results[i].loo_residual.as_ref()),
+    );
+    let check = check_stats(
+        pairs
+            .iter()
+            .zip(&results)
+            .filter(|(p, _)| p.is_check())
+            .map(|(_, r)| &r.residual),
+    );
+
+    let ecef_from_lidar = frame.ecef_from_enu_matrix() * transform.enu_from_lidar;
+    let sensor = SensorPose::from_enu_from_lidar(&frame, &transform.enu_from_lidar);
+    Ok(Calibration {
+        model,
+        frame,
+        transform,
+        ecef_from_lidar,
+        sensor,
+        weighted,
+        rmse,
+        loo_rmse,
+        check,
+        pairs: results,
+        warnings,
+    })
+}
+
+fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Observation {
+    let h = p.h_m.unwrap_or(frame.origin().h_m);
+    let point_in_enu = frame.forward(&Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, h));
+    let (weight_h, weight_v) = if weighted {
+        let (dh, dv) = default_sigma(p.source);
+        let sh = p.sigma_h_m.unwrap_or(dh);
+        let sv = p.sigma_v_m.unwrap_or(dv);
+        (1.0 / (sh * sh), 1.0 / (sv * sv))
+    } else {
+        (1.0, 1.0)
+    };
+    Observation {
+        point_in_lidar: p.lidar(),
+        point_in_enu,
+        has_height: p.h_m.is_some(),
+        weight_h,
+        weight_v,
+    }
+}
+
+/// The ECEF centroid of the references, back on the ellipsoid. References without a height
+/// take the mean height of those with one, else 0 m (the horizontal model then warns).
+fn centroid_origin<'a>(
+    pairs: impl Iterator<Item = &'a Pair> + Clone,
+    warnings: &mut Vec<String>,
+) -> Geodetic {
+    let heights: Vec<f64> = pairs.clone().filter_map(|p| p.h_m).collect();
+    let fallback_h = if heights.is_empty() {
+        warnings.push(
+            "no pair has a height and no origin was given: heights are relative to the ellipsoid (h = 0 m), so mapped heights are off by the site's ellipsoidal height; give --origin LAT,LON,H with the ground's ellipsoidal height".to_string(),
+        );
+        0.0
+    } else {
+        heights.iter().sum::<f64>() / heights.len() as f64
+    };
+    let (mut sum, mut n) = (Vector3::zeros(), 0.0);
+    for p in pairs {
+        sum += Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap_or(fallback_h)).to_ecef();
+        n += 1.0;
+    }
+    let mut origin = Geodetic::from_ecef(&(sum / n));
+    // The chord centroid sits a few millimetres below the surface; keep the mean height.
+    origin.h_m = fallback_h;
+    origin
+}
+
+fn condition_warning(model: Model, condition: f64) -> String {
+    match model {
+        Model::Affine => format!(
+            "the pairs are nearly coplanar (condition number {condition:.0}): the affine model's vertical column is poorly determined; add pairs at other heights or use the rigid model"
+        ),
+        _ => format!(
+            "the pairs are nearly collinear (condition number {condition:.0}): the rotation about their line is poorly determined; add pairs away from the line"
+        ),
+    }
+}
+
+/// Flags pairs whose leave-one-out offset exceeds `OUTLIER_FACTOR` × the median
+/// leave-one-out offset of the fit pairs and `OUTLIER_FLOOR_M`.
+fn flag_outliers(
+    pairs: &[Pair],
+    results: &mut [PairResult],
+    model: Model,
+    warnings: &mut Vec<String>,
+) {
+    let mut fit_offsets: Vec<f64> = results
+        .iter()
+        .filter(|r| pairs[r.index].is_fit())
+        .filter_map(|r| r.loo_residual.map(|l| l.offset_m()))
+        .collect();
+    if fit_offsets.len() < model.min_pairs() + 2 {
+        warnings.push(format!(
+            "too few pairs to judge outliers: the {model} model needs {} fit pairs with leave-one-out residuals for that",
+            model.min_pairs() + 2
+        ));
+        return;
+    }
+    fit_offsets.sort_by(f64::total_cmp);
+    let median = median_sorted(&fit_offsets);
+    let common = (OUTLIER_FACTOR * median).max(OUTLIER_FLOOR_M);
+    for r in results.iter_mut() {
+        let p = &pairs[r.index];
+        let (dh, dv) = default_sigma(p.source);
+        let sh = p.sigma_h_m.unwrap_or(dh);
+        let sv = if p.h_m.is_some() {
+            p.sigma_v_m.unwrap_or(dv)
+        } else {
+            0.0
+        };
+        let threshold = common.max(OUTLIER_FACTOR * (2.0 * sh * sh + sv * sv).sqrt());
+        r.outlier = r.loo_residual.is_some_and(|l| l.offset_m() > threshold);
+    }
+    let flagged: Vec<&str> = results
+        .iter()
+        .filter(|r| r.outlier && pairs[r.index].enabled)
+        .map(|r| pairs[r.index].id.as_str())
+        .collect();
+    if !flagged.is_empty() {
+        let many = flagged.len() > 1;
+        let (it, s) = if many { ("them", "") } else { ("it", "s") };
+        warnings.push(format!(
+            "possible mis-click: {} {} lie{s} more than {common:.2} m (3× the typical leave-one-out offset) from where the other pairs put {it}; check {it} or disable {it}",
+            if many { "pairs" } else { "pair" },
+            flagged.join(", "),
+        ));
+    }
+}
+
+pub(crate) fn median_sorted(v: &[f64]) -> f64 {
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn check_stats<'a>(residuals: impl Iterator<Item = &'a Residual> + Clone) -> Option<CheckStats> {
+    let rmse_m = Rmse::of(residuals.clone())?;
+    let horizontal: Vec<f64> = residuals.clone().map(Residual::horizontal_m).collect();
+    let offsets: Vec<f64> = residuals.map(Residual::offset_m).collect();
+    let n = horizontal.len() as f64;
+    Some(CheckStats {
+        count: horizontal.len(),
+        rmse_m,
+        mean_horizontal_m: horizontal.iter().sum::<f64>() / n,
+        max_horizontal_m: horizontal.iter().copied().fold(0.0, f64::max),
+        mean_offset_m: offsets.iter().sum::<f64>() / n,
+        max_offset_m: offsets.iter().copied().fold(0.0, f64::max),
+    })
+}
+
+impl Calibration {
+    /// Maps a LiDAR point to WGS 84.
+    pub fn geodetic_from_lidar(&self, point_in_lidar: &Vector3<f64>) -> Geodetic {
+        self.frame.reverse(&self.transform.apply(point_in_lidar))
+    }
+}

@@ -1,0 +1,172 @@
+//! The calibration document: versioned JSON that the exporters, the CLI and other tools
+//! read. Field names are part of the format (see the README); numbers are written in their
+//! shortest exact form and read back bit for bit.
+
+use serde::{Deserialize, Serialize};
+
+use crate::calibrate::{Calibration, CheckStats, Rmse};
+use crate::fit::Model;
+use crate::geodesy::Geodetic;
+use crate::pairs::{Pair, Role, Source};
+use crate::pose::SensorPose;
+
+pub const FORMAT: &str = "tiepoint-calibration";
+pub const VERSION: u32 = 1;
+
+pub type Matrix4Rows = [[f64; 4]; 4];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationDocument {
+    /// Always "tiepoint-calibration".
+    pub format: String,
+    pub version: u32,
+    /// The program that wrote it, e.g. "tiepoint 0.1.0".
+    pub generator: String,
+    pub model: Model,
+    /// Origin of the local ENU frame `enu_from_lidar` maps into.
+    pub origin: Geodetic,
+    /// 4×4, row-major, column vectors: [X Y Z 1]ᵀ (EPSG:4978) = M·[x y z 1]ᵀ.
+    pub ecef_from_lidar: Matrix4Rows,
+    /// 4×4, row-major, column vectors: [E N U 1]ᵀ at `origin` = M·[x y z 1]ᵀ.
+    pub enu_from_lidar: Matrix4Rows,
+    pub sensor: SensorPose,
+    pub scale: f64,
+    pub condition_number: f64,
+    /// Whether σ-derived weights were used.
+    pub weighted: bool,
+    pub rmse_m: Rmse,
+    pub loo_rmse_m: Option<Rmse>,
+    pub check_m: Option<CheckStats>,
+    pub warnings: Vec<String>,
+    pub pairs: Vec<PairRecord>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairRecord {
+    pub id: String,
+    pub label: String,
+    pub enabled: bool,
+    pub role: Role,
+    pub source: Source,
+    pub lidar_m: [f64; 3],
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub h_m: Option<f64>,
+    pub sigma_h_m: Option<f64>,
+    pub sigma_v_m: Option<f64>,
+    /// Transformed LiDAR point minus reference, [dE, dN, dU] metres; dU null without height.
+    pub residual_enu_m: [Option<f64>; 3],
+    pub loo_residual_enu_m: Option<[Option<f64>; 3]>,
+    pub outlier: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DocumentError {
+    #[error("{origin}: not a calibration document: {source}")]
+    Json {
+        origin: String,
+        source: serde_json::Error,
+    },
+    #[error("{origin}: `format` is \"{found}\", expected \"{FORMAT}\"")]
+    WrongFormat { origin: String, found: String },
+    #[error(
+        "{origin}: calibration version {found} is newer than this tiepoint reads ({VERSION}); update tiepoint"
+    )]
+    NewerVersion { origin: String, found: u32 },
+}
+
+fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+impl CalibrationDocument {
+    pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
+        let pairs = calibration
+            .pairs
+            .iter()
+            .map(|r| {
+                let p = &pairs[r.index];
+                PairRecord {
+                    id: p.id.clone(),
+                    label: p.label.clone(),
+                    enabled: p.enabled,
+                    role: p.role,
+                    source: p.source,
+                    lidar_m: p.point_in_lidar,
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    h_m: p.h_m,
+                    sigma_h_m: p.sigma_h_m,
+                    sigma_v_m: p.sigma_v_m,
+                    residual_enu_m: r.residual.to_array(),
+                    loo_residual_enu_m: r.loo_residual.map(|l| l.to_array()),
+                    outlier: r.outlier,
+                }
+            })
+            .collect();
+        Self {
+            format: FORMAT.to_string(),
+            version: VERSION,
+            generator: generator.to_string(),
+            model: calibration.model,
+            origin: calibration.frame.origin(),
+            ecef_from_lidar: rows(&calibration.ecef_from_lidar),
+            enu_from_lidar: rows(&calibration.transform.enu_from_lidar),
+            sensor: calibration.sensor,
+            scale: calibration.transform.scale,
+            condition_number: finite_or_max(calibration.transform.condition_number),
+            weighted: calibration.weighted,
+            rmse_m: calibration.rmse,
+            loo_rmse_m: calibration.loo_rmse,
+            check_m: calibration.check,
+            warnings: calibration.warnings.clone(),
+            pairs,
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        // Serialising plain structs of finite numbers cannot fail.
+        serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
+    }
+
+    /// Parses a document; `origin` names the file in messages.
+    pub fn from_json(text: &str, origin: &str) -> Result<Self, DocumentError> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|source| DocumentError::Json {
+                origin: origin.to_string(),
+                source,
+            })?;
+        let found = value.get("format").and_then(|f| f.as_str()).unwrap_or("");
+        if found != FORMAT {
+            return Err(DocumentError::WrongFormat {
+                origin: origin.to_string(),
+                found: found.to_string(),
+            });
+        }
+        if let Some(v) = value.get("version").and_then(|v| v.as_u64())
+            && v > u64::from(VERSION)
+        {
+            return Err(DocumentError::NewerVersion {
+                origin: origin.to_string(),
+                found: v as u32,
+            });
+        }
+        serde_json::from_value(value).map_err(|source| DocumentError::Json {
+            origin: origin.to_string(),
+            source,
+        })
+    }
+
+    pub fn ecef_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
+        nalgebra::Matrix4::from_fn(|r, c| self.ecef_from_lidar[r][c])
+    }
+
+    pub fn enu_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
+        nalgebra::Matrix4::from_fn(|r, c| self.enu_from_lidar[r][c])
+    }
+}
+
+/// JSON has no infinity: a degenerate-looking condition number is written as f64::MAX.
+fn finite_or_max(v: f64) -> f64 {
+    if v.is_finite() { v } else { f64::MAX }
+}

@@ -1,0 +1,128 @@
+//! Rigid and similarity fits: weighted Umeyama (Kabsch with scale) with a reflection guard,
+//! refined by Gauss-Newton when horizontal and vertical weights differ (Umeyama is exact
+//! only for one weight per pair).
+
+use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
+
+use super::{FitError, Observation, Transform, check_spread, principal_spreads, weighted_centroid};
+
+const MAX_ITERATIONS: usize = 50;
+
+pub(super) fn solve(obs: &[Observation], with_scale: bool) -> Result<Transform, FitError> {
+    // One weight per pair for the closed form: the mean of its three axis weights.
+    let iso = |o: &Observation| (2.0 * o.weight_h + o.weight_v) / 3.0;
+    let spreads = principal_spreads(obs, iso);
+    let condition = check_spread(&spreads, 2, |spread_m| FitError::Collinear { spread_m })?;
+
+    let (mu_lidar, total) = weighted_centroid(obs.iter().map(|o| (o.point_in_lidar, iso(o))));
+    let (mu_enu, _) = weighted_centroid(obs.iter().map(|o| (o.point_in_enu, iso(o))));
+    let mut cross = Matrix3::zeros();
+    let mut var_lidar = 0.0;
+    for o in obs {
+        let x = o.point_in_lidar - mu_lidar;
+        let y = o.point_in_enu - mu_enu;
+        cross += iso(o) * y * x.transpose();
+        var_lidar += iso(o) * x.norm_squared();
+    }
+    cross /= total;
+    var_lidar /= total;
+
+    let svd = cross.svd(true, true);
+    let (u, v_t) = match (svd.u, svd.v_t) {
+        (Some(u), Some(v_t)) => (u, v_t),
+        _ => return Err(FitError::NotFinite),
+    };
+    // Reflection guard: a proper rotation even when the best orthogonal fit is a mirror.
+    let d = (u * v_t).determinant().signum();
+    let guard = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
+    let mut rotation = u * guard * v_t;
+    let mut scale = if with_scale {
+        (svd.singular_values
+            .component_mul(&Vector3::new(1.0, 1.0, d)))
+        .sum()
+            / var_lidar
+    } else {
+        1.0
+    };
+    let mut offset = mu_enu - scale * rotation * mu_lidar;
+
+    let anisotropic = obs
+        .iter()
+        .any(|o| (o.weight_h - o.weight_v).abs() > 1e-12 * o.weight_h);
+    if anisotropic {
+        refine(
+            obs,
+            with_scale,
+            mu_lidar,
+            &mut rotation,
+            &mut scale,
+            &mut offset,
+        )?;
+    }
+
+    Ok(Transform {
+        enu_from_lidar: Transform::from_parts(scale * rotation, offset),
+        scale,
+        condition_number: condition,
+    })
+}
+
+/// Gauss-Newton on Σ (rᵢᵀ Wᵢ rᵢ), rᵢ = s·R·xᵢ + t − yᵢ, Wᵢ = diag(w_h, w_h, w_v). The step
+/// (rotation vector, translation, log scale) is solved by SVD on the weighted Jacobian.
+fn refine(
+    obs: &[Observation],
+    with_scale: bool,
+    mu_lidar: Vector3<f64>,
+    rotation: &mut Matrix3<f64>,
+    scale: &mut f64,
+    offset: &mut Vector3<f64>,
+) -> Result<(), FitError> {
+    let n_params = if with_scale { 7 } else { 6 };
+    // Parametrise the translation about the LiDAR centroid so the columns are balanced.
+    let mut t_c = *offset + *scale * *rotation * mu_lidar;
+    for _ in 0..MAX_ITERATIONS {
+        let mut jac = DMatrix::zeros(3 * obs.len(), n_params);
+        let mut rhs = DVector::zeros(3 * obs.len());
+        for (i, o) in obs.iter().enumerate() {
+            let srx = *scale * *rotation * (o.point_in_lidar - mu_lidar);
+            let r = srx + t_c - o.point_in_enu;
+            let w = [o.weight_h.sqrt(), o.weight_h.sqrt(), o.weight_v.sqrt()];
+            // ∂r/∂δθ = −[s·R·x]×
+            let skew = -srx.cross_matrix();
+            for k in 0..3 {
+                let row = 3 * i + k;
+                for c in 0..3 {
+                    jac[(row, c)] = w[k] * skew[(k, c)];
+                }
+                jac[(row, 3 + k)] = w[k];
+                if with_scale {
+                    jac[(row, 6)] = w[k] * srx[k];
+                }
+                rhs[row] = -w[k] * r[k];
+            }
+        }
+        let step = jac
+            .svd(true, true)
+            .solve(&rhs, 1e-12)
+            .map_err(|_| FitError::NotFinite)?;
+        let d_theta = Vector3::new(step[0], step[1], step[2]);
+        *rotation = Rotation3::new(d_theta).matrix() * *rotation;
+        t_c += Vector3::new(step[3], step[4], step[5]);
+        if with_scale {
+            *scale *= step[6].exp();
+        }
+        if !step.iter().all(|v| v.is_finite()) {
+            return Err(FitError::NotFinite);
+        }
+        if d_theta.norm() < 1e-15 && step.rows(3, 3).norm() < 1e-12 {
+            break;
+        }
+    }
+    // Re-orthonormalise: many small rotation products drift by an ulp or so.
+    let svd = rotation.svd(true, true);
+    if let (Some(u), Some(v_t)) = (svd.u, svd.v_t) {
+        *rotation = u * v_t;
+    }
+    *offset = t_c - *scale * *rotation * mu_lidar;
+    Ok(())
+}

@@ -1,0 +1,100 @@
+//! Reference pairs: one feature (pole, sign post, building corner) seen in the LiDAR frame
+//! and located on the Earth, by a GNSS survey or a click on a basemap.
+
+mod csv_io;
+
+pub use csv_io::{PairsCsvError, read_pairs_csv, read_pairs_csv_str, write_pairs_csv};
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Where the reference (Earth) half of a pair came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// A survey GNSS rover: centimetre positions and usable ellipsoidal heights.
+    Gnss,
+    /// Clicked on a basemap: good latitude/longitude, no usable height.
+    Map,
+    /// Typed in or taken from another tool.
+    Manual,
+}
+
+impl Source {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Source::Gnss => "gnss",
+            Source::Map => "map",
+            Source::Manual => "manual",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "gnss" | "gps" | "rtk" => Some(Source::Gnss),
+            "map" | "basemap" => Some(Source::Map),
+            "manual" | "" => Some(Source::Manual),
+            _ => None,
+        }
+    }
+}
+
+/// Whether a pair takes part in the fit or only checks it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    #[default]
+    Fit,
+    Check,
+}
+
+impl Role {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Role::Fit => "fit",
+            Role::Check => "check",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "fit" | "" => Some(Role::Fit),
+            "check" => Some(Role::Check),
+            _ => None,
+        }
+    }
+}
+
+/// One reference pair.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pair {
+    pub id: String,
+    pub label: String,
+    /// The feature in the sensor frame, metres.
+    pub point_in_lidar: [f64; 3],
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// Ellipsoidal (WGS 84) height, metres; `None` for basemap clicks.
+    pub h_m: Option<f64>,
+    pub source: Source,
+    /// 1-σ uncertainty of the reference position, horizontal and vertical, metres.
+    pub sigma_h_m: Option<f64>,
+    pub sigma_v_m: Option<f64>,
+    pub enabled: bool,
+    pub role: Role,
+}
+
+impl Pair {
+    pub fn lidar(&self) -> Vector3<f64> {
+        Vector3::from(self.point_in_lidar)
+    }
+
+    /// Takes part in the fit: enabled and role `fit`.
+    pub fn is_fit(&self) -> bool {
+        self.enabled && self.role == Role::Fit
+    }
+
+    pub fn is_check(&self) -> bool {
+        self.enabled && self.role == Role::Check
+    }
+}

@@ -1,0 +1,347 @@
+//! PAIRS.csv: header `id,label,x,y,z,lat,lon,h,source,enabled`, optional
+//! `sigma_h,sigma_v,role`; columns in any order, `#` starts a comment line.
+
+use std::collections::HashMap;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use super::{Pair, Role, Source};
+
+const REQUIRED: [&str; 10] = [
+    "id", "label", "x", "y", "z", "lat", "lon", "h", "source", "enabled",
+];
+/// LiDAR coordinates beyond this are not metres from a roadside sensor (VLP-32C: 200 m).
+const MAX_LIDAR_RANGE_M: f64 = 1_000.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PairsCsvError {
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{origin}: the file is empty; expected the header `{}`", REQUIRED.join(","))]
+    Empty { origin: String },
+    #[error("{origin}, line 1: the header has no `{column}` column; expected at least `{}`", REQUIRED.join(","))]
+    MissingColumn { origin: String, column: String },
+    #[error("{origin}, line {line}: {message}")]
+    Line {
+        origin: String,
+        line: u64,
+        message: String,
+    },
+    #[error(
+        "{origin}, line {line}: id `{id}` is already used on line {first_line}; every pair needs its own id"
+    )]
+    DuplicateId {
+        origin: String,
+        line: u64,
+        id: String,
+        first_line: u64,
+    },
+    #[error("cannot write {}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, PairsCsvError> {
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_string(&mut text))
+        .map_err(|source| PairsCsvError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    read_pairs_csv_str(&text, &path.display().to_string())
+}
+
+/// Parses PAIRS.csv text; `origin` names the file in messages.
+pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCsvError> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    let line_err = |line: u64, message: String| PairsCsvError::Line {
+        origin: origin.to_string(),
+        line,
+        message,
+    };
+
+    let headers = reader
+        .headers()
+        .map_err(|e| line_err(1, format!("unreadable header: {e}")))?
+        .clone();
+    if headers.is_empty() || (headers.len() == 1 && headers[0].is_empty()) {
+        return Err(PairsCsvError::Empty {
+            origin: origin.to_string(),
+        });
+    }
+    let column: HashMap<String, usize> = headers
+        .iter()
+        .enumerate()
+        .map(|(i, h)| (h.to_ascii_lowercase(), i))
+        .collect();
+    for name in REQUIRED {
+        if !column.contains_key(name) {
+            return Err(PairsCsvError::MissingColumn {
+                origin: origin.to_string(),
+                column: name.to_string(),
+            });
+        }
+    }
+
+    let mut pairs = Vec::new();
+    let mut first_line_of_id: HashMap<String, u64> = HashMap::new();
+    for record in reader.records() {
+        let record = record.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            line_err(line, format!("unreadable row: {e}"))
+        })?;
+        let line = record.position().map_or(0, |p| p.line());
+        if record.iter().all(str::is_empty) {
+            continue;
+        }
+        let field = |name: &str| -> &str {
+            column
+                .get(name)
+                .and_then(|&i| record.get(i))
+                .unwrap_or_default()
+        };
+        let number = |name: &str| -> Result<f64, PairsCsvError> {
+            let raw = field(name);
+            let v: f64 = raw.parse().map_err(|_| {
+                line_err(
+                    line,
+                    format!("column `{name}` must be a number, found `{raw}`"),
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(line_err(
+                    line,
+                    format!("column `{name}` must be a finite number, found `{raw}`"),
+                ));
+            }
+            Ok(v)
+        };
+        let optional_number = |name: &str| -> Result<Option<f64>, PairsCsvError> {
+            if field(name).is_empty() {
+                Ok(None)
+            } else {
+                number(name).map(Some)
+            }
+        };
+
+        let id = field("id").to_string();
+        if id.is_empty() {
+            return Err(line_err(
+                line,
+                "column `id` is empty; every pair needs an id".into(),
+            ));
+        }
+        if let Some(&first_line) = first_line_of_id.get(&id) {
+            return Err(PairsCsvError::DuplicateId {
+                origin: origin.to_string(),
+                line,
+                id,
+                first_line,
+            });
+        }
+
+        let point_in_lidar = [number("x")?, number("y")?, number("z")?];
+        if let Some(v) = point_in_lidar.iter().find(|v| v.abs() > MAX_LIDAR_RANGE_M) {
+            return Err(line_err(
+                line,
+                format!(
+                    "LiDAR coordinate {v} m is beyond any sensor's range; x, y, z must be metres in the sensor frame (millimetres?)"
+                ),
+            ));
+        }
+        let lat_deg = number("lat")?;
+        let lon_deg = number("lon")?;
+        if !(-90.0..=90.0).contains(&lat_deg) {
+            let hint = if (-90.0..=90.0).contains(&lon_deg) {
+                " (are `lat` and `lon` swapped?)"
+            } else {
+                ""
+            };
+            return Err(line_err(
+                line,
+                format!("latitude {lat_deg}° is outside −90..90°{hint}"),
+            ));
+        }
+        if !(-180.0..=360.0).contains(&lon_deg) {
+            return Err(line_err(
+                line,
+                format!("longitude {lon_deg}° is outside −180..180°"),
+            ));
+        }
+        let h_m = optional_number("h")?;
+        if let Some(h) = h_m
+            && !(-12_000.0..=100_000.0).contains(&h)
+        {
+            return Err(line_err(
+                line,
+                format!("ellipsoidal height {h} m is not on or near the Earth; `h` must be metres"),
+            ));
+        }
+        let sigma = |name: &str| -> Result<Option<f64>, PairsCsvError> {
+            match optional_number(name)? {
+                Some(s) if s <= 0.0 => Err(line_err(
+                    line,
+                    format!("column `{name}` is a standard deviation and must be > 0 m, found {s}"),
+                )),
+                s => Ok(s),
+            }
+        };
+        let source = Source::parse(field("source")).ok_or_else(|| {
+            line_err(
+                line,
+                format!(
+                    "column `source` must be gnss, map or manual, found `{}`",
+                    field("source")
+                ),
+            )
+        })?;
+        let enabled = parse_bool(field("enabled")).ok_or_else(|| {
+            line_err(
+                line,
+                format!(
+                    "column `enabled` must be true or false, found `{}`",
+                    field("enabled")
+                ),
+            )
+        })?;
+        let role = Role::parse(field("role")).ok_or_else(|| {
+            line_err(
+                line,
+                format!(
+                    "column `role` must be fit or check, found `{}`",
+                    field("role")
+                ),
+            )
+        })?;
+
+        first_line_of_id.insert(id.clone(), line);
+        pairs.push(Pair {
+            id,
+            label: field("label").to_string(),
+            point_in_lidar,
+            lat_deg,
+            lon_deg,
+            h_m,
+            source,
+            sigma_h_m: sigma("sigma_h")?,
+            sigma_v_m: sigma("sigma_v")?,
+            enabled,
+            role,
+        });
+    }
+    Ok(pairs)
+}
+
+fn parse_bool(s: &str) -> Option<bool> {
+    match s.to_ascii_lowercase().as_str() {
+        "true" | "1" | "yes" | "y" | "" => Some(true),
+        "false" | "0" | "no" | "n" => Some(false),
+        _ => None,
+    }
+}
+
+/// Writes pairs in the same format `read_pairs_csv` reads (numbers in shortest exact form),
+/// atomically: a temporary file beside `path`, then a rename.
+pub fn write_pairs_csv(path: &Path, pairs: &[Pair]) -> Result<(), PairsCsvError> {
+    let mut out = Vec::new();
+    write_pairs_csv_to(&mut out, pairs).map_err(|source| PairsCsvError::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    crate::io::write_atomically(path, &out).map_err(|source| PairsCsvError::Write {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+pub fn write_pairs_csv_to(out: &mut impl Write, pairs: &[Pair]) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(out);
+    let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+    w.write_record(
+        REQUIRED
+            .iter()
+            .copied()
+            .chain(["sigma_h", "sigma_v", "role"]),
+    )?;
+    for p in pairs {
+        w.write_record([
+            p.id.clone(),
+            p.label.clone(),
+            p.point_in_lidar[0].to_string(),
+            p.point_in_lidar[1].to_string(),
+            p.point_in_lidar[2].to_string(),
+            p.lat_deg.to_string(),
+            p.lon_deg.to_string(),
+            opt(p.h_m),
+            p.source.as_str().to_string(),
+            p.enabled.to_string(),
+            opt(p.sigma_h_m),
+            opt(p.sigma_v_m),
+            p.role.as_str().to_string(),
+        ])?;
+    }
+    w.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = "id,label,x,y,z,lat,lon,h,source,enabled\n\
+        1,pole NE,10.5,2.25,-1.5,39.5296,-119.8138,1370.2,gnss,true\n\
+        # a comment\n\
+        2,corner,-3,4,0.5,39.5297,-119.8139,,map,false\n";
+
+    #[test]
+    fn reads_good_file_and_round_trips() {
+        let pairs = read_pairs_csv_str(GOOD, "t.csv").unwrap();
+        assert_eq!(pairs.len(), 2);
+        assert_eq!(pairs[0].h_m, Some(1370.2));
+        assert_eq!(pairs[1].h_m, None);
+        assert_eq!(pairs[1].source, Source::Map);
+        assert!(!pairs[1].enabled);
+        let mut out = Vec::new();
+        write_pairs_csv_to(&mut out, &pairs).unwrap();
+        let back = read_pairs_csv_str(std::str::from_utf8(&out).unwrap(), "back").unwrap();
+        assert_eq!(back, pairs);
+    }
+
+    fn err(text: &str) -> String {
+        read_pairs_csv_str(text, "p.csv").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_files_name_the_line() {
+        assert!(err("id,label,x,y,z,lat,lon,source,enabled\n").contains("no `h` column"));
+        let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1,2,zz,1,2,,gnss,true\n");
+        assert!(
+            e.contains("line 2") && e.contains("`z` must be a number"),
+            "{e}"
+        );
+        let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1,2,3,-119.8,39.5,,gnss,true\n");
+        assert!(e.contains("line 2") && e.contains("swapped"), "{e}");
+        let e = err(
+            "id,label,x,y,z,lat,lon,h,source,enabled\n7,a,1,2,3,1,2,,gnss,true\n7,b,1,2,3,1,2,,gnss,true\n",
+        );
+        assert!(
+            e.contains("line 3") && e.contains("line 2") && e.contains("`7`"),
+            "{e}"
+        );
+        assert!(err("").contains("empty"));
+        let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1,2,3,1,2,,satellite,true\n");
+        assert!(e.contains("gnss, map or manual"), "{e}");
+        let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1500,2,3,1,2,,gnss,true\n");
+        assert!(e.contains("millimetres"), "{e}");
+    }
+}

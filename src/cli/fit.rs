@@ -1,0 +1,207 @@
+//! `tiepoint fit`: pairs CSV in, calibration out, with a table a person can read.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use clap::Args;
+use tiepoint_core::calibrate::{CalibrateOptions, Calibration, Residual, Rmse, calibrate};
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::fit::Model;
+use tiepoint_core::pairs::{Pair, read_pairs_csv};
+
+use super::{GENERATOR, parse_origin, write_output};
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    /// Reference pairs: CSV with header id,label,x,y,z,lat,lon,h,source,enabled
+    /// [,sigma_h,sigma_v,role].
+    #[arg(long)]
+    pub pairs: PathBuf,
+    /// Transform model.
+    #[arg(long, default_value = "rigid", value_parser = parse_model)]
+    pub model: Model,
+    /// Origin of the local ENU frame as LAT,LON,H (default: the pairs' centroid).
+    #[arg(long, value_parser = parse_origin_arg)]
+    pub origin: Option<tiepoint_core::geodesy::Geodetic>,
+    /// Horizontal model: the LiDAR origin's height above the ground (the origin's height), m,
+    /// used when no fit pair has a height.
+    #[arg(long, value_name = "M")]
+    pub sensor_height: Option<f64>,
+    /// Horizontal model: also fit a scale.
+    #[arg(long)]
+    pub scale: bool,
+    /// Write the calibration document (JSON) here.
+    #[arg(short = 'o', long = "output", value_name = "CALIB.json")]
+    pub output: Option<PathBuf>,
+    /// Print the calibration document instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_model(s: &str) -> Result<Model, String> {
+    Model::parse(s).ok_or_else(|| {
+        format!("unknown model `{s}`; choose rigid, similarity, affine or horizontal")
+    })
+}
+
+fn parse_origin_arg(s: &str) -> Result<tiepoint_core::geodesy::Geodetic, String> {
+    parse_origin(s).map_err(|e| format!("{e:#}"))
+}
+
+pub fn run(args: &FitArgs) -> anyhow::Result<()> {
+    let pairs = read_pairs_csv(&args.pairs)?;
+    if let Some(h) = args.sensor_height
+        && !(h.is_finite() && (-10.0..=500.0).contains(&h))
+    {
+        anyhow::bail!("--sensor-height {h} m is not a sensor's height above the ground");
+    }
+    let options = CalibrateOptions {
+        model: args.model,
+        origin: args.origin,
+        sensor_height_m: args.sensor_height,
+        horizontal_scale: args.scale,
+    };
+    let calibration = calibrate(&pairs, &options)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    let document = CalibrationDocument::new(&calibration, &pairs, GENERATOR);
+    if let Some(path) = &args.output {
+        write_output(path, &document.to_json())?;
+    }
+    if args.json {
+        print!("{}", document.to_json());
+    } else {
+        print!("{}", report(&calibration, &pairs, args));
+        if let Some(path) = &args.output {
+            println!("calibration written to {}", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn m(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"))
+}
+
+fn rmse_line(r: &Rmse) -> String {
+    format!(
+        "horizontal {} m, vertical {} m, total {} m",
+        m(Some(r.horizontal)),
+        m(r.vertical),
+        m(r.total)
+    )
+}
+
+/// The human-readable report: per-pair residuals, RMSE, leave-one-out, pose, warnings.
+pub fn report(cal: &Calibration, pairs: &[Pair], args: &FitArgs) -> String {
+    let mut out = String::new();
+    let n_fit = pairs.iter().filter(|p| p.is_fit()).count();
+    let n_check = pairs.iter().filter(|p| p.is_check()).count();
+    let n_off = pairs.iter().filter(|p| !p.enabled).count();
+    let o = cal.frame.origin();
+    let _ = writeln!(
+        out,
+        "{} — {} model, {} fit / {} check / {} disabled pairs, {}",
+        args.pairs.display(),
+        cal.model,
+        n_fit,
+        n_check,
+        n_off,
+        if cal.weighted {
+            "weighted by σ"
+        } else {
+            "unweighted"
+        }
+    );
+    let _ = writeln!(
+        out,
+        "ENU frame origin: lat {:.8}°, lon {:.8}°, h {:.3} m\n",
+        o.lat_deg, o.lon_deg, o.h_m
+    );
+
+    let id_w = pairs
+        .iter()
+        .map(|p| p.id.chars().count())
+        .max()
+        .unwrap_or(2)
+        .max(2);
+    let label_w = pairs
+        .iter()
+        .map(|p| p.label.chars().count())
+        .max()
+        .unwrap_or(5)
+        .clamp(5, 24);
+    let _ = writeln!(
+        out,
+        "{:<id_w$}  {:<label_w$}  {:<5}  {:>8}  {:>8}  {:>8}  {:>8}  {:>8}  {:>9}",
+        "id", "label", "role", "dE [m]", "dN [m]", "dU [m]", "horiz [m]", "3-D [m]", "LOO [m]"
+    );
+    for r in &cal.pairs {
+        let p = &pairs[r.index];
+        let role = if !p.enabled { "off" } else { p.role.as_str() };
+        let label: String = p.label.chars().take(label_w).collect();
+        let Residual { e, n, u } = r.residual;
+        let loo = r.loo_residual.map(|l| l.offset_m());
+        let _ = writeln!(
+            out,
+            "{:<id_w$}  {:<label_w$}  {:<5}  {:>8.3}  {:>8.3}  {:>8}  {:>9.3}  {:>8}  {:>9}{}",
+            p.id,
+            label,
+            role,
+            e,
+            n,
+            m(u),
+            r.residual.horizontal_m(),
+            m(r.residual.total_m()),
+            m(loo),
+            if r.outlier { "  ← outlier" } else { "" }
+        );
+    }
+    let _ = writeln!(out, "\nRMSE (fit pairs):        {}", rmse_line(&cal.rmse));
+    match &cal.loo_rmse {
+        Some(l) => {
+            let _ = writeln!(out, "leave-one-out RMSE:      {}", rmse_line(l));
+        }
+        None => {
+            let _ = writeln!(out, "leave-one-out RMSE:      — (too few pairs)");
+        }
+    }
+    if let Some(c) = &cal.check {
+        let _ = writeln!(
+            out,
+            "check points ({}):       {}; mean {:.3} m, max {:.3} m",
+            c.count,
+            rmse_line(&c.rmse_m),
+            c.mean_offset_m,
+            c.max_offset_m
+        );
+    }
+    let s = &cal.sensor;
+    let _ = writeln!(
+        out,
+        "\nsensor (LiDAR origin):   lat {:.8}°, lon {:.8}°, h {:.3} m (ellipsoidal)",
+        s.lat_deg, s.lon_deg, s.h_m
+    );
+    let _ = writeln!(
+        out,
+        "attitude (local ENU):    roll {:.3}°, pitch {:.3}°, yaw {:.3}°; heading {:.3}° (compass bearing of +y)",
+        s.roll_deg, s.pitch_deg, s.yaw_deg, s.heading_deg
+    );
+    let _ = writeln!(
+        out,
+        "scale {:.6}, condition number {:.1}",
+        cal.transform.scale, cal.transform.condition_number
+    );
+    let _ = writeln!(out, "\nenu_from_lidar (column vectors, metres):");
+    for r in 0..4 {
+        let row = cal.transform.enu_from_lidar.row(r);
+        let _ = writeln!(
+            out,
+            "  [{:>13.6} {:>13.6} {:>13.6} {:>13.4}]",
+            row[0], row[1], row[2], row[3]
+        );
+    }
+    for w in &cal.warnings {
+        let _ = writeln!(out, "warning: {w}");
+    }
+    out
+}

@@ -1,0 +1,61 @@
+//! The headless commands. They use only `tiepoint_core`.
+
+mod fit;
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use tiepoint_core::geodesy::Geodetic;
+
+pub const GENERATOR: &str = concat!("tiepoint ", env!("CARGO_PKG_VERSION"));
+
+#[derive(Parser, Debug)]
+#[command(name = "tiepoint", version, about = "Georeference roadside LiDAR sensors: pairs in, LiDAR → WGS 84 calibration out.", long_about = None)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Fit the LiDAR → Earth transform to reference pairs and report residuals and pose.
+    Fit(fit::FitArgs),
+}
+
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Fit(args) => fit::run(&args),
+    }
+}
+
+/// Parses `LAT,LON,H` (degrees, degrees, metres ellipsoidal).
+pub fn parse_origin(s: &str) -> anyhow::Result<Geodetic> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        bail!("--origin wants LAT,LON,H (degrees, degrees, ellipsoidal metres), got `{s}`");
+    }
+    let num = |i: usize, what: &str| -> anyhow::Result<f64> {
+        let v: f64 = parts[i]
+            .parse()
+            .with_context(|| format!("--origin: {what} `{}` is not a number", parts[i]))?;
+        if !v.is_finite() {
+            bail!("--origin: {what} `{}` is not finite", parts[i]);
+        }
+        Ok(v)
+    };
+    let (lat, lon, h) = (num(0, "latitude")?, num(1, "longitude")?, num(2, "height")?);
+    if !(-90.0..=90.0).contains(&lat) {
+        bail!("--origin: latitude {lat}° is outside −90..90° (the order is LAT,LON,H)");
+    }
+    if !(-180.0..=360.0).contains(&lon) {
+        bail!("--origin: longitude {lon}° is outside −180..180°");
+    }
+    Ok(Geodetic::lat_lon_h(lat, lon, h))
+}
+
+/// Writes a file atomically, naming it in any error.
+pub fn write_output(path: &PathBuf, text: &str) -> anyhow::Result<()> {
+    tiepoint_core::io::write_atomically(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
