@@ -2,7 +2,7 @@
 
 mod fit;
 
-use std::path::PathBuf;
+use std::path::Path;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
@@ -55,7 +55,7 @@ pub fn parse_origin(s: &str) -> anyhow::Result<Geodetic> {
 }
 
 /// Writes a file atomically, naming it in any error.
-pub fn write_output(path: &PathBuf, text: &str) -> anyhow::Result<()> {
+pub fn write_output(path: &Path, text: &str) -> anyhow::Result<()> {
     tiepoint_core::io::write_atomically(path, text.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))
 }

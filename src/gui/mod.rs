@@ -86,7 +86,7 @@ impl eframe::App for SampleApp {
                         fmt(cal.loo_rmse.and_then(|l| l.total)),
                     ));
                     for w in &cal.warnings {
-                        ui.colored_label(egui::Color32::YELLOW, format!("⚠ {w}"));
+                        ui.colored_label(egui::Color32::YELLOW, format!("Warning: {w}"));
                     }
                     ui.separator();
                     egui::ScrollArea::vertical().show(ui, |ui| {

@@ -101,21 +101,12 @@ pub struct Observation {
     pub weight_v: f64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SolveOptions {
     /// Horizontal model: also fit a scale.
     pub horizontal_scale: bool,
     /// Horizontal model with no heights: the sensor's height above the frame origin, metres.
     pub sensor_up_m: Option<f64>,
-}
-
-impl Default for SolveOptions {
-    fn default() -> Self {
-        Self {
-            horizontal_scale: false,
-            sensor_up_m: None,
-        }
-    }
 }
 
 /// A solved transform.
