@@ -65,7 +65,10 @@ fn median_time(mut f: impl FnMut()) -> Duration {
 }
 
 fn main() {
-    println!("{:<11} {:>5}  {:>14}  {:>14}  {:>8}", "model", "pairs", "solve", "fit + LOO", "ratio");
+    println!(
+        "{:<11} {:>5}  {:>14}  {:>14}  {:>8}",
+        "model", "pairs", "solve", "fit + LOO", "ratio"
+    );
     for n in [13, 100] {
         let ps = pairs(n);
         for model in Model::ALL {
@@ -75,7 +78,11 @@ fn main() {
                 .iter()
                 .map(|p| Observation {
                     point_in_lidar: p.lidar(),
-                    point_in_enu: cal.frame.forward(&Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap_or(0.0))),
+                    point_in_enu: cal.frame.forward(&Geodetic::lat_lon_h(
+                        p.lat_deg,
+                        p.lon_deg,
+                        p.h_m.unwrap_or(0.0),
+                    )),
                     has_height: true,
                     weight_h: 1.0,
                     weight_v: 1.0,

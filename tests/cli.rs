@@ -24,10 +24,23 @@ fn text(b: &[u8]) -> String {
 fn fit_prints_a_table_and_writes_the_document() {
     let dir = tempfile::tempdir().unwrap();
     let out_path: PathBuf = dir.path().join("calib.json");
-    let out = tiepoint(&["fit", "--pairs", &sample("ne_pairs.csv"), "-o", out_path.to_str().unwrap()]);
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &sample("ne_pairs.csv"),
+        "-o",
+        out_path.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
-    for needle in ["dE [m]", "RMSE (fit pairs)", "leave-one-out RMSE", "heading", "← outlier", "NE09"] {
+    for needle in [
+        "dE [m]",
+        "RMSE (fit pairs)",
+        "leave-one-out RMSE",
+        "heading",
+        "← outlier",
+        "NE09",
+    ] {
         assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
     }
     let written = std::fs::read_to_string(&out_path).unwrap();
@@ -45,27 +58,65 @@ fn fit_prints_a_table_and_writes_the_document() {
 
 #[test]
 fn document_has_the_documented_fields_and_numbers_round_trip_exactly() {
-    let out = tiepoint(&["fit", "--pairs", &sample("sw_pairs.csv"), "--model", "similarity", "--json"]);
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &sample("sw_pairs.csv"),
+        "--model",
+        "similarity",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let raw = text(&out.stdout);
     let v: serde_json::Value = serde_json::from_str(&raw).unwrap();
-    for key in ["format", "version", "model", "origin", "ecef_from_lidar", "enu_from_lidar", "sensor", "scale", "rmse_m", "loo_rmse_m", "pairs"] {
+    for key in [
+        "format",
+        "version",
+        "model",
+        "origin",
+        "ecef_from_lidar",
+        "enu_from_lidar",
+        "sensor",
+        "scale",
+        "rmse_m",
+        "loo_rmse_m",
+        "pairs",
+    ] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     for key in ["lat_deg", "lon_deg", "h_m"] {
         assert!(v["origin"][key].is_f64());
     }
-    for key in ["lat_deg", "lon_deg", "h_m", "roll_deg", "pitch_deg", "yaw_deg", "heading_deg"] {
+    for key in [
+        "lat_deg",
+        "lon_deg",
+        "h_m",
+        "roll_deg",
+        "pitch_deg",
+        "yaw_deg",
+        "heading_deg",
+    ] {
         assert!(v["sensor"][key].is_f64(), "sensor.{key}");
     }
     for key in ["horizontal", "vertical", "total"] {
         assert!(v["rmse_m"][key].is_f64() && v["loo_rmse_m"][key].is_f64());
     }
     let p = &v["pairs"][0];
-    for key in ["id", "label", "enabled", "role", "residual_enu_m", "loo_residual_enu_m", "outlier"] {
+    for key in [
+        "id",
+        "label",
+        "enabled",
+        "role",
+        "residual_enu_m",
+        "loo_residual_enu_m",
+        "outlier",
+    ] {
         assert!(p.get(key).is_some(), "pairs[0].{key}");
     }
-    assert_eq!(v["ecef_from_lidar"][3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    assert_eq!(
+        v["ecef_from_lidar"][3],
+        serde_json::json!([0.0, 0.0, 0.0, 1.0])
+    );
 
     // Parse and write again: byte for byte the same, every f64 bit for bit.
     let doc = CalibrationDocument::from_json(&raw, "stdout").unwrap();
@@ -73,7 +124,10 @@ fn document_has_the_documented_fields_and_numbers_round_trip_exactly() {
     let again = CalibrationDocument::from_json(&doc.to_json(), "again").unwrap();
     for r in 0..4 {
         for c in 0..4 {
-            assert_eq!(doc.ecef_from_lidar[r][c].to_bits(), again.ecef_from_lidar[r][c].to_bits());
+            assert_eq!(
+                doc.ecef_from_lidar[r][c].to_bits(),
+                again.ecef_from_lidar[r][c].to_bits()
+            );
         }
     }
 }
@@ -89,11 +143,37 @@ fn bad_input_exits_non_zero_with_a_sentence_naming_the_line() {
     let dir = tempfile::tempdir().unwrap();
     let header = "id,label,x,y,z,lat,lon,h,source,enabled\n";
     let cases = [
-        ("missing.csv", "id,label,x,y,z,lat,lon,source,enabled\n", "no `h` column"),
-        ("nan.csv", &format!("{header}1,a,1,2,3,39.5,-119.8,1370,gnss,true\n2,b,1,x2,3,39.5,-119.8,1370,gnss,true\n") as &str, "line 3"),
-        ("lat.csv", &format!("{header}1,a,1,2,3,139.5,-119.8,1370,gnss,true\n"), "latitude 139.5"),
-        ("dup.csv", &format!("{header}A,a,1,2,3,39.5,-119.8,1370,gnss,true\nA,b,4,5,6,39.5,-119.8,1370,gnss,true\n"), "already used on line 2"),
-        ("few.csv", &format!("{header}1,a,1,2,3,39.5,-119.8,1370,gnss,true\n2,b,9,2,3,39.5001,-119.8,1370,gnss,true\n"), "needs at least 3"),
+        (
+            "missing.csv",
+            "id,label,x,y,z,lat,lon,source,enabled\n",
+            "no `h` column",
+        ),
+        (
+            "nan.csv",
+            &format!(
+                "{header}1,a,1,2,3,39.5,-119.8,1370,gnss,true\n2,b,1,x2,3,39.5,-119.8,1370,gnss,true\n"
+            ) as &str,
+            "line 3",
+        ),
+        (
+            "lat.csv",
+            &format!("{header}1,a,1,2,3,139.5,-119.8,1370,gnss,true\n"),
+            "latitude 139.5",
+        ),
+        (
+            "dup.csv",
+            &format!(
+                "{header}A,a,1,2,3,39.5,-119.8,1370,gnss,true\nA,b,4,5,6,39.5,-119.8,1370,gnss,true\n"
+            ),
+            "already used on line 2",
+        ),
+        (
+            "few.csv",
+            &format!(
+                "{header}1,a,1,2,3,39.5,-119.8,1370,gnss,true\n2,b,9,2,3,39.5001,-119.8,1370,gnss,true\n"
+            ),
+            "needs at least 3",
+        ),
     ];
     for (name, body, needle) in cases {
         let path = write(dir.path(), name, body);
@@ -105,10 +185,25 @@ fn bad_input_exits_non_zero_with_a_sentence_naming_the_line() {
     }
     let out = tiepoint(&["fit", "--pairs", "/nonexistent/pairs.csv"]);
     assert!(!out.status.success() && text(&out.stderr).contains("/nonexistent/pairs.csv"));
-    let out = tiepoint(&["fit", "--pairs", &sample("ne_pairs.csv"), "--origin", "39.5,-119.8"]);
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &sample("ne_pairs.csv"),
+        "--origin",
+        "39.5,-119.8",
+    ]);
     assert!(!out.status.success() && text(&out.stderr).contains("LAT,LON,H"));
-    let out = tiepoint(&["fit", "--pairs", &sample("ne_pairs.csv"), "--model", "projective"]);
-    assert!(!out.status.success() && text(&out.stderr).contains("rigid, similarity, affine or horizontal"));
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &sample("ne_pairs.csv"),
+        "--model",
+        "projective",
+    ]);
+    assert!(
+        !out.status.success()
+            && text(&out.stderr).contains("rigid, similarity, affine or horizontal")
+    );
 }
 
 #[test]
@@ -122,8 +217,23 @@ fn horizontal_model_with_origin_and_sensor_height() {
     let path = write(dir.path(), "map.csv", body);
     let out = tiepoint(&["fit", "--pairs", &path, "--model", "horizontal"]);
     assert!(!out.status.success());
-    assert!(text(&out.stderr).contains("sensor height"), "{}", text(&out.stderr));
-    let out = tiepoint(&["fit", "--pairs", &path, "--model", "horizontal", "--origin", "39.5446,-119.8090,1370", "--sensor-height", "2.8", "--json"]);
+    assert!(
+        text(&out.stderr).contains("sensor height"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &path,
+        "--model",
+        "horizontal",
+        "--origin",
+        "39.5446,-119.8090,1370",
+        "--sensor-height",
+        "2.8",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
     assert!((doc.sensor.h_m - 1372.8).abs() < 1e-6, "{}", doc.sensor.h_m);

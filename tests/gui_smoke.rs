@@ -14,7 +14,9 @@ fn window_opens_under_xvfb_and_stays_up() {
             std::env::var("CI").is_err(),
             "xvfb-run is missing on CI: .ci/run must install xvfb"
         );
-        eprintln!("skipping: xvfb-run is not installed (apt-get install xvfb xauth mesa-vulkan-drivers)");
+        eprintln!(
+            "skipping: xvfb-run is not installed (apt-get install xvfb xauth mesa-vulkan-drivers)"
+        );
         return;
     }
     let runtime = tempfile::tempdir().unwrap();
@@ -25,7 +27,15 @@ fn window_opens_under_xvfb_and_stays_up() {
         echo EXITED; cat "$2/app.log"; exit 1
     "#;
     let out = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1280x800x24", "sh", "-c", script, "sh"])
+        .args([
+            "-a",
+            "-s",
+            "-screen 0 1280x800x24",
+            "sh",
+            "-c",
+            script,
+            "sh",
+        ])
         .arg(env!("CARGO_BIN_EXE_tiepoint"))
         .arg(runtime.path())
         .env("XDG_RUNTIME_DIR", runtime.path())

@@ -21,7 +21,11 @@ fn matrix(v: &Value) -> Matrix4<f64> {
 
 fn position_error_m(truth: &Value, lat: f64, lon: f64, h: f64) -> f64 {
     let t = &truth["sensor"];
-    let want = Geodetic::lat_lon_h(t["lat_deg"].as_f64().unwrap(), t["lon_deg"].as_f64().unwrap(), t["h_m"].as_f64().unwrap());
+    let want = Geodetic::lat_lon_h(
+        t["lat_deg"].as_f64().unwrap(),
+        t["lon_deg"].as_f64().unwrap(),
+        t["h_m"].as_f64().unwrap(),
+    );
     (Geodetic::lat_lon_h(lat, lon, h).to_ecef() - want.to_ecef()).norm()
 }
 
@@ -43,7 +47,10 @@ fn both_sensors_recover_their_poses_once_the_mis_click_is_disabled() {
         assert!(cal.warnings.iter().any(|w| w.contains(bad)));
 
         // Disabled: the pose comes back within the noise (2 cm clicks, 1 cm survey).
-        pairs.iter_mut().filter(|p| p.id == bad).for_each(|p| p.enabled = false);
+        pairs
+            .iter_mut()
+            .filter(|p| p.id == bad)
+            .for_each(|p| p.enabled = false);
         let cal = calibrate(&pairs, &CalibrateOptions::new(Model::Rigid)).unwrap();
         let s = &cal.sensor;
         let pos_err = position_error_m(&truth, s.lat_deg, s.lon_deg, s.h_m);
@@ -61,16 +68,29 @@ fn both_sensors_recover_their_poses_once_the_mis_click_is_disabled() {
             cal.loo_rmse.unwrap().total.unwrap()
         );
         assert!(pos_err < 0.03, "{name}: {pos_err} m");
-        for (k, got) in [("roll_deg", s.roll_deg), ("pitch_deg", s.pitch_deg), ("yaw_deg", s.yaw_deg)] {
+        for (k, got) in [
+            ("roll_deg", s.roll_deg),
+            ("pitch_deg", s.pitch_deg),
+            ("yaw_deg", s.yaw_deg),
+        ] {
             assert!(angle(k, got) < 0.1, "{name} {k}: {got}");
         }
         // Mapping: every point within 60 m lands within 5 cm of where the truth puts it.
         let want = matrix(&truth["ecef_from_lidar"]);
-        for p in [Vector3::new(60.0, 0.0, -2.7), Vector3::new(0.0, -60.0, -2.7), Vector3::new(-42.0, 42.0, 3.0)] {
-            let d = cal.ecef_from_lidar.transform_point(&p.into()) - want.transform_point(&p.into());
+        for p in [
+            Vector3::new(60.0, 0.0, -2.7),
+            Vector3::new(0.0, -60.0, -2.7),
+            Vector3::new(-42.0, 42.0, 3.0),
+        ] {
+            let d =
+                cal.ecef_from_lidar.transform_point(&p.into()) - want.transform_point(&p.into());
             assert!(d.norm() < 0.05, "{name}: {p:?} off by {} m", d.norm());
         }
-        assert!(cal.pairs.iter().all(|r| !r.outlier || pairs[r.index].id == bad));
+        assert!(
+            cal.pairs
+                .iter()
+                .all(|r| !r.outlier || pairs[r.index].id == bad)
+        );
         assert_eq!(cal.check.unwrap().count, 4);
     }
 }
@@ -84,7 +104,11 @@ fn basemap_pairs_alone_fit_with_the_horizontal_model() {
     let pairs: Vec<Pair> = pairs
         .into_iter()
         .filter(|p| p.id != bad && p.h_m.is_some())
-        .map(|p| Pair { h_m: None, sigma_v_m: None, ..p })
+        .map(|p| Pair {
+            h_m: None,
+            sigma_v_m: None,
+            ..p
+        })
         .collect();
     let fit_centre = Geodetic::lat_lon_h(pairs[0].lat_deg, pairs[0].lon_deg, ground_h);
     let options = CalibrateOptions {
@@ -96,11 +120,24 @@ fn basemap_pairs_alone_fit_with_the_horizontal_model() {
     let s = &cal.sensor;
     let t = &truth["sensor"];
     let horizontal = (Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, ground_h).to_ecef()
-        - Geodetic::lat_lon_h(t["lat_deg"].as_f64().unwrap(), t["lon_deg"].as_f64().unwrap(), ground_h).to_ecef())
+        - Geodetic::lat_lon_h(
+            t["lat_deg"].as_f64().unwrap(),
+            t["lon_deg"].as_f64().unwrap(),
+            ground_h,
+        )
+        .to_ecef())
     .norm();
     // The sensor's 1.8° tilt, ignored by this model, costs a few centimetres horizontally.
     assert!(horizontal < 0.15, "{horizontal} m");
-    assert!((s.yaw_deg - (t["yaw_deg"].as_f64().unwrap() - 360.0)).abs() < 0.2, "{}", s.yaw_deg);
-    assert!((s.h_m - t["h_m"].as_f64().unwrap()).abs() < 0.05, "{}", s.h_m);
+    assert!(
+        (s.yaw_deg - (t["yaw_deg"].as_f64().unwrap() - 360.0)).abs() < 0.2,
+        "{}",
+        s.yaw_deg
+    );
+    assert!(
+        (s.h_m - t["h_m"].as_f64().unwrap()).abs() < 0.05,
+        "{}",
+        s.h_m
+    );
     assert!(cal.rmse.vertical.is_none());
 }

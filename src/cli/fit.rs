@@ -55,6 +55,12 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     {
         anyhow::bail!("--sensor-height {h} m is not a sensor's height above the ground");
     }
+    if args.model != Model::Horizontal && (args.sensor_height.is_some() || args.scale) {
+        eprintln!(
+            "tiepoint: note: --sensor-height and --scale apply to the horizontal model only; the {} model takes its vertical and scale from the pairs",
+            args.model
+        );
+    }
     let options = CalibrateOptions {
         model: args.model,
         origin: args.origin,
