@@ -1,6 +1,9 @@
 //! The headless commands. They use only `tiepoint_core`.
 
+mod cloud_args;
+mod extract;
 mod fit;
+mod info;
 
 use std::path::Path;
 
@@ -21,11 +24,17 @@ pub struct Args {
 pub enum Command {
     /// Fit the LiDAR → Earth transform to reference pairs and report residuals and pose.
     Fit(fit::FitArgs),
+    /// Describe a capture or point cloud: format, sensor, return mode, frames, times, GPS.
+    Info(info::InfoArgs),
+    /// Write one frame of a capture (or a cloud) as CSV, PCD, PLY or LAS.
+    Extract(extract::ExtractArgs),
 }
 
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Fit(args) => fit::run(&args),
+        Command::Info(args) => info::run(&args),
+        Command::Extract(args) => extract::run(&args),
     }
 }
 
@@ -56,6 +65,10 @@ pub fn parse_origin(s: &str) -> anyhow::Result<Geodetic> {
 
 /// Writes a file atomically, naming it in any error.
 pub fn write_output(path: &Path, text: &str) -> anyhow::Result<()> {
-    tiepoint_core::io::write_atomically(path, text.as_bytes())
+    write_output_bytes(path, text.as_bytes())
+}
+
+pub fn write_output_bytes(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    tiepoint_core::io::write_atomically(path, bytes)
         .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -1,0 +1,128 @@
+//! The point cloud type: positions in f32 relative to an f64 origin (so big projected or
+//! ECEF coordinates keep their precision), with optional per-point attributes.
+
+use serde::Serialize;
+
+use crate::velodyne::{ReturnMode, SensorModel};
+
+/// What a point is, among a laser's returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum ReturnType {
+    /// Single-return mode or a file that does not say.
+    Single = 0,
+    Strongest = 1,
+    Last = 2,
+    /// Dual mode, the strongest and the last return are the same: one point.
+    StrongestAndLast = 3,
+    /// Dual mode, the strongest was also the last: the block carries the second strongest.
+    SecondStrongest = 4,
+}
+
+impl ReturnType {
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    pub fn from_code(c: u8) -> Self {
+        match c {
+            1 => Self::Strongest,
+            2 => Self::Last,
+            3 => Self::StrongestAndLast,
+            4 => Self::SecondStrongest,
+            _ => Self::Single,
+        }
+    }
+}
+
+/// Metadata of one frame (one rotation of a spinning sensor, or a whole file).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FrameMeta {
+    pub index: usize,
+    pub sensor_model: Option<SensorModel>,
+    pub return_mode: Option<ReturnMode>,
+    /// Time of the first and last point, µs since the Unix epoch (UTC) when the capture
+    /// tells the hour, else µs past the top of the hour.
+    pub start_time_us: Option<i64>,
+    pub end_time_us: Option<i64>,
+    pub time_is_utc: bool,
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointCloud {
+    /// Positions are `origin + positions[i]`, metres, in the file's frame.
+    pub origin: [f64; 3],
+    pub positions: Vec<[f32; 3]>,
+    pub intensity: Option<Vec<f32>>,
+    /// Laser ring, 0 = lowest beam.
+    pub ring: Option<Vec<u16>>,
+    /// Horizontal angle of the firing, degrees, in the sensor's own convention (0..360).
+    pub azimuth_deg: Option<Vec<f32>>,
+    /// Per-point time, µs after `meta.start_time_us`.
+    pub time_offset_us: Option<Vec<f32>>,
+    pub return_type: Option<Vec<ReturnType>>,
+    pub rgb: Option<Vec<[u8; 3]>>,
+    pub meta: FrameMeta,
+}
+
+impl PointCloud {
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// The absolute position of point `i` in f64.
+    pub fn position_f64(&self, i: usize) -> [f64; 3] {
+        let p = self.positions[i];
+        [
+            self.origin[0] + f64::from(p[0]),
+            self.origin[1] + f64::from(p[1]),
+            self.origin[2] + f64::from(p[2]),
+        ]
+    }
+
+    /// Builds a cloud from f64 positions, choosing the origin at the first point so large
+    /// coordinates survive the f32 storage.
+    pub fn from_f64_positions(points: &[[f64; 3]]) -> Self {
+        let origin = points.first().copied().unwrap_or_default();
+        let origin = if origin.iter().all(|v| v.abs() < 1e4) {
+            [0.0; 3]
+        } else {
+            origin.map(f64::round)
+        };
+        let positions = points
+            .iter()
+            .map(|p| {
+                [
+                    (p[0] - origin[0]) as f32,
+                    (p[1] - origin[1]) as f32,
+                    (p[2] - origin[2]) as f32,
+                ]
+            })
+            .collect();
+        Self {
+            origin,
+            positions,
+            ..Default::default()
+        }
+    }
+
+    /// Axis-aligned bounds (min, max) in absolute coordinates; `None` when empty.
+    pub fn bounds(&self) -> Option<([f64; 3], [f64; 3])> {
+        let mut it = self.positions.iter();
+        let first = it.next()?;
+        let (mut lo, mut hi) = (*first, *first);
+        for p in it {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let abs = |v: [f32; 3]| std::array::from_fn(|k| self.origin[k] + f64::from(v[k]));
+        Some((abs(lo), abs(hi)))
+    }
+}

@@ -1,0 +1,17 @@
+//! Point-cloud input for tiepoint, free of GUI types.
+//!
+//! - [`cloud`]: the one point-cloud type the rest of the program uses.
+//! - [`pcap`]: classic pcap and pcapng captures, Ethernet/VLAN/IPv4/UDP, and a pcap writer.
+//! - [`velodyne`]: VLP-16, VLP-32C and HDL-32E packets, laser tables, NMEA, a frame index
+//!   for captures of many gigabytes, and frame decoding.
+//! - [`formats`]: PCD, LAS/LAZ, PLY, CSV/XYZ readers and writers, and format detection.
+//! - [`open`]: one entry point that opens any supported file by content.
+
+pub mod cloud;
+pub mod formats;
+pub mod open;
+pub mod pcap;
+pub mod velodyne;
+
+pub use cloud::{FrameMeta, PointCloud, ReturnType};
+pub use open::{CloudSource, Format, OpenError, OpenOptions, open_path};

@@ -1,0 +1,54 @@
+//! A classic pcap writer (little-endian, µs or ns, Ethernet): what tiepoint records and
+//! simulates, readable by every tool.
+
+use std::io::{self, Write};
+
+use super::net::ethernet_udp_frame;
+
+pub struct PcapWriter<W: Write> {
+    out: W,
+    nanosecond: bool,
+}
+
+impl<W: Write> PcapWriter<W> {
+    pub fn new(mut out: W, nanosecond: bool) -> io::Result<Self> {
+        let magic: u32 = if nanosecond { 0xa1b2_3c4d } else { 0xa1b2_c3d4 };
+        out.write_all(&magic.to_le_bytes())?;
+        out.write_all(&2u16.to_le_bytes())?;
+        out.write_all(&4u16.to_le_bytes())?;
+        out.write_all(&0i32.to_le_bytes())?;
+        out.write_all(&0u32.to_le_bytes())?;
+        out.write_all(&65535u32.to_le_bytes())?;
+        out.write_all(&1u32.to_le_bytes())?; // Ethernet
+        Ok(Self { out, nanosecond })
+    }
+
+    /// Writes one link-layer frame captured at `timestamp_ns` (ns since the Unix epoch).
+    pub fn write_frame(&mut self, timestamp_ns: i64, frame: &[u8]) -> io::Result<()> {
+        let ts = timestamp_ns.max(0);
+        let secs = (ts / 1_000_000_000) as u32;
+        let sub = ts % 1_000_000_000;
+        let frac = if self.nanosecond { sub } else { sub / 1000 } as u32;
+        self.out.write_all(&secs.to_le_bytes())?;
+        self.out.write_all(&frac.to_le_bytes())?;
+        self.out.write_all(&(frame.len() as u32).to_le_bytes())?;
+        self.out.write_all(&(frame.len() as u32).to_le_bytes())?;
+        self.out.write_all(frame)
+    }
+
+    /// Writes a UDP payload as a broadcast from the sensor's default address.
+    pub fn write_udp(
+        &mut self,
+        timestamp_ns: i64,
+        src_ip: [u8; 4],
+        port: u16,
+        payload: &[u8],
+    ) -> io::Result<()> {
+        let frame = ethernet_udp_frame(src_ip, [255, 255, 255, 255], port, port, payload);
+        self.write_frame(timestamp_ns, &frame)
+    }
+
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}

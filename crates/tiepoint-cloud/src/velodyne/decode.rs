@@ -1,0 +1,262 @@
+//! Data packets → points, with per-point azimuth interpolation and firing times.
+
+use std::io::{Read, Seek};
+
+use super::index::{FrameIndex, IndexError};
+use super::packet::{BLOCKS, DataPacket, SLOTS};
+use super::{LaserTable, ReturnMode, SensorModel};
+use crate::cloud::{FrameMeta, PointCloud, ReturnType};
+use crate::pcap::{PcapReader, udp_datagram};
+
+/// The Cartesian frame points are written in (see the module documentation).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Convention {
+    /// Velodyne manual / VeloView / the dissertation: +y at azimuth 0 (away from the cable).
+    #[default]
+    Velodyne,
+    /// ROS REP 103: +x forward (azimuth 0), +y left.
+    Ros,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct DecodeOptions {
+    pub convention: Convention,
+    /// Use this laser table instead of the built-in one for the detected model.
+    pub table: Option<LaserTable>,
+    /// Drop returns closer than this, metres (0 keeps every non-zero distance).
+    pub min_range_m: f64,
+}
+
+/// Decodes blocks of data packets into a cloud; one per frame being built.
+pub struct FrameDecoder {
+    model: SensorModel,
+    mode: ReturnMode,
+    table: LaserTable,
+    convention: Convention,
+    min_range_m: f64,
+    /// Device time (µs past the hour) of the frame's first firing.
+    frame_start_us: Option<f64>,
+    cloud: PointCloud,
+    last_delta_cdeg: f64,
+}
+
+impl FrameDecoder {
+    pub fn new(model: SensorModel, mode: ReturnMode, options: &DecodeOptions) -> Self {
+        let table = options
+            .table
+            .clone()
+            .unwrap_or_else(|| LaserTable::built_in(model));
+        let cloud = empty_cloud();
+        Self {
+            model,
+            mode,
+            table,
+            convention: options.convention,
+            min_range_m: options.min_range_m,
+            frame_start_us: None,
+            cloud,
+            last_delta_cdeg: 0.0,
+        }
+    }
+
+    /// Firings per packet: 12 blocks, or 6 block pairs in dual mode.
+    pub fn firings(&self) -> usize {
+        if self.mode == ReturnMode::Dual {
+            BLOCKS / 2
+        } else {
+            BLOCKS
+        }
+    }
+
+    /// Decodes firings `from..to` of a packet (firing = block, or block pair in dual mode).
+    pub fn push(&mut self, p: &DataPacket<'_>, from: usize, to: usize) {
+        let dual = self.mode == ReturnMode::Dual;
+        let step = if dual { 2 } else { 1 };
+        let period = self.model.block_period_us();
+        let ts = f64::from(p.timestamp_us());
+        for f in from..to.min(self.firings()) {
+            let i = f * step;
+            if !p.block_valid(i) || (dual && !p.block_valid(i + 1)) {
+                continue;
+            }
+            let az = f64::from(p.azimuth_cdeg(i));
+            if az >= 36000.0 {
+                continue;
+            }
+            // Rotation over this firing: to the next firing's azimuth, else the last known.
+            let next = i + step;
+            let mut delta = if next < BLOCKS && p.block_valid(next) {
+                (f64::from(p.azimuth_cdeg(next)) - az).rem_euclid(36000.0)
+            } else {
+                self.last_delta_cdeg
+            };
+            if delta > 500.0 {
+                delta = self.last_delta_cdeg; // a gap or a corrupt azimuth: no extrapolation
+            } else {
+                self.last_delta_cdeg = delta;
+            }
+            let firing_us = ts + f as f64 * period;
+            let start = *self.frame_start_us.get_or_insert(firing_us);
+            let mut rel_start = firing_us - start;
+            if rel_start < -1.8e9 {
+                rel_start += 3.6e9; // the hour wrapped inside the frame
+            }
+            for j in 0..SLOTS {
+                let offset = self.model.slot_offset_us(j);
+                let azimuth_cdeg = az + delta * offset / period;
+                let laser = self.model.laser_of_slot(j);
+                let time = (rel_start + offset) as f32;
+                if dual {
+                    let (d_last, r_last) = p.channel(i, j);
+                    let (d_other, r_other) = p.channel(i + 1, j);
+                    if d_last == d_other && r_last == r_other {
+                        self.point(
+                            d_last,
+                            r_last,
+                            laser,
+                            azimuth_cdeg,
+                            time,
+                            ReturnType::StrongestAndLast,
+                        );
+                    } else {
+                        self.point(d_last, r_last, laser, azimuth_cdeg, time, ReturnType::Last);
+                        let kind = if r_last > r_other {
+                            ReturnType::SecondStrongest
+                        } else {
+                            ReturnType::Strongest
+                        };
+                        self.point(d_other, r_other, laser, azimuth_cdeg, time, kind);
+                    }
+                } else {
+                    let (d, r) = p.channel(i, j);
+                    let kind = match self.mode {
+                        ReturnMode::Last => ReturnType::Last,
+                        _ => ReturnType::Strongest,
+                    };
+                    self.point(d, r, laser, azimuth_cdeg, time, kind);
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn point(
+        &mut self,
+        raw: u16,
+        reflectivity: u8,
+        laser: usize,
+        azimuth_cdeg: f64,
+        time_us: f32,
+        kind: ReturnType,
+    ) {
+        if raw == 0 {
+            return;
+        }
+        let l = &self.table.lasers[laser];
+        let d = f64::from(raw) * self.table.distance_resolution_m + l.distance_offset_m;
+        if d < self.min_range_m {
+            return;
+        }
+        let alpha_deg = azimuth_cdeg * 0.01 - l.azimuth_offset_deg;
+        let (sin_a, cos_a) = alpha_deg.to_radians().sin_cos();
+        let xy = d * l.cos_vert - l.vertical_offset_m * l.sin_vert;
+        let xv = xy * sin_a - l.horizontal_offset_m * cos_a;
+        let yv = xy * cos_a + l.horizontal_offset_m * sin_a;
+        let z = d * l.sin_vert + l.vertical_offset_m * l.cos_vert;
+        let (x, y) = match self.convention {
+            Convention::Velodyne => (xv, yv),
+            Convention::Ros => (yv, -xv),
+        };
+        let c = &mut self.cloud;
+        c.positions.push([x as f32, y as f32, z as f32]);
+        let push = |v: &mut Option<Vec<f32>>, x: f32| {
+            if let Some(v) = v {
+                v.push(x);
+            }
+        };
+        push(&mut c.intensity, f32::from(reflectivity));
+        push(&mut c.azimuth_deg, alpha_deg.rem_euclid(360.0) as f32);
+        push(&mut c.time_offset_us, time_us);
+        if let Some(r) = &mut c.ring {
+            r.push(self.table.rings[laser]);
+        }
+        if let Some(r) = &mut c.return_type {
+            r.push(kind);
+        }
+    }
+
+    /// Device time of the first firing, µs past the hour.
+    pub fn frame_start_us(&self) -> Option<f64> {
+        self.frame_start_us
+    }
+
+    /// The cloud so far; the decoder starts a new frame.
+    pub fn finish(&mut self, meta: FrameMeta) -> PointCloud {
+        let mut cloud = std::mem::replace(&mut self.cloud, empty_cloud());
+        self.frame_start_us = None;
+        cloud.meta = meta;
+        cloud
+    }
+}
+
+fn empty_cloud() -> PointCloud {
+    PointCloud {
+        intensity: Some(Vec::new()),
+        ring: Some(Vec::new()),
+        azimuth_deg: Some(Vec::new()),
+        time_offset_us: Some(Vec::new()),
+        return_type: Some(Vec::new()),
+        ..Default::default()
+    }
+}
+
+/// Decodes frame `k` of an indexed capture, reading only that frame's packets.
+pub fn decode_frame<R: Read + Seek>(
+    reader: &mut PcapReader<R>,
+    index: &FrameIndex,
+    k: usize,
+    options: &DecodeOptions,
+) -> Result<PointCloud, IndexError> {
+    let entry = index.frames.get(k).ok_or(IndexError::NoSuchFrame {
+        frame: k,
+        frames: index.frames.len(),
+    })?;
+    let end = index
+        .frames
+        .get(k + 1)
+        .map(|n| (n.start_offset, n.start_firing));
+    let mut decoder = FrameDecoder::new(index.model, index.return_mode, options);
+    let firings = decoder.firings();
+    reader.seek_to(entry.start_offset)?;
+    let mut first = true;
+    while let Some(rec) = reader.next_record().map_err(IndexError::from)? {
+        let offset = rec.offset;
+        if end.is_some_and(|(o, _)| offset > o) {
+            break;
+        }
+        let Some(udp) = udp_datagram(rec.link, rec.data) else {
+            continue;
+        };
+        if !index.source.matches(&udp) {
+            continue;
+        }
+        let Some(p) = DataPacket::parse(udp.payload) else {
+            continue;
+        };
+        let from = if first {
+            usize::from(entry.start_firing)
+        } else {
+            0
+        };
+        first = false;
+        let to = match end {
+            Some((o, f)) if o == offset => usize::from(f),
+            _ => firings,
+        };
+        decoder.push(&p, from, to);
+        if end.is_some_and(|(o, _)| o == offset) {
+            break;
+        }
+    }
+    Ok(decoder.finish(index.frame_meta(k)))
+}

@@ -1,0 +1,551 @@
+//! One pass over a capture records where every frame starts (record byte offset and firing
+//! within the packet), its times and point count, so that any frame decodes on its own.
+//! Memory grows with the number of frames, not with the file.
+
+use std::io::{Read, Seek};
+use std::ops::ControlFlow;
+
+use serde::Serialize;
+
+use super::nmea::{NmeaSentence, parse_nmea};
+use super::packet::{BLOCKS, DataPacket, PositionPacket, PpsStatus, SLOTS};
+use super::{ReturnMode, SensorModel};
+use crate::cloud::FrameMeta;
+use crate::pcap::{PcapError, PcapReader, UdpDatagram, udp_datagram};
+
+const HOUR_US: i64 = 3_600_000_000;
+/// Data packets inspected before the pass to learn model, return mode and the cut azimuth.
+const PRESCAN_PACKETS: usize = 3000;
+/// A capture paused this long starts a new frame even without an azimuth wrap.
+const MAX_GAP_US: f64 = 500_000.0;
+/// At most this many GPS sentences are kept (one per second is ~3 days).
+const MAX_FIXES: usize = 250_000;
+
+#[derive(Debug, thiserror::Error)]
+pub enum IndexError {
+    #[error(transparent)]
+    Pcap(#[from] PcapError),
+    #[error("cannot read the capture: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("the capture holds no Velodyne data packets (1206-byte UDP payloads); {0}")]
+    NoData(String),
+    #[error(
+        "the sensor model cannot be told from product byte {product:#04x} and a packet period of {period} µs; give the model explicitly"
+    )]
+    UnknownModel { product: u8, period: String },
+    #[error("return mode byte {0:#04x} is unknown (expected 0x37 strongest, 0x38 last, 0x39 dual)")]
+    UnknownReturnMode(u8),
+    #[error("frame {frame} does not exist: the capture has {frames} frames (0..{})", frames.saturating_sub(1))]
+    NoSuchFrame { frame: usize, frames: usize },
+    #[error("indexing was cancelled")]
+    Cancelled,
+}
+
+/// Which sensor's packets to use: the first data source seen unless given.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct DataSource {
+    pub src_ip: Option<[u8; 4]>,
+    pub port: Option<u16>,
+}
+
+impl DataSource {
+    pub fn matches(&self, udp: &UdpDatagram<'_>) -> bool {
+        self.src_ip.is_none_or(|ip| ip == udp.src_ip) && self.port.is_none_or(|p| p == udp.dst_port)
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct IndexOptions {
+    /// Force the model (else: product byte and packet period).
+    pub model: Option<SensorModel>,
+    pub source: DataSource,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Progress {
+    pub bytes_done: u64,
+    pub bytes_total: u64,
+    pub frames: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct FrameEntry {
+    /// Byte offset of the record holding the frame's first firing.
+    pub start_offset: u64,
+    /// Firing (block, or block pair in dual mode) within that packet.
+    pub start_firing: u8,
+    pub packets: u32,
+    /// Returns with non-zero distance (identical dual returns once): the decoded point count.
+    pub points: u32,
+    /// Device clock, µs past the hour, of the first and last firing.
+    pub start_device_us: u32,
+    pub end_device_us: u32,
+    /// Host clock (pcap) of the first packet, µs since the Unix epoch.
+    pub start_host_us: i64,
+    /// Absolute times of the first and last firing, µs since the Unix epoch.
+    pub start_time_us: i64,
+    pub end_time_us: i64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GpsFix {
+    /// Device clock of the position packet, µs past the hour.
+    pub device_us: u32,
+    pub host_us: i64,
+    pub pps: PpsStatus,
+    pub sentence: NmeaSentence,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameIndex {
+    pub model: SensorModel,
+    pub return_mode: ReturnMode,
+    pub product_byte: u8,
+    /// Median device-clock time between data packets, µs.
+    pub packet_period_us: f64,
+    /// Frames are cut where the azimuth passes this angle (0.01°): 0 for full rotations,
+    /// the middle of the unseen sector for captures cropped to a sector.
+    pub cut_azimuth_cdeg: u16,
+    pub source: DataSource,
+    pub frames: Vec<FrameEntry>,
+    pub gps: Vec<GpsFix>,
+    /// Where the hour of the device clock came from: "gprmc" or "pcap".
+    pub time_reference: &'static str,
+    pub data_packets: u64,
+    pub position_packets: u64,
+    /// Packets from other sources, of other sizes, or not UDP.
+    pub other_packets: u64,
+    /// Estimated from the azimuth the sensor turned between packets.
+    pub lost_packets: u64,
+    pub warnings: Vec<String>,
+}
+
+impl FrameIndex {
+    pub fn frame_meta(&self, k: usize) -> FrameMeta {
+        let e = &self.frames[k];
+        FrameMeta {
+            index: k,
+            sensor_model: Some(self.model),
+            return_mode: Some(self.return_mode),
+            start_time_us: Some(e.start_time_us),
+            end_time_us: Some(e.end_time_us),
+            time_is_utc: true,
+        }
+    }
+
+    pub fn total_points(&self) -> u64 {
+        self.frames.iter().map(|f| u64::from(f.points)).sum()
+    }
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Points in firing `f` of a packet, counted as the decoder emits them.
+fn firing_points(p: &DataPacket<'_>, f: usize, dual: bool) -> u32 {
+    let mut n = 0;
+    if dual {
+        let i = 2 * f;
+        if !(p.block_valid(i) && p.block_valid(i + 1)) {
+            return 0;
+        }
+        for j in 0..SLOTS {
+            let a = p.channel(i, j);
+            let b = p.channel(i + 1, j);
+            n += u32::from(a.0 != 0) + u32::from(b.0 != 0 && a != b);
+        }
+    } else {
+        if !p.block_valid(f) {
+            return 0;
+        }
+        for j in 0..SLOTS {
+            n += u32::from(p.channel(f, j).0 != 0);
+        }
+    }
+    n
+}
+
+struct Prescan {
+    source: DataSource,
+    product: u8,
+    mode_byte: u8,
+    period_us: Option<f64>,
+    /// Median azimuth advance between consecutive packets, 0.01°.
+    packet_azimuth_cdeg: Option<f64>,
+    cut_cdeg: u16,
+    other_sources: bool,
+}
+
+fn prescan<R: Read + Seek>(
+    reader: &mut PcapReader<R>,
+    wanted: DataSource,
+) -> Result<Prescan, IndexError> {
+    let mut source: Option<DataSource> = None;
+    let mut other_sources = false;
+    let mut product = 0u8;
+    let mut mode_byte = 0u8;
+    let mut deltas = Vec::new();
+    let mut last_ts: Option<u32> = None;
+    let mut az_steps = Vec::new();
+    let mut last_az: Option<f64> = None;
+    let mut seen = [false; 360];
+    let mut n = 0;
+    let mut records = 0u64;
+    while let Some(rec) = match reader.next_record() {
+        Ok(r) => r,
+        Err(PcapError::Truncated { .. }) => None,
+        Err(e) => return Err(e.into()),
+    } {
+        records += 1;
+        let Some(udp) = udp_datagram(rec.link, rec.data) else {
+            continue;
+        };
+        let Some(p) = DataPacket::parse(udp.payload) else {
+            continue;
+        };
+        if !wanted.matches(&udp) {
+            continue;
+        }
+        let this = DataSource {
+            src_ip: Some(udp.src_ip),
+            port: Some(udp.dst_port),
+        };
+        match source {
+            None => source = Some(this),
+            Some(s) if s != this => {
+                other_sources = true;
+                continue;
+            }
+            _ => {}
+        }
+        product = p.product_byte();
+        mode_byte = p.return_mode_byte();
+        let ts = p.timestamp_us();
+        if let Some(prev) = last_ts {
+            let d = f64::from(ts.wrapping_sub(prev));
+            if d > 0.0 && d < 10_000.0 {
+                deltas.push(d);
+            }
+        }
+        last_ts = Some(ts);
+        if p.block_valid(0) && p.azimuth_cdeg(0) < 36000 {
+            let az = f64::from(p.azimuth_cdeg(0));
+            if let Some(prev) = last_az {
+                let d = (az - prev).rem_euclid(36000.0);
+                if d > 0.0 && d < 2000.0 {
+                    az_steps.push(d);
+                }
+            }
+            last_az = Some(az);
+        }
+        for i in 0..BLOCKS {
+            if p.block_valid(i) {
+                let a = usize::from(p.azimuth_cdeg(i) / 100);
+                if a < 360 {
+                    seen[a] = true;
+                }
+            }
+        }
+        n += 1;
+        if n >= PRESCAN_PACKETS {
+            break;
+        }
+    }
+    let Some(source) = source else {
+        return Err(IndexError::NoData(format!("{records} records were read")));
+    };
+    // The largest run of azimuth degrees never seen (circularly): a cropped sector.
+    let (mut best_len, mut best_start, mut run, mut run_start) = (0usize, 0usize, 0usize, 0usize);
+    for k in 0..720 {
+        if !seen[k % 360] {
+            if run == 0 {
+                run_start = k;
+            }
+            run += 1;
+            if run > best_len && run <= 360 {
+                best_len = run;
+                best_start = run_start;
+            }
+        } else {
+            run = 0;
+        }
+    }
+    let cut_cdeg = if best_len >= 20 && best_len < 360 {
+        (((best_start + best_len / 2) % 360) * 100) as u16
+    } else {
+        0
+    };
+    Ok(Prescan {
+        source: DataSource {
+            src_ip: wanted.src_ip.or(source.src_ip),
+            port: wanted.port.or(source.port),
+        },
+        product,
+        mode_byte,
+        period_us: median(&mut deltas),
+        packet_azimuth_cdeg: median(&mut az_steps),
+        cut_cdeg,
+        other_sources,
+    })
+}
+
+/// Absolute µs of a device time `device_us` (µs past some hour), taking the hour from a
+/// reference clock `reference_us` near it; handles the wrap at the top of the hour.
+pub fn absolute_time_us(device_us: f64, reference_us: i64) -> i64 {
+    let hour_start = reference_us.div_euclid(HOUR_US) * HOUR_US;
+    let mut t = hour_start + device_us.round() as i64;
+    if t - reference_us > HOUR_US / 2 {
+        t -= HOUR_US;
+    } else if reference_us - t > HOUR_US / 2 {
+        t += HOUR_US;
+    }
+    t
+}
+
+/// Indexes a Velodyne capture in one pass. `progress` is called every few MB; returning
+/// `ControlFlow::Break` cancels.
+pub fn build_index<R: Read + Seek>(
+    reader: &mut PcapReader<R>,
+    options: &IndexOptions,
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<FrameIndex, IndexError> {
+    let start = reader.position();
+    let pre = prescan(reader, options.source)?;
+    reader.seek_to(start)?;
+    let mode =
+        ReturnMode::from_byte(pre.mode_byte).ok_or(IndexError::UnknownReturnMode(pre.mode_byte))?;
+    let model = match options.model {
+        Some(m) => m,
+        None => SensorModel::detect(pre.product, pre.period_us, mode).ok_or_else(|| {
+            IndexError::UnknownModel {
+                product: pre.product,
+                period: pre
+                    .period_us
+                    .map_or("unknown".into(), |p| format!("{p:.0}")),
+            }
+        })?,
+    };
+    let mut warnings = Vec::new();
+    if pre.other_sources {
+        warnings.push(format!(
+            "the capture holds data from more than one sensor; using {} port {}",
+            pre.source.src_ip.map_or("any".into(), |ip| format!(
+                "{}.{}.{}.{}",
+                ip[0], ip[1], ip[2], ip[3]
+            )),
+            pre.source.port.unwrap_or(0)
+        ));
+    }
+    if pre.product == 0x21 && model == SensorModel::Vlp16 {
+        warnings.push("product byte 0x21 (HDL-32E) but a VLP-16's packet period: decoded as VLP-16 (old firmware)".into());
+    }
+    let dual = mode == ReturnMode::Dual;
+    let firings = if dual { BLOCKS / 2 } else { BLOCKS };
+    let period = model.block_period_us();
+    let nominal_packet_us = model.packet_period_us(mode);
+    let cut = f64::from(pre.cut_cdeg);
+
+    let mut frames: Vec<FrameEntry> = Vec::new();
+    let mut gps = Vec::new();
+    let (mut data_packets, mut position_packets, mut other_packets, mut lost) =
+        (0u64, 0u64, 0u64, 0u64);
+    let mut prev_rel: Option<f64> = None;
+    let mut prev_ts: Option<u32> = None;
+    let mut prev_az: Option<f64> = None;
+    let mut current: Option<FrameEntry> = None;
+    let mut last_report = 0u64;
+    let total = reader.file_len();
+
+    loop {
+        let rec = match reader.next_record() {
+            Ok(Some(r)) => r,
+            Ok(None) => break,
+            Err(PcapError::Truncated { offset }) => {
+                warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let offset = rec.offset;
+        if offset - last_report >= 4 << 20 {
+            last_report = offset;
+            if progress(Progress {
+                bytes_done: offset,
+                bytes_total: total,
+                frames: frames.len(),
+            })
+            .is_break()
+            {
+                return Err(IndexError::Cancelled);
+            }
+        }
+        let host_us = rec.timestamp_ns.div_euclid(1000);
+        let Some(udp) = udp_datagram(rec.link, rec.data) else {
+            other_packets += 1;
+            continue;
+        };
+        if let Some(pos) = PositionPacket::parse(udp.payload) {
+            position_packets += 1;
+            if let Some(sentence) = pos.nmea().and_then(|s| parse_nmea(s).ok())
+                && gps.len() < MAX_FIXES
+            {
+                gps.push(GpsFix {
+                    device_us: pos.timestamp_us(),
+                    host_us,
+                    pps: pos.pps(),
+                    sentence,
+                });
+            }
+            continue;
+        }
+        let Some(p) = DataPacket::parse(udp.payload).filter(|_| pre.source.matches(&udp)) else {
+            other_packets += 1;
+            continue;
+        };
+        data_packets += 1;
+        let ts = p.timestamp_us();
+        let mut gap = false;
+        if let Some(prev) = prev_ts {
+            let d = f64::from(ts.wrapping_sub(prev) % 3_600_000_000);
+            gap = d > MAX_GAP_US && d < 3.6e9 - MAX_GAP_US;
+        }
+        prev_ts = Some(ts);
+        // Lost packets from the azimuth the sensor turned between the previous packet's last
+        // firing and this packet's first (one firing's step when nothing is lost).
+        let mut missing = 0;
+        if p.block_valid(0) && p.azimuth_cdeg(0) < 36000 {
+            let az = f64::from(p.azimuth_cdeg(0));
+            if let (Some(prev), Some(step)) = (prev_az, pre.packet_azimuth_cdeg) {
+                let firing_step = step / firings as f64;
+                let d = (az - prev).rem_euclid(36000.0);
+                missing = ((d / firing_step - 1.0) / firings as f64).round().max(0.0) as u64;
+            }
+        }
+        if let Some(last) = (0..BLOCKS)
+            .rev()
+            .find(|&i| p.block_valid(i) && p.azimuth_cdeg(i) < 36000)
+        {
+            prev_az = Some(f64::from(p.azimuth_cdeg(last)));
+        }
+        let mut wrapped_here = false;
+
+        for f in 0..firings {
+            let i = if dual { 2 * f } else { f };
+            if !p.block_valid(i) || p.azimuth_cdeg(i) >= 36000 {
+                continue;
+            }
+            let rel = (f64::from(p.azimuth_cdeg(i)) - cut).rem_euclid(36000.0);
+            let wrapped = prev_rel.is_some_and(|pr| rel + 1000.0 < pr);
+            prev_rel = Some(rel);
+            let firing_us = f64::from(ts) + f as f64 * period;
+            wrapped_here |= wrapped;
+            if current.is_none() || wrapped || (gap && f == 0) {
+                if let Some(done) = current.take() {
+                    frames.push(done);
+                }
+                current = Some(FrameEntry {
+                    start_offset: offset,
+                    start_firing: f as u8,
+                    packets: 0,
+                    points: 0,
+                    start_device_us: firing_us.round() as u32 % 3_600_000_000,
+                    end_device_us: 0,
+                    start_host_us: host_us,
+                    start_time_us: 0,
+                    end_time_us: 0,
+                });
+            }
+            if let Some(c) = current.as_mut() {
+                if f == 0 || c.packets == 0 {
+                    c.packets += 1;
+                }
+                c.points += firing_points(&p, f, dual);
+                let last_slot = model.slot_offset_us(SLOTS - 1);
+                c.end_device_us = (firing_us + last_slot).round() as u32 % 3_600_000_000;
+            }
+        }
+        // In a capture cropped to a sector the unseen sector is a time gap at every frame
+        // boundary, not a loss.
+        if !(pre.cut_cdeg != 0 && wrapped_here) {
+            lost += missing;
+        }
+    }
+    if let Some(done) = current.take() {
+        frames.push(done);
+    }
+    if frames.is_empty() {
+        return Err(IndexError::NoData(format!(
+            "{other_packets} other packets were read"
+        )));
+    }
+
+    // The hour: from a valid GPRMC if there is one (the host clock may be off), else from
+    // the host clock of each frame's first packet.
+    let correction_us = gps.iter().find_map(|g| match &g.sentence {
+        NmeaSentence::Rmc(r) if r.valid => r
+            .time_utc_us
+            .map(|t| absolute_time_us(f64::from(g.device_us), t) - g.host_us),
+        _ => None,
+    });
+    let time_reference = if correction_us.is_some() {
+        "gprmc"
+    } else {
+        "pcap"
+    };
+    for f in frames.iter_mut() {
+        let reference = f.start_host_us + correction_us.unwrap_or(0);
+        f.start_time_us = absolute_time_us(f64::from(f.start_device_us), reference);
+        let mut span = i64::from(f.end_device_us) - i64::from(f.start_device_us);
+        if span < 0 {
+            span += HOUR_US;
+        }
+        f.end_time_us = f.start_time_us + span;
+    }
+    let _ = progress(Progress {
+        bytes_done: total,
+        bytes_total: total,
+        frames: frames.len(),
+    });
+
+    Ok(FrameIndex {
+        model,
+        return_mode: mode,
+        product_byte: pre.product,
+        packet_period_us: pre.period_us.unwrap_or(nominal_packet_us),
+        cut_azimuth_cdeg: pre.cut_cdeg,
+        source: pre.source,
+        frames,
+        gps,
+        time_reference,
+        data_packets,
+        position_packets,
+        other_packets,
+        lost_packets: lost,
+        warnings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hour_wrap_is_handled() {
+        let hour = 1_700_000_000_000_000 / HOUR_US * HOUR_US;
+        // Device says 59:59.9, host already 00:00.1 of the next hour.
+        assert_eq!(
+            absolute_time_us(3_599_900_000.0, hour + HOUR_US + 100_000),
+            hour + 3_599_900_000
+        );
+        // Device says 00:00.1, host still at 59:59.9.
+        assert_eq!(
+            absolute_time_us(100_000.0, hour + 3_599_900_000),
+            hour + HOUR_US + 100_000
+        );
+    }
+}

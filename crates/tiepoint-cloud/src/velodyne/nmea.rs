@@ -1,0 +1,193 @@
+//! NMEA 0183 `RMC` and `GGA` sentences (any talker: GP, GN, GL…), checksum verified.
+
+use serde::Serialize;
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RmcFix {
+    /// µs since the Unix epoch (UTC) of the fix, when the date is present.
+    pub time_utc_us: Option<i64>,
+    /// Seconds into the UTC day.
+    pub seconds_of_day: f64,
+    /// `A` (valid) or `V` (warning).
+    pub valid: bool,
+    pub lat_deg: Option<f64>,
+    pub lon_deg: Option<f64>,
+    pub speed_knots: Option<f64>,
+    pub course_deg: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GgaFix {
+    pub seconds_of_day: f64,
+    pub lat_deg: Option<f64>,
+    pub lon_deg: Option<f64>,
+    /// 0 invalid, 1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float, …
+    pub quality: u8,
+    pub satellites: Option<u8>,
+    pub hdop: Option<f64>,
+    /// Height above mean sea level (orthometric), metres.
+    pub altitude_msl_m: Option<f64>,
+    /// Geoid separation N: ellipsoidal height = altitude + N.
+    pub geoid_separation_m: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum NmeaSentence {
+    Rmc(RmcFix),
+    Gga(GgaFix),
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum NmeaError {
+    #[error("not an NMEA sentence (no leading `$`)")]
+    NoDollar,
+    #[error(
+        "NMEA checksum mismatch: the sentence says {stated:02X}, its bytes give {computed:02X}"
+    )]
+    Checksum { stated: u8, computed: u8 },
+    #[error("unsupported NMEA sentence `{0}`")]
+    Unsupported(String),
+    #[error("malformed NMEA field `{field}` in `{sentence}`")]
+    Field { sentence: String, field: String },
+}
+
+/// Parses one sentence. A missing checksum is accepted; a wrong one is an error.
+pub fn parse_nmea(line: &str) -> Result<NmeaSentence, NmeaError> {
+    let line = line.trim();
+    let body = line.strip_prefix('$').ok_or(NmeaError::NoDollar)?;
+    let (body, stated) = match body.rsplit_once('*') {
+        Some((b, cs)) => (b, u8::from_str_radix(cs.get(..2).unwrap_or(cs), 16).ok()),
+        None => (body, None),
+    };
+    if let Some(stated) = stated {
+        let computed = body.bytes().fold(0u8, |a, b| a ^ b);
+        if computed != stated {
+            return Err(NmeaError::Checksum { stated, computed });
+        }
+    }
+    let f: Vec<&str> = body.split(',').collect();
+    let kind = f[0].get(2..).unwrap_or("");
+    let bad = |field: &str| NmeaError::Field {
+        sentence: f[0].to_string(),
+        field: field.to_string(),
+    };
+    let get = |i: usize| f.get(i).copied().unwrap_or("");
+    let num = |i: usize| -> Option<f64> { get(i).parse().ok() };
+    match kind {
+        "RMC" => {
+            let seconds_of_day = hms(get(1)).ok_or_else(|| bad(get(1)))?;
+            let lat_deg = lat_lon(get(3), get(4), 2);
+            let lon_deg = lat_lon(get(5), get(6), 3);
+            let time_utc_us = date(get(9))
+                .map(|days| days * 86_400_000_000 + (seconds_of_day * 1e6).round() as i64);
+            Ok(NmeaSentence::Rmc(RmcFix {
+                time_utc_us,
+                seconds_of_day,
+                valid: get(2) == "A",
+                lat_deg,
+                lon_deg,
+                speed_knots: num(7),
+                course_deg: num(8),
+            }))
+        }
+        "GGA" => Ok(NmeaSentence::Gga(GgaFix {
+            seconds_of_day: hms(get(1)).ok_or_else(|| bad(get(1)))?,
+            lat_deg: lat_lon(get(2), get(3), 2),
+            lon_deg: lat_lon(get(4), get(5), 3),
+            quality: get(6).parse().unwrap_or(0),
+            satellites: get(7).parse().ok(),
+            hdop: num(8),
+            altitude_msl_m: num(9),
+            geoid_separation_m: num(11),
+        })),
+        _ => Err(NmeaError::Unsupported(f[0].to_string())),
+    }
+}
+
+/// `hhmmss[.sss]` → seconds of the day.
+fn hms(s: &str) -> Option<f64> {
+    if s.len() < 6 || !s.is_char_boundary(6) {
+        return None;
+    }
+    let h: f64 = s[0..2].parse().ok()?;
+    let m: f64 = s[2..4].parse().ok()?;
+    let sec: f64 = s[4..].parse().ok()?;
+    (h < 24.0 && m < 60.0 && sec < 61.0).then_some(h * 3600.0 + m * 60.0 + sec)
+}
+
+/// `ddmmyy` → days since 1970-01-01 (years 00–79 → 2000–2079, 80–99 → 1980–1999).
+fn date(s: &str) -> Option<i64> {
+    if s.len() != 6 || !s.is_ascii() {
+        return None;
+    }
+    let d: i64 = s[0..2].parse().ok()?;
+    let m: i64 = s[2..4].parse().ok()?;
+    let y: i64 = s[4..6].parse().ok()?;
+    let y = if y < 80 { 2000 + y } else { 1900 + y };
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
+        return None;
+    }
+    Some(days_from_civil(y, m, d))
+}
+
+/// Days from 1970-01-01 to a proleptic Gregorian date (H. Hinnant's algorithm).
+pub(crate) fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+/// `ddmm.mmmm`,`N` → signed degrees; `deg_digits` is 2 for latitude, 3 for longitude.
+fn lat_lon(v: &str, hemi: &str, deg_digits: usize) -> Option<f64> {
+    if v.len() < deg_digits + 2 || !v.is_char_boundary(deg_digits) {
+        return None;
+    }
+    let deg: f64 = v[..deg_digits].parse().ok()?;
+    let min: f64 = v[deg_digits..].parse().ok()?;
+    if min >= 60.0 {
+        return None;
+    }
+    let x = deg + min / 60.0;
+    match hemi {
+        "N" | "E" => Some(x),
+        "S" | "W" => Some(-x),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hdl32e_rmc_from_the_real_capture() {
+        let s = "$GPRMC,220632,A,3707.8324,N,12139.2864,W,000.0,144.7,111212,013.8,E,D*09";
+        let NmeaSentence::Rmc(r) = parse_nmea(s).unwrap() else {
+            panic!()
+        };
+        assert!(r.valid);
+        assert!((r.lat_deg.unwrap() - (37.0 + 7.8324 / 60.0)).abs() < 1e-12);
+        assert!((r.lon_deg.unwrap() + (121.0 + 39.2864 / 60.0)).abs() < 1e-12);
+        // 2012-12-11 22:06:32 UTC = 1355263592 s.
+        assert_eq!(r.time_utc_us, Some(1_355_263_592_000_000));
+    }
+
+    #[test]
+    fn gga_and_bad_checksum() {
+        let s = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47";
+        let NmeaSentence::Gga(g) = parse_nmea(s).unwrap() else {
+            panic!()
+        };
+        assert_eq!(g.quality, 1);
+        assert_eq!(g.satellites, Some(8));
+        assert_eq!(g.geoid_separation_m, Some(46.9));
+        let e = parse_nmea("$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*48")
+            .unwrap_err();
+        assert!(matches!(e, NmeaError::Checksum { .. }));
+        assert!(parse_nmea("$GPRMC,2206").is_err());
+    }
+}
