@@ -239,3 +239,89 @@ fn horizontal_model_with_origin_and_sensor_height() {
     assert!((doc.sensor.h_m - 1372.8).abs() < 1e-6, "{}", doc.sensor.h_m);
     assert!(doc.rmse_m.vertical.is_none());
 }
+
+#[test]
+fn info_describes_captures_and_clouds_as_json() {
+    let capture = format!(
+        "{}/tests/fixtures/velodyne/vlp32c_5_half_scans.pcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let out = tiepoint(&["info", &capture, "--json"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["format"], "pcap");
+    assert_eq!(v["sensor_model"], "VLP-32C");
+    assert_eq!(v["return_mode"], "strongest");
+    let frames = v["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 6);
+    for (k, f) in frames.iter().enumerate() {
+        assert_eq!(f["index"], k);
+        assert!(f["points"].as_u64().unwrap() > 0);
+        assert!(f["end_time_us"].as_i64().unwrap() >= f["start_time_us"].as_i64().unwrap());
+    }
+    let text_out = tiepoint(&["info", &capture]);
+    let t = text(&text_out.stdout);
+    assert!(
+        t.contains("VLP-32C") && t.contains("2024-04-19 02:10:25"),
+        "{t}"
+    );
+
+    let laz = format!(
+        "{}/tests/fixtures/pointclouds/autzen_trim.laz",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let out = tiepoint(&["info", &laz, "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["format"], "laz");
+    assert_eq!(v["points"], 110_000);
+}
+
+#[test]
+fn extract_writes_a_frame_and_refuses_what_it_cannot_do() {
+    let dir = tempfile::tempdir().unwrap();
+    let capture = format!(
+        "{}/tests/fixtures/velodyne/hdl32e_moving_gprmc.pcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let csv = dir.path().join("f.csv");
+    let out = tiepoint(&[
+        "extract",
+        &capture,
+        "--frame",
+        "0",
+        "-o",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = body.lines();
+    assert_eq!(
+        lines.next(),
+        Some("x,y,z,intensity,ring,azimuth_deg,time_us,return")
+    );
+    assert_eq!(lines.count(), 30_596);
+
+    let out = tiepoint(&[
+        "extract",
+        &capture,
+        "--frame",
+        "9",
+        "-o",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("frame 9 does not exist: the capture has 1 frames"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = tiepoint(&[
+        "extract",
+        &capture,
+        "-o",
+        dir.path().join("f.xyz").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success() && text(&out.stderr).contains(".csv, .pcd, .ply or .las"));
+    let out = tiepoint(&["info", "/nonexistent/capture.pcap"]);
+    assert!(!out.status.success() && text(&out.stderr).contains("/nonexistent/capture.pcap"));
+}

@@ -85,14 +85,24 @@ impl PointCloud {
         ]
     }
 
-    /// Builds a cloud from f64 positions, choosing the origin at the first point so large
-    /// coordinates survive the f32 storage.
+    /// Builds a cloud from f64 positions. The origin is 0 for sensor-centred clouds (whose
+    /// bounds hold 0 and span less than 2 km), else the rounded centre of the bounds, so that
+    /// projected, ECEF or even degree coordinates keep their precision in f32.
     pub fn from_f64_positions(points: &[[f64; 3]]) -> Self {
-        let origin = points.first().copied().unwrap_or_default();
-        let origin = if origin.iter().all(|v| v.abs() < 1e4) {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in points {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let centred = points.is_empty()
+            || (0..3).all(|k| lo[k] <= 0.0 && hi[k] >= 0.0 && hi[k] - lo[k] < 2000.0);
+        let origin = if centred {
             [0.0; 3]
         } else {
-            origin.map(f64::round)
+            std::array::from_fn(|k| ((lo[k] + hi[k]) / 2.0).round())
         };
         let positions = points
             .iter()

@@ -86,7 +86,7 @@ pub enum CloudSource {
     Cloud {
         path: PathBuf,
         format: Format,
-        cloud: PointCloud,
+        cloud: Box<PointCloud>,
     },
 }
 
@@ -122,7 +122,7 @@ impl CloudSource {
             }
             CloudSource::Cloud { path, cloud, .. } => {
                 if k == 0 {
-                    Ok(cloud.clone())
+                    Ok(PointCloud::clone(cloud))
                 } else {
                     Err(OpenError {
                         path: path.clone(),
@@ -242,7 +242,7 @@ pub fn open_path(
             Ok(CloudSource::Cloud {
                 path: path_buf,
                 format,
-                cloud,
+                cloud: Box::new(cloud),
             })
         }
         Format::Pcd | Format::Ply | Format::Csv => {
@@ -263,7 +263,7 @@ pub fn open_path(
             Ok(CloudSource::Cloud {
                 path: path_buf,
                 format,
-                cloud,
+                cloud: Box::new(cloud),
             })
         }
     }

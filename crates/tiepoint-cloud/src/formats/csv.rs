@@ -14,7 +14,7 @@ fn err(line: usize, m: impl Into<String>) -> FormatError {
     FormatError::new(F, Location::Line(line), m)
 }
 
-fn split<'a>(line: &'a str, sep: Option<char>) -> Vec<&'a str> {
+fn split(line: &str, sep: Option<char>) -> Vec<&str> {
     match sep {
         Some(c) => line.split(c).map(|t| t.trim().trim_matches('"')).collect(),
         None => line.split_whitespace().collect(),
@@ -147,11 +147,8 @@ pub fn write_csv(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()
         line.clear();
         let p = cloud.position_f64(i);
         let _ = write!(line, "{:.4},{:.4},{:.4},", p[0], p[1], p[2]);
-        match &cloud.intensity {
-            Some(v) => {
-                let _ = write!(line, "{}", v[i]);
-            }
-            None => {}
+        if let Some(v) = &cloud.intensity {
+            let _ = write!(line, "{}", v[i]);
         }
         line.push(',');
         if let Some(r) = &cloud.ring {
@@ -183,7 +180,7 @@ mod tests {
     fn veloview_plain_and_headerless() {
         let v = "\"Points:0\",\"Points:1\",\"Points:2\",\"intensity\",\"laser_id\",\"azimuth\",\"distance_m\",\"adjustedtime\"\n1.5,2.5,-0.5,12,3,35990,3.0,1000\n";
         let c = read_csv(v).unwrap();
-        assert_eq!(c.positions, vec![[1.5, 2.5, -0.5]]);
+        assert_eq!(c.position_f64(0), [1.5, 2.5, -0.5]);
         assert_eq!(c.ring.as_ref().unwrap()[0], 3);
         assert!((c.azimuth_deg.as_ref().unwrap()[0] - 359.9).abs() < 1e-3);
         let p = read_csv("x,y,z\n1,2,3\n4,5,6\n").unwrap();

@@ -324,7 +324,7 @@ mod tests {
         for v in [1.5f64, -2.0, 3.25] {
             be.extend_from_slice(&v.to_be_bytes());
         }
-        assert_eq!(read_ply(&be).unwrap().positions, vec![[1.5, -2.0, 3.25]]);
+        assert_eq!(read_ply(&be).unwrap().position_f64(0), [1.5, -2.0, 3.25]);
         assert!(read_ply(&be[..be.len() - 1]).is_err());
     }
 }

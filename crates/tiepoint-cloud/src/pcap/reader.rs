@@ -241,7 +241,7 @@ impl<R: Read + Seek> PcapReader<R> {
             }
             let block_type = u32_at(&head[0..4], be);
             let total = u32_at(&head[4..8], be);
-            if total < 12 || total % 4 != 0 || total > PCAPNG_MAX_BLOCK {
+            if total < 12 || !total.is_multiple_of(4) || total > PCAPNG_MAX_BLOCK {
                 return Err(PcapError::Corrupt {
                     offset,
                     message: format!(

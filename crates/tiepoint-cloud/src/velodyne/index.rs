@@ -275,7 +275,7 @@ fn prescan<R: Read + Seek>(
             run = 0;
         }
     }
-    let cut_cdeg = if best_len >= 20 && best_len < 360 {
+    let cut_cdeg = if (20..360).contains(&best_len) {
         (((best_start + best_len / 2) % 360) * 100) as u16
     } else {
         0
