@@ -208,3 +208,36 @@ fn old_vlp16_firmware_is_told_apart_by_its_packet_period() {
         capture.index.packet_period_us
     );
 }
+
+/// velodyne-decoder (C++ core; tests/fixtures/velodyne/make_velodyne_decoder_reference.py)
+/// times the VLP-32C's lasers in pairs, as we do, and decodes the HDL-32E, for which nebula
+/// has no reference: both agree with us to a fraction of a millimetre (median).
+#[test]
+fn vlp32c_and_hdl32e_match_velodyne_decoder() {
+    for (capture, reference) in [
+        (
+            "vlp32c_5_half_scans.pcap",
+            "vlp32c_5_half_scans_velodyne_decoder_scan.pcd",
+        ),
+        (
+            "hdl32e_moving_gprmc.pcap",
+            "hdl32e_moving_gprmc_velodyne_decoder_scan.pcd",
+        ),
+    ] {
+        let mut source = open(capture);
+        let reference = read_pcd(&std::fs::read(fixture(reference)).unwrap()).unwrap();
+        let (k, ours, d) = best_frame(&mut source, &reference);
+        let (median, p99, max) = stats(d);
+        println!(
+            "{capture}: frame {k}: {} points, velodyne-decoder {}; NN distance median {:.3} mm, 99 % {:.3} mm, max {:.2} mm",
+            ours.len(),
+            reference.len(),
+            median * 1e3,
+            p99 * 1e3,
+            max * 1e3
+        );
+        assert!(median < 0.0005, "{capture}: median {median} m");
+        // The 1 % tail is the scan boundary: velodyne-decoder cuts its scans elsewhere.
+        assert!(p99 < 0.02, "{capture}: 99th percentile {p99} m");
+    }
+}
