@@ -1,0 +1,161 @@
+//! Decode throughput and frame-index cost on big captures.
+//!
+//! `cargo bench --bench decode` builds, once, captures of ≥ 200 MB (VLP-32C, HDL-32E) and
+//! ≥ 1 GiB (VLP-32C) under target/bench-data by repeating the real test captures with
+//! advancing timestamps, then prints, measured in this run:
+//! - our index + decode of every frame (points/s, MB/s) beside velodyne-decoder 3.1 (PyPI,
+//!   C++ core) on the same file, and the ratio (needs `pip install velodyne-decoder==3.1.0`);
+//! - the frame index of the 1 GiB capture: time, MB/s and peak resident memory (measured in
+//!   a child process, from /proc/self/status VmHWM).
+
+use std::io::{BufWriter, Cursor};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use tiepoint_cloud::pcap::{LinkType, PcapReader, PcapWriter, udp_datagram};
+use tiepoint_cloud::velodyne::{DATA_PACKET_BYTES, DecodeOptions, POSITION_PACKET_BYTES};
+use tiepoint_cloud::{OpenOptions, open_path};
+
+const HOUR_US: u64 = 3_600_000_000;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+}
+
+/// Repeats a capture's packets until the file reaches `min_bytes`, shifting host and device
+/// clocks by the capture's span each time (device clock modulo the hour).
+fn make_capture(source: &str, out: &Path, min_bytes: u64) -> std::io::Result<()> {
+    if out.metadata().is_ok_and(|m| m.len() >= min_bytes) {
+        return Ok(());
+    }
+    std::fs::create_dir_all(out.parent().unwrap_or(Path::new(".")))?;
+    let bytes = std::fs::read(root().join("tests/fixtures/velodyne").join(source))?;
+    let mut reader = PcapReader::new(Cursor::new(bytes)).map_err(std::io::Error::other)?;
+    let mut recs = Vec::new();
+    while let Ok(Some(r)) = reader.next_record() {
+        recs.push((r.timestamp_ns, r.data.to_vec()));
+    }
+    let first = recs[0].0;
+    let span_ns = recs.last().map_or(0, |r| r.0) - first + 1_000_000;
+    let span_us = (span_ns / 1000) as u64;
+    let tmp = out.with_extension("partial");
+    let mut w = PcapWriter::new(BufWriter::new(std::fs::File::create(&tmp)?), false)?;
+    let mut written = 24u64;
+    let mut round = 0u64;
+    while written < min_bytes {
+        for (t, frame) in &recs {
+            let mut f = frame.clone();
+            if let Some(udp) = udp_datagram(LinkType::ETHERNET, frame) {
+                let at = frame.len() - udp.payload.len();
+                let ts_at = match udp.payload.len() {
+                    DATA_PACKET_BYTES => Some(1200),
+                    POSITION_PACKET_BYTES => Some(198),
+                    _ => None,
+                };
+                if let Some(o) = ts_at {
+                    let ts = u32::from_le_bytes(f[at + o..at + o + 4].try_into().unwrap_or_default());
+                    let shifted = ((u64::from(ts) + round * span_us) % HOUR_US) as u32;
+                    f[at + o..at + o + 4].copy_from_slice(&shifted.to_le_bytes());
+                }
+            }
+            w.write_frame(t + (round * span_us * 1000) as i64, &f)?;
+            written += 16 + f.len() as u64;
+        }
+        round += 1;
+    }
+    drop(w.into_inner());
+    std::fs::rename(tmp, out)
+}
+
+fn peer(path: &Path, model: &str, calibration: &str) -> Option<(f64, u64)> {
+    let out = Command::new("python3")
+        .arg(root().join("benches/velodyne_decoder_peer.py"))
+        .args([path.to_str()?, model, calibration])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        eprintln!("velodyne-decoder did not run: {}", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or(""));
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    Some((v["seconds"].as_f64()?, v["points"].as_u64()?))
+}
+
+fn ours(path: &Path) -> (f64, f64, u64, usize) {
+    let start = Instant::now();
+    let mut source = open_path(path, &OpenOptions::default(), &mut |_| ControlFlow::Continue(())).expect("open");
+    let index_s = start.elapsed().as_secs_f64();
+    let mut points = 0u64;
+    let options = DecodeOptions::default();
+    for k in 0..source.frame_count() {
+        points += source.frame(k, &options).expect("frame").len() as u64;
+    }
+    (start.elapsed().as_secs_f64(), index_s, points, source.frame_count())
+}
+
+fn vm_hwm_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()))
+        .unwrap_or(0)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--index-only") {
+        // Child: index one file, report time and peak memory.
+        let path = PathBuf::from(&args[i + 1]);
+        let before = vm_hwm_kb();
+        let start = Instant::now();
+        let source = open_path(&path, &OpenOptions::default(), &mut |_| ControlFlow::Continue(())).expect("open");
+        println!("{} {} {} {}", start.elapsed().as_secs_f64(), source.frame_count(), before, vm_hwm_kb());
+        return;
+    }
+    let data = root().join("target/bench-data");
+    let cases = [
+        ("vlp32c_5_half_scans.pcap", "vlp32c_200MB.pcap", "VLP32C", "VLP-32C.yml"),
+        ("hdl32e_moving_gprmc.pcap", "hdl32e_200MB.pcap", "HDL32E", "HDL-32E.yml"),
+    ];
+    println!("decode every frame (index + decode), single thread:");
+    for (src, name, model, cal) in cases {
+        let path = data.join(name);
+        make_capture(src, &path, 200 << 20).expect("make capture");
+        let mb = path.metadata().map(|m| m.len()).unwrap_or(0) as f64 / 1e6;
+        let (secs, index_s, points, frames) = ours(&path);
+        println!(
+            "  {name}: {mb:.0} MB, {frames} frames, {points} points: tiepoint {secs:.2} s ({:.1} M points/s, {:.0} MB/s; index {index_s:.2} s)",
+            points as f64 / secs / 1e6,
+            mb / secs
+        );
+        if let Some((psecs, ppoints)) = peer(&path, model, cal) {
+            println!(
+                "  {name}: velodyne-decoder {psecs:.2} s ({:.1} M points/s, {:.0} MB/s, {ppoints} points) → tiepoint is {:.2}× its speed",
+                ppoints as f64 / psecs / 1e6,
+                mb / psecs,
+                psecs / secs
+            );
+        }
+    }
+    let big = data.join("vlp32c_1GiB.pcap");
+    make_capture("vlp32c_5_half_scans.pcap", &big, 1 << 30).expect("make 1 GiB capture");
+    let gb = big.metadata().map(|m| m.len()).unwrap_or(0) as f64 / 1e9;
+    let exe = std::env::current_exe().expect("own path");
+    let out = Command::new(exe).args(["--index-only", big.to_str().unwrap_or("")]).output().expect("child");
+    let line = String::from_utf8_lossy(&out.stdout);
+    let v: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    if v.len() == 4 {
+        println!(
+            "frame index of {:.2} GB: {:.2} s ({:.0} MB/s), {} frames; peak memory {:.1} MB (before opening {:.1} MB)",
+            gb,
+            v[0],
+            gb * 1e3 / v[0],
+            v[1],
+            v[3] / 1024.0,
+            v[2] / 1024.0
+        );
+    } else {
+        println!("index child failed: {line} {}", String::from_utf8_lossy(&out.stderr));
+    }
+}
