@@ -55,7 +55,8 @@ fn make_capture(source: &str, out: &Path, min_bytes: u64) -> std::io::Result<()>
                     _ => None,
                 };
                 if let Some(o) = ts_at {
-                    let ts = u32::from_le_bytes(f[at + o..at + o + 4].try_into().unwrap_or_default());
+                    let ts =
+                        u32::from_le_bytes(f[at + o..at + o + 4].try_into().unwrap_or_default());
                     let shifted = ((u64::from(ts) + round * span_us) % HOUR_US) as u32;
                     f[at + o..at + o + 4].copy_from_slice(&shifted.to_le_bytes());
                 }
@@ -76,7 +77,13 @@ fn peer(path: &Path, model: &str, calibration: &str) -> Option<(f64, u64)> {
         .output()
         .ok()?;
     if !out.status.success() {
-        eprintln!("velodyne-decoder did not run: {}", String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or(""));
+        eprintln!(
+            "velodyne-decoder did not run: {}",
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("")
+        );
         return None;
     }
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
@@ -85,20 +92,32 @@ fn peer(path: &Path, model: &str, calibration: &str) -> Option<(f64, u64)> {
 
 fn ours(path: &Path) -> (f64, f64, u64, usize) {
     let start = Instant::now();
-    let mut source = open_path(path, &OpenOptions::default(), &mut |_| ControlFlow::Continue(())).expect("open");
+    let mut source = open_path(path, &OpenOptions::default(), &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("open");
     let index_s = start.elapsed().as_secs_f64();
     let mut points = 0u64;
     let options = DecodeOptions::default();
     for k in 0..source.frame_count() {
         points += source.frame(k, &options).expect("frame").len() as u64;
     }
-    (start.elapsed().as_secs_f64(), index_s, points, source.frame_count())
+    (
+        start.elapsed().as_secs_f64(),
+        index_s,
+        points,
+        source.frame_count(),
+    )
 }
 
 fn vm_hwm_kb() -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        })
         .unwrap_or(0)
 }
 
@@ -109,14 +128,33 @@ fn main() {
         let path = PathBuf::from(&args[i + 1]);
         let before = vm_hwm_kb();
         let start = Instant::now();
-        let source = open_path(&path, &OpenOptions::default(), &mut |_| ControlFlow::Continue(())).expect("open");
-        println!("{} {} {} {}", start.elapsed().as_secs_f64(), source.frame_count(), before, vm_hwm_kb());
+        let source = open_path(&path, &OpenOptions::default(), &mut |_| {
+            ControlFlow::Continue(())
+        })
+        .expect("open");
+        println!(
+            "{} {} {} {}",
+            start.elapsed().as_secs_f64(),
+            source.frame_count(),
+            before,
+            vm_hwm_kb()
+        );
         return;
     }
     let data = root().join("target/bench-data");
     let cases = [
-        ("vlp32c_5_half_scans.pcap", "vlp32c_200MB.pcap", "VLP32C", "VLP-32C.yml"),
-        ("hdl32e_moving_gprmc.pcap", "hdl32e_200MB.pcap", "HDL32E", "HDL-32E.yml"),
+        (
+            "vlp32c_5_half_scans.pcap",
+            "vlp32c_200MB.pcap",
+            "VLP32C",
+            "VLP-32C.yml",
+        ),
+        (
+            "hdl32e_moving_gprmc.pcap",
+            "hdl32e_200MB.pcap",
+            "HDL32E",
+            "HDL-32E.yml",
+        ),
     ];
     println!("decode every frame (index + decode), single thread:");
     for (src, name, model, cal) in cases {
@@ -142,9 +180,15 @@ fn main() {
     make_capture("vlp32c_5_half_scans.pcap", &big, 1 << 30).expect("make 1 GiB capture");
     let gb = big.metadata().map(|m| m.len()).unwrap_or(0) as f64 / 1e9;
     let exe = std::env::current_exe().expect("own path");
-    let out = Command::new(exe).args(["--index-only", big.to_str().unwrap_or("")]).output().expect("child");
+    let out = Command::new(exe)
+        .args(["--index-only", big.to_str().unwrap_or("")])
+        .output()
+        .expect("child");
     let line = String::from_utf8_lossy(&out.stdout);
-    let v: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+    let v: Vec<f64> = line
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
     if v.len() == 4 {
         println!(
             "frame index of {:.2} GB: {:.2} s ({:.0} MB/s), {} frames; peak memory {:.1} MB (before opening {:.1} MB)",
@@ -156,6 +200,9 @@ fn main() {
             v[2] / 1024.0
         );
     } else {
-        println!("index child failed: {line} {}", String::from_utf8_lossy(&out.stderr));
+        println!(
+            "index child failed: {line} {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }

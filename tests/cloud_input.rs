@@ -499,3 +499,34 @@ fn ros_drivers_yaml_tables_match_the_built_in_ones() {
         .to_string();
     assert!(e.contains("bad.yaml") && e.contains("16 or 32"), "{e}");
 }
+
+#[test]
+fn indexing_reports_progress_and_can_be_cancelled() {
+    // A 20 MB capture: the pass reports progress every 4 MB; breaking stops it.
+    let recs = records(&std::fs::read(fixture("velodyne/vlp16_dual_4scans.pcap")).unwrap());
+    let mut many = Vec::new();
+    for round in 0..30i64 {
+        for (t, f) in &recs {
+            many.push((t + round * 1_000_000_000, f.clone()));
+        }
+    }
+    let bytes = classic(&many, false, false);
+    let mut calls = Vec::new();
+    let mut r = PcapReader::new(Cursor::new(bytes.clone())).unwrap();
+    build_index(&mut r, &IndexOptions::default(), &mut |p| {
+        calls.push(p.bytes_done);
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert!(
+        calls.len() >= 4 && calls.windows(2).all(|w| w[0] <= w[1]),
+        "{calls:?}"
+    );
+    assert_eq!(*calls.last().unwrap(), bytes.len() as u64);
+    let mut r = PcapReader::new(Cursor::new(bytes)).unwrap();
+    let e = build_index(&mut r, &IndexOptions::default(), &mut |_| {
+        ControlFlow::Break(())
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("cancelled"), "{e}");
+}
