@@ -29,7 +29,7 @@ fn pairs(n: usize) -> Vec<Pair> {
             Pair {
                 id: format!("P{i}"),
                 label: String::new(),
-                point_in_lidar: lidar.into(),
+                point_in_lidar: Some(lidar.into()),
                 lat_deg: g.lat_deg,
                 lon_deg: g.lon_deg,
                 h_m: Some(g.h_m),
@@ -77,7 +77,7 @@ fn main() {
             let obs: Vec<Observation> = ps
                 .iter()
                 .map(|p| Observation {
-                    point_in_lidar: p.lidar(),
+                    point_in_lidar: p.lidar().expect("bench pairs are picked"),
                     point_in_enu: cal.frame.forward(&Geodetic::lat_lon_h(
                         p.lat_deg,
                         p.lon_deg,

@@ -213,7 +213,7 @@ fn pair(id: &str, lidar: Vector3<f64>, at: Geodetic, h: Option<f64>) -> Pair {
     Pair {
         id: id.into(),
         label: String::new(),
-        point_in_lidar: lidar.into(),
+        point_in_lidar: Some(lidar.into()),
         lat_deg: at.lat_deg,
         lon_deg: at.lon_deg,
         h_m: h,
@@ -373,7 +373,7 @@ fn affine_reproduces_dissertation_equation_13() {
     for (i, p) in pairs.iter().enumerate() {
         let ecef = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap()).to_ecef();
         for c in 0..3 {
-            a[(i, c)] = p.point_in_lidar[c];
+            a[(i, c)] = p.lidar().unwrap()[c];
             b[(i, c)] = ecef[c];
         }
         a[(i, 3)] = 1.0;
@@ -390,13 +390,13 @@ fn affine_reproduces_dissertation_equation_13() {
             1,
             4,
             &[
-                p.point_in_lidar[0],
-                p.point_in_lidar[1],
-                p.point_in_lidar[2],
+                p.lidar().unwrap()[0],
+                p.lidar().unwrap()[1],
+                p.lidar().unwrap()[2],
                 1.0,
             ],
         );
-        let ours = apply(&cal.ecef_from_lidar, &Vector3::from(p.point_in_lidar));
+        let ours = apply(&cal.ecef_from_lidar, &p.lidar().unwrap());
         let dist = |m: &DMatrix<f64>| {
             let theirs = &row * m;
             Vector3::new(theirs[0] - ours.x, theirs[1] - ours.y, theirs[2] - ours.z).norm()

@@ -70,7 +70,7 @@ impl Residual {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairResult {
-    /// The pair's index in the input.
+    /// The pair's index in the input (unpicked pairs have no result).
     pub index: usize,
     pub residual: Residual,
     /// Residual when the pair is predicted by a fit without it (for check and disabled pairs
@@ -165,7 +165,7 @@ pub fn calibrate(
 ) -> Result<Calibration, CalibrateError> {
     let model = options.model;
     for p in pairs {
-        if !(p.point_in_lidar.iter().all(|v| v.is_finite())
+        if !(p.point_in_lidar.iter().flatten().all(|v| v.is_finite())
             && p.lat_deg.is_finite()
             && p.lon_deg.is_finite()
             && p.h_m.is_none_or(f64::is_finite))
@@ -202,11 +202,12 @@ pub fn calibrate(
     let weighted = pairs
         .iter()
         .any(|p| p.sigma_h_m.is_some() || p.sigma_v_m.is_some());
-    let obs: Vec<Observation> = pairs
+    // Unpicked pairs (no LiDAR half) have no observation and no result.
+    let obs: Vec<Option<Observation>> = pairs
         .iter()
         .map(|p| observation(p, &frame, weighted))
         .collect();
-    let fit_obs: Vec<Observation> = fit_idx.iter().map(|&i| obs[i]).collect();
+    let fit_obs: Vec<Observation> = fit_idx.iter().filter_map(|&i| obs[i]).collect();
 
     // The horizontal model's fallback vertical: the sensor height above the origin (ground).
     let solve_options = SolveOptions {
@@ -225,23 +226,32 @@ pub fn calibrate(
         ));
     }
 
-    let residual_of = |t: &Transform, i: usize| -> Residual {
-        let d: Vector3<f64> = t.apply(&obs[i].point_in_lidar) - obs[i].point_in_enu;
+    let residual_of = |t: &Transform, o: &Observation| -> Residual {
+        let d: Vector3<f64> = t.apply(&o.point_in_lidar) - o.point_in_enu;
         Residual {
             e: d.x,
             n: d.y,
-            u: obs[i].has_height.then_some(d.z),
+            u: o.has_height.then_some(d.z),
         }
     };
 
-    let mut results: Vec<PairResult> = (0..pairs.len())
-        .map(|i| PairResult {
-            index: i,
-            residual: residual_of(&transform, i),
-            loo_residual: None,
-            outlier: false,
+    let mut results: Vec<PairResult> = obs
+        .iter()
+        .enumerate()
+        .filter_map(|(i, o)| {
+            o.map(|o| PairResult {
+                index: i,
+                residual: residual_of(&transform, &o),
+                loo_residual: None,
+                outlier: false,
+            })
         })
         .collect();
+    // Pair index → its result's position.
+    let mut slot: Vec<Option<usize>> = vec![None; pairs.len()];
+    for (k, r) in results.iter().enumerate() {
+        slot[r.index] = Some(k);
+    }
     let mut loo_failures = 0;
     for (k, &i) in fit_idx.iter().enumerate() {
         let others: Vec<Observation> = fit_obs
@@ -250,9 +260,9 @@ pub fn calibrate(
             .filter(|&(j, _)| j != k)
             .map(|(_, o)| *o)
             .collect();
-        match fit::solve(model, &others, &solve_options) {
-            Ok(t) => results[i].loo_residual = Some(residual_of(&t, i)),
-            Err(_) => loo_failures += 1,
+        match (fit::solve(model, &others, &solve_options), slot[i], obs[i]) {
+            (Ok(t), Some(k), Some(o)) => results[k].loo_residual = Some(residual_of(&t, &o)),
+            _ => loo_failures += 1,
         }
     }
     for r in results.iter_mut() {
@@ -269,18 +279,14 @@ pub fn calibrate(
 
     flag_outliers(pairs, &mut results, model, &mut warnings);
 
-    let rmse = Rmse::of(fit_idx.iter().map(|&i| &results[i].residual)).unwrap_or_default();
-    let loo_rmse = Rmse::of(
-        fit_idx
-            .iter()
-            .filter_map(|&i| results[i].loo_residual.as_ref()),
-    );
+    let fit_results = || fit_idx.iter().filter_map(|&i| slot[i]).map(|k| &results[k]);
+    let rmse = Rmse::of(fit_results().map(|r| &r.residual)).unwrap_or_default();
+    let loo_rmse = Rmse::of(fit_results().filter_map(|r| r.loo_residual.as_ref()));
     let check = check_stats(
-        pairs
+        results
             .iter()
-            .zip(&results)
-            .filter(|(p, _)| p.is_check())
-            .map(|(_, r)| &r.residual),
+            .filter(|r| pairs[r.index].is_check())
+            .map(|r| &r.residual),
     );
 
     let ecef_from_lidar = frame.ecef_from_enu_matrix() * transform.enu_from_lidar;
@@ -300,7 +306,8 @@ pub fn calibrate(
     })
 }
 
-fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Observation {
+fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Option<Observation> {
+    let point_in_lidar = p.lidar()?;
     let h = p.h_m.unwrap_or(frame.origin().h_m);
     let point_in_enu = frame.forward(&Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, h));
     let (weight_h, weight_v) = if weighted {
@@ -311,13 +318,13 @@ fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Observation {
     } else {
         (1.0, 1.0)
     };
-    Observation {
-        point_in_lidar: p.lidar(),
+    Some(Observation {
+        point_in_lidar,
         point_in_enu,
         has_height: p.h_m.is_some(),
         weight_h,
         weight_v,
-    }
+    })
 }
 
 /// The ECEF centroid of the references, back on the ellipsoid. References without a height

@@ -48,14 +48,16 @@ pub struct PairRecord {
     pub enabled: bool,
     pub role: Role,
     pub source: Source,
-    pub lidar_m: [f64; 3],
+    /// The LiDAR half, metres; null for a surveyed point not yet picked in the cloud.
+    pub lidar_m: Option<[f64; 3]>,
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub h_m: Option<f64>,
     pub sigma_h_m: Option<f64>,
     pub sigma_v_m: Option<f64>,
-    /// Transformed LiDAR point minus reference, [dE, dN, dU] metres; dU null without height.
-    pub residual_enu_m: [Option<f64>; 3],
+    /// Transformed LiDAR point minus reference, [dE, dN, dU] metres; dU null without height;
+    /// null for an unpicked point.
+    pub residual_enu_m: Option<[Option<f64>; 3]>,
     pub loo_residual_enu_m: Option<[Option<f64>; 3]>,
     pub outlier: bool,
 }
@@ -81,11 +83,11 @@ fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
 
 impl CalibrationDocument {
     pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
-        let pairs = calibration
-            .pairs
+        let pairs = pairs
             .iter()
-            .map(|r| {
-                let p = &pairs[r.index];
+            .enumerate()
+            .map(|(i, p)| {
+                let r = calibration.pairs.iter().find(|r| r.index == i);
                 PairRecord {
                     id: p.id.clone(),
                     label: p.label.clone(),
@@ -98,9 +100,9 @@ impl CalibrationDocument {
                     h_m: p.h_m,
                     sigma_h_m: p.sigma_h_m,
                     sigma_v_m: p.sigma_v_m,
-                    residual_enu_m: r.residual.to_array(),
-                    loo_residual_enu_m: r.loo_residual.map(|l| l.to_array()),
-                    outlier: r.outlier,
+                    residual_enu_m: r.map(|r| r.residual.to_array()),
+                    loo_residual_enu_m: r.and_then(|r| r.loo_residual.map(|l| l.to_array())),
+                    outlier: r.is_some_and(|r| r.outlier),
                 }
             })
             .collect();

@@ -70,8 +70,9 @@ impl Role {
 pub struct Pair {
     pub id: String,
     pub label: String,
-    /// The feature in the sensor frame, metres.
-    pub point_in_lidar: [f64; 3],
+    /// The feature in the sensor frame, metres; `None` until it is picked in the cloud (a
+    /// surveyed point waiting for its LiDAR half).
+    pub point_in_lidar: Option<[f64; 3]>,
     pub lat_deg: f64,
     pub lon_deg: f64,
     /// Ellipsoidal (WGS 84) height, metres; `None` for basemap clicks.
@@ -85,16 +86,22 @@ pub struct Pair {
 }
 
 impl Pair {
-    pub fn lidar(&self) -> Vector3<f64> {
-        Vector3::from(self.point_in_lidar)
+    pub fn lidar(&self) -> Option<Vector3<f64>> {
+        self.point_in_lidar.map(Vector3::from)
     }
 
-    /// Takes part in the fit: enabled and role `fit`.
+    /// Both halves are known.
+    pub fn is_paired(&self) -> bool {
+        self.point_in_lidar.is_some()
+    }
+
+    /// Takes part in the fit: paired, enabled and role `fit`.
     pub fn is_fit(&self) -> bool {
-        self.enabled && self.role == Role::Fit
+        self.is_paired() && self.enabled && self.role == Role::Fit
     }
 
+    /// Checks the fit: paired, enabled and role `check`.
     pub fn is_check(&self) -> bool {
-        self.enabled && self.role == Role::Check
+        self.is_paired() && self.enabled && self.role == Role::Check
     }
 }

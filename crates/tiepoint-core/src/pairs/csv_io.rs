@@ -1,5 +1,6 @@
 //! PAIRS.csv: header `id,label,x,y,z,lat,lon,h,source,enabled`, optional
-//! `sigma_h,sigma_v,role`; columns in any order, `#` starts a comment line.
+//! `sigma_h,sigma_v,role`; columns in any order, `#` starts a comment line. `x,y,z` empty:
+//! a surveyed point whose LiDAR half is not picked yet (it is listed, not fitted).
 
 use std::collections::HashMap;
 use std::io::{Read, Write};
@@ -151,8 +152,17 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
             });
         }
 
-        let point_in_lidar = [number("x")?, number("y")?, number("z")?];
-        if let Some(v) = point_in_lidar.iter().find(|v| v.abs() > MAX_LIDAR_RANGE_M) {
+        // x, y, z all empty: a surveyed point not yet picked in the cloud.
+        let point_in_lidar = if ["x", "y", "z"].iter().all(|c| field(c).is_empty()) {
+            None
+        } else {
+            Some([number("x")?, number("y")?, number("z")?])
+        };
+        if let Some(v) = point_in_lidar
+            .iter()
+            .flatten()
+            .find(|v| v.abs() > MAX_LIDAR_RANGE_M)
+        {
             return Err(line_err(
                 line,
                 format!(
@@ -278,9 +288,9 @@ pub fn write_pairs_csv_to(out: &mut impl Write, pairs: &[Pair]) -> std::io::Resu
         w.write_record([
             p.id.clone(),
             p.label.clone(),
-            p.point_in_lidar[0].to_string(),
-            p.point_in_lidar[1].to_string(),
-            p.point_in_lidar[2].to_string(),
+            opt(p.point_in_lidar.map(|l| l[0])),
+            opt(p.point_in_lidar.map(|l| l[1])),
+            opt(p.point_in_lidar.map(|l| l[2])),
             p.lat_deg.to_string(),
             p.lon_deg.to_string(),
             opt(p.h_m),
@@ -310,6 +320,17 @@ mod tests {
         assert_eq!(pairs[0].h_m, Some(1370.2));
         assert_eq!(pairs[1].h_m, None);
         assert_eq!(pairs[1].source, Source::Map);
+        let survey = read_pairs_csv_str(
+            "id,label,x,y,z,lat,lon,h,source,enabled\nS1,pole,,,,39.5,-119.8,1370,gnss,true\n",
+            "s.csv",
+        )
+        .unwrap();
+        assert_eq!(survey[0].point_in_lidar, None);
+        assert!(!survey[0].is_fit());
+        assert!(
+            err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1,,3,1,2,,gnss,true\n")
+                .contains("`y` must be a number")
+        );
         assert!(!pairs[1].enabled);
         let mut out = Vec::new();
         write_pairs_csv_to(&mut out, &pairs).unwrap();
