@@ -4,6 +4,7 @@ mod cloud_args;
 mod extract;
 mod fit;
 mod info;
+mod simulate;
 
 use std::path::Path;
 
@@ -28,6 +29,8 @@ pub enum Command {
     Info(info::InfoArgs),
     /// Write one frame of a capture (or a cloud) as CSV, PCD, PLY or LAS.
     Extract(extract::ExtractArgs),
+    /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
+    Simulate(simulate::SimulateArgs),
 }
 
 pub fn run(command: Command) -> anyhow::Result<()> {
@@ -35,6 +38,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Fit(args) => fit::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Extract(args) => extract::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     }
 }
 

@@ -1,44 +1,133 @@
-//! The desktop app. Until the calibration workflow lands (issue 7) this is a plain window
-//! that fits the bundled sample site's pairs with the core and shows the result.
+//! The desktop app. Until the calibration workflow lands (issue 7) this is a plain window on
+//! the bundled sample site: its captures described, the starter pairs of the first sensor
+//! fitted live (toggle pairs, switch models), and the surveyed points still to be picked.
 
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use tiepoint_cloud::{CloudSource, OpenOptions, open_path};
 use tiepoint_core::calibrate::{CalibrateOptions, Calibration, calibrate};
 use tiepoint_core::fit::Model;
-use tiepoint_core::pairs::{Pair, read_pairs_csv_str};
-
-const SAMPLE_PAIRS: &str = include_str!("../../sample_data/ne_pairs.csv");
-const SAMPLE_NAME: &str = "sample_data/ne_pairs.csv";
+use tiepoint_core::pairs::{Pair, read_pairs_csv};
 
 pub fn run() -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
             .with_title("tiepoint")
-            .with_inner_size([1100.0, 720.0]),
+            .with_inner_size([1180.0, 760.0]),
         ..Default::default()
     };
     eframe::run_native(
         "tiepoint",
         options,
-        Box::new(|_cc| Ok(Box::new(SampleApp::new()))),
+        Box::new(|_cc| Ok(Box::new(SampleApp::new(find_site())))),
     )
     .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))
 }
 
+/// The bundled site: beside the working directory (`cargo run`) or the source tree.
+fn find_site() -> Option<PathBuf> {
+    [
+        PathBuf::from("sample_data/site"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site"),
+    ]
+    .into_iter()
+    .find(|p| p.join("project.json").is_file())
+}
+
+struct CaptureSummary {
+    name: String,
+    text: String,
+}
+
 struct SampleApp {
+    site: Option<PathBuf>,
+    name: String,
+    captures: Vec<CaptureSummary>,
     pairs: Vec<Pair>,
+    survey: Vec<Pair>,
     model: Model,
     result: Result<Calibration, String>,
+    problems: Vec<String>,
 }
 
 impl SampleApp {
-    fn new() -> Self {
-        let pairs = read_pairs_csv_str(SAMPLE_PAIRS, SAMPLE_NAME).unwrap_or_default();
+    fn new(site: Option<PathBuf>) -> Self {
         let mut app = Self {
-            pairs,
+            site: site.clone(),
+            name: String::new(),
+            captures: Vec::new(),
+            pairs: Vec::new(),
+            survey: Vec::new(),
             model: Model::Rigid,
-            result: Err(String::new()),
+            result: Err("no pairs yet".into()),
+            problems: Vec::new(),
         };
+        match site {
+            Some(dir) => app.load(&dir),
+            None => app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder.".into()),
+        }
         app.refit();
         app
+    }
+
+    fn load(&mut self, dir: &Path) {
+        let project: serde_json::Value = match std::fs::read_to_string(dir.join("project.json"))
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
+        {
+            Ok(v) => v,
+            Err(e) => {
+                self.problems
+                    .push(format!("{}: {e}", dir.join("project.json").display()));
+                return;
+            }
+        };
+        self.name = project["name"]
+            .as_str()
+            .unwrap_or("sample site")
+            .to_string();
+        for s in project["sensors"].as_array().into_iter().flatten() {
+            let name = s["name"].as_str().unwrap_or("?").to_string();
+            if let Some(capture) = s["capture"].as_str() {
+                let path = dir.join(capture);
+                match open_path(&path, &OpenOptions::default(), &mut |_| {
+                    ControlFlow::Continue(())
+                }) {
+                    Ok(CloudSource::Capture { capture: c, .. }) => {
+                        let i = &c.index;
+                        let pts: Vec<u32> = i.frames.iter().map(|f| f.points).collect();
+                        let median = {
+                            let mut p = pts.clone();
+                            p.sort_unstable();
+                            p.get(p.len() / 2).copied().unwrap_or(0)
+                        };
+                        let span = i.frames.last().map_or(0, |l| l.end_time_us)
+                            - i.frames.first().map_or(0, |f| f.start_time_us);
+                        self.captures.push(CaptureSummary {
+                            name: name.clone(),
+                            text: format!("{capture}: {} {} return, {} frames ({median} points each), {:.2} s, hour from {}", i.model.name(), i.return_mode.name(), i.frames.len(), span as f64 / 1e6, i.time_reference),
+                        });
+                    }
+                    Ok(_) => self
+                        .problems
+                        .push(format!("{}: not a capture", path.display())),
+                    Err(e) => self.problems.push(e.to_string()),
+                }
+            }
+            if let Some(pairs) = s["pairs"].as_str() {
+                match read_pairs_csv(&dir.join(pairs)) {
+                    Ok(p) => self.pairs = p,
+                    Err(e) => self.problems.push(e.to_string()),
+                }
+            }
+        }
+        if let Some(survey) = project["survey"].as_str() {
+            match read_pairs_csv(&dir.join(survey)) {
+                Ok(p) => self.survey = p,
+                Err(e) => self.problems.push(e.to_string()),
+            }
+        }
     }
 
     fn refit(&mut self) {
@@ -51,11 +140,18 @@ impl eframe::App for SampleApp {
     fn ui(&mut self, ui: &mut eframe::egui::Ui, _frame: &mut eframe::Frame) {
         use eframe::egui;
         egui::CentralPanel::default().show(ui, |ui| {
-            ui.heading("tiepoint — sample site: N McCarran Blvd & Evans Ave, Reno (sensor NE)");
-            ui.label(
-                "The 3-D view, the basemap and pair clicking arrive with the workflow app. \
-                 Here: the bundled pairs, fitted live. Click a pair's checkbox to leave it out.",
-            );
+            ui.heading(format!("tiepoint — {}", if self.name.is_empty() { "no site" } else { &self.name }));
+            ui.label("The 3-D view, the basemap and clicking pairs arrive with the workflow app. Here: the bundled site's captures, the first sensor's starter pairs fitted live, and the survey points still to pick.");
+            if let Some(site) = &self.site {
+                ui.label(format!("Folder: {}", site.display()));
+            }
+            for p in &self.problems {
+                ui.colored_label(egui::Color32::LIGHT_RED, p);
+            }
+            for c in &self.captures {
+                ui.label(format!("Sensor {} · {}", c.name, c.text));
+            }
+            ui.separator();
             ui.horizontal(|ui| {
                 ui.label("Model:");
                 let before = self.model;
@@ -66,7 +162,6 @@ impl eframe::App for SampleApp {
                     self.refit();
                 }
             });
-            ui.separator();
             let mut changed = false;
             match &self.result {
                 Err(e) => {
@@ -75,7 +170,8 @@ impl eframe::App for SampleApp {
                 Ok(cal) => {
                     let s = &cal.sensor;
                     ui.label(format!(
-                        "Sensor: lat {:.8}°, lon {:.8}°, h {:.3} m · roll {:.2}°, pitch {:.2}°, yaw {:.2}°, heading {:.2}°",
+                        "Sensor {}: lat {:.8}°, lon {:.8}°, h {:.3} m · roll {:.2}°, pitch {:.2}°, yaw {:.2}°, heading {:.2}°",
+                        self.captures.first().map_or("", |c| c.name.as_str()),
                         s.lat_deg, s.lon_deg, s.h_m, s.roll_deg, s.pitch_deg, s.yaw_deg, s.heading_deg
                     ));
                     let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.3} m"));
@@ -88,37 +184,49 @@ impl eframe::App for SampleApp {
                     for w in &cal.warnings {
                         ui.colored_label(egui::Color32::YELLOW, format!("Warning: {w}"));
                     }
-                    ui.separator();
-                    egui::ScrollArea::vertical().show(ui, |ui| {
-                        egui::Grid::new("pairs").striped(true).show(ui, |ui| {
-                            for h in ["on", "id", "label", "role", "dE", "dN", "dU", "LOO", ""] {
-                                ui.strong(h);
+                    egui::Grid::new("pairs").striped(true).show(ui, |ui| {
+                        for h in ["on", "id", "label", "role", "dE", "dN", "dU", "LOO", ""] {
+                            ui.strong(h);
+                        }
+                        ui.end_row();
+                        for r in &cal.pairs {
+                            let p = &mut self.pairs[r.index];
+                            changed |= ui.checkbox(&mut p.enabled, "").changed();
+                            ui.label(&p.id);
+                            ui.label(&p.label);
+                            ui.label(p.role.as_str());
+                            ui.label(format!("{:+.3} m", r.residual.e));
+                            ui.label(format!("{:+.3} m", r.residual.n));
+                            ui.label(r.residual.u.map_or("—".into(), |u| format!("{u:+.3} m")));
+                            ui.label(fmt(r.loo_residual.map(|l| l.offset_m())));
+                            if r.outlier {
+                                ui.colored_label(egui::Color32::LIGHT_RED, "outlier");
+                            } else {
+                                ui.label("");
                             }
                             ui.end_row();
-                            for r in &cal.pairs {
-                                let p = &mut self.pairs[r.index];
-                                changed |= ui.checkbox(&mut p.enabled, "").changed();
-                                ui.label(&p.id);
-                                ui.label(&p.label);
-                                ui.label(p.role.as_str());
-                                ui.label(format!("{:+.3} m", r.residual.e));
-                                ui.label(format!("{:+.3} m", r.residual.n));
-                                ui.label(r.residual.u.map_or("—".into(), |u| format!("{u:+.3} m")));
-                                ui.label(fmt(r.loo_residual.map(|l| l.offset_m())));
-                                if r.outlier {
-                                    ui.colored_label(egui::Color32::LIGHT_RED, "outlier");
-                                } else {
-                                    ui.label("");
-                                }
-                                ui.end_row();
-                            }
-                        });
+                        }
                     });
                 }
             }
             if changed {
                 self.refit();
             }
+            ui.separator();
+            let picked: Vec<&str> = self.pairs.iter().map(|p| p.id.as_str()).collect();
+            let waiting: Vec<&Pair> = self.survey.iter().filter(|s| !picked.contains(&s.id.as_str())).collect();
+            ui.label(format!("Survey: {} GNSS points, {} not yet picked in a capture", self.survey.len(), waiting.len()));
+            egui::ScrollArea::vertical().max_height(220.0).show(ui, |ui| {
+                egui::Grid::new("survey").striped(true).show(ui, |ui| {
+                    for s in waiting {
+                        ui.label(&s.id);
+                        ui.label(&s.label);
+                        ui.label(format!("{:.8}°, {:.8}°", s.lat_deg, s.lon_deg));
+                        ui.label(s.h_m.map_or("—".into(), |h| format!("h {h:.3} m")));
+                        ui.end_row();
+                    }
+                });
+            });
         });
     }
 }

@@ -227,7 +227,7 @@ fn prescan<R: Read + Seek>(
         mode_byte = p.return_mode_byte();
         let ts = p.timestamp_us();
         if let Some(prev) = last_ts {
-            let d = f64::from(ts.wrapping_sub(prev));
+            let d = hour_delta_us(prev, ts);
             if d > 0.0 && d < 10_000.0 {
                 deltas.push(d);
             }
@@ -292,6 +292,11 @@ fn prescan<R: Read + Seek>(
         cut_cdeg,
         other_sources,
     })
+}
+
+/// Time from device clock reading `a` to `b` (µs past the hour), across the top of the hour.
+fn hour_delta_us(a: u32, b: u32) -> f64 {
+    (i64::from(b) - i64::from(a)).rem_euclid(HOUR_US) as f64
 }
 
 /// Absolute µs of a device time `device_us` (µs past some hour), taking the hour from a
@@ -411,7 +416,7 @@ pub fn build_index<R: Read + Seek>(
         let ts = p.timestamp_us();
         let mut gap = false;
         if let Some(prev) = prev_ts {
-            let d = f64::from(ts.wrapping_sub(prev) % 3_600_000_000);
+            let d = hour_delta_us(prev, ts);
             gap = d > MAX_GAP_US && d < 3.6e9 - MAX_GAP_US;
         }
         prev_ts = Some(ts);
