@@ -157,3 +157,58 @@ fn dissertation_spherical_shortcut_is_21_km_off() {
     let exact = geodetic_from_ecef(&ecef_from_geodetic(&Geodetic::lat_lon_h(lat, lon, h)));
     assert!((exact.lat_deg - lat).abs() < 1e-12);
 }
+
+#[test]
+fn utm_matches_proj() {
+    for r in rows("utm_proj.csv") {
+        let zone = tiepoint_core::geodesy::UtmZone {
+            zone: r[0] as u8,
+            north: r[1] == 1.0,
+        };
+        let (e, n) = zone.forward(r[2], r[3]);
+        assert!(
+            (e - r[4]).abs() < 1e-4 && (n - r[5]).abs() < 1e-4,
+            "{r:?}: {e} {n}"
+        );
+    }
+    assert_eq!(
+        tiepoint_core::geodesy::UtmZone::of(39.5, -119.8).epsg(),
+        32611
+    );
+}
+
+/// The fast local series that `tiepoint apply` uses agrees with the exact conversion to well
+/// under a micrometre within its radius (250 m at Reno), at any latitude.
+#[test]
+fn local_series_matches_the_exact_conversion_within_its_radius() {
+    use tiepoint_core::geodesy::QuadraticSeries;
+    let mut worst_m: f64 = 0.0;
+    for lat0 in [-80.0, -39.5, 0.0, 39.544_56, 60.0, 85.0] {
+        let mut worst_here: f64 = 0.0;
+        let frame = LocalFrame::new(Geodetic::lat_lon_h(lat0, -119.809, 1370.0));
+        let exact = |p: &Vector3<f64>| {
+            let g = frame.reverse(p);
+            [g.lat_deg, g.lon_deg, g.h_m]
+        };
+        let series = QuadraticSeries::geodetic_about(&frame);
+        let radius = series.radius_m();
+        let m_per_deg_lon = M_PER_DEG * f64::to_radians(lat0).cos();
+        for i in 0..2000 {
+            let a = f64::from(i) * 2.399_963;
+            let r = (radius - 15.0) * ((f64::from(i) + 0.5) / 2000.0).sqrt();
+            let p = Vector3::new(r * a.cos(), r * a.sin(), -10.0 + 0.02 * f64::from(i % 1000));
+            let s = series.eval(&p).unwrap();
+            let e = exact(&p);
+            let err = ((s[0] - e[0]) * M_PER_DEG)
+                .abs()
+                .max(((s[1] - e[1]) * m_per_deg_lon).abs())
+                .max((s[2] - e[2]).abs());
+            worst_m = worst_m.max(err);
+            worst_here = worst_here.max(err);
+        }
+        assert!(series.eval(&Vector3::new(radius + 1.0, 0.0, 0.0)).is_none());
+        println!("lat {lat0}: worst {worst_here:.2e} m");
+    }
+    println!("local series vs exact within its radius: worst {worst_m:.2e} m");
+    assert!(worst_m < 1e-6, "{worst_m} m");
+}

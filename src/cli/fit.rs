@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use tiepoint_core::calibrate::{CalibrateOptions, Calibration, Residual, Rmse, calibrate};
-use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
 
@@ -36,6 +36,16 @@ pub struct FitArgs {
     /// Print the calibration document instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// The convention of the pairs' LiDAR coordinates: velodyne (+y forward, VeloView) or ros
+    /// (+x forward); recorded in the document for the ROS and Autoware exports.
+    #[arg(long, value_enum, default_value = "velodyne")]
+    pub lidar_frame: LidarFrameArg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LidarFrameArg {
+    Velodyne,
+    Ros,
 }
 
 fn parse_model(s: &str) -> Result<Model, String> {
@@ -69,7 +79,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     };
     let calibration = calibrate(&pairs, &options)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
-    let document = CalibrationDocument::new(&calibration, &pairs, GENERATOR);
+    let frame = match args.lidar_frame {
+        LidarFrameArg::Velodyne => LidarFrame::Velodyne,
+        LidarFrameArg::Ros => LidarFrame::Ros,
+    };
+    let document = CalibrationDocument::with_frame(&calibration, &pairs, GENERATOR, frame);
     if let Some(path) = &args.output {
         write_output(path, &document.to_json())?;
     }

@@ -1,6 +1,8 @@
 //! The headless commands. They use only `tiepoint_core`.
 
+mod apply;
 mod cloud_args;
+mod export;
 mod extract;
 mod fit;
 mod info;
@@ -29,6 +31,10 @@ pub enum Command {
     Info(info::InfoArgs),
     /// Write one frame of a capture (or a cloud) as CSV, PCD, PLY or LAS.
     Extract(extract::ExtractArgs),
+    /// Write the calibration for another tool: PDAL, CloudCompare, ROS 2, URDF, Autoware, GeoJSON, KML, V2X, CSV.
+    Export(export::ExportArgs),
+    /// Map points (a capture, a cloud, or a table of tracks) to WGS 84 longitude, latitude, height.
+    Apply(apply::ApplyArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -39,6 +45,8 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Info(args) => info::run(&args),
         Command::Extract(args) => extract::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Export(args) => export::run(&args),
+        Command::Apply(args) => apply::run(&args),
     }
 }
 

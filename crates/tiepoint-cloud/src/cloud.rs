@@ -89,24 +89,31 @@ impl PointCloud {
     /// bounds hold 0 and span less than 2 km), else the rounded centre of the bounds, so that
     /// projected, ECEF or even degree coordinates keep their precision in f32.
     pub fn from_f64_positions(points: &[[f64; 3]]) -> Self {
+        Self::from_position_fn(points.len(), |i| points[i])
+    }
+
+    /// As [`Self::from_f64_positions`], reading point `i` from `at(i)` twice (bounds, then
+    /// positions) instead of holding an f64 copy of the whole cloud.
+    pub fn from_position_fn(n: usize, at: impl Fn(usize) -> [f64; 3]) -> Self {
         let mut lo = [f64::INFINITY; 3];
         let mut hi = [f64::NEG_INFINITY; 3];
-        for p in points {
+        for i in 0..n {
+            let p = at(i);
             for k in 0..3 {
                 lo[k] = lo[k].min(p[k]);
                 hi[k] = hi[k].max(p[k]);
             }
         }
-        let centred = points.is_empty()
-            || (0..3).all(|k| lo[k] <= 0.0 && hi[k] >= 0.0 && hi[k] - lo[k] < 2000.0);
+        let centred =
+            n == 0 || (0..3).all(|k| lo[k] <= 0.0 && hi[k] >= 0.0 && hi[k] - lo[k] < 2000.0);
         let origin = if centred {
             [0.0; 3]
         } else {
             std::array::from_fn(|k| ((lo[k] + hi[k]) / 2.0).round())
         };
-        let positions = points
-            .iter()
-            .map(|p| {
+        let positions = (0..n)
+            .map(|i| {
+                let p = at(i);
                 [
                     (p[0] - origin[0]) as f32,
                     (p[1] - origin[1]) as f32,

@@ -15,6 +15,30 @@ pub const VERSION: u32 = 1;
 
 pub type Matrix4Rows = [[f64; 4]; 4];
 
+/// How the LiDAR coordinates of the pairs are oriented.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LidarFrame {
+    /// Velodyne manual, VeloView, the dissertation: +y away from the cable, +x right, +z up.
+    #[default]
+    Velodyne,
+    /// ROS REP 103: +x forward (azimuth 0), +y left, +z up.
+    Ros,
+}
+
+impl LidarFrame {
+    /// The rotation taking ROS-frame coordinates of the sensor to this frame's coordinates.
+    pub fn from_ros(&self) -> nalgebra::Matrix3<f64> {
+        match self {
+            // x_vel = −y_ros, y_vel = x_ros: +90° about z.
+            LidarFrame::Velodyne => {
+                nalgebra::Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+            }
+            LidarFrame::Ros => nalgebra::Matrix3::identity(),
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationDocument {
     /// Always "tiepoint-calibration".
@@ -23,6 +47,10 @@ pub struct CalibrationDocument {
     /// The program that wrote it, e.g. "tiepoint 0.1.0".
     pub generator: String,
     pub model: Model,
+    /// The convention of the LiDAR coordinates: `velodyne` (+y forward, the manual's and
+    /// VeloView's) or `ros` (+x forward, REP 103). Older documents without it: velodyne.
+    #[serde(default)]
+    pub lidar_frame: LidarFrame,
     /// Origin of the local ENU frame `enu_from_lidar` maps into.
     pub origin: Geodetic,
     /// 4×4, row-major, column vectors: [X Y Z 1]ᵀ (EPSG:4978) = M·[x y z 1]ᵀ.
@@ -83,6 +111,15 @@ fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
 
 impl CalibrationDocument {
     pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
+        Self::with_frame(calibration, pairs, generator, LidarFrame::Velodyne)
+    }
+
+    pub fn with_frame(
+        calibration: &Calibration,
+        pairs: &[Pair],
+        generator: &str,
+        lidar_frame: LidarFrame,
+    ) -> Self {
         let pairs = pairs
             .iter()
             .enumerate()
@@ -111,6 +148,7 @@ impl CalibrationDocument {
             version: VERSION,
             generator: generator.to_string(),
             model: calibration.model,
+            lidar_frame,
             origin: calibration.frame.origin(),
             ecef_from_lidar: rows(&calibration.ecef_from_lidar),
             enu_from_lidar: rows(&calibration.transform.enu_from_lidar),

@@ -8,6 +8,7 @@
 
 pub mod calibrate;
 pub mod calibration;
+pub mod export;
 pub mod fit;
 pub mod geodesy;
 pub mod io;

@@ -86,6 +86,60 @@ pub fn rotation_from_roll_pitch_yaw(roll: f64, pitch: f64, yaw: f64) -> Matrix3<
     m
 }
 
+/// Unit quaternion [x, y, z, w] of a rotation matrix (Shepperd's method: the largest of the
+/// four candidates, so it stays accurate near 180°), with w ≥ 0.
+pub fn quaternion_from_rotation(r: &Matrix3<f64>) -> [f64; 4] {
+    let t = r.trace();
+    let q = if t > r[(0, 0)].max(r[(1, 1)]).max(r[(2, 2)]) {
+        let s = (1.0 + t).sqrt() * 2.0;
+        [
+            (r[(2, 1)] - r[(1, 2)]) / s,
+            (r[(0, 2)] - r[(2, 0)]) / s,
+            (r[(1, 0)] - r[(0, 1)]) / s,
+            0.25 * s,
+        ]
+    } else if r[(0, 0)] >= r[(1, 1)] && r[(0, 0)] >= r[(2, 2)] {
+        let s = (1.0 + r[(0, 0)] - r[(1, 1)] - r[(2, 2)]).sqrt() * 2.0;
+        [
+            0.25 * s,
+            (r[(0, 1)] + r[(1, 0)]) / s,
+            (r[(0, 2)] + r[(2, 0)]) / s,
+            (r[(2, 1)] - r[(1, 2)]) / s,
+        ]
+    } else if r[(1, 1)] >= r[(2, 2)] {
+        let s = (1.0 + r[(1, 1)] - r[(0, 0)] - r[(2, 2)]).sqrt() * 2.0;
+        [
+            (r[(0, 1)] + r[(1, 0)]) / s,
+            0.25 * s,
+            (r[(1, 2)] + r[(2, 1)]) / s,
+            (r[(0, 2)] - r[(2, 0)]) / s,
+        ]
+    } else {
+        let s = (1.0 + r[(2, 2)] - r[(0, 0)] - r[(1, 1)]).sqrt() * 2.0;
+        [
+            (r[(0, 2)] + r[(2, 0)]) / s,
+            (r[(1, 2)] + r[(2, 1)]) / s,
+            0.25 * s,
+            (r[(1, 0)] - r[(0, 1)]) / s,
+        ]
+    };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
+    q.map(|v| sign * v / n)
+}
+
+/// The rotation matrix of a unit quaternion [x, y, z, w].
+pub fn rotation_from_quaternion(q: [f64; 4]) -> Matrix3<f64> {
+    let [x, y, z, w] = q;
+    #[rustfmt::skip]
+    let m = Matrix3::new(
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w),       2.0 * (x * z + y * w),
+        2.0 * (x * y + z * w),       1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w),
+        2.0 * (x * z - y * w),       2.0 * (y * z + x * w),       1.0 - 2.0 * (x * x + y * y),
+    );
+    m
+}
+
 /// The proper rotation closest to `m` in the Frobenius norm.
 pub fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
     let svd = m.svd(true, true);

@@ -6,6 +6,7 @@
 
 pub mod csv;
 pub mod las;
+pub mod las_writer;
 mod lzf;
 pub mod pcd;
 pub mod ply;
@@ -60,4 +61,87 @@ pub(crate) fn is_intensity(name: &str) -> bool {
 }
 pub(crate) fn is_ring(name: &str) -> bool {
     matches!(name, "ring" | "laser_id" | "channel")
+}
+
+/// Appends `v` with exactly `decimals` digits after the point, by integer arithmetic: many
+/// times faster than `format!("{v:.9}")` on millions of numbers. Values too large for that
+/// (or not finite) fall back to the formatter.
+pub fn push_fixed(out: &mut String, v: f64, decimals: u32) {
+    use std::fmt::Write as _;
+    let scale = 10f64.powi(decimals as i32);
+    let scaled = (v * scale).round();
+    if !scaled.is_finite() || scaled.abs() >= 9.0e15 {
+        let _ = write!(out, "{v:.*}", decimals as usize);
+        return;
+    }
+    let mut i = scaled as i64;
+    if i < 0 {
+        out.push('-');
+        i = -i;
+    }
+    let unit = 10i64.pow(decimals);
+    let (whole, frac) = (i / unit, i % unit);
+    let mut digits = itoa_u64(whole as u64);
+    out.push_str(&digits);
+    if decimals > 0 {
+        out.push('.');
+        digits = itoa_u64(frac as u64);
+        for _ in digits.len()..decimals as usize {
+            out.push('0');
+        }
+        out.push_str(&digits);
+    }
+}
+
+fn itoa_u64(mut v: u64) -> String {
+    let mut buf = [0u8; 20];
+    let mut at = buf.len();
+    loop {
+        at -= 1;
+        buf[at] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            break;
+        }
+    }
+    String::from_utf8_lossy(&buf[at..]).into_owned()
+}
+
+#[cfg(test)]
+mod fixed_tests {
+    #[test]
+    fn fixed_matches_the_formatter() {
+        let mut s = String::new();
+        super::push_fixed(&mut s, -119.8088401234, 9);
+        assert_eq!(s, "-119.808840123");
+        for v in [
+            0.0,
+            -0.0001,
+            1.5,
+            -119.808_840_123_456_7,
+            39.544_670_000_000_1,
+            1_370.123_45,
+            -2.0e-10,
+            123_456.000_5,
+        ] {
+            for d in [0u32, 3, 4, 9] {
+                let mut s = String::new();
+                super::push_fixed(&mut s, v, d);
+                let want = format!("{:.*}", d as usize, v);
+                let want = if want.starts_with("-")
+                    && want.trim_start_matches(['-', '0', '.']).is_empty()
+                {
+                    want[1..].to_string()
+                } else {
+                    want
+                };
+                // Ties may round the other way: at most one unit in the last digit.
+                let diff = (s.parse::<f64>().unwrap() - want.parse::<f64>().unwrap()).abs();
+                assert!(
+                    diff <= 1.000001 * 10f64.powi(-(d as i32)),
+                    "{v} {d}: {s} vs {want}"
+                );
+            }
+        }
+    }
 }

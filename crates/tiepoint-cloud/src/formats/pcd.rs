@@ -189,27 +189,36 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
         _ => None,
     };
 
-    // Values of field k for point p, as f64 (first element of a COUNT > 1 field).
-    let mut rows: Vec<Vec<f64>> = Vec::new();
+    // Only the fields we keep are decoded, column by column (one allocation per field).
+    let mut wanted: Vec<usize> = vec![ix, iy, iz];
+    wanted.extend(i_int);
+    wanted.extend(i_ring);
+    if let Some((r, g, b)) = i_rgb3 {
+        wanted.extend([r, g, b]);
+    }
+    let slot = |k: usize| wanted.iter().position(|&w| w == k);
+    let mut cols: Vec<Vec<f64>> = wanted.iter().map(|_| Vec::new()).collect();
     let mut rgb_packed: Vec<u32> = Vec::new();
     let data = &bytes[pos..];
-    let push_row =
-        |vals: Vec<f64>, packed: Option<u32>, rows: &mut Vec<Vec<f64>>, rgbs: &mut Vec<u32>| {
-            rows.push(vals);
-            if let Some(p) = packed {
-                rgbs.push(p);
-            }
-        };
     match data_kind.as_str() {
         "ascii" => {
             let text = String::from_utf8_lossy(data);
             let values_per_point: usize = fields.iter().map(|f| f.count).sum();
+            let starts: Vec<usize> = fields
+                .iter()
+                .scan(0, |acc, f| {
+                    let s = *acc;
+                    *acc += f.count;
+                    Some(s)
+                })
+                .collect();
+            let mut count = 0;
             for (k, line) in text.lines().enumerate() {
                 let line = line.trim();
                 if line.is_empty() {
                     continue;
                 }
-                if rows.len() == n {
+                if count == n {
                     break;
                 }
                 let toks: Vec<&str> = line.split_whitespace().collect();
@@ -219,37 +228,31 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
                         format!("{} values, the fields need {values_per_point}", toks.len()),
                     ));
                 }
-                let mut vals = Vec::with_capacity(n_fields);
-                let mut packed = None;
-                let mut t = 0;
-                for (fi, f) in fields.iter().enumerate() {
-                    let v: f64 = toks[t].parse().map_err(|_| {
+                let parse = |t: &str| -> Result<f64, FormatError> {
+                    t.parse().map_err(|_| {
                         err(
                             Location::Line(line_no + k + 1),
-                            format!("`{}` is not a number", toks[t]),
+                            format!("`{t}` is not a number"),
                         )
-                    })?;
-                    if Some(fi) == i_rgb {
-                        packed = Some(if f.kind == b'F' {
-                            (v as f32).to_bits()
-                        } else {
-                            v as u32
-                        });
-                    }
-                    vals.push(v);
-                    t += f.count;
+                    })
+                };
+                for (c, &fi) in wanted.iter().enumerate() {
+                    cols[c].push(parse(toks[starts[fi]])?);
                 }
-                push_row(
-                    vals,
-                    packed.filter(|_| i_rgb.is_some()),
-                    &mut rows,
-                    &mut rgb_packed,
-                );
+                if let Some(fi) = i_rgb {
+                    let v = parse(toks[starts[fi]])?;
+                    rgb_packed.push(if fields[fi].kind == b'F' {
+                        (v as f32).to_bits()
+                    } else {
+                        v as u32
+                    });
+                }
+                count += 1;
             }
-            if rows.len() < n {
+            if count < n {
                 return Err(err(
                     Location::None,
-                    format!("the header says {n} points, the data holds {}", rows.len()),
+                    format!("the header says {n} points, the data holds {count}"),
                 ));
             }
         }
@@ -266,17 +269,23 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
                     ),
                 ));
             }
-            for p in 0..n {
-                let rec = &data[p * record..(p + 1) * record];
-                let vals = fields.iter().map(|f| f.read(&rec[f.offset..])).collect();
-                let packed = i_rgb.map(|k| {
-                    u32::from_le_bytes(
-                        rec[fields[k].offset..fields[k].offset + 4]
-                            .try_into()
-                            .unwrap_or_default(),
-                    )
-                });
-                push_row(vals, packed, &mut rows, &mut rgb_packed);
+            for (c, &fi) in wanted.iter().enumerate() {
+                let f = &fields[fi];
+                cols[c] = (0..n)
+                    .map(|p| f.read(&data[p * record + f.offset..]))
+                    .collect();
+            }
+            if let Some(k) = i_rgb {
+                let o = fields[k].offset;
+                rgb_packed = (0..n)
+                    .map(|p| {
+                        u32::from_le_bytes(
+                            data[p * record + o..p * record + o + 4]
+                                .try_into()
+                                .unwrap_or_default(),
+                        )
+                    })
+                    .collect();
             }
         }
         "binary_compressed" => {
@@ -320,17 +329,23 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
                 starts.push(s);
                 s += n * f.size * f.count;
             }
-            for p in 0..n {
-                let vals = fields
-                    .iter()
-                    .zip(&starts)
-                    .map(|(f, &st)| f.read(&raw[st + p * f.size * f.count..]))
+            for (c, &fi) in wanted.iter().enumerate() {
+                let f = &fields[fi];
+                cols[c] = (0..n)
+                    .map(|p| f.read(&raw[starts[fi] + p * f.size * f.count..]))
                     .collect();
-                let packed = i_rgb.map(|k| {
-                    let at = starts[k] + p * fields[k].size * fields[k].count;
-                    u32::from_le_bytes(raw[at..at + 4].try_into().unwrap_or_default())
-                });
-                push_row(vals, packed, &mut rows, &mut rgb_packed);
+            }
+            if let Some(k) = i_rgb {
+                let step = fields[k].size * fields[k].count;
+                rgb_packed = (0..n)
+                    .map(|p| {
+                        u32::from_le_bytes(
+                            raw[starts[k] + p * step..starts[k] + p * step + 4]
+                                .try_into()
+                                .unwrap_or_default(),
+                        )
+                    })
+                    .collect();
             }
         }
         other => {
@@ -341,43 +356,58 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
         }
     }
 
-    let keep: Vec<usize> = (0..rows.len())
-        .filter(|&p| [ix, iy, iz].iter().all(|&k| rows[p][k].is_finite()))
-        .collect();
-    let xyz: Vec<[f64; 3]> = keep
-        .iter()
-        .map(|&p| [rows[p][ix], rows[p][iy], rows[p][iz]])
-        .collect();
-    let mut cloud = PointCloud::from_f64_positions(&xyz);
-    cloud.intensity = i_int.map(|k| keep.iter().map(|&p| rows[p][k] as f32).collect());
-    cloud.ring = i_ring.map(|k| {
-        keep.iter()
-            .map(|&p| rows[p][k].clamp(0.0, 65535.0) as u16)
+    let total = cols[0].len();
+    let all_finite = (0..total)
+        .all(|p| cols[0][p].is_finite() && cols[1][p].is_finite() && cols[2][p].is_finite());
+    let keep: Vec<usize> = if all_finite {
+        Vec::new() // every point: indices are the identity
+    } else {
+        (0..total)
+            .filter(|&p| cols[0][p].is_finite() && cols[1][p].is_finite() && cols[2][p].is_finite())
+            .collect()
+    };
+    let kept = if all_finite { total } else { keep.len() };
+    let src = |i: usize| if all_finite { i } else { keep[i] };
+    let mut cloud = PointCloud::from_position_fn(kept, |i| {
+        let p = src(i);
+        [cols[0][p], cols[1][p], cols[2][p]]
+    });
+    let col = |k: Option<usize>| k.and_then(slot).map(|c| &cols[c]);
+    cloud.intensity = col(i_int).map(|c| (0..kept).map(|i| c[src(i)] as f32).collect());
+    cloud.ring = col(i_ring).map(|c| {
+        (0..kept)
+            .map(|i| c[src(i)].clamp(0.0, 65535.0) as u16)
             .collect()
     });
     if i_rgb.is_some() {
         cloud.rgb = Some(
-            keep.iter()
-                .map(|&p| {
-                    let v = rgb_packed[p];
+            (0..kept)
+                .map(|i| {
+                    let v = rgb_packed[src(i)];
                     [(v >> 16) as u8, (v >> 8) as u8, v as u8]
                 })
                 .collect(),
         );
     } else if let Some((r, g, b)) = i_rgb3 {
-        let scale = if keep
-            .iter()
-            .any(|&p| rows[p][r] > 255.0 || rows[p][g] > 255.0 || rows[p][b] > 255.0)
-        {
-            1.0 / 257.0
-        } else {
-            1.0
-        };
-        cloud.rgb = Some(
-            keep.iter()
-                .map(|&p| [r, g, b].map(|k| (rows[p][k] * scale).clamp(0.0, 255.0) as u8))
-                .collect(),
-        );
+        let (cr, cg, cb) = (col(Some(r)), col(Some(g)), col(Some(b)));
+        if let (Some(cr), Some(cg), Some(cb)) = (cr, cg, cb) {
+            let scale = if (0..kept).any(|i| {
+                let p = src(i);
+                cr[p] > 255.0 || cg[p] > 255.0 || cb[p] > 255.0
+            }) {
+                1.0 / 257.0
+            } else {
+                1.0
+            };
+            cloud.rgb = Some(
+                (0..kept)
+                    .map(|i| {
+                        let p = src(i);
+                        [cr[p], cg[p], cb[p]].map(|v| (v * scale).clamp(0.0, 255.0) as u8)
+                    })
+                    .collect(),
+            );
+        }
     }
     Ok(cloud)
 }

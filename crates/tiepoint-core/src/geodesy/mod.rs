@@ -7,7 +7,9 @@
 mod distance;
 mod ecef;
 mod enu;
+mod local_series;
 mod mercator;
+mod utm;
 
 pub use distance::{
     GREAT_CIRCLE_RADIUS_DISSERTATION_M, MEAN_EARTH_RADIUS_M, enu_distance_3d_m,
@@ -15,7 +17,9 @@ pub use distance::{
 };
 pub use ecef::{Geodetic, ecef_from_geodetic, geodetic_from_ecef};
 pub use enu::LocalFrame;
+pub use local_series::QuadraticSeries;
 pub use mercator::{MAX_MERCATOR_LAT_DEG, TILE_SIZE_PX, TileId, WorldPixel};
+pub use utm::UtmZone;
 
 /// WGS 84 semi-major axis a, metres.
 pub const WGS84_A: f64 = 6_378_137.0;

@@ -1,0 +1,547 @@
+//! Calibration exports for the tools that consume them: PDAL, CloudCompare, ROS 2, URDF,
+//! Autoware, GeoJSON, KML, a V2X sensor configuration, and the pairs back as CSV.
+//!
+//! Every exporter takes the calibration document and returns files (name suffix, text); they
+//! never refit. Angles follow the README's conventions; frames say where they are.
+
+use std::fmt::Write as _;
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use serde_json::json;
+
+use crate::calibration::{CalibrationDocument, LidarFrame};
+use crate::geodesy::{Geodetic, LocalFrame};
+use crate::pose::{nearest_rotation, quaternion_from_rotation, roll_pitch_yaw};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExportFormat {
+    Json,
+    Pdal,
+    CloudCompare,
+    CloudCompareEnu,
+    Ros2,
+    Urdf,
+    Autoware,
+    GeoJson,
+    Kml,
+    V2x,
+    PairsCsv,
+}
+
+impl ExportFormat {
+    pub const ALL: [ExportFormat; 11] = [
+        Self::Json,
+        Self::Pdal,
+        Self::CloudCompare,
+        Self::CloudCompareEnu,
+        Self::Ros2,
+        Self::Urdf,
+        Self::Autoware,
+        Self::GeoJson,
+        Self::Kml,
+        Self::V2x,
+        Self::PairsCsv,
+    ];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Json => "json",
+            Self::Pdal => "pdal",
+            Self::CloudCompare => "cloudcompare",
+            Self::CloudCompareEnu => "cloudcompare-enu",
+            Self::Ros2 => "ros2",
+            Self::Urdf => "urdf",
+            Self::Autoware => "autoware",
+            Self::GeoJson => "geojson",
+            Self::Kml => "kml",
+            Self::V2x => "v2x",
+            Self::PairsCsv => "pairs-csv",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name().eq_ignore_ascii_case(s.trim()))
+    }
+
+    /// The usual file name extension.
+    pub fn extension(&self) -> &'static str {
+        match self {
+            Self::Json | Self::Pdal | Self::V2x => "json",
+            Self::CloudCompare | Self::CloudCompareEnu => "txt",
+            Self::Ros2 => "launch.py",
+            Self::Urdf => "urdf.xacro",
+            Self::Autoware => "yaml",
+            Self::GeoJson => "geojson",
+            Self::Kml => "kml",
+            Self::PairsCsv => "csv",
+        }
+    }
+}
+
+/// One exported file: `name` is empty for the main file, else the name of a companion file
+/// (Autoware's two YAMLs).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExportFile {
+    pub name: &'static str,
+    pub text: String,
+}
+
+/// A pose of the sensor in a parent frame, in the forms the exporters write.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FramePose {
+    pub translation: Vector3<f64>,
+    pub rotation: Matrix3<f64>,
+}
+
+impl FramePose {
+    pub fn quaternion(&self) -> [f64; 4] {
+        quaternion_from_rotation(&self.rotation)
+    }
+
+    /// (roll, pitch, yaw) in radians, R = Rz(yaw)·Ry(pitch)·Rx(roll) — URDF's and ROS's rpy.
+    pub fn rpy(&self) -> (f64, f64, f64) {
+        roll_pitch_yaw(&self.rotation)
+    }
+}
+
+fn matrix(rows: &[[f64; 4]; 4]) -> Matrix4<f64> {
+    Matrix4::from_fn(|r, c| rows[r][c])
+}
+
+/// The sensor in ROS conventions (child frame `+x` forward) in the local ENU `map` frame and
+/// in ECEF (`earth`, REP 105), and the `earth → map` transform. For similarity and affine fits
+/// the rotation is the nearest one (ROS transforms have no scale).
+pub fn ros_poses(doc: &CalibrationDocument) -> (FramePose, FramePose, FramePose) {
+    let to_ros_child = doc.lidar_frame.from_ros();
+    let pose = |m: &Matrix4<f64>| FramePose {
+        translation: m.fixed_view::<3, 1>(0, 3).into(),
+        rotation: nearest_rotation(&m.fixed_view::<3, 3>(0, 0).into()) * to_ros_child,
+    };
+    let map = pose(&matrix(&doc.enu_from_lidar));
+    let earth = pose(&matrix(&doc.ecef_from_lidar));
+    let frame = LocalFrame::new(doc.origin);
+    let earth_from_map = FramePose {
+        translation: frame.origin_in_ecef(),
+        rotation: frame.enu_from_ecef_rotation().transpose(),
+    };
+    (map, earth, earth_from_map)
+}
+
+/// 17 significant digits: every f64 written round-trips.
+fn f(v: f64) -> String {
+    format!("{v:?}")
+}
+
+pub fn export(doc: &CalibrationDocument, format: ExportFormat) -> Vec<ExportFile> {
+    let main = |text: String| vec![ExportFile { name: "", text }];
+    match format {
+        ExportFormat::Json => main(doc.to_json()),
+        ExportFormat::Pdal => main(pdal(doc)),
+        ExportFormat::CloudCompare => main(cloudcompare(doc, false)),
+        ExportFormat::CloudCompareEnu => main(cloudcompare(doc, true)),
+        ExportFormat::Ros2 => main(ros2(doc)),
+        ExportFormat::Urdf => main(urdf(doc)),
+        ExportFormat::Autoware => autoware(doc),
+        ExportFormat::GeoJson => main(geojson(doc)),
+        ExportFormat::Kml => main(kml(doc)),
+        ExportFormat::V2x => main(v2x(doc)),
+        ExportFormat::PairsCsv => main(pairs_csv(doc)),
+    }
+}
+
+/// A PDAL pipeline: LiDAR → ECEF (`filters.transformation`, 16 numbers row-major, column
+/// vectors, as PDAL documents it) → WGS 84 geographic 3-D (`filters.reprojection` EPSG:4978 →
+/// EPSG:4979) → LAS with 1e-7° and 1 mm scales. Replace INPUT and OUTPUT.
+fn pdal(doc: &CalibrationDocument) -> String {
+    let m: Vec<String> = doc
+        .ecef_from_lidar
+        .iter()
+        .flatten()
+        .map(|v| f(*v))
+        .collect();
+    let pipeline = json!({
+        "pipeline": [
+            {"type": "readers.las", "filename": "INPUT.las", "tag": "lidar_frame"},
+            {"type": "filters.transformation", "matrix": m.join(" ")},
+            {"type": "filters.reprojection", "in_srs": "EPSG:4978", "out_srs": "EPSG:4979"},
+            {
+                "type": "writers.las",
+                "filename": "OUTPUT.las",
+                "a_srs": "EPSG:4979",
+                "minor_version": 4,
+                "dataformat_id": 6,
+                "scale_x": 1e-7, "scale_y": 1e-7, "scale_z": 0.001,
+                "offset_x": "auto", "offset_y": "auto", "offset_z": "auto"
+            }
+        ],
+        "tiepoint": {
+            "generator": doc.generator,
+            "model": doc.model.as_str(),
+            "note": "LiDAR metres -> EPSG:4978 (ECEF) -> EPSG:4979 (lon, lat, ellipsoidal height). Replace INPUT.las and OUTPUT.las; any PDAL reader works in place of readers.las."
+        }
+    });
+    serde_json::to_string_pretty(&pipeline).unwrap_or_default() + "\n"
+}
+
+/// CloudCompare's `-APPLY_TRANS` matrix file: 4 rows of 4 numbers. CloudCompare keeps points
+/// and the matrix in float32, so an ECEF matrix (translation ~6e6 m) lands points 0.2–0.8 m
+/// off: the ENU variant (exact to ~1e-5 m) is the one to use; its origin is in the header.
+fn cloudcompare(doc: &CalibrationDocument, enu: bool) -> String {
+    let (m, what) = if enu {
+        (
+            &doc.enu_from_lidar,
+            format!(
+                "LiDAR -> local ENU at lat {} deg, lon {} deg, h {} m (WGS 84 ellipsoidal)",
+                f(doc.origin.lat_deg),
+                f(doc.origin.lon_deg),
+                f(doc.origin.h_m)
+            ),
+        )
+    } else {
+        (&doc.ecef_from_lidar, "LiDAR -> ECEF (EPSG:4978). CloudCompare applies it in float32: expect 0.2-0.8 m errors; prefer the ENU export".to_string())
+    };
+    // CloudCompare's matrix reader takes plain rows of numbers; the comment goes in a
+    // separate first line that it skips only with '//' — write it as a sidecar-style note.
+    let mut out = String::new();
+    for row in m {
+        let _ = writeln!(
+            out,
+            "{} {} {} {}",
+            f(row[0]),
+            f(row[1]),
+            f(row[2]),
+            f(row[3])
+        );
+    }
+    let _ = writeln!(out, "// tiepoint {}: {what}", doc.model.as_str());
+    out
+}
+
+fn ros2(doc: &CalibrationDocument) -> String {
+    let (map, _earth, earth_from_map) = ros_poses(doc);
+    let args = |p: &FramePose, parent: &str, child: &str| {
+        let q = p.quaternion();
+        format!(
+            "'--x', '{}', '--y', '{}', '--z', '{}', '--qx', '{}', '--qy', '{}', '--qz', '{}', '--qw', '{}', '--frame-id', '{parent}', '--child-frame-id', '{child}'",
+            f(p.translation.x),
+            f(p.translation.y),
+            f(p.translation.z),
+            f(q[0]),
+            f(q[1]),
+            f(q[2]),
+            f(q[3])
+        )
+    };
+    let shell = |p: &FramePose, parent: &str, child: &str| {
+        args(p, parent, child).replace('\'', "").replace(", ", " ")
+    };
+    let o = &doc.origin;
+    format!(
+        r#"# {gen}: static transforms for a roadside LiDAR ({model} fit).
+# Frames (REP 105): earth = ECEF (EPSG:4978); map = local ENU (x East, y North, z Up) at
+# lat {lat} deg, lon {lon} deg, h {h} m (WGS 84 ellipsoidal); velodyne = the sensor, ROS
+# convention (REP 103: x forward = azimuth 0, y left, z up).
+#
+# From a shell (ROS 2 Humble or later):
+#   ros2 run tf2_ros static_transform_publisher {earth_map}
+#   ros2 run tf2_ros static_transform_publisher {map_lidar}
+from launch import LaunchDescription
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        Node(package='tf2_ros', executable='static_transform_publisher', name='earth_to_map',
+             arguments=[{a1}]),
+        Node(package='tf2_ros', executable='static_transform_publisher', name='map_to_velodyne',
+             arguments=[{a2}]),
+    ])
+"#,
+        gen = doc.generator,
+        model = doc.model.as_str(),
+        lat = f(o.lat_deg),
+        lon = f(o.lon_deg),
+        h = f(o.h_m),
+        earth_map = shell(&earth_from_map, "earth", "map"),
+        map_lidar = shell(&map, "map", "velodyne"),
+        a1 = args(&earth_from_map, "earth", "map"),
+        a2 = args(&map, "map", "velodyne"),
+    )
+}
+
+fn urdf(doc: &CalibrationDocument) -> String {
+    let (map, _, _) = ros_poses(doc);
+    let (r, p, y) = map.rpy();
+    let o = &doc.origin;
+    format!(
+        r#"<?xml version="1.0"?>
+<!-- {gen}: the roadside LiDAR in the local ENU "map" frame at lat {lat} deg,
+     lon {lon} deg, h {h} m (WGS 84 ellipsoidal). The child link uses the ROS convention
+     (x forward). rpy: fixed-axis roll (x), pitch (y), yaw (z), radians. -->
+<robot name="roadside_lidar">
+  <link name="map"/>
+  <link name="velodyne"/>
+  <joint name="map_to_velodyne" type="fixed">
+    <parent link="map"/>
+    <child link="velodyne"/>
+    <origin xyz="{x} {yy} {z}" rpy="{r} {p} {y}"/>
+  </joint>
+</robot>
+"#,
+        gen = doc.generator,
+        lat = f(o.lat_deg),
+        lon = f(o.lon_deg),
+        h = f(o.h_m),
+        x = f(map.translation.x),
+        yy = f(map.translation.y),
+        z = f(map.translation.z),
+        r = f(r),
+        p = f(p),
+        y = f(y),
+    )
+}
+
+fn autoware(doc: &CalibrationDocument) -> Vec<ExportFile> {
+    let (map, _, _) = ros_poses(doc);
+    let (r, p, y) = map.rpy();
+    let o = &doc.origin;
+    let sensor_kit = format!(
+        "# {gen}: roadside LiDAR pose in the map frame (x East, y North, z Up), metres and\n\
+         # radians; the map origin is in map_projector_info.yaml. Child frame: ROS convention.\n\
+         map:\n  velodyne_base_link:\n    x: {x}\n    y: {yy}\n    z: {z}\n    roll: {r}\n    pitch: {p}\n    yaw: {y}\n",
+        gen = doc.generator,
+        x = f(map.translation.x),
+        yy = f(map.translation.y),
+        z = f(map.translation.z),
+        r = f(r),
+        p = f(p),
+        y = f(y),
+    );
+    let projector = format!(
+        "# {gen}: the LocalCartesian (ENU) origin of the map frame, WGS 84, ellipsoidal height.\n\
+         projector_type: LocalCartesian\nvertical_datum: WGS84\nmap_origin:\n  latitude: {lat}\n  longitude: {lon}\n  altitude: {h}\n",
+        gen = doc.generator,
+        lat = f(o.lat_deg),
+        lon = f(o.lon_deg),
+        h = f(o.h_m),
+    );
+    vec![
+        ExportFile {
+            name: "sensor_kit_calibration.yaml",
+            text: sensor_kit,
+        },
+        ExportFile {
+            name: "map_projector_info.yaml",
+            text: projector,
+        },
+    ]
+}
+
+/// Where a pair's LiDAR point lands on the Earth.
+fn mapped(doc: &CalibrationDocument, lidar: &[f64; 3]) -> Geodetic {
+    let m = matrix(&doc.ecef_from_lidar);
+    Geodetic::from_ecef(&m.transform_point(&Vector3::from(*lidar).into()).coords)
+}
+
+/// A point 10 m from the sensor along its heading (the compass bearing of its +y / forward).
+fn heading_tip(doc: &CalibrationDocument) -> Geodetic {
+    let s = &doc.sensor;
+    let frame = LocalFrame::new(s.position());
+    let b = s.heading_deg.to_radians();
+    frame.reverse(&Vector3::new(10.0 * b.sin(), 10.0 * b.cos(), 0.0))
+}
+
+fn lonlat(g: &Geodetic, with_h: bool) -> serde_json::Value {
+    let r = |v: f64, d: i32| (v * 10f64.powi(d)).round() / 10f64.powi(d);
+    if with_h {
+        json!([r(g.lon_deg, 9), r(g.lat_deg, 9), r(g.h_m, 4)])
+    } else {
+        json!([r(g.lon_deg, 9), r(g.lat_deg, 9)])
+    }
+}
+
+/// RFC 7946: [longitude, latitude, ellipsoidal height] (WGS 84), the sensor, its heading, the
+/// references and residual lines from each reference to where its LiDAR point lands.
+fn geojson(doc: &CalibrationDocument) -> String {
+    let s = &doc.sensor;
+    let mut features = vec![
+        json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": lonlat(&s.position(), true)},
+            "properties": {"kind": "sensor", "model": doc.model.as_str(), "heading_deg": s.heading_deg, "roll_deg": s.roll_deg,
+                "pitch_deg": s.pitch_deg, "yaw_deg": s.yaw_deg, "rmse_total_m": doc.rmse_m.total, "loo_rmse_total_m": doc.loo_rmse_m.and_then(|r| r.total)}}),
+        json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [lonlat(&s.position(), true), lonlat(&heading_tip(doc), true)]},
+            "properties": {"kind": "heading", "heading_deg": s.heading_deg, "length_m": 10.0}}),
+    ];
+    for p in &doc.pairs {
+        let reference = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap_or(0.0));
+        let offset = p
+            .residual_enu_m
+            .map(|r| r.iter().flatten().map(|v| v * v).sum::<f64>().sqrt());
+        features.push(json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": lonlat(&reference, p.h_m.is_some())},
+            "properties": {"kind": "reference", "id": p.id, "label": p.label, "source": p.source, "role": p.role, "enabled": p.enabled,
+                "outlier": p.outlier, "residual_enu_m": p.residual_enu_m, "residual_m": offset}}));
+        if let Some(l) = &p.lidar_m {
+            let m = mapped(doc, l);
+            features.push(json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [lonlat(&reference, p.h_m.is_some()), lonlat(&m, p.h_m.is_some())]},
+                "properties": {"kind": "residual", "id": p.id, "residual_m": offset, "outlier": p.outlier}}));
+        }
+    }
+    let fc = json!({"type": "FeatureCollection", "features": features});
+    serde_json::to_string_pretty(&fc).unwrap_or_default() + "\n"
+}
+
+fn xml_escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// KML for Google Earth (the dissertation's viewer). KML altitudes are above mean sea level,
+/// not the ellipsoid, so everything is clamped to the ground and the ellipsoidal heights are
+/// given in the descriptions.
+fn kml(doc: &CalibrationDocument) -> String {
+    let s = &doc.sensor;
+    let c = |g: &Geodetic| format!("{:.9},{:.9},0", g.lon_deg, g.lat_deg);
+    let mut o = String::new();
+    let _ = write!(
+        o,
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<kml xmlns=\"http://www.opengis.net/kml/2.2\">\n<Document>\n\
+         <name>tiepoint calibration</name>\n\
+         <description>{gen}, {model} model. Heights: WGS 84 ellipsoidal, in the descriptions; KML altitudes are relative to mean sea level, so the placemarks are clamped to the ground.</description>\n\
+         <Style id=\"sensor\"><IconStyle><color>ff00ffff</color><scale>1.3</scale></IconStyle></Style>\n\
+         <Style id=\"reference\"><IconStyle><color>ff00ff00</color></IconStyle></Style>\n\
+         <Style id=\"outlier\"><IconStyle><color>ff0000ff</color></IconStyle></Style>\n\
+         <Style id=\"residual\"><LineStyle><color>ff0080ff</color><width>2</width></LineStyle></Style>\n",
+        gen = xml_escape(&doc.generator),
+        model = doc.model.as_str()
+    );
+    let _ = write!(
+        o,
+        "<Placemark><name>LiDAR</name><styleUrl>#sensor</styleUrl><description>h {:.3} m (ellipsoidal), heading {:.2} deg, roll {:.2} deg, pitch {:.2} deg</description>\
+         <Point><altitudeMode>clampToGround</altitudeMode><coordinates>{}</coordinates></Point></Placemark>\n\
+         <Placemark><name>heading</name><styleUrl>#residual</styleUrl><LineString><altitudeMode>clampToGround</altitudeMode><coordinates>{} {}</coordinates></LineString></Placemark>\n",
+        s.h_m,
+        s.heading_deg,
+        s.roll_deg,
+        s.pitch_deg,
+        c(&s.position()),
+        c(&s.position()),
+        c(&heading_tip(doc))
+    );
+    for p in &doc.pairs {
+        let reference = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap_or(0.0));
+        let style = if p.outlier { "outlier" } else { "reference" };
+        let res = p.residual_enu_m.map_or("not picked".to_string(), |r| {
+            format!(
+                "residual dE {:.3} m, dN {:.3} m, dU {}",
+                r[0].unwrap_or(0.0),
+                r[1].unwrap_or(0.0),
+                r[2].map_or("-".into(), |u| format!("{u:.3} m"))
+            )
+        });
+        let _ = writeln!(
+            o,
+            "<Placemark><name>{}</name><styleUrl>#{style}</styleUrl><description>{} ({}, {}); h {}; {res}</description><Point><altitudeMode>clampToGround</altitudeMode><coordinates>{}</coordinates></Point></Placemark>",
+            xml_escape(&p.id),
+            xml_escape(&p.label),
+            p.source.as_str(),
+            p.role.as_str(),
+            p.h_m.map_or("-".into(), |h| format!("{h:.3} m")),
+            c(&reference)
+        );
+        if let Some(l) = &p.lidar_m {
+            let _ = writeln!(
+                o,
+                "<Placemark><name>{} residual</name><styleUrl>#residual</styleUrl><LineString><altitudeMode>clampToGround</altitudeMode><coordinates>{} {}</coordinates></LineString></Placemark>",
+                xml_escape(&p.id),
+                c(&reference),
+                c(&mapped(doc, l))
+            );
+        }
+    }
+    o.push_str("</Document>\n</kml>\n");
+    o
+}
+
+/// A roadside-unit sensor configuration: WGS 84 location (ellipsoidal and the ENU frame it
+/// was fitted in) and orientation, as roadside perception stacks (e.g. CARMA Streets'
+/// sensor data sharing) take a sensor's reference pose. Yaw here is the compass heading of
+/// the sensor's forward axis (clockwise from north), pitch and roll in the local level.
+fn v2x(doc: &CalibrationDocument) -> String {
+    let s = &doc.sensor;
+    let (map, _, _) = ros_poses(doc);
+    let q = map.quaternion();
+    let v = json!({
+        "format": "tiepoint-v2x-sensor",
+        "version": 1,
+        "sensors": [{
+            "sensor_id": "lidar_1",
+            "type": "lidar",
+            "location": {"latitude_deg": s.lat_deg, "longitude_deg": s.lon_deg, "elevation_m": s.h_m, "datum": "WGS84", "height_reference": "ellipsoid"},
+            "orientation": {"heading_deg": s.heading_deg, "pitch_deg": s.pitch_deg, "roll_deg": s.roll_deg, "yaw_enu_deg": s.yaw_deg},
+            "reference_frame": {
+                "type": "ENU",
+                "origin": {"latitude_deg": doc.origin.lat_deg, "longitude_deg": doc.origin.lon_deg, "elevation_m": doc.origin.h_m},
+                "position_m": [map.translation.x, map.translation.y, map.translation.z],
+                "orientation_xyzw": q,
+                "sensor_axes": "ROS REP 103 (x forward, y left, z up)"
+            },
+            "accuracy_m": {"rmse_horizontal": doc.rmse_m.horizontal, "rmse_vertical": doc.rmse_m.vertical, "loo_rmse_total": doc.loo_rmse_m.and_then(|r| r.total)}
+        }],
+        "generator": doc.generator
+    });
+    serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
+}
+
+/// The pairs with their residuals, in the columns `tiepoint fit` reads (the residual columns
+/// are ignored on the way back in).
+fn pairs_csv(doc: &CalibrationDocument) -> String {
+    let mut o = String::from(
+        "id,label,x,y,z,lat,lon,h,source,enabled,sigma_h,sigma_v,role,dE_m,dN_m,dU_m,loo_dE_m,loo_dN_m,loo_dU_m,outlier\n",
+    );
+    let opt = |v: Option<f64>| v.map(f).unwrap_or_default();
+    let quote = |s: &str| {
+        if s.contains([',', '"', '\n']) {
+            format!("\"{}\"", s.replace('"', "\"\""))
+        } else {
+            s.to_string()
+        }
+    };
+    for p in &doc.pairs {
+        let l = p.lidar_m;
+        let r = p.residual_enu_m.unwrap_or([None; 3]);
+        let lr = p.loo_residual_enu_m.unwrap_or([None; 3]);
+        let _ = writeln!(
+            o,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            quote(&p.id),
+            quote(&p.label),
+            opt(l.map(|l| l[0])),
+            opt(l.map(|l| l[1])),
+            opt(l.map(|l| l[2])),
+            f(p.lat_deg),
+            f(p.lon_deg),
+            opt(p.h_m),
+            p.source.as_str(),
+            p.enabled,
+            opt(p.sigma_h_m),
+            opt(p.sigma_v_m),
+            p.role.as_str(),
+            opt(r[0]),
+            opt(r[1]),
+            opt(r[2]),
+            opt(lr[0]),
+            opt(lr[1]),
+            opt(lr[2]),
+            p.outlier
+        );
+    }
+    o
+}
+
+/// The LiDAR frame the ROS exports' child uses, for tests and the GUI preview.
+pub fn ros_child_from_lidar(frame: LidarFrame) -> Matrix3<f64> {
+    frame.from_ros().transpose()
+}

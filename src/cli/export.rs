@@ -1,0 +1,72 @@
+//! `tiepoint export`: the calibration in the form another tool reads.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::export::{ExportFormat, export};
+
+use super::write_output;
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// The calibration document (`tiepoint fit -o`).
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// json, pdal, cloudcompare, cloudcompare-enu, ros2, urdf, autoware, geojson, kml, v2x, pairs-csv.
+    #[arg(long, value_parser = parse_format)]
+    pub format: ExportFormat,
+    /// Output file (autoware: a folder for its two YAML files); standard output if omitted.
+    #[arg(short = 'o', long = "output")]
+    pub output: Option<PathBuf>,
+}
+
+fn parse_format(s: &str) -> Result<ExportFormat, String> {
+    ExportFormat::parse(s).ok_or_else(|| {
+        let names: Vec<&str> = ExportFormat::ALL.iter().map(|f| f.name()).collect();
+        format!("unknown format `{s}`; choose one of {}", names.join(", "))
+    })
+}
+
+pub fn read_calibration(path: &PathBuf) -> anyhow::Result<CalibrationDocument> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(CalibrationDocument::from_json(
+        &text,
+        &path.display().to_string(),
+    )?)
+}
+
+pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
+    let doc = read_calibration(&args.calib)?;
+    let files = export(&doc, args.format);
+    match (&args.output, files.as_slice()) {
+        (None, [one]) => print!("{}", one.text),
+        (None, many) => {
+            for f in many {
+                println!("# ---- {} ----\n{}", f.name, f.text);
+            }
+        }
+        (Some(out), [one]) if one.name.is_empty() => write_output(out, &one.text)?,
+        (Some(dir), many) => {
+            if dir.is_file() {
+                bail!(
+                    "{}: the {} export writes {} files; give a folder",
+                    dir.display(),
+                    args.format.name(),
+                    many.len()
+                );
+            }
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            for f in many {
+                write_output(&dir.join(f.name), &f.text)?;
+            }
+        }
+    }
+    if let Some(out) = &args.output {
+        eprintln!("{} export written to {}", args.format.name(), out.display());
+    }
+    Ok(())
+}
