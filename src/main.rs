@@ -5,6 +5,7 @@
 
 mod cli;
 mod gui;
+mod mapping_io;
 
 use std::process::ExitCode;
 

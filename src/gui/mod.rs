@@ -2,8 +2,15 @@
 //! the bundled sample site: its captures described, the starter pairs of the first sensor
 //! fitted live (toggle pairs, switch models), and the surveyed points still to be picked.
 
+mod export_dialog;
+mod map_dialog;
+
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+
+use export_dialog::ExportDialog;
+use map_dialog::MapDialog;
+use tiepoint_core::calibration::CalibrationDocument;
 
 use tiepoint_cloud::{CloudSource, OpenOptions, open_path};
 use tiepoint_core::calibrate::{CalibrateOptions, Calibration, calibrate};
@@ -49,6 +56,10 @@ struct SampleApp {
     model: Model,
     result: Result<Calibration, String>,
     problems: Vec<String>,
+    /// The first sensor's capture and its frame count.
+    capture: Option<(PathBuf, usize)>,
+    export: ExportDialog,
+    map: MapDialog,
 }
 
 impl SampleApp {
@@ -62,6 +73,9 @@ impl SampleApp {
             model: Model::Rigid,
             result: Err("no pairs yet".into()),
             problems: Vec::new(),
+            capture: None,
+            export: ExportDialog::default(),
+            map: MapDialog::default(),
         };
         match site {
             Some(dir) => app.load(&dir),
@@ -96,6 +110,9 @@ impl SampleApp {
                 }) {
                     Ok(CloudSource::Capture { capture: c, .. }) => {
                         let i = &c.index;
+                        if self.capture.is_none() {
+                            self.capture = Some((path.clone(), i.frames.len()));
+                        }
                         let pts: Vec<u32> = i.frames.iter().map(|f| f.points).collect();
                         let median = {
                             let mut p = pts.clone();
@@ -134,11 +151,39 @@ impl SampleApp {
         self.result =
             calibrate(&self.pairs, &CalibrateOptions::new(self.model)).map_err(|e| e.to_string());
     }
+
+    fn document(&self) -> Option<CalibrationDocument> {
+        self.result
+            .as_ref()
+            .ok()
+            .map(|c| CalibrationDocument::new(c, &self.pairs, crate::cli::GENERATOR))
+    }
 }
 
 impl eframe::App for SampleApp {
     fn ui(&mut self, ui: &mut eframe::egui::Ui, _frame: &mut eframe::Frame) {
         use eframe::egui;
+        let ctx = ui.ctx().clone();
+        let doc = self.document();
+        ctx.input(|i| {
+            if i.modifiers.command && i.key_pressed(egui::Key::E) {
+                self.export.open = true;
+            }
+            if i.modifiers.command && i.key_pressed(egui::Key::M) {
+                self.map.open = true;
+            }
+            if i.key_pressed(egui::Key::Escape) {
+                self.export.open = false;
+                self.map.open = false;
+            }
+        });
+        self.export.ui(&ctx, doc.as_ref(), self.site.as_deref());
+        self.map.ui(
+            &ctx,
+            doc.as_ref(),
+            self.capture.as_ref().map(|(p, n)| (p, *n)),
+            self.site.as_ref(),
+        );
         egui::CentralPanel::default().show(ui, |ui| {
             ui.heading(format!("tiepoint — {}", if self.name.is_empty() { "no site" } else { &self.name }));
             ui.label("The 3-D view, the basemap and clicking pairs arrive with the workflow app. Here: the bundled site's captures, the first sensor's starter pairs fitted live, and the survey points still to pick.");
@@ -153,6 +198,13 @@ impl eframe::App for SampleApp {
             }
             ui.separator();
             ui.horizontal(|ui| {
+                if ui.button("Export…").on_hover_text("Ctrl+E").clicked() {
+                    self.export.open = true;
+                }
+                if ui.button("Map frames to the Earth…").on_hover_text("Ctrl+M").clicked() {
+                    self.map.open = true;
+                }
+                ui.separator();
                 ui.label("Model:");
                 let before = self.model;
                 for m in Model::ALL {

@@ -5,6 +5,8 @@
 //! - [`fit`]: the LiDAR → ENU transform models (rigid, similarity, affine, horizontal).
 //! - [`calibrate`]: a fit with residuals, leave-one-out, outliers and the sensor pose.
 //! - [`calibration`]: the calibration document (versioned JSON) other tools read.
+//! - [`export`]: the document for PDAL, CloudCompare, ROS 2, URDF, Autoware, GIS, V2X.
+//! - [`mapping`]: LiDAR points to WGS 84, ENU or UTM.
 
 pub mod calibrate;
 pub mod calibration;
@@ -12,5 +14,6 @@ pub mod export;
 pub mod fit;
 pub mod geodesy;
 pub mod io;
+pub mod mapping;
 pub mod pairs;
 pub mod pose;

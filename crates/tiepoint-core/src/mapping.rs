@@ -1,0 +1,99 @@
+//! Data mapping: LiDAR coordinates to WGS 84 (EPSG:4979), the local ENU frame or UTM,
+//! through a calibration document.
+
+use nalgebra::{Matrix4, Point3, Vector3};
+
+use crate::calibration::CalibrationDocument;
+use crate::geodesy::{LocalFrame, QuadraticSeries, UtmZone};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputCrs {
+    /// Longitude, latitude (degrees) and ellipsoidal height (m): EPSG:4979.
+    Wgs84,
+    /// East, North, Up metres in the calibration's local frame (its origin).
+    Enu,
+    /// UTM easting/northing (zone of the calibration origin) and ellipsoidal height.
+    Utm,
+}
+
+/// OGC WKT 2 of EPSG:4979 (as PROJ writes it), for the LAS CRS record.
+const EPSG_4979_WKT: &str = r#"GEOGCRS["WGS 84",DATUM["World Geodetic System 1984",ELLIPSOID["WGS 84",6378137,298.257223563,LENGTHUNIT["metre",1]]],PRIMEM["Greenwich",0,ANGLEUNIT["degree",0.0174532925199433]],CS[ellipsoidal,3],AXIS["geodetic latitude (Lat)",north,ORDER[1],ANGLEUNIT["degree",0.0174532925199433]],AXIS["geodetic longitude (Lon)",east,ORDER[2],ANGLEUNIT["degree",0.0174532925199433]],AXIS["ellipsoidal height (h)",up,ORDER[3],LENGTHUNIT["metre",1]],ID["EPSG",4979]]"#;
+
+/// Maps LiDAR coordinates to the chosen output coordinates: LiDAR → ENU by the calibration,
+/// then ENU → output by a second-order series near the origin (sub-micrometre, see
+/// `QuadraticSeries`) or the exact conversion farther out.
+pub struct Mapper {
+    pub crs: OutputCrs,
+    enu_from_lidar: Matrix4<f64>,
+    frame: LocalFrame,
+    utm: UtmZone,
+    series: Option<QuadraticSeries>,
+}
+
+impl Mapper {
+    pub fn new(doc: &CalibrationDocument, crs: OutputCrs) -> Self {
+        let frame = LocalFrame::new(doc.origin);
+        let utm = UtmZone::of(doc.origin.lat_deg, doc.origin.lon_deg);
+        let geo = QuadraticSeries::geodetic_about(&frame);
+        let series = match crs {
+            OutputCrs::Enu => None,
+            OutputCrs::Wgs84 => Some(geo),
+            OutputCrs::Utm => Some(QuadraticSeries::fit(
+                |p| Self::exact_utm(&frame, &utm, p),
+                geo.radius_m(),
+            )),
+        };
+        Self {
+            crs,
+            enu_from_lidar: doc.enu_from_lidar_matrix(),
+            frame,
+            utm,
+            series,
+        }
+    }
+
+    fn exact_utm(frame: &LocalFrame, utm: &UtmZone, enu: &Vector3<f64>) -> [f64; 3] {
+        let g = frame.reverse(enu);
+        let (e, n) = utm.forward(g.lat_deg, g.lon_deg);
+        [e, n, g.h_m]
+    }
+
+    pub fn columns(&self) -> [&'static str; 3] {
+        match self.crs {
+            OutputCrs::Wgs84 => ["lon_deg", "lat_deg", "h_m"],
+            OutputCrs::Enu => ["e_m", "n_m", "u_m"],
+            OutputCrs::Utm => ["easting_m", "northing_m", "h_m"],
+        }
+    }
+
+    pub fn map(&self, p: [f64; 3]) -> [f64; 3] {
+        let enu = self
+            .enu_from_lidar
+            .transform_point(&Point3::new(p[0], p[1], p[2]))
+            .coords;
+        match self.crs {
+            OutputCrs::Enu => enu.into(),
+            OutputCrs::Wgs84 => match self.series.as_ref().and_then(|s| s.eval(&enu)) {
+                Some([lat, lon, h]) => [lon, lat, h],
+                None => {
+                    let g = self.frame.reverse(&enu);
+                    [g.lon_deg, g.lat_deg, g.h_m]
+                }
+            },
+            OutputCrs::Utm => self
+                .series
+                .as_ref()
+                .and_then(|s| s.eval(&enu))
+                .unwrap_or_else(|| Self::exact_utm(&self.frame, &self.utm, &enu)),
+        }
+    }
+
+    /// OGC WKT of the output CRS (for LAS), `None` for the local ENU frame.
+    pub fn wkt(&self) -> Option<String> {
+        match self.crs {
+            OutputCrs::Wgs84 => Some(EPSG_4979_WKT.to_string()),
+            OutputCrs::Utm => Some(self.utm.wkt()),
+            OutputCrs::Enu => None,
+        }
+    }
+}

@@ -1,0 +1,191 @@
+//! Mapping frames of the capture to WGS 84 (or ENU, UTM) from the app: on a named worker
+//! thread, with progress and cancel; the output appears only when complete.
+
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, mpsc};
+
+use eframe::egui;
+use tiepoint_cloud::{OpenOptions, open_path};
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::mapping::{Mapper, OutputCrs};
+
+use crate::mapping_io::map_frames_to_file;
+
+struct Job {
+    done: Arc<AtomicUsize>,
+    cancel: Arc<AtomicBool>,
+    total: usize,
+    result: mpsc::Receiver<Result<String, String>>,
+}
+
+pub struct MapDialog {
+    pub open: bool,
+    from: usize,
+    to: usize,
+    crs: OutputCrs,
+    ext: &'static str,
+    job: Option<Job>,
+    status: Option<Result<String, String>>,
+}
+
+impl Default for MapDialog {
+    fn default() -> Self {
+        Self {
+            open: false,
+            from: 0,
+            to: 1,
+            crs: OutputCrs::Wgs84,
+            ext: "las",
+            job: None,
+            status: None,
+        }
+    }
+}
+
+impl MapDialog {
+    pub fn ui(
+        &mut self,
+        ctx: &egui::Context,
+        doc: Option<&CalibrationDocument>,
+        capture: Option<(&PathBuf, usize)>,
+        project_dir: Option<&PathBuf>,
+    ) {
+        if let Some(job) = &self.job {
+            if let Ok(r) = job.result.try_recv() {
+                self.status = Some(r);
+                self.job = None;
+            } else {
+                ctx.request_repaint_after(std::time::Duration::from_millis(100));
+            }
+        }
+        let mut open = self.open;
+        egui::Window::new("Map frames to the Earth")
+            .open(&mut open)
+            .show(ctx, |ui| {
+                let (Some(doc), Some((capture, frames)), Some(dir)) = (doc, capture, project_dir)
+                else {
+                    ui.label("Mapping needs a capture and a calibration.");
+                    return;
+                };
+                self.to = self.to.clamp(1, frames);
+                self.from = self.from.min(self.to - 1);
+                ui.horizontal(|ui| {
+                    ui.label("Frames");
+                    ui.add(egui::DragValue::new(&mut self.from).range(0..=frames - 1));
+                    ui.label("to (excluded)");
+                    ui.add(egui::DragValue::new(&mut self.to).range(1..=frames));
+                    ui.label(format!("of {frames}"));
+                });
+                ui.horizontal(|ui| {
+                    ui.label("Coordinates:");
+                    ui.selectable_value(
+                        &mut self.crs,
+                        OutputCrs::Wgs84,
+                        "WGS 84 lon/lat/h (EPSG:4979)",
+                    );
+                    ui.selectable_value(&mut self.crs, OutputCrs::Utm, "UTM");
+                    ui.selectable_value(&mut self.crs, OutputCrs::Enu, "local ENU");
+                });
+                ui.horizontal(|ui| {
+                    ui.label("File:");
+                    for e in ["las", "laz", "csv"] {
+                        ui.selectable_value(&mut self.ext, e, e);
+                    }
+                });
+                let out = dir.join("exports").join(format!(
+                    "mapped_frames_{}_{}.{}",
+                    self.from, self.to, self.ext
+                ));
+                ui.label(format!("Writes {}", out.display()));
+                match &self.job {
+                    None => {
+                        if ui.button("Map").clicked() {
+                            self.start(doc, capture.clone(), out, ctx);
+                        }
+                    }
+                    Some(job) => {
+                        let done = job.done.load(Ordering::Relaxed);
+                        ui.add(
+                            egui::ProgressBar::new(done as f32 / job.total.max(1) as f32)
+                                .text(format!("{done} of {} frames", job.total)),
+                        );
+                        if ui.button("Cancel").clicked() {
+                            job.cancel.store(true, Ordering::Relaxed);
+                        }
+                    }
+                }
+                match &self.status {
+                    Some(Ok(m)) => {
+                        ui.colored_label(egui::Color32::LIGHT_GREEN, m);
+                    }
+                    Some(Err(m)) => {
+                        ui.colored_label(egui::Color32::LIGHT_RED, m);
+                    }
+                    None => {}
+                }
+            });
+        self.open = open;
+    }
+
+    fn start(
+        &mut self,
+        doc: &CalibrationDocument,
+        capture: PathBuf,
+        out: PathBuf,
+        ctx: &egui::Context,
+    ) {
+        let (tx, rx) = mpsc::channel();
+        let done = Arc::new(AtomicUsize::new(0));
+        let cancel = Arc::new(AtomicBool::new(false));
+        let (doc, range, crs) = (doc.clone(), self.from..self.to, self.crs);
+        let (d, c, ctx) = (done.clone(), cancel.clone(), ctx.clone());
+        let total = range.len();
+        let spawned = std::thread::Builder::new()
+            .name("tiepoint-map-frames".into())
+            .spawn(move || {
+                let run = || -> anyhow::Result<String> {
+                    if let Some(parent) = out.parent() {
+                        std::fs::create_dir_all(parent)?;
+                    }
+                    let options = OpenOptions::default();
+                    let mut source =
+                        open_path(&capture, &options, &mut |_| ControlFlow::Continue(()))?;
+                    let mapper = Mapper::new(&doc, crs);
+                    let start = range.start;
+                    let points = map_frames_to_file(
+                        &mut source,
+                        range,
+                        &options.decode,
+                        &mapper,
+                        &doc,
+                        &out,
+                        &mut |k, _| {
+                            d.store(k + 1 - start, Ordering::Relaxed);
+                            ctx.request_repaint();
+                            if c.load(Ordering::Relaxed) {
+                                ControlFlow::Break(())
+                            } else {
+                                ControlFlow::Continue(())
+                            }
+                        },
+                    )?;
+                    Ok(format!("{points} points written to {}.", out.display()))
+                };
+                let _ = tx.send(run().map_err(|e| format!("{e:#}.")));
+            });
+        match spawned {
+            Ok(_) => {
+                self.status = None;
+                self.job = Some(Job {
+                    done,
+                    cancel,
+                    total,
+                    result: rx,
+                });
+            }
+            Err(e) => self.status = Some(Err(format!("Cannot start the mapping: {e}."))),
+        }
+    }
+}

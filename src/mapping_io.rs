@@ -1,0 +1,428 @@
+//! Writing mapped points: chunked, parallel mapping of clouds and captures into CSV, LAS or
+//! LAZ, and row-by-row mapping of track tables. Shared by `tiepoint apply` and the app.
+
+use std::io::{BufRead, BufWriter, Write};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use tiepoint_cloud::formats::las_writer::{LasPoint, LasVlr, LasWriter};
+use tiepoint_cloud::formats::push_fixed;
+use tiepoint_cloud::velodyne::DecodeOptions;
+use tiepoint_cloud::{CloudSource, PointCloud};
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::mapping::{Mapper, OutputCrs};
+
+/// Points mapped and written per step.
+const CHUNK: usize = 1 << 18;
+
+/// Maps chunks of clouds on every core.
+trait MapClouds {
+    fn map_range(&self, cloud: &PointCloud, range: std::ops::Range<usize>, out: &mut Vec<[f64; 3]>);
+}
+
+impl MapClouds for Mapper {
+    /// Maps points `range` of a cloud into `out`, on every core.
+    fn map_range(
+        &self,
+        cloud: &PointCloud,
+        range: std::ops::Range<usize>,
+        out: &mut Vec<[f64; 3]>,
+    ) {
+        let n = range.len();
+        out.resize(n, [0.0; 3]);
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |t| t.get())
+            .clamp(1, 8);
+        let chunk = n.div_ceil(threads).max(4096);
+        std::thread::scope(|s| {
+            for (k, part) in out.chunks_mut(chunk).enumerate() {
+                let start = range.start + k * chunk;
+                s.spawn(move || {
+                    for (i, o) in part.iter_mut().enumerate() {
+                        *o = self.map(cloud.position_f64(start + i));
+                    }
+                });
+            }
+        });
+    }
+}
+
+/// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
+/// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
+/// points so far)` is called after each frame; `Break` cancels.
+pub fn map_frames_to_file(
+    source: &mut CloudSource,
+    range: std::ops::Range<usize>,
+    decode: &DecodeOptions,
+    mapper: &Mapper,
+    doc: &CalibrationDocument,
+    output: &Path,
+    progress: &mut dyn FnMut(usize, u64) -> ControlFlow<()>,
+) -> anyhow::Result<u64> {
+    let ext = output
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "csv" | "las" | "laz") {
+        bail!(
+            "{}: the output extension must be .csv, .las or .laz",
+            output.display()
+        );
+    }
+    let tmp = partial_path(output);
+    let result = (|| -> anyhow::Result<u64> {
+        let mut sink = Sink::create(&tmp, &ext, mapper, doc)?;
+        let mut total = 0u64;
+        let mut mapped = Vec::new();
+        for k in range.clone() {
+            let cloud = source.frame(k, decode)?;
+            // In chunks: a reused buffer instead of a mapped copy of the whole cloud.
+            for part in (0..cloud.len())
+                .step_by(CHUNK)
+                .map(|a| a..(a + CHUNK).min(cloud.len()))
+            {
+                mapper.map_range(&cloud, part.clone(), &mut mapped);
+                sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+            }
+            total += cloud.len() as u64;
+            if progress(k, total).is_break() {
+                bail!("mapping was cancelled; nothing was written");
+            }
+        }
+        sink.finish()?;
+        Ok(total)
+    })();
+    match result {
+        Ok(total) => {
+            std::fs::rename(&tmp, output)
+                .with_context(|| format!("cannot write {}", output.display()))?;
+            Ok(total)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn partial_path(out: &Path) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    out.with_file_name(format!(
+        ".{name}.partial.{}",
+        out.extension()
+            .map(|e| e.to_string_lossy().to_string())
+            .unwrap_or_default()
+    ))
+}
+
+enum Sink {
+    Csv(BufWriter<std::fs::File>),
+    Las(LasWriter),
+    Laz(Box<las::Writer<BufWriter<std::fs::File>>>),
+}
+
+impl Sink {
+    fn create(
+        path: &Path,
+        ext: &str,
+        mapper: &Mapper,
+        doc: &CalibrationDocument,
+    ) -> anyhow::Result<Self> {
+        let fail = || format!("cannot write {}", path.display());
+        if ext == "csv" {
+            let mut w = BufWriter::new(std::fs::File::create(path).with_context(fail)?);
+            let c = mapper.columns();
+            writeln!(
+                w,
+                "{},{},{},x,y,z,intensity,ring,azimuth_deg,time_us,return,frame",
+                c[0], c[1], c[2]
+            )?;
+            return Ok(Self::Csv(w));
+        }
+        let (sx, sz) = match mapper.crs {
+            OutputCrs::Wgs84 => (1e-7, 1e-3),
+            _ => (1e-3, 1e-3),
+        };
+        let o = mapper.map([0.0; 3]); // the sensor: a good offset
+        let off = |v: f64, s: f64| (v / (s * 1e4)).round() * s * 1e4;
+        let scale = [sx, sx, sz];
+        let offset = [off(o[0], sx), off(o[1], sx), off(o[2], sz)];
+        let note = format!(
+            "tiepoint {} calibration ({}); origin lat {} lon {} h {}; heights ellipsoidal",
+            doc.model.as_str(),
+            doc.generator,
+            doc.origin.lat_deg,
+            doc.origin.lon_deg,
+            doc.origin.h_m
+        );
+        let wkt = mapper.wkt();
+        if ext == "las" {
+            let mut vlrs = Vec::new();
+            if let Some(wkt) = &wkt {
+                let mut data = wkt.clone().into_bytes();
+                data.push(0);
+                vlrs.push(LasVlr {
+                    user_id: "LASF_Projection",
+                    record_id: 2112,
+                    description: "OGC WKT",
+                    data,
+                });
+            }
+            vlrs.push(LasVlr {
+                user_id: "tiepoint",
+                record_id: 1,
+                description: "calibration",
+                data: note.into_bytes(),
+            });
+            let w = LasWriter::create(path, scale, offset, vlrs, wkt.is_some(), "tiepoint apply")
+                .with_context(fail)?;
+            return Ok(Self::Las(w));
+        }
+        let mut b = las::Builder::from((1, 4));
+        b.point_format = las::point::Format::new(6)?;
+        b.transforms = las::Vector {
+            x: las::Transform {
+                scale: scale[0],
+                offset: offset[0],
+            },
+            y: las::Transform {
+                scale: scale[1],
+                offset: offset[1],
+            },
+            z: las::Transform {
+                scale: scale[2],
+                offset: offset[2],
+            },
+        };
+        b.generating_software = "tiepoint apply".into();
+        b.system_identifier = "tiepoint".into();
+        if let Some(wkt) = wkt {
+            let mut data = wkt.into_bytes();
+            data.push(0);
+            b.vlrs.push(las::Vlr {
+                user_id: "LASF_Projection".into(),
+                record_id: 2112,
+                description: "OGC WKT".into(),
+                data,
+            });
+            b.has_wkt_crs = true;
+        }
+        b.vlrs.push(las::Vlr {
+            user_id: "tiepoint".into(),
+            record_id: 1,
+            description: "calibration".into(),
+            data: note.into_bytes(),
+        });
+        let header = b.into_header()?;
+        // from_path: the .laz extension selects LAZ compression.
+        let w = las::Writer::from_path(path, header).with_context(fail)?;
+        Ok(Self::Laz(Box::new(w)))
+    }
+
+    /// Writes points `range` of `cloud`, whose mapped coordinates are `mapped`.
+    fn write(
+        &mut self,
+        cloud: &PointCloud,
+        range: std::ops::Range<usize>,
+        mapped: &[[f64; 3]],
+        frame: usize,
+        self_crs: OutputCrs,
+    ) -> anyhow::Result<()> {
+        let start = cloud.meta.start_time_us.unwrap_or(0) as f64;
+        match self {
+            Sink::Csv(w) => {
+                let mut line = String::with_capacity(1 << 16);
+                let decimals = if matches!(self_crs, OutputCrs::Wgs84) {
+                    9
+                } else {
+                    4
+                };
+                for (j, m) in mapped.iter().enumerate() {
+                    use std::fmt::Write as _;
+                    let i = range.start + j;
+                    let p = cloud.position_f64(i);
+                    push_fixed(&mut line, m[0], decimals);
+                    line.push(',');
+                    push_fixed(&mut line, m[1], decimals);
+                    line.push(',');
+                    push_fixed(&mut line, m[2], 4);
+                    for v in p {
+                        line.push(',');
+                        push_fixed(&mut line, v, 4);
+                    }
+                    line.push(',');
+                    if let Some(v) = &cloud.intensity {
+                        let _ = write!(line, "{}", v[i]);
+                    }
+                    line.push(',');
+                    if let Some(v) = &cloud.ring {
+                        let _ = write!(line, "{}", v[i]);
+                    }
+                    line.push(',');
+                    if let Some(v) = &cloud.azimuth_deg {
+                        push_fixed(&mut line, f64::from(v[i]), 3);
+                    }
+                    line.push(',');
+                    if let Some(v) = &cloud.time_offset_us {
+                        push_fixed(&mut line, start + f64::from(v[i]), 1);
+                    }
+                    line.push(',');
+                    if let Some(v) = &cloud.return_type {
+                        let _ = write!(line, "{}", v[i].code());
+                    }
+                    let _ = writeln!(line, ",{frame}");
+                    if line.len() > (1 << 16) - 256 {
+                        w.write_all(line.as_bytes())?;
+                        line.clear();
+                    }
+                }
+                w.write_all(line.as_bytes())?;
+            }
+            Sink::Las(w) => {
+                for (j, m) in mapped.iter().enumerate() {
+                    let i = range.start + j;
+                    w.write(&LasPoint {
+                        xyz: *m,
+                        intensity: cloud
+                            .intensity
+                            .as_ref()
+                            .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
+                        user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
+                        point_source_id: frame.min(65535) as u16,
+                        gps_time: cloud
+                            .time_offset_us
+                            .as_ref()
+                            .map_or(0.0, |t| (start + f64::from(t[i])) * 1e-6),
+                    })?;
+                }
+            }
+            Sink::Laz(w) => {
+                for (j, m) in mapped.iter().enumerate() {
+                    let i = range.start + j;
+                    let point = las::Point {
+                        x: m[0],
+                        y: m[1],
+                        z: m[2],
+                        intensity: cloud
+                            .intensity
+                            .as_ref()
+                            .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
+                        user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
+                        point_source_id: frame.min(65535) as u16,
+                        gps_time: Some(
+                            cloud
+                                .time_offset_us
+                                .as_ref()
+                                .map_or(0.0, |t| (start + f64::from(t[i])) * 1e-6),
+                        ),
+                        return_number: 1,
+                        number_of_returns: 1,
+                        ..Default::default()
+                    };
+                    w.write_point(point)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> anyhow::Result<()> {
+        match self {
+            Sink::Csv(mut w) => w.flush()?,
+            Sink::Las(w) => w.finish()?,
+            Sink::Laz(mut w) => w.close()?,
+        }
+        Ok(())
+    }
+}
+
+/// Tracks and other tables: every row keeps its columns and gains the mapped three; x, y, z
+/// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row.
+pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result<u64> {
+    let file =
+        std::fs::File::open(input).with_context(|| format!("cannot read {}", input.display()))?;
+    let mut lines = std::io::BufReader::new(file).lines();
+    let header = loop {
+        match lines.next() {
+            Some(l) => {
+                let l = l.with_context(|| format!("cannot read {}", input.display()))?;
+                if !l.trim().is_empty() && !l.starts_with('#') {
+                    break l;
+                }
+            }
+            None => bail!("{}: the table is empty", input.display()),
+        }
+    };
+    let names: Vec<String> = header
+        .split(',')
+        .map(|h| h.trim().trim_matches('"').to_ascii_lowercase())
+        .collect();
+    let col = |c: &[&str]| names.iter().position(|n| c.contains(&n.as_str()));
+    let (Some(ix), Some(iy), Some(iz)) = (
+        col(&["x", "points:0", "points_m_xyz:0", "x_m"]),
+        col(&["y", "points:1", "points_m_xyz:1", "y_m"]),
+        col(&["z", "points:2", "points_m_xyz:2", "z_m"]),
+    ) else {
+        bail!(
+            "{}, line 1: no x, y, z columns in `{header}`",
+            input.display()
+        );
+    };
+    let tmp = partial_path(output);
+    let result = (|| -> anyhow::Result<u64> {
+        let mut w = BufWriter::new(
+            std::fs::File::create(&tmp)
+                .with_context(|| format!("cannot write {}", output.display()))?,
+        );
+        let c = mapper.columns();
+        writeln!(w, "{header},{},{},{}", c[0], c[1], c[2])?;
+        let mut n = 0u64;
+        for (k, line) in lines.enumerate() {
+            let line = line?;
+            if line.trim().is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let f: Vec<&str> = line.split(',').collect();
+            let num = |i: usize| -> anyhow::Result<f64> {
+                let s = f.get(i).map(|s| s.trim().trim_matches('"')).unwrap_or("");
+                s.parse().map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}, line {}: column `{}` must be a number, found `{s}`",
+                        input.display(),
+                        k + 2,
+                        names[i]
+                    )
+                })
+            };
+            let m = mapper.map([num(ix)?, num(iy)?, num(iz)?]);
+            let mut out = line;
+            let decimals = if mapper.crs == OutputCrs::Wgs84 { 9 } else { 4 };
+            out.push(',');
+            push_fixed(&mut out, m[0], decimals);
+            out.push(',');
+            push_fixed(&mut out, m[1], decimals);
+            out.push(',');
+            push_fixed(&mut out, m[2], 4);
+            out.push('\n');
+            w.write_all(out.as_bytes())?;
+            n += 1;
+        }
+        w.flush()?;
+        Ok(n)
+    })();
+    match result {
+        Ok(n) => {
+            std::fs::rename(&tmp, output)
+                .with_context(|| format!("cannot write {}", output.display()))?;
+            Ok(n)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
