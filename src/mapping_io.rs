@@ -48,6 +48,41 @@ impl MapClouds for Mapper {
     }
 }
 
+/// Runs `write(partial)` on a partial file beside `output` and renames it to `output` when
+/// it succeeds; on any error the partial file is removed and `output` is left as it was.
+fn via_partial<T>(
+    output: &Path,
+    write: impl FnOnce(&Path) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let tmp = partial_path(output);
+    match write(&tmp) {
+        Ok(v) => {
+            std::fs::rename(&tmp, output)
+                .with_context(|| format!("cannot write {}", output.display()))?;
+            Ok(v)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+/// The output's extension, if it is one `apply` writes.
+pub fn output_extension(output: &Path) -> anyhow::Result<String> {
+    let ext = output
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "csv" | "las" | "laz") {
+        bail!(
+            "{}: the output extension must be .csv, .las or .laz",
+            output.display()
+        );
+    }
+    Ok(ext)
+}
+
 /// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
 /// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
 /// points so far)` is called after each frame; `Break` cancels.
@@ -60,19 +95,9 @@ pub fn map_frames_to_file(
     output: &Path,
     progress: &mut dyn FnMut(usize, u64) -> ControlFlow<()>,
 ) -> anyhow::Result<u64> {
-    let ext = output
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
-    if !matches!(ext.as_str(), "csv" | "las" | "laz") {
-        bail!(
-            "{}: the output extension must be .csv, .las or .laz",
-            output.display()
-        );
-    }
-    let tmp = partial_path(output);
-    let result = (|| -> anyhow::Result<u64> {
-        let mut sink = Sink::create(&tmp, &ext, mapper, doc)?;
+    let ext = output_extension(output)?;
+    via_partial(output, |tmp| {
+        let mut sink = Sink::create(tmp, &ext, mapper, doc)?;
         let mut total = 0u64;
         let mut mapped = Vec::new();
         for k in range.clone() {
@@ -92,18 +117,7 @@ pub fn map_frames_to_file(
         }
         sink.finish()?;
         Ok(total)
-    })();
-    match result {
-        Ok(total) => {
-            std::fs::rename(&tmp, output)
-                .with_context(|| format!("cannot write {}", output.display()))?;
-            Ok(total)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    })
 }
 
 fn partial_path(out: &Path) -> PathBuf {
@@ -372,10 +386,9 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             input.display()
         );
     };
-    let tmp = partial_path(output);
-    let result = (|| -> anyhow::Result<u64> {
+    via_partial(output, |tmp| {
         let mut w = BufWriter::new(
-            std::fs::File::create(&tmp)
+            std::fs::File::create(tmp)
                 .with_context(|| format!("cannot write {}", output.display()))?,
         );
         let c = mapper.columns();
@@ -413,16 +426,5 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
         }
         w.flush()?;
         Ok(n)
-    })();
-    match result {
-        Ok(n) => {
-            std::fs::rename(&tmp, output)
-                .with_context(|| format!("cannot write {}", output.display()))?;
-            Ok(n)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    })
 }

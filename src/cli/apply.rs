@@ -10,7 +10,7 @@ use tiepoint_core::mapping::{Mapper, OutputCrs};
 
 use super::cloud_args::open_with_progress;
 use super::export::read_calibration;
-use crate::mapping_io::{map_frames_to_file, map_table};
+use crate::mapping_io::{map_frames_to_file, map_table, output_extension};
 
 /// The output coordinates (see `tiepoint_core::mapping::OutputCrs`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -72,17 +72,7 @@ fn parse_range(s: &str, frames: usize) -> anyhow::Result<std::ops::Range<usize>>
 pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     let doc = read_calibration(&args.calib)?;
     let mapper = Mapper::new(&doc, args.crs.into());
-    let ext = args
-        .output
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default();
-    if !matches!(ext.as_str(), "csv" | "las" | "laz") {
-        bail!(
-            "{}: the output extension must be .csv, .las or .laz",
-            args.output.display()
-        );
-    }
+    let ext = output_extension(&args.output)?;
     let in_ext = args
         .input
         .extension()

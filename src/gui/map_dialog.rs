@@ -116,15 +116,7 @@ impl MapDialog {
                         }
                     }
                 }
-                match &self.status {
-                    Some(Ok(m)) => {
-                        ui.colored_label(egui::Color32::LIGHT_GREEN, m);
-                    }
-                    Some(Err(m)) => {
-                        ui.colored_label(egui::Color32::LIGHT_RED, m);
-                    }
-                    None => {}
-                }
+                super::status_ui(ui, &self.status);
             });
         self.open = open;
     }

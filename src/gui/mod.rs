@@ -32,6 +32,19 @@ pub fn run() -> anyhow::Result<()> {
     .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))
 }
 
+/// A result line: green when done, red with the sentence when not.
+fn status_ui(ui: &mut eframe::egui::Ui, status: &Option<Result<String, String>>) {
+    match status {
+        Some(Ok(m)) => {
+            ui.colored_label(eframe::egui::Color32::LIGHT_GREEN, m);
+        }
+        Some(Err(m)) => {
+            ui.colored_label(eframe::egui::Color32::LIGHT_RED, m);
+        }
+        None => {}
+    }
+}
+
 /// The bundled site: beside the working directory (`cargo run`) or the source tree.
 fn find_site() -> Option<PathBuf> {
     [

@@ -11,6 +11,7 @@ pub mod cloud;
 pub mod formats;
 pub mod open;
 pub mod pcap;
+pub mod time;
 pub mod velodyne;
 
 pub use cloud::{FrameMeta, PointCloud, ReturnType};

@@ -69,7 +69,7 @@ pub fn gprmc(utc_us: i64, lat_deg: f64, lon_deg: f64) -> String {
     let secs = utc_us.div_euclid(1_000_000);
     let sod = secs.rem_euclid(86_400);
     let days = secs.div_euclid(86_400);
-    let (y, m, d) = civil_from_days(days);
+    let (y, m, d) = tiepoint_cloud::time::civil_from_days(days);
     let ll = |v: f64, digits: usize| {
         let a = v.abs();
         let deg = a.floor();
@@ -89,18 +89,6 @@ pub fn gprmc(utc_us: i64, lat_deg: f64, lon_deg: f64) -> String {
         y % 100
     );
     format!("${body}*{:02X}\r\n", nmea_checksum(&body))
-}
-
-fn civil_from_days(z: i64) -> (i64, i64, i64) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    (yoe + era * 400 + i64::from(m <= 2), m, d)
 }
 
 /// Writes a capture; returns (data packets, points with a return).

@@ -256,16 +256,7 @@ impl Mover {
         let c = Vector3::from(self.start_m) + Vector3::from(self.velocity_mps) * t_s;
         let h = Vector3::from(self.half_m);
         if self.kind == "pedestrian" {
-            Primitive::new(
-                Shape::Cylinder {
-                    cx: c.x,
-                    cy: c.y,
-                    r: h.x,
-                    z0: 0.0,
-                    z1: 2.0 * h.z,
-                },
-                Material::Person,
-            )
+            vertical(c.x, c.y, h.x, 0.0, 2.0 * h.z, Material::Person)
         } else {
             Primitive::new(
                 Shape::Box {
@@ -485,16 +476,7 @@ impl Scene {
         ] {
             let (cx, cy) = (se * (NS_HALF_WIDTH + 1.2), sn * (EW_HALF_WIDTH + 1.0));
             let r = 0.16;
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx,
-                    cy,
-                    r,
-                    z0: kerb,
-                    z1: 7.0,
-                },
-                Material::Metal,
-            ));
+            s.push(vertical(cx, cy, r, kerb, 7.0, Material::Metal));
             // Mast arm along E-W over Evans' approach lanes (pointing back across the road).
             let len = 9.0;
             let (x0, x1) = ordered(cx, cx - se * len);
@@ -536,16 +518,7 @@ impl Scene {
         }
         for (k, (cx, cy)) in lights.into_iter().enumerate() {
             let r = 0.12;
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx,
-                    cy,
-                    r,
-                    z0: kerb,
-                    z1: 9.0,
-                },
-                Material::Metal,
-            ));
+            s.push(vertical(cx, cy, r, kerb, 9.0, Material::Metal));
             // Lamp arm towards the road.
             let toward = if cx.abs() > NS_HALF_WIDTH + 1.0 && cy.abs() > EW_HALF_WIDTH + 5.0 {
                 Vector3::new(-cx.signum(), 0.0, 0.0)
@@ -583,16 +556,7 @@ impl Scene {
         ];
         for (k, (cx, cy)) in signs.into_iter().enumerate() {
             let r = 0.05;
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx,
-                    cy,
-                    r,
-                    z0: kerb,
-                    z1: 2.9,
-                },
-                Material::Metal,
-            ));
+            s.push(vertical(cx, cy, r, kerb, 2.9, Material::Metal));
             let facing_ns = cx.abs() > NS_HALF_WIDTH;
             let (hx, hy) = if facing_ns {
                 (0.38, 0.03)
@@ -624,16 +588,7 @@ impl Scene {
         .into_iter()
         .enumerate()
         {
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx,
-                    cy,
-                    r: 0.14,
-                    z0: kerb,
-                    z1: 0.9,
-                },
-                Material::Plastic,
-            ));
+            s.push(vertical(cx, cy, 0.14, kerb, 0.9, Material::Plastic));
             feature(
                 &mut f,
                 format!("hydrant {}", k + 1),
@@ -672,16 +627,7 @@ impl Scene {
         .into_iter()
         .enumerate()
         {
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx,
-                    cy,
-                    r: 0.1,
-                    z0: kerb,
-                    z1: 1.0,
-                },
-                Material::Metal,
-            ));
+            s.push(vertical(cx, cy, 0.1, kerb, 1.0, Material::Metal));
             feature(
                 &mut f,
                 format!("bollard {}", k + 1),
@@ -707,16 +653,7 @@ impl Scene {
             }
             let h = rng.range(2.2, 3.0);
             let r = rng.range(1.8, 3.0);
-            s.push(Primitive::new(
-                Shape::Cylinder {
-                    cx: e,
-                    cy: n,
-                    r: 0.2,
-                    z0: 0.1,
-                    z1: h + 0.5,
-                },
-                Material::Bark,
-            ));
+            s.push(vertical(e, n, 0.2, 0.1, h + 0.5, Material::Bark));
             s.push(Primitive::new(
                 Shape::Sphere {
                     c: Vector3::new(e, n, h + r * 0.8),
@@ -890,6 +827,11 @@ impl Scene {
         }
         c
     }
+}
+
+/// A vertical cylinder (pole, post, trunk) from z0 to z1.
+fn vertical(cx: f64, cy: f64, r: f64, z0: f64, z1: f64, material: Material) -> Primitive {
+    Primitive::new(Shape::Cylinder { cx, cy, r, z0, z1 }, material)
 }
 
 fn ordered(a: f64, b: f64) -> (f64, f64) {
