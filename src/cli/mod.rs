@@ -1,5 +1,6 @@
 //! The headless commands. They use only `tiepoint_core`.
 
+mod analyze;
 mod apply;
 mod cloud_args;
 mod export;
@@ -31,6 +32,8 @@ pub enum Command {
     Info(info::InfoArgs),
     /// Write one frame of a capture (or a cloud) as CSV, PCD, PLY or LAS.
     Extract(extract::ExtractArgs),
+    /// Judge a calibration: check points, offset against pair count, zones, models; HTML report.
+    Analyze(analyze::AnalyzeArgs),
     /// Write the calibration for another tool: PDAL, CloudCompare, ROS 2, URDF, Autoware, GeoJSON, KML, V2X, CSV.
     Export(export::ExportArgs),
     /// Map points (a capture, a cloud, or a table of tracks) to WGS 84 longitude, latitude, height.
@@ -46,6 +49,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Extract(args) => extract::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Export(args) => export::run(&args),
+        Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),
     }
 }

@@ -73,6 +73,7 @@ struct SampleApp {
     capture: Option<(PathBuf, usize)>,
     export: ExportDialog,
     map: MapDialog,
+    report_status: Option<Result<String, String>>,
 }
 
 impl SampleApp {
@@ -89,6 +90,7 @@ impl SampleApp {
             capture: None,
             export: ExportDialog::default(),
             map: MapDialog::default(),
+            report_status: None,
         };
         match site {
             Some(dir) => app.load(&dir),
@@ -165,6 +167,40 @@ impl SampleApp {
             calibrate(&self.pairs, &CalibrateOptions::new(self.model)).map_err(|e| e.to_string());
     }
 
+    /// Writes the quality report of the current pairs into the project's `exports/` folder.
+    fn write_report(&mut self) {
+        let Some(dir) = &self.site else { return };
+        let out = dir.join("exports").join("calibration_report.html");
+        let options = CalibrateOptions::new(self.model);
+        let inputs = vec![("pairs (in the app)".to_string(), String::from("—"))];
+        self.report_status = Some(
+            match tiepoint_core::report::analyze(
+                &self.pairs,
+                &options,
+                10,
+                crate::cli::GENERATOR,
+                inputs,
+            ) {
+                Err(e) => Err(format!("No report: {e}.")),
+                Ok(a) => std::fs::create_dir_all(out.parent().unwrap_or(dir))
+                    .and_then(|_| {
+                        tiepoint_core::io::write_atomically(
+                            &out,
+                            tiepoint_core::report::to_html(&a).as_bytes(),
+                        )
+                    })
+                    .map(|_| {
+                        format!(
+                            "Report written to {} (recommended model: {}).",
+                            out.display(),
+                            a.models.recommended
+                        )
+                    })
+                    .map_err(|e| format!("Cannot write {}: {e}.", out.display())),
+            },
+        );
+    }
+
     fn document(&self) -> Option<CalibrationDocument> {
         self.result
             .as_ref()
@@ -217,6 +253,9 @@ impl eframe::App for SampleApp {
                 if ui.button("Map frames to the Earth…").on_hover_text("Ctrl+M").clicked() {
                     self.map.open = true;
                 }
+                if ui.button("Quality report").on_hover_text("Check points, offset against pair count, zones and models, as HTML").clicked() {
+                    self.write_report();
+                }
                 ui.separator();
                 ui.label("Model:");
                 let before = self.model;
@@ -227,6 +266,7 @@ impl eframe::App for SampleApp {
                     self.refit();
                 }
             });
+            status_ui(ui, &self.report_status);
             let mut changed = false;
             match &self.result {
                 Err(e) => {

@@ -17,3 +17,5 @@ pub mod io;
 pub mod mapping;
 pub mod pairs;
 pub mod pose;
+pub mod quality;
+pub mod report;

@@ -351,6 +351,32 @@ pub fn simulate(o: &SimulateOptions, progress: &mut dyn FnMut(&str)) -> Result<S
     let starter_name = format!("{}_starter_pairs.csv", first.name.to_ascii_lowercase());
     write_file(dir, &starter_name, starter.as_bytes(), &mut files)?;
 
+    // The whole survey picked in the first sensor's capture (every feature it sees within
+    // 60 m, 2 cm click error): what the quality analysis and its sensitivity study run on.
+    let mut all = format!(
+        "# The survey points sensor {} sees within 60 m, picked in its capture (2 cm click error).\n\
+         id,label,x,y,z,lat,lon,h,source,enabled,sigma_h,sigma_v,role\n",
+        first.name
+    );
+    for (f, g) in &surveyed {
+        let l = lidar_from_enu(first, &Vector3::from(f.enu_m));
+        if l.xy().norm() > 60.0 || !visible(&scene, first, f) {
+            continue;
+        }
+        let l = l + Vector3::new(rng.gauss(), rng.gauss(), rng.gauss()) * CLICK_SIGMA_M;
+        let _ = writeln!(
+            all,
+            "{},{},{:.4},{:.4},{:.4},{:.10},{:.10},{:.4},gnss,true,{SURVEY_SIGMA_H_M},{SURVEY_SIGMA_V_M},fit",
+            f.id, f.label, l.x, l.y, l.z, g.lat_deg, g.lon_deg, g.h_m
+        );
+    }
+    write_file(
+        dir,
+        &format!("{}_survey_pairs.csv", first.name.to_ascii_lowercase()),
+        all.as_bytes(),
+        &mut files,
+    )?;
+
     let truth = Truth {
         format: "tiepoint-sample-site-truth",
         seed: o.seed,

@@ -1,0 +1,505 @@
+//! How good is a calibration, and would more pairs help? Check-point statistics, the
+//! dissertation's sensitivity study (offset against the number of fit pairs, its Fig. 16),
+//! its zone scenarios (Fig. 17), and a comparison of the models.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::calibrate::{CalibrateOptions, Calibration, Residual, calibrate};
+use crate::fit::Model;
+use crate::geodesy::{geodesic_distance_m, great_circle_dissertation_m};
+use crate::pairs::{Pair, Role};
+
+/// Summary of a set of offsets, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct OffsetStats {
+    pub count: usize,
+    pub mean: f64,
+    pub median: f64,
+    pub p05: f64,
+    pub p95: f64,
+    pub max: f64,
+    pub rms: f64,
+}
+
+impl OffsetStats {
+    /// `None` for an empty set. Percentiles by linear interpolation between order statistics.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() {
+            return None;
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len() as f64;
+        let pct = |q: f64| {
+            let pos = q * (n - 1.0);
+            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+        };
+        Some(Self {
+            count: v.len(),
+            mean: v.iter().sum::<f64>() / n,
+            median: pct(0.5),
+            p05: pct(0.05),
+            p95: pct(0.95),
+            max: v[v.len() - 1],
+            rms: (v.iter().map(|x| x * x).sum::<f64>() / n).sqrt(),
+        })
+    }
+}
+
+/// Check points: offsets of pairs with role `check` (not used by the fit).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CheckReport {
+    pub horizontal_m: OffsetStats,
+    pub vertical_m: Option<OffsetStats>,
+    pub total_m: Option<OffsetStats>,
+    /// The dissertation's figure: great-circle distance (eq. 19, R = 6 371 004 m) between
+    /// the reference and the mapped LiDAR point, beside the ellipsoidal geodesic.
+    pub great_circle_m: OffsetStats,
+    pub geodesic_m: OffsetStats,
+}
+
+pub fn check_report(pairs: &[Pair], cal: &Calibration) -> Option<CheckReport> {
+    let checks: Vec<(&Pair, &Residual)> = cal
+        .pairs
+        .iter()
+        .filter(|r| pairs[r.index].is_check())
+        .map(|r| (&pairs[r.index], &r.residual))
+        .collect();
+    if checks.is_empty() {
+        return None;
+    }
+    let h: Vec<f64> = checks.iter().map(|(_, r)| r.horizontal_m()).collect();
+    let v: Vec<f64> = checks
+        .iter()
+        .filter_map(|(_, r)| r.u.map(f64::abs))
+        .collect();
+    let t: Vec<f64> = checks.iter().filter_map(|(_, r)| r.total_m()).collect();
+    let (mut gc, mut geo) = (Vec::new(), Vec::new());
+    for (p, _) in &checks {
+        let Some(l) = p.lidar() else { continue };
+        let m = cal.geodetic_from_lidar(&l);
+        gc.push(great_circle_dissertation_m(
+            p.lat_deg, p.lon_deg, m.lat_deg, m.lon_deg,
+        ));
+        geo.push(geodesic_distance_m(
+            p.lat_deg, p.lon_deg, m.lat_deg, m.lon_deg,
+        ));
+    }
+    Some(CheckReport {
+        horizontal_m: OffsetStats::of(&h)?,
+        vertical_m: OffsetStats::of(&v),
+        total_m: OffsetStats::of(&t),
+        great_circle_m: OffsetStats::of(&gc)?,
+        geodesic_m: OffsetStats::of(&geo)?,
+    })
+}
+
+/// The zones of the dissertation's Table 5 around the sensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Ring {
+    /// < 12.5 m
+    Near,
+    /// 12.5–25 m
+    Middle,
+    /// > 25 m
+    Far,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Quadrant {
+    NE,
+    NW,
+    SE,
+    SW,
+}
+
+pub const RINGS: [Ring; 3] = [Ring::Near, Ring::Middle, Ring::Far];
+pub const QUADRANTS: [Quadrant; 4] = [Quadrant::NE, Quadrant::NW, Quadrant::SE, Quadrant::SW];
+
+impl Ring {
+    pub fn of(range_m: f64) -> Self {
+        if range_m < 12.5 {
+            Ring::Near
+        } else if range_m <= 25.0 {
+            Ring::Middle
+        } else {
+            Ring::Far
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Ring::Near => "near (< 12.5 m)",
+            Ring::Middle => "middle (12.5–25 m)",
+            Ring::Far => "far (> 25 m)",
+        }
+    }
+}
+
+impl Quadrant {
+    pub fn of(east: f64, north: f64) -> Self {
+        match (east >= 0.0, north >= 0.0) {
+            (true, true) => Quadrant::NE,
+            (false, true) => Quadrant::NW,
+            (true, false) => Quadrant::SE,
+            (false, false) => Quadrant::SW,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Quadrant::NE => "NE",
+            Quadrant::NW => "NW",
+            Quadrant::SE => "SE",
+            Quadrant::SW => "SW",
+        }
+    }
+}
+
+/// The zone of each pair with a LiDAR point, from where the fit puts it relative to the
+/// sensor (horizontal range, compass quadrant).
+pub fn zones(pairs: &[Pair], cal: &Calibration) -> Vec<Option<(Ring, Quadrant)>> {
+    let sensor: Vector3<f64> = cal.transform.enu_from_lidar.fixed_view::<3, 1>(0, 3).into();
+    pairs
+        .iter()
+        .map(|p| {
+            let d = cal.transform.apply(&p.lidar()?) - sensor;
+            Some((Ring::of(d.x.hypot(d.y)), Quadrant::of(d.x, d.y)))
+        })
+        .collect()
+}
+
+/// Mean offset of one draw of the sensitivity study, with what it used.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CountPoint {
+    pub fit_pairs: usize,
+    pub draws: usize,
+    /// Statistics over the draws of each draw's mean check offset (3-D where heights exist).
+    pub mean_offset_m: OffsetStats,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Sensitivity {
+    pub model: Model,
+    pub curve: Vec<CountPoint>,
+    /// The count with the lowest median offset, and that offset.
+    pub best_count: usize,
+    pub best_offset_m: f64,
+}
+
+/// A small deterministic generator for the random draws (SplitMix64).
+struct Draws(u64);
+impl Draws {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// `k` distinct indices of 0..n (partial Fisher-Yates).
+    fn subset(&mut self, n: usize, k: usize) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..n).collect();
+        for i in 0..k {
+            let j = i + (self.next() % (n - i) as u64) as usize;
+            idx.swap(i, j);
+        }
+        idx.truncate(k);
+        idx.sort_unstable();
+        idx
+    }
+}
+
+/// Mean offset of the pairs `check` when the model is fitted to the pairs `fit` (indices into
+/// `pool`), or `None` if that fit fails.
+fn offset_with(pool: &[Pair], fit: &[usize], model: Model) -> Option<f64> {
+    let trial: Vec<Pair> = pool
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Pair {
+            role: if fit.contains(&i) {
+                Role::Fit
+            } else {
+                Role::Check
+            },
+            enabled: true,
+            ..p.clone()
+        })
+        .collect();
+    let cal = calibrate(&trial, &CalibrateOptions::new(model)).ok()?;
+    let offsets: Vec<f64> = cal
+        .pairs
+        .iter()
+        .filter(|r| trial[r.index].role == Role::Check)
+        .map(|r| r.residual.offset_m())
+        .collect();
+    (!offsets.is_empty()).then(|| offsets.iter().sum::<f64>() / offsets.len() as f64)
+}
+
+/// The sensitivity study: for every count k from the model's minimum to all but two of the
+/// enabled pairs, `draws` random subsets of k pairs are fitted and the others checked.
+pub fn sensitivity(pairs: &[Pair], model: Model, draws: usize, seed: u64) -> Option<Sensitivity> {
+    let pool: Vec<Pair> = pairs
+        .iter()
+        .filter(|p| p.enabled && p.is_paired() && (!model.needs_heights() || p.h_m.is_some()))
+        .cloned()
+        .collect();
+    let n = pool.len();
+    let min = model.min_pairs();
+    if n < min + 2 {
+        return None;
+    }
+    let mut rng = Draws(seed ^ (model as u64) << 32);
+    let mut curve = Vec::new();
+    for k in min..=n - 2 {
+        let offsets: Vec<f64> = (0..draws)
+            .filter_map(|_| offset_with(&pool, &rng.subset(n, k), model))
+            .collect();
+        if let Some(stats) = OffsetStats::of(&offsets) {
+            curve.push(CountPoint {
+                fit_pairs: k,
+                draws: offsets.len(),
+                mean_offset_m: stats,
+            });
+        }
+    }
+    let best = curve
+        .iter()
+        .min_by(|a, b| a.mean_offset_m.median.total_cmp(&b.mean_offset_m.median))?;
+    Some(Sensitivity {
+        model,
+        best_count: best.fit_pairs,
+        best_offset_m: best.mean_offset_m.median,
+        curve,
+    })
+}
+
+/// One zone scenario of the dissertation's Fig. 17: fit only pairs of some zones, check the rest.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Scenario {
+    pub name: String,
+    pub fit_pairs: usize,
+    pub mean_offset_m: Option<f64>,
+}
+
+pub fn zone_scenarios(pairs: &[Pair], cal: &Calibration, model: Model) -> Vec<Scenario> {
+    let z = zones(pairs, cal);
+    let pool: Vec<(Pair, (Ring, Quadrant))> = pairs
+        .iter()
+        .zip(&z)
+        .filter(|(p, _)| p.enabled && p.is_paired() && (!model.needs_heights() || p.h_m.is_some()))
+        .filter_map(|(p, z)| Some((p.clone(), (*z)?)))
+        .collect();
+    let ps: Vec<Pair> = pool.iter().map(|(p, _)| p.clone()).collect();
+    let mut out = Vec::new();
+    let mut run = |name: String, pick: &dyn Fn(Ring, Quadrant) -> bool| {
+        let fit: Vec<usize> = pool
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, (r, q)))| pick(*r, *q))
+            .map(|(i, _)| i)
+            .collect();
+        let enough = fit.len() >= model.min_pairs() && fit.len() < pool.len();
+        out.push(Scenario {
+            name,
+            fit_pairs: fit.len(),
+            mean_offset_m: if enough {
+                offset_with(&ps, &fit, model)
+            } else {
+                None
+            },
+        });
+    };
+    for ring in RINGS {
+        run(format!("only {} pairs", ring.name()), &|r, _| r == ring);
+    }
+    for quad in QUADRANTS {
+        run(format!("only pairs to the {}", quad.name()), &|_, q| {
+            q == quad
+        });
+    }
+    run("only pairs within 25 m".into(), &|r, _| r != Ring::Far);
+    out
+}
+
+/// A model's quality on the same pairs.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModelScore {
+    pub model: Model,
+    pub loo_rmse_m: Option<f64>,
+    pub check_rmse_m: Option<f64>,
+    pub error: Option<String>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModelComparison {
+    pub scores: Vec<ModelScore>,
+    pub recommended: Model,
+    pub why: String,
+}
+
+/// Every model on the same pairs, judged by leave-one-out RMSE (3-D where heights exist) and
+/// check-point RMSE. Rigid is preferred unless another model is clearly (> 10 %) better: it
+/// has the fewest parameters and is what a LiDAR physically is.
+pub fn compare_models(pairs: &[Pair], options: &CalibrateOptions) -> ModelComparison {
+    let scores: Vec<ModelScore> = Model::ALL
+        .into_iter()
+        .map(|model| {
+            match calibrate(
+                pairs,
+                &CalibrateOptions {
+                    model,
+                    ..options.clone()
+                },
+            ) {
+                Ok(c) => ModelScore {
+                    model,
+                    loo_rmse_m: c.loo_rmse.map(|r| r.total.unwrap_or(r.horizontal)),
+                    check_rmse_m: c
+                        .check
+                        .map(|k| k.rmse_m.total.unwrap_or(k.rmse_m.horizontal)),
+                    error: None,
+                },
+                Err(e) => ModelScore {
+                    model,
+                    loo_rmse_m: None,
+                    check_rmse_m: None,
+                    error: Some(e.to_string()),
+                },
+            }
+        })
+        .collect();
+    let score = |s: &ModelScore| s.loo_rmse_m.or(s.check_rmse_m);
+    let best = scores.iter().filter(|s| score(s).is_some()).min_by(|a, b| {
+        score(a)
+            .unwrap_or(f64::MAX)
+            .total_cmp(&score(b).unwrap_or(f64::MAX))
+    });
+    let rigid = scores
+        .iter()
+        .find(|s| s.model == Model::Rigid)
+        .and_then(score);
+    let (recommended, why) = match (best, rigid) {
+        (Some(b), Some(r)) if b.model != Model::Rigid && score(b).unwrap_or(r) < 0.9 * r => (
+            b.model,
+            format!(
+                "the {} model predicts left-out pairs {:.0} % better than rigid ({:.3} m against {:.3} m); check for a scale error or a bad pair before trusting extra parameters",
+                b.model,
+                100.0 * (1.0 - score(b).unwrap_or(r) / r),
+                score(b).unwrap_or(r),
+                r
+            ),
+        ),
+        (_, Some(r)) => (
+            Model::Rigid,
+            format!(
+                "rigid predicts left-out pairs within 10 % of the best model ({r:.3} m) with the fewest parameters, and a LiDAR measures true distances"
+            ),
+        ),
+        (Some(b), None) => (
+            b.model,
+            format!("only the {} model can be fitted to these pairs", b.model),
+        ),
+        (None, None) => (Model::Rigid, "no model can be fitted yet".into()),
+    };
+    ModelComparison {
+        scores,
+        recommended,
+        why,
+    }
+}
+
+/// Counts of pairs per zone (rings × quadrants), and a sentence on what to collect next.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Coverage {
+    /// counts[ring][quadrant], in RINGS × QUADRANTS order.
+    pub counts: [[usize; 4]; 3],
+    pub advice: String,
+}
+
+pub fn coverage(pairs: &[Pair], cal: &Calibration, sensitivity: Option<&Sensitivity>) -> Coverage {
+    let mut counts = [[0usize; 4]; 3];
+    for (p, z) in pairs.iter().zip(zones(pairs, cal)) {
+        if let (true, Some((r, q))) = (p.is_fit(), z) {
+            counts[r as usize][q as usize] += 1;
+        }
+    }
+    let n: usize = counts.iter().flatten().sum();
+    let empty_far: Vec<&str> = QUADRANTS
+        .iter()
+        .filter(|q| counts[Ring::Far as usize][**q as usize] == 0)
+        .map(|q| q.name())
+        .collect();
+    let empty: Vec<String> = RINGS
+        .iter()
+        .flat_map(|r| QUADRANTS.iter().map(move |q| (r, q)))
+        .filter(|(r, q)| counts[**r as usize][**q as usize] == 0)
+        .map(|(r, q)| format!("{} {}", q.name(), r.name()))
+        .collect();
+    let target = sensitivity.map_or(13, |s| s.best_count.max(13));
+    let mut advice = if n < target {
+        format!(
+            "{n} fit pairs: collect about {} more (the dissertation's study levels off at 13, scattered in all directions)",
+            target - n
+        )
+    } else {
+        format!(
+            "{n} fit pairs: enough by the dissertation's study (13); more help only where zones are empty"
+        )
+    };
+    if !empty_far.is_empty() {
+        advice.push_str(&format!(
+            "; the next pairs help most beyond 25 m to the {}",
+            empty_far.join(", ")
+        ));
+    } else if !empty.is_empty() {
+        advice.push_str(&format!("; empty zones: {}", empty.join(", ")));
+    }
+    advice.push('.');
+    Coverage { counts, advice }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_match_a_direct_computation() {
+        let v = [0.3, 0.1, 0.2, 0.4, 1.0];
+        let s = OffsetStats::of(&v).unwrap();
+        assert_eq!(s.count, 5);
+        assert!((s.mean - 0.4).abs() < 1e-15);
+        assert!((s.median - 0.3).abs() < 1e-15);
+        // p95: position 0.95·4 = 3.8 between 0.4 and 1.0.
+        assert!((s.p95 - (0.4 + 0.8 * 0.6)).abs() < 1e-12);
+        assert_eq!(s.max, 1.0);
+        assert!((s.rms - ((0.09 + 0.01 + 0.04 + 0.16 + 1.0) / 5.0f64).sqrt()).abs() < 1e-15);
+        assert!(OffsetStats::of(&[]).is_none());
+    }
+
+    #[test]
+    fn zones_follow_the_dissertation_table() {
+        assert_eq!(Ring::of(12.4), Ring::Near);
+        assert_eq!(Ring::of(12.5), Ring::Middle);
+        assert_eq!(Ring::of(25.0), Ring::Middle);
+        assert_eq!(Ring::of(25.1), Ring::Far);
+        assert_eq!(Quadrant::of(1.0, -1.0), Quadrant::SE);
+        assert_eq!(Quadrant::of(-1.0, 1.0), Quadrant::NW);
+    }
+
+    #[test]
+    fn subsets_are_distinct_and_deterministic() {
+        let mut a = Draws(5);
+        let mut b = Draws(5);
+        for k in 1..10 {
+            let s = a.subset(10, k);
+            assert_eq!(s, b.subset(10, k));
+            let mut d = s.clone();
+            d.dedup();
+            assert_eq!(d.len(), k);
+        }
+    }
+}
