@@ -74,6 +74,8 @@ struct SampleApp {
     export: ExportDialog,
     map: MapDialog,
     report_status: Option<Result<String, String>>,
+    /// The quality analysis of the current pairs, redone with every fit.
+    quality: Option<tiepoint_core::report::Analysis>,
 }
 
 impl SampleApp {
@@ -91,6 +93,7 @@ impl SampleApp {
             export: ExportDialog::default(),
             map: MapDialog::default(),
             report_status: None,
+            quality: None,
         };
         match site {
             Some(dir) => app.load(&dir),
@@ -165,6 +168,70 @@ impl SampleApp {
     fn refit(&mut self) {
         self.result =
             calibrate(&self.pairs, &CalibrateOptions::new(self.model)).map_err(|e| e.to_string());
+        // Small: a few pairs × 10 draws; the workflow app moves this to a worker with the rest.
+        self.quality = tiepoint_core::report::analyze(
+            &self.pairs,
+            &CalibrateOptions::new(self.model),
+            10,
+            crate::cli::GENERATOR,
+            Vec::new(),
+        )
+        .ok();
+    }
+
+    fn quality_ui(&self, ui: &mut eframe::egui::Ui) {
+        use eframe::egui;
+        use tiepoint_core::quality::{QUADRANTS, RINGS};
+        let Some(a) = &self.quality else {
+            ui.label("No analysis: the fit needs more pairs.");
+            return;
+        };
+        ui.label(format!("Advice: {}", a.coverage.advice));
+        ui.horizontal(|ui| {
+            egui::Grid::new("zones").striped(true).show(ui, |ui| {
+                ui.strong("zone");
+                for q in QUADRANTS {
+                    ui.strong(q.name());
+                }
+                ui.end_row();
+                for (i, r) in RINGS.iter().enumerate() {
+                    ui.label(r.name());
+                    for q in 0..4 {
+                        let n = a.coverage.counts[i][q];
+                        if n == 0 {
+                            ui.colored_label(egui::Color32::LIGHT_RED, "0");
+                        } else {
+                            ui.label(n.to_string());
+                        }
+                    }
+                    ui.end_row();
+                }
+            });
+            ui.separator();
+            egui::Grid::new("models").striped(true).show(ui, |ui| {
+                ui.strong("model");
+                ui.strong("leave-one-out RMSE");
+                ui.end_row();
+                for sc in &a.models.scores {
+                    ui.label(sc.model.as_str());
+                    ui.label(sc.loo_rmse_m.map_or(
+                        sc.error.clone().map_or("—".into(), |_| "cannot fit".into()),
+                        |v| format!("{v:.3} m"),
+                    ));
+                    ui.end_row();
+                }
+            });
+        });
+        ui.label(format!(
+            "Recommended model: {} — {}.",
+            a.models.recommended, a.models.why
+        ));
+        for st in &a.sensitivity {
+            ui.label(format!(
+                "Offset against pair count ({}): lowest {:.3} m with {} pairs.",
+                st.model, st.best_offset_m, st.best_count
+            ));
+        }
     }
 
     /// Writes the quality report of the current pairs into the project's `exports/` folder.
@@ -317,6 +384,8 @@ impl eframe::App for SampleApp {
             if changed {
                 self.refit();
             }
+            ui.separator();
+            egui::CollapsingHeader::new("Quality: zones, models, what to collect next").default_open(true).show(ui, |ui| self.quality_ui(ui));
             ui.separator();
             let picked: Vec<&str> = self.pairs.iter().map(|p| p.id.as_str()).collect();
             let waiting: Vec<&Pair> = self.survey.iter().filter(|s| !picked.contains(&s.id.as_str())).collect();
