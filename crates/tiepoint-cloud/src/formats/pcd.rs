@@ -198,6 +198,12 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
     }
     let slot = |k: usize| wanted.iter().position(|&w| w == k);
     let mut cols: Vec<Vec<f64>> = wanted.iter().map(|_| Vec::new()).collect();
+    // Binary float32 x, y, z (the common case) go from the bytes to the f32 positions without
+    // an f64 copy of the cloud.
+    let fast_xyz = data_kind == "binary"
+        && [ix, iy, iz]
+            .iter()
+            .all(|&k| fields[k].kind == b'F' && fields[k].size == 4 && fields[k].count == 1);
     let mut rgb_packed: Vec<u32> = Vec::new();
     let data = &bytes[pos..];
     match data_kind.as_str() {
@@ -270,6 +276,9 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
                 ));
             }
             for (c, &fi) in wanted.iter().enumerate() {
+                if fast_xyz && c < 3 {
+                    continue; // read straight from the bytes below
+                }
                 let f = &fields[fi];
                 cols[c] = (0..n)
                     .map(|p| f.read(&data[p * record + f.offset..]))
@@ -356,22 +365,35 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
         }
     }
 
-    let total = cols[0].len();
-    let all_finite = (0..total)
-        .all(|p| cols[0][p].is_finite() && cols[1][p].is_finite() && cols[2][p].is_finite());
+    let raw_xyz = |p: usize| -> [f64; 3] {
+        [ix, iy, iz].map(|k| {
+            let at = p * record + fields[k].offset;
+            f64::from(f32::from_le_bytes([
+                data[at],
+                data[at + 1],
+                data[at + 2],
+                data[at + 3],
+            ]))
+        })
+    };
+    let xyz = |p: usize| -> [f64; 3] {
+        if fast_xyz {
+            raw_xyz(p)
+        } else {
+            [cols[0][p], cols[1][p], cols[2][p]]
+        }
+    };
+    let total = if fast_xyz { n } else { cols[0].len() };
+    let finite = |p: usize| xyz(p).iter().all(|v| v.is_finite());
+    let all_finite = (0..total).all(finite);
     let keep: Vec<usize> = if all_finite {
         Vec::new() // every point: indices are the identity
     } else {
-        (0..total)
-            .filter(|&p| cols[0][p].is_finite() && cols[1][p].is_finite() && cols[2][p].is_finite())
-            .collect()
+        (0..total).filter(|&p| finite(p)).collect()
     };
     let kept = if all_finite { total } else { keep.len() };
     let src = |i: usize| if all_finite { i } else { keep[i] };
-    let mut cloud = PointCloud::from_position_fn(kept, |i| {
-        let p = src(i);
-        [cols[0][p], cols[1][p], cols[2][p]]
-    });
+    let mut cloud = PointCloud::from_position_fn(kept, |i| xyz(src(i)));
     let col = |k: Option<usize>| k.and_then(slot).map(|c| &cols[c]);
     cloud.intensity = col(i_int).map(|c| (0..kept).map(|i| c[src(i)] as f32).collect());
     cloud.ring = col(i_ring).map(|c| {
