@@ -8,6 +8,7 @@ mod extract;
 mod fit;
 mod info;
 mod simulate;
+mod sync;
 
 use std::path::Path;
 
@@ -38,6 +39,8 @@ pub enum Command {
     Export(export::ExportArgs),
     /// Map points (a capture, a cloud, or a table of tracks) to WGS 84 longitude, latitude, height.
     Apply(apply::ApplyArgs),
+    /// Match the frames of two captures in time and estimate their clock offset.
+    Sync(sync::SyncArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -48,6 +51,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Info(args) => info::run(&args),
         Command::Extract(args) => extract::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Sync(args) => sync::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),

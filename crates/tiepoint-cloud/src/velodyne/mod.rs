@@ -16,6 +16,7 @@ mod decode;
 mod index;
 mod nmea;
 mod packet;
+mod sync;
 mod tables;
 
 pub use decode::{Convention, DecodeOptions, FrameDecoder, decode_frame};
@@ -25,6 +26,7 @@ pub use index::{
 };
 pub use nmea::{GgaFix, NmeaSentence, RmcFix, parse_nmea};
 pub use packet::{DATA_PACKET_BYTES, DataPacket, POSITION_PACKET_BYTES, PositionPacket, PpsStatus};
+pub use sync::{FrameMatch, SyncError, SyncReport, clock_offset_us, match_frames, synchronise};
 pub use tables::{LaserTable, TableError};
 
 use serde::Serialize;

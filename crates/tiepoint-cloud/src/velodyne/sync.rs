@@ -1,0 +1,121 @@
+//! Time synchronisation of two captures (dissertation §3.4): frames matched by their start
+//! (and end) times, after the clock offset between the sensors is taken out.
+//!
+//! The offset is estimated from the data: both captures were recorded by host clocks, and
+//! each frame carries the sensor's time of its first firing and the host's time of its first
+//! packet. With one recording host (or hosts on NTP) the host clock is common, so
+//! median(sensor − host) of B minus that of A is B's clock offset against A's, whatever the
+//! sensors' own clocks do (PPS-locked or free-running). A given offset overrides it.
+
+use serde::Serialize;
+
+use super::FrameIndex;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FrameMatch {
+    pub a: usize,
+    pub b: usize,
+    /// B's start minus A's start (B's clock corrected by the offset), µs.
+    pub start_dt_us: i64,
+    pub end_dt_us: i64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SyncReport {
+    /// B's clock minus A's clock, µs.
+    pub offset_us: f64,
+    /// Where the offset came from: "host clock" or "given".
+    pub offset_source: &'static str,
+    /// Median absolute deviation of the per-frame estimates, µs (host-clock jitter).
+    pub offset_spread_us: Option<f64>,
+    pub matches: Vec<FrameMatch>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SyncError {
+    #[error("capture {0} has no frames with times")]
+    NoFrames(&'static str),
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// (sensor − host) per frame, µs: the sensor time of the frame's first packet (its first
+/// firing minus that firing's place in the packet) against the host's time of that packet.
+fn lags(index: &FrameIndex) -> Vec<f64> {
+    let period = index.model.block_period_us();
+    index
+        .frames
+        .iter()
+        .map(|f| {
+            f.start_time_us as f64 - f64::from(f.start_firing) * period - f.start_host_us as f64
+        })
+        .collect()
+}
+
+/// B's clock minus A's from the common host clock, with the spread of the estimate.
+pub fn clock_offset_us(a: &FrameIndex, b: &FrameIndex) -> Result<(f64, f64), SyncError> {
+    let (mut la, mut lb) = (lags(a), lags(b));
+    if la.is_empty() {
+        return Err(SyncError::NoFrames("A"));
+    }
+    if lb.is_empty() {
+        return Err(SyncError::NoFrames("B"));
+    }
+    let (ma, mb) = (median(&mut la), median(&mut lb));
+    let mut dev: Vec<f64> = la
+        .iter()
+        .map(|v| (v - ma).abs())
+        .chain(lb.iter().map(|v| (v - mb).abs()))
+        .collect();
+    Ok((mb - ma, median(&mut dev)))
+}
+
+/// Matches every frame of A with the frame of B whose corrected start is nearest.
+pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<FrameMatch> {
+    let shift = offset_us.round() as i64;
+    a.frames
+        .iter()
+        .enumerate()
+        .filter_map(|(i, fa)| {
+            let (j, fb) = b
+                .frames
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, fb)| (fb.start_time_us - shift - fa.start_time_us).abs())?;
+            Some(FrameMatch {
+                a: i,
+                b: j,
+                start_dt_us: fb.start_time_us - shift - fa.start_time_us,
+                end_dt_us: fb.end_time_us - shift - fa.end_time_us,
+            })
+        })
+        .collect()
+}
+
+pub fn synchronise(
+    a: &FrameIndex,
+    b: &FrameIndex,
+    given_offset_us: Option<f64>,
+) -> Result<SyncReport, SyncError> {
+    let (offset_us, offset_source, offset_spread_us) = match given_offset_us {
+        Some(o) => (o, "given", None),
+        None => {
+            let (o, s) = clock_offset_us(a, b)?;
+            (o, "host clock", Some(s))
+        }
+    };
+    Ok(SyncReport {
+        offset_us,
+        offset_source,
+        offset_spread_us,
+        matches: match_frames(a, b, offset_us),
+    })
+}
