@@ -7,6 +7,7 @@ mod export;
 mod extract;
 mod fit;
 mod info;
+mod refine;
 mod simulate;
 mod sync;
 
@@ -41,6 +42,8 @@ pub enum Command {
     Apply(apply::ApplyArgs),
     /// Match the frames of two captures in time and estimate their clock offset.
     Sync(sync::SyncArgs),
+    /// Refine one sensor's calibration against another's by ICP on their static background.
+    Refine(refine::RefineArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -52,6 +55,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Extract(args) => extract::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Sync(args) => sync::run(&args),
+        Command::Refine(args) => refine::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),

@@ -67,6 +67,10 @@ pub struct CalibrationDocument {
     pub check_m: Option<CheckStats>,
     pub warnings: Vec<String>,
     pub pairs: Vec<PairRecord>,
+    /// Set when the transform was refined against another sensor (tiepoint refine); the
+    /// pairs' residuals are those of the pair fit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<serde_json::Value>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -161,6 +165,7 @@ impl CalibrationDocument {
             check_m: calibration.check,
             warnings: calibration.warnings.clone(),
             pairs,
+            refinement: None,
         }
     }
 
@@ -203,6 +208,22 @@ impl CalibrationDocument {
 
     pub fn enu_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
         nalgebra::Matrix4::from_fn(|r, c| self.enu_from_lidar[r][c])
+    }
+
+    /// The same calibration with a new `ecef_from_lidar` (e.g. after refinement): the ENU
+    /// matrix, the sensor pose and the scale follow; pairs and quality figures are kept.
+    pub fn with_ecef_from_lidar(&self, ecef_from_lidar: &nalgebra::Matrix4<f64>) -> Self {
+        let frame = crate::geodesy::LocalFrame::new(self.origin);
+        let enu = frame
+            .ecef_from_enu_matrix()
+            .try_inverse()
+            .unwrap_or_else(nalgebra::Matrix4::identity)
+            * ecef_from_lidar;
+        let mut d = self.clone();
+        d.ecef_from_lidar = rows(ecef_from_lidar);
+        d.enu_from_lidar = rows(&enu);
+        d.sensor = SensorPose::from_enu_from_lidar(&frame, &enu);
+        d
     }
 }
 

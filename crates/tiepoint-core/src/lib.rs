@@ -13,6 +13,7 @@ pub mod calibration;
 pub mod export;
 pub mod fit;
 pub mod geodesy;
+pub mod icp;
 pub mod io;
 pub mod mapping;
 pub mod pairs;

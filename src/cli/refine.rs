@@ -1,0 +1,66 @@
+//! `tiepoint refine`: one sensor's calibration refined against another's by ICP.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::export::read_calibration;
+use super::write_output;
+use crate::refine::refine;
+
+#[derive(Args, Debug)]
+pub struct RefineArgs {
+    /// The reference calibration (kept as it is).
+    #[arg(long)]
+    pub target: PathBuf,
+    #[arg(long)]
+    pub target_capture: PathBuf,
+    /// The calibration to refine.
+    #[arg(long)]
+    pub source: PathBuf,
+    #[arg(long)]
+    pub source_capture: PathBuf,
+    /// Full rotations accumulated from each capture.
+    #[arg(long, default_value_t = 10)]
+    pub frames: usize,
+    /// The refined calibration (the source's is left untouched).
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+}
+
+pub fn run(args: &RefineArgs) -> anyhow::Result<()> {
+    if args.output == args.source {
+        anyhow::bail!("-o would overwrite the source calibration; write the refined one beside it");
+    }
+    let target = read_calibration(&args.target)?;
+    let source = read_calibration(&args.source)?;
+    let r = refine(
+        &target,
+        &args.target_capture,
+        &source,
+        &args.source_capture,
+        args.frames.clamp(1, 200),
+    )?;
+    write_output(&args.output, &r.document.to_json())?;
+    let t = r.report.translation_m;
+    println!(
+        "static points: {} target, {} source; ICP {} in {} iterations: RMS {:.3} m → {:.3} m, {:.0} % inliers",
+        r.target_points,
+        r.source_points,
+        if r.report.converged {
+            "converged"
+        } else {
+            "stopped"
+        },
+        r.report.iterations,
+        r.report.rms_before_m,
+        r.report.rms_after_m,
+        100.0 * r.report.inlier_fraction
+    );
+    println!(
+        "correction: {:.3} m E, {:.3} m N, {:.3} m U, {:.3}° rotation",
+        t[0], t[1], t[2], r.report.rotation_deg
+    );
+    println!("refined calibration written to {}", args.output.display());
+    Ok(())
+}

@@ -1,0 +1,163 @@
+//! Refining one sensor's calibration against another's: the static background of several
+//! frames of each capture, in the target's ENU frame, registered by point-to-plane ICP.
+//! Shared by `tiepoint refine` and (later) the app.
+
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use serde_json::json;
+use tiepoint_cloud::velodyne::DecodeOptions;
+use tiepoint_cloud::{OpenOptions, open_path};
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::geodesy::LocalFrame;
+use tiepoint_core::icp::{IcpOptions, IcpReport, KdTree, normals, point_to_plane};
+
+/// Voxel size of the static background, metres.
+pub const VOXEL_M: f64 = 0.2;
+/// A voxel is static when this share of the frames hit it (moving things do not).
+pub const STATIC_SHARE: f64 = 0.6;
+
+/// The static background of `frames` full rotations of a capture, in the ENU frame `frame`,
+/// one point (the mean) per voxel. Returns the points and the frames used.
+pub fn static_background(
+    capture: &Path,
+    doc: &CalibrationDocument,
+    frame: &LocalFrame,
+    frames: usize,
+    max_range_m: f64,
+) -> anyhow::Result<(Vec<Vector3<f64>>, usize)> {
+    let mut source = open_path(capture, &OpenOptions::default(), &mut |_| {
+        ControlFlow::Continue(())
+    })?;
+    let n = source.frame_count();
+    let metas: Vec<u32> = match &source {
+        tiepoint_cloud::CloudSource::Capture { capture, .. } => {
+            capture.index.frames.iter().map(|f| f.points).collect()
+        }
+        _ => bail!(
+            "{}: not a capture; refinement accumulates frames",
+            capture.display()
+        ),
+    };
+    let mut sorted = metas.clone();
+    sorted.sort_unstable();
+    let full = sorted.get(sorted.len() / 2).copied().unwrap_or(0) as f64 * 0.8;
+    let chosen: Vec<usize> = (0..n)
+        .filter(|&k| f64::from(metas[k]) >= full)
+        .take(frames)
+        .collect();
+    if chosen.is_empty() {
+        bail!("{}: no complete frames", capture.display());
+    }
+    let to_enu = frame
+        .ecef_from_enu_matrix()
+        .try_inverse()
+        .unwrap_or_else(Matrix4::identity)
+        * doc.ecef_from_lidar_matrix();
+    // voxel → (frames that hit it, last frame seen, sum of points, number of points)
+    let mut voxels: HashMap<[i32; 3], (u32, usize, Vector3<f64>, u32)> = HashMap::new();
+    for (seen, &k) in chosen.iter().enumerate() {
+        let cloud = source.frame(k, &DecodeOptions::default())?;
+        for i in 0..cloud.len() {
+            let p = Vector3::from(cloud.position_f64(i));
+            if p.norm() > max_range_m || p.norm() < 1.0 {
+                continue;
+            }
+            let q = to_enu.transform_point(&p.into()).coords;
+            let key = [
+                (q.x / VOXEL_M).floor() as i32,
+                (q.y / VOXEL_M).floor() as i32,
+                (q.z / VOXEL_M).floor() as i32,
+            ];
+            let e = voxels
+                .entry(key)
+                .or_insert((0, usize::MAX, Vector3::zeros(), 0));
+            if e.1 != seen {
+                e.0 += 1;
+                e.1 = seen;
+            }
+            e.2 += q;
+            e.3 += 1;
+        }
+    }
+    let min_hits = (STATIC_SHARE * chosen.len() as f64).ceil() as u32;
+    let mut keys: Vec<&[i32; 3]> = voxels
+        .iter()
+        .filter(|(_, v)| v.0 >= min_hits)
+        .map(|(k, _)| k)
+        .collect();
+    keys.sort_unstable(); // deterministic order
+    let pts = keys
+        .into_iter()
+        .map(|k| voxels[k].2 / f64::from(voxels[k].3.max(1)))
+        .collect();
+    Ok((pts, chosen.len()))
+}
+
+pub struct Refined {
+    pub document: CalibrationDocument,
+    pub report: IcpReport,
+    pub target_points: usize,
+    pub source_points: usize,
+}
+
+/// Refines `source` (with its capture) against `target` (with its capture).
+pub fn refine(
+    target: &CalibrationDocument,
+    target_capture: &Path,
+    source: &CalibrationDocument,
+    source_capture: &Path,
+    frames: usize,
+) -> anyhow::Result<Refined> {
+    let frame = LocalFrame::new(target.origin);
+    let (tp, _) = static_background(target_capture, target, &frame, frames, 80.0)
+        .with_context(|| format!("target {}", target_capture.display()))?;
+    let (sp, _) = static_background(source_capture, source, &frame, frames, 80.0)
+        .with_context(|| format!("source {}", source_capture.display()))?;
+    if tp.len() < 100 || sp.len() < 100 {
+        bail!(
+            "too few static points to register ({} target, {} source): use more frames",
+            tp.len(),
+            sp.len()
+        );
+    }
+    let tree = KdTree::new(&tp);
+    let tn = normals(&tp, &tree, 12, 1.0);
+    let report = point_to_plane(&sp, &tp, &tn, &tree, &IcpOptions::default())?;
+    let r = Matrix3::from_fn(|i, j| report.rotation[i][j]);
+    let mut corr = Matrix4::identity();
+    corr.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    corr.fixed_view_mut::<3, 1>(0, 3)
+        .copy_from(&Vector3::from(report.translation_m));
+    let ecef_from_enu = frame.ecef_from_enu_matrix();
+    let enu_from_ecef = ecef_from_enu
+        .try_inverse()
+        .unwrap_or_else(Matrix4::identity);
+    let refined = ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix();
+    let mut document = source.with_ecef_from_lidar(&refined);
+    document.refinement = Some(json!({
+        "method": "point-to-plane ICP (Huber kernel) on the static background of accumulated frames",
+        "target_generator": target.generator,
+        "target_origin": target.origin,
+        "frames": frames,
+        "voxel_m": VOXEL_M,
+        "icp": report,
+        "original_ecef_from_lidar": source.ecef_from_lidar,
+        "original_sensor": source.sensor,
+    }));
+    document.warnings.push(format!(
+        "refined by ICP against another sensor ({:.3} m → {:.3} m RMS, {:.0} % inliers); the pair residuals are those of the pair fit",
+        report.rms_before_m,
+        report.rms_after_m,
+        100.0 * report.inlier_fraction
+    ));
+    Ok(Refined {
+        document,
+        report,
+        target_points: tp.len(),
+        source_points: sp.len(),
+    })
+}
