@@ -242,19 +242,36 @@ pub fn point_to_plane(
 ) -> Result<IcpReport, IcpError> {
     let mut rot = Matrix3::identity();
     let mut t = Vector3::zeros();
+    // Correspondences on every core: (moved source point, target normal, plane distance).
     let residuals = |rot: &Matrix3<f64>,
                      t: &Vector3<f64>,
                      gate: f64|
      -> Vec<(Vector3<f64>, Vector3<f64>, f64)> {
-        source
-            .iter()
-            .filter_map(|s| {
-                let p = rot * s + t;
-                let (j, _) = tree.nearest(&p, gate)?;
-                let n = target_normals[j]?;
-                Some((p, n, n.dot(&(p - target[j]))))
-            })
-            .collect()
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, 8);
+        let chunk = source.len().div_ceil(threads).max(1024);
+        std::thread::scope(|sc| {
+            let handles: Vec<_> = source
+                .chunks(chunk)
+                .map(|part| {
+                    sc.spawn(move || {
+                        part.iter()
+                            .filter_map(|s| {
+                                let p = rot * s + t;
+                                let (j, _) = tree.nearest(&p, gate)?;
+                                let n = target_normals[j]?;
+                                Some((p, n, n.dot(&(p - target[j]))))
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_default())
+                .collect()
+        })
     };
     let rms = |r: &[(Vector3<f64>, Vector3<f64>, f64)]| {
         (r.iter().map(|x| x.2 * x.2).sum::<f64>() / r.len().max(1) as f64).sqrt()
