@@ -83,6 +83,30 @@ pub fn output_extension(output: &Path) -> anyhow::Result<String> {
     Ok(ext)
 }
 
+/// Point `i` of a cloud as a LAS record: mapped coordinates, intensity, ring in user data,
+/// frame in point source id, UTC time in seconds as GPS time.
+fn las_point(
+    cloud: &PointCloud,
+    i: usize,
+    mapped: [f64; 3],
+    frame: usize,
+    start_us: f64,
+) -> LasPoint {
+    LasPoint {
+        xyz: mapped,
+        intensity: cloud
+            .intensity
+            .as_ref()
+            .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
+        user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
+        point_source_id: frame.min(65535) as u16,
+        gps_time: cloud
+            .time_offset_us
+            .as_ref()
+            .map_or(0.0, |t| (start_us + f64::from(t[i])) * 1e-6),
+    }
+}
+
 /// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
 /// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
 /// points so far)` is called after each frame; `Break` cancels.
@@ -298,41 +322,20 @@ impl Sink {
             }
             Sink::Las(w) => {
                 for (j, m) in mapped.iter().enumerate() {
-                    let i = range.start + j;
-                    w.write(&LasPoint {
-                        xyz: *m,
-                        intensity: cloud
-                            .intensity
-                            .as_ref()
-                            .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
-                        user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
-                        point_source_id: frame.min(65535) as u16,
-                        gps_time: cloud
-                            .time_offset_us
-                            .as_ref()
-                            .map_or(0.0, |t| (start + f64::from(t[i])) * 1e-6),
-                    })?;
+                    w.write(&las_point(cloud, range.start + j, *m, frame, start))?;
                 }
             }
             Sink::Laz(w) => {
                 for (j, m) in mapped.iter().enumerate() {
-                    let i = range.start + j;
+                    let p = las_point(cloud, range.start + j, *m, frame, start);
                     let point = las::Point {
-                        x: m[0],
-                        y: m[1],
-                        z: m[2],
-                        intensity: cloud
-                            .intensity
-                            .as_ref()
-                            .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
-                        user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
-                        point_source_id: frame.min(65535) as u16,
-                        gps_time: Some(
-                            cloud
-                                .time_offset_us
-                                .as_ref()
-                                .map_or(0.0, |t| (start + f64::from(t[i])) * 1e-6),
-                        ),
+                        x: p.xyz[0],
+                        y: p.xyz[1],
+                        z: p.xyz[2],
+                        intensity: p.intensity,
+                        user_data: p.user_data,
+                        point_source_id: p.point_source_id,
+                        gps_time: Some(p.gps_time),
                         return_number: 1,
                         number_of_returns: 1,
                         ..Default::default()
