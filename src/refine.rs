@@ -161,3 +161,56 @@ pub fn refine(
         source_points: sp.len(),
     })
 }
+
+/// Reads key points (x, y, z in the sensor's frame) from a CSV with those columns.
+pub fn read_key_points(path: &Path) -> anyhow::Result<Vec<Vector3<f64>>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let cloud = tiepoint_cloud::formats::csv::read_csv(&text)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok((0..cloud.len())
+        .map(|i| Vector3::from(cloud.position_f64(i)))
+        .collect())
+}
+
+/// The dissertation's simplified ICP: key points of both sensors (poles, corners picked in
+/// each cloud), matched by nearest neighbour in the target's ENU frame, one rigid fit.
+pub fn refine_key_points(
+    target: &CalibrationDocument,
+    target_points: &[Vector3<f64>],
+    source: &CalibrationDocument,
+    source_points: &[Vector3<f64>],
+) -> anyhow::Result<(CalibrationDocument, usize, f64, f64)> {
+    let frame = LocalFrame::new(target.origin);
+    let enu_from_ecef = frame
+        .ecef_from_enu_matrix()
+        .try_inverse()
+        .unwrap_or_else(Matrix4::identity);
+    let to_enu = |doc: &CalibrationDocument, pts: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
+        let m = enu_from_ecef * doc.ecef_from_lidar_matrix();
+        pts.iter()
+            .map(|p| m.transform_point(&(*p).into()).coords)
+            .collect()
+    };
+    let (t, s) = (to_enu(target, target_points), to_enu(source, source_points));
+    let (r, tr, matched, before, after) = tiepoint_core::icp::key_point_alignment(&t, &s, 1.0)
+        .map_err(|e| anyhow::anyhow!("key-point alignment: {e}"))?;
+    let mut corr = Matrix4::identity();
+    corr.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    corr.fixed_view_mut::<3, 1>(0, 3).copy_from(&tr);
+    let refined =
+        frame.ecef_from_enu_matrix() * corr * enu_from_ecef * source.ecef_from_lidar_matrix();
+    let mut document = source.with_ecef_from_lidar(&refined);
+    document.refinement = Some(json!({
+        "method": "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit",
+        "target_generator": target.generator,
+        "target_origin": target.origin,
+        "matched_key_points": matched,
+        "rms_before_m": before,
+        "rms_after_m": after,
+        "original_ecef_from_lidar": source.ecef_from_lidar,
+        "original_sensor": source.sensor,
+    }));
+    document.warnings.push(format!("refined on {matched} key points against another sensor ({before:.3} m → {after:.3} m RMS); the pair residuals are those of the pair fit"));
+    Ok((document, matched, before, after))
+}

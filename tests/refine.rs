@@ -293,3 +293,99 @@ fn refinement_without_overlap_keeps_the_calibration_and_says_why() {
     );
     assert!(!out_path.exists(), "nothing written");
 }
+
+/// The dissertation's simplified ICP: pole bases both sensors see, picked in each sensor's
+/// frame (2 cm error), matched by nearest neighbour, one rigid fit.
+#[test]
+fn key_point_refinement_corrects_the_second_sensor() {
+    let truth = truth();
+    let dir = tempfile::tempdir().unwrap();
+    let ne_path = dir.path().join("ne.json");
+    assert!(
+        Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+            .args(["fit", "--pairs"])
+            .arg(site("ne_survey_pairs.csv"))
+            .arg("-o")
+            .arg(&ne_path)
+            .output()
+            .unwrap()
+            .status
+            .success()
+    );
+    let sw = sw_calibration(&truth);
+    let sw_path = dir.path().join("sw.json");
+    std::fs::write(&sw_path, sw.to_json()).unwrap();
+    let mut state = 17u64;
+    let mut noise = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.04
+    };
+    let mut csv = [String::from("x,y,z\n"), String::from("x,y,z\n")];
+    let lidar_from_enu: Vec<Matrix4<f64>> = (0..2)
+        .map(|k| {
+            matrix(&truth["sensors"][k]["enu_from_lidar"])
+                .try_inverse()
+                .unwrap()
+        })
+        .collect();
+    for f in truth["features"].as_array().unwrap() {
+        if f["kind"] != "pole" {
+            continue;
+        }
+        let enu = Vector3::new(
+            f["enu_m"][0].as_f64().unwrap(),
+            f["enu_m"][1].as_f64().unwrap(),
+            f["enu_m"][2].as_f64().unwrap(),
+        );
+        let l: Vec<Vector3<f64>> = lidar_from_enu
+            .iter()
+            .map(|m| m.transform_point(&enu.into()).coords)
+            .collect();
+        if l.iter().all(|p| p.xy().norm() < 35.0) {
+            for k in 0..2 {
+                csv[k].push_str(&format!(
+                    "{},{},{}\n",
+                    l[k].x + noise(),
+                    l[k].y + noise(),
+                    l[k].z + noise()
+                ));
+            }
+        }
+    }
+    let (tk, sk) = (
+        dir.path().join("ne_keys.csv"),
+        dir.path().join("sw_keys.csv"),
+    );
+    std::fs::write(&tk, &csv[0]).unwrap();
+    std::fs::write(&sk, &csv[1]).unwrap();
+    let out_path = dir.path().join("sw_keys_refined.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(["refine", "--target"])
+        .arg(&ne_path)
+        .arg("--source")
+        .arg(&sw_path)
+        .arg("--target-keypoints")
+        .arg(&tk)
+        .arg("--source-keypoints")
+        .arg(&sk)
+        .arg("-o")
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+    let refined =
+        CalibrationDocument::from_json(&std::fs::read_to_string(&out_path).unwrap(), "r").unwrap();
+    let (pos0, yaw0) = pose_error(&sw, &truth["sensors"][1]);
+    let (pos1, yaw1) = pose_error(&refined, &truth["sensors"][1]);
+    println!(
+        "SW pose error: before {pos0:.3} m / {yaw0:.3}°, after key points {pos1:.3} m / {yaw1:.3}°"
+    );
+    assert!(pos1 < 0.05 && yaw1 < 0.08, "{pos1} m, {yaw1}°");
+}

@@ -6,20 +6,27 @@ use clap::Args;
 
 use super::export::read_calibration;
 use super::write_output;
-use crate::refine::refine;
+use crate::refine::{read_key_points, refine, refine_key_points};
 
 #[derive(Args, Debug)]
 pub struct RefineArgs {
     /// The reference calibration (kept as it is).
     #[arg(long)]
     pub target: PathBuf,
-    #[arg(long)]
-    pub target_capture: PathBuf,
+    /// ICP: the target's capture.
+    #[arg(long, required_unless_present = "target_keypoints")]
+    pub target_capture: Option<PathBuf>,
     /// The calibration to refine.
     #[arg(long)]
     pub source: PathBuf,
-    #[arg(long)]
-    pub source_capture: PathBuf,
+    #[arg(long, required_unless_present = "source_keypoints")]
+    pub source_capture: Option<PathBuf>,
+    /// Key points instead (the dissertation's simplified ICP): x,y,z CSV in the target's frame…
+    #[arg(long, requires = "source_keypoints")]
+    pub target_keypoints: Option<PathBuf>,
+    /// …and in the source's frame.
+    #[arg(long, requires = "target_keypoints")]
+    pub source_keypoints: Option<PathBuf>,
     /// Full rotations accumulated from each capture.
     #[arg(long, default_value_t = 10)]
     pub frames: usize,
@@ -34,13 +41,22 @@ pub fn run(args: &RefineArgs) -> anyhow::Result<()> {
     }
     let target = read_calibration(&args.target)?;
     let source = read_calibration(&args.source)?;
-    let r = refine(
-        &target,
-        &args.target_capture,
-        &source,
-        &args.source_capture,
-        args.frames.clamp(1, 200),
-    )?;
+    if let (Some(tk), Some(sk)) = (&args.target_keypoints, &args.source_keypoints) {
+        let (doc, matched, before, after) = refine_key_points(
+            &target,
+            &read_key_points(tk)?,
+            &source,
+            &read_key_points(sk)?,
+        )?;
+        write_output(&args.output, &doc.to_json())?;
+        println!("{matched} key points matched: RMS {before:.3} m → {after:.3} m");
+        println!("refined calibration written to {}", args.output.display());
+        return Ok(());
+    }
+    let (Some(tc), Some(sc)) = (&args.target_capture, &args.source_capture) else {
+        anyhow::bail!("ICP needs --target-capture and --source-capture (or give key points)");
+    };
+    let r = refine(&target, tc, &source, sc, args.frames.clamp(1, 200))?;
     write_output(&args.output, &r.document.to_json())?;
     let t = r.report.translation_m;
     println!(

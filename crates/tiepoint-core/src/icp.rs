@@ -378,3 +378,77 @@ mod tests {
         }
     }
 }
+
+/// The dissertation's simplified ICP (§3.5), without iteration: key points on fixed objects
+/// (poles, corners) of the target set, each matched to its nearest key point of the source
+/// set (both in the same ENU frame, within `max_distance_m`), then one rigid (Kabsch) fit
+/// p_target ≈ R·p_source + t. Returns the correction and the matched pairs' RMS before and after.
+pub fn key_point_alignment(
+    target: &[Vector3<f64>],
+    source: &[Vector3<f64>],
+    max_distance_m: f64,
+) -> Result<(Matrix3<f64>, Vector3<f64>, usize, f64, f64), String> {
+    use crate::fit::{Model, Observation, SolveOptions, solve};
+    let tree = KdTree::new(source);
+    let matched: Vec<(Vector3<f64>, Vector3<f64>)> = target
+        .iter()
+        .filter_map(|t| {
+            tree.nearest(t, max_distance_m)
+                .map(|(j, _)| (*t, source[j]))
+        })
+        .collect();
+    if matched.len() < 3 {
+        return Err(format!(
+            "only {} target key points have a source key point within {max_distance_m} m; at least 3 are needed",
+            matched.len()
+        ));
+    }
+    let obs: Vec<Observation> = matched
+        .iter()
+        .map(|(t, s)| Observation {
+            point_in_lidar: *s,
+            point_in_enu: *t,
+            has_height: true,
+            weight_h: 1.0,
+            weight_v: 1.0,
+        })
+        .collect();
+    let fit = solve(Model::Rigid, &obs, &SolveOptions::default()).map_err(|e| e.to_string())?;
+    let r: Matrix3<f64> = fit.enu_from_lidar.fixed_view::<3, 3>(0, 0).into();
+    let t: Vector3<f64> = fit.enu_from_lidar.fixed_view::<3, 1>(0, 3).into();
+    let rms = |f: &dyn Fn(&Vector3<f64>) -> Vector3<f64>| {
+        (matched
+            .iter()
+            .map(|(a, b)| (f(b) - a).norm_squared())
+            .sum::<f64>()
+            / matched.len() as f64)
+            .sqrt()
+    };
+    Ok((r, t, matched.len(), rms(&|s| *s), rms(&|s| r * s + t)))
+}
+
+#[cfg(test)]
+mod key_point_tests {
+    use super::*;
+
+    #[test]
+    fn key_points_recover_a_small_offset() {
+        let target: Vec<Vector3<f64>> = (0..12)
+            .map(|i| {
+                let a = f64::from(i) * 0.52;
+                Vector3::new(30.0 * a.cos(), 25.0 * a.sin(), f64::from(i % 3))
+            })
+            .collect();
+        let rot = Rotation3::from_euler_angles(0.0, 0.0, 0.4f64.to_radians());
+        let (r0, t0) = (rot.into_inner(), Vector3::new(0.3, -0.2, 0.05));
+        // The source is the target seen through the inverse error, plus a stray point.
+        let mut source: Vec<Vector3<f64>> =
+            target.iter().map(|p| r0.transpose() * (p - t0)).collect();
+        source.push(Vector3::new(100.0, 100.0, 0.0));
+        let (r, t, n, before, after) = key_point_alignment(&target, &source, 1.0).unwrap();
+        assert_eq!(n, 12);
+        assert!((r - r0).abs().max() < 1e-9 && (t - t0).norm() < 1e-9);
+        assert!(before > 0.2 && after < 1e-9);
+        assert!(key_point_alignment(&target[..2], &source, 1.0).is_err());
+    }
+}
