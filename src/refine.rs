@@ -193,8 +193,15 @@ pub fn refine_key_points(
             .collect()
     };
     let (t, s) = (to_enu(target, target_points), to_enu(source, source_points));
-    let (r, tr, matched, before, after) = tiepoint_core::icp::key_point_alignment(&t, &s, 1.0)
+    let a = tiepoint_core::icp::key_point_alignment(&t, &s, 1.0)
         .map_err(|e| anyhow::anyhow!("key-point alignment: {e}"))?;
+    let (r, tr, matched, before, after) = (
+        a.rotation,
+        a.translation,
+        a.matched,
+        a.rms_before_m,
+        a.rms_after_m,
+    );
     let mut corr = Matrix4::identity();
     corr.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
     corr.fixed_view_mut::<3, 1>(0, 3).copy_from(&tr);

@@ -379,6 +379,16 @@ mod tests {
     }
 }
 
+/// The result of [`key_point_alignment`]: p_target ≈ rotation·p_source + translation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeyPointAlignment {
+    pub rotation: Matrix3<f64>,
+    pub translation: Vector3<f64>,
+    pub matched: usize,
+    pub rms_before_m: f64,
+    pub rms_after_m: f64,
+}
+
 /// The dissertation's simplified ICP (§3.5), without iteration: key points on fixed objects
 /// (poles, corners) of the target set, each matched to its nearest key point of the source
 /// set (both in the same ENU frame, within `max_distance_m`), then one rigid (Kabsch) fit
@@ -387,7 +397,7 @@ pub fn key_point_alignment(
     target: &[Vector3<f64>],
     source: &[Vector3<f64>],
     max_distance_m: f64,
-) -> Result<(Matrix3<f64>, Vector3<f64>, usize, f64, f64), String> {
+) -> Result<KeyPointAlignment, String> {
     use crate::fit::{Model, Observation, SolveOptions, solve};
     let tree = KdTree::new(source);
     let matched: Vec<(Vector3<f64>, Vector3<f64>)> = target
@@ -424,7 +434,13 @@ pub fn key_point_alignment(
             / matched.len() as f64)
             .sqrt()
     };
-    Ok((r, t, matched.len(), rms(&|s| *s), rms(&|s| r * s + t)))
+    Ok(KeyPointAlignment {
+        rotation: r,
+        translation: t,
+        matched: matched.len(),
+        rms_before_m: rms(&|s| *s),
+        rms_after_m: rms(&|s| r * s + t),
+    })
 }
 
 #[cfg(test)]
@@ -445,10 +461,10 @@ mod key_point_tests {
         let mut source: Vec<Vector3<f64>> =
             target.iter().map(|p| r0.transpose() * (p - t0)).collect();
         source.push(Vector3::new(100.0, 100.0, 0.0));
-        let (r, t, n, before, after) = key_point_alignment(&target, &source, 1.0).unwrap();
-        assert_eq!(n, 12);
-        assert!((r - r0).abs().max() < 1e-9 && (t - t0).norm() < 1e-9);
-        assert!(before > 0.2 && after < 1e-9);
+        let a = key_point_alignment(&target, &source, 1.0).unwrap();
+        assert_eq!(a.matched, 12);
+        assert!((a.rotation - r0).abs().max() < 1e-9 && (a.translation - t0).norm() < 1e-9);
+        assert!(a.rms_before_m > 0.2 && a.rms_after_m < 1e-9);
         assert!(key_point_alignment(&target[..2], &source, 1.0).is_err());
     }
 }
