@@ -97,6 +97,31 @@ pub fn static_background(
     Ok((pts, chosen.len()))
 }
 
+/// `source` with the correction p_enu ← R·p_enu + t (in `frame`) applied, and `provenance`
+/// (plus the original transform and pose) recorded as its `refinement`.
+fn corrected(
+    frame: &LocalFrame,
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    source: &CalibrationDocument,
+    mut provenance: serde_json::Value,
+) -> CalibrationDocument {
+    let mut corr = Matrix4::identity();
+    corr.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+    corr.fixed_view_mut::<3, 1>(0, 3).copy_from(t);
+    let ecef_from_enu = frame.ecef_from_enu_matrix();
+    let enu_from_ecef = ecef_from_enu
+        .try_inverse()
+        .unwrap_or_else(Matrix4::identity);
+    let mut document = source.with_ecef_from_lidar(
+        &(ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix()),
+    );
+    provenance["original_ecef_from_lidar"] = json!(source.ecef_from_lidar);
+    provenance["original_sensor"] = json!(source.sensor);
+    document.refinement = Some(provenance);
+    document
+}
+
 pub struct Refined {
     pub document: CalibrationDocument,
     pub report: IcpReport,
@@ -128,26 +153,20 @@ pub fn refine(
     let tn = normals(&tp, &tree, 12, 1.0);
     let report = point_to_plane(&sp, &tp, &tn, &tree, &IcpOptions::default())?;
     let r = Matrix3::from_fn(|i, j| report.rotation[i][j]);
-    let mut corr = Matrix4::identity();
-    corr.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    corr.fixed_view_mut::<3, 1>(0, 3)
-        .copy_from(&Vector3::from(report.translation_m));
-    let ecef_from_enu = frame.ecef_from_enu_matrix();
-    let enu_from_ecef = ecef_from_enu
-        .try_inverse()
-        .unwrap_or_else(Matrix4::identity);
-    let refined = ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix();
-    let mut document = source.with_ecef_from_lidar(&refined);
-    document.refinement = Some(json!({
-        "method": "point-to-plane ICP (Huber kernel) on the static background of accumulated frames",
-        "target_generator": target.generator,
-        "target_origin": target.origin,
-        "frames": frames,
-        "voxel_m": VOXEL_M,
-        "icp": report,
-        "original_ecef_from_lidar": source.ecef_from_lidar,
-        "original_sensor": source.sensor,
-    }));
+    let mut document = corrected(
+        &frame,
+        &r,
+        &Vector3::from(report.translation_m),
+        source,
+        json!({
+            "method": "point-to-plane ICP (Huber kernel) on the static background of accumulated frames",
+            "target_generator": target.generator,
+            "target_origin": target.origin,
+            "frames": frames,
+            "voxel_m": VOXEL_M,
+            "icp": report,
+        }),
+    );
     document.warnings.push(format!(
         "refined by ICP against another sensor ({:.3} m → {:.3} m RMS, {:.0} % inliers); the pair residuals are those of the pair fit",
         report.rms_before_m,
@@ -202,22 +221,20 @@ pub fn refine_key_points(
         a.rms_before_m,
         a.rms_after_m,
     );
-    let mut corr = Matrix4::identity();
-    corr.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    corr.fixed_view_mut::<3, 1>(0, 3).copy_from(&tr);
-    let refined =
-        frame.ecef_from_enu_matrix() * corr * enu_from_ecef * source.ecef_from_lidar_matrix();
-    let mut document = source.with_ecef_from_lidar(&refined);
-    document.refinement = Some(json!({
-        "method": "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit",
-        "target_generator": target.generator,
-        "target_origin": target.origin,
-        "matched_key_points": matched,
-        "rms_before_m": before,
-        "rms_after_m": after,
-        "original_ecef_from_lidar": source.ecef_from_lidar,
-        "original_sensor": source.sensor,
-    }));
+    let mut document = corrected(
+        &frame,
+        &r,
+        &tr,
+        source,
+        json!({
+            "method": "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit",
+            "target_generator": target.generator,
+            "target_origin": target.origin,
+            "matched_key_points": matched,
+            "rms_before_m": before,
+            "rms_after_m": after,
+        }),
+    );
     document.warnings.push(format!("refined on {matched} key points against another sensor ({before:.3} m → {after:.3} m RMS); the pair residuals are those of the pair fit"));
     Ok((document, matched, before, after))
 }
