@@ -1,0 +1,644 @@
+//! The wgpu side: pipelines, the point and line buffers, the per-view targets. A view renders
+//! into its own colour + Depth32Float target (`render`), then one full-screen triangle puts
+//! it on the destination (`composite`) — egui's own pass has no depth buffer.
+
+use wgpu::util::DeviceExt;
+
+use crate::camera::{Camera, Projection, Viewport, to_gpu};
+use crate::colour::ColourMode;
+use crate::points::PackedPoints;
+
+/// Colour target of a view. Colours are in display (gamma) space end to end, like egui's.
+pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Points per storage buffer (64 MiB): under every adapter's default binding limit.
+pub const POINTS_PER_CHUNK: usize = 4 << 20;
+
+/// Every shader module, as compiled: (name, WGSL). The naga test validates each.
+pub fn shader_sources() -> [(&'static str, String); 4] {
+    let common = include_str!("../shaders/common.wgsl");
+    [
+        (
+            "points",
+            format!("{common}\n{}", include_str!("../shaders/points.wgsl")),
+        ),
+        (
+            "lines",
+            format!("{common}\n{}", include_str!("../shaders/lines.wgsl")),
+        ),
+        (
+            "composite",
+            include_str!("../shaders/composite.wgsl").to_string(),
+        ),
+        (
+            "baseline",
+            include_str!("../shaders/baseline.wgsl").to_string(),
+        ),
+    ]
+}
+
+/// How points look. Sizes are in logical pixels (scaled by the display's pixels per point).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PointStyle {
+    pub mode: ColourMode,
+    /// Pixels, or metres when `size_in_metres` (then shrinking with distance).
+    pub size: f32,
+    pub size_in_metres: bool,
+    pub min_px: f32,
+    pub max_px: f32,
+    pub round: bool,
+    /// Ramp limits (intensity, height in m, distance in m).
+    pub range: (f32, f32),
+    pub solid: [f32; 3],
+    pub hide_moving: bool,
+    /// Bit k set: sensor k hidden.
+    pub hidden_sensors: u32,
+    /// Sensor whose origin the distance ramp measures from (render-origin coordinates).
+    pub sensor_position: [f32; 3],
+    /// Eye-dome lighting strength; 0 turns it off.
+    pub edl_strength: f32,
+    pub edl_radius_px: f32,
+    pub background: [f32; 3],
+}
+
+impl Default for PointStyle {
+    fn default() -> Self {
+        Self {
+            mode: ColourMode::Intensity,
+            size: 2.0,
+            size_in_metres: false,
+            min_px: 1.0,
+            max_px: 32.0,
+            round: false,
+            range: (0.0, 100.0),
+            solid: [0.9, 0.9, 0.9],
+            hide_moving: false,
+            hidden_sensors: 0,
+            sensor_position: [0.0; 3],
+            edl_strength: 0.0,
+            edl_radius_px: 1.0,
+            background: [0.07, 0.08, 0.09],
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct FrameUniform {
+    view_proj: [[f32; 4]; 4],
+    viewport: [f32; 4],
+    sensor: [f32; 4],
+    point: [f32; 4],
+    mode: [u32; 4],
+    range: [f32; 4],
+    solid: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct CompositeUniform {
+    params: [f32; 4],
+    background: [f32; 4],
+}
+
+/// One vertex of a line segment (pairs make segments), about the render origin.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LineVertex {
+    pub position: [f32; 3],
+    pub colour: [u8; 4],
+}
+
+/// Points on the GPU: one storage buffer (and bind group) per chunk.
+pub struct GpuPoints {
+    chunks: Vec<Chunk>,
+    len: usize,
+}
+
+struct Chunk {
+    bind_group: wgpu::BindGroup,
+    points: wgpu::Buffer,
+    count: u32,
+}
+
+impl GpuPoints {
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The point buffers, also usable as vertex buffers (x, y, z at offset 0, stride 16).
+    pub fn buffers(&self) -> impl Iterator<Item = (&wgpu::Buffer, u32)> {
+        self.chunks.iter().map(|c| (&c.points, c.count))
+    }
+}
+
+#[derive(Default)]
+pub struct GpuLines {
+    buffer: Option<wgpu::Buffer>,
+    count: u32,
+}
+
+/// A view's own render targets and uniforms, sized to the view in physical pixels.
+pub struct Targets {
+    pub size: [u32; 2],
+    colour_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    frame_buffer: wgpu::Buffer,
+    frame_bind_group: wgpu::BindGroup,
+    composite_buffer: wgpu::Buffer,
+    composite_bind_group: wgpu::BindGroup,
+}
+
+impl Targets {
+    pub fn colour_view(&self) -> &wgpu::TextureView {
+        &self.colour_view
+    }
+
+    pub fn depth_view(&self) -> &wgpu::TextureView {
+        &self.depth_view
+    }
+}
+
+/// Pipelines and layouts for one device and one destination format.
+pub struct Renderer {
+    frame_layout: wgpu::BindGroupLayout,
+    points_layout: wgpu::BindGroupLayout,
+    composite_layout: wgpu::BindGroupLayout,
+    quads: wgpu::RenderPipeline,
+    dots: wgpu::RenderPipeline,
+    lines: wgpu::RenderPipeline,
+    composite: wgpu::RenderPipeline,
+    /// Bound where a cloud has no colours.
+    no_rgb: wgpu::Buffer,
+}
+
+fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn storage_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::VERTEX,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only: true },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// Reverse Z: nearer is greater; cleared to 0.
+fn depth_state(write: bool) -> Option<wgpu::DepthStencilState> {
+    Some(wgpu::DepthStencilState {
+        format: DEPTH_FORMAT,
+        depth_write_enabled: Some(write),
+        depth_compare: Some(wgpu::CompareFunction::GreaterEqual),
+        stencil: wgpu::StencilState::default(),
+        bias: wgpu::DepthBiasState::default(),
+    })
+}
+
+pub(crate) fn module(device: &wgpu::Device, name: &str) -> wgpu::ShaderModule {
+    let source = shader_sources()
+        .into_iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, s)| s)
+        .unwrap_or_default();
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(name),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
+}
+
+impl Renderer {
+    /// `output_format` is what `composite` draws into (egui's target, or an image).
+    pub fn new(device: &wgpu::Device, output_format: wgpu::TextureFormat) -> Self {
+        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("tiepoint frame"),
+            entries: &[uniform_entry(
+                0,
+                wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+            )],
+        });
+        let points_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("tiepoint points"),
+            entries: &[storage_entry(0), storage_entry(1)],
+        });
+        let composite_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("tiepoint composite"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Depth,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
+            ],
+        });
+        let points_module = module(device, "points");
+        let lines_module = module(device, "lines");
+        let composite_module = module(device, "composite");
+        let points_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("tiepoint points"),
+            bind_group_layouts: &[Some(&frame_layout), Some(&points_layout)],
+            immediate_size: 0,
+        });
+        let lines_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("tiepoint lines"),
+            bind_group_layouts: &[Some(&frame_layout)],
+            immediate_size: 0,
+        });
+        let composite_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("tiepoint composite"),
+            bind_group_layouts: &[Some(&composite_layout)],
+            immediate_size: 0,
+        });
+        let colour_target = [Some(wgpu::ColorTargetState {
+            format: COLOUR_FORMAT,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        })];
+        let point_pipeline = |entry: &str, topology| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&points_pl),
+                vertex: wgpu::VertexState {
+                    module: &points_module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology,
+                    ..Default::default()
+                },
+                depth_stencil: depth_state(true),
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &points_module,
+                    entry_point: Some("fs_main"),
+                    compilation_options: Default::default(),
+                    targets: &colour_target,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let quads = point_pipeline("vs_quad", wgpu::PrimitiveTopology::TriangleList);
+        let dots = point_pipeline("vs_point", wgpu::PrimitiveTopology::PointList);
+        let lines = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("tiepoint lines"),
+            layout: Some(&lines_pl),
+            vertex: wgpu::VertexState {
+                module: &lines_module,
+                entry_point: Some("vs_line"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<LineVertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Unorm8x4],
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::LineList,
+                ..Default::default()
+            },
+            depth_stencil: depth_state(false),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &lines_module,
+                entry_point: Some("fs_line"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: COLOUR_FORMAT,
+                    blend: Some(wgpu::BlendState::ALPHA_BLENDING),
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let composite = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("tiepoint composite"),
+            layout: Some(&composite_pl),
+            vertex: wgpu::VertexState {
+                module: &composite_module,
+                entry_point: Some("vs_fullscreen"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &composite_module,
+                entry_point: Some("fs_composite"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: output_format,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let no_rgb = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("tiepoint no rgb"),
+            contents: &[255; 4],
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        Self {
+            frame_layout,
+            points_layout,
+            composite_layout,
+            quads,
+            dots,
+            lines,
+            composite,
+            no_rgb,
+        }
+    }
+
+    /// Uploads points once per loaded frame (not per UI frame).
+    pub fn upload_points(&self, device: &wgpu::Device, points: &PackedPoints) -> GpuPoints {
+        let mut chunks = Vec::new();
+        for (k, part) in points.points.chunks(POINTS_PER_CHUNK).enumerate() {
+            let buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("tiepoint points"),
+                contents: bytemuck::cast_slice(part),
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::VERTEX,
+            });
+            let rgb = points.rgb.as_ref().map(|rgb| {
+                let from = k * POINTS_PER_CHUNK;
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("tiepoint rgb"),
+                    contents: bytemuck::cast_slice(&rgb[from..from + part.len()]),
+                    usage: wgpu::BufferUsages::STORAGE,
+                })
+            });
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("tiepoint points"),
+                layout: &self.points_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: buffer.as_entire_binding(),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: rgb.as_ref().unwrap_or(&self.no_rgb).as_entire_binding(),
+                    },
+                ],
+            });
+            chunks.push(Chunk {
+                bind_group,
+                points: buffer,
+                count: part.len() as u32,
+            });
+        }
+        GpuPoints {
+            chunks,
+            len: points.len(),
+        }
+    }
+
+    pub fn upload_lines(&self, device: &wgpu::Device, lines: &[LineVertex]) -> GpuLines {
+        if lines.is_empty() {
+            return GpuLines::default();
+        }
+        GpuLines {
+            buffer: Some(
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("tiepoint lines"),
+                    contents: bytemuck::cast_slice(lines),
+                    usage: wgpu::BufferUsages::VERTEX,
+                }),
+            ),
+            count: lines.len() as u32,
+        }
+    }
+
+    /// Targets for a view of `size` physical pixels; reuse them while the size holds.
+    pub fn targets(&self, device: &wgpu::Device, size: [u32; 2]) -> Targets {
+        let size = [size[0].max(1), size[1].max(1)];
+        let texture = |format, label| {
+            device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d {
+                        width: size[0],
+                        height: size[1],
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+                        | wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                })
+                .create_view(&wgpu::TextureViewDescriptor::default())
+        };
+        let colour_view = texture(COLOUR_FORMAT, "tiepoint colour");
+        let depth_view = texture(DEPTH_FORMAT, "tiepoint depth");
+        let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("tiepoint frame"),
+            size: std::mem::size_of::<FrameUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("tiepoint frame"),
+            layout: &self.frame_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: frame_buffer.as_entire_binding(),
+            }],
+        });
+        let composite_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("tiepoint composite"),
+            size: std::mem::size_of::<CompositeUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let composite_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("tiepoint composite"),
+            layout: &self.composite_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&colour_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&depth_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: composite_buffer.as_entire_binding(),
+                },
+            ],
+        });
+        Targets {
+            size,
+            colour_view,
+            depth_view,
+            frame_buffer,
+            frame_bind_group,
+            composite_buffer,
+            composite_bind_group,
+        }
+    }
+
+    /// Renders points and lines into the view's targets. `pixels_per_point` scales the
+    /// style's logical-pixel sizes to the target's physical pixels; `origin_px` is where the
+    /// view's top-left corner will be in the destination of `composite`, physical pixels.
+    #[allow(clippy::too_many_arguments)]
+    pub fn render(
+        &self,
+        queue: &wgpu::Queue,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &Targets,
+        points: Option<&GpuPoints>,
+        lines: &GpuLines,
+        camera: &Camera,
+        style: &PointStyle,
+        pixels_per_point: f32,
+        origin_px: [f32; 2],
+    ) {
+        let [w, h] = targets.size;
+        let viewport = Viewport::new(f64::from(w), f64::from(h));
+        let ppp = pixels_per_point.max(0.1);
+        let flags = u32::from(style.round)
+            | if style.mode == ColourMode::Rgb { 2 } else { 0 }
+            | if style.hide_moving { 4 } else { 0 };
+        let uniform = FrameUniform {
+            view_proj: to_gpu(&camera.view_projection(&viewport)),
+            viewport: [w as f32, h as f32, 1.0 / w as f32, 1.0 / h as f32],
+            sensor: {
+                let s = style.sensor_position;
+                [
+                    s[0],
+                    s[1],
+                    s[2],
+                    camera.pixels_per_metre_at_unit_w(&viewport) as f32,
+                ]
+            },
+            point: [
+                if style.size_in_metres {
+                    style.size
+                } else {
+                    style.size * ppp
+                },
+                if style.size_in_metres { 1.0 } else { 0.0 },
+                style.min_px * ppp,
+                style.max_px.max(style.min_px) * ppp,
+            ],
+            mode: [style.mode as u32, flags, style.hidden_sensors, 0],
+            range: [style.range.0, style.range.1, 0.0, 0.0],
+            solid: [style.solid[0], style.solid[1], style.solid[2], 1.0],
+        };
+        queue.write_buffer(&targets.frame_buffer, 0, bytemuck::bytes_of(&uniform));
+        let composite = CompositeUniform {
+            params: [
+                origin_px[0],
+                origin_px[1],
+                style.edl_strength,
+                style.edl_radius_px * ppp,
+            ],
+            background: [
+                style.background[0],
+                style.background[1],
+                style.background[2],
+                if camera.projection == Projection::Orthographic {
+                    1.0
+                } else {
+                    0.0
+                },
+            ],
+        };
+        queue.write_buffer(&targets.composite_buffer, 0, bytemuck::bytes_of(&composite));
+        let bg = style.background.map(f64::from);
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("tiepoint view"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &targets.colour_view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color {
+                        r: bg[0],
+                        g: bg[1],
+                        b: bg[2],
+                        a: 1.0,
+                    }),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &targets.depth_view,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(0.0),
+                    store: wgpu::StoreOp::Store,
+                }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_bind_group(0, &targets.frame_bind_group, &[]);
+        if let Some(points) = points {
+            let one_pixel = !style.size_in_metres && style.size * ppp <= 1.0 && !style.round;
+            pass.set_pipeline(if one_pixel { &self.dots } else { &self.quads });
+            for c in &points.chunks {
+                pass.set_bind_group(1, &c.bind_group, &[]);
+                pass.draw(0..if one_pixel { c.count } else { c.count * 6 }, 0..1);
+            }
+        }
+        if let Some(buffer) = &lines.buffer {
+            pass.set_pipeline(&self.lines);
+            pass.set_vertex_buffer(0, buffer.slice(..));
+            pass.draw(0..lines.count, 0..1);
+        }
+    }
+
+    /// Draws the rendered view into the current pass, whose viewport covers the view.
+    pub fn composite(&self, pass: &mut wgpu::RenderPass<'_>, targets: &Targets) {
+        pass.set_pipeline(&self.composite);
+        pass.set_bind_group(0, &targets.composite_bind_group, &[]);
+        pass.draw(0..3, 0..1);
+    }
+}

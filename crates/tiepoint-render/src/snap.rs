@@ -1,0 +1,598 @@
+//! Snapping a picked point to what the operator meant: the point itself, the highest point
+//! nearby, the axis of a pole, or the corner where two walls meet. Works on the points about
+//! the render origin, z up (the sensor's frame). Every result carries its spread.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::points::{PackedPoints, sensor_of};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SnapMode {
+    Nearest,
+    Highest,
+    /// The axis of the vertical cylinder around the click, at the ground or clicked height.
+    Pole {
+        at_ground: bool,
+    },
+    /// Where two vertical planes meet, at the clicked height.
+    Corner,
+}
+
+impl SnapMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Nearest => "nearest point",
+            Self::Highest => "highest point",
+            Self::Pole { at_ground: true } => "pole (at ground)",
+            Self::Pole { at_ground: false } => "pole (clicked height)",
+            Self::Corner => "corner",
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Snapped {
+    pub position: [f64; 3],
+    /// One-sigma horizontal uncertainty of `position`, metres.
+    pub spread_m: f64,
+    pub points_used: usize,
+    /// Pole radius, metres, when a circle was fitted.
+    pub radius_m: Option<f64>,
+    /// How it was found, for the status line.
+    pub how: String,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SnapError {
+    #[error(
+        "only {found} points within {radius_m} m of the click above the ground; a {what} needs at least {needed}"
+    )]
+    TooFewPoints {
+        what: &'static str,
+        found: usize,
+        needed: usize,
+        radius_m: f64,
+    },
+    #[error(
+        "the points around the click are not a pole: {why}; try 'nearest point' or click the pole's middle"
+    )]
+    NotAPole { why: String },
+    #[error("no corner here: {why}; click close to where the two walls meet")]
+    NotACorner { why: String },
+}
+
+fn pos(points: &PackedPoints, i: usize) -> Vector3<f64> {
+    let p = points.position(i);
+    Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+}
+
+/// Indices of visible points within `radius` (horizontally) of `c`.
+fn column(
+    points: &PackedPoints,
+    c: &Vector3<f64>,
+    radius: f64,
+    visible: &dyn Fn(u32) -> bool,
+) -> Vec<usize> {
+    let r2 = radius * radius;
+    let (x, y) = (c.x as f32, c.y as f32);
+    (0..points.len())
+        .filter(|&i| {
+            let p = points.points[i];
+            let d2 = f64::from((p[0] - x) * (p[0] - x) + (p[1] - y) * (p[1] - y));
+            d2 <= r2 && visible(p[3].to_bits())
+        })
+        .collect()
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((v.len() - 1) as f64 * q).round() as usize])
+}
+
+/// Ground height near `c`: a low percentile of the heights in a 2.5 m disc.
+fn ground_height(points: &PackedPoints, c: &Vector3<f64>, visible: &dyn Fn(u32) -> bool) -> f64 {
+    let zs: Vec<f64> = column(points, c, 2.5, visible)
+        .into_iter()
+        .map(|i| pos(points, i).z)
+        .collect();
+    percentile(zs, 0.05).unwrap_or(c.z)
+}
+
+pub fn snap(
+    points: &PackedPoints,
+    picked: usize,
+    mode: SnapMode,
+    visible: &dyn Fn(u32) -> bool,
+) -> Result<Snapped, SnapError> {
+    let p = pos(points, picked);
+    match mode {
+        SnapMode::Nearest => Ok(Snapped {
+            position: p.into(),
+            spread_m: 0.0,
+            points_used: 1,
+            radius_m: None,
+            how: "the picked point".into(),
+        }),
+        SnapMode::Highest => {
+            let around = column(points, &p, 0.3, visible);
+            let top = around
+                .iter()
+                .copied()
+                .max_by(|&a, &b| pos(points, a).z.total_cmp(&pos(points, b).z))
+                .unwrap_or(picked);
+            Ok(Snapped {
+                position: pos(points, top).into(),
+                spread_m: 0.0,
+                points_used: around.len().max(1),
+                radius_m: None,
+                how: format!("highest of {} points within 0.3 m", around.len().max(1)),
+            })
+        }
+        SnapMode::Pole { at_ground } => pole(points, picked, at_ground, visible),
+        SnapMode::Corner => corner(points, picked, visible),
+    }
+}
+
+/// Search radius around the click for a pole, metres (poles up to 0.5 m across).
+const POLE_SEARCH_M: f64 = 0.8;
+const MIN_POLE_POINTS: usize = 8;
+
+fn pole(
+    points: &PackedPoints,
+    picked: usize,
+    at_ground: bool,
+    visible: &dyn Fn(u32) -> bool,
+) -> Result<Snapped, SnapError> {
+    let p = pos(points, picked);
+    let ground = ground_height(points, &p, visible);
+    // A band of the column around the clicked height, clear of the ground.
+    let (lo, hi) = ((p.z - 1.5).max(ground + 0.3), p.z + 1.5);
+    let gather = |c: &Vector3<f64>, radius: f64| -> Vec<usize> {
+        column(points, c, radius, visible)
+            .into_iter()
+            .filter(|&i| (lo..=hi).contains(&pos(points, i).z))
+            .collect()
+    };
+    let xy_of = |idx: &[usize]| -> Vec<[f64; 2]> {
+        idx.iter()
+            .map(|&i| {
+                let q = pos(points, i);
+                [q.x, q.y]
+            })
+            .collect()
+    };
+    let plausible = |c: &Circle| {
+        (0.015..=0.5).contains(&c.r)
+            && c.sigma_centre < c.r.max(0.02)
+            && (c.cx - p.x).hypot(c.cy - p.y) < POLE_SEARCH_M
+    };
+    let mut used = gather(&p, POLE_SEARCH_M);
+    if used.len() < MIN_POLE_POINTS {
+        return Err(SnapError::TooFewPoints {
+            what: "pole",
+            found: used.len(),
+            needed: MIN_POLE_POINTS,
+            radius_m: POLE_SEARCH_M,
+        });
+    }
+    // Close around the click first (a sign or a neighbour may sit within the wider radius).
+    let near = gather(&p, 0.4);
+    let mut fit = (near.len() >= MIN_POLE_POINTS)
+        .then(|| robust_circle(&xy_of(&near)))
+        .flatten()
+        .filter(|(c, _)| plausible(c));
+    if fit.is_some() {
+        used = near;
+    } else {
+        fit = robust_circle(&xy_of(&used));
+    }
+    // Once the pole is found, look again around its axis, just wider than the pole, so
+    // neighbours within the first search radius drop out.
+    if let Some((c, _)) = fit.filter(|(c, _)| plausible(c)) {
+        let again = gather(
+            &Vector3::new(c.cx, c.cy, p.z),
+            (c.r + 0.25).min(POLE_SEARCH_M),
+        );
+        if again.len() >= MIN_POLE_POINTS {
+            if let Some(f) = robust_circle(&xy_of(&again)).filter(|(c, _)| plausible(c)) {
+                fit = Some(f);
+                used = again;
+            }
+        }
+    }
+    let z = if at_ground { ground } else { p.z };
+    let sensor = points
+        .sensors
+        .get(sensor_of(points.attributes(picked)))
+        .map(|s| Vector3::new(f64::from(s[0]), f64::from(s[1]), f64::from(s[2])));
+    match fit {
+        Some((c, n)) if plausible(&c) => Ok(Snapped {
+            position: [c.cx, c.cy, z],
+            spread_m: c.sigma_centre,
+            points_used: n,
+            radius_m: Some(c.r),
+            how: format!(
+                "pole axis from a circle fit to {n} points: radius {:.3} m, RMS {:.3} m",
+                c.r, c.rms
+            ),
+        }),
+        // Thin posts carry too few points per ring for a circle: the mean of the points moved
+        // away from the sensor by half their width across the line of sight.
+        _ => thin_post(points, &used, sensor, z).ok_or_else(|| SnapError::NotAPole {
+            why: match fit {
+                Some((c, _)) => format!(
+                    "the best circle has radius {:.2} m and centre uncertainty {:.2} m",
+                    c.r, c.sigma_centre
+                ),
+                None => "no circle fits".into(),
+            },
+        }),
+    }
+}
+
+/// Fit, drop what is far off the circle (signs, arms, a passer-by), refit until the kept
+/// set settles. Returns the circle and how many points it kept.
+fn robust_circle(xy: &[[f64; 2]]) -> Option<(Circle, usize)> {
+    // Seeded RANSAC over pole-sized circles picks the points of one pole among signs and
+    // neighbours; least squares on those, trimmed until the kept set settles.
+    let inliers = ransac_circle_inliers(xy).unwrap_or_else(|| xy.to_vec());
+    let mut c = fit_circle(&inliers)?;
+    let mut kept_n = inliers.len();
+    for _ in 0..6 {
+        let r: Vec<f64> = xy.iter().map(|q| c.residual(q).abs()).collect();
+        let cut = (2.5 * percentile(r, 0.5).unwrap_or(0.0) * 1.4826).clamp(0.025, 0.06);
+        let kept: Vec<[f64; 2]> = xy
+            .iter()
+            .copied()
+            .filter(|q| c.residual(q).abs() <= cut)
+            .collect();
+        if kept.len() < MIN_POLE_POINTS || kept.len() == kept_n {
+            break;
+        }
+        kept_n = kept.len();
+        c = fit_circle(&kept)?;
+    }
+    Some((c, kept_n))
+}
+
+const CIRCLE_TOLERANCE_M: f64 = 0.03;
+
+fn ransac_circle_inliers(xy: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
+    if xy.len() < MIN_POLE_POINTS {
+        return None;
+    }
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut best: Option<(usize, Circle)> = None;
+    for _ in 0..400 {
+        let pick = |rng: &mut u64| xy[(next(rng) % xy.len() as u64) as usize];
+        let (a, b, c) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
+        let Some(circle) = fit_circle(&[a, b, c]) else {
+            continue;
+        };
+        if !(0.015..=0.5).contains(&circle.r) {
+            continue;
+        }
+        let n = xy
+            .iter()
+            .filter(|q| circle.residual(q).abs() <= CIRCLE_TOLERANCE_M)
+            .count();
+        if best.as_ref().is_none_or(|(m, _)| n > *m) {
+            best = Some((n, circle));
+        }
+    }
+    let (n, circle) = best?;
+    (n >= MIN_POLE_POINTS).then(|| {
+        xy.iter()
+            .copied()
+            .filter(|q| circle.residual(q).abs() <= CIRCLE_TOLERANCE_M)
+            .collect()
+    })
+}
+
+fn thin_post(
+    points: &PackedPoints,
+    used: &[usize],
+    sensor: Option<Vector3<f64>>,
+    z: f64,
+) -> Option<Snapped> {
+    let n = used.len() as f64;
+    let mean = used.iter().map(|&i| pos(points, i)).sum::<Vector3<f64>>() / n;
+    let sensor = sensor?;
+    let los = Vector3::new(mean.x - sensor.x, mean.y - sensor.y, 0.0).try_normalize(1e-9)?;
+    let across = Vector3::new(-los.y, los.x, 0.0);
+    let lateral: Vec<f64> = used
+        .iter()
+        .map(|&i| (pos(points, i) - mean).dot(&across))
+        .collect();
+    let half_width =
+        (percentile(lateral.clone(), 0.95)? - percentile(lateral.clone(), 0.05)?) / 2.0;
+    if half_width > 0.25 {
+        return None; // a wall or a car, not a post
+    }
+    let sd = (lateral.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+    let c = mean + los * (half_width * std::f64::consts::FRAC_PI_4);
+    Some(Snapped {
+        position: [c.x, c.y, z],
+        spread_m: (sd / n.sqrt()).hypot(half_width * 0.3),
+        points_used: used.len(),
+        radius_m: Some(half_width),
+        how: format!(
+            "thin post: mean of {} points set back by its half width {:.3} m",
+            used.len(),
+            half_width
+        ),
+    })
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Circle {
+    cx: f64,
+    cy: f64,
+    r: f64,
+    rms: f64,
+    sigma_centre: f64,
+}
+
+impl Circle {
+    fn residual(&self, q: &[f64; 2]) -> f64 {
+        (q[0] - self.cx).hypot(q[1] - self.cy) - self.r
+    }
+}
+
+/// Geometric circle fit: algebraic (Kåsa) start, then Gauss-Newton on the distances.
+fn fit_circle(xy: &[[f64; 2]]) -> Option<Circle> {
+    let n = xy.len();
+    if n < 3 {
+        return None;
+    }
+    let (mx, my) = (
+        xy.iter().map(|q| q[0]).sum::<f64>() / n as f64,
+        xy.iter().map(|q| q[1]).sum::<f64>() / n as f64,
+    );
+    // Kåsa on centred coordinates: x² + y² + D x + E y + F = 0.
+    let mut a = Matrix3::zeros();
+    let mut b = Vector3::zeros();
+    for q in xy {
+        let (x, y) = (q[0] - mx, q[1] - my);
+        let row = Vector3::new(x, y, 1.0);
+        a += row * row.transpose();
+        b -= row * (x * x + y * y);
+    }
+    let s = a.lu().solve(&b)?;
+    let (mut cx, mut cy) = (-s.x / 2.0, -s.y / 2.0);
+    let mut r = (cx * cx + cy * cy - s.z).max(0.0).sqrt();
+    let mut cov = Matrix3::identity();
+    let mut rms = 0.0;
+    for _ in 0..30 {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        let mut ss = 0.0;
+        for q in xy {
+            let (dx, dy) = (q[0] - mx - cx, q[1] - my - cy);
+            let d = dx.hypot(dy).max(1e-12);
+            let res = d - r;
+            let j = Vector3::new(-dx / d, -dy / d, -1.0);
+            jtj += j * j.transpose();
+            jtr += j * res;
+            ss += res * res;
+        }
+        rms = (ss / n as f64).sqrt();
+        cov = jtj.try_inverse()?;
+        let step = -(cov * jtr);
+        cx += step.x;
+        cy += step.y;
+        r += step.z;
+        if step.norm() < 1e-10 {
+            break;
+        }
+    }
+    let dof = (n as f64 - 3.0).max(1.0);
+    let s2 = rms * rms * n as f64 / dof;
+    let sigma_centre = ((cov[(0, 0)] + cov[(1, 1)]) * s2).sqrt();
+    (r.is_finite() && cx.is_finite() && cy.is_finite()).then_some(Circle {
+        cx: cx + mx,
+        cy: cy + my,
+        r: r.abs(),
+        rms,
+        sigma_centre,
+    })
+}
+
+const CORNER_SEARCH_M: f64 = 1.5;
+const MIN_WALL_POINTS: usize = 12;
+
+fn corner(
+    points: &PackedPoints,
+    picked: usize,
+    visible: &dyn Fn(u32) -> bool,
+) -> Result<Snapped, SnapError> {
+    let p = pos(points, picked);
+    let ground = ground_height(points, &p, visible);
+    let (lo, hi) = ((p.z - 1.0).max(ground + 0.3), p.z + 1.0);
+    let xy: Vec<[f64; 2]> = column(points, &p, CORNER_SEARCH_M, visible)
+        .into_iter()
+        .map(|i| pos(points, i))
+        .filter(|q| (lo..=hi).contains(&q.z))
+        .map(|q| [q.x, q.y])
+        .collect();
+    if xy.len() < 2 * MIN_WALL_POINTS {
+        return Err(SnapError::TooFewPoints {
+            what: "corner",
+            found: xy.len(),
+            needed: 2 * MIN_WALL_POINTS,
+            radius_m: CORNER_SEARCH_M,
+        });
+    }
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let first = ransac_line(&xy, &mut rng).ok_or_else(|| SnapError::NotACorner {
+        why: "no straight wall".into(),
+    })?;
+    let rest: Vec<[f64; 2]> = xy
+        .iter()
+        .copied()
+        .filter(|q| first.distance(q) > 2.0 * LINE_TOLERANCE_M)
+        .collect();
+    let second = ransac_line(&rest, &mut rng).ok_or_else(|| SnapError::NotACorner {
+        why: "only one wall".into(),
+    })?;
+    let sin = (first.dir[0] * second.dir[1] - first.dir[1] * second.dir[0]).abs();
+    if sin < 0.42 {
+        return Err(SnapError::NotACorner {
+            why: format!(
+                "the two walls meet at {:.0}°; a corner needs 25° or more",
+                sin.asin().to_degrees()
+            ),
+        });
+    }
+    // Intersection: first.point + t first.dir = second.point + s second.dir.
+    let (d1, d2) = (first.dir, second.dir);
+    let w = [
+        second.point[0] - first.point[0],
+        second.point[1] - first.point[1],
+    ];
+    let den = d1[0] * d2[1] - d1[1] * d2[0];
+    let t = (w[0] * d2[1] - w[1] * d2[0]) / den;
+    let c = [first.point[0] + t * d1[0], first.point[1] + t * d1[1]];
+    if (c[0] - p.x).hypot(c[1] - p.y) > 1.0 {
+        return Err(SnapError::NotACorner {
+            why: format!(
+                "the walls meet {:.1} m from the click",
+                (c[0] - p.x).hypot(c[1] - p.y)
+            ),
+        });
+    }
+    let spread = (first.sigma_offset.powi(2) + second.sigma_offset.powi(2)).sqrt() / sin;
+    Ok(Snapped {
+        position: [c[0], c[1], p.z],
+        spread_m: spread,
+        points_used: first.inliers + second.inliers,
+        radius_m: None,
+        how: format!(
+            "corner of two walls ({} and {} points, {:.0}° apart)",
+            first.inliers,
+            second.inliers,
+            sin.asin().to_degrees()
+        ),
+    })
+}
+
+const LINE_TOLERANCE_M: f64 = 0.04;
+
+#[derive(Clone, Copy, Debug)]
+struct Line {
+    point: [f64; 2],
+    dir: [f64; 2],
+    inliers: usize,
+    /// One-sigma uncertainty of the line's offset near its centre, metres.
+    sigma_offset: f64,
+}
+
+impl Line {
+    fn distance(&self, q: &[f64; 2]) -> f64 {
+        ((q[0] - self.point[0]) * self.dir[1] - (q[1] - self.point[1]) * self.dir[0]).abs()
+    }
+}
+
+fn next(rng: &mut u64) -> u64 {
+    *rng ^= *rng << 13;
+    *rng ^= *rng >> 7;
+    *rng ^= *rng << 17;
+    *rng
+}
+
+/// The line with most points within the tolerance (seeded RANSAC), refined by total least
+/// squares on its inliers.
+fn ransac_line(xy: &[[f64; 2]], rng: &mut u64) -> Option<Line> {
+    if xy.len() < MIN_WALL_POINTS {
+        return None;
+    }
+    let mut best: Option<(usize, Line)> = None;
+    for _ in 0..300 {
+        let a = xy[(next(rng) % xy.len() as u64) as usize];
+        let b = xy[(next(rng) % xy.len() as u64) as usize];
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len < 0.1 {
+            continue;
+        }
+        let l = Line {
+            point: a,
+            dir: [(b[0] - a[0]) / len, (b[1] - a[1]) / len],
+            inliers: 0,
+            sigma_offset: 0.0,
+        };
+        let n = xy
+            .iter()
+            .filter(|q| l.distance(q) <= LINE_TOLERANCE_M)
+            .count();
+        if best.as_ref().is_none_or(|(m, _)| n > *m) {
+            best = Some((n, l));
+        }
+    }
+    let (_, l) = best?;
+    let inl: Vec<[f64; 2]> = xy
+        .iter()
+        .copied()
+        .filter(|q| l.distance(q) <= LINE_TOLERANCE_M)
+        .collect();
+    if inl.len() < MIN_WALL_POINTS {
+        return None;
+    }
+    let n = inl.len() as f64;
+    let m = [
+        inl.iter().map(|q| q[0]).sum::<f64>() / n,
+        inl.iter().map(|q| q[1]).sum::<f64>() / n,
+    ];
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for q in &inl {
+        let (x, y) = (q[0] - m[0], q[1] - m[1]);
+        sxx += x * x;
+        sxy += x * y;
+        syy += y * y;
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let dir = [theta.cos(), theta.sin()];
+    let mut line = Line {
+        point: m,
+        dir,
+        inliers: inl.len(),
+        sigma_offset: 0.0,
+    };
+    let ss: f64 = inl.iter().map(|q| line.distance(q).powi(2)).sum();
+    line.sigma_offset = (ss / (n - 2.0).max(1.0)).sqrt() / n.sqrt();
+    Some(line)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn circle_fit_recovers_a_half_arc() {
+        let xy: Vec<[f64; 2]> = (0..40)
+            .map(|k| {
+                let a = -1.4 + 2.8 * k as f64 / 39.0;
+                [3.0 + 0.12 * a.cos(), -2.0 + 0.12 * a.sin()]
+            })
+            .collect();
+        let c = fit_circle(&xy).unwrap();
+        assert!(
+            (c.cx - 3.0).abs() < 1e-9 && (c.cy + 2.0).abs() < 1e-9 && (c.r - 0.12).abs() < 1e-9
+        );
+        assert!(c.rms < 1e-9);
+    }
+
+    #[test]
+    fn ransac_finds_the_wall() {
+        let mut xy: Vec<[f64; 2]> = (0..50)
+            .map(|k| [k as f64 * 0.02, 0.5 + k as f64 * 0.02])
+            .collect();
+        xy.extend((0..10).map(|k| [k as f64 * 0.1, -3.0]));
+        let mut rng = 7u64;
+        let l = ransac_line(&xy, &mut rng).unwrap();
+        assert_eq!(l.inliers, 50);
+        assert!((l.dir[0].abs() - l.dir[1].abs()).abs() < 1e-9);
+    }
+}
