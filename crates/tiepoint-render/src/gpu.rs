@@ -213,7 +213,7 @@ fn depth_state(write: bool) -> Option<wgpu::DepthStencilState> {
     })
 }
 
-pub(crate) fn module(device: &wgpu::Device, name: &str) -> wgpu::ShaderModule {
+pub fn shader_module(device: &wgpu::Device, name: &str) -> wgpu::ShaderModule {
     let source = shader_sources()
         .into_iter()
         .find(|(n, _)| *n == name)
@@ -265,9 +265,9 @@ impl Renderer {
                 uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
             ],
         });
-        let points_module = module(device, "points");
-        let lines_module = module(device, "lines");
-        let composite_module = module(device, "composite");
+        let points_module = shader_module(device, "points");
+        let lines_module = shader_module(device, "lines");
+        let composite_module = shader_module(device, "composite");
         let points_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("tiepoint points"),
             bind_group_layouts: &[Some(&frame_layout), Some(&points_layout)],

@@ -33,7 +33,7 @@ pub fn pick(
     let vp = camera.view_projection(viewport);
     let view = camera.view();
     let m: [f32; 16] = std::array::from_fn(|k| vp[(k / 4, k % 4)] as f32);
-    let (w, h) = (viewport.width as f32, viewport.height as f32);
+    let (hw, hh) = (viewport.width as f32 * 0.5, viewport.height as f32 * 0.5);
     let (cx, cy, r2) = (x as f32, y as f32, (radius_px * radius_px) as f32);
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
@@ -53,15 +53,16 @@ pub fn pick(
                         if cw <= 0.0 {
                             continue;
                         }
-                        let sx =
-                            ((m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3]) / cw + 1.0) * 0.5 * w;
-                        let sy =
-                            (1.0 - (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7]) / cw) * 0.5 * h;
-                        let d2 = (sx - cx) * (sx - cx) + (sy - cy) * (sy - cy);
-                        if d2 <= r2 {
+                        // The pixel offset times cw, so no division per point.
+                        let ex =
+                            (m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3] + cw) * hw - cx * cw;
+                        let ey =
+                            (cw - (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7])) * hh - cy * cw;
+                        let e2 = ex * ex + ey * ey;
+                        if e2 <= r2 * cw * cw {
                             let z = (m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11]) / cw;
                             if (0.0..=1.0).contains(&z) && visible(p[3].to_bits()) {
-                                found.push((c * chunk + j, d2));
+                                found.push((c * chunk + j, e2 / (cw * cw)));
                             }
                         }
                     }
