@@ -1,15 +1,20 @@
-//! The desktop app. Until the calibration workflow lands (issue 7) this is a plain window on
-//! the bundled sample site: its captures described, the starter pairs of the first sensor
-//! fitted live (toggle pairs, switch models), and the surveyed points still to be picked.
+//! The desktop app. Until the calibration workflow lands (issue 7) this is one window on
+//! the bundled sample site: the first sensor's frames in the 3-D view (click to pick and
+//! snap), its starter pairs fitted live (toggle pairs, switch models, pair a surveyed point
+//! with a picked one), the quality analysis and the exports.
 
 mod export_dialog;
+mod frames;
 mod map_dialog;
+mod point_view;
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use export_dialog::ExportDialog;
+use frames::{FrameLoader, FrameRequest};
 use map_dialog::MapDialog;
+use point_view::{Marker, Picked, PointView};
 use tiepoint_core::calibration::CalibrationDocument;
 
 use tiepoint_cloud::{CloudSource, OpenOptions, open_path};
@@ -21,15 +26,20 @@ pub fn run() -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
             .with_title("tiepoint")
-            .with_inner_size([1180.0, 760.0]),
+            .with_inner_size([1500.0, 920.0]),
         ..Default::default()
     };
     eframe::run_native(
         "tiepoint",
         options,
-        Box::new(|_cc| Ok(Box::new(SampleApp::new(find_site())))),
+        Box::new(|cc| Ok(Box::new(SampleApp::new(find_site(), &cc.egui_ctx)))),
     )
-    .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "cannot open the window: {e}. tiepoint draws with wgpu; without a graphics card it \
+             needs Mesa's software Vulkan (Debian: mesa-vulkan-drivers) and a display (or Xvfb)"
+        )
+    })
 }
 
 /// A result line: green when done, red with the sentence when not.
@@ -42,6 +52,22 @@ fn status_ui(ui: &mut eframe::egui::Ui, status: &Option<Result<String, String>>)
             ui.colored_label(eframe::egui::Color32::LIGHT_RED, m);
         }
         None => {}
+    }
+}
+
+/// A frame's start time: UTC clock time, or µs past the hour when the capture did not say
+/// which hour.
+fn format_frame_time(t_us: i64, utc: bool) -> String {
+    let s = t_us.rem_euclid(86_400_000_000);
+    let (h, m, sec) = (
+        s / 3_600_000_000,
+        s / 60_000_000 % 60,
+        (s % 60_000_000) as f64 / 1e6,
+    );
+    if utc {
+        format!("{h:02}:{m:02}:{sec:06.3} UTC")
+    } else {
+        format!("{m:02}:{sec:06.3} past the hour")
     }
 }
 
@@ -76,10 +102,19 @@ struct SampleApp {
     report_status: Option<Result<String, String>>,
     /// The quality analysis of the current pairs, redone with every fit.
     quality: Option<tiepoint_core::report::Analysis>,
+    view: PointView,
+    loader: Option<FrameLoader>,
+    /// Shown frame (0-based) and how many are accumulated from it.
+    frame: usize,
+    accumulate: usize,
+    playing: bool,
+    /// UI time of the last playback step, seconds.
+    last_step: f64,
+    pick_status: Option<Result<String, String>>,
 }
 
 impl SampleApp {
-    fn new(site: Option<PathBuf>) -> Self {
+    fn new(site: Option<PathBuf>, ctx: &eframe::egui::Context) -> Self {
         let mut app = Self {
             site: site.clone(),
             name: String::new(),
@@ -94,12 +129,26 @@ impl SampleApp {
             map: MapDialog::default(),
             report_status: None,
             quality: None,
+            view: PointView::new(0),
+            loader: None,
+            frame: 0,
+            accumulate: 3,
+            playing: false,
+            last_step: 0.0,
+            pick_status: None,
         };
         match site {
             Some(dir) => app.load(&dir),
             None => app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder.".into()),
         }
         app.refit();
+        if let Some((path, _)) = &app.capture {
+            app.loader = Some(FrameLoader::open(
+                path,
+                FrameRequest { first: 0, count: 3 },
+                ctx,
+            ));
+        }
         app
     }
 
@@ -168,6 +217,7 @@ impl SampleApp {
     fn refit(&mut self) {
         self.result =
             calibrate(&self.pairs, &CalibrateOptions::new(self.model)).map_err(|e| e.to_string());
+        self.view.north_deg = self.north_in_lidar_deg();
         // Small: a few pairs × 10 draws; the workflow app moves this to a worker with the rest.
         self.quality = tiepoint_core::report::analyze(
             &self.pairs,
@@ -268,6 +318,192 @@ impl SampleApp {
         );
     }
 
+    /// Takes new frames from the loader and steps playback at the capture's rate.
+    fn poll_frames(&mut self, ctx: &eframe::egui::Context) {
+        let Some(loader) = &mut self.loader else {
+            return;
+        };
+        if loader.poll()
+            && let Some(c) = &loader.current
+        {
+            self.view.set_points(c.points.clone(), c.ground_z);
+        }
+        if self.playing && loader.frames > 0 {
+            let period = loader.frame_period_s();
+            let now = ctx.input(|i| i.time);
+            // Steps only once the last frame arrived, so a slow machine plays slower, in order.
+            if now - self.last_step >= period && !loader.busy() {
+                self.last_step = now;
+                self.frame = (self.frame + 1) % loader.frames;
+            }
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(period / 2.0));
+        }
+        let request = FrameRequest {
+            first: self.frame,
+            count: self.accumulate,
+        };
+        loader.request(request);
+    }
+
+    /// Slider, step and play buttons, accumulation, the frame's time and point count.
+    fn frames_ui(&mut self, ui: &mut eframe::egui::Ui) {
+        use eframe::egui;
+        let Some(loader) = &self.loader else {
+            ui.label("No capture to show.");
+            return;
+        };
+        if let Some(e) = &loader.error {
+            ui.colored_label(
+                egui::Color32::LIGHT_RED,
+                format!("{}: {e}", loader.path.display()),
+            );
+        }
+        let n = loader.frames;
+        if n == 0 {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(format!("Opening {}…", loader.path.display()));
+            });
+            return;
+        }
+        let keys = ui.ctx().input(|i| {
+            (
+                i.key_pressed(egui::Key::Space) && !i.modifiers.any(),
+                i.key_pressed(egui::Key::PageDown) || i.key_pressed(egui::Key::Period),
+                i.key_pressed(egui::Key::PageUp) || i.key_pressed(egui::Key::Comma),
+            )
+        });
+        let wants_keys = ui.ctx().egui_wants_keyboard_input();
+        ui.horizontal(|ui| {
+            if ui.button("|<").on_hover_text("First frame").clicked() {
+                self.frame = 0;
+            }
+            if ui.button("<").on_hover_text("Previous frame (PageUp or ,)").clicked()
+                || (keys.2 && !wants_keys)
+            {
+                self.frame = (self.frame + n - 1) % n;
+            }
+            let play = if self.playing { "Pause" } else { "Play" };
+            if ui
+                .button(play)
+                .on_hover_text(format!(
+                    "Play at the capture rate ({:.1} frames/s); Space",
+                    1.0 / loader.frame_period_s()
+                ))
+                .clicked()
+                || (keys.0 && !wants_keys)
+            {
+                self.playing = !self.playing;
+            }
+            if ui.button(">").on_hover_text("Next frame (PageDown or .)").clicked()
+                || (keys.1 && !wants_keys)
+            {
+                self.frame = (self.frame + 1) % n;
+            }
+            let mut shown = self.frame + 1;
+            if ui
+                .add(egui::Slider::new(&mut shown, 1..=n).text(format!("of {n}")))
+                .changed()
+            {
+                self.frame = shown - 1;
+                self.playing = false;
+            }
+            ui.label("accumulate");
+            ui.add(egui::DragValue::new(&mut self.accumulate).range(1..=n.min(50)).suffix(" frames"))
+                .on_hover_text("Draws several consecutive frames together: the static scene gets denser; moving objects can be hidden");
+            if loader.busy() {
+                ui.spinner();
+            }
+        });
+        if let Some(c) = &loader.current {
+            let first = c.meta.first();
+            let time = first
+                .and_then(|m| m.start_time_us.map(|t| (t, m.time_is_utc)))
+                .map_or("no time".to_string(), |(t, utc)| format_frame_time(t, utc));
+            ui.label(format!(
+                "Frame {}{} · {time} · {} points{} · loaded in {:.0} ms",
+                c.request.first + 1,
+                if c.meta.len() > 1 {
+                    format!("–{}", c.request.first + c.meta.len())
+                } else {
+                    String::new()
+                },
+                c.points.len(),
+                if c.meta.len() >= 3 {
+                    format!(" ({} moving)", c.moving_points)
+                } else {
+                    String::new()
+                },
+                c.load_ms
+            ));
+        }
+    }
+
+    /// The fitted pairs as markers in the LiDAR frame, each with where its reference lands.
+    fn markers(&self) -> Vec<Marker> {
+        use eframe::egui::Color32;
+        use tiepoint_core::geodesy::Geodetic;
+        let fit = self.result.as_ref().ok();
+        let lidar_from_ecef = fit.and_then(|c| c.ecef_from_lidar.try_inverse());
+        self.pairs
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| {
+                let at = p.point_in_lidar?;
+                let result = fit.and_then(|c| c.pairs.iter().find(|r| r.index == i));
+                let colour = match (p.enabled, p.role, result.is_some_and(|r| r.outlier)) {
+                    (false, _, _) => Color32::GRAY,
+                    (_, _, true) => Color32::from_rgb(255, 80, 80),
+                    (_, tiepoint_core::pairs::Role::Check, _) => Color32::from_rgb(90, 170, 255),
+                    _ => Color32::from_rgb(80, 230, 120),
+                };
+                let reference = fit.zip(lidar_from_ecef).map(|(c, inv)| {
+                    // A reference without a height lands at the height the fit gives the point.
+                    let h = p.h_m.unwrap_or_else(|| {
+                        let e = c.ecef_from_lidar.transform_point(&at.into());
+                        Geodetic::from_ecef(&e.coords).h_m
+                    });
+                    let e = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, h).to_ecef();
+                    inv.transform_point(&e.into()).coords.into()
+                });
+                Some(Marker {
+                    at,
+                    label: p.id.clone(),
+                    colour,
+                    reference,
+                    selected: false,
+                })
+            })
+            .collect()
+    }
+
+    /// Direction of north in the LiDAR frame under the current fit.
+    fn north_in_lidar_deg(&self) -> Option<f32> {
+        let c = self.result.as_ref().ok()?;
+        let enu_from_lidar = c.frame.ecef_from_enu_matrix().try_inverse()? * c.ecef_from_lidar;
+        // Row 1 of the rotation is north expressed in LiDAR axes.
+        let (x, y) = (enu_from_lidar[(1, 0)], enu_from_lidar[(1, 1)]);
+        Some(y.atan2(x).to_degrees() as f32)
+    }
+
+    /// Makes a pair of surveyed point `id` and the point picked in the 3-D view.
+    fn pair_with_survey(&mut self, id: &str) {
+        let (Some(at), Some(s)) = (self.view.pending, self.survey.iter().find(|s| s.id == id))
+        else {
+            return;
+        };
+        let mut pair = s.clone();
+        pair.point_in_lidar = Some(at);
+        pair.enabled = true;
+        self.pairs.push(pair);
+        self.view.pending = None;
+        self.pick_status = Some(Ok(format!(
+            "Paired {id} with the picked point; {} pairs now.",
+            self.pairs.len()
+        )));
+        self.refit();
+    }
+
     fn document(&self) -> Option<CalibrationDocument> {
         self.result
             .as_ref()
@@ -277,7 +513,7 @@ impl SampleApp {
 }
 
 impl eframe::App for SampleApp {
-    fn ui(&mut self, ui: &mut eframe::egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut eframe::egui::Ui, frame: &mut eframe::Frame) {
         use eframe::egui;
         let ctx = ui.ctx().clone();
         let doc = self.document();
@@ -300,9 +536,13 @@ impl eframe::App for SampleApp {
             self.capture.as_ref().map(|(p, n)| (p, *n)),
             self.site.as_ref(),
         );
-        egui::CentralPanel::default().show(ui, |ui| {
+        self.poll_frames(&ctx);
+        egui::Panel::left("side")
+            .resizable(true)
+            .default_size(500.0)
+            .show(ui, |ui| egui::ScrollArea::vertical().show(ui, |ui| {
             ui.heading(format!("tiepoint — {}", if self.name.is_empty() { "no site" } else { &self.name }));
-            ui.label("The 3-D view, the basemap and clicking pairs arrive with the workflow app. Here: the bundled site's captures, the first sensor's starter pairs fitted live, and the survey points still to pick.");
+            ui.label("Click a pole or a corner in the 3-D view, then \u{201c}pair\u{201d} it with its surveyed point below; the fit follows. The basemap arrives with the workflow app.");
             if let Some(site) = &self.site {
                 ui.label(format!("Folder: {}", site.display()));
             }
@@ -390,9 +630,18 @@ impl eframe::App for SampleApp {
             let picked: Vec<&str> = self.pairs.iter().map(|p| p.id.as_str()).collect();
             let waiting: Vec<&Pair> = self.survey.iter().filter(|s| !picked.contains(&s.id.as_str())).collect();
             ui.label(format!("Survey: {} GNSS points, {} not yet picked in a capture", self.survey.len(), waiting.len()));
-            egui::ScrollArea::vertical().max_height(220.0).show(ui, |ui| {
+            let mut paired = None;
+            egui::ScrollArea::vertical().id_salt("survey list").max_height(220.0).show(ui, |ui| {
                 egui::Grid::new("survey").striped(true).show(ui, |ui| {
                     for s in waiting {
+                        if ui
+                            .add_enabled(self.view.pending.is_some(), egui::Button::new("pair"))
+                            .on_hover_text("Pair this surveyed point with the point picked in the 3-D view")
+                            .on_disabled_hover_text("Pick its feature in the 3-D view first")
+                            .clicked()
+                        {
+                            paired = Some(s.id.clone());
+                        }
                         ui.label(&s.id);
                         ui.label(&s.label);
                         ui.label(format!("{:.8}°, {:.8}°", s.lat_deg, s.lon_deg));
@@ -401,6 +650,32 @@ impl eframe::App for SampleApp {
                     }
                 });
             });
+            if let Some(id) = paired {
+                self.pair_with_survey(&id);
+            }
+        }));
+        let render_state = frame.wgpu_render_state();
+        egui::CentralPanel::default().show(ui, |ui| {
+            self.view.toolbar_ui(ui);
+            self.frames_ui(ui);
+            status_ui(ui, &self.pick_status);
+            let markers = self.markers();
+            if let Some(picked) = self.view.view_ui(ui, render_state, &markers) {
+                self.pick_status = Some(match picked {
+                    Picked::Snapped(s) => Ok(format!(
+                        "Picked ({}): x {:.3}, y {:.3}, z {:.3} m · spread {:.1} cm · {} points{} — {}.",
+                        self.view.snap_mode.name(),
+                        self.view.pending.map_or(s.position[0], |p| p[0]),
+                        self.view.pending.map_or(s.position[1], |p| p[1]),
+                        self.view.pending.map_or(s.position[2], |p| p[2]),
+                        s.spread_m * 100.0,
+                        s.points_used,
+                        s.radius_m.map_or(String::new(), |r| format!(" · pole radius {:.1} cm", r * 100.0)),
+                        s.how
+                    )),
+                    Picked::Refused(why) => Err(format!("Not picked: {why}")),
+                });
+            }
         });
     }
 }

@@ -7,6 +7,7 @@
 //! - [`formats`]: PCD, LAS/LAZ, PLY, CSV/XYZ readers and writers, and format detection.
 //! - [`open`]: one entry point that opens any supported file by content.
 
+pub mod background;
 pub mod cloud;
 pub mod formats;
 pub mod open;

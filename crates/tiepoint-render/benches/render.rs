@@ -1,7 +1,7 @@
 //! The 3-D view's cost, measured in one run on one adapter:
-//! - offscreen frame time at 1280×720 for our pipeline (2 px quads + composite; 1 px points
-//!   + composite; quads with eye-dome lighting) against a bare point-list pipeline drawing
-//!   the same buffer into the same target, and the ratio;
+//! - offscreen frame time at 1280×720 for our pipeline (2 px quads with the composite, 1 px
+//!   points with the composite, quads with eye-dome lighting) against a bare point-list
+//!   pipeline drawing the same buffer into the same target, and the ratio;
 //! - packing and upload time; CPU pick time.
 //!
 //! `cargo bench -p tiepoint-render --bench render [-- --points N] [--any]`: N points

@@ -10,6 +10,7 @@ pub mod overlay;
 pub mod pick;
 pub mod points;
 pub mod snap;
+pub mod spatial;
 
 pub use camera::{Camera, Projection, Viewport};
 pub use colour::ColourMode;

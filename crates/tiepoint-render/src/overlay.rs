@@ -143,7 +143,7 @@ mod tests {
         let mut o = Overlay::default();
         o.zone_rings([1.0, 2.0, 0.0], -2.5, &[12.5, 25.0], 90.0);
         // 2 circles × 96 segments + 4 quadrant lines.
-        assert_eq!(o.lines.len(), 2 * (2 * 96 + 2 * 0) + 8);
+        assert_eq!(o.lines.len(), 2 * (2 * 96) + 8);
         for v in &o.lines[..2 * 96] {
             let d = ((v.position[0] - 1.0).powi(2) + (v.position[1] - 2.0).powi(2)).sqrt();
             assert!((d - 12.5).abs() < 1e-4);

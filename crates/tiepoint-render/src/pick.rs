@@ -1,6 +1,7 @@
-//! Picking on the CPU: every point projected with the view's matrix, the ones within a few
-//! pixels of the cursor kept, the front-most surface preferred, the closest to the cursor on
-//! it returned. Split over the cores; no GPU read-back, so it answers within the same UI frame.
+//! Picking on the CPU: the grid's cells whose bounding spheres come within a few pixels of
+//! the cursor are opened, their points projected with the view's matrix, the front-most
+//! surface preferred, the closest point to the cursor on it returned. No GPU read-back, so it
+//! answers within the same UI frame (hover included).
 
 use nalgebra::{Matrix4, Vector4};
 
@@ -20,7 +21,7 @@ pub struct Pick {
 const SURFACE_TOLERANCE_M: f64 = 0.5;
 
 /// The point under (x, y) within `radius_px`, skipping points `visible` rejects (it gets the
-/// attribute word).
+/// attribute word). The first call on a cloud builds its grid.
 pub fn pick(
     points: &PackedPoints,
     camera: &Camera,
@@ -35,46 +36,44 @@ pub fn pick(
     let m: [f32; 16] = std::array::from_fn(|k| vp[(k / 4, k % 4)] as f32);
     let (hw, hh) = (viewport.width as f32 * 0.5, viewport.height as f32 * 0.5);
     let (cx, cy, r2) = (x as f32, y as f32, (radius_px * radius_px) as f32);
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(8);
-    let chunk = points.len().div_ceil(threads).max(1);
-    // (index, squared pixel distance) of every point near the cursor.
-    let near: Vec<(usize, f32)> = std::thread::scope(|s| {
-        let handles: Vec<_> = points
-            .points
-            .chunks(chunk)
-            .enumerate()
-            .map(|(c, part)| {
-                s.spawn(move || {
-                    let mut found = Vec::new();
-                    for (j, p) in part.iter().enumerate() {
-                        let cw = m[12] * p[0] + m[13] * p[1] + m[14] * p[2] + m[15];
-                        if cw <= 0.0 {
-                            continue;
-                        }
-                        // The pixel offset times cw, so no division per point.
-                        let ex =
-                            (m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3] + cw) * hw - cx * cw;
-                        let ey =
-                            (cw - (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7])) * hh - cy * cw;
-                        let e2 = ex * ex + ey * ey;
-                        if e2 <= r2 * cw * cw {
-                            let z = (m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11]) / cw;
-                            if (0.0..=1.0).contains(&z) && visible(p[3].to_bits()) {
-                                found.push((c * chunk + j, e2 / (cw * cw)));
-                            }
-                        }
-                    }
-                    found
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    });
+    let k = camera.pixels_per_metre_at_unit_w(viewport) as f32;
+    // The cursor's pixel offset from p, times clip w (so no division per point), and clip w.
+    let offset = |p: &[f32]| -> (f32, f32, f32) {
+        let cw = m[12] * p[0] + m[13] * p[1] + m[14] * p[2] + m[15];
+        let ex = (m[0] * p[0] + m[1] * p[1] + m[2] * p[2] + m[3] + cw) * hw - cx * cw;
+        let ey = (cw - (m[4] * p[0] + m[5] * p[1] + m[6] * p[2] + m[7])) * hh - cy * cw;
+        (ex, ey, cw)
+    };
+    let grid = points.grid();
+    let mut near: Vec<(usize, f32)> = Vec::new();
+    for cell in &grid.cells {
+        let (ex, ey, cw) = offset(&cell.centre());
+        let r = cell.radius();
+        // A sphere reaching behind the eye is always opened; otherwise its projected radius
+        // (with a margin for perspective stretch off-axis) plus the pick radius must reach.
+        if cw > r {
+            let reach = radius_px as f32 * cw + 1.5 * r * k;
+            if ex * ex + ey * ey > reach * reach {
+                continue;
+            }
+        } else if cw + r <= 0.0 {
+            continue;
+        }
+        for &i in grid.points_of(cell) {
+            let p = &points.points[i as usize];
+            let (ex, ey, cw) = offset(p);
+            if cw <= 0.0 {
+                continue;
+            }
+            let e2 = ex * ex + ey * ey;
+            if e2 <= r2 * cw * cw {
+                let z = (m[8] * p[0] + m[9] * p[1] + m[10] * p[2] + m[11]) / cw;
+                if (0.0..=1.0).contains(&z) && visible(p[3].to_bits()) {
+                    near.push((i as usize, e2 / (cw * cw)));
+                }
+            }
+        }
+    }
     choose(points, &view, &near)
 }
 
@@ -109,9 +108,8 @@ mod tests {
     use crate::points::pack_attributes;
 
     fn packed(ps: &[[f32; 3]]) -> PackedPoints {
-        PackedPoints {
-            points: ps
-                .iter()
+        PackedPoints::from_points(
+            ps.iter()
                 .map(|p| {
                     [
                         p[0],
@@ -121,8 +119,7 @@ mod tests {
                     ]
                 })
                 .collect(),
-            ..PackedPoints::default()
-        }
+        )
     }
 
     #[test]

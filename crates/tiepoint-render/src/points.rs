@@ -63,6 +63,29 @@ pub fn sensor_of(attributes: u32) -> usize {
     ((attributes >> 27) & 15) as usize
 }
 
+pub fn is_moving(attributes: u32) -> bool {
+    attributes >> 31 == 1
+}
+
+/// The intensity stored in the attribute word (half float → f32, as the shader reads it).
+pub fn intensity_of(attributes: u32) -> f32 {
+    let h = attributes & 0xffff;
+    let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
+    let exp = ((h >> 10) & 0x1f) as i32;
+    let man = (h & 0x3ff) as f32;
+    sign * match exp {
+        0 => man * 2f32.powi(-24),
+        0x1f => {
+            if man == 0.0 {
+                f32::INFINITY
+            } else {
+                f32::NAN
+            }
+        }
+        _ => (1.0 + man / 1024.0) * 2f32.powi(exp - 15),
+    }
+}
+
 /// Range of values, for the legend's default limits.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Range {
@@ -109,6 +132,9 @@ pub struct PackedPoints {
     pub sensors: Vec<[f32; 3]>,
     /// Highest ring number seen + 1.
     pub rings: u32,
+    /// The spatial index of `points`, built on first use (picking, snapping); `points` must
+    /// not change afterwards.
+    pub(crate) grid: std::sync::OnceLock<crate::spatial::Grid>,
 }
 
 /// One cloud to add, with what it is.
@@ -139,6 +165,27 @@ impl PackedPoints {
         self.points[i][3].to_bits()
     }
 
+    /// The grid over the points, built the first time it is asked for (~0.1 s at 1.2 M).
+    pub fn grid(&self) -> &crate::spatial::Grid {
+        self.grid
+            .get_or_init(|| crate::spatial::Grid::build(&self.points))
+    }
+
+    /// Points already packed (x, y, z about the origin 0, attribute word in w), with their
+    /// intensity and height ranges.
+    pub fn from_points(points: Vec<[f32; 4]>) -> Self {
+        let mut out = Self::default();
+        let (mut intensity, mut height) = (Range::empty(), Range::empty());
+        for p in &points {
+            intensity.add(intensity_of(p[3].to_bits()));
+            height.add(p[2]);
+        }
+        out.intensity = intensity.or_unit();
+        out.height = height.or_unit();
+        out.points = points;
+        out
+    }
+
     /// Packs the layers onto the first layer's origin. Positions move to the new origin in
     /// f64 before rounding to f32.
     pub fn from_layers(layers: &[Layer<'_>]) -> Self {
@@ -153,6 +200,7 @@ impl PackedPoints {
             height: Range::empty(),
             sensors: Vec::new(),
             rings: 0,
+            grid: Default::default(),
         };
         for layer in layers {
             let c = layer.cloud;
@@ -221,6 +269,15 @@ impl PackedPoints {
 mod tests {
     use super::*;
 
+    #[test]
+    fn intensity_survives_the_attribute_word() {
+        for v in [0.0f32, 1.0, 7.5, 100.0, 255.0, 1e-5] {
+            let back = intensity_of(pack_attributes(v, Some(3), 1, 2, true));
+            assert!((back - v).abs() <= v * 1e-3 + 1e-7, "{v} -> {back}");
+        }
+        assert!(is_moving(pack_attributes(1.0, None, 0, 0, true)));
+    }
+
     /// Reference half conversion through f64 arithmetic (exact for these magnitudes).
     fn f16_value(h: u16) -> f32 {
         let sign = if h & 0x8000 != 0 { -1.0 } else { 1.0 };
@@ -236,7 +293,7 @@ mod tests {
 
     #[test]
     fn half_floats_round_to_nearest() {
-        for v in [0.0f32, 1.0, 0.5, 255.0, 65504.0, 1e-5, 3.14159, 100.7, 0.1] {
+        for v in [0.0f32, 1.0, 0.5, 255.0, 65504.0, 1e-5, 3.25, 100.7, 0.1] {
             let h = f16_bits(v);
             let back = f16_value(h);
             let ulp = (back.abs() * 2f32.powi(-10)).max(2f32.powi(-24));

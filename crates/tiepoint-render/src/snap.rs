@@ -73,15 +73,13 @@ fn column(
     radius: f64,
     visible: &dyn Fn(u32) -> bool,
 ) -> Vec<usize> {
-    let r2 = radius * radius;
-    let (x, y) = (c.x as f32, c.y as f32);
-    (0..points.len())
-        .filter(|&i| {
-            let p = points.points[i];
-            let d2 = f64::from((p[0] - x) * (p[0] - x) + (p[1] - y) * (p[1] - y));
-            d2 <= r2 && visible(p[3].to_bits())
-        })
-        .collect()
+    let mut found = points
+        .grid()
+        .within_xy(&points.points, c.x as f32, c.y as f32, radius as f32);
+    found.retain(|&i| visible(points.attributes(i)));
+    // Cell order is arbitrary; index order keeps results independent of the grid.
+    found.sort_unstable();
+    found
 }
 
 fn percentile(mut v: Vec<f64>, q: f64) -> Option<f64> {
@@ -196,11 +194,11 @@ fn pole(
             &Vector3::new(c.cx, c.cy, p.z),
             (c.r + 0.25).min(POLE_SEARCH_M),
         );
-        if again.len() >= MIN_POLE_POINTS {
-            if let Some(f) = robust_circle(&xy_of(&again)).filter(|(c, _)| plausible(c)) {
-                fit = Some(f);
-                used = again;
-            }
+        if again.len() >= MIN_POLE_POINTS
+            && let Some(f) = robust_circle(&xy_of(&again)).filter(|(c, _)| plausible(c))
+        {
+            fit = Some(f);
+            used = again;
         }
     }
     let z = if at_ground { ground } else { p.z };

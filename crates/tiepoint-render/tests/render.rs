@@ -31,17 +31,16 @@ fn p(xyz: [f32; 3]) -> P {
 }
 
 fn packed(ps: &[P]) -> PackedPoints {
-    PackedPoints {
-        points: ps
-            .iter()
+    let mut p = PackedPoints::from_points(
+        ps.iter()
             .map(|q| {
                 let a = pack_attributes(q.intensity, q.ring, q.ret, q.sensor, false);
                 [q.xyz[0], q.xyz[1], q.xyz[2], f32::from_bits(a)]
             })
             .collect(),
-        sensors: vec![[0.0; 3]; 4],
-        ..PackedPoints::default()
-    }
+    );
+    p.sensors = vec![[0.0; 3]; 4];
+    p
 }
 
 fn camera() -> Camera {

@@ -98,10 +98,10 @@ fn scan_frames(
                 .then(|| (GROUND_Z / d.z, None))
                 .filter(|(t, _)| *t < 120.0);
             for (i, s) in shapes.iter().enumerate() {
-                if let Some(t) = intersect(s, &d) {
-                    if best.is_none_or(|(b, _)| t < b) {
-                        best = Some((t, Some(i)));
-                    }
+                if let Some(t) = intersect(s, &d)
+                    && best.is_none_or(|(b, _)| t < b)
+                {
+                    best = Some((t, Some(i)));
                 }
             }
             if let Some((t, which)) = best {
@@ -112,14 +112,9 @@ fn scan_frames(
             }
         }
     }
-    Scan {
-        points: PackedPoints {
-            points,
-            sensors: vec![[0.0; 3]],
-            ..PackedPoints::default()
-        },
-        hit,
-    }
+    let mut points = PackedPoints::from_points(points);
+    points.sensors = vec![[0.0; 3]];
+    Scan { points, hit }
 }
 
 /// The point of shape `s` nearest to `at` (what an operator would click).

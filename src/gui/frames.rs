@@ -1,0 +1,213 @@
+//! Frames off the UI thread: a worker owns the opened capture, decodes the frames asked for
+//! (one, or N accumulated), marks what moved, packs them for the GPU and builds the picking
+//! grid. A newer request replaces one not started yet, so scrubbing the slider never queues.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::time::Instant;
+
+use eframe::egui;
+use tiepoint_cloud::background::{STATIC_SHARE, VOXEL_M, moving_mask};
+use tiepoint_cloud::velodyne::DecodeOptions;
+use tiepoint_cloud::{FrameMeta, OpenOptions, PointCloud, open_path};
+use tiepoint_render::{Layer, PackedPoints};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameRequest {
+    pub first: usize,
+    /// Frames accumulated from `first` on (at least 1).
+    pub count: usize,
+}
+
+pub struct LoadedFrames {
+    pub request: FrameRequest,
+    pub points: Arc<PackedPoints>,
+    pub meta: Vec<FrameMeta>,
+    pub moving_points: usize,
+    /// Height of the ground under the sensor (5th percentile within 15 m), metres.
+    pub ground_z: f32,
+    pub load_ms: f64,
+}
+
+enum Reply {
+    Opened { frames: usize, meta: Vec<FrameMeta> },
+    Loaded(Box<LoadedFrames>),
+    Failed(String),
+}
+
+pub struct FrameLoader {
+    pub path: PathBuf,
+    /// Known once the worker has opened the file.
+    pub frames: usize,
+    pub meta: Vec<FrameMeta>,
+    pub current: Option<LoadedFrames>,
+    pub error: Option<String>,
+    pending: Option<FrameRequest>,
+    to_worker: Sender<FrameRequest>,
+    from_worker: Receiver<Reply>,
+}
+
+impl FrameLoader {
+    /// Opens `path` on a worker thread and asks for `first`.
+    pub fn open(path: &Path, first: FrameRequest, ctx: &egui::Context) -> Self {
+        let (to_worker, requests) = channel::<FrameRequest>();
+        let (replies, from_worker) = channel::<Reply>();
+        let worker_path = path.to_path_buf();
+        let ctx = ctx.clone();
+        std::thread::Builder::new()
+            .name("frames".into())
+            .spawn(move || worker(&worker_path, &requests, &replies, &ctx))
+            .ok();
+        let _ = to_worker.send(first);
+        Self {
+            path: path.to_path_buf(),
+            frames: 0,
+            meta: Vec::new(),
+            current: None,
+            error: None,
+            pending: Some(first),
+            to_worker,
+            from_worker,
+        }
+    }
+
+    pub fn request(&mut self, r: FrameRequest) {
+        let shown = self.current.as_ref().map(|c| c.request);
+        if self.pending.or(shown) != Some(r) {
+            self.pending = Some(r);
+            let _ = self.to_worker.send(r);
+        }
+    }
+
+    pub fn busy(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Takes the worker's replies; true when new points arrived.
+    pub fn poll(&mut self) -> bool {
+        let mut arrived = false;
+        while let Ok(reply) = self.from_worker.try_recv() {
+            match reply {
+                Reply::Opened { frames, meta } => {
+                    self.frames = frames;
+                    self.meta = meta;
+                }
+                Reply::Loaded(l) => {
+                    if self.pending == Some(l.request) {
+                        self.pending = None;
+                    }
+                    self.error = None;
+                    self.current = Some(*l);
+                    arrived = true;
+                }
+                Reply::Failed(e) => {
+                    self.pending = None;
+                    self.error = Some(e);
+                }
+            }
+        }
+        arrived
+    }
+
+    /// Seconds between frame starts (the capture rate), from the frame times.
+    pub fn frame_period_s(&self) -> f64 {
+        let starts: Vec<i64> = self.meta.iter().filter_map(|m| m.start_time_us).collect();
+        if starts.len() >= 2 {
+            let span = (starts[starts.len() - 1] - starts[0]) as f64 / 1e6;
+            (span / (starts.len() - 1) as f64).clamp(0.01, 10.0)
+        } else {
+            0.1
+        }
+    }
+}
+
+fn worker(
+    path: &Path,
+    requests: &Receiver<FrameRequest>,
+    replies: &Sender<Reply>,
+    ctx: &egui::Context,
+) {
+    let send = |r: Reply| {
+        let _ = replies.send(r);
+        ctx.request_repaint();
+    };
+    let mut source = match open_path(path, &OpenOptions::default(), &mut |_| {
+        ControlFlow::Continue(())
+    }) {
+        Ok(s) => s,
+        Err(e) => {
+            send(Reply::Failed(format!("{e}.")));
+            return;
+        }
+    };
+    let frames = source.frame_count();
+    let meta = (0..frames).filter_map(|k| source.frame_meta(k)).collect();
+    send(Reply::Opened { frames, meta });
+    while let Ok(mut request) = requests.recv() {
+        // Only the newest request matters.
+        while let Ok(newer) = requests.try_recv() {
+            request = newer;
+        }
+        let started = Instant::now();
+        let first = request.first.min(frames.saturating_sub(1));
+        let last = (first + request.count.max(1)).min(frames);
+        let mut clouds: Vec<PointCloud> = Vec::new();
+        let mut failed = None;
+        for k in first..last {
+            match source.frame(k, &DecodeOptions::default()) {
+                Ok(c) => clouds.push(c),
+                Err(e) => {
+                    failed = Some(format!("frame {}: {e}.", k + 1));
+                    break;
+                }
+            }
+        }
+        if let Some(e) = failed {
+            send(Reply::Failed(e));
+            continue;
+        }
+        let refs: Vec<&PointCloud> = clouds.iter().collect();
+        let moving = moving_mask(&refs, VOXEL_M, STATIC_SHARE);
+        let layers: Vec<Layer<'_>> = clouds
+            .iter()
+            .zip(&moving)
+            .map(|(cloud, m)| Layer {
+                cloud,
+                sensor_position: [0.0; 3],
+                sensor: 0,
+                moving: Some(m),
+            })
+            .collect();
+        let points = PackedPoints::from_layers(&layers);
+        // Built here so the first click does not wait for it.
+        points.grid();
+        let ground_z = ground_height(&points);
+        send(Reply::Loaded(Box::new(LoadedFrames {
+            request,
+            meta: clouds.iter().map(|c| c.meta.clone()).collect(),
+            moving_points: moving.iter().flatten().filter(|&&m| m).count(),
+            points: Arc::new(points),
+            ground_z,
+            load_ms: started.elapsed().as_secs_f64() * 1e3,
+        })));
+    }
+}
+
+/// The 5th percentile of heights within 15 m of the sensor: the road under a pole-mounted
+/// sensor (the sensor sits at the origin of the packed points).
+fn ground_height(points: &PackedPoints) -> f32 {
+    let s = points.sensors.first().copied().unwrap_or([0.0; 3]);
+    let mut zs: Vec<f32> = points
+        .points
+        .iter()
+        .filter(|p| (p[0] - s[0]).hypot(p[1] - s[1]) < 15.0)
+        .map(|p| p[2])
+        .collect();
+    if zs.is_empty() {
+        return points.height.min;
+    }
+    let k = zs.len() / 20;
+    *zs.select_nth_unstable_by(k, f32::total_cmp).1
+}

@@ -1,0 +1,728 @@
+//! The 3-D point view in the window: tiepoint-render's renderer behind one egui_wgpu paint
+//! callback, the camera driven by mouse and keys, picking and snapping on click, and the
+//! overlays (grid, axes, zone rings, pair markers, residual vectors) with their labels.
+//!
+//! Points go to the GPU once per loaded frame set (a generation number tells the callback);
+//! the overlay's few thousand line vertices only when they change.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
+use eframe::egui_wgpu::{self, wgpu};
+use nalgebra::Vector3;
+use tiepoint_render::colour::{self, ColourMode};
+use tiepoint_render::overlay::Overlay;
+use tiepoint_render::{
+    Camera, GpuLines, GpuPoints, LineVertex, PackedPoints, Pick, PointStyle, Projection, Renderer,
+    SnapMode, Snapped, Targets, Viewport, pick, snap,
+};
+
+/// A reference pair drawn in the view, in the LiDAR frame.
+pub struct Marker {
+    pub at: [f64; 3],
+    pub label: String,
+    pub colour: Color32,
+    /// Where the pair's reference lands in the LiDAR frame under the current fit.
+    pub reference: Option<[f64; 3]>,
+    pub selected: bool,
+}
+
+/// What a click in the view produced.
+pub enum Picked {
+    Snapped(Snapped),
+    /// The click found a point but the snap mode could not use it (the sentence says why).
+    Refused(String),
+}
+
+/// How far from the cursor a point may be to be picked, logical pixels.
+const PICK_RADIUS_PX: f64 = 6.0;
+/// Zone ring radii of the dissertation's sensitivity study, metres.
+const ZONE_RADII: [f32; 2] = [12.5, 25.0];
+const SNAP_MODES: [SnapMode; 5] = [
+    SnapMode::Pole { at_ground: true },
+    SnapMode::Pole { at_ground: false },
+    SnapMode::Corner,
+    SnapMode::Highest,
+    SnapMode::Nearest,
+];
+
+pub struct PointView {
+    pub camera: Camera,
+    pub style: PointStyle,
+    pub snap_mode: SnapMode,
+    pub show_grid: bool,
+    pub show_axes: bool,
+    pub show_rings: bool,
+    pub edl: bool,
+    /// Residual vectors are drawn this many times their length.
+    pub residual_scale: f32,
+    /// Direction of north in the LiDAR frame, degrees counter-clockwise from +x (from the fit).
+    pub north_deg: Option<f32>,
+    /// The last pick, shown until the next one (the pending LiDAR half of a pair).
+    pub pending: Option<[f64; 3]>,
+    points: Option<Arc<PackedPoints>>,
+    points_generation: u64,
+    ground_z: f32,
+    hover: Option<Pick>,
+    lines: Arc<Vec<LineVertex>>,
+    lines_generation: u64,
+    framed: bool,
+    id: u64,
+}
+
+impl PointView {
+    pub fn new(id: u64) -> Self {
+        Self {
+            camera: Camera::default(),
+            style: PointStyle {
+                edl_strength: 0.6,
+                ..PointStyle::default()
+            },
+            snap_mode: SnapMode::Pole { at_ground: true },
+            show_grid: true,
+            show_axes: true,
+            show_rings: true,
+            edl: true,
+            residual_scale: 10.0,
+            north_deg: None,
+            pending: None,
+            points: None,
+            points_generation: 0,
+            ground_z: 0.0,
+            hover: None,
+            lines: Arc::new(Vec::new()),
+            lines_generation: 0,
+            framed: false,
+            id,
+        }
+    }
+
+    /// Shows new points; the first set frames the camera on the sensor's surroundings.
+    pub fn set_points(&mut self, points: Arc<PackedPoints>, ground_z: f32) {
+        self.points = Some(points);
+        self.points_generation += 1;
+        self.ground_z = ground_z;
+        self.hover = None;
+        if !self.framed {
+            self.framed = true;
+            self.reset_camera();
+            self.style.range = self.default_range(self.style.mode);
+        }
+    }
+
+    fn reset_camera(&mut self) {
+        let Some(p) = &self.points else { return };
+        let (lo, hi) = p.bounds();
+        let s = p.sensors.first().copied().unwrap_or([0.0; 3]);
+        // Roadside captures reach 100 m+; frame the 40 m around the sensor, where pairs are.
+        let clamp = |k: usize| {
+            (
+                f64::from(lo[k].max(s[k] - 40.0)),
+                f64::from(hi[k].min(s[k] + 40.0)),
+            )
+        };
+        let (x, y) = (clamp(0), clamp(1));
+        let z = (
+            f64::from(self.ground_z),
+            f64::from(hi[2].min(self.ground_z + 8.0)),
+        );
+        self.camera
+            .reset(Vector3::new(x.0, y.0, z.0), Vector3::new(x.1, y.1, z.1));
+        self.camera.distance_m *= 0.8;
+    }
+
+    fn default_range(&self, mode: ColourMode) -> (f32, f32) {
+        let Some(p) = &self.points else {
+            return (0.0, 1.0);
+        };
+        match mode {
+            ColourMode::Intensity => (p.intensity.min, p.intensity.max.min(100.0)),
+            ColourMode::Height => (self.ground_z - 0.5, self.ground_z + 8.0),
+            ColourMode::Distance => (0.0, 60.0),
+            ColourMode::Ring => (0.0, p.rings.saturating_sub(1).max(1) as f32),
+            _ => self.style.range,
+        }
+    }
+
+    /// The toolbar: colour, size, overlays, snapping, camera.
+    pub fn toolbar_ui(&mut self, ui: &mut egui::Ui) {
+        ui.horizontal_wrapped(|ui| {
+            let before = self.style.mode;
+            let has_rgb = self.points.as_ref().is_some_and(|p| p.rgb.is_some());
+            egui::ComboBox::from_id_salt("colour by")
+                .selected_text(format!("Colour: {}", self.style.mode.name()))
+                .show_ui(ui, |ui| {
+                    for m in ColourMode::ALL {
+                        let enabled = m != ColourMode::Rgb || has_rgb;
+                        ui.add_enabled_ui(enabled, |ui| {
+                            ui.selectable_value(&mut self.style.mode, m, m.name())
+                        });
+                    }
+                });
+            if self.style.mode != before {
+                self.style.range = self.default_range(self.style.mode);
+            }
+            ui.label("Size");
+            let unit = if self.style.size_in_metres { " m" } else { " px" };
+            let (speed, lo, hi) = if self.style.size_in_metres {
+                (0.005, 0.005, 1.0)
+            } else {
+                (0.1, 1.0, 16.0)
+            };
+            ui.add(
+                egui::DragValue::new(&mut self.style.size)
+                    .speed(speed)
+                    .range(lo..=hi)
+                    .suffix(unit),
+            );
+            if ui
+                .checkbox(&mut self.style.size_in_metres, "in metres")
+                .on_hover_text("Points keep their size on the ground and shrink with distance")
+                .changed()
+            {
+                self.style.size = if self.style.size_in_metres { 0.05 } else { 2.0 };
+            }
+            ui.checkbox(&mut self.edl, "EDL")
+                .on_hover_text("Eye-dome lighting: shades depth edges so shapes stand out");
+            ui.checkbox(&mut self.show_grid, "grid");
+            ui.checkbox(&mut self.show_axes, "axes");
+            ui.checkbox(&mut self.show_rings, "zones")
+                .on_hover_text("Rings at 12.5 m and 25 m and the quadrant lines: the 12 zones of the sensitivity study");
+            ui.checkbox(&mut self.style.hide_moving, "hide moving")
+                .on_hover_text("Hides points in voxels few of the accumulated frames hit (needs 3 frames or more)");
+            ui.separator();
+            egui::ComboBox::from_id_salt("snap")
+                .selected_text(format!("Snap: {}", self.snap_mode.name()))
+                .show_ui(ui, |ui| {
+                    for m in SNAP_MODES {
+                        ui.selectable_value(&mut self.snap_mode, m, m.name());
+                    }
+                });
+            ui.separator();
+            let mut top = self.camera.projection == Projection::Orthographic;
+            if ui
+                .toggle_value(&mut top, "Top-down")
+                .on_hover_text("T: straight down, parallel projection")
+                .changed()
+            {
+                self.toggle_top_down();
+            }
+            if ui.button("Reset").on_hover_text("R or Home").clicked() {
+                self.reset_camera();
+            }
+        });
+    }
+
+    fn toggle_top_down(&mut self) {
+        if self.camera.projection == Projection::Orthographic {
+            self.camera.projection = Projection::Perspective;
+            self.camera.pitch_deg = 35.0;
+        } else {
+            self.camera.top_down();
+        }
+    }
+
+    /// The view itself. Returns what a click picked.
+    pub fn view_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        render_state: Option<&egui_wgpu::RenderState>,
+        markers: &[Marker],
+    ) -> Option<Picked> {
+        let size = ui.available_size().max(Vec2::new(64.0, 64.0));
+        let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
+        let painter = ui.painter_at(rect);
+        let Some(render_state) = render_state else {
+            painter.rect_filled(rect, 0.0, Color32::from_gray(20));
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                "No GPU adapter: the 3-D view needs wgpu. Without a graphics card install Mesa's \
+                 software Vulkan (Debian: mesa-vulkan-drivers) and start tiepoint again.",
+                egui::FontId::proportional(14.0),
+                Color32::LIGHT_RED,
+            );
+            return None;
+        };
+        let viewport = Viewport::new(f64::from(rect.width()), f64::from(rect.height()));
+        self.handle_input(ui, &response, rect, &viewport);
+        let picked = if response.clicked() && self.points.is_some() {
+            Some(
+                match response
+                    .interact_pointer_pos()
+                    .and_then(|p| self.pick_at(p - rect.min, &viewport))
+                {
+                    Some(hit) => self.snap(hit),
+                    None => Picked::Refused(format!(
+                        "no point within {PICK_RADIUS_PX} px of the click; click on the points or zoom in"
+                    )),
+                },
+            )
+        } else {
+            None
+        };
+        if let Some(Picked::Snapped(s)) = &picked {
+            let o = self.origin();
+            self.pending = Some(std::array::from_fn(|k| s.position[k] + o[k]));
+        }
+        self.hover = response
+            .hover_pos()
+            .filter(|_| !response.dragged())
+            .and_then(|p| self.pick_at(p - rect.min, &viewport));
+
+        let ov = self.overlay(markers);
+        if *self.lines != ov.lines {
+            self.lines = Arc::new(ov.lines.clone());
+            self.lines_generation += 1;
+        }
+        let ppp = ui.ctx().pixels_per_point();
+        ensure_resources(render_state);
+        let size_px = [
+            ((rect.width() * ppp).round() as u32).max(1),
+            ((rect.height() * ppp).round() as u32).max(1),
+        ];
+        let mut style = self.style.clone();
+        style.edl_strength = if self.edl { 0.6 } else { 0.0 };
+        style.sensor_position = self
+            .points
+            .as_ref()
+            .and_then(|p| p.sensors.first().copied())
+            .unwrap_or([0.0; 3]);
+        painter.add(egui_wgpu::Callback::new_paint_callback(
+            rect,
+            ViewCallback {
+                id: self.id,
+                points: self.points.clone().map(|p| (self.points_generation, p)),
+                lines: (self.lines_generation, self.lines.clone()),
+                camera: self.camera.clone(),
+                style,
+                pixels_per_point: ppp,
+                size_px,
+                origin_px: [(rect.min.x * ppp).round(), (rect.min.y * ppp).round()],
+            },
+        ));
+        self.labels_ui(&painter, rect, &viewport, &ov);
+        self.hover_ui(&painter, rect, &viewport);
+        self.legend_ui(&painter, rect);
+        if self.points.is_none() {
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                "Loading frames…",
+                egui::FontId::proportional(16.0),
+                Color32::GRAY,
+            );
+        }
+        picked
+    }
+
+    fn origin(&self) -> [f64; 3] {
+        self.points.as_ref().map_or([0.0; 3], |p| p.origin)
+    }
+
+    fn handle_input(
+        &mut self,
+        ui: &egui::Ui,
+        response: &egui::Response,
+        rect: Rect,
+        viewport: &Viewport,
+    ) {
+        let shift = ui.input(|i| i.modifiers.shift);
+        let delta = response.drag_delta();
+        if response.dragged_by(egui::PointerButton::Secondary)
+            || response.dragged_by(egui::PointerButton::Middle)
+            || (shift && response.dragged_by(egui::PointerButton::Primary))
+        {
+            self.camera
+                .pan(f64::from(delta.x), f64::from(delta.y), viewport);
+        } else if response.dragged_by(egui::PointerButton::Primary) {
+            if self.camera.projection == Projection::Orthographic {
+                // Top-down: dragging moves the map, as on the basemap.
+                self.camera
+                    .pan(f64::from(delta.x), f64::from(delta.y), viewport);
+            } else {
+                self.camera.orbit(f64::from(delta.x), f64::from(delta.y));
+            }
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y + i.zoom_delta().ln() * 200.0);
+            if scroll.abs() > 0.0 {
+                let anchor = response
+                    .hover_pos()
+                    .and_then(|p| self.anchor_at(p - rect.min, viewport));
+                self.camera.zoom((-f64::from(scroll) * 0.002).exp(), anchor);
+            }
+            if response.double_clicked()
+                && let Some(p) = response
+                    .interact_pointer_pos()
+                    .and_then(|p| self.anchor_at(p - rect.min, viewport))
+            {
+                self.camera.focus(p);
+            }
+            self.keys(ui, viewport);
+        }
+    }
+
+    fn keys(&mut self, ui: &egui::Ui, viewport: &Viewport) {
+        use egui::Key;
+        let (step, ctrl) = ui.input(|i| {
+            (
+                if i.modifiers.shift { 40.0 } else { 12.0 },
+                i.modifiers.command,
+            )
+        });
+        if ctrl {
+            return;
+        }
+        ui.input(|i| {
+            for (key, dx, dy) in [
+                (Key::ArrowLeft, -step, 0.0),
+                (Key::ArrowRight, step, 0.0),
+                (Key::ArrowUp, 0.0, -step),
+                (Key::ArrowDown, 0.0, step),
+            ] {
+                if i.key_down(key) {
+                    self.camera.orbit(dx * 0.5, dy * 0.5);
+                }
+            }
+            for (key, dx, dy) in [
+                (Key::A, step, 0.0),
+                (Key::D, -step, 0.0),
+                (Key::W, 0.0, step),
+                (Key::S, 0.0, -step),
+            ] {
+                if i.key_down(key) {
+                    self.camera.pan(dx, dy, viewport);
+                }
+            }
+            if i.key_pressed(Key::Plus) || i.key_pressed(Key::Equals) {
+                self.camera.zoom(0.8, None);
+            }
+            if i.key_pressed(Key::Minus) {
+                self.camera.zoom(1.25, None);
+            }
+        });
+        if ui.input(|i| i.key_pressed(Key::T)) {
+            self.toggle_top_down();
+        }
+        if ui.input(|i| i.key_pressed(Key::R) || i.key_pressed(Key::Home)) {
+            self.reset_camera();
+        }
+        if ui.input(|i| i.key_pressed(Key::F))
+            && let Some(h) = self.hover
+            && let Some(p) = &self.points
+        {
+            self.camera
+                .focus(Vector3::from(p.position(h.index)).map(f64::from));
+        }
+    }
+
+    fn visible(&self) -> impl Fn(u32) -> bool + Sync + '_ {
+        let hidden = self.style.hidden_sensors;
+        let hide_moving = self.style.hide_moving;
+        move |a: u32| {
+            let sensor = tiepoint_render::points::sensor_of(a);
+            let moving = tiepoint_render::points::is_moving(a);
+            hidden & (1 << sensor) == 0 && !(hide_moving && moving)
+        }
+    }
+
+    fn pick_at(&self, at: Vec2, viewport: &Viewport) -> Option<Pick> {
+        let points = self.points.as_ref()?;
+        let visible = self.visible();
+        pick(
+            points,
+            &self.camera,
+            viewport,
+            f64::from(at.x),
+            f64::from(at.y),
+            PICK_RADIUS_PX,
+            &visible,
+        )
+    }
+
+    /// What zooming and focusing aim at: the point under the cursor, else where the
+    /// cursor's ray meets the ground.
+    fn anchor_at(&self, at: Vec2, viewport: &Viewport) -> Option<Vector3<f64>> {
+        if let (Some(h), Some(p)) = (self.pick_at(at, viewport), &self.points) {
+            return Some(Vector3::from(p.position(h.index)).map(f64::from));
+        }
+        let (o, d) = self.camera.ray(f64::from(at.x), f64::from(at.y), viewport);
+        tiepoint_render::camera::ray_plane_z(&o, &d, f64::from(self.ground_z))
+            .map(|p| p.coords)
+            .filter(|p| (p - o).norm() < self.camera.scene_radius_m * 4.0)
+    }
+
+    fn snap(&self, hit: Pick) -> Picked {
+        let Some(points) = &self.points else {
+            return Picked::Refused("no points loaded".into());
+        };
+        let visible = self.visible();
+        match snap(points, hit.index, self.snap_mode, &visible) {
+            Ok(s) => Picked::Snapped(s),
+            Err(e) => Picked::Refused(format!("{e}.")),
+        }
+    }
+
+    fn overlay(&self, markers: &[Marker]) -> Overlay {
+        let mut ov = Overlay::default();
+        let Some(p) = &self.points else { return ov };
+        let s = p.sensors.first().copied().unwrap_or([0.0; 3]);
+        let g = self.ground_z;
+        if self.show_grid {
+            ov.grid([s[0], s[1], g], 50.0, 5.0, g);
+        }
+        if self.show_axes {
+            ov.axes(s, 2.0);
+        }
+        if self.show_rings {
+            ov.zone_rings(s, g + 0.05, &ZONE_RADII, self.north_deg.unwrap_or(90.0));
+        }
+        let o = p.origin;
+        let local = |q: &[f64; 3]| -> [f32; 3] { std::array::from_fn(|k| (q[k] - o[k]) as f32) };
+        for m in markers {
+            let c = m.colour.to_array();
+            let size = if m.selected { 0.6 } else { 0.35 };
+            ov.marker(local(&m.at), size, c, &m.label);
+            if let Some(r) = &m.reference {
+                ov.residual(
+                    local(&m.at),
+                    local(r),
+                    self.residual_scale,
+                    [255, 90, 200, 255],
+                );
+            }
+        }
+        if let Some(q) = &self.pending {
+            ov.marker(local(q), 0.5, [255, 255, 255, 255], "");
+        }
+        ov
+    }
+
+    fn labels_ui(&self, painter: &egui::Painter, rect: Rect, viewport: &Viewport, ov: &Overlay) {
+        let vp = self.camera.view_projection(viewport);
+        for l in &ov.labels {
+            let p = Vector3::from(l.position).map(f64::from);
+            if let Some(s) = tiepoint_render::camera::project_with(&vp, &p, viewport) {
+                let at = rect.min + Vec2::new(s.x as f32, s.y as f32);
+                if rect.contains(at) {
+                    painter.text(
+                        at + Vec2::new(3.0, -3.0),
+                        egui::Align2::LEFT_BOTTOM,
+                        &l.text,
+                        egui::FontId::proportional(12.0),
+                        Color32::from_rgb(220, 220, 200),
+                    );
+                }
+            }
+        }
+    }
+
+    fn hover_ui(&self, painter: &egui::Painter, rect: Rect, viewport: &Viewport) {
+        let (Some(h), Some(p)) = (self.hover, &self.points) else {
+            return;
+        };
+        let q = p.position(h.index);
+        let Some(s) = self
+            .camera
+            .project(&Vector3::from(q).map(f64::from), viewport)
+        else {
+            return;
+        };
+        let at = rect.min + Vec2::new(s.x as f32, s.y as f32);
+        painter.circle_stroke(at, 6.0, Stroke::new(2.0, Color32::WHITE));
+        let o = p.origin;
+        let r = (f64::from(q[0]) + o[0]).hypot(f64::from(q[1]) + o[1]);
+        painter.text(
+            at + Vec2::new(10.0, 10.0),
+            egui::Align2::LEFT_TOP,
+            format!(
+                "x {:.2}  y {:.2}  z {:.2} m · range {r:.1} m · intensity {:.0}",
+                f64::from(q[0]) + o[0],
+                f64::from(q[1]) + o[1],
+                f64::from(q[2]) + o[2],
+                tiepoint_render::points::intensity_of(p.attributes(h.index)),
+            ),
+            egui::FontId::proportional(12.0),
+            Color32::WHITE,
+        );
+    }
+
+    /// The colour legend in the lower left: a ramp with its range and unit, or categories.
+    fn legend_ui(&self, painter: &egui::Painter, rect: Rect) {
+        let mode = self.style.mode;
+        let base = rect.left_bottom() + Vec2::new(12.0, -16.0);
+        let font = egui::FontId::proportional(12.0);
+        let text = Color32::from_gray(230);
+        if mode.is_ramp() {
+            let (lo, hi) = self.style.range;
+            let (w, h) = (180.0, 10.0);
+            let top_left = base + Vec2::new(0.0, -h);
+            let mut mesh = egui::Mesh::default();
+            let steps = 32;
+            for k in 0..=steps {
+                let t = k as f32 / steps as f32;
+                let [r, g, b] = colour::to_bytes(colour::ramp(t, 0.0, 1.0));
+                let c = Color32::from_rgb(r, g, b);
+                let x = top_left.x + t * w;
+                mesh.colored_vertex(Pos2::new(x, top_left.y), c);
+                mesh.colored_vertex(Pos2::new(x, top_left.y + h), c);
+                if k > 0 {
+                    let i = 2 * k;
+                    mesh.add_triangle(i - 2, i - 1, i);
+                    mesh.add_triangle(i - 1, i + 1, i);
+                }
+            }
+            painter.add(egui::Shape::mesh(mesh));
+            let unit = mode.unit();
+            let fmt = |v: f32| {
+                if unit.is_empty() {
+                    format!("{v:.0}")
+                } else {
+                    format!("{v:.1} {unit}")
+                }
+            };
+            painter.text(
+                top_left + Vec2::new(0.0, -2.0),
+                egui::Align2::LEFT_BOTTOM,
+                fmt(lo),
+                font.clone(),
+                text,
+            );
+            painter.text(
+                top_left + Vec2::new(w, -2.0),
+                egui::Align2::RIGHT_BOTTOM,
+                fmt(hi),
+                font.clone(),
+                text,
+            );
+            painter.text(
+                top_left + Vec2::new(w * 0.5, -2.0),
+                egui::Align2::CENTER_BOTTOM,
+                mode.name(),
+                font,
+                text,
+            );
+        } else if matches!(mode, ColourMode::Ring | ColourMode::Return) {
+            let names: Vec<String> = if mode == ColourMode::Return {
+                vec!["strongest".into(), "last".into(), "both".into()]
+            } else {
+                (0..self.points.as_ref().map_or(0, |p| p.rings).min(8))
+                    .map(|r| format!("ring {r}"))
+                    .collect()
+            };
+            for (k, n) in names.iter().enumerate() {
+                let [r, g, b] = colour::to_bytes(colour::category(k as u32));
+                let at = base + Vec2::new(k as f32 * 74.0, -10.0);
+                painter.rect_filled(
+                    Rect::from_min_size(at, Vec2::splat(10.0)),
+                    2.0,
+                    Color32::from_rgb(r, g, b),
+                );
+                painter.text(
+                    at + Vec2::new(14.0, 5.0),
+                    egui::Align2::LEFT_CENTER,
+                    n,
+                    font.clone(),
+                    text,
+                );
+            }
+        }
+    }
+}
+
+/// Everything the paint callback needs, copied out of the UI state for this frame.
+struct ViewCallback {
+    id: u64,
+    points: Option<(u64, Arc<PackedPoints>)>,
+    lines: (u64, Arc<Vec<LineVertex>>),
+    camera: Camera,
+    style: PointStyle,
+    pixels_per_point: f32,
+    size_px: [u32; 2],
+    origin_px: [f32; 2],
+}
+
+/// GPU state kept in egui_wgpu's callback resources: one renderer, per view its buffers.
+struct ViewResources {
+    renderer: Renderer,
+    views: HashMap<u64, ViewGpu>,
+}
+
+#[derive(Default)]
+struct ViewGpu {
+    targets: Option<Targets>,
+    points: Option<(u64, GpuPoints)>,
+    lines: (u64, GpuLines),
+}
+
+fn ensure_resources(render_state: &egui_wgpu::RenderState) {
+    let mut renderer = render_state.renderer.write();
+    if renderer.callback_resources.get::<ViewResources>().is_none() {
+        renderer.callback_resources.insert(ViewResources {
+            renderer: Renderer::new(&render_state.device, render_state.target_format),
+            views: HashMap::new(),
+        });
+    }
+}
+
+impl egui_wgpu::CallbackTrait for ViewCallback {
+    fn prepare(
+        &self,
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        _screen: &egui_wgpu::ScreenDescriptor,
+        encoder: &mut wgpu::CommandEncoder,
+        resources: &mut egui_wgpu::CallbackResources,
+    ) -> Vec<wgpu::CommandBuffer> {
+        let Some(res) = resources.get_mut::<ViewResources>() else {
+            return Vec::new();
+        };
+        let view = res.views.entry(self.id).or_default();
+        if view.targets.as_ref().map(|t| t.size) != Some(self.size_px) {
+            view.targets = Some(res.renderer.targets(device, self.size_px));
+        }
+        match &self.points {
+            Some((generation, points)) => {
+                if view.points.as_ref().map(|p| p.0) != Some(*generation) {
+                    view.points = Some((*generation, res.renderer.upload_points(device, points)));
+                }
+            }
+            None => view.points = None,
+        }
+        if view.lines.0 != self.lines.0 {
+            view.lines = (
+                self.lines.0,
+                res.renderer.upload_lines(device, &self.lines.1),
+            );
+        }
+        if let Some(targets) = &view.targets {
+            res.renderer.render(
+                queue,
+                encoder,
+                targets,
+                view.points.as_ref().map(|p| &p.1),
+                &view.lines.1,
+                &self.camera,
+                &self.style,
+                self.pixels_per_point,
+                self.origin_px,
+            );
+        }
+        Vec::new()
+    }
+
+    fn paint(
+        &self,
+        _info: egui::PaintCallbackInfo,
+        render_pass: &mut wgpu::RenderPass<'static>,
+        resources: &egui_wgpu::CallbackResources,
+    ) {
+        if let Some(res) = resources.get::<ViewResources>()
+            && let Some(targets) = res.views.get(&self.id).and_then(|v| v.targets.as_ref())
+        {
+            res.renderer.composite(render_pass, targets);
+        }
+    }
+}
