@@ -1,6 +1,7 @@
 //! The 3-D view's cost, measured in one run on one adapter:
-//! - offscreen frame time at 1280×720 for our pipeline (2 px quads with the composite, 1 px
-//!   points with the composite, quads with eye-dome lighting) against a bare point-list
+//! - offscreen frame time at 1280×720 for our pipeline (2 px splats grown in the composite,
+//!   1 px points, splats with eye-dome lighting, 4 px round splats, 8 px quads) against a
+//!   bare point-list
 //!   pipeline drawing the same buffer into the same target, and the ratio;
 //! - packing and upload time; CPU pick time.
 //!
@@ -250,6 +251,12 @@ fn main() {
     let runs = if n > 4_000_000 { 5 } else { 11 };
 
     let v = Viewport::new(SIZE[0] as f64, SIZE[1] as f64);
+    let t = Instant::now();
+    packed.grid();
+    println!(
+        "picking grid: built in {:.1} ms (once per loaded frame set, on the loader thread)",
+        t.elapsed().as_secs_f64() * 1e3
+    );
     let picks: Vec<f64> = (0..20)
         .map(|k| {
             let (x, y) = (300.0 + 30.0 * k as f64, 200.0 + 15.0 * k as f64);
@@ -268,7 +275,7 @@ fn main() {
     let bare_s = time(runs, || draw_baseline(&gpu, &bare, &targets, &points));
     let styles = [
         (
-            "quads 2 px, intensity",
+            "splats 2 px, intensity",
             PointStyle {
                 mode: ColourMode::Intensity,
                 size: 2.0,
@@ -284,11 +291,28 @@ fn main() {
             },
         ),
         (
-            "quads 2 px, height, EDL",
+            "splats 2 px, height, EDL",
             PointStyle {
                 mode: ColourMode::Height,
                 size: 2.0,
                 edl_strength: 1.0,
+                ..PointStyle::default()
+            },
+        ),
+        (
+            "splats 4 px round, intensity",
+            PointStyle {
+                mode: ColourMode::Intensity,
+                size: 4.0,
+                round: true,
+                ..PointStyle::default()
+            },
+        ),
+        (
+            "quads 8 px, intensity",
+            PointStyle {
+                mode: ColourMode::Intensity,
+                size: 8.0,
                 ..PointStyle::default()
             },
         ),

@@ -99,7 +99,12 @@ struct FrameUniform {
 struct CompositeUniform {
     params: [f32; 4],
     background: [f32; 4],
+    dilate: [f32; 4],
 }
+
+/// Points up to this size in pixels are drawn as 1 px points and grown in the composite;
+/// larger ones (and sizes in metres) as two triangles each.
+pub const MAX_SPLAT_PX: f32 = 5.0;
 
 /// One vertex of a line segment (pairs make segments), about the render origin.
 #[repr(C)]
@@ -571,7 +576,15 @@ impl Renderer {
             solid: [style.solid[0], style.solid[1], style.solid[2], 1.0],
         };
         queue.write_buffer(&targets.frame_buffer, 0, bytemuck::bytes_of(&uniform));
+        let splat_px = (style.size * ppp).round().max(1.0);
+        let splat = !style.size_in_metres && splat_px <= MAX_SPLAT_PX;
         let composite = CompositeUniform {
+            dilate: [
+                if splat { splat_px } else { 1.0 },
+                if style.round { 1.0 } else { 0.0 },
+                0.0,
+                0.0,
+            ],
             params: [
                 origin_px[0],
                 origin_px[1],
@@ -621,11 +634,10 @@ impl Renderer {
         });
         pass.set_bind_group(0, &targets.frame_bind_group, &[]);
         if let Some(points) = points {
-            let one_pixel = !style.size_in_metres && style.size * ppp <= 1.0 && !style.round;
-            pass.set_pipeline(if one_pixel { &self.dots } else { &self.quads });
+            pass.set_pipeline(if splat { &self.dots } else { &self.quads });
             for c in &points.chunks {
                 pass.set_bind_group(1, &c.bind_group, &[]);
-                pass.draw(0..if one_pixel { c.count } else { c.count * 6 }, 0..1);
+                pass.draw(0..if splat { c.count } else { c.count * 6 }, 0..1);
             }
         }
         if let Some(buffer) = &lines.buffer {

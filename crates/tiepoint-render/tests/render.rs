@@ -137,6 +137,75 @@ fn quads_cover_their_size_in_pixels() {
 }
 
 #[test]
+fn small_points_grow_into_splats_of_their_size() {
+    let cam = camera();
+    let pos = [0.7, -1.2, 0.2];
+    let Some(gpu) = common::cpu() else { return };
+    let gp = gpu.renderer.upload_points(&gpu.device, &packed(&[p(pos)]));
+    let (x, y) = screen(&cam, pos);
+    // (size, round, pixels lit): squares n × n; a round 5 px splat is the 21-pixel disc.
+    for (size, round, expected) in [
+        (2.0, false, 4),
+        (3.0, false, 9),
+        (5.0, false, 25),
+        (5.0, true, 21),
+    ] {
+        let style = PointStyle {
+            mode: ColourMode::Solid,
+            solid: [1.0, 1.0, 1.0],
+            size,
+            round,
+            ..PointStyle::default()
+        };
+        let img = gpu.render_image([W, H], Some(&gp), &GpuLines::default(), &cam, &style);
+        let lit: Vec<(u32, u32)> = (0..H)
+            .flat_map(|y| (0..W).map(move |x| (x, y)))
+            .filter(|&(x, y)| close(img.pixel(x, y), [255, 255, 255], 0))
+            .collect();
+        assert_eq!(lit.len(), expected, "size {size} px, round {round}");
+        assert!(
+            lit.contains(&(x, y)),
+            "the splat covers the point's own pixel"
+        );
+        assert!(
+            lit.iter()
+                .all(|&(a, b)| a.abs_diff(x) <= 2 && b.abs_diff(y) <= 2)
+        );
+    }
+    // Two points side by side at different depths: where their splats overlap the near one
+    // wins, as it would with real quads.
+    let eye = cam.eye();
+    let near = (eye + (Vector3::new(0.7, -1.2, 0.2) - eye) * 0.5).map(|v| v as f32);
+    let mut far = P {
+        sensor: 1,
+        ..p(pos)
+    };
+    far.xyz[0] += 0.1; // a pixel or two to the right at this range
+    let far_xyz = far.xyz;
+    let pts = [
+        far,
+        P {
+            sensor: 0,
+            ..p(near.into())
+        },
+    ];
+    let gp = gpu.renderer.upload_points(&gpu.device, &packed(&pts));
+    let style = PointStyle {
+        mode: ColourMode::Sensor,
+        size: 5.0,
+        ..PointStyle::default()
+    };
+    let img = gpu.render_image([W, H], Some(&gp), &GpuLines::default(), &cam, &style);
+    let (fx, fy) = screen(&cam, far_xyz);
+    assert_ne!((fx, fy), screen(&cam, near.into()));
+    assert!(close(
+        img.pixel(fx, fy),
+        colour::to_bytes(colour::category(0)),
+        1
+    ));
+}
+
+#[test]
 fn colour_maps_match_the_legend() {
     let cam = camera();
     // Points spread across the view, large enough that the centre pixel is unambiguous.
