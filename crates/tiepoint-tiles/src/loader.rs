@@ -1,0 +1,294 @@
+//! Tiles off the UI thread. The view asks for the tiles it shows every frame
+//! (`request`); workers — two for a tile server, as its policy allows — take the newest
+//! requests first, read the cache, fetch, decode to RGBA and hand the images back (`poll`).
+//! Failures show as a state with the sentence and the time of the next try (exponential
+//! backoff); a 404 is a missing tile, not an error. The queue is bounded: tiles scrolled
+//! past are dropped and asked for again if they come back into view.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
+
+use tiepoint_core::geodesy::TileId;
+
+use crate::cache::{Cached, DiskCache};
+use crate::readers::{TileError, TileReader};
+
+/// A decoded tile, RGBA8, row-major from the north-west corner.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TileImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<u8>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum TileState {
+    Loading,
+    /// Delivered by `poll`; the caller keeps the image.
+    Ready,
+    /// The source has no such tile.
+    Missing,
+    Failed {
+        error: String,
+        /// When it will be tried again (None: it will not).
+        retry_in: Option<Duration>,
+    },
+}
+
+pub struct LoaderOptions {
+    pub threads: usize,
+    /// Requests waiting beyond this are dropped, oldest first.
+    pub max_queued: usize,
+    /// First retry delay; doubled per failure up to `max_backoff`.
+    pub backoff: Duration,
+    pub max_backoff: Duration,
+    pub cache: Option<DiskCache>,
+}
+
+impl Default for LoaderOptions {
+    fn default() -> Self {
+        Self {
+            threads: 2,
+            max_queued: 256,
+            backoff: Duration::from_secs(1),
+            max_backoff: Duration::from_secs(60),
+            cache: None,
+        }
+    }
+}
+
+enum Outcome {
+    Image(TileImage),
+    Missing,
+    Failed(TileError),
+}
+
+struct Entry {
+    state: TileState,
+    failures: u32,
+    retry_at: Option<Instant>,
+}
+
+struct Shared {
+    queue: Mutex<Vec<TileId>>,
+    wake: Condvar,
+    stop: AtomicBool,
+    reader: Box<dyn TileReader>,
+    cache: Option<DiskCache>,
+    notify: Box<dyn Fn() + Send + Sync>,
+}
+
+pub struct TileLoader {
+    shared: Arc<Shared>,
+    results: Receiver<(TileId, Outcome)>,
+    entries: HashMap<TileId, Entry>,
+    options: LoaderOptions,
+}
+
+impl TileLoader {
+    /// Starts the workers. `notify` is called from a worker after each finished tile (the
+    /// UI asks for a repaint there).
+    pub fn new(
+        reader: Box<dyn TileReader>,
+        mut options: LoaderOptions,
+        notify: Box<dyn Fn() + Send + Sync>,
+    ) -> Self {
+        let shared = Arc::new(Shared {
+            queue: Mutex::new(Vec::new()),
+            wake: Condvar::new(),
+            stop: AtomicBool::new(false),
+            reader,
+            cache: options.cache.take(),
+            notify,
+        });
+        let (send, results) = channel();
+        for k in 0..options.threads.max(1) {
+            let shared = shared.clone();
+            let send = send.clone();
+            let _ = std::thread::Builder::new()
+                .name(format!("tiles-{k}"))
+                .spawn(move || worker(&shared, &send));
+        }
+        Self {
+            shared,
+            results,
+            entries: HashMap::new(),
+            options,
+        }
+    }
+
+    /// The tile's state, asking for it when it is new or due for another try.
+    pub fn request(&mut self, tile: TileId) -> TileState {
+        let now = Instant::now();
+        let due = match self.entries.get(&tile) {
+            None => true,
+            Some(e) => e.retry_at.is_some_and(|t| t <= now),
+        };
+        if due {
+            let failures = self.entries.get(&tile).map_or(0, |e| e.failures);
+            self.entries.insert(
+                tile,
+                Entry {
+                    state: TileState::Loading,
+                    failures,
+                    retry_at: None,
+                },
+            );
+            self.enqueue(tile);
+        }
+        let e = &self.entries[&tile];
+        match &e.state {
+            TileState::Failed { error, .. } => TileState::Failed {
+                error: error.clone(),
+                retry_in: e.retry_at.map(|t| t.saturating_duration_since(now)),
+            },
+            s => s.clone(),
+        }
+    }
+
+    fn enqueue(&mut self, tile: TileId) {
+        let dropped: Vec<TileId> = {
+            let Ok(mut q) = self.shared.queue.lock() else {
+                return;
+            };
+            q.retain(|t| *t != tile);
+            q.push(tile);
+            let excess = q.len().saturating_sub(self.options.max_queued.max(1));
+            q.drain(..excess).collect()
+        };
+        for t in dropped {
+            self.entries.remove(&t);
+        }
+        self.shared.wake.notify_one();
+    }
+
+    /// Tiles finished since the last call, as images; failures and missing tiles update
+    /// their states.
+    pub fn poll(&mut self) -> Vec<(TileId, TileImage)> {
+        let mut ready = Vec::new();
+        while let Ok((tile, outcome)) = self.results.try_recv() {
+            let Some(e) = self.entries.get_mut(&tile) else {
+                continue; // forgotten meanwhile
+            };
+            match outcome {
+                Outcome::Image(img) => {
+                    e.state = TileState::Ready;
+                    e.failures = 0;
+                    ready.push((tile, img));
+                }
+                Outcome::Missing => e.state = TileState::Missing,
+                Outcome::Failed(err) => {
+                    e.failures += 1;
+                    e.retry_at = err.is_transient().then(|| {
+                        let factor = 2u32.saturating_pow(e.failures.saturating_sub(1).min(16));
+                        Instant::now()
+                            + (self.options.backoff * factor).min(self.options.max_backoff)
+                    });
+                    e.state = TileState::Failed {
+                        error: err.to_string(),
+                        retry_in: None,
+                    };
+                }
+            }
+        }
+        ready
+    }
+
+    /// Lets go of a tile (its texture was evicted): asking again loads it again.
+    pub fn forget(&mut self, tile: TileId) {
+        self.entries.remove(&tile);
+    }
+
+    /// Requests waiting or in flight.
+    pub fn loading(&self) -> usize {
+        self.entries
+            .values()
+            .filter(|e| e.state == TileState::Loading)
+            .count()
+    }
+}
+
+impl Drop for TileLoader {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        self.shared.wake.notify_all();
+    }
+}
+
+fn worker(shared: &Shared, send: &Sender<(TileId, Outcome)>) {
+    loop {
+        let tile = {
+            let Ok(mut q) = shared.queue.lock() else {
+                return;
+            };
+            loop {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                if let Some(t) = q.pop() {
+                    break t;
+                }
+                q = match shared.wake.wait(q) {
+                    Ok(q) => q,
+                    Err(_) => return,
+                };
+            }
+        };
+        let outcome = load(shared, tile);
+        if send.send((tile, outcome)).is_err() {
+            return;
+        }
+        (shared.notify)();
+    }
+}
+
+fn load(shared: &Shared, tile: TileId) -> Outcome {
+    let cached = shared.cache.as_ref().and_then(|c| c.get(tile));
+    match &cached {
+        Some(Cached::Tile { bytes, fresh: true }) => return decode(tile, bytes),
+        Some(Cached::Missing { fresh: true }) => return Outcome::Missing,
+        _ => {}
+    }
+    match shared.reader.read(tile) {
+        Ok(Some(bytes)) => {
+            let out = decode(tile, &bytes);
+            if let (Outcome::Image(_), Some(cache)) = (&out, &shared.cache) {
+                // A cache that cannot be written costs a re-fetch later, nothing more.
+                let _ = cache.put(tile, &bytes);
+            }
+            out
+        }
+        Ok(None) => {
+            if let Some(cache) = &shared.cache {
+                let _ = cache.put_missing(tile);
+            }
+            Outcome::Missing
+        }
+        Err(e) => match cached {
+            // Offline with an old copy: better than nothing.
+            Some(Cached::Tile { bytes, .. }) => decode(tile, &bytes),
+            Some(Cached::Missing { .. }) => Outcome::Missing,
+            None => Outcome::Failed(e),
+        },
+    }
+}
+
+fn decode(tile: TileId, bytes: &[u8]) -> Outcome {
+    match image::load_from_memory(bytes) {
+        Ok(img) => {
+            let rgba = img.to_rgba8();
+            Outcome::Image(TileImage {
+                width: rgba.width(),
+                height: rgba.height(),
+                rgba: rgba.into_raw(),
+            })
+        }
+        Err(e) => Outcome::Failed(TileError::Permanent(format!(
+            "tile {}/{}/{} is not an image ({e})",
+            tile.z, tile.x, tile.y
+        ))),
+    }
+}

@@ -1,0 +1,252 @@
+//! Reading one tile's bytes from a source: HTTP(S), a folder, an MBTiles file. Blocking;
+//! the loader calls them on its worker threads.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Duration;
+
+use rusqlite::{Connection, OpenFlags, OptionalExtension};
+use tiepoint_core::geodesy::TileId;
+
+use crate::source::{TileSource, expand_template};
+
+/// Tiles are small; anything bigger is not a tile.
+const MAX_TILE_BYTES: u64 = 8 << 20;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TileError {
+    /// Worth trying again later: the server failed, timed out or could not be reached.
+    #[error("{0}")]
+    Transient(String),
+    /// Trying again will not help.
+    #[error("{0}")]
+    Permanent(String),
+}
+
+impl TileError {
+    pub fn is_transient(&self) -> bool {
+        matches!(self, Self::Transient(_))
+    }
+}
+
+/// One source's tiles. `Ok(None)`: the source has no such tile (404, not in the file).
+pub trait TileReader: Send + Sync {
+    fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError>;
+}
+
+/// `tiepoint/<version>`, with where to find the project, as the OSM tile policy asks.
+pub fn user_agent() -> String {
+    format!(
+        "tiepoint/{} (+https://github.com/tiepoint/tiepoint)",
+        env!("CARGO_PKG_VERSION")
+    )
+}
+
+pub struct HttpReader {
+    agent: ureq::Agent,
+    template: String,
+    subdomains: Vec<String>,
+    tms: bool,
+}
+
+impl HttpReader {
+    pub fn new(template: &str, subdomains: &[String], tms: bool, timeout: Duration) -> Self {
+        let agent = ureq::Agent::config_builder()
+            .timeout_global(Some(timeout))
+            .user_agent(user_agent())
+            .http_status_as_error(false)
+            .max_idle_connections_per_host(2)
+            .build()
+            .into();
+        Self {
+            agent,
+            template: template.to_string(),
+            subdomains: subdomains.to_vec(),
+            tms,
+        }
+    }
+
+    pub fn url(&self, tile: TileId) -> String {
+        expand_template(&self.template, &self.subdomains, self.tms, tile)
+    }
+}
+
+impl TileReader for HttpReader {
+    fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError> {
+        let url = self.url(tile);
+        let mut response = self.agent.get(&url).call().map_err(|e| {
+            let why = match &e {
+                ureq::Error::Timeout(_) => "timed out".to_string(),
+                ureq::Error::ConnectionFailed => "the connection was refused".to_string(),
+                ureq::Error::HostNotFound => "the host was not found (offline?)".to_string(),
+                other => other.to_string(),
+            };
+            TileError::Transient(format!("{url}: {why}"))
+        })?;
+        let status = response.status().as_u16();
+        match status {
+            204 | 404 => Ok(None),
+            200..=299 => response
+                .body_mut()
+                .with_config()
+                .limit(MAX_TILE_BYTES)
+                .read_to_vec()
+                .map(Some)
+                .map_err(|e| TileError::Transient(format!("{url}: {e}"))),
+            429 | 500..=599 => Err(TileError::Transient(format!(
+                "{url}: the server answered {status}"
+            ))),
+            _ => Err(TileError::Permanent(format!(
+                "{url}: the server answered {status}"
+            ))),
+        }
+    }
+}
+
+pub struct FolderReader {
+    root: PathBuf,
+    tms: bool,
+}
+
+const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "webp"];
+
+impl FolderReader {
+    pub fn new(root: &Path, tms: bool) -> Result<Self, TileError> {
+        if !root.is_dir() {
+            return Err(TileError::Permanent(format!(
+                "{}: no such folder; a folder source holds {{z}}/{{x}}/{{y}}.png tiles",
+                root.display()
+            )));
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            tms,
+        })
+    }
+}
+
+impl TileReader for FolderReader {
+    fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError> {
+        let y = if self.tms { tile.tms_y() } else { tile.y };
+        let stem = self
+            .root
+            .join(tile.z.to_string())
+            .join(tile.x.to_string())
+            .join(y.to_string());
+        for ext in IMAGE_EXTENSIONS {
+            let path = stem.with_extension(ext);
+            match std::fs::read(&path) {
+                Ok(bytes) => return Ok(Some(bytes)),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                Err(e) => {
+                    return Err(TileError::Permanent(format!("{}: {e}", path.display())));
+                }
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// What an MBTiles file says of itself (its `metadata` table).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MbtilesInfo {
+    pub name: Option<String>,
+    pub format: Option<String>,
+    pub min_zoom: Option<u8>,
+    pub max_zoom: Option<u8>,
+    pub attribution: Option<String>,
+}
+
+pub struct MbtilesReader {
+    path: PathBuf,
+    connection: Mutex<Connection>,
+    pub info: MbtilesInfo,
+}
+
+impl MbtilesReader {
+    pub fn open(path: &Path) -> Result<Self, TileError> {
+        let fail = |why: String| TileError::Permanent(format!("{}: {why}", path.display()));
+        if !path.is_file() {
+            return Err(fail("no such file".into()));
+        }
+        let connection = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(|e| fail(e.to_string()))?;
+        let has_tiles: bool = connection
+            .query_row(
+                "SELECT count(*) FROM sqlite_master WHERE name = 'tiles' AND type IN ('table', 'view')",
+                [],
+                |r| r.get::<_, i64>(0),
+            )
+            .map(|n| n > 0)
+            .map_err(|e| fail(format!("not an SQLite file ({e})")))?;
+        if !has_tiles {
+            return Err(fail("not an MBTiles file: it has no `tiles` table".into()));
+        }
+        let info = read_metadata(&connection);
+        if info.format.as_deref().is_some_and(|f| f == "pbf") {
+            return Err(fail(
+                "holds vector tiles (format pbf); tiepoint draws raster tiles (png, jpg)".into(),
+            ));
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            connection: Mutex::new(connection),
+            info,
+        })
+    }
+}
+
+fn read_metadata(c: &Connection) -> MbtilesInfo {
+    let get = |key: &str| -> Option<String> {
+        c.query_row("SELECT value FROM metadata WHERE name = ?1", [key], |r| {
+            r.get::<_, String>(0)
+        })
+        .ok()
+    };
+    MbtilesInfo {
+        name: get("name"),
+        format: get("format"),
+        min_zoom: get("minzoom").and_then(|v| v.trim().parse().ok()),
+        max_zoom: get("maxzoom").and_then(|v| v.trim().parse().ok()),
+        attribution: get("attribution"),
+    }
+}
+
+impl TileReader for MbtilesReader {
+    fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError> {
+        let c = self
+            .connection
+            .lock()
+            .map_err(|_| TileError::Permanent("the MBTiles reader failed earlier".into()))?;
+        // MBTiles rows count from the south (TMS).
+        c.query_row(
+            "SELECT tile_data FROM tiles WHERE zoom_level = ?1 AND tile_column = ?2 AND tile_row = ?3",
+            (i64::from(tile.z), i64::from(tile.x), i64::from(tile.tms_y())),
+            |r| r.get::<_, Vec<u8>>(0),
+        )
+        .optional()
+        .map_err(|e| TileError::Permanent(format!("{}: {e}", self.path.display())))
+    }
+}
+
+/// Opens the reader for `source` (paths already resolved).
+pub fn open_reader(source: &TileSource) -> Result<Box<dyn TileReader>, TileError> {
+    Ok(match source {
+        TileSource::Xyz {
+            template,
+            subdomains,
+            tms,
+            ..
+        } => Box::new(HttpReader::new(
+            template,
+            subdomains,
+            *tms,
+            Duration::from_secs(15),
+        )),
+        TileSource::Folder { path, tms, .. } => Box::new(FolderReader::new(path, *tms)?),
+        TileSource::Mbtiles { path, .. } => Box::new(MbtilesReader::open(path)?),
+    })
+}
