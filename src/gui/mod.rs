@@ -6,6 +6,7 @@
 mod export_dialog;
 mod frames;
 mod map_dialog;
+mod map_view;
 mod point_view;
 
 use std::ops::ControlFlow;
@@ -14,6 +15,7 @@ use std::path::{Path, PathBuf};
 use export_dialog::ExportDialog;
 use frames::{FrameLoader, FrameRequest};
 use map_dialog::MapDialog;
+use map_view::{MapEvent, MapMarker, MapView};
 use point_view::{Marker, Picked, PointView};
 use tiepoint_core::calibration::CalibrationDocument;
 
@@ -26,7 +28,7 @@ pub fn run() -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: eframe::egui::ViewportBuilder::default()
             .with_title("tiepoint")
-            .with_inner_size([1500.0, 920.0]),
+            .with_inner_size([1600.0, 960.0]),
         ..Default::default()
     };
     eframe::run_native(
@@ -71,6 +73,26 @@ fn format_frame_time(t_us: i64, utc: bool) -> String {
     }
 }
 
+/// The project's `basemap` entry: a folder of tiles (`template` = `tiles/{z}/{x}/{y}.jpg`)
+/// or a full tile source as tiepoint-tiles writes it.
+fn basemap_of(v: &serde_json::Value, dir: &Path) -> Option<tiepoint_tiles::TileSource> {
+    use tiepoint_tiles::TileSource;
+    if let Ok(s) = serde_json::from_value::<TileSource>(v.clone()) {
+        return Some(s.resolved(dir));
+    }
+    let template = v["template"].as_str()?;
+    let folder = template.split("{z}").next()?.trim_end_matches('/');
+    let zoom = |k: &str, d: u8| v[k].as_u64().map_or(d, |z| z.min(24) as u8);
+    Some(TileSource::Folder {
+        name: v["name"].as_str().unwrap_or("Site imagery").to_string(),
+        path: dir.join(folder),
+        tms: v["tms"].as_bool().unwrap_or(false),
+        min_zoom: zoom("min_zoom", 0),
+        max_zoom: zoom("max_zoom", 21),
+        attribution: v["attribution"].as_str().unwrap_or("").to_string(),
+    })
+}
+
 /// The bundled site: beside the working directory (`cargo run`) or the source tree.
 fn find_site() -> Option<PathBuf> {
     [
@@ -111,6 +133,11 @@ struct SampleApp {
     /// UI time of the last playback step, seconds.
     last_step: f64,
     pick_status: Option<Result<String, String>>,
+    map_view: MapView,
+    /// The project's own basemap (the sample site's orthophoto folder).
+    project_tiles: Option<tiepoint_tiles::TileSource>,
+    /// Bumped by every refit, so views redo what depends on the fit.
+    fit_generation: u64,
 }
 
 impl SampleApp {
@@ -136,12 +163,21 @@ impl SampleApp {
             playing: false,
             last_step: 0.0,
             pick_status: None,
+            map_view: MapView::new(),
+            project_tiles: None,
+            fit_generation: 0,
         };
         match site {
             Some(dir) => app.load(&dir),
             None => app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder.".into()),
         }
         app.refit();
+        match app.project_tiles.clone() {
+            Some(t) => app.map_view.set_source(t, ctx),
+            None => app
+                .map_view
+                .set_source(tiepoint_tiles::TileSource::openstreetmap(), ctx),
+        }
         if let Some((path, _)) = &app.capture {
             app.loader = Some(FrameLoader::open(
                 path,
@@ -206,6 +242,7 @@ impl SampleApp {
                 }
             }
         }
+        self.project_tiles = basemap_of(&project["basemap"], dir);
         if let Some(survey) = project["survey"].as_str() {
             match read_pairs_csv(&dir.join(survey)) {
                 Ok(p) => self.survey = p,
@@ -218,6 +255,11 @@ impl SampleApp {
         self.result =
             calibrate(&self.pairs, &CalibrateOptions::new(self.model)).map_err(|e| e.to_string());
         self.view.north_deg = self.north_in_lidar_deg();
+        self.fit_generation += 1;
+        if let Ok(c) = &self.result {
+            self.map_view
+                .centre_once(c.sensor.lat_deg, c.sensor.lon_deg);
+        }
         // Small: a few pairs × 10 draws; the workflow app moves this to a worker with the rest.
         self.quality = tiepoint_core::report::analyze(
             &self.pairs,
@@ -504,6 +546,170 @@ impl SampleApp {
         self.refit();
     }
 
+    /// The basemap with its toolbar, and the pair made of a cloud pick and a map click.
+    fn map_panel_ui(&mut self, ui: &mut eframe::egui::Ui) {
+        use eframe::egui;
+        let project_tiles = self.project_tiles.clone();
+        self.map_view.toolbar_ui(ui, project_tiles.as_ref());
+        if let Some(e) = &self.map_view.error {
+            ui.colored_label(egui::Color32::LIGHT_RED, e);
+        }
+        ui.horizontal(|ui| {
+            let both = self.view.pending.is_some() && self.map_view.pending.is_some();
+            if ui
+                .add_enabled(both, egui::Button::new("Add pair from the two clicks"))
+                .on_disabled_hover_text("Click the feature in the 3-D view and on the map first")
+                .clicked()
+            {
+                self.pair_from_clicks();
+            }
+            if let Ok(c) = &self.result
+                && ui.button("Centre on sensor").clicked()
+            {
+                self.map_view.centre_on(c.sensor.lat_deg, c.sensor.lon_deg);
+            }
+        });
+        let markers = self.map_markers();
+        let georef = self
+            .result
+            .as_ref()
+            .ok()
+            .and_then(|c| map_view::georef_of(c, self.fit_generation));
+        let cloud = self
+            .loader
+            .as_ref()
+            .and_then(|l| l.current.as_ref())
+            .map(|c| {
+                (
+                    c.request.first as u64 * 1000 + c.request.count as u64,
+                    &c.points,
+                )
+            });
+        let events = self.map_view.map_ui(ui, &markers, georef.as_ref(), cloud);
+        let mut moved = false;
+        for e in events {
+            match e {
+                MapEvent::Clicked { lat_deg, lon_deg } => {
+                    self.pick_status = Some(Ok(format!(
+                        "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}",
+                        if self.view.pending.is_some() {
+                            "; \u{201c}Add pair from the two clicks\u{201d} makes a pair of it and the cloud pick."
+                        } else {
+                            "; now click the same feature in the 3-D view."
+                        }
+                    )));
+                }
+                MapEvent::MarkerMoved {
+                    index,
+                    lat_deg,
+                    lon_deg,
+                } => {
+                    if let Some(p) = self.pairs.get_mut(index) {
+                        p.lat_deg = lat_deg;
+                        p.lon_deg = lon_deg;
+                        moved = true;
+                    }
+                }
+            }
+        }
+        if moved {
+            self.refit();
+        }
+    }
+
+    /// The pairs' references (coloured by state, with where their LiDAR points land) and the
+    /// surveyed points still to pick (grey).
+    fn map_markers(&self) -> Vec<MapMarker> {
+        use eframe::egui::Color32;
+        let fit = self.result.as_ref().ok();
+        let colours: Vec<Color32> = self.markers().iter().map(|m| m.colour).collect();
+        let mut k = 0;
+        let mut out: Vec<MapMarker> = self
+            .pairs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let colour = if p.point_in_lidar.is_some() {
+                    k += 1;
+                    colours.get(k - 1).copied().unwrap_or(Color32::GRAY)
+                } else {
+                    Color32::GRAY
+                };
+                MapMarker {
+                    index: i,
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    label: p.id.clone(),
+                    colour,
+                    selected: false,
+                    predicted: fit
+                        .zip(p.point_in_lidar)
+                        .map(|(c, at)| map_view::landing(c, at)),
+                }
+            })
+            .collect();
+        let picked: Vec<&str> = self.pairs.iter().map(|p| p.id.as_str()).collect();
+        for (j, s) in self
+            .survey
+            .iter()
+            .filter(|s| !picked.contains(&s.id.as_str()))
+            .enumerate()
+        {
+            out.push(MapMarker {
+                index: self.pairs.len() + j + usize::MAX / 2,
+                lat_deg: s.lat_deg,
+                lon_deg: s.lon_deg,
+                label: s.id.clone(),
+                colour: Color32::from_gray(170),
+                selected: false,
+                predicted: None,
+            });
+        }
+        out
+    }
+
+    /// A pair from the point picked in the cloud and the place clicked on the map. A map
+    /// click has no height: models that need heights take it as a check pair.
+    fn pair_from_clicks(&mut self) {
+        use tiepoint_core::pairs::{Role, Source};
+        let (Some(at), Some((lat, lon))) = (self.view.pending, self.map_view.pending) else {
+            return;
+        };
+        let n = (1..)
+            .map(|k| format!("M{k}"))
+            .find(|id| !self.pairs.iter().any(|p| &p.id == id))
+            .unwrap_or_default();
+        let needs_heights = self.model != Model::Horizontal;
+        let mut pair = Pair {
+            id: n.clone(),
+            label: "map click".into(),
+            point_in_lidar: Some(at),
+            lat_deg: lat,
+            lon_deg: lon,
+            h_m: None,
+            source: Source::Map,
+            sigma_h_m: None,
+            sigma_v_m: None,
+            enabled: true,
+            role: Role::Fit,
+        };
+        if needs_heights {
+            pair.role = Role::Check;
+        }
+        self.pairs.push(pair);
+        self.view.pending = None;
+        self.map_view.pending = None;
+        self.pick_status = Some(Ok(if needs_heights {
+            format!(
+                "Added {n} as a check pair: a map click has no height and the {} model needs one; the horizontal model fits with it.",
+                self.model.as_str()
+            )
+        } else {
+            format!("Added {n}; {} pairs now.", self.pairs.len())
+        }));
+        self.refit();
+    }
+
     fn document(&self) -> Option<CalibrationDocument> {
         self.result
             .as_ref()
@@ -539,8 +745,9 @@ impl eframe::App for SampleApp {
         self.poll_frames(&ctx);
         egui::Panel::left("side")
             .resizable(true)
-            .default_size(500.0)
-            .show(ui, |ui| egui::ScrollArea::vertical().show(ui, |ui| {
+            .default_size(400.0)
+            .size_range(280.0..=640.0)
+            .show(ui, |ui| egui::ScrollArea::both().auto_shrink([false, false]).show(ui, |ui| {
             ui.heading(format!("tiepoint — {}", if self.name.is_empty() { "no site" } else { &self.name }));
             ui.label("Click a pole or a corner in the 3-D view, then \u{201c}pair\u{201d} it with its surveyed point below; the fit follows. The basemap arrives with the workflow app.");
             if let Some(site) = &self.site {
@@ -654,6 +861,10 @@ impl eframe::App for SampleApp {
                 self.pair_with_survey(&id);
             }
         }));
+        egui::Panel::right("map")
+            .resizable(true)
+            .default_size(520.0)
+            .show(ui, |ui| self.map_panel_ui(ui));
         let render_state = frame.wgpu_render_state();
         egui::CentralPanel::default().show(ui, |ui| {
             self.view.toolbar_ui(ui);

@@ -1,0 +1,790 @@
+//! The basemap: tiles from the chosen source (loaded and decoded on tiepoint-tiles' workers,
+//! kept as an LRU of textures), pan and zoom, the scale bar and the cursor's position, and
+//! the overlays — reference markers (draggable), residual arrows, the sensor with its heading
+//! and zone rings, the pending click, and the current frame's cloud drawn top-down through the
+//! live fit.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
+use nalgebra::{Matrix4, Vector3, Vector4};
+use tiepoint_core::geodesy::Geodetic;
+use tiepoint_render::PackedPoints;
+use tiepoint_render::colour;
+use tiepoint_tiles::{
+    DiskCache, LoaderOptions, MapCamera, TileId, TileLoader, TileSource, TileState, open_reader,
+    scale_bar,
+};
+
+/// Textures kept; each 256 × 256 tile is 256 KiB.
+const MAX_TEXTURES: usize = 320;
+/// Points of the cloud drawn on the map at most (every k-th point beyond).
+const MAX_MAP_POINTS: usize = 80_000;
+const ZONE_RADII_M: [f64; 2] = [12.5, 25.0];
+
+/// A reference drawn on the map.
+pub struct MapMarker {
+    /// The pair's index in the document.
+    pub index: usize,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub label: String,
+    pub colour: Color32,
+    pub selected: bool,
+    /// Where the pair's LiDAR point lands under the current fit.
+    pub predicted: Option<(f64, f64)>,
+}
+
+/// The fit, as the map needs it.
+#[derive(Clone)]
+pub struct Georef {
+    pub sensor: (f64, f64),
+    /// Compass bearing of the LiDAR's +x axis, degrees.
+    pub heading_deg: f64,
+    /// ENU (about `frame_origin`) from LiDAR.
+    pub enu_from_lidar: Matrix4<f64>,
+    pub frame_origin: (f64, f64),
+    /// Changes whenever the fit does.
+    pub generation: u64,
+}
+
+pub enum MapEvent {
+    Clicked {
+        lat_deg: f64,
+        lon_deg: f64,
+    },
+    MarkerMoved {
+        index: usize,
+        lat_deg: f64,
+        lon_deg: f64,
+    },
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum CloudColour {
+    Height,
+    Intensity,
+}
+
+/// The presets offered besides the project's own source.
+pub fn presets() -> Vec<TileSource> {
+    vec![
+        TileSource::openstreetmap(),
+        TileSource::esri_world_imagery(),
+    ]
+}
+
+/// (points generation, fit generation): what the cached ENU cloud was made from.
+type CloudKey = (u64, u64);
+
+pub struct MapView {
+    pub camera: MapCamera,
+    source: Option<TileSource>,
+    loader: Option<TileLoader>,
+    pub error: Option<String>,
+    textures: HashMap<TileId, (egui::TextureHandle, u64)>,
+    frame: u64,
+    pub show_cloud: bool,
+    pub cloud_colour: CloudColour,
+    pub cloud_opacity: f32,
+    pub show_rings: bool,
+    pub show_residuals: bool,
+    pub residual_scale: f64,
+    /// The last click on the map (the pending reference half of a pair).
+    pub pending: Option<(f64, f64)>,
+    /// Remote sources the user accepted the terms of.
+    pub accepted_terms: Vec<String>,
+    dragging: Option<usize>,
+    /// The cloud in ENU (decimated), keyed by (points generation, fit generation).
+    cloud: Option<(CloudKey, Arc<Vec<[f32; 4]>>)>,
+    cursor: Option<(f64, f64)>,
+    centred: bool,
+}
+
+impl MapView {
+    pub fn new() -> Self {
+        Self {
+            camera: MapCamera::looking_at(0.0, 0.0, 2.0, [400.0, 400.0]),
+            source: None,
+            loader: None,
+            error: None,
+            textures: HashMap::new(),
+            frame: 0,
+            show_cloud: true,
+            cloud_colour: CloudColour::Height,
+            cloud_opacity: 0.8,
+            show_rings: true,
+            show_residuals: true,
+            residual_scale: 10.0,
+            pending: None,
+            accepted_terms: Vec::new(),
+            dragging: None,
+            cloud: None,
+            cursor: None,
+            centred: false,
+        }
+    }
+
+    /// Switches to `source` (paths resolved); the old tiles go.
+    pub fn set_source(&mut self, source: TileSource, ctx: &egui::Context) {
+        self.textures.clear();
+        self.loader = None;
+        self.error = None;
+        let ctx = ctx.clone();
+        match open_reader(&source) {
+            Ok(reader) => {
+                let cache = source
+                    .is_remote()
+                    .then(DiskCache::default_root)
+                    .flatten()
+                    .map(|root| DiskCache::new(&root, &source));
+                self.loader = Some(TileLoader::new(
+                    reader,
+                    LoaderOptions {
+                        cache,
+                        ..LoaderOptions::default()
+                    },
+                    Box::new(move || ctx.request_repaint()),
+                ));
+            }
+            Err(e) => self.error = Some(format!("{e}.")),
+        }
+        self.source = Some(source);
+    }
+
+    /// Centres on a place the first time there is one (the sensor, or the first reference).
+    pub fn centre_once(&mut self, lat_deg: f64, lon_deg: f64) {
+        if !self.centred {
+            self.centred = true;
+            self.camera = MapCamera::looking_at(lat_deg, lon_deg, 19.5, self.camera.size);
+        }
+    }
+
+    pub fn centre_on(&mut self, lat_deg: f64, lon_deg: f64) {
+        let z = self.camera.zoom;
+        self.camera = MapCamera::looking_at(lat_deg, lon_deg, z, self.camera.size);
+    }
+
+    fn zoom_range(&self) -> (u8, u8) {
+        match &self.source {
+            Some(TileSource::Xyz {
+                min_zoom, max_zoom, ..
+            })
+            | Some(TileSource::Folder {
+                min_zoom, max_zoom, ..
+            }) => (*min_zoom, *max_zoom),
+            _ => (0, 22),
+        }
+    }
+
+    pub fn attribution(&self) -> String {
+        match &self.source {
+            Some(TileSource::Xyz { attribution, .. })
+            | Some(TileSource::Folder { attribution, .. }) => attribution.clone(),
+            Some(TileSource::Mbtiles { name, .. }) => name.clone(),
+            None => String::new(),
+        }
+    }
+
+    /// Source choice, overlay toggles, opacity.
+    pub fn toolbar_ui(&mut self, ui: &mut egui::Ui, project_source: Option<&TileSource>) {
+        ui.horizontal_wrapped(|ui| {
+            let current = self
+                .source
+                .as_ref()
+                .map_or("none".to_string(), |s| s.name().to_string());
+            let mut chosen = None;
+            egui::ComboBox::from_id_salt("basemap")
+                .selected_text(format!("Map: {current}"))
+                .show_ui(ui, |ui| {
+                    if let Some(p) = project_source
+                        && ui
+                            .selectable_label(
+                                self.source.as_ref() == Some(p),
+                                format!("{} (project)", p.name()),
+                            )
+                            .clicked()
+                    {
+                        chosen = Some(p.clone());
+                    }
+                    for p in presets() {
+                        let label = format!("{} (online)", p.name());
+                        if ui
+                            .selectable_label(self.source.as_ref() == Some(&p), label)
+                            .clicked()
+                        {
+                            chosen = Some(p);
+                        }
+                    }
+                });
+            if let Some(TileSource::Xyz {
+                terms: Some(t),
+                name,
+                ..
+            }) = &chosen
+                && name != "OpenStreetMap"
+                && !self.accepted_terms.contains(name)
+            {
+                // Opt-in: the first choice only shows the terms.
+                self.error = Some(format!(
+                    "{name}: {t}. Tick \u{201c}accept terms\u{201d} and choose it again to use it."
+                ));
+                chosen = None;
+            }
+            if let Some(s) = chosen {
+                self.set_source(s, ui.ctx());
+            }
+            if let Some(TileSource::Xyz { name, .. }) = presets().get(1) {
+                let mut accepted = self.accepted_terms.contains(name);
+                if ui
+                    .checkbox(&mut accepted, "accept imagery terms")
+                    .on_hover_text("Esri World Imagery may be used only under Esri's terms")
+                    .changed()
+                {
+                    if accepted {
+                        self.accepted_terms.push(name.clone());
+                    } else {
+                        self.accepted_terms.retain(|n| n != name);
+                    }
+                }
+            }
+            ui.checkbox(&mut self.show_cloud, "cloud");
+            egui::ComboBox::from_id_salt("map cloud colour")
+                .selected_text(match self.cloud_colour {
+                    CloudColour::Height => "by height",
+                    CloudColour::Intensity => "by intensity",
+                })
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut self.cloud_colour, CloudColour::Height, "by height");
+                    ui.selectable_value(
+                        &mut self.cloud_colour,
+                        CloudColour::Intensity,
+                        "by intensity",
+                    );
+                });
+            ui.add(egui::Slider::new(&mut self.cloud_opacity, 0.0..=1.0).text("opacity"));
+            ui.checkbox(&mut self.show_rings, "zones");
+            ui.checkbox(&mut self.show_residuals, "residuals");
+            ui.add(
+                egui::DragValue::new(&mut self.residual_scale)
+                    .range(1.0..=500.0)
+                    .prefix("×"),
+            )
+            .on_hover_text("Residual arrows are drawn this many times their length");
+        });
+    }
+
+    /// The map. `cloud`: the shown points with their generation.
+    pub fn map_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        markers: &[MapMarker],
+        georef: Option<&Georef>,
+        cloud: Option<(u64, &Arc<PackedPoints>)>,
+    ) -> Vec<MapEvent> {
+        let mut events = Vec::new();
+        let size = ui.available_size().max(Vec2::new(64.0, 64.0));
+        let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
+        self.camera.size = [f64::from(rect.width()), f64::from(rect.height())];
+        self.frame += 1;
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_gray(28));
+        let to_screen = |cam: &MapCamera, lat: f64, lon: f64| -> Pos2 {
+            let p = cam.to_screen(lat, lon);
+            rect.min + Vec2::new(p[0] as f32, p[1] as f32)
+        };
+
+        // Input: drag a marker or the map, wheel zoom at the cursor, keys, clicks.
+        let pointer = response.hover_pos();
+        if response.drag_started_by(egui::PointerButton::Primary)
+            && let Some(p) = response.interact_pointer_pos()
+        {
+            self.dragging = markers
+                .iter()
+                .filter(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
+                .map(|m| m.index)
+                .next();
+        }
+        if response.dragged() {
+            match (self.dragging, response.interact_pointer_pos()) {
+                (Some(index), Some(p)) => {
+                    let (lat, lon) = self
+                        .camera
+                        .to_lat_lon(f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y));
+                    events.push(MapEvent::MarkerMoved {
+                        index,
+                        lat_deg: lat,
+                        lon_deg: lon,
+                    });
+                }
+                _ => {
+                    let d = response.drag_delta();
+                    self.camera.pan(f64::from(d.x), f64::from(d.y));
+                }
+            }
+        }
+        if response.drag_stopped() {
+            self.dragging = None;
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y + i.zoom_delta().ln() * 200.0);
+            if scroll.abs() > 0.0 {
+                let a = pointer.map_or(
+                    [self.camera.size[0] / 2.0, self.camera.size[1] / 2.0],
+                    |p| [f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y)],
+                );
+                self.camera.zoom_by(f64::from(scroll) * 0.004, a);
+            }
+            ui.input(|i| {
+                let step = 60.0;
+                for (k, dx, dy) in [
+                    (egui::Key::ArrowLeft, step, 0.0),
+                    (egui::Key::ArrowRight, -step, 0.0),
+                    (egui::Key::ArrowUp, 0.0, step),
+                    (egui::Key::ArrowDown, 0.0, -step),
+                ] {
+                    if i.key_pressed(k) {
+                        self.camera.pan(dx, dy);
+                    }
+                }
+                let centre = [self.camera.size[0] / 2.0, self.camera.size[1] / 2.0];
+                if i.key_pressed(egui::Key::Plus) || i.key_pressed(egui::Key::Equals) {
+                    self.camera.zoom_by(1.0, centre);
+                }
+                if i.key_pressed(egui::Key::Minus) {
+                    self.camera.zoom_by(-1.0, centre);
+                }
+            });
+            if response.double_clicked()
+                && let Some(p) = pointer
+            {
+                self.camera.zoom_by(
+                    1.0,
+                    [f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y)],
+                );
+            }
+        }
+        if response.clicked()
+            && let Some(p) = response.interact_pointer_pos()
+        {
+            let (lat, lon) = self
+                .camera
+                .to_lat_lon(f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y));
+            self.pending = Some((lat, lon));
+            events.push(MapEvent::Clicked {
+                lat_deg: lat,
+                lon_deg: lon,
+            });
+        }
+        self.cursor = pointer.map(|p| {
+            self.camera
+                .to_lat_lon(f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y))
+        });
+
+        self.tiles_ui(ui.ctx(), &painter, rect);
+        if let (true, Some(g), Some((generation, points))) = (self.show_cloud, georef, cloud) {
+            self.cloud_ui(&painter, rect, g, generation, points);
+        }
+        if let (true, Some(g)) = (self.show_rings, georef) {
+            self.sensor_ui(&painter, rect, g);
+        }
+        self.markers_ui(&painter, rect, markers);
+        if let Some((lat, lon)) = self.pending {
+            let p = to_screen(&self.camera, lat, lon);
+            let s = Stroke::new(2.0, Color32::WHITE);
+            painter.line_segment([p - Vec2::new(9.0, 0.0), p + Vec2::new(9.0, 0.0)], s);
+            painter.line_segment([p - Vec2::new(0.0, 9.0), p + Vec2::new(0.0, 9.0)], s);
+        }
+        self.furniture_ui(&painter, rect);
+        events
+    }
+
+    fn tiles_ui(&mut self, ctx: &egui::Context, painter: &egui::Painter, rect: Rect) {
+        let (min_z, max_z) = self.zoom_range();
+        let Some(loader) = &mut self.loader else {
+            let text = self
+                .error
+                .clone()
+                .unwrap_or_else(|| "No map source: choose one above.".into());
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                text,
+                egui::FontId::proportional(13.0),
+                Color32::LIGHT_RED,
+            );
+            return;
+        };
+        for (tile, img) in loader.poll() {
+            let image = egui::ColorImage::from_rgba_unmultiplied(
+                [img.width as usize, img.height as usize],
+                &img.rgba,
+            );
+            let name = format!("tile {}/{}/{}", tile.z, tile.x, tile.y);
+            let handle = ctx.load_texture(name, image, egui::TextureOptions::LINEAR);
+            self.textures.insert(tile, (handle, self.frame));
+        }
+        // Nearest level; beyond the source's maximum its tiles are scaled up (overzoom).
+        let z = (self.camera.zoom.round() as i64).clamp(i64::from(min_z), i64::from(max_z)) as u8;
+        let font = egui::FontId::proportional(11.0);
+        for tile in self.camera.visible_tiles(z) {
+            let r = self.camera.tile_rect(tile);
+            let screen = Rect::from_min_max(
+                rect.min + Vec2::new(r[0] as f32, r[1] as f32),
+                rect.min + Vec2::new(r[2] as f32, r[3] as f32),
+            );
+            let state = loader.request(tile);
+            if let Some((tex, used)) = self.textures.get_mut(&tile) {
+                *used = self.frame;
+                painter.image(
+                    tex.id(),
+                    screen,
+                    Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                    Color32::WHITE,
+                );
+                continue;
+            }
+            // While it loads, an ancestor's part of the tile stands in.
+            let mut drawn = false;
+            for up in 1..=4u8 {
+                if up > tile.z {
+                    break;
+                }
+                let a = TileId {
+                    z: tile.z - up,
+                    x: tile.x >> up,
+                    y: tile.y >> up,
+                };
+                if let Some((tex, used)) = self.textures.get_mut(&a) {
+                    *used = self.frame;
+                    let n = f32::from(1u16 << up);
+                    let (u, v) = (
+                        (tile.x - (a.x << up)) as f32 / n,
+                        (tile.y - (a.y << up)) as f32 / n,
+                    );
+                    let uv =
+                        Rect::from_min_max(Pos2::new(u, v), Pos2::new(u + 1.0 / n, v + 1.0 / n));
+                    painter.image(tex.id(), screen, uv, Color32::WHITE);
+                    drawn = true;
+                    break;
+                }
+            }
+            if !drawn {
+                painter.rect_stroke(
+                    screen.shrink(1.0),
+                    0.0,
+                    Stroke::new(1.0, Color32::from_gray(50)),
+                    egui::StrokeKind::Inside,
+                );
+                let text = match state {
+                    TileState::Loading => String::new(),
+                    TileState::Missing => "no tile here".into(),
+                    TileState::Failed { error, retry_in } => match retry_in {
+                        Some(d) => format!("{error}; retrying in {:.0} s", d.as_secs_f64().ceil()),
+                        None => error,
+                    },
+                    TileState::Ready => String::new(),
+                };
+                if !text.is_empty() {
+                    painter.text(
+                        screen.center(),
+                        egui::Align2::CENTER_CENTER,
+                        wrap(&text, 40),
+                        font.clone(),
+                        Color32::from_gray(150),
+                    );
+                }
+            }
+        }
+        // The LRU: drop the longest unused textures, and the loader's memory of them.
+        if self.textures.len() > MAX_TEXTURES {
+            let mut by_age: Vec<(TileId, u64)> =
+                self.textures.iter().map(|(t, (_, u))| (*t, *u)).collect();
+            by_age.sort_by_key(|&(_, u)| u);
+            for (t, _) in by_age.iter().take(self.textures.len() - MAX_TEXTURES) {
+                self.textures.remove(t);
+                loader.forget(*t);
+            }
+        }
+    }
+
+    /// Ground metres → screen pixels near the frame origin, north up.
+    fn enu_to_screen(&self, rect: Rect, g: &Georef) -> impl Fn(f64, f64) -> Pos2 {
+        let o = self.camera.to_screen(g.frame_origin.0, g.frame_origin.1);
+        let k = 1.0 / self.camera.metres_per_pixel_at(g.frame_origin.0);
+        let min = rect.min;
+        move |e: f64, n: f64| min + Vec2::new((o[0] + e * k) as f32, (o[1] - n * k) as f32)
+    }
+
+    fn cloud_ui(
+        &mut self,
+        painter: &egui::Painter,
+        rect: Rect,
+        g: &Georef,
+        generation: u64,
+        points: &Arc<PackedPoints>,
+    ) {
+        let key = (generation, g.generation);
+        if self.cloud.as_ref().is_none_or(|(k, _)| *k != key) {
+            let stride = points.len().div_ceil(MAX_MAP_POINTS).max(1);
+            let o = points.origin;
+            let enu: Vec<[f32; 4]> = points
+                .points
+                .iter()
+                .step_by(stride)
+                .map(|p| {
+                    let q = g.enu_from_lidar
+                        * Vector4::new(
+                            f64::from(p[0]) + o[0],
+                            f64::from(p[1]) + o[1],
+                            f64::from(p[2]) + o[2],
+                            1.0,
+                        );
+                    [
+                        q.x as f32,
+                        q.y as f32,
+                        q.z as f32,
+                        tiepoint_render::points::intensity_of(p[3].to_bits()),
+                    ]
+                })
+                .collect();
+            self.cloud = Some((key, Arc::new(enu)));
+        }
+        let Some((_, enu)) = &self.cloud else { return };
+        let to = self.enu_to_screen(rect, g);
+        let (lo, hi) = match self.cloud_colour {
+            CloudColour::Height => {
+                let ground = (g.enu_from_lidar * Vector4::new(0.0, 0.0, 0.0, 1.0)).z as f32 - 6.0;
+                (ground, ground + 8.0)
+            }
+            CloudColour::Intensity => (points.intensity.min, points.intensity.max.min(100.0)),
+        };
+        let alpha = (self.cloud_opacity * 255.0) as u8;
+        let half = 1.0;
+        let mut mesh = egui::Mesh::default();
+        for p in enu.iter() {
+            let s = to(f64::from(p[0]), f64::from(p[1]));
+            if !rect.contains(s) {
+                continue;
+            }
+            let v = if self.cloud_colour == CloudColour::Height {
+                p[2]
+            } else {
+                p[3]
+            };
+            let [r, gg, b] = colour::to_bytes(colour::ramp(v, lo, hi));
+            let c = Color32::from_rgba_unmultiplied(r, gg, b, alpha);
+            mesh.add_colored_rect(Rect::from_center_size(s, Vec2::splat(2.0 * half)), c);
+        }
+        painter.add(egui::Shape::mesh(mesh));
+    }
+
+    fn sensor_ui(&self, painter: &egui::Painter, rect: Rect, g: &Georef) {
+        let s = {
+            let p = self.camera.to_screen(g.sensor.0, g.sensor.1);
+            rect.min + Vec2::new(p[0] as f32, p[1] as f32)
+        };
+        let k = (1.0 / self.camera.metres_per_pixel_at(g.sensor.0)) as f32;
+        let ring = Stroke::new(1.5, Color32::from_rgba_unmultiplied(240, 200, 80, 220));
+        for r in ZONE_RADII_M {
+            painter.circle_stroke(s, r as f32 * k, ring);
+            painter.text(
+                s + Vec2::new(1.0, -1.0) * (r as f32 * k * std::f32::consts::FRAC_1_SQRT_2),
+                egui::Align2::LEFT_BOTTOM,
+                format!("{r} m"),
+                egui::FontId::proportional(11.0),
+                Color32::from_rgb(240, 200, 80),
+            );
+        }
+        let outer = ZONE_RADII_M[1] as f32 * k * 1.2;
+        let quad = Stroke::new(1.0, Color32::from_rgba_unmultiplied(240, 200, 80, 140));
+        for d in [
+            Vec2::new(0.0, -1.0),
+            Vec2::new(1.0, 0.0),
+            Vec2::new(0.0, 1.0),
+            Vec2::new(-1.0, 0.0),
+        ] {
+            painter.line_segment([s, s + d * outer], quad);
+        }
+        // The sensor and its heading (+x of the LiDAR).
+        let h = g.heading_deg.to_radians() as f32;
+        let dir = Vec2::new(h.sin(), -h.cos());
+        painter.arrow(
+            s,
+            dir * 40.0,
+            Stroke::new(2.5, Color32::from_rgb(255, 120, 40)),
+        );
+        painter.circle_filled(s, 5.0, Color32::from_rgb(255, 120, 40));
+        painter.circle_stroke(s, 5.0, Stroke::new(1.0, Color32::BLACK));
+    }
+
+    fn markers_ui(&self, painter: &egui::Painter, rect: Rect, markers: &[MapMarker]) {
+        let at = |lat: f64, lon: f64| {
+            let p = self.camera.to_screen(lat, lon);
+            rect.min + Vec2::new(p[0] as f32, p[1] as f32)
+        };
+        let font = egui::FontId::proportional(12.0);
+        for m in markers {
+            let p = at(m.lat_deg, m.lon_deg);
+            if self.show_residuals
+                && let Some((lat, lon)) = m.predicted
+            {
+                let q = at(lat, lon);
+                let v = (q - p) * self.residual_scale as f32;
+                if v.length() > 1.0 {
+                    painter.arrow(p, v, Stroke::new(2.0, Color32::from_rgb(255, 90, 200)));
+                }
+            }
+            let r = if m.selected { 7.0 } else { 5.0 };
+            painter.circle_filled(p, r, m.colour);
+            painter.circle_stroke(p, r, Stroke::new(1.5, Color32::BLACK));
+            painter.text(
+                p + Vec2::new(8.0, -8.0),
+                egui::Align2::LEFT_BOTTOM,
+                &m.label,
+                font.clone(),
+                Color32::WHITE,
+            );
+        }
+    }
+
+    /// Scale bar, cursor position, attribution, residual legend.
+    fn furniture_ui(&self, painter: &egui::Painter, rect: Rect) {
+        let font = egui::FontId::proportional(12.0);
+        let shade = Color32::from_black_alpha(170);
+        let mpp = self.camera.metres_per_pixel();
+        let (m, px) = scale_bar(mpp, 140.0);
+        let base = rect.left_bottom() + Vec2::new(12.0, -14.0);
+        let bar = Rect::from_min_size(
+            base - Vec2::new(4.0, 20.0),
+            Vec2::new(px as f32 + 70.0, 26.0),
+        );
+        painter.rect_filled(bar, 3.0, shade);
+        let s = Stroke::new(2.0, Color32::WHITE);
+        painter.line_segment([base, base + Vec2::new(px as f32, 0.0)], s);
+        painter.line_segment([base, base - Vec2::new(0.0, 6.0)], s);
+        painter.line_segment(
+            [
+                base + Vec2::new(px as f32, 0.0),
+                base + Vec2::new(px as f32, -6.0),
+            ],
+            s,
+        );
+        let label = if m >= 1000.0 {
+            format!("{} km", m / 1000.0)
+        } else if m >= 1.0 {
+            format!("{m} m")
+        } else {
+            format!("{} cm", m * 100.0)
+        };
+        painter.text(
+            base + Vec2::new(px as f32 + 6.0, 0.0),
+            egui::Align2::LEFT_BOTTOM,
+            label,
+            font.clone(),
+            Color32::WHITE,
+        );
+        if self.show_residuals {
+            // What 10 cm of residual looks like at the current scale.
+            let len = (0.1 * self.residual_scale / mpp) as f32;
+            if (4.0..300.0).contains(&len) {
+                let at = base + Vec2::new(0.0, -30.0);
+                painter.rect_filled(
+                    Rect::from_min_size(at - Vec2::new(4.0, 14.0), Vec2::new(len + 150.0, 22.0)),
+                    3.0,
+                    shade,
+                );
+                painter.arrow(
+                    at,
+                    Vec2::new(len, 0.0),
+                    Stroke::new(2.0, Color32::from_rgb(255, 90, 200)),
+                );
+                painter.text(
+                    at + Vec2::new(len + 6.0, 5.0),
+                    egui::Align2::LEFT_BOTTOM,
+                    format!("10 cm residual (×{})", self.residual_scale),
+                    font.clone(),
+                    Color32::WHITE,
+                );
+            }
+        }
+        let attribution = self.attribution();
+        if !attribution.is_empty() {
+            let g = painter.layout_no_wrap(
+                attribution,
+                egui::FontId::proportional(11.0),
+                Color32::WHITE,
+            );
+            let r = Rect::from_min_size(
+                rect.right_bottom() - g.size() - Vec2::new(8.0, 4.0),
+                g.size() + Vec2::new(8.0, 4.0),
+            );
+            painter.rect_filled(r, 2.0, shade);
+            painter.galley(r.min + Vec2::new(4.0, 2.0), g, Color32::WHITE);
+        }
+        let mut top = format!("zoom {:.1}", self.camera.zoom);
+        if let Some((lat, lon)) = self.cursor {
+            top = format!("{lat:.7}°, {lon:.7}° · {top}");
+        }
+        let g = painter.layout_no_wrap(top, font, Color32::WHITE);
+        let r = Rect::from_min_size(
+            rect.left_top() + Vec2::new(6.0, 6.0),
+            g.size() + Vec2::new(8.0, 4.0),
+        );
+        painter.rect_filled(r, 2.0, shade);
+        painter.galley(r.min + Vec2::new(4.0, 2.0), g, Color32::WHITE);
+    }
+}
+
+impl MapCameraExt for MapCamera {
+    fn metres_per_pixel_at(&self, lat_deg: f64) -> f64 {
+        let (clat, _) = self.centre_lat_lon();
+        self.metres_per_pixel() / clat.to_radians().cos() * lat_deg.to_radians().cos()
+    }
+}
+
+trait MapCameraExt {
+    /// Ground metres per pixel at latitude `lat_deg` (Mercator's scale changes with it).
+    fn metres_per_pixel_at(&self, lat_deg: f64) -> f64;
+}
+
+/// Breaks a long sentence into lines of about `width` characters.
+fn wrap(text: &str, width: usize) -> String {
+    let mut out = String::new();
+    let mut line = 0;
+    for word in text.split(' ') {
+        if line > 0 && line + word.len() > width {
+            out.push('\n');
+            line = 0;
+        } else if line > 0 {
+            out.push(' ');
+            line += 1;
+        }
+        out.push_str(word);
+        line += word.len();
+    }
+    out
+}
+
+/// The fit's view for the map: ENU about the fit's frame, sensor, heading.
+pub fn georef_of(c: &tiepoint_core::calibrate::Calibration, generation: u64) -> Option<Georef> {
+    let enu_from_lidar = c.frame.ecef_from_enu_matrix().try_inverse()? * c.ecef_from_lidar;
+    let o = c.frame.origin();
+    Some(Georef {
+        sensor: (c.sensor.lat_deg, c.sensor.lon_deg),
+        heading_deg: c.sensor.heading_deg,
+        enu_from_lidar,
+        frame_origin: (o.lat_deg, o.lon_deg),
+        generation,
+    })
+}
+
+/// Where a LiDAR point lands under the fit, (lat, lon).
+pub fn landing(c: &tiepoint_core::calibrate::Calibration, point_in_lidar: [f64; 3]) -> (f64, f64) {
+    let e = c
+        .ecef_from_lidar
+        .transform_point(&Vector3::from(point_in_lidar).into());
+    let g = Geodetic::from_ecef(&e.coords);
+    (g.lat_deg, g.lon_deg)
+}
