@@ -95,7 +95,11 @@ pub struct MapView {
     pub pending: Option<(f64, f64)>,
     /// Remote sources the user accepted the terms of.
     pub accepted_terms: Vec<String>,
+    /// The "other source" field: a URL template, a tile folder or an .mbtiles file.
+    pub custom: String,
     dragging: Option<usize>,
+    /// Zoom levels and attribution an MBTiles file states in its metadata.
+    mbtiles_info: Option<tiepoint_tiles::readers::MbtilesInfo>,
     /// The cloud in ENU (decimated), keyed by (points generation, fit generation).
     cloud: Option<(CloudKey, Arc<Vec<[f32; 4]>>)>,
     cursor: Option<(f64, f64)>,
@@ -119,7 +123,9 @@ impl MapView {
             residual_scale: 10.0,
             pending: None,
             accepted_terms: Vec::new(),
+            custom: String::new(),
             dragging: None,
+            mbtiles_info: None,
             cloud: None,
             cursor: None,
             centred: false,
@@ -132,7 +138,16 @@ impl MapView {
         self.loader = None;
         self.error = None;
         let ctx = ctx.clone();
-        match open_reader(&source) {
+        self.mbtiles_info = None;
+        let reader = match &source {
+            TileSource::Mbtiles { path, .. } => tiepoint_tiles::readers::MbtilesReader::open(path)
+                .map(|r| {
+                    self.mbtiles_info = Some(r.info.clone());
+                    Box::new(r) as Box<dyn tiepoint_tiles::TileReader>
+                }),
+            other => open_reader(other),
+        };
+        match reader {
             Ok(reader) => {
                 let cache = source
                     .is_remote()
@@ -174,7 +189,9 @@ impl MapView {
             | Some(TileSource::Folder {
                 min_zoom, max_zoom, ..
             }) => (*min_zoom, *max_zoom),
-            _ => (0, 22),
+            _ => self.mbtiles_info.as_ref().map_or((0, 22), |i| {
+                (i.min_zoom.unwrap_or(0), i.max_zoom.unwrap_or(22))
+            }),
         }
     }
 
@@ -182,7 +199,11 @@ impl MapView {
         match &self.source {
             Some(TileSource::Xyz { attribution, .. })
             | Some(TileSource::Folder { attribution, .. }) => attribution.clone(),
-            Some(TileSource::Mbtiles { name, .. }) => name.clone(),
+            Some(TileSource::Mbtiles { name, .. }) => self
+                .mbtiles_info
+                .as_ref()
+                .and_then(|i| i.attribution.clone())
+                .unwrap_or_else(|| name.clone()),
             None => String::new(),
         }
     }
@@ -249,6 +270,17 @@ impl MapView {
                     }
                 }
             }
+            ui.menu_button("Other source…", |ui| {
+                ui.label("A tile URL template (https://…/{z}/{x}/{y}.png), a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
+                let edit = ui.add(egui::TextEdit::singleline(&mut self.custom).desired_width(360.0));
+                if (ui.button("Use").clicked() || (edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter))))
+                    && !self.custom.trim().is_empty()
+                {
+                    let s = custom_source(self.custom.trim());
+                    self.set_source(s, ui.ctx());
+                    ui.close();
+                }
+            });
             ui.checkbox(&mut self.show_cloud, "cloud");
             egui::ComboBox::from_id_salt("map cloud colour")
                 .selected_text(match self.cloud_colour {
@@ -747,6 +779,46 @@ impl MapCameraExt for MapCamera {
 trait MapCameraExt {
     /// Ground metres per pixel at latitude `lat_deg` (Mercator's scale changes with it).
     fn metres_per_pixel_at(&self, lat_deg: f64) -> f64;
+}
+
+/// A source from what the user typed or dropped: a URL template, an .mbtiles file or a
+/// folder of tiles.
+pub fn custom_source(text: &str) -> TileSource {
+    let name = text
+        .rsplit(['/', '\\'])
+        .find(|p| !p.is_empty())
+        .unwrap_or(text)
+        .to_string();
+    if text.starts_with("http://") || text.starts_with("https://") {
+        TileSource::Xyz {
+            name: text.split('/').nth(2).unwrap_or("tile server").to_string(),
+            template: text.to_string(),
+            subdomains: if text.contains("{s}") {
+                vec!["a".into(), "b".into(), "c".into()]
+            } else {
+                Vec::new()
+            },
+            tms: false,
+            min_zoom: 0,
+            max_zoom: 19,
+            attribution: format!("Tiles: {}", text.split('/').nth(2).unwrap_or(text)),
+            terms: None,
+        }
+    } else if text.to_ascii_lowercase().ends_with(".mbtiles") {
+        TileSource::Mbtiles {
+            name,
+            path: text.into(),
+        }
+    } else {
+        TileSource::Folder {
+            name,
+            path: text.into(),
+            tms: false,
+            min_zoom: 0,
+            max_zoom: 22,
+            attribution: String::new(),
+        }
+    }
 }
 
 /// Breaks a long sentence into lines of about `width` characters.

@@ -546,6 +546,44 @@ impl SampleApp {
         self.refit();
     }
 
+    /// Files dropped on the window: tiles become the basemap, point clouds and captures
+    /// open in the 3-D view.
+    fn dropped_files_ui(&mut self, ctx: &eframe::egui::Context) {
+        let dropped: Vec<PathBuf> = ctx.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_path_buf())
+                .filter(|p| !p.as_os_str().is_empty())
+                .collect()
+        });
+        for path in dropped {
+            let ext = path
+                .extension()
+                .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                .unwrap_or_default();
+            if ext == "mbtiles" || path.is_dir() {
+                let s = map_view::custom_source(&path.to_string_lossy());
+                self.map_view.set_source(s, ctx);
+            } else {
+                self.loader = Some(FrameLoader::open(
+                    &path,
+                    FrameRequest {
+                        first: 0,
+                        count: self.accumulate,
+                    },
+                    ctx,
+                ));
+                self.frame = 0;
+                self.playing = false;
+                self.pick_status = Some(Ok(format!(
+                    "Opening {} in the 3-D view (its pairs are not part of this site).",
+                    path.display()
+                )));
+            }
+        }
+    }
+
     /// The basemap with its toolbar, and the pair made of a cloud pick and a map click.
     fn map_panel_ui(&mut self, ui: &mut eframe::egui::Ui) {
         use eframe::egui;
@@ -723,6 +761,7 @@ impl eframe::App for SampleApp {
         use eframe::egui;
         let ctx = ui.ctx().clone();
         let doc = self.document();
+        self.dropped_files_ui(&ctx);
         ctx.input(|i| {
             if i.modifiers.command && i.key_pressed(egui::Key::E) {
                 self.export.open = true;
