@@ -6,6 +6,7 @@
 mod cli;
 mod gui;
 mod mapping_io;
+mod project;
 mod refine;
 
 use std::process::ExitCode;

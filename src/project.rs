@@ -1,0 +1,383 @@
+//! The project: what an engineer saves and reopens — sensors with their captures, pairs and
+//! model, the imported survey, the basemap and where the views were. One JSON file,
+//! versioned, with data paths relative to the file so a project folder can move. Writes are
+//! atomic; every change is also autosaved beside the project, and an autosave newer than
+//! the project is offered back at the next start (a crash loses nothing).
+//!
+//! No UI here: the app edits a `Project` through `History`, which keeps undo and redo.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+use tiepoint_core::fit::Model;
+use tiepoint_core::pairs::{Pair, read_pairs_csv};
+use tiepoint_tiles::TileSource;
+
+pub const FORMAT: &str = "tiepoint-project";
+pub const VERSION: u32 = 2;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sensor {
+    pub name: String,
+    /// The capture or point cloud, relative to the project file when saved.
+    pub capture: Option<PathBuf>,
+    pub pairs: Vec<Pair>,
+    pub model: Model,
+}
+
+/// Where the views were, so a reopened project looks as it was left.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ViewState {
+    pub map_centre: Option<(f64, f64)>,
+    pub map_zoom: Option<f64>,
+    pub frame: usize,
+    pub accumulate: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Project {
+    pub format: String,
+    pub version: u32,
+    pub name: String,
+    pub sensors: Vec<Sensor>,
+    /// Surveyed points (GNSS) waiting to be paired, or already paired.
+    pub survey: Vec<Pair>,
+    pub basemap: Option<TileSource>,
+    #[serde(default)]
+    pub view: ViewState,
+}
+
+impl Project {
+    pub fn new(name: &str) -> Self {
+        Self {
+            format: FORMAT.into(),
+            version: VERSION,
+            name: name.into(),
+            sensors: Vec::new(),
+            survey: Vec::new(),
+            basemap: None,
+            view: ViewState {
+                accumulate: 3,
+                ..ViewState::default()
+            },
+        }
+    }
+
+    /// A project around one capture or cloud (`tiepoint CAPTURE.pcap`).
+    pub fn for_capture(path: &Path) -> Self {
+        let name = path
+            .file_stem()
+            .map_or("capture".into(), |s| s.to_string_lossy().to_string());
+        let mut p = Self::new(&name);
+        p.sensors.push(Sensor {
+            name,
+            capture: Some(path.to_path_buf()),
+            pairs: Vec::new(),
+            model: Model::Rigid,
+        });
+        p
+    }
+
+    /// Reads a project (this version, or the first one with pairs in CSV files). Paths in
+    /// the result are absolute.
+    pub fn open(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the project {}", path.display()))?;
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut p = Self::from_json(&text, dir)
+            .with_context(|| format!("{} is not a tiepoint project", path.display()))?;
+        p.resolve(dir);
+        Ok(p)
+    }
+
+    fn from_json(text: &str, dir: &Path) -> anyhow::Result<Self> {
+        let v: serde_json::Value = serde_json::from_str(text)?;
+        if v["format"].as_str() != Some(FORMAT) {
+            bail!("its \"format\" is not \"{FORMAT}\"");
+        }
+        match v["version"].as_u64() {
+            Some(1) => from_version_1(&v, dir),
+            Some(2) => Ok(serde_json::from_value(v)?),
+            Some(n) => bail!(
+                "it is version {n}; this tiepoint reads versions 1 and {VERSION} (a newer tiepoint wrote it?)"
+            ),
+            None => bail!("it has no \"version\""),
+        }
+    }
+
+    fn resolve(&mut self, dir: &Path) {
+        for s in &mut self.sensors {
+            if let Some(c) = &mut s.capture
+                && c.is_relative()
+            {
+                *c = dir.join(&*c);
+            }
+        }
+        if let Some(b) = &self.basemap {
+            self.basemap = Some(b.resolved(dir));
+        }
+    }
+
+    /// The JSON to write at `path`: data paths relative to its folder where they can be.
+    pub fn to_json(&self, path: &Path) -> String {
+        let dir = path.parent().unwrap_or(Path::new("."));
+        let mut p = self.clone();
+        p.format = FORMAT.into();
+        p.version = VERSION;
+        for s in &mut p.sensors {
+            if let Some(c) = &mut s.capture {
+                *c = relative_to(c, dir);
+            }
+        }
+        match &mut p.basemap {
+            Some(TileSource::Folder { path, .. }) | Some(TileSource::Mbtiles { path, .. }) => {
+                *path = relative_to(path, dir);
+            }
+            _ => {}
+        }
+        serde_json::to_string_pretty(&p).unwrap_or_default()
+    }
+
+    /// Writes the project atomically and removes its autosave.
+    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
+        tiepoint_core::io::write_atomically(path, self.to_json(path).as_bytes())
+            .with_context(|| format!("cannot write the project {}", path.display()))?;
+        let _ = std::fs::remove_file(autosave_path(Some(path)));
+        Ok(())
+    }
+}
+
+fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> {
+    let mut p = Project::new(v["name"].as_str().unwrap_or("project"));
+    for s in v["sensors"].as_array().into_iter().flatten() {
+        let pairs = match s["pairs"].as_str() {
+            Some(f) => read_pairs_csv(&dir.join(f))?,
+            None => Vec::new(),
+        };
+        p.sensors.push(Sensor {
+            name: s["name"].as_str().unwrap_or("sensor").to_string(),
+            capture: s["capture"].as_str().map(PathBuf::from),
+            pairs,
+            model: Model::Rigid,
+        });
+    }
+    if let Some(f) = v["survey"].as_str() {
+        p.survey = read_pairs_csv(&dir.join(f))?;
+    }
+    p.basemap = basemap_version_1(&v["basemap"]);
+    Ok(p)
+}
+
+/// Version 1's `basemap`: a folder of tiles named by a template, `tiles/{z}/{x}/{y}.jpg`.
+fn basemap_version_1(v: &serde_json::Value) -> Option<TileSource> {
+    let template = v["template"].as_str()?;
+    let folder = template.split("{z}").next()?.trim_end_matches('/');
+    let zoom = |k: &str, d: u8| v[k].as_u64().map_or(d, |z| z.min(24) as u8);
+    Some(TileSource::Folder {
+        name: v["name"].as_str().unwrap_or("Site imagery").to_string(),
+        path: PathBuf::from(folder),
+        tms: v["tms"].as_bool().unwrap_or(false),
+        min_zoom: zoom("min_zoom", 0),
+        max_zoom: zoom("max_zoom", 21),
+        attribution: v["attribution"].as_str().unwrap_or("").to_string(),
+    })
+}
+
+/// `path` relative to `dir` when it lies below it (else as it is).
+fn relative_to(path: &Path, dir: &Path) -> PathBuf {
+    let (Ok(p), Ok(d)) = (path.canonicalize(), dir.canonicalize()) else {
+        return path.to_path_buf();
+    };
+    p.strip_prefix(&d)
+        .map_or_else(|_| path.to_path_buf(), Path::to_path_buf)
+}
+
+/// Beside the project (`site.json` → `site.autosave.json`); for a project never saved, in
+/// the user's data folder.
+pub fn autosave_path(project: Option<&Path>) -> PathBuf {
+    match project {
+        Some(p) => p.with_extension("autosave.json"),
+        None => std::env::var_os("XDG_DATA_HOME")
+            .map(PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")))
+            .unwrap_or_else(std::env::temp_dir)
+            .join("tiepoint")
+            .join("unsaved.autosave.json"),
+    }
+}
+
+/// Writes the autosave (atomically: a crash mid-write leaves the previous one).
+pub fn autosave(project: &Project, project_path: Option<&Path>) -> anyhow::Result<PathBuf> {
+    let path = autosave_path(project_path);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    // Paths relative to the project's folder, as a save would write them.
+    let json = project.to_json(project_path.unwrap_or(&path));
+    tiepoint_core::io::write_atomically(&path, json.as_bytes())?;
+    Ok(path)
+}
+
+/// An autosave left by a session that did not save: newer than the project and different.
+pub fn recoverable(project_path: Option<&Path>) -> Option<(PathBuf, Project)> {
+    let auto = autosave_path(project_path);
+    let auto_time = std::fs::metadata(&auto).and_then(|m| m.modified()).ok()?;
+    if let Some(p) = project_path
+        && let Ok(t) = std::fs::metadata(p).and_then(|m| m.modified())
+        && t > auto_time
+    {
+        return None;
+    }
+    // An autosave beside the project has the project's relative paths.
+    let recovered = Project::open_as(&auto, project_path.unwrap_or(&auto)).ok()?;
+    if let Some(p) = project_path
+        && Project::open(p).is_ok_and(|saved| saved == recovered)
+    {
+        return None;
+    }
+    Some((auto, recovered))
+}
+
+impl Project {
+    /// Reads `file` as if it were saved at `as_path` (relative paths resolve there).
+    fn open_as(file: &Path, as_path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(file)?;
+        let dir = as_path.parent().unwrap_or(Path::new("."));
+        let mut p = Self::from_json(&text, dir)?;
+        p.resolve(dir);
+        Ok(p)
+    }
+}
+
+/// Undo and redo over whole snapshots of what is edited (a few hundred pairs at most:
+/// copying is cheaper than getting inverse edits right).
+pub struct History<T: Clone> {
+    past: Vec<(T, String)>,
+    future: Vec<(T, String)>,
+    limit: usize,
+}
+
+impl<T: Clone + PartialEq> History<T> {
+    pub fn new(limit: usize) -> Self {
+        Self {
+            past: Vec::new(),
+            future: Vec::new(),
+            limit: limit.max(1),
+        }
+    }
+
+    /// Applies `f` to `state` as one undoable step named `what`; nothing is recorded when it
+    /// changed nothing. Returns whether it changed.
+    pub fn edit(&mut self, state: &mut T, what: &str, f: impl FnOnce(&mut T)) -> bool {
+        let before = state.clone();
+        f(state);
+        if *state == before {
+            return false;
+        }
+        self.past.push((before, what.to_string()));
+        if self.past.len() > self.limit {
+            self.past.remove(0);
+        }
+        self.future.clear();
+        true
+    }
+
+    /// Undoes the last step; returns its name.
+    pub fn undo(&mut self, state: &mut T) -> Option<String> {
+        let (before, what) = self.past.pop()?;
+        self.future
+            .push((std::mem::replace(state, before), what.clone()));
+        Some(what)
+    }
+
+    pub fn redo(&mut self, state: &mut T) -> Option<String> {
+        let (after, what) = self.future.pop()?;
+        self.past.push((std::mem::replace(state, after), what.clone()));
+        Some(what)
+    }
+
+    pub fn can_undo(&self) -> Option<&str> {
+        self.past.last().map(|(_, w)| w.as_str())
+    }
+
+    pub fn can_redo(&self) -> Option<&str> {
+        self.future.last().map(|(_, w)| w.as_str())
+    }
+
+    pub fn clear(&mut self) {
+        self.past.clear();
+        self.future.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undo_and_redo_walk_the_steps() {
+        let mut h = History::new(10);
+        let mut v = vec![1];
+        assert!(h.edit(&mut v, "add 2", |v| v.push(2)));
+        assert!(!h.edit(&mut v, "nothing", |_| {}));
+        assert!(h.edit(&mut v, "add 3", |v| v.push(3)));
+        assert_eq!(h.undo(&mut v).as_deref(), Some("add 3"));
+        assert_eq!(v, [1, 2]);
+        assert_eq!(h.undo(&mut v).as_deref(), Some("add 2"));
+        assert_eq!(h.undo(&mut v), None);
+        assert_eq!(h.redo(&mut v).as_deref(), Some("add 2"));
+        assert_eq!(v, [1, 2]);
+        h.edit(&mut v, "add 4", |v| v.push(4));
+        assert_eq!(h.redo(&mut v), None, "a new edit ends the redo chain");
+        assert_eq!(v, [1, 2, 4]);
+    }
+
+    #[test]
+    fn the_sample_site_opens_saves_with_relative_paths_and_reopens_the_same() {
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        let p = Project::open(&site.join("project.json")).unwrap();
+        assert_eq!(p.sensors.len(), 2);
+        assert!(!p.sensors[0].pairs.is_empty());
+        assert!(p.sensors[0].capture.as_ref().unwrap().is_file());
+        assert!(p.survey.len() > 10);
+        // Saved beside the data: paths come out relative and read back to the same files.
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join("site.json");
+        let mut moved = p.clone();
+        let capture = dir.path().join("ne.pcap");
+        std::fs::copy(p.sensors[0].capture.as_ref().unwrap(), &capture).unwrap();
+        moved.sensors[0].capture = Some(capture.clone());
+        moved.save(&copy).unwrap();
+        let text = std::fs::read_to_string(&copy).unwrap();
+        assert!(text.contains("\"capture\": \"ne.pcap\""), "{text}");
+        let back = Project::open(&copy).unwrap();
+        assert_eq!(back.sensors[0].pairs, p.sensors[0].pairs);
+        assert_eq!(back.sensors[0].capture.as_deref(), Some(capture.as_path()));
+        assert_eq!(back.survey, p.survey);
+    }
+
+    #[test]
+    fn an_autosave_newer_than_the_project_is_offered_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.json");
+        let mut p = Project::new("test");
+        p.save(&path).unwrap();
+        assert!(recoverable(Some(&path)).is_none());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        p.name = "changed".into();
+        autosave(&p, Some(&path)).unwrap();
+        let (auto, got) = recoverable(Some(&path)).unwrap();
+        assert_eq!(got.name, "changed");
+        assert_eq!(auto, dir.path().join("p.autosave.json"));
+        // Saving takes the autosave away.
+        p.save(&path).unwrap();
+        assert!(recoverable(Some(&path)).is_none());
+        // Bad files are sentences, not panics.
+        std::fs::write(&path, "{\"format\": \"tiepoint-project\", \"version\": 9}").unwrap();
+        let e = format!("{:#}", Project::open(&path).unwrap_err());
+        assert!(e.contains("version 9"), "{e}");
+        std::fs::write(&path, "not json").unwrap();
+        assert!(format!("{:#}", Project::open(&path).unwrap_err()).contains("not a tiepoint project"));
+    }
+}
