@@ -16,7 +16,7 @@ use clap::Parser;
 fn main() -> ExitCode {
     let args = cli::Args::parse();
     let result = match args.command {
-        None => gui::run(),
+        None => gui::run(args.open),
         Some(command) => cli::run(command),
     };
     match result {

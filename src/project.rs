@@ -283,6 +283,13 @@ impl<T: Clone + PartialEq> History<T> {
         true
     }
 
+    /// Changes `state` as part of the last step (a drag that moves a marker many times is
+    /// one step).
+    pub fn amend(&mut self, state: &mut T, f: impl FnOnce(&mut T)) {
+        f(state);
+        self.future.clear();
+    }
+
     /// Undoes the last step; returns its name.
     pub fn undo(&mut self, state: &mut T) -> Option<String> {
         let (before, what) = self.past.pop()?;

@@ -21,9 +21,13 @@ pub const GENERATOR: &str = concat!("tiepoint ", env!("CARGO_PKG_VERSION"));
 
 #[derive(Parser, Debug)]
 #[command(name = "tiepoint", version, about = "Georeference roadside LiDAR sensors: pairs in, LiDAR → WGS 84 calibration out.", long_about = None)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Args {
     #[command(subcommand)]
     pub command: Option<Command>,
+    /// With no subcommand: a project (.json) or a capture / point cloud to open in the app
+    /// (default: the bundled sample site).
+    pub open: Option<std::path::PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]

@@ -208,8 +208,13 @@ impl MapView {
         }
     }
 
-    /// Source choice, overlay toggles, opacity.
-    pub fn toolbar_ui(&mut self, ui: &mut egui::Ui, project_source: Option<&TileSource>) {
+    /// Source choice, overlay toggles, opacity. Returns the source the user chose, if any.
+    pub fn toolbar_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        project_source: Option<&TileSource>,
+    ) -> Option<TileSource> {
+        let mut picked = None;
         ui.horizontal_wrapped(|ui| {
             let current = self
                 .source
@@ -254,7 +259,8 @@ impl MapView {
                 chosen = None;
             }
             if let Some(s) = chosen {
-                self.set_source(s, ui.ctx());
+                self.set_source(s.clone(), ui.ctx());
+                picked = Some(s);
             }
             if let Some(TileSource::Xyz { name, .. }) = presets().get(1) {
                 let mut accepted = self.accepted_terms.contains(name);
@@ -277,7 +283,8 @@ impl MapView {
                     && !self.custom.trim().is_empty()
                 {
                     let s = custom_source(self.custom.trim());
-                    self.set_source(s, ui.ctx());
+                    self.set_source(s.clone(), ui.ctx());
+                    picked = Some(s);
                     ui.close();
                 }
             });
@@ -305,6 +312,7 @@ impl MapView {
             )
             .on_hover_text("Residual arrows are drawn this many times their length");
         });
+        picked
     }
 
     /// The map. `cloud`: the shown points with their generation.

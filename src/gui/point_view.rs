@@ -111,6 +111,13 @@ impl PointView {
         }
     }
 
+    /// Centres the camera on a point given in the LiDAR frame.
+    pub fn focus_lidar(&mut self, at: [f64; 3]) {
+        let o = self.origin();
+        self.camera
+            .focus(Vector3::new(at[0] - o[0], at[1] - o[1], at[2] - o[2]));
+    }
+
     fn reset_camera(&mut self) {
         let Some(p) = &self.points else { return };
         let (lo, hi) = p.bounds();

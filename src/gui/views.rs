@@ -1,0 +1,467 @@
+//! The two views and pairing between them: the 3-D view with its frame controls, the basemap
+//! with its overlays, and the pairs made of a pick in one and a click (or a surveyed point)
+//! in the other.
+
+use std::path::PathBuf;
+
+use eframe::egui;
+use eframe::egui_wgpu;
+use tiepoint_core::fit::Model;
+use tiepoint_core::pairs::Pair;
+
+use super::frames::FrameRequest;
+use super::map_view::{self, MapEvent, MapMarker};
+use super::point_view::{Marker, Picked};
+use super::App;
+
+/// A frame's start time: UTC clock time, or µs past the hour when the capture did not say
+/// which hour.
+fn format_frame_time(t_us: i64, utc: bool) -> String {
+    let s = t_us.rem_euclid(86_400_000_000);
+    let (h, m, sec) = (s / 3_600_000_000, s / 60_000_000 % 60, (s % 60_000_000) as f64 / 1e6);
+    if utc {
+        format!("{h:02}:{m:02}:{sec:06.3} UTC")
+    } else {
+        format!("{m:02}:{sec:06.3} past the hour")
+    }
+}
+
+impl App {
+    /// The 3-D view: its toolbar, the frame controls, the last pick's result.
+    pub(super) fn point_panel_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        render_state: Option<&egui_wgpu::RenderState>,
+    ) {
+        self.view.toolbar_ui(ui);
+        self.frames_ui(ui);
+        let markers = self.markers();
+        if let Some(picked) = self.view.view_ui(ui, render_state, &markers) {
+            self.status = Some(match picked {
+                Picked::Snapped(s) => Ok(format!(
+                    "Picked ({}): x {:.3}, y {:.3}, z {:.3} m · spread {:.1} cm · {} points{} — {}.{}",
+                    self.view.snap_mode.name(),
+                    self.view.pending.map_or(s.position[0], |p| p[0]),
+                    self.view.pending.map_or(s.position[1], |p| p[1]),
+                    self.view.pending.map_or(s.position[2], |p| p[2]),
+                    s.spread_m * 100.0,
+                    s.points_used,
+                    s.radius_m.map_or(String::new(), |r| format!(" · pole radius {:.1} cm", r * 100.0)),
+                    s.how,
+                    if self.map_view.pending.is_some() {
+                        " \u{201c}Add pair from the two clicks\u{201d} pairs it with the map click."
+                    } else {
+                        " Click it on the map, or \u{201c}pair\u{201d} a surveyed point."
+                    }
+                )),
+                Picked::Refused(why) => Err(format!("Not picked: {why}")),
+            });
+        }
+    }
+
+    /// Takes new frames from the loader and steps playback at the capture's rate.
+    pub(super) fn poll_frames(&mut self, ctx: &eframe::egui::Context) {
+        let Some(loader) = &mut self.loader else {
+            return;
+        };
+        if loader.poll()
+            && let Some(c) = &loader.current
+        {
+            self.view.set_points(c.points.clone(), c.ground_z);
+        }
+        if self.playing && loader.frames > 0 {
+            let period = loader.frame_period_s();
+            let now = ctx.input(|i| i.time);
+            // Steps only once the last frame arrived, so a slow machine plays slower, in order.
+            if now - self.last_step >= period && !loader.busy() {
+                self.last_step = now;
+                self.frame = (self.frame + 1) % loader.frames;
+            }
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(period / 2.0));
+        }
+        let request = FrameRequest {
+            first: self.frame,
+            count: self.accumulate,
+        };
+        loader.request(request);
+    }
+
+    /// Slider, step and play buttons, accumulation, the frame's time and point count.
+    pub(super) fn frames_ui(&mut self, ui: &mut eframe::egui::Ui) {
+        let Some(loader) = &self.loader else {
+            ui.label("No capture to show.");
+            return;
+        };
+        if let Some(e) = &loader.error {
+            ui.colored_label(
+                egui::Color32::LIGHT_RED,
+                format!("{}: {e}", loader.path.display()),
+            );
+        }
+        let n = loader.frames;
+        if n == 0 {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(format!("Opening {}…", loader.path.display()));
+            });
+            return;
+        }
+        let keys = ui.ctx().input(|i| {
+            (
+                i.key_pressed(egui::Key::P) && !i.modifiers.any(),
+                i.key_pressed(egui::Key::PageDown) || i.key_pressed(egui::Key::Period),
+                i.key_pressed(egui::Key::PageUp) || i.key_pressed(egui::Key::Comma),
+            )
+        });
+        let wants_keys = ui.ctx().egui_wants_keyboard_input();
+        ui.horizontal(|ui| {
+            if ui.button("|<").on_hover_text("First frame").clicked() {
+                self.frame = 0;
+            }
+            if ui.button("<").on_hover_text("Previous frame (PageUp or ,)").clicked()
+                || (keys.2 && !wants_keys)
+            {
+                self.frame = (self.frame + n - 1) % n;
+            }
+            let play = if self.playing { "Pause" } else { "Play" };
+            if ui
+                .button(play)
+                .on_hover_text(format!(
+                    "Play at the capture rate ({:.1} frames/s); P",
+                    1.0 / loader.frame_period_s()
+                ))
+                .clicked()
+                || (keys.0 && !wants_keys)
+            {
+                self.playing = !self.playing;
+            }
+            if ui.button(">").on_hover_text("Next frame (PageDown or .)").clicked()
+                || (keys.1 && !wants_keys)
+            {
+                self.frame = (self.frame + 1) % n;
+            }
+            let mut shown = self.frame + 1;
+            if ui
+                .add(egui::Slider::new(&mut shown, 1..=n).text(format!("of {n}")))
+                .changed()
+            {
+                self.frame = shown - 1;
+                self.playing = false;
+            }
+            ui.label("accumulate");
+            ui.add(egui::DragValue::new(&mut self.accumulate).range(1..=n.min(50)).suffix(" frames"))
+                .on_hover_text("Draws several consecutive frames together: the static scene gets denser; moving objects can be hidden");
+            if loader.busy() {
+                ui.spinner();
+            }
+        });
+        if let Some(c) = &loader.current {
+            let first = c.meta.first();
+            let time = first
+                .and_then(|m| m.start_time_us.map(|t| (t, m.time_is_utc)))
+                .map_or("no time".to_string(), |(t, utc)| format_frame_time(t, utc));
+            ui.label(format!(
+                "Frame {}{} · {time} · {} points{} · loaded in {:.0} ms",
+                c.request.first + 1,
+                if c.meta.len() > 1 {
+                    format!("–{}", c.request.first + c.meta.len())
+                } else {
+                    String::new()
+                },
+                c.points.len(),
+                if c.meta.len() >= 3 {
+                    format!(" ({} moving)", c.moving_points)
+                } else {
+                    String::new()
+                },
+                c.load_ms
+            ));
+        }
+    }
+
+    /// The fitted pairs as markers in the LiDAR frame, each with where its reference lands.
+    pub(super) fn markers(&self) -> Vec<Marker> {
+        use eframe::egui::Color32;
+        use tiepoint_core::geodesy::Geodetic;
+        let fit = self.result.as_ref().ok();
+        let lidar_from_ecef = fit.and_then(|c| c.ecef_from_lidar.try_inverse());
+        self.pairs()
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| {
+                let at = p.point_in_lidar?;
+                let result = fit.and_then(|c| c.pairs.iter().find(|r| r.index == i));
+                let colour = match (p.enabled, p.role, result.is_some_and(|r| r.outlier)) {
+                    (false, _, _) => Color32::GRAY,
+                    (_, _, true) => Color32::from_rgb(255, 80, 80),
+                    (_, tiepoint_core::pairs::Role::Check, _) => Color32::from_rgb(90, 170, 255),
+                    _ => Color32::from_rgb(80, 230, 120),
+                };
+                let reference = fit.zip(lidar_from_ecef).map(|(c, inv)| {
+                    // A reference without a height lands at the height the fit gives the point.
+                    let h = p.h_m.unwrap_or_else(|| {
+                        let e = c.ecef_from_lidar.transform_point(&at.into());
+                        Geodetic::from_ecef(&e.coords).h_m
+                    });
+                    let e = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, h).to_ecef();
+                    inv.transform_point(&e.into()).coords.into()
+                });
+                Some(Marker {
+                    at,
+                    label: p.id.clone(),
+                    colour,
+                    reference,
+                    selected: false,
+                })
+            })
+            .collect()
+    }
+
+    /// Direction of north in the LiDAR frame under the current fit.
+    pub(super) fn north_in_lidar_deg(&self) -> Option<f32> {
+        let c = self.result.as_ref().ok()?;
+        let enu_from_lidar = c.frame.ecef_from_enu_matrix().try_inverse()? * c.ecef_from_lidar;
+        // Row 1 of the rotation is north expressed in LiDAR axes.
+        let (x, y) = (enu_from_lidar[(1, 0)], enu_from_lidar[(1, 1)]);
+        Some(y.atan2(x).to_degrees() as f32)
+    }
+
+    /// Makes a pair of surveyed point `id` and the point picked in the 3-D view.
+    pub(super) fn pair_with_survey(&mut self, id: &str) {
+        let (Some(at), Some(s)) = (
+            self.view.pending,
+            self.project.survey.iter().find(|s| s.id == id).cloned(),
+        ) else {
+            return;
+        };
+        let mut pair = s;
+        pair.point_in_lidar = Some(at);
+        pair.enabled = true;
+        let active = self.active;
+        self.edit(&format!("pair {id}"), |p| {
+            if let Some(sensor) = p.sensors.get_mut(active) {
+                sensor.pairs.push(pair);
+            }
+        });
+        self.view.pending = None;
+        self.status = Some(Ok(format!(
+            "Paired {id} with the picked point; {} pairs now.",
+            self.pairs().len()
+        )));
+    }
+
+    /// Files dropped on the window: a project opens; tiles become the basemap; a PAIRS.csv
+    /// joins the survey; captures and point clouds open in a new project.
+    pub(super) fn dropped_files_ui(&mut self, ctx: &egui::Context) {
+        let dropped: Vec<PathBuf> = ctx.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_path_buf())
+                .filter(|p| !p.as_os_str().is_empty())
+                .collect()
+        });
+        for path in dropped {
+            let ext = path
+                .extension()
+                .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                .unwrap_or_default();
+            if ext == "json" {
+                self.open_project(&path, ctx);
+            } else if ext == "mbtiles" || path.is_dir() {
+                let s = map_view::custom_source(&path.to_string_lossy());
+                self.edit("basemap", |p| p.basemap = Some(s.clone()));
+                self.map_view.set_source(s, ctx);
+            } else if ext == "csv" && tiepoint_core::pairs::read_pairs_csv(&path).is_ok() {
+                self.import_survey(&path);
+            } else {
+                self.open_capture(&path, ctx);
+            }
+        }
+    }
+
+    /// The basemap with its toolbar, and the pair made of a cloud pick and a map click.
+    pub(super) fn map_panel_ui(&mut self, ui: &mut eframe::egui::Ui) {
+        use eframe::egui;
+        let project_tiles = self.project.basemap.clone();
+        // A source chosen on the map is the project's from now on (saved with it).
+        if let Some(s) = self.map_view.toolbar_ui(ui, project_tiles.as_ref()) {
+            self.edit("basemap", |p| p.basemap = Some(s));
+        }
+        if let Some(e) = &self.map_view.error {
+            ui.colored_label(egui::Color32::LIGHT_RED, e);
+        }
+        ui.horizontal(|ui| {
+            let both = self.view.pending.is_some() && self.map_view.pending.is_some();
+            if ui
+                .add_enabled(both, egui::Button::new("Add pair from the two clicks"))
+                .on_disabled_hover_text("Click the feature in the 3-D view and on the map first")
+                .clicked()
+            {
+                self.pair_from_clicks();
+            }
+            if let Ok(c) = &self.result
+                && ui.button("Centre on sensor").clicked()
+            {
+                self.map_view.centre_on(c.sensor.lat_deg, c.sensor.lon_deg);
+            }
+        });
+        let markers = self.map_markers();
+        let georef = self
+            .result
+            .as_ref()
+            .ok()
+            .and_then(|c| map_view::georef_of(c, self.fit_generation));
+        let cloud = self
+            .loader
+            .as_ref()
+            .and_then(|l| l.current.as_ref())
+            .map(|c| {
+                (
+                    c.request.first as u64 * 1000 + c.request.count as u64,
+                    &c.points,
+                )
+            });
+        let events = self.map_view.map_ui(ui, &markers, georef.as_ref(), cloud);
+        let mut moved: Option<(usize, f64, f64)> = None;
+        for e in events {
+            match e {
+                MapEvent::Clicked { lat_deg, lon_deg } => {
+                    self.status = Some(Ok(format!(
+                        "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}",
+                        if self.view.pending.is_some() {
+                            "; \u{201c}Add pair from the two clicks\u{201d} makes a pair of it and the cloud pick."
+                        } else {
+                            "; now click the same feature in the 3-D view."
+                        }
+                    )));
+                }
+                MapEvent::MarkerMoved {
+                    index,
+                    lat_deg,
+                    lon_deg,
+                } => {
+                    if index < self.pairs().len() {
+                        moved = Some((index, lat_deg, lon_deg));
+                    }
+                }
+            }
+        }
+        if let Some((i, lat, lon)) = moved {
+            let active = self.active;
+            let id = self.pairs()[i].id.clone();
+            // One drag is one step: successive moves of the same marker merge.
+            let what = format!("move {id} on the map");
+            if self.history.can_undo() == Some(what.as_str()) {
+                self.history.amend(&mut self.project, |p| {
+                    p.sensors[active].pairs[i].lat_deg = lat;
+                    p.sensors[active].pairs[i].lon_deg = lon;
+                });
+                self.changed();
+            } else {
+                self.edit(&what, |p| {
+                    p.sensors[active].pairs[i].lat_deg = lat;
+                    p.sensors[active].pairs[i].lon_deg = lon;
+                });
+            }
+        }
+    }
+
+    /// The pairs' references (coloured by state, with where their LiDAR points land) and the
+    /// surveyed points still to pick (grey).
+    pub(super) fn map_markers(&self) -> Vec<MapMarker> {
+        use eframe::egui::Color32;
+        let fit = self.result.as_ref().ok();
+        let colours: Vec<Color32> = self.markers().iter().map(|m| m.colour).collect();
+        let mut k = 0;
+        let mut out: Vec<MapMarker> = self
+            .pairs()
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let colour = if p.point_in_lidar.is_some() {
+                    k += 1;
+                    colours.get(k - 1).copied().unwrap_or(Color32::GRAY)
+                } else {
+                    Color32::GRAY
+                };
+                MapMarker {
+                    index: i,
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    label: p.id.clone(),
+                    colour,
+                    selected: false,
+                    predicted: fit
+                        .zip(p.point_in_lidar)
+                        .map(|(c, at)| map_view::landing(c, at)),
+                }
+            })
+            .collect();
+        let picked: Vec<&str> = self.pairs().iter().map(|p| p.id.as_str()).collect();
+        for (j, s) in self
+            .project
+            .survey
+            .iter()
+            .filter(|s| !picked.contains(&s.id.as_str()))
+            .enumerate()
+        {
+            out.push(MapMarker {
+                index: self.pairs().len() + j + usize::MAX / 2,
+                lat_deg: s.lat_deg,
+                lon_deg: s.lon_deg,
+                label: s.id.clone(),
+                colour: Color32::from_gray(170),
+                selected: false,
+                predicted: None,
+            });
+        }
+        out
+    }
+
+    /// A pair from the point picked in the cloud and the place clicked on the map. A map
+    /// click has no height: models that need heights take it as a check pair.
+    pub(super) fn pair_from_clicks(&mut self) {
+        use tiepoint_core::pairs::{Role, Source};
+        let (Some(at), Some((lat, lon))) = (self.view.pending, self.map_view.pending) else {
+            return;
+        };
+        let n = (1..)
+            .map(|k| format!("M{k}"))
+            .find(|id| !self.pairs().iter().any(|p| &p.id == id))
+            .unwrap_or_default();
+        let needs_heights = self.model() != Model::Horizontal;
+        let mut pair = Pair {
+            id: n.clone(),
+            label: "map click".into(),
+            point_in_lidar: Some(at),
+            lat_deg: lat,
+            lon_deg: lon,
+            h_m: None,
+            source: Source::Map,
+            sigma_h_m: None,
+            sigma_v_m: None,
+            enabled: true,
+            role: Role::Fit,
+        };
+        if needs_heights {
+            pair.role = Role::Check;
+        }
+        let active = self.active;
+        self.edit(&format!("add {n}"), |p| {
+            if let Some(sensor) = p.sensors.get_mut(active) {
+                sensor.pairs.push(pair);
+            }
+        });
+        self.view.pending = None;
+        self.map_view.pending = None;
+        self.status = Some(Ok(if needs_heights {
+            format!(
+                "Added {n} as a check pair: a map click has no height and the {} model needs one; the horizontal model fits with it.",
+                self.model().as_str()
+            )
+        } else {
+            format!("Added {n}; {} pairs now.", self.pairs().len())
+        }));
+    }
+}
