@@ -300,7 +300,8 @@ impl<T: Clone + PartialEq> History<T> {
 
     pub fn redo(&mut self, state: &mut T) -> Option<String> {
         let (after, what) = self.future.pop()?;
-        self.past.push((std::mem::replace(state, after), what.clone()));
+        self.past
+            .push((std::mem::replace(state, after), what.clone()));
         Some(what)
     }
 
@@ -385,6 +386,8 @@ mod tests {
         let e = format!("{:#}", Project::open(&path).unwrap_err());
         assert!(e.contains("version 9"), "{e}");
         std::fs::write(&path, "not json").unwrap();
-        assert!(format!("{:#}", Project::open(&path).unwrap_err()).contains("not a tiepoint project"));
+        assert!(
+            format!("{:#}", Project::open(&path).unwrap_err()).contains("not a tiepoint project")
+        );
     }
 }

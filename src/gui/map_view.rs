@@ -104,6 +104,7 @@ pub struct MapView {
     cloud: Option<(CloudKey, Arc<Vec<[f32; 4]>>)>,
     cursor: Option<(f64, f64)>,
     centred: bool,
+    last_rect: Option<Rect>,
 }
 
 impl MapView {
@@ -129,6 +130,7 @@ impl MapView {
             cloud: None,
             cursor: None,
             centred: false,
+            last_rect: None,
         }
     }
 
@@ -166,6 +168,19 @@ impl MapView {
             Err(e) => self.error = Some(format!("{e}.")),
         }
         self.source = Some(source);
+    }
+
+    /// Where (lat, lon) appears in the window (as last drawn).
+    #[cfg(test)]
+    pub fn screen_of(&self, lat_deg: f64, lon_deg: f64) -> Option<Pos2> {
+        let rect = self.last_rect?;
+        let p = self.camera.to_screen(lat_deg, lon_deg);
+        Some(rect.min + Vec2::new(p[0] as f32, p[1] as f32))
+    }
+
+    /// Tiles still loading.
+    pub fn tiles_loading(&self) -> usize {
+        self.loader.as_ref().map_or(0, TileLoader::loading)
     }
 
     /// Centres on a place the first time there is one (the sensor, or the first reference).
@@ -327,6 +342,7 @@ impl MapView {
         let size = ui.available_size().max(Vec2::new(64.0, 64.0));
         let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
         self.camera.size = [f64::from(rect.width()), f64::from(rect.height())];
+        self.last_rect = Some(rect);
         self.frame += 1;
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 0.0, Color32::from_gray(28));

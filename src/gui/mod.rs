@@ -42,7 +42,10 @@ impl Start {
     /// `tiepoint FILE`: a project (`.json`) or a capture / cloud; no file: the sample site.
     pub fn from_arg(arg: Option<PathBuf>) -> Self {
         match arg {
-            Some(p) if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) => {
+            Some(p)
+                if p.extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("json")) =>
+            {
                 Self::Project(p)
             }
             Some(p) => Self::Capture(p),
@@ -120,7 +123,9 @@ fn remember_recent(recent: &mut Vec<PathBuf>, path: &Path) {
         let _ = file.parent().map(std::fs::create_dir_all);
         let _ = tiepoint_core::io::write_atomically(
             &file,
-            serde_json::to_string_pretty(&recent).unwrap_or_default().as_bytes(),
+            serde_json::to_string_pretty(&recent)
+                .unwrap_or_default()
+                .as_bytes(),
         );
     }
 }
@@ -325,7 +330,11 @@ impl App {
                 remember_recent(&mut self.recent, &path);
                 self.status = Some(Ok(format!("Saved {}.", path.display())));
             }
-            Err(e) => self.status = Some(Err(format!("{e:#}. Nothing was lost: the autosave holds your work."))),
+            Err(e) => {
+                self.status = Some(Err(format!(
+                    "{e:#}. Nothing was lost: the autosave holds your work."
+                )))
+            }
         }
     }
 
@@ -333,6 +342,20 @@ impl App {
     fn edit(&mut self, what: &str, f: impl FnOnce(&mut Project)) {
         if self.history.edit(&mut self.project, what, f) {
             self.changed();
+        }
+    }
+
+    /// Like `edit`, but a change right after another of the same name joins it: typing a
+    /// label or dragging a marker is one step to undo.
+    fn edit_merging(&mut self, what: &str, f: impl FnOnce(&mut Project)) {
+        if self.history.can_undo() == Some(what) {
+            let before = self.project.clone();
+            self.history.amend(&mut self.project, f);
+            if self.project != before {
+                self.changed();
+            }
+        } else {
+            self.edit(what, f);
         }
     }
 
@@ -358,7 +381,9 @@ impl App {
 
     fn changed(&mut self) {
         self.dirty = true;
-        self.active = self.active.min(self.project.sensors.len().saturating_sub(1));
+        self.active = self
+            .active
+            .min(self.project.sensors.len().saturating_sub(1));
         if self.selected.is_some_and(|i| i >= self.pairs().len()) {
             self.selected = None;
         }
@@ -410,7 +435,10 @@ impl App {
                         p.survey.push(s);
                     }
                 });
-                self.status = Some(Ok(format!("Imported {n} surveyed points from {}.", path.display())));
+                self.status = Some(Ok(format!(
+                    "Imported {n} surveyed points from {}.",
+                    path.display()
+                )));
             }
             Err(e) => self.status = Some(Err(format!("{e}."))),
         }
@@ -425,7 +453,12 @@ impl App {
                 }
                 if ui.button("Open capture or point cloud…").clicked()
                     && let Some(p) = rfd::FileDialog::new()
-                        .add_filter("captures and clouds", &["pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt"])
+                        .add_filter(
+                            "captures and clouds",
+                            &[
+                                "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                            ],
+                        )
                         .pick_file()
                 {
                     self.open_capture(&p, &ctx);
@@ -457,14 +490,24 @@ impl App {
                 }
                 ui.separator();
                 if ui.button("Import GNSS survey (CSV)…").clicked()
-                    && let Some(p) = rfd::FileDialog::new().add_filter("PAIRS.csv", &["csv"]).pick_file()
+                    && let Some(p) = rfd::FileDialog::new()
+                        .add_filter("PAIRS.csv", &["csv"])
+                        .pick_file()
                 {
                     self.import_survey(&p);
                 }
-                if ui.button("Export calibration…").on_hover_text("Ctrl+E").clicked() {
+                if ui
+                    .button("Export calibration…")
+                    .on_hover_text("Ctrl+E")
+                    .clicked()
+                {
                     self.export.open = true;
                 }
-                if ui.button("Map frames to the Earth…").on_hover_text("Ctrl+M").clicked() {
+                if ui
+                    .button("Map frames to the Earth…")
+                    .on_hover_text("Ctrl+M")
+                    .clicked()
+                {
                     self.map.open = true;
                 }
                 if ui.button("Quality report").clicked() {
@@ -474,7 +517,10 @@ impl App {
             ui.menu_button("Edit", |ui| {
                 let undo = self.history.can_undo().map(|w| format!("Undo {w}"));
                 if ui
-                    .add_enabled(undo.is_some(), egui::Button::new(undo.unwrap_or("Undo".into())))
+                    .add_enabled(
+                        undo.is_some(),
+                        egui::Button::new(undo.unwrap_or("Undo".into())),
+                    )
                     .on_hover_text("Ctrl+Z")
                     .clicked()
                 {
@@ -482,7 +528,10 @@ impl App {
                 }
                 let redo = self.history.can_redo().map(|w| format!("Redo {w}"));
                 if ui
-                    .add_enabled(redo.is_some(), egui::Button::new(redo.unwrap_or("Redo".into())))
+                    .add_enabled(
+                        redo.is_some(),
+                        egui::Button::new(redo.unwrap_or("Redo".into())),
+                    )
                     .on_hover_text("Ctrl+Shift+Z")
                     .clicked()
                 {
@@ -532,7 +581,10 @@ impl App {
             self.view.pending = None;
             self.map_view.pending = None;
         }
-        if !typing && !cmd && let Some(i) = self.selected {
+        if !typing
+            && !cmd
+            && let Some(i) = self.selected
+        {
             if pressed(Key::Space) {
                 self.toggle_pair(i);
             }
@@ -553,7 +605,11 @@ impl App {
 
     fn delete_pair(&mut self, i: usize) {
         let active = self.active;
-        let id = self.pairs().get(i).map(|p| p.id.clone()).unwrap_or_default();
+        let id = self
+            .pairs()
+            .get(i)
+            .map(|p| p.id.clone())
+            .unwrap_or_default();
         self.edit(&format!("delete {id}"), |p| {
             if i < p.sensors[active].pairs.len() {
                 p.sensors[active].pairs.remove(i);
@@ -575,7 +631,10 @@ impl App {
                 .resizable(false)
                 .anchor(egui::Align2::CENTER_CENTER, [0.0, 0.0])
                 .show(ctx, |ui| {
-                    ui.label(format!("Save the changes to {} before closing?", self.project.name));
+                    ui.label(format!(
+                        "Save the changes to {} before closing?",
+                        self.project.name
+                    ));
                     ui.horizontal(|ui| {
                         if ui.button("Save").clicked() {
                             self.save(None);
@@ -640,10 +699,7 @@ impl eframe::App for App {
         let doc = self.document();
         let folder = self.folder();
         self.export.ui(&ctx, doc.as_ref(), folder.as_deref());
-        let capture = self
-            .loader
-            .as_ref()
-            .map(|l| (l.path.clone(), l.frames));
+        let capture = self.loader.as_ref().map(|l| (l.path.clone(), l.frames));
         self.map.ui(
             &ctx,
             doc.as_ref(),

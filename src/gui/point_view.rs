@@ -69,6 +69,8 @@ pub struct PointView {
     lines_generation: u64,
     framed: bool,
     id: u64,
+    /// Where the view was drawn last (for tests and tools that click into it).
+    last_rect: Option<Rect>,
 }
 
 impl PointView {
@@ -95,6 +97,7 @@ impl PointView {
             lines_generation: 0,
             framed: false,
             id,
+            last_rect: None,
         }
     }
 
@@ -109,6 +112,23 @@ impl PointView {
             self.reset_camera();
             self.style.range = self.default_range(self.style.mode);
         }
+    }
+
+    #[cfg(test)]
+    pub fn has_points(&self) -> bool {
+        self.points.is_some()
+    }
+
+    /// Where a LiDAR-frame point appears in the window (as last drawn).
+    #[cfg(test)]
+    pub fn screen_of_lidar(&self, at: [f64; 3]) -> Option<Pos2> {
+        let rect = self.last_rect?;
+        let o = self.origin();
+        let v = Viewport::new(f64::from(rect.width()), f64::from(rect.height()));
+        let s = self
+            .camera
+            .project(&Vector3::new(at[0] - o[0], at[1] - o[1], at[2] - o[2]), &v)?;
+        Some(rect.min + Vec2::new(s.x as f32, s.y as f32))
     }
 
     /// Centres the camera on a point given in the LiDAR frame.
@@ -253,6 +273,7 @@ impl PointView {
             return None;
         };
         let viewport = Viewport::new(f64::from(rect.width()), f64::from(rect.height()));
+        self.last_rect = Some(rect);
         self.handle_input(ui, &response, rect, &viewport);
         let picked = if response.clicked() && self.points.is_some() {
             Some(

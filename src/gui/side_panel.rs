@@ -45,11 +45,19 @@ impl App {
     fn sensor_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
         ui.horizontal(|ui| {
-            let names: Vec<String> = self.project.sensors.iter().map(|s| s.name.clone()).collect();
+            let names: Vec<String> = self
+                .project
+                .sensors
+                .iter()
+                .map(|s| s.name.clone())
+                .collect();
             if names.len() > 1 {
                 let mut active = self.active;
                 egui::ComboBox::from_id_salt("sensor")
-                    .selected_text(format!("Sensor {}", names.get(active).cloned().unwrap_or_default()))
+                    .selected_text(format!(
+                        "Sensor {}",
+                        names.get(active).cloned().unwrap_or_default()
+                    ))
                     .show_ui(ui, |ui| {
                         for (k, n) in names.iter().enumerate() {
                             ui.selectable_value(&mut active, k, n);
@@ -81,10 +89,14 @@ impl App {
         });
         if let Some(l) = &self.loader {
             let m = l.meta.first();
-            let model = m.and_then(|m| m.sensor_model).map_or("?".to_string(), |s| s.name().to_string());
+            let model = m
+                .and_then(|m| m.sensor_model)
+                .map_or("?".to_string(), |s| s.name().to_string());
             ui.label(format!(
                 "{} · {model}, {} frames at {:.1} Hz",
-                l.path.file_name().map_or(String::new(), |f| f.to_string_lossy().to_string()),
+                l.path
+                    .file_name()
+                    .map_or(String::new(), |f| f.to_string_lossy().to_string()),
                 l.frames,
                 1.0 / l.frame_period_s()
             ));
@@ -105,7 +117,11 @@ impl App {
                 ));
                 ui.label(format!(
                     "roll {:.2}°, pitch {:.2}°, yaw {:.2}° · scale {:.6} · condition {:.1}",
-                    s.roll_deg, s.pitch_deg, s.yaw_deg, cal.transform.scale, cal.transform.condition_number
+                    s.roll_deg,
+                    s.pitch_deg,
+                    s.yaw_deg,
+                    cal.transform.scale,
+                    cal.transform.condition_number
                 ));
                 ui.label(
                     RichText::new(format!(
@@ -132,7 +148,11 @@ impl App {
                 if n_fit < needed + 2 {
                     ui.colored_label(Color32::YELLOW, format!("{n_fit} fit pairs: the {} model needs {needed}; with so few, one mis-click cannot be seen. Add more.", self.model().as_str()));
                 }
-                let map_pairs = self.pairs().iter().filter(|p| p.is_fit() && p.h_m.is_none()).count();
+                let map_pairs = self
+                    .pairs()
+                    .iter()
+                    .filter(|p| p.is_fit() && p.h_m.is_none())
+                    .count();
                 if map_pairs > 0 && self.model() == Model::Affine {
                     ui.colored_label(Color32::YELLOW, format!("{map_pairs} basemap pairs have no height: the affine model's vertical part rests on the others only."));
                 }
@@ -140,7 +160,10 @@ impl App {
                     ui.label("ecef_from_lidar (LiDAR metres → ECEF metres)");
                     matrix_ui(ui, "ecef", &cal.ecef_from_lidar);
                     let o = cal.frame.origin();
-                    ui.label(format!("enu_from_lidar (ENU about {:.8}°, {:.8}°, h {:.3} m)", o.lat_deg, o.lon_deg, o.h_m));
+                    ui.label(format!(
+                        "enu_from_lidar (ENU about {:.8}°, {:.8}°, h {:.3} m)",
+                        o.lat_deg, o.lon_deg, o.h_m
+                    ));
                     matrix_ui(ui, "enu", &cal.transform.enu_from_lidar);
                 });
             }
@@ -150,7 +173,8 @@ impl App {
     fn pair_table_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
         let fit = self.result.as_ref().ok();
-        let results: Vec<Option<(tiepoint_core::calibrate::Residual, Option<f64>, bool)>> = (0..self.pairs().len())
+        let results: Vec<Option<(tiepoint_core::calibrate::Residual, Option<f64>, bool)>> = (0
+            ..self.pairs().len())
             .map(|i| {
                 fit.and_then(|c| c.pairs.iter().find(|r| r.index == i))
                     .map(|r| (r.residual, r.loo_residual.map(|l| l.offset_m()), r.outlier))
@@ -159,18 +183,27 @@ impl App {
         ui.horizontal(|ui| {
             ui.strong(format!("Pairs ({})", self.pairs().len()));
             let sel = self.selected;
-            if ui.add_enabled(sel.is_some(), egui::Button::new("Toggle")).on_hover_text("Space").clicked()
+            if ui
+                .add_enabled(sel.is_some(), egui::Button::new("Toggle"))
+                .on_hover_text("Space")
+                .clicked()
                 && let Some(i) = sel
             {
                 self.toggle_pair(i);
             }
-            if ui.add_enabled(sel.is_some(), egui::Button::new("Delete")).on_hover_text("Del").clicked()
+            if ui
+                .add_enabled(sel.is_some(), egui::Button::new("Delete"))
+                .on_hover_text("Del")
+                .clicked()
                 && let Some(i) = sel
             {
                 self.delete_pair(i);
             }
             if ui
-                .add_enabled(sel.is_some() && self.view.pending.is_some(), egui::Button::new("Re-pick"))
+                .add_enabled(
+                    sel.is_some() && self.view.pending.is_some(),
+                    egui::Button::new("Re-pick"),
+                )
                 .on_hover_text("Give the selected pair the point picked in the 3-D view")
                 .clicked()
                 && let (Some(i), Some(at)) = (sel, self.view.pending)
@@ -198,7 +231,7 @@ impl App {
                 if ui.selectable_label(selected, &p.id).clicked() {
                     select = Some(i);
                 }
-                ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(130.0));
+                ui.label(&p.label);
                 egui::ComboBox::from_id_salt(("role", i))
                     .selected_text(q.role.as_str())
                     .width(56.0)
@@ -239,9 +272,90 @@ impl App {
         if let Some(i) = select {
             self.select_pair(i, &ctx);
         }
+        if let Some(i) = self.selected
+            && let Some(p) = self.pairs().get(i)
+        {
+            let mut q = p.clone();
+            egui::Frame::group(ui.style()).show(ui, |ui| {
+                ui.horizontal(|ui| {
+                    ui.strong(&p.id);
+                    ui.label("label");
+                    ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(200.0));
+                });
+                egui::Grid::new("selected pair").show(ui, |ui| {
+                    ui.label("reference");
+                    ui.add(
+                        egui::DragValue::new(&mut q.lat_deg)
+                            .speed(1e-7)
+                            .max_decimals(9)
+                            .suffix("°"),
+                    );
+                    ui.add(
+                        egui::DragValue::new(&mut q.lon_deg)
+                            .speed(1e-7)
+                            .max_decimals(9)
+                            .suffix("°"),
+                    );
+                    let mut h = q.h_m.unwrap_or(f64::NAN);
+                    let mut has_h = q.h_m.is_some();
+                    ui.checkbox(&mut has_h, "h");
+                    if has_h {
+                        if h.is_nan() {
+                            h = self.result.as_ref().map_or(0.0, |c| c.sensor.h_m);
+                        }
+                        ui.add(
+                            egui::DragValue::new(&mut h)
+                                .speed(0.001)
+                                .max_decimals(4)
+                                .suffix(" m"),
+                        );
+                    }
+                    q.h_m = has_h.then_some(h);
+                    ui.end_row();
+                    ui.label("in the cloud");
+                    match &mut q.point_in_lidar {
+                        Some(xyz) => {
+                            for v in xyz.iter_mut() {
+                                ui.add(
+                                    egui::DragValue::new(v)
+                                        .speed(0.001)
+                                        .max_decimals(4)
+                                        .suffix(" m"),
+                                );
+                            }
+                        }
+                        None => {
+                            ui.label("not picked yet: pick it in the 3-D view and press Re-pick");
+                        }
+                    }
+                    ui.end_row();
+                    ui.label("source");
+                    egui::ComboBox::from_id_salt("selected source")
+                        .selected_text(q.source.as_str())
+                        .show_ui(ui, |ui| {
+                            use tiepoint_core::pairs::Source;
+                            for s in [Source::Gnss, Source::Map, Source::Manual] {
+                                ui.selectable_value(&mut q.source, s, s.as_str());
+                            }
+                        });
+                    ui.end_row();
+                });
+            });
+            if q != *p {
+                let active = self.active;
+                let id = q.id.clone();
+                self.edit_merging(&format!("edit {id}"), |d| d.sensors[active].pairs[i] = q);
+            }
+        }
         for (i, q) in edits {
             let active = self.active;
-            let what = if q.enabled != self.pairs()[i].enabled { "toggle pair" } else if q.role != self.pairs()[i].role { "change role" } else { "edit label" };
+            let what = if q.enabled != self.pairs()[i].enabled {
+                "toggle pair"
+            } else if q.role != self.pairs()[i].role {
+                "change role"
+            } else {
+                "edit label"
+            };
             self.edit(what, |p| p.sensors[active].pairs[i] = q);
         }
     }
@@ -268,14 +382,22 @@ impl App {
             .iter()
             .map(|r| {
                 let p = &self.pairs()[r.index];
-                (p.id.clone(), r.residual.offset_m(), r.loo_residual.map(|l| l.offset_m()), r.outlier)
+                (
+                    p.id.clone(),
+                    r.residual.offset_m(),
+                    r.loo_residual.map(|l| l.offset_m()),
+                    r.outlier,
+                )
             })
             .collect();
         let top = rows
             .iter()
             .map(|r| r.1.max(r.2.unwrap_or(0.0)))
             .fold(0.01, f64::max);
-        let (rect, _) = ui.allocate_exact_size(egui::vec2(ui.available_width().min(520.0), 110.0), egui::Sense::hover());
+        let (rect, _) = ui.allocate_exact_size(
+            egui::vec2(ui.available_width().min(520.0), 110.0),
+            egui::Sense::hover(),
+        );
         let painter = ui.painter_at(rect);
         painter.rect_filled(rect, 2.0, Color32::from_gray(24));
         let plot = rect.shrink2(egui::vec2(8.0, 16.0));
@@ -285,15 +407,45 @@ impl App {
             let x = plot.left() + w * k as f32;
             let h = |v: f64| (v / top) as f32 * plot.height();
             let bar = |x0: f32, v: f64, c: Color32| {
-                painter.rect_filled(egui::Rect::from_min_max(egui::pos2(x0, plot.bottom() - h(v)), egui::pos2(x0 + w * 0.38, plot.bottom())), 0.0, c);
+                painter.rect_filled(
+                    egui::Rect::from_min_max(
+                        egui::pos2(x0, plot.bottom() - h(v)),
+                        egui::pos2(x0 + w * 0.38, plot.bottom()),
+                    ),
+                    0.0,
+                    c,
+                );
             };
-            bar(x + w * 0.08, *fit, if *outlier { Color32::LIGHT_RED } else { Color32::from_rgb(80, 200, 120) });
+            bar(
+                x + w * 0.08,
+                *fit,
+                if *outlier {
+                    Color32::LIGHT_RED
+                } else {
+                    Color32::from_rgb(80, 200, 120)
+                },
+            );
             if let Some(l) = loo {
                 bar(x + w * 0.5, *l, Color32::from_rgb(120, 150, 255));
             }
-            painter.text(egui::pos2(x + w * 0.5, rect.bottom() - 2.0), egui::Align2::CENTER_BOTTOM, id, font.clone(), Color32::GRAY);
+            painter.text(
+                egui::pos2(x + w * 0.5, rect.bottom() - 2.0),
+                egui::Align2::CENTER_BOTTOM,
+                id,
+                font.clone(),
+                Color32::GRAY,
+            );
         }
-        painter.text(rect.left_top() + egui::vec2(6.0, 2.0), egui::Align2::LEFT_TOP, format!("residual per pair: fit (green) and leave-one-out (blue); top {:.3} m", top), font, Color32::GRAY);
+        painter.text(
+            rect.left_top() + egui::vec2(6.0, 2.0),
+            egui::Align2::LEFT_TOP,
+            format!(
+                "residual per pair: fit (green) and leave-one-out (blue); top {:.3} m",
+                top
+            ),
+            font,
+            Color32::GRAY,
+        );
     }
 
     fn survey_ui(&mut self, ui: &mut egui::Ui) {
@@ -319,7 +471,9 @@ impl App {
                     for s in &waiting {
                         if ui
                             .add_enabled(self.view.pending.is_some(), egui::Button::new("pair"))
-                            .on_hover_text("Pair this surveyed point with the point picked in the 3-D view")
+                            .on_hover_text(
+                                "Pair this surveyed point with the point picked in the 3-D view",
+                            )
                             .on_disabled_hover_text("Pick its feature in the 3-D view first")
                             .clicked()
                         {
@@ -395,7 +549,9 @@ impl App {
     /// Writes the quality report of the current pairs into the project's `exports/` folder.
     pub(super) fn write_report(&mut self) {
         let Some(dir) = self.folder() else {
-            self.status = Some(Err("Save the project first: the report goes into its exports/ folder.".into()));
+            self.status = Some(Err(
+                "Save the project first: the report goes into its exports/ folder.".into(),
+            ));
             return;
         };
         let out = dir.join("exports").join("calibration_report.html");
@@ -428,5 +584,4 @@ impl App {
             },
         );
     }
-
 }

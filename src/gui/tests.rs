@@ -1,1 +1,318 @@
-use super::*;
+//! The real app driven through egui_kittest on the CPU adapter (lavapipe): the sample site
+//! opened, a pair added by clicking a pole in the 3-D view and on the map, pairs toggled,
+//! edited, deleted, undone and redone, the project saved and reopened, a crash recovered,
+//! and snapshots of the main screen. On CI (`CI=true`) a missing adapter is a failure.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use eframe::egui::{self, Pos2};
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+use tiepoint_core::fit::Model;
+use tiepoint_core::geodesy::Geodetic;
+
+use super::{App, Start};
+
+/// A copy of the sample site in a temporary folder (the tests write projects there).
+fn site_copy() -> (tempfile::TempDir, PathBuf) {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+    let dir = tempfile::tempdir().unwrap();
+    copy_dir(&src, dir.path());
+    let project = dir.path().join("project.json");
+    (dir, project)
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        let target = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else if !e.file_name().to_string_lossy().contains("autosave") {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
+/// A harness on the CPU adapter, or None (skipped) when there is none outside CI.
+fn harness(start: Start) -> Option<Harness<'static, App>> {
+    let has_adapter = tiepoint_render::Offscreen::new(tiepoint_render::AdapterChoice::Cpu).is_ok();
+    if !has_adapter {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "no CPU adapter on CI: .ci/run must install mesa-vulkan-drivers"
+        );
+        eprintln!("skipping: no CPU adapter (apt-get install mesa-vulkan-drivers)");
+        return None;
+    }
+    // Keep the user's autosaves and recent files out of it: once, before any test thread
+    // of this module reads them.
+    static HOME: std::sync::Once = std::sync::Once::new();
+    HOME.call_once(|| {
+        let home = std::env::temp_dir().join(format!("tiepoint-gui-tests-{}", std::process::id()));
+        // SAFETY: runs once, before the harnesses (and their threads) exist.
+        unsafe {
+            std::env::set_var("XDG_CONFIG_HOME", home.join("config"));
+            std::env::set_var("XDG_DATA_HOME", home.join("data"));
+        }
+    });
+    let mut h = Harness::builder()
+        .with_size(egui::vec2(1600.0, 960.0))
+        .wgpu()
+        .build_eframe(move |cc| App::new(&cc.egui_ctx, start));
+    wait(&mut h, "frames decoded", |app| app.view.has_points());
+    Some(h)
+}
+
+/// Steps until `done`, at most 30 s of wall time.
+fn wait(h: &mut Harness<'static, App>, what: &str, done: impl Fn(&App) -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !done(h.state()) {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    h.step();
+}
+
+fn click_at(h: &mut Harness<'static, App>, pos: Pos2) {
+    h.hover_at(pos);
+    h.step();
+    h.drag_at(pos);
+    h.step();
+    h.event(egui::Event::PointerButton {
+        pos,
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: egui::Modifiers::NONE,
+    });
+    h.step();
+    h.step();
+}
+
+/// Clicks the widget labelled `label`; what it changed shows from the next frame on.
+fn click_label(h: &mut Harness<'static, App>, label: &str) {
+    h.get_by_label(label).click();
+    h.step();
+    h.step();
+}
+
+/// Clicks the first widget labelled `label` (the model names also head the guidance table).
+fn click_first(h: &mut Harness<'static, App>, label: &str) {
+    h.get_all_by_label(label)
+        .next()
+        .unwrap_or_else(|| panic!("no widget labelled {label}"))
+        .click();
+    h.step();
+    h.step();
+}
+
+fn rmse(app: &App) -> f64 {
+    app.result.as_ref().map_or(f64::NAN, |c| c.rmse.horizontal)
+}
+
+/// Where surveyed point `id` lies in the LiDAR frame under the current fit.
+fn lidar_of(app: &App, id: &str) -> [f64; 3] {
+    let s = app.project.survey.iter().find(|s| s.id == id).unwrap();
+    let cal = app.result.as_ref().unwrap();
+    let e = Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, s.h_m.unwrap()).to_ecef();
+    let p = cal
+        .ecef_from_lidar
+        .try_inverse()
+        .unwrap()
+        .transform_point(&e.into());
+    p.coords.into()
+}
+
+/// Clicks the pole of surveyed point `id` in the 3-D view (1.5 m up its shaft).
+fn pick_pole(h: &mut Harness<'static, App>, id: &str) -> [f64; 3] {
+    let at = lidar_of(h.state(), id);
+    h.state_mut().view.focus_lidar(at);
+    h.step();
+    let up = [at[0], at[1], at[2] + 1.5];
+    let pos = h.state().view.screen_of_lidar(up).unwrap();
+    click_at(h, pos);
+    h.state()
+        .view
+        .pending
+        .unwrap_or_else(|| panic!("no pick at {id}: {:?}", h.state().status))
+}
+
+#[test]
+fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let app = h.state();
+    assert_eq!(app.pairs().len(), 5);
+    assert!(app.result.is_ok(), "{:?}", app.result.as_ref().err());
+    let (rmse0, pose0) = (rmse(app), app.result.as_ref().unwrap().sensor);
+
+    // A map click has no height: fit it with the horizontal model.
+    click_first(&mut h, "horizontal");
+    assert_eq!(h.state().model(), Model::Horizontal);
+    let rmse_h = rmse(h.state());
+
+    // Light pole 5, 18 m north of the sensor: in the cloud, snapped to its axis...
+    let truth = lidar_of(h.state(), "F25");
+    let picked = pick_pole(&mut h, "F25");
+    let off = ((picked[0] - truth[0]).powi(2) + (picked[1] - truth[1]).powi(2)).sqrt();
+    assert!(off < 0.1, "pole axis {off:.3} m from the surveyed pole");
+    // ...then on the map, at the surveyed position.
+    let s = h
+        .state()
+        .project
+        .survey
+        .iter()
+        .find(|s| s.id == "F25")
+        .unwrap()
+        .clone();
+    let on_map = h.state().map_view.screen_of(s.lat_deg, s.lon_deg).unwrap();
+    click_at(&mut h, on_map);
+    assert!(h.state().map_view.pending.is_some());
+    click_label(&mut h, "Add pair from the two clicks");
+    let app = h.state();
+    assert_eq!(app.pairs().len(), 6);
+    let added = app.pairs().last().unwrap();
+    assert_eq!(added.source, tiepoint_core::pairs::Source::Map);
+    assert!(
+        app.result
+            .as_ref()
+            .unwrap()
+            .pairs
+            .iter()
+            .any(|r| r.index == 5)
+    );
+    assert_ne!(rmse(app), rmse_h, "the new pair takes part in the fit");
+    click_label(&mut h, "M1"); // it shows in the pair table
+    assert_eq!(h.state().selected, Some(5));
+
+    // Back to rigid: it needs heights, so the fit says what to do; M1 becomes a check pair.
+    click_first(&mut h, "rigid");
+    let why = h.state().result.as_ref().err().cloned().unwrap_or_default();
+    assert!(why.contains("M1") && why.contains("check"), "{why}");
+    let active = h.state().active;
+    h.state_mut().edit("change role", move |p| {
+        p.sensors[active].pairs[5].role = tiepoint_core::pairs::Role::Check
+    });
+    h.step();
+    assert!(h.state().result.is_ok());
+    // A surveyed pole paired through the survey list (with its height).
+    pick_pole(&mut h, "F23");
+    let before = h.state().pairs().len();
+    h.state_mut().pair_with_survey("F23");
+    h.step();
+    assert_eq!(h.state().pairs().len(), before + 1);
+    let pose1 = h.state().result.as_ref().unwrap().sensor;
+    assert_ne!(pose1, pose0, "the fitted pose moved");
+    assert!(rmse(h.state()).is_finite() && rmse0.is_finite());
+
+    // Toggle (Space), delete (Del), undo and redo on the keyboard.
+    click_label(&mut h, "F05");
+    let n = h.state().pairs().len();
+    h.key_press(egui::Key::Space);
+    h.step();
+    assert!(!h.state().pairs()[0].enabled);
+    let r_off = rmse(h.state());
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.step();
+    assert!(h.state().pairs()[0].enabled);
+    assert_ne!(rmse(h.state()), r_off);
+    h.key_press_modifiers(
+        egui::Modifiers::COMMAND | egui::Modifiers::SHIFT,
+        egui::Key::Z,
+    );
+    h.step();
+    assert!(!h.state().pairs()[0].enabled);
+    h.key_press(egui::Key::Delete);
+    h.step();
+    assert_eq!(h.state().pairs().len(), n - 1);
+    assert_ne!(h.state().pairs()[0].id, "F05");
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.step();
+    assert_eq!(h.state().pairs().len(), n);
+    assert_eq!(h.state().pairs()[0].id, "F05");
+
+    // Edit: the role of the selected pair, through its combo box in the table.
+    click_label(&mut h, "F42");
+    let i = h.state().selected.unwrap();
+    let mut edited = h.state().pairs()[i].clone();
+    edited.label = "sign post 6 (north face)".into();
+    let active = h.state().active;
+    h.state_mut()
+        .edit_merging("edit F42", move |p| p.sensors[active].pairs[i] = edited);
+    h.step();
+    assert_eq!(h.state().pairs()[i].label, "sign post 6 (north face)");
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.step();
+    assert_eq!(h.state().pairs()[i].label, "sign post 6");
+    assert!(h.state().dirty);
+}
+
+#[test]
+fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project.clone())) else {
+        return;
+    };
+    click_first(&mut h, "similarity");
+    click_label(&mut h, "F11");
+    h.key_press(egui::Key::Space);
+    h.step();
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.step();
+    assert!(!h.state().dirty, "{:?}", h.state().status);
+    let saved = h.state().project.clone();
+    drop(h);
+    let text = std::fs::read_to_string(&project).unwrap();
+    assert!(text.contains("\"version\": 2") && text.contains("\"capture\": \"ne.pcap\""));
+
+    let mut h = harness(Start::Project(project.clone())).unwrap();
+    assert!(
+        h.state().recovery.is_none(),
+        "nothing to recover after a save"
+    );
+    let mut reopened = h.state().project.clone();
+    reopened.view = saved.view.clone();
+    assert_eq!(reopened, saved);
+    assert_eq!(h.state().model(), Model::Similarity);
+
+    // An edit, then the app dies without saving: the autosave is there...
+    click_label(&mut h, "F26");
+    h.key_press(egui::Key::Delete);
+    h.step();
+    let edited = h.state().project.clone();
+    assert!(dir.path().join("project.autosave.json").is_file());
+    drop(h);
+    // ...and the next start offers it back; recovering loses nothing.
+    let mut h = harness(Start::Project(project)).unwrap();
+    assert!(h.state().recovery.is_some());
+    click_label(&mut h, "Recover");
+    let app = h.state();
+    assert!(app.recovery.is_none());
+    assert_eq!(app.project.sensors, edited.sensors);
+    assert!(app.dirty);
+}
+
+#[test]
+fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    wait(&mut h, "tiles", |app| app.map_view.tiles_loading() == 0);
+    h.step();
+    // The paths in the title and the status line differ per run; the rest must not.
+    h.state_mut().status = None;
+    h.state_mut().project_path = None;
+    h.step();
+    let options = egui_kittest::SnapshotOptions::default()
+        .threshold(2.0)
+        .max_failed_pixels(4000);
+    h.snapshot_options("main_window", &options);
+    click_label(&mut h, "Top-down");
+    h.step();
+    h.snapshot_options("main_window_top_down", &options);
+}

@@ -9,16 +9,20 @@ use eframe::egui_wgpu;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::Pair;
 
+use super::App;
 use super::frames::FrameRequest;
 use super::map_view::{self, MapEvent, MapMarker};
 use super::point_view::{Marker, Picked};
-use super::App;
 
 /// A frame's start time: UTC clock time, or µs past the hour when the capture did not say
 /// which hour.
 fn format_frame_time(t_us: i64, utc: bool) -> String {
     let s = t_us.rem_euclid(86_400_000_000);
-    let (h, m, sec) = (s / 3_600_000_000, s / 60_000_000 % 60, (s % 60_000_000) as f64 / 1e6);
+    let (h, m, sec) = (
+        s / 3_600_000_000,
+        s / 60_000_000 % 60,
+        (s % 60_000_000) as f64 / 1e6,
+    );
     if utc {
         format!("{h:02}:{m:02}:{sec:06.3} UTC")
     } else {
@@ -46,7 +50,10 @@ impl App {
                     self.view.pending.map_or(s.position[2], |p| p[2]),
                     s.spread_m * 100.0,
                     s.points_used,
-                    s.radius_m.map_or(String::new(), |r| format!(" · pole radius {:.1} cm", r * 100.0)),
+                    s.radius_m.map_or(String::new(), |r| format!(
+                        " · pole radius {:.1} cm",
+                        r * 100.0
+                    )),
                     s.how,
                     if self.map_view.pending.is_some() {
                         " \u{201c}Add pair from the two clicks\u{201d} pairs it with the map click."
@@ -300,6 +307,11 @@ impl App {
             {
                 self.pair_from_clicks();
             }
+            let loading = self.map_view.tiles_loading();
+            if loading > 0 {
+                ui.spinner();
+                ui.label(format!("loading {loading} tiles"));
+            }
             if let Ok(c) = &self.result
                 && ui.button("Centre on sensor").clicked()
             {
@@ -351,19 +363,10 @@ impl App {
             let active = self.active;
             let id = self.pairs()[i].id.clone();
             // One drag is one step: successive moves of the same marker merge.
-            let what = format!("move {id} on the map");
-            if self.history.can_undo() == Some(what.as_str()) {
-                self.history.amend(&mut self.project, |p| {
-                    p.sensors[active].pairs[i].lat_deg = lat;
-                    p.sensors[active].pairs[i].lon_deg = lon;
-                });
-                self.changed();
-            } else {
-                self.edit(&what, |p| {
-                    p.sensors[active].pairs[i].lat_deg = lat;
-                    p.sensors[active].pairs[i].lon_deg = lon;
-                });
-            }
+            self.edit_merging(&format!("move {id} on the map"), |p| {
+                p.sensors[active].pairs[i].lat_deg = lat;
+                p.sensors[active].pairs[i].lon_deg = lon;
+            });
         }
     }
 
