@@ -5,6 +5,7 @@
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::time::Instant;
 
@@ -47,6 +48,9 @@ pub struct FrameLoader {
     pending: Option<FrameRequest>,
     to_worker: Sender<FrameRequest>,
     from_worker: Receiver<Reply>,
+    /// Share of the file indexed while opening, in 1/1000.
+    progress: Arc<AtomicU32>,
+    cancel: Arc<AtomicBool>,
 }
 
 impl FrameLoader {
@@ -56,9 +60,12 @@ impl FrameLoader {
         let (replies, from_worker) = channel::<Reply>();
         let worker_path = path.to_path_buf();
         let ctx = ctx.clone();
+        let progress = Arc::new(AtomicU32::new(0));
+        let cancel = Arc::new(AtomicBool::new(false));
+        let (p, c) = (progress.clone(), cancel.clone());
         std::thread::Builder::new()
             .name("frames".into())
-            .spawn(move || worker(&worker_path, &requests, &replies, &ctx))
+            .spawn(move || worker(&worker_path, &requests, &replies, &ctx, &p, &c))
             .ok();
         let _ = to_worker.send(first);
         Self {
@@ -70,7 +77,19 @@ impl FrameLoader {
             pending: Some(first),
             to_worker,
             from_worker,
+            progress,
+            cancel,
         }
+    }
+
+    /// How far opening (indexing) has got, 0..1, while the frame count is not known yet.
+    pub fn opening_progress(&self) -> f32 {
+        self.progress.load(Ordering::Relaxed) as f32 / 1000.0
+    }
+
+    /// Stops opening the file; the loader then reports that it was cancelled.
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
     }
 
     pub fn request(&mut self, r: FrameRequest) {
@@ -128,15 +147,29 @@ fn worker(
     requests: &Receiver<FrameRequest>,
     replies: &Sender<Reply>,
     ctx: &egui::Context,
+    progress: &AtomicU32,
+    cancel: &AtomicBool,
 ) {
     let send = |r: Reply| {
         let _ = replies.send(r);
         ctx.request_repaint();
     };
-    let mut source = match open_path(path, &OpenOptions::default(), &mut |_| {
-        ControlFlow::Continue(())
-    }) {
+    let opened = open_path(path, &OpenOptions::default(), &mut |p| {
+        let share = p.bytes_done as f64 / p.bytes_total.max(1) as f64;
+        progress.store((share * 1000.0) as u32, Ordering::Relaxed);
+        ctx.request_repaint();
+        if cancel.load(Ordering::Relaxed) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    });
+    let mut source = match opened {
         Ok(s) => s,
+        Err(_) if cancel.load(Ordering::Relaxed) => {
+            send(Reply::Failed("opening was cancelled".into()));
+            return;
+        }
         Err(e) => {
             send(Reply::Failed(format!("{e}.")));
             return;

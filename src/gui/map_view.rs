@@ -178,6 +178,11 @@ impl MapView {
         Some(rect.min + Vec2::new(p[0] as f32, p[1] as f32))
     }
 
+    /// (lat, lon) under the cursor.
+    pub fn cursor(&self) -> Option<(f64, f64)> {
+        self.cursor
+    }
+
     /// Tiles still loading.
     pub fn tiles_loading(&self) -> usize {
         self.loader.as_ref().map_or(0, TileLoader::loading)

@@ -130,6 +130,23 @@ fn remember_recent(recent: &mut Vec<PathBuf>, path: &Path) {
     }
 }
 
+/// What a native file dialog was opened for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Ask {
+    OpenProject,
+    OpenCapture,
+    SaveAs,
+    ImportSurvey,
+}
+
+/// Which views share the window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Layout {
+    Both,
+    Cloud,
+    Map,
+}
+
 pub struct App {
     project: Project,
     /// Where the project is saved; None until it is.
@@ -161,6 +178,11 @@ pub struct App {
     fit_generation: u64,
     /// An autosave newer than the project, offered back.
     recovery: Option<(PathBuf, Project)>,
+    /// A surveyed point waiting for its pick in the 3-D view.
+    pending_survey: Option<String>,
+    layout: Layout,
+    /// A native file dialog open on its own thread (it blocks the thread it runs on).
+    asking: Option<(Ask, std::sync::mpsc::Receiver<Option<PathBuf>>)>,
     /// The close button was pressed with unsaved changes.
     closing: bool,
     allow_close: bool,
@@ -191,6 +213,9 @@ impl App {
             map_view: MapView::new(),
             fit_generation: 0,
             recovery: None,
+            pending_survey: None,
+            layout: Layout::Both,
+            asking: None,
             closing: false,
             allow_close: false,
             recent: load_recent(),
@@ -306,12 +331,10 @@ impl App {
     }
 
     fn save(&mut self, path: Option<PathBuf>) {
-        let Some(path) = path.or_else(|| self.project_path.clone()).or_else(|| {
-            rfd::FileDialog::new()
-                .add_filter("tiepoint project", &["json"])
-                .set_file_name("project.json")
-                .save_file()
-        }) else {
+        let Some(path) = path.or_else(|| self.project_path.clone()) else {
+            self.status = Some(Err(
+                "The project has no file yet: use File → Save as….".into()
+            ));
             return;
         };
         let (lat, lon) = self.map_view.camera.centre_lat_lon();
@@ -449,19 +472,10 @@ impl App {
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
                 if ui.button("Open project…").on_hover_text("Ctrl+O").clicked() {
-                    self.ask_open_project(&ctx);
+                    self.ask(Ask::OpenProject, &ctx);
                 }
-                if ui.button("Open capture or point cloud…").clicked()
-                    && let Some(p) = rfd::FileDialog::new()
-                        .add_filter(
-                            "captures and clouds",
-                            &[
-                                "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
-                            ],
-                        )
-                        .pick_file()
-                {
-                    self.open_capture(&p, &ctx);
+                if ui.button("Open capture or point cloud…").clicked() {
+                    self.ask(Ask::OpenCapture, &ctx);
                 }
                 ui.menu_button("Open recent", |ui| {
                     if self.recent.is_empty() {
@@ -479,22 +493,14 @@ impl App {
                 });
                 ui.separator();
                 if ui.button("Save").on_hover_text("Ctrl+S").clicked() {
-                    self.save(None);
+                    self.save_or_ask(&ctx);
                 }
-                if ui.button("Save as…").clicked()
-                    && let Some(p) = rfd::FileDialog::new()
-                        .add_filter("tiepoint project", &["json"])
-                        .save_file()
-                {
-                    self.save(Some(p));
+                if ui.button("Save as…").clicked() {
+                    self.ask(Ask::SaveAs, &ctx);
                 }
                 ui.separator();
-                if ui.button("Import GNSS survey (CSV)…").clicked()
-                    && let Some(p) = rfd::FileDialog::new()
-                        .add_filter("PAIRS.csv", &["csv"])
-                        .pick_file()
-                {
-                    self.import_survey(&p);
+                if ui.button("Import GNSS survey (CSV)…").clicked() {
+                    self.ask(Ask::ImportSurvey, &ctx);
                 }
                 if ui
                     .button("Export calibration…")
@@ -538,17 +544,92 @@ impl App {
                     self.redo();
                 }
             });
+            ui.menu_button("View", |ui| {
+                for (name, key, layout) in [
+                    ("Cloud and map", "Ctrl+1", Layout::Both),
+                    ("3-D view only", "Ctrl+2", Layout::Cloud),
+                    ("Map only", "Ctrl+3", Layout::Map),
+                ] {
+                    if ui
+                        .selectable_label(self.layout == layout, name)
+                        .on_hover_text(key)
+                        .clicked()
+                    {
+                        self.layout = layout;
+                        ui.close();
+                    }
+                }
+            });
             ui.separator();
             ui.label(self.title());
         });
     }
 
-    fn ask_open_project(&mut self, ctx: &egui::Context) {
-        if let Some(p) = rfd::FileDialog::new()
-            .add_filter("tiepoint project", &["json"])
-            .pick_file()
-        {
-            self.open_project(&p, ctx);
+    /// Opens a native file dialog on its own thread; `poll_dialog` acts on the answer.
+    fn ask(&mut self, what: Ask, ctx: &egui::Context) {
+        if self.asking.is_some() {
+            return;
+        }
+        let (tx, rx) = std::sync::mpsc::channel();
+        let ctx = ctx.clone();
+        let spawned = std::thread::Builder::new()
+            .name("tiepoint-file-dialog".into())
+            .spawn(move || {
+                let d = rfd::FileDialog::new();
+                let picked = match what {
+                    Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
+                    Ask::OpenCapture => d
+                        .add_filter(
+                            "captures and point clouds",
+                            &[
+                                "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                            ],
+                        )
+                        .pick_file(),
+                    Ask::SaveAs => d
+                        .add_filter("tiepoint project", &["json"])
+                        .set_file_name("project.json")
+                        .save_file(),
+                    Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
+                };
+                let _ = tx.send(picked);
+                ctx.request_repaint();
+            });
+        match spawned {
+            Ok(_) => self.asking = Some((what, rx)),
+            Err(e) => self.status = Some(Err(format!("Cannot open a file dialog: {e}."))),
+        }
+    }
+
+    fn poll_dialog(&mut self, ctx: &egui::Context) {
+        let Some((what, rx)) = &self.asking else {
+            return;
+        };
+        let what = *what;
+        let answer = match rx.try_recv() {
+            Ok(a) => a,
+            Err(std::sync::mpsc::TryRecvError::Empty) => return,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => None,
+        };
+        self.asking = None;
+        let Some(path) = answer else {
+            self.status = Some(Ok("No file chosen (without a desktop portal or zenity there is no file dialog: open files by drag and drop, or as `tiepoint FILE`).".into()));
+            return;
+        };
+        match what {
+            Ask::OpenProject => self.open_project(&path, ctx),
+            Ask::OpenCapture => self.open_capture(&path, ctx),
+            Ask::SaveAs => self.save(Some(path)),
+            Ask::ImportSurvey => self.import_survey(&path),
+        }
+    }
+
+    /// Ctrl+S: saves where the project lives, or asks where when it never was saved.
+    fn save_or_ask(&mut self, ctx: &egui::Context) {
+        if self.project_path.is_some() {
+            self.save(None);
+        } else {
+            self.ask(Ask::SaveAs, ctx);
         }
     }
 
@@ -564,10 +645,10 @@ impl App {
             self.redo();
         }
         if cmd && pressed(Key::S) {
-            self.save(None);
+            self.save_or_ask(ctx);
         }
         if cmd && pressed(Key::O) {
-            self.ask_open_project(ctx);
+            self.ask(Ask::OpenProject, ctx);
         }
         if cmd && pressed(Key::E) {
             self.export.open = true;
@@ -580,6 +661,16 @@ impl App {
             self.map.open = false;
             self.view.pending = None;
             self.map_view.pending = None;
+            self.pending_survey = None;
+        }
+        for (key, layout) in [
+            (Key::Num1, Layout::Both),
+            (Key::Num2, Layout::Cloud),
+            (Key::Num3, Layout::Map),
+        ] {
+            if cmd && pressed(key) {
+                self.layout = layout;
+            }
         }
         if !typing
             && !cmd
@@ -617,6 +708,41 @@ impl App {
         });
         self.selected = None;
         self.status = Some(Ok(format!("Deleted {id} (Ctrl+Z brings it back).")));
+    }
+
+    /// Cursor positions in both views and the state of the fit.
+    fn status_bar_ui(&self, ui: &mut egui::Ui) {
+        ui.horizontal(|ui| {
+            match self.view.hover_lidar() {
+                Some(p) => ui.label(format!(
+                    "3-D: x {:.3}  y {:.3}  z {:.3} m",
+                    p[0], p[1], p[2]
+                )),
+                None => ui.label("3-D: —"),
+            };
+            ui.separator();
+            match self.map_view.cursor() {
+                Some((lat, lon)) => ui.label(format!("map: {lat:.7}°, {lon:.7}°")),
+                None => ui.label("map: —"),
+            };
+            ui.separator();
+            let n = self.pairs().iter().filter(|p| p.is_fit()).count();
+            match &self.result {
+                Ok(c) => ui.label(format!(
+                    "fit: {} from {n} pairs · RMSE {:.3} m horizontal{}",
+                    self.model().as_str(),
+                    c.rmse.horizontal,
+                    c.rmse
+                        .vertical
+                        .map_or(String::new(), |v| format!(", {v:.3} m vertical"))
+                )),
+                Err(e) => ui.colored_label(egui::Color32::LIGHT_RED, format!("no fit: {e}")),
+            };
+            if let Some(id) = &self.pending_survey {
+                ui.separator();
+                ui.colored_label(egui::Color32::YELLOW, format!("waiting for a pick of {id}"));
+            }
+        });
     }
 
     /// The prompt before closing with unsaved changes, and the recovery offer.
@@ -695,6 +821,7 @@ impl eframe::App for App {
         ctx.send_viewport_cmd(egui::ViewportCommand::Title(self.title()));
         self.dropped_files_ui(&ctx);
         self.shortcuts(&ctx);
+        self.poll_dialog(&ctx);
         self.dialogs_ui(&ctx);
         let doc = self.document();
         let folder = self.folder();
@@ -717,11 +844,22 @@ impl eframe::App for App {
                     .auto_shrink([false, false])
                     .show(ui, |ui| self.side_panel_ui(ui))
             });
-        egui::Panel::right("map")
-            .resizable(true)
-            .default_size(520.0)
-            .show(ui, |ui| self.map_panel_ui(ui));
+        egui::Panel::bottom("status").show(ui, |ui| self.status_bar_ui(ui));
         let render_state = frame.wgpu_render_state();
-        egui::CentralPanel::default().show(ui, |ui| self.point_panel_ui(ui, render_state));
+        match self.layout {
+            Layout::Both => {
+                egui::Panel::right("map")
+                    .resizable(true)
+                    .default_size(520.0)
+                    .show(ui, |ui| self.map_panel_ui(ui));
+                egui::CentralPanel::default().show(ui, |ui| self.point_panel_ui(ui, render_state));
+            }
+            Layout::Cloud => {
+                egui::CentralPanel::default().show(ui, |ui| self.point_panel_ui(ui, render_state));
+            }
+            Layout::Map => {
+                egui::CentralPanel::default().show(ui, |ui| self.map_panel_ui(ui));
+            }
+        }
     }
 }

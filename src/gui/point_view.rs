@@ -114,6 +114,18 @@ impl PointView {
         }
     }
 
+    /// Height of the ground under the sensor in the view's points, LiDAR frame.
+    pub fn ground_z(&self) -> f64 {
+        f64::from(self.ground_z) + self.origin()[2]
+    }
+
+    /// The point under the cursor, LiDAR frame.
+    pub fn hover_lidar(&self) -> Option<[f64; 3]> {
+        let (h, p) = (self.hover?, self.points.as_ref()?);
+        let q = p.position(h.index);
+        Some(std::array::from_fn(|k| f64::from(q[k]) + p.origin[k]))
+    }
+
     #[cfg(test)]
     pub fn has_points(&self) -> bool {
         self.points.is_some()

@@ -458,7 +458,7 @@ impl App {
             .cloned()
             .collect();
         ui.label(format!(
-            "Survey: {} GNSS points, {} not yet picked in the cloud. Pick the feature in the 3-D view, then \u{201c}pair\u{201d}.",
+            "Survey: {} GNSS points, {} not yet picked in the cloud. Pick the feature in the 3-D view and press \u{201c}pair\u{201d}, or the other way round.",
             self.project.survey.len(),
             waiting.len()
         ));
@@ -488,7 +488,14 @@ impl App {
                 });
             });
         if let Some(id) = paired {
-            self.pair_with_survey(&id);
+            if self.view.pending.is_some() {
+                self.pair_with_survey(&id);
+            } else if self.pending_survey.as_deref() == Some(id.as_str()) {
+                self.pending_survey = None;
+            } else {
+                self.status = Some(Ok(format!("Now click {id} in the 3-D view (Esc cancels).")));
+                self.pending_survey = Some(id);
+            }
         }
     }
 

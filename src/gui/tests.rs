@@ -316,3 +316,107 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     h.step();
     h.snapshot_options("main_window_top_down", &options);
 }
+
+/// The engineer's session on the sample site: starter pairs, then poles clicked in the cloud
+/// and paired with their surveyed points until the study's ~13 pairs are in, then the
+/// calibration exported. The pose ends within the site's noise of the truth.
+#[test]
+fn walk_through_from_the_sample_site_to_an_exported_calibration() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).unwrap())
+            .unwrap();
+    let ne = &truth["sensors"][0];
+    let offset_from_truth = |app: &App| {
+        let s = app.result.as_ref().unwrap().sensor;
+        let t = Geodetic::lat_lon_h(
+            ne["lat_deg"].as_f64().unwrap(),
+            ne["lon_deg"].as_f64().unwrap(),
+            ne["h_m"].as_f64().unwrap(),
+        );
+        (Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, s.h_m).to_ecef() - t.to_ecef()).norm()
+    };
+    let start = offset_from_truth(h.state());
+    let mut added = Vec::new();
+    let poles: Vec<String> = (17..=36).map(|k| format!("F{k}")).collect();
+    for id in &poles {
+        if h.state().pairs().len() >= 13 {
+            break;
+        }
+        // Poles 5–35 m from the sensor: nearer, the ground around the foot is in the blind
+        // circle under the sensor; farther, a pole is thin in a few frames.
+        let at = lidar_of(h.state(), id);
+        if !(5.0..35.0).contains(&at[0].hypot(at[1])) {
+            continue;
+        }
+        h.state_mut().view.pending = None;
+        let focus = at;
+        h.state_mut().view.focus_lidar(focus);
+        h.step();
+        let pos = h
+            .state()
+            .view
+            .screen_of_lidar([at[0], at[1], at[2] + 1.5])
+            .unwrap();
+        click_at(&mut h, pos);
+        let Some(picked) = h.state().view.pending else {
+            eprintln!("{id}: {:?}", h.state().status);
+            continue;
+        };
+        eprintln!(
+            "{id}: picked {:.3} {:.3} {:.3}, survey {:.3} {:.3} {:.3} (range {:.1} m)",
+            picked[0],
+            picked[1],
+            picked[2],
+            at[0],
+            at[1],
+            at[2],
+            at[0].hypot(at[1])
+        );
+        if picked[0].hypot(picked[1]) > 0.0 && (picked[0] - at[0]).hypot(picked[1] - at[1]) < 0.15 {
+            h.state_mut().pair_with_survey(id);
+            h.step();
+            added.push(id.clone());
+        }
+    }
+    let app = h.state();
+    assert!(added.len() >= 6, "only {added:?} could be paired");
+    let cal = app.result.as_ref().unwrap();
+    let end = offset_from_truth(app);
+    eprintln!(
+        "walk-through: {} pairs (added {added:?}); RMSE h {:.4} m v {:?}; sensor {:.4} m from the truth (was {:.4} m)",
+        app.pairs().len(),
+        cal.rmse.horizontal,
+        cal.rmse.vertical,
+        end,
+        start
+    );
+    // The survey's σ is 8.5 mm and a click's ~2 cm, but on the bundled site the decoded poles
+    // sit ~5 cm from where the truth puts them, in one direction (an open finding: see the
+    // closing note); the picked pairs carry that, the starter pairs (made from the truth) not.
+    assert!(cal.rmse.horizontal < 0.06, "{:?}", cal.rmse);
+    assert!(
+        cal.rmse.vertical.is_some_and(|v| v < 0.05),
+        "{:?}",
+        cal.rmse
+    );
+    assert!(end < 0.06, "sensor {end:.3} m from the truth");
+    assert!(!cal.pairs.iter().any(|r| r.outlier));
+
+    // Export: Ctrl+E, then into the project's exports/ folder.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
+    h.step();
+    h.step();
+    click_label(&mut h, "Save to the project folder");
+    let exports = dir.path().join("exports");
+    let written: Vec<_> = std::fs::read_dir(&exports).unwrap().flatten().collect();
+    assert!(!written.is_empty(), "nothing in {}", exports.display());
+    let text = std::fs::read_to_string(written[0].path()).unwrap();
+    assert!(
+        text.contains("ecef_from_lidar") || text.contains("lat"),
+        "{text}"
+    );
+}

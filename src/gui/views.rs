@@ -41,6 +41,10 @@ impl App {
         self.frames_ui(ui);
         let markers = self.markers();
         if let Some(picked) = self.view.view_ui(ui, render_state, &markers) {
+            if let (Picked::Snapped(_), Some(id)) = (&picked, self.pending_survey.take()) {
+                self.pair_with_survey(&id);
+                return;
+            }
             self.status = Some(match picked {
                 Picked::Snapped(s) => Ok(format!(
                     "Picked ({}): x {:.3}, y {:.3}, z {:.3} m · spread {:.1} cm · {} points{} — {}.{}",
@@ -107,10 +111,19 @@ impl App {
         }
         let n = loader.frames;
         if n == 0 {
-            ui.horizontal(|ui| {
-                ui.spinner();
-                ui.label(format!("Opening {}…", loader.path.display()));
-            });
+            if loader.error.is_none() {
+                ui.horizontal(|ui| {
+                    ui.add(
+                        egui::ProgressBar::new(loader.opening_progress())
+                            .desired_width(240.0)
+                            .show_percentage(),
+                    );
+                    ui.label(format!("Indexing {}…", loader.path.display()));
+                    if ui.button("Cancel").clicked() {
+                        loader.cancel();
+                    }
+                });
+            }
             return;
         }
         let keys = ui.ctx().input(|i| {
@@ -218,10 +231,27 @@ impl App {
                     label: p.id.clone(),
                     colour,
                     reference,
-                    selected: false,
+                    selected: self.selected == Some(i),
                 })
             })
+            .chain(self.pending_map_in_lidar().map(|at| Marker {
+                at,
+                label: "map click".into(),
+                colour: Color32::WHITE,
+                reference: None,
+                selected: true,
+            }))
             .collect()
+    }
+
+    /// The pending map click in the LiDAR frame (on the ground), so both views show it.
+    fn pending_map_in_lidar(&self) -> Option<[f64; 3]> {
+        use tiepoint_core::geodesy::Geodetic;
+        let (lat, lon) = self.map_view.pending?;
+        let c = self.result.as_ref().ok()?;
+        let e = Geodetic::lat_lon_h(lat, lon, c.sensor.h_m).to_ecef();
+        let p = c.ecef_from_lidar.try_inverse()?.transform_point(&e.into());
+        Some([p.x, p.y, self.view.ground_z()])
     }
 
     /// Direction of north in the LiDAR frame under the current fit.
@@ -394,13 +424,26 @@ impl App {
                     lon_deg: p.lon_deg,
                     label: p.id.clone(),
                     colour,
-                    selected: false,
+                    selected: self.selected == Some(i),
                     predicted: fit
                         .zip(p.point_in_lidar)
                         .map(|(c, at)| map_view::landing(c, at)),
                 }
             })
             .collect();
+        // The pending cloud pick, where it lands under the fit.
+        if let (Some(at), Ok(c)) = (self.view.pending, &self.result) {
+            let (lat_deg, lon_deg) = map_view::landing(c, at);
+            out.push(MapMarker {
+                index: usize::MAX,
+                lat_deg,
+                lon_deg,
+                label: "cloud pick".into(),
+                colour: Color32::WHITE,
+                selected: true,
+                predicted: None,
+            });
+        }
         let picked: Vec<&str> = self.pairs().iter().map(|p| p.id.as_str()).collect();
         for (j, s) in self
             .project

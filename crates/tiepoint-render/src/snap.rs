@@ -59,6 +59,10 @@ pub enum SnapError {
     NotAPole { why: String },
     #[error("no corner here: {why}; click close to where the two walls meet")]
     NotACorner { why: String },
+    #[error(
+        "the ground around the pole is not in the cloud ({found} points within 1 m of its foot; the sensor may not see it, as under its own pole); snap at the clicked height instead"
+    )]
+    NoGround { found: usize },
 }
 
 fn pos(points: &PackedPoints, i: usize) -> Vector3<f64> {
@@ -201,14 +205,13 @@ fn pole(
             used = again;
         }
     }
-    let z = if at_ground { ground } else { p.z };
     let sensor = points
         .sensors
         .get(sensor_of(points.attributes(picked)))
         .map(|s| Vector3::new(f64::from(s[0]), f64::from(s[1]), f64::from(s[2])));
-    match fit {
-        Some((c, n)) if plausible(&c) => Ok(Snapped {
-            position: [c.cx, c.cy, z],
+    let mut snapped = match fit {
+        Some((c, n)) if plausible(&c) => Snapped {
+            position: [c.cx, c.cy, p.z],
             spread_m: c.sigma_centre,
             points_used: n,
             radius_m: Some(c.r),
@@ -216,10 +219,10 @@ fn pole(
                 "pole axis from a circle fit to {n} points: radius {:.3} m, RMS {:.3} m",
                 c.r, c.rms
             ),
-        }),
+        },
         // Thin posts carry too few points per ring for a circle: the mean of the points moved
         // away from the sensor by half their width across the line of sight.
-        _ => thin_post(points, &used, sensor, z).ok_or_else(|| SnapError::NotAPole {
+        _ => thin_post(points, &used, sensor, p.z).ok_or_else(|| SnapError::NotAPole {
             why: match fit {
                 Some((c, _)) => format!(
                     "the best circle has radius {:.2} m and centre uncertainty {:.2} m",
@@ -227,8 +230,64 @@ fn pole(
                 ),
                 None => "no circle fits".into(),
             },
-        }),
+        })?,
+    };
+    if at_ground {
+        let [x, y, _] = snapped.position;
+        let r = snapped.radius_m.unwrap_or(0.05);
+        let (z, far) = foot_height(points, x, y, r, p.z, visible)?;
+        snapped.position[2] = z;
+        if let Some(d) = far {
+            snapped.how += &format!(
+                "; its foot is not seen, the ground is taken {d:.1} m away (check the height)"
+            );
+        }
     }
+    Ok(snapped)
+}
+
+/// Height of the ground at a pole's foot: the ground points nearest the pole (the surface it
+/// stands on, not the road beyond a kerb), their median. None of the pole's own points count,
+/// so a pole whose foot the sensor cannot see is an error rather than a height half-way up.
+fn foot_height(
+    points: &PackedPoints,
+    x: f64,
+    y: f64,
+    r: f64,
+    below: f64,
+    visible: &dyn Fn(u32) -> bool,
+) -> Result<(f64, Option<f64>), SnapError> {
+    let c = Vector3::new(x, y, 0.0);
+    // (distance from the axis, height) of everything around but the pole, below the click.
+    let around: Vec<(f64, f64)> = column(points, &c, 4.0, visible)
+        .into_iter()
+        .map(|i| pos(points, i))
+        .map(|q| ((q.xy() - c.xy()).norm(), q.z))
+        .filter(|&(d, z)| d > r + 0.05 && z < below)
+        .collect();
+    let found = around.iter().filter(|(d, _)| *d < r + 1.0).count();
+    // Ground-like: near the lowest point close by (not a sign, a car, a wall).
+    let ground_within = |reach: f64| -> Vec<(f64, f64)> {
+        let mut near: Vec<(f64, f64)> = around.iter().copied().filter(|a| a.0 < reach).collect();
+        let lowest = near.iter().map(|a| a.1).fold(f64::INFINITY, f64::min);
+        near.retain(|a| a.1 < lowest + 0.3);
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        near
+    };
+    // The surface within 1.5 m is what the pole stands on; far poles fall between rings of
+    // ground points, so a wider look is taken (and said) before giving up.
+    let mut near = ground_within(r + 1.5);
+    let mut far = None;
+    if near.len() < 3 {
+        near = ground_within(4.0);
+        if near.len() < 6 {
+            return Err(SnapError::NoGround { found });
+        }
+        far = Some(near[0].0);
+    }
+    let nearest: Vec<f64> = near.iter().take(8).map(|a| a.1).collect();
+    let z = percentile(nearest, 0.5).unwrap_or(below);
+    Ok((z, far))
 }
 
 /// Fit, drop what is far off the circle (signs, arms, a passer-by), refit until the kept
@@ -566,6 +625,68 @@ fn ransac_line(xy: &[[f64; 2]], rng: &mut u64) -> Option<Line> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 0.12 m pole at (5, 0) seen from the origin (the front half), from z -2 to +2, and
+    /// optionally the ground at z -3 around it.
+    fn pole_scene(ground: bool) -> PackedPoints {
+        let mut pts = Vec::new();
+        let a = crate::points::pack_attributes(10.0, None, 0, 0, false);
+        for k in 0..40 {
+            let z = -2.0 + k as f32 * 0.1;
+            for j in 0..9 {
+                let t = std::f32::consts::PI * (0.5 + j as f32 / 8.0);
+                pts.push([5.0 + 0.12 * t.cos(), 0.12 * t.sin(), z, f32::from_bits(a)]);
+            }
+        }
+        if ground {
+            for i in 0..40 {
+                for j in 0..40 {
+                    let (x, y) = (3.0 + i as f32 * 0.1, -2.0 + j as f32 * 0.1);
+                    if (x - 5.0).hypot(y) > 0.2 {
+                        pts.push([x, y, -3.0, f32::from_bits(a)]);
+                    }
+                }
+            }
+        }
+        let mut p = PackedPoints::from_points(pts);
+        p.sensors = vec![[0.0; 3]];
+        p
+    }
+
+    #[test]
+    fn a_pole_snaps_to_the_ground_it_stands_on_or_says_it_cannot_see_it() {
+        let with = pole_scene(true);
+        let picked = (0..with.len())
+            .find(|&i| with.position(i)[2].abs() < 0.05)
+            .unwrap();
+        let s = snap(&with, picked, SnapMode::Pole { at_ground: true }, &|_| true).unwrap();
+        assert!(
+            (s.position[0] - 5.0).abs() < 0.02 && s.position[1].abs() < 0.02,
+            "{s:?}"
+        );
+        assert!((s.position[2] + 3.0).abs() < 1e-6, "{s:?}");
+        let without = pole_scene(false);
+        let picked = (0..without.len())
+            .find(|&i| without.position(i)[2].abs() < 0.05)
+            .unwrap();
+        let e = snap(
+            &without,
+            picked,
+            SnapMode::Pole { at_ground: true },
+            &|_| true,
+        )
+        .unwrap_err();
+        assert!(matches!(e, SnapError::NoGround { .. }), "{e}");
+        assert!(e.to_string().contains("clicked height"));
+        let s = snap(
+            &without,
+            picked,
+            SnapMode::Pole { at_ground: false },
+            &|_| true,
+        )
+        .unwrap();
+        assert!((s.position[2] - f64::from(without.position(picked)[2])).abs() < 1e-6);
+    }
 
     #[test]
     fn circle_fit_recovers_a_half_arc() {
