@@ -12,7 +12,7 @@ use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use eframe::egui_wgpu::{self, wgpu};
 use nalgebra::Vector3;
 use tiepoint_render::colour::{self, ColourMode};
-use tiepoint_render::overlay::Overlay;
+use tiepoint_render::overlay::{self, Overlay};
 use tiepoint_render::{
     Camera, GpuLines, GpuPoints, LineVertex, PackedPoints, Pick, PointStyle, Projection, Renderer,
     SnapMode, Snapped, Targets, Viewport, pick, snap,
@@ -517,7 +517,15 @@ impl PointView {
             ov.axes(s, 2.0);
         }
         if self.show_rings {
-            ov.zone_rings(s, g + 0.05, &ZONE_RADII, self.north_deg.unwrap_or(90.0));
+            match self.north_deg {
+                Some(north) => ov.zone_rings(s, g + 0.05, &ZONE_RADII, north),
+                // Without a fit nobody knows where north is: rings, no quadrants.
+                None => {
+                    for r in ZONE_RADII {
+                        ov.circle([s[0], s[1], g + 0.05], r, overlay::RINGS, 96);
+                    }
+                }
+            }
         }
         let o = p.origin;
         let local = |q: &[f64; 3]| -> [f32; 3] { std::array::from_fn(|k| (q[k] - o[k]) as f32) };

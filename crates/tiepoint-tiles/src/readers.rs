@@ -79,7 +79,14 @@ impl TileReader for HttpReader {
                 ureq::Error::Timeout(_) => "timed out".to_string(),
                 ureq::Error::ConnectionFailed => "the connection was refused".to_string(),
                 ureq::Error::HostNotFound => "the host was not found (offline?)".to_string(),
-                other => other.to_string(),
+                other => {
+                    let text = other.to_string();
+                    if text.contains("lookup address") || text.contains("not known") {
+                        "the server's name cannot be resolved (offline?)".to_string()
+                    } else {
+                        text
+                    }
+                }
             };
             TileError::Transient(format!("{url}: {why}"))
         })?;
