@@ -134,6 +134,10 @@ impl MapView {
         }
     }
 
+    pub fn source(&self) -> Option<&TileSource> {
+        self.source.as_ref()
+    }
+
     /// Switches to `source` (paths resolved); the old tiles go.
     pub fn set_source(&mut self, source: TileSource, ctx: &egui::Context) {
         self.textures.clear();

@@ -187,6 +187,8 @@ pub struct App {
     closing: bool,
     allow_close: bool,
     recent: Vec<PathBuf>,
+    /// For what follows an edit outside a frame's UI code (the basemap after an undo).
+    ctx: egui::Context,
 }
 
 impl App {
@@ -219,6 +221,7 @@ impl App {
             closing: false,
             allow_close: false,
             recent: load_recent(),
+            ctx: ctx.clone(),
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -411,6 +414,13 @@ impl App {
             self.selected = None;
         }
         self.refit();
+        // An undone or redone basemap choice takes the map with it.
+        if let Some(b) = &self.project.basemap
+            && self.map_view.source() != Some(b)
+        {
+            let (b, ctx) = (b.clone(), self.ctx.clone());
+            self.map_view.set_source(b, &ctx);
+        }
         if let Err(e) = project::autosave(&self.project, self.project_path.as_deref()) {
             self.status = Some(Err(format!(
                 "Cannot autosave ({e:#}); save the project to keep your changes."
