@@ -8,6 +8,7 @@ mod extract;
 mod fit;
 mod info;
 mod refine;
+mod replay;
 mod simulate;
 mod sync;
 
@@ -48,6 +49,8 @@ pub enum Command {
     Sync(sync::SyncArgs),
     /// Refine one sensor's calibration against another's by ICP on their static background.
     Refine(refine::RefineArgs),
+    /// Send a capture's packets over UDP at their recorded timing, as the sensor would.
+    Replay(replay::ReplayArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -60,6 +63,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(&args),
         Command::Sync(args) => sync::run(&args),
         Command::Refine(args) => refine::run(&args),
+        Command::Replay(args) => replay::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),

@@ -10,6 +10,7 @@
 pub mod background;
 pub mod cloud;
 pub mod formats;
+pub mod live;
 pub mod open;
 pub mod pcap;
 pub mod time;

@@ -314,6 +314,16 @@ pub fn absolute_time_us(device_us: f64, reference_us: i64) -> i64 {
 
 /// Indexes a Velodyne capture in one pass. `progress` is called every few MB; returning
 /// `ControlFlow::Break` cancels.
+/// A frame ends where the azimuth, counted from the cut, falls back by more than this
+/// (0.01°): a wrap, not jitter between blocks.
+pub(crate) const WRAP_SLACK_CDEG: f64 = 1000.0;
+
+/// Block `i`'s azimuth counted from the cut, 0.01°; None for an invalid block.
+pub(crate) fn relative_azimuth_cdeg(p: &DataPacket<'_>, i: usize, cut_cdeg: f64) -> Option<f64> {
+    (p.block_valid(i) && p.azimuth_cdeg(i) < 36000)
+        .then(|| (f64::from(p.azimuth_cdeg(i)) - cut_cdeg).rem_euclid(36000.0))
+}
+
 pub fn build_index<R: Read + Seek>(
     reader: &mut PcapReader<R>,
     options: &IndexOptions,
@@ -441,11 +451,10 @@ pub fn build_index<R: Read + Seek>(
 
         for f in 0..firings {
             let i = if dual { 2 * f } else { f };
-            if !p.block_valid(i) || p.azimuth_cdeg(i) >= 36000 {
+            let Some(rel) = relative_azimuth_cdeg(&p, i, cut) else {
                 continue;
-            }
-            let rel = (f64::from(p.azimuth_cdeg(i)) - cut).rem_euclid(36000.0);
-            let wrapped = prev_rel.is_some_and(|pr| rel + 1000.0 < pr);
+            };
+            let wrapped = prev_rel.is_some_and(|pr| rel + WRAP_SLACK_CDEG < pr);
             prev_rel = Some(rel);
             let firing_us = f64::from(ts) + f as f64 * period;
             wrapped_here |= wrapped;

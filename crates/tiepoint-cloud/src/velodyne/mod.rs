@@ -13,9 +13,9 @@
 //! −90° about z.
 
 mod decode;
-mod index;
+pub(crate) mod index;
 mod nmea;
-mod packet;
+pub(crate) mod packet;
 mod sync;
 mod tables;
 
@@ -24,7 +24,7 @@ pub use index::{
     DataSource, FrameEntry, FrameIndex, GpsFix, IndexError, IndexOptions, Progress,
     absolute_time_us, build_index,
 };
-pub use nmea::{GgaFix, NmeaSentence, RmcFix, parse_nmea};
+pub use nmea::{GgaFix, GstFix, NmeaError, NmeaSentence, RmcFix, parse_nmea};
 pub use packet::{DATA_PACKET_BYTES, DataPacket, POSITION_PACKET_BYTES, PositionPacket, PpsStatus};
 pub use sync::{FrameMatch, SyncError, SyncReport, clock_offset_us, match_frames, synchronise};
 pub use tables::{LaserTable, TableError};

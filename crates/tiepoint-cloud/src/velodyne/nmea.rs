@@ -1,4 +1,4 @@
-//! NMEA 0183 `RMC` and `GGA` sentences (any talker: GP, GN, GL…), checksum verified.
+//! NMEA 0183 `RMC`, `GGA` and `GST` sentences (any talker: GP, GN, GL…), checksum verified.
 
 use serde::Serialize;
 
@@ -31,10 +31,20 @@ pub struct GgaFix {
     pub geoid_separation_m: Option<f64>,
 }
 
+/// GNSS pseudorange error statistics: the receiver's own 1-σ estimate of its fix.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GstFix {
+    pub seconds_of_day: f64,
+    pub sigma_lat_m: Option<f64>,
+    pub sigma_lon_m: Option<f64>,
+    pub sigma_alt_m: Option<f64>,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum NmeaSentence {
     Rmc(RmcFix),
     Gga(GgaFix),
+    Gst(GstFix),
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -99,6 +109,12 @@ pub fn parse_nmea(line: &str) -> Result<NmeaSentence, NmeaError> {
             hdop: num(8),
             altitude_msl_m: num(9),
             geoid_separation_m: num(11),
+        })),
+        "GST" => Ok(NmeaSentence::Gst(GstFix {
+            seconds_of_day: hms(get(1)).ok_or_else(|| bad(get(1)))?,
+            sigma_lat_m: num(6),
+            sigma_lon_m: num(7),
+            sigma_alt_m: num(8),
         })),
         _ => Err(NmeaError::Unsupported(f[0].to_string())),
     }

@@ -1,0 +1,273 @@
+//! A GNSS rover's NMEA stream (TCP, as NTRIP clients and receivers offer one, or a serial
+//! device read as a file) turned into survey points: fix quality, satellites, HDOP and the
+//! receiver's σ (GST) kept current, and "record point" averaging N seconds of RTK-fixed
+//! solutions into latitude, longitude and *ellipsoidal* height (GGA gives height above the
+//! geoid plus the geoid separation; the sum is what the fit needs).
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpStream;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::velodyne::{NmeaError, NmeaSentence, parse_nmea};
+
+/// GGA fix quality 4: RTK fixed, the centimetre solution.
+pub const RTK_FIXED: u8 = 4;
+/// WGS 84 radius for turning degrees of spread into metres (small spreads only).
+const R_M: f64 = 6_371_000.0;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct RoverFix {
+    pub seconds_of_day: f64,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// Ellipsoidal height (altitude above the geoid + geoid separation), when both are given.
+    pub h_m: Option<f64>,
+    pub quality: u8,
+    pub satellites: Option<u8>,
+    pub hdop: Option<f64>,
+}
+
+pub fn quality_name(q: u8) -> &'static str {
+    match q {
+        0 => "no fix",
+        1 => "GPS",
+        2 => "DGPS",
+        4 => "RTK fixed",
+        5 => "RTK float",
+        6 => "dead reckoning",
+        _ => "other",
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RoverState {
+    pub last: Option<RoverFix>,
+    /// The receiver's 1-σ horizontal and vertical estimate (GST), metres.
+    pub sigma_h_m: Option<f64>,
+    pub sigma_v_m: Option<f64>,
+    pub sentences: u64,
+    pub checksum_errors: u64,
+    pub other_errors: u64,
+    pub connected: bool,
+    pub error: Option<String>,
+}
+
+/// A point averaged from a rover's fixes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurveyPoint {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub h_m: Option<f64>,
+    pub fixes: usize,
+    /// Spread of the averaged fixes (1 σ), or the receiver's σ when larger, metres.
+    pub sigma_h_m: f64,
+    pub sigma_v_m: Option<f64>,
+    /// Fixes left out (not RTK fixed, unless accepted).
+    pub rejected: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RoverError {
+    #[error("cannot connect to the rover at {addr}: {why}")]
+    Connect { addr: String, why: String },
+    #[error(
+        "no usable fixes in {seconds:.0} s ({rejected} rejected as not RTK fixed); wait for a fixed solution or accept float"
+    )]
+    NoFixes { seconds: f64, rejected: usize },
+}
+
+struct Averaging {
+    until: Instant,
+    seconds: f64,
+    accept_float: bool,
+    fixes: Vec<RoverFix>,
+    rejected: usize,
+}
+
+#[derive(Default)]
+struct Shared {
+    state: RoverState,
+    averaging: Option<Averaging>,
+    done: Option<Result<SurveyPoint, RoverError>>,
+}
+
+pub struct Rover {
+    shared: Arc<Mutex<Shared>>,
+}
+
+impl Rover {
+    /// Reads NMEA from a TCP server (`host:port`).
+    pub fn connect_tcp(addr: &str) -> Result<Self, RoverError> {
+        let stream = TcpStream::connect(addr).map_err(|e| RoverError::Connect {
+            addr: addr.to_string(),
+            why: e.to_string(),
+        })?;
+        let _ = stream.set_read_timeout(Some(Duration::from_millis(500)));
+        Ok(Self::from_reader(BufReader::new(stream)))
+    }
+
+    /// Reads NMEA from any line source: a serial device opened as a file (set its baud rate
+    /// first, e.g. `stty -F /dev/ttyUSB0 115200`), a log file, a socket.
+    pub fn from_reader(reader: impl BufRead + Send + 'static) -> Self {
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        if let Ok(mut s) = shared.lock() {
+            s.state.connected = true;
+        }
+        let s = shared.clone();
+        let _ = std::thread::Builder::new()
+            .name("rover".into())
+            .spawn(move || read_loop(reader, &s));
+        Self { shared }
+    }
+
+    pub fn state(&self) -> RoverState {
+        self.shared
+            .lock()
+            .map(|s| s.state.clone())
+            .unwrap_or_default()
+    }
+
+    /// Starts averaging the next `seconds` of fixes (RTK fixed only unless `accept_float`).
+    pub fn record_point(&self, seconds: f64, accept_float: bool) {
+        if let Ok(mut s) = self.shared.lock() {
+            s.done = None;
+            s.averaging = Some(Averaging {
+                until: Instant::now() + Duration::from_secs_f64(seconds.max(0.0)),
+                seconds,
+                accept_float,
+                fixes: Vec::new(),
+                rejected: 0,
+            });
+        }
+    }
+
+    /// The averaged point once the time is up (None while averaging or when none asked).
+    pub fn recorded(&self) -> Option<Result<SurveyPoint, RoverError>> {
+        let mut s = self.shared.lock().ok()?;
+        if s.averaging
+            .as_ref()
+            .is_some_and(|a| Instant::now() >= a.until)
+        {
+            let a = s.averaging.take()?;
+            let sigma = (s.state.sigma_h_m, s.state.sigma_v_m);
+            s.done = Some(average(&a, sigma));
+        }
+        s.done.take()
+    }
+}
+
+fn read_loop(mut reader: impl BufRead, shared: &Mutex<Shared>) {
+    let mut line = String::new();
+    loop {
+        line.clear();
+        match reader.read_line(&mut line) {
+            Ok(0) => break,
+            Ok(_) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue;
+            }
+            Err(e) => {
+                if let Ok(mut s) = shared.lock() {
+                    s.state.error = Some(format!("the rover connection failed: {e}"));
+                }
+                break;
+            }
+        }
+        let Ok(mut s) = shared.lock() else { return };
+        if !line.trim_start().starts_with('$') {
+            continue;
+        }
+        match parse_nmea(&line) {
+            Ok(NmeaSentence::Gga(g)) => {
+                s.state.sentences += 1;
+                let (Some(lat_deg), Some(lon_deg)) = (g.lat_deg, g.lon_deg) else {
+                    continue;
+                };
+                let fix = RoverFix {
+                    seconds_of_day: g.seconds_of_day,
+                    lat_deg,
+                    lon_deg,
+                    h_m: g
+                        .altitude_msl_m
+                        .zip(g.geoid_separation_m)
+                        .map(|(a, n)| a + n),
+                    quality: g.quality,
+                    satellites: g.satellites,
+                    hdop: g.hdop,
+                };
+                if let Some(a) = s.averaging.as_mut() {
+                    let ok = fix.quality == RTK_FIXED
+                        || (a.accept_float && matches!(fix.quality, 1 | 2 | 5));
+                    if ok {
+                        a.fixes.push(fix.clone());
+                    } else {
+                        a.rejected += 1;
+                    }
+                }
+                s.state.last = Some(fix);
+            }
+            Ok(NmeaSentence::Gst(g)) => {
+                s.state.sentences += 1;
+                s.state.sigma_h_m = g.sigma_lat_m.zip(g.sigma_lon_m).map(|(a, b)| a.hypot(b));
+                s.state.sigma_v_m = g.sigma_alt_m;
+            }
+            Ok(_) => s.state.sentences += 1,
+            Err(NmeaError::Checksum { .. }) => s.state.checksum_errors += 1,
+            Err(_) => s.state.other_errors += 1,
+        }
+    }
+    if let Ok(mut s) = shared.lock() {
+        s.state.connected = false;
+    }
+}
+
+fn average(
+    a: &Averaging,
+    receiver_sigma: (Option<f64>, Option<f64>),
+) -> Result<SurveyPoint, RoverError> {
+    let n = a.fixes.len();
+    if n == 0 {
+        return Err(RoverError::NoFixes {
+            seconds: a.seconds,
+            rejected: a.rejected,
+        });
+    }
+    let mean = |f: &dyn Fn(&RoverFix) -> f64| a.fixes.iter().map(f).sum::<f64>() / n as f64;
+    let lat = mean(&|f| f.lat_deg);
+    let lon = mean(&|f| f.lon_deg);
+    let heights: Vec<f64> = a.fixes.iter().filter_map(|f| f.h_m).collect();
+    let h = (heights.len() == n).then(|| heights.iter().sum::<f64>() / n as f64);
+    let m_per_deg_lat = R_M * std::f64::consts::PI / 180.0;
+    let m_per_deg_lon = m_per_deg_lat * lat.to_radians().cos();
+    let spread_h = (a
+        .fixes
+        .iter()
+        .map(|f| {
+            let dn = (f.lat_deg - lat) * m_per_deg_lat;
+            let de = (f.lon_deg - lon) * m_per_deg_lon;
+            dn * dn + de * de
+        })
+        .sum::<f64>()
+        / n as f64)
+        .sqrt();
+    let spread_v =
+        h.map(|h| (heights.iter().map(|x| (x - h) * (x - h)).sum::<f64>() / n as f64).sqrt());
+    Ok(SurveyPoint {
+        lat_deg: lat,
+        lon_deg: lon,
+        h_m: h,
+        fixes: n,
+        sigma_h_m: spread_h.max(receiver_sigma.0.unwrap_or(0.0)),
+        sigma_v_m: match (spread_v, receiver_sigma.1) {
+            (Some(s), Some(r)) => Some(s.max(r)),
+            (s, r) => s.or(r),
+        },
+        rejected: a.rejected,
+    })
+}

@@ -1,0 +1,323 @@
+//! Live input over loopback: a real capture replayed into the listener gives the frames the
+//! file decoder gives; a recording reopens with the same packets; a rover (a TCP server
+//! here, writing real-format NMEA) is averaged into the expected point.
+
+use std::io::Write;
+use std::net::{SocketAddr, TcpListener, UdpSocket};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use tiepoint_cloud::live::rover::{RTK_FIXED, Rover};
+use tiepoint_cloud::live::{ListenError, ListenOptions, Listener, ReplayOptions, replay};
+use tiepoint_cloud::pcap::{PcapReader, udp_datagram};
+use tiepoint_cloud::velodyne::DecodeOptions;
+use tiepoint_cloud::{CloudSource, OpenOptions, PointCloud, open_path};
+
+fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel)
+}
+
+fn listener(record: Option<PathBuf>) -> Listener {
+    Listener::start(ListenOptions {
+        data: "127.0.0.1:0".parse().unwrap(),
+        position: None,
+        decode: DecodeOptions::default(),
+        record,
+        rotate_bytes: 1 << 30,
+    })
+    .unwrap()
+}
+
+/// Replays `path` into `l` at `rate`, collecting the frames as they come.
+fn replay_into(path: &Path, l: &Listener, rate: f64) -> Vec<PointCloud> {
+    // Position packets go to a socket of ours, not to whatever listens on 8308 here.
+    let sink = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let options = ReplayOptions {
+        to: l.data_addr,
+        position_to: Some(sink.local_addr().unwrap()),
+        rate,
+        looping: false,
+    };
+    let stop = AtomicBool::new(false);
+    let path = path.to_path_buf();
+    let sender = std::thread::spawn(move || replay(&path, &options, &stop).unwrap());
+    let mut frames = Vec::new();
+    while !sender.is_finished() {
+        frames.extend(l.take_frames());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let stats = sender.join().unwrap();
+    assert!(stats.data_packets > 0);
+    let until = Instant::now() + Duration::from_millis(300);
+    while Instant::now() < until {
+        frames.extend(l.take_frames());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    frames
+}
+
+fn decoded(path: &Path) -> Vec<PointCloud> {
+    let mut src = open_path(path, &OpenOptions::default(), &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    (0..src.frame_count())
+        .map(|k| src.frame(k, &DecodeOptions::default()).unwrap())
+        .collect()
+}
+
+fn assert_same_frames(live: &[PointCloud], file: &[PointCloud], name: &str) {
+    // The file's last frame is the partial rotation at its end: live, it never completes.
+    let complete = file.len() - 1;
+    assert!(
+        live.len() >= complete,
+        "{name}: {} live frames, {complete} in the file",
+        live.len()
+    );
+    for k in 0..complete {
+        assert_eq!(
+            live[k].len(),
+            file[k].len(),
+            "{name} frame {k}: point counts"
+        );
+        if let Some(i) = (0..live[k].len()).find(|&i| live[k].positions[i] != file[k].positions[i])
+        {
+            panic!(
+                "{name} frame {k}: point {i} of {} differs: live {:?} (t {:?}) file {:?} (t {:?})",
+                live[k].len(),
+                live[k].positions[i],
+                live[k].time_offset_us.as_ref().map(|t| t[i]),
+                file[k].positions[i],
+                file[k].time_offset_us.as_ref().map(|t| t[i])
+            );
+        }
+        assert_eq!(
+            live[k].intensity, file[k].intensity,
+            "{name} frame {k}: intensities"
+        );
+    }
+}
+
+#[test]
+fn replayed_real_captures_arrive_as_the_frames_the_file_decodes_to() {
+    for (rel, rate) in [
+        ("tests/fixtures/velodyne/vlp16_dual_4scans.pcap", 1.0),
+        ("sample_data/site/ne.pcap", 1.0),
+    ] {
+        let path = fixture(rel);
+        let l = listener(None);
+        let live = replay_into(&path, &l, rate);
+        let file = decoded(&path);
+        let h = l.health();
+        assert_eq!((h.lost, h.frames_dropped), (0, 0), "{rel}: {h:?}");
+        assert_same_frames(&live, &file, rel);
+        assert_eq!(h.wrong_size, 0);
+        assert_eq!(h.lost, 0, "{rel}: {h:?}");
+        assert!(
+            h.summary(Duration::from_secs(5)).contains("packets/s"),
+            "{}",
+            h.summary(Duration::from_secs(5))
+        );
+    }
+}
+
+/// The UDP payloads of a capture's data packets, in order.
+fn payloads(path: &Path) -> Vec<Vec<u8>> {
+    let mut r =
+        PcapReader::new(std::io::BufReader::new(std::fs::File::open(path).unwrap())).unwrap();
+    let mut out = Vec::new();
+    while let Some(rec) = r.next_record().unwrap() {
+        if let Some(u) = udp_datagram(rec.link, rec.data)
+            && u.payload.len() == 1206
+        {
+            out.push(u.payload.to_vec());
+        }
+    }
+    out
+}
+
+#[test]
+fn a_recording_reopens_with_the_same_packets_and_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("site.pcap");
+    let src = fixture("tests/fixtures/velodyne/vlp16_dual_4scans.pcap");
+    let l = listener(Some(out.clone()));
+    replay_into(&src, &l, 2.0);
+    assert_eq!(l.finish_recording().as_deref(), Some(out.as_path()));
+    assert_eq!(payloads(&out), payloads(&src));
+    let (a, b) = (decoded(&out), decoded(&src));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.positions, y.positions);
+    }
+    let CloudSource::Capture { capture, .. } =
+        open_path(&out, &OpenOptions::default(), &mut |_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap()
+    else {
+        panic!("not a capture")
+    };
+    assert_eq!(capture.index.lost_packets, 0);
+}
+
+#[test]
+fn a_busy_port_a_silent_sensor_and_stray_datagrams_are_sentences() {
+    let taken = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr: SocketAddr = taken.local_addr().unwrap();
+    let err = Listener::start(ListenOptions {
+        data: addr,
+        ..ListenOptions::on_port(addr.port())
+    })
+    .err()
+    .unwrap();
+    assert!(matches!(err, ListenError::PortInUse { .. }), "{err}");
+    assert!(
+        err.to_string().contains(&format!("port {} ", addr.port())),
+        "{err}"
+    );
+
+    let l = listener(None);
+    let h = l.health();
+    assert!(
+        h.summary(Duration::from_secs(1))
+            .starts_with("no packets yet"),
+        "{}",
+        h.summary(Duration::from_secs(1))
+    );
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.send_to(&[0u8; 100], l.data_addr).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let h = l.health();
+    assert_eq!(h.wrong_size, 1);
+    assert_eq!(h.data_packets, 0);
+    std::thread::sleep(Duration::from_millis(300));
+    let text = l.health().summary(Duration::from_millis(100));
+    assert!(text.starts_with("no packets for"), "{text}");
+}
+
+fn with_checksum(body: &str) -> String {
+    let cs = body.bytes().fold(0u8, |a, b| a ^ b);
+    format!("${body}*{cs:02X}\r\n")
+}
+
+/// `ddmm.mmmm` / `dddmm.mmmm` fields of an angle.
+fn nmea_angle(deg: f64, lat: bool) -> (String, char) {
+    let hemi = match (lat, deg >= 0.0) {
+        (true, true) => 'N',
+        (true, false) => 'S',
+        (false, true) => 'E',
+        (false, false) => 'W',
+    };
+    let a = deg.abs();
+    let d = a.floor();
+    let m = (a - d) * 60.0;
+    (
+        if lat {
+            format!("{:02}{:010.7}", d as u32, m)
+        } else {
+            format!("{:03}{:010.7}", d as u32, m)
+        },
+        hemi,
+    )
+}
+
+fn gga(t: u32, lat: f64, lon: f64, quality: u8, msl: f64, n: f64) -> String {
+    let (la, ns) = nmea_angle(lat, true);
+    let (lo, ew) = nmea_angle(lon, false);
+    with_checksum(&format!(
+        "GNGGA,{:02}{:02}{:02}.00,{la},{ns},{lo},{ew},{quality},14,0.7,{msl:.4},M,{n:.4},M,1.0,0001",
+        18 + t / 3600,
+        (t / 60) % 60,
+        t % 60
+    ))
+}
+
+#[test]
+fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
+    let server = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = server.local_addr().unwrap().to_string();
+    let (lat0, lon0, msl, n) = (39.5446700, -119.8088400, 1392.512, -22.381);
+    // Ten RTK-fixed fixes scattered ±1 cm, one float, one no-fix, one with a bad checksum.
+    let mut lines = Vec::new();
+    let mut want = (0.0, 0.0, 0.0);
+    for k in 0..10 {
+        let d = (k as f64 - 4.5) * 1e-8;
+        let (lat, lon, h) = (lat0 + d, lon0 - d, msl + d * 1e5);
+        want.0 += lat / 10.0;
+        want.1 += lon / 10.0;
+        want.2 += (h + n) / 10.0;
+        lines.push(gga(k, lat, lon, RTK_FIXED, h, n));
+        if k == 3 {
+            lines.push(gga(k, lat0 + 1e-5, lon0, 5, msl, n)); // float: 1 m off
+            lines.push(gga(k, lat0, lon0, 0, msl, n)); // no fix
+            let mut bad = gga(k, lat0 - 1e-4, lon0, RTK_FIXED, msl, n);
+            bad.replace_range(10..11, "9"); // a flipped digit: the checksum catches it
+            lines.push(bad);
+            lines.push(with_checksum(
+                "GNGST,180003.00,0.010,0.008,0.006,12.0,0.006,0.005,0.011",
+            ));
+        }
+    }
+    let feeder = std::thread::spawn(move || {
+        let (mut s, _) = server.accept().unwrap();
+        std::thread::sleep(Duration::from_millis(150));
+        for l in lines {
+            s.write_all(l.as_bytes()).unwrap();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(800));
+    });
+    let rover = Rover::connect_tcp(&addr).unwrap();
+    rover.record_point(0.6, false);
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let point = loop {
+        if let Some(r) = rover.recorded() {
+            break r.unwrap();
+        }
+        assert!(Instant::now() < deadline, "no point recorded");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(point.fixes, 10);
+    assert_eq!(point.rejected, 2, "float and no-fix are left out");
+    assert!((point.lat_deg - want.0).abs() < 1e-10 && (point.lon_deg - want.1).abs() < 1e-10);
+    let h = point.h_m.unwrap();
+    assert!(
+        (h - want.2).abs() < 1e-6,
+        "ellipsoidal h {h} (MSL + N = {})",
+        want.2
+    );
+    assert!(
+        point.sigma_h_m >= 0.0078,
+        "the receiver's GST σ counts: {}",
+        point.sigma_h_m
+    );
+    let state = rover.state();
+    assert_eq!(state.checksum_errors, 1);
+    assert_eq!(state.last.as_ref().unwrap().quality, RTK_FIXED);
+    feeder.join().unwrap();
+
+    // Nothing but float: refused unless accepted.
+    let server = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = server.local_addr().unwrap().to_string();
+    let feeder = std::thread::spawn(move || {
+        let (mut s, _) = server.accept().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        for k in 0..5 {
+            s.write_all(gga(k, lat0, lon0, 5, msl, n).as_bytes())
+                .unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(700));
+    });
+    let rover = Rover::connect_tcp(&addr).unwrap();
+    rover.record_point(0.4, false);
+    std::thread::sleep(Duration::from_millis(600));
+    let err = rover.recorded().unwrap().unwrap_err();
+    assert!(err.to_string().contains("5 rejected"), "{err}");
+    feeder.join().unwrap();
+    assert!(Rover::connect_tcp("127.0.0.1:1").is_err());
+}
