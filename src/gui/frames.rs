@@ -230,7 +230,7 @@ fn worker(
 
 /// The 5th percentile of heights within 15 m of the sensor: the road under a pole-mounted
 /// sensor (the sensor sits at the origin of the packed points).
-fn ground_height(points: &PackedPoints) -> f32 {
+pub(super) fn ground_height(points: &PackedPoints) -> f32 {
     let s = points.sensors.first().copied().unwrap_or([0.0; 3]);
     let mut zs: Vec<f32> = points
         .points

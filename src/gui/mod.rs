@@ -7,6 +7,7 @@
 
 mod export_dialog;
 mod frames;
+mod live_panel;
 mod map_dialog;
 mod map_view;
 mod point_view;
@@ -189,6 +190,7 @@ pub struct App {
     recent: Vec<PathBuf>,
     /// For what follows an edit outside a frame's UI code (the basemap after an undo).
     ctx: egui::Context,
+    live: live_panel::LivePanel,
 }
 
 impl App {
@@ -222,6 +224,7 @@ impl App {
             allow_close: false,
             recent: load_recent(),
             ctx: ctx.clone(),
+            live: live_panel::LivePanel::default(),
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -554,6 +557,16 @@ impl App {
                     self.redo();
                 }
             });
+            ui.menu_button("On site", |ui| {
+                if ui.button("Live sensor (UDP)…").clicked() {
+                    self.live.open = true;
+                    ui.close();
+                }
+                if ui.button("GNSS rover…").clicked() {
+                    self.live.rover_open = true;
+                    ui.close();
+                }
+            });
             ui.menu_button("View", |ui| {
                 for (name, key, layout) in [
                     ("Cloud and map", "Ctrl+1", Layout::Both),
@@ -748,6 +761,10 @@ impl App {
                 )),
                 Err(e) => ui.colored_label(egui::Color32::LIGHT_RED, format!("no fit: {e}")),
             };
+            if let Some(s) = self.live.status() {
+                ui.separator();
+                ui.label(s);
+            }
             if let Some(id) = &self.pending_survey {
                 ui.separator();
                 ui.colored_label(egui::Color32::YELLOW, format!("waiting for a pick of {id}"));
@@ -843,7 +860,12 @@ impl eframe::App for App {
             capture.as_ref().map(|(p, n)| (p, *n)),
             folder.as_ref(),
         );
-        self.poll_frames(&ctx);
+        if self.live.listener.is_some() {
+            self.poll_live(&ctx);
+        } else {
+            self.poll_frames(&ctx);
+        }
+        self.live_ui(&ctx);
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::left("side")
             .resizable(true)

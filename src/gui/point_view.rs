@@ -127,6 +127,11 @@ impl PointView {
     }
 
     #[cfg(test)]
+    pub fn points_generation(&self) -> u64 {
+        self.points_generation
+    }
+
+    #[cfg(test)]
     pub fn has_points(&self) -> bool {
         self.points.is_some()
     }

@@ -420,3 +420,61 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
         "{text}"
     );
 }
+
+/// On site: the live window listens, a replayed capture streams in, its frames replace the
+/// file's in the 3-D view, and pausing keeps the frame still.
+#[test]
+fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    h.state_mut().live.open = true;
+    h.state_mut().live.bind = "127.0.0.1".into();
+    h.state_mut().live.data_port = 0; // any free port
+    h.state_mut().live.position_port = 0; // none
+    // A new window sizes itself on its first frames before it takes clicks.
+    h.run_steps(3);
+    click_label(&mut h, "Start listening");
+    let to = h
+        .state()
+        .live
+        .listener
+        .as_ref()
+        .expect("listening")
+        .data_addr;
+    let before = h.state().view.points_generation();
+    let options = tiepoint_cloud::live::ReplayOptions {
+        to,
+        position_to: Some("127.0.0.1:9".parse().unwrap()),
+        rate: 2.0,
+        looping: false,
+    };
+    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site/sw.pcap");
+    let sender = std::thread::spawn(move || {
+        tiepoint_cloud::live::replay(
+            &capture,
+            &options,
+            &std::sync::atomic::AtomicBool::new(false),
+        )
+    });
+    wait(&mut h, "live frames", |app| {
+        app.view.points_generation() > before + 2
+    });
+    let status = h.state().live.status().unwrap();
+    assert!(status.contains("packets/s"), "{status}");
+    h.state_mut().live.paused = true;
+    h.step();
+    let frozen = h.state().view.points_generation();
+    std::thread::sleep(Duration::from_millis(300));
+    h.step();
+    h.step();
+    assert_eq!(
+        h.state().view.points_generation(),
+        frozen,
+        "paused: the frame stays"
+    );
+    sender.join().unwrap().unwrap();
+    click_label(&mut h, "Stop");
+    assert!(h.state().live.listener.is_none());
+}

@@ -265,6 +265,23 @@ impl Listener {
         self.shared.stop.store(true, Ordering::SeqCst);
     }
 
+    /// Starts recording every packet from now on (`path`, then `path-2.pcap`… past
+    /// `rotate_bytes`).
+    pub fn start_recording(&self, path: &Path, rotate_bytes: u64) -> Result<(), ListenError> {
+        let rec = Recorder::open(path, 1, rotate_bytes).map_err(|e| ListenError::Record {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        if let Ok(mut r) = self.recorder.lock() {
+            *r = Some(rec);
+        }
+        Ok(())
+    }
+
+    pub fn is_recording(&self) -> bool {
+        self.recorder.lock().is_ok_and(|r| r.is_some())
+    }
+
     /// Ends the recording (the file is complete and can be opened); listening goes on.
     pub fn finish_recording(&self) -> Option<PathBuf> {
         let rec = self.recorder.lock().ok()?.take()?;
