@@ -184,12 +184,18 @@ impl App {
             .open(&mut open)
             .show(ctx, |ui| {
                 let live = &mut self.live;
-                ui.label("NMEA (GGA, GST) from the receiver or NTRIP client's TCP port:");
+                ui.label("NMEA (GGA, GST) from the receiver or NTRIP client's TCP port (host:port), or a serial port (/dev/ttyUSB0):");
                 ui.horizontal(|ui| {
                     ui.add(egui::TextEdit::singleline(&mut live.rover_addr).desired_width(180.0));
                     if live.rover.is_none() {
                         if ui.button("Connect").clicked() {
-                            match Rover::connect_tcp(live.rover_addr.trim()) {
+                            let addr = live.rover_addr.trim();
+                        let opened = if addr.starts_with('/') {
+                            Rover::open_serial(addr)
+                        } else {
+                            Rover::connect_tcp(addr)
+                        };
+                        match opened {
                                 Ok(r) => {
                                     live.rover = Some(r);
                                     live.rover_status = None;

@@ -320,4 +320,21 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     assert!(err.to_string().contains("5 rejected"), "{err}");
     feeder.join().unwrap();
     assert!(Rover::connect_tcp("127.0.0.1:1").is_err());
+    let e = Rover::open_serial("/dev/ttyNOPE0")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("/dev/ttyNOPE0") && e.contains("plugged in"),
+        "{e}"
+    );
+    // A log file read like a serial port.
+    let log = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(log.path(), gga(1, lat0, lon0, RTK_FIXED, msl, n)).unwrap();
+    let r = Rover::open_serial(log.path().to_str().unwrap()).unwrap();
+    let t = Instant::now();
+    while r.state().last.is_none() && t.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(r.state().last.unwrap().quality, RTK_FIXED);
 }

@@ -72,6 +72,10 @@ pub enum RoverError {
     #[error("cannot connect to the rover at {addr}: {why}")]
     Connect { addr: String, why: String },
     #[error(
+        "cannot open the serial port {path}: {why} (is the receiver plugged in, and may this user read it? set its speed first: stty -F {path} 115200)"
+    )]
+    Serial { path: String, why: String },
+    #[error(
         "no usable fixes in {seconds:.0} s ({rejected} rejected as not RTK fixed); wait for a fixed solution or accept float"
     )]
     NoFixes { seconds: f64, rejected: usize },
@@ -105,6 +109,16 @@ impl Rover {
         })?;
         let _ = stream.set_read_timeout(Some(Duration::from_millis(500)));
         Ok(Self::from_reader(BufReader::new(stream)))
+    }
+
+    /// Reads NMEA from a serial device (`/dev/ttyUSB0`, `/dev/ttyACM0`), already set to the
+    /// receiver's speed.
+    pub fn open_serial(path: &str) -> Result<Self, RoverError> {
+        let f = std::fs::File::open(path).map_err(|e| RoverError::Serial {
+            path: path.to_string(),
+            why: e.to_string(),
+        })?;
+        Ok(Self::from_reader(BufReader::new(f)))
     }
 
     /// Reads NMEA from any line source: a serial device opened as a file (set its baud rate
