@@ -24,6 +24,9 @@ pub struct Sensor {
     pub capture: Option<PathBuf>,
     pub pairs: Vec<Pair>,
     pub model: Model,
+    /// This sensor's clock minus the first sensor's, µs (frame matching across sensors).
+    #[serde(default)]
+    pub clock_offset_us: f64,
 }
 
 /// Where the views were, so a reopened project looks as it was left.
@@ -75,6 +78,7 @@ impl Project {
             capture: Some(path.to_path_buf()),
             pairs: Vec::new(),
             model: Model::Rigid,
+            clock_offset_us: 0.0,
         });
         p
     }
@@ -160,6 +164,7 @@ fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> 
             capture: s["capture"].as_str().map(PathBuf::from),
             pairs,
             model: Model::Rigid,
+            clock_offset_us: 0.0,
         });
     }
     if let Some(f) = v["survey"].as_str() {

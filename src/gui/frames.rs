@@ -25,6 +25,9 @@ pub struct FrameRequest {
 pub struct LoadedFrames {
     pub request: FrameRequest,
     pub points: Arc<PackedPoints>,
+    /// The decoded clouds and their moving masks, for merging with other sensors.
+    pub clouds: Arc<Vec<PointCloud>>,
+    pub moving: Arc<Vec<Vec<bool>>>,
     pub meta: Vec<FrameMeta>,
     pub moving_points: usize,
     /// Height of the ground under the sensor (5th percentile within 15 m), metres.
@@ -217,10 +220,14 @@ fn worker(
         // Built here so the first click does not wait for it.
         points.grid();
         let ground_z = ground_height(&points);
+        let meta = clouds.iter().map(|c| c.meta.clone()).collect();
+        let moving_points = moving.iter().flatten().filter(|&&m| m).count();
         send(Reply::Loaded(Box::new(LoadedFrames {
             request,
-            meta: clouds.iter().map(|c| c.meta.clone()).collect(),
-            moving_points: moving.iter().flatten().filter(|&&m| m).count(),
+            meta,
+            moving_points,
+            clouds: Arc::new(clouds),
+            moving: Arc::new(moving),
             points: Arc::new(points),
             ground_z,
             load_ms: started.elapsed().as_secs_f64() * 1e3,

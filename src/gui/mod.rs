@@ -10,6 +10,7 @@ mod frames;
 mod live_panel;
 mod map_dialog;
 mod map_view;
+mod merge;
 mod point_view;
 mod side_panel;
 #[cfg(test)]
@@ -191,6 +192,7 @@ pub struct App {
     /// For what follows an edit outside a frame's UI code (the basemap after an undo).
     ctx: egui::Context,
     live: live_panel::LivePanel,
+    merge: merge::Merge,
 }
 
 impl App {
@@ -225,6 +227,7 @@ impl App {
             recent: load_recent(),
             ctx: ctx.clone(),
             live: live_panel::LivePanel::default(),
+            merge: merge::Merge::default(),
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -318,6 +321,7 @@ impl App {
 
     /// Starts decoding the active sensor's capture.
     fn load_sensor(&mut self, ctx: &egui::Context) {
+        self.merge = merge::Merge::default();
         self.loader = self
             .project
             .sensors
@@ -445,6 +449,8 @@ impl App {
         .ok();
         self.view.north_deg = self.north_in_lidar_deg();
         self.fit_generation += 1;
+        // A merge made with the old fit is redone.
+        self.merge.shown.clear();
         if let Ok(c) = &self.result {
             let (lat, lon) = (c.sensor.lat_deg, c.sensor.lon_deg);
             self.map_view.centre_once(lat, lon);
@@ -864,7 +870,11 @@ impl eframe::App for App {
             self.poll_live(&ctx);
         } else {
             self.poll_frames(&ctx);
+            if self.merge.on {
+                self.poll_merge();
+            }
         }
+        self.poll_offset_estimate();
         self.live_ui(&ctx);
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::left("side")

@@ -114,6 +114,11 @@ impl PointView {
         }
     }
 
+    /// The points shown, with the generation that changes whenever they do.
+    pub fn shown_points(&self) -> Option<(u64, &Arc<PackedPoints>)> {
+        self.points.as_ref().map(|p| (self.points_generation, p))
+    }
+
     /// Height of the ground under the sensor in the view's points, LiDAR frame.
     pub fn ground_z(&self) -> f64 {
         f64::from(self.ground_z) + self.origin()[2]
@@ -124,6 +129,23 @@ impl PointView {
         let (h, p) = (self.hover?, self.points.as_ref()?);
         let q = p.position(h.index);
         Some(std::array::from_fn(|k| f64::from(q[k]) + p.origin[k]))
+    }
+
+    #[cfg(test)]
+    pub fn packed(&self) -> Option<&PackedPoints> {
+        self.points.as_deref()
+    }
+
+    #[cfg(test)]
+    pub fn point_count(&self) -> usize {
+        self.points.as_ref().map_or(0, |p| p.len())
+    }
+
+    #[cfg(test)]
+    pub fn has_sensor(&self, k: usize) -> bool {
+        self.points.as_ref().is_some_and(|p| {
+            (0..p.len()).any(|i| tiepoint_render::points::sensor_of(p.attributes(i)) == k)
+        })
     }
 
     #[cfg(test)]

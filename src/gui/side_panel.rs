@@ -29,6 +29,7 @@ impl App {
         }
         status_ui(ui, &self.status);
         self.sensor_ui(ui);
+        self.sensors_ui(ui);
         ui.separator();
         self.fit_ui(ui);
         ui.separator();

@@ -478,3 +478,95 @@ fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
     click_label(&mut h, "Stop");
     assert!(h.state().live.listener.is_none());
 }
+
+/// Two sensors: SW gets pairs (its surveyed poles, placed in its frame by the truth), the
+/// views merge it into NE's frame with frames matched in time, and the clock offset is
+/// estimated from the recording host's clock (the site plants 37.25 ms).
+#[test]
+fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).unwrap())
+            .unwrap();
+    let sw = &truth["sensors"][1];
+    let m: Vec<Vec<f64>> = serde_json::from_value(sw["ecef_from_lidar"].clone()).unwrap();
+    let ecef_from_lidar = nalgebra::Matrix4::from_fn(|r, c| m[r][c]);
+    let lidar_from_ecef = ecef_from_lidar.try_inverse().unwrap();
+    let pairs: Vec<tiepoint_core::pairs::Pair> = h
+        .state()
+        .project
+        .survey
+        .iter()
+        .filter(|s| s.label.contains("pole"))
+        .take(8)
+        .map(|s| {
+            let e = Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, s.h_m.unwrap()).to_ecef();
+            let p = lidar_from_ecef.transform_point(&e.into());
+            let mut q = s.clone();
+            q.point_in_lidar = Some(p.coords.into());
+            q
+        })
+        .collect();
+    h.state_mut()
+        .edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
+    h.step();
+    let ne_points = h
+        .state()
+        .loader
+        .as_ref()
+        .unwrap()
+        .current
+        .as_ref()
+        .unwrap()
+        .points
+        .len();
+    click_label(&mut h, "merge the sensors in both views");
+    assert!(h.state().merge.on);
+    wait(&mut h, "merged frames", |app| {
+        app.view.points_generation() > 0
+            && app.merge.others.iter().all(|(_, l)| l.current.is_some())
+            && app.view.has_sensor(1)
+    });
+    let merged = h.state().view.point_count();
+    assert!(merged > ne_points, "merged {merged} ≤ NE alone {ne_points}");
+    // Light pole 5 in NE's frame: both sensors' points are on it (SW's brought over right).
+    let pts = h.state().view.packed().unwrap();
+    let on = |pole: [f64; 3], k: usize| {
+        (0..pts.len())
+            .filter(|&i| tiepoint_render::points::sensor_of(pts.attributes(i)) == k)
+            .map(|i| pts.position(i))
+            .filter(|q| {
+                let (x, y) = (
+                    f64::from(q[0]) + pts.origin[0],
+                    f64::from(q[1]) + pts.origin[1],
+                );
+                (x - pole[0]).hypot(y - pole[1]) < 0.3 && f64::from(q[2]) > pole[2] + 0.5
+            })
+            .count()
+    };
+    let counts: Vec<(String, usize, usize)> = (17..=36)
+        .map(|k| {
+            let id = format!("F{k}");
+            let pole = lidar_of(h.state(), &id);
+            (id, on(pole, 0), on(pole, 1))
+        })
+        .collect();
+    let both = counts.iter().filter(|c| c.1 > 5 && c.2 > 5).count();
+    assert!(both >= 3, "poles with points from both sensors: {counts:?}");
+    // The clock offset, from the host clock: 37.25 ms planted.
+    click_label(&mut h, "estimate");
+    wait(&mut h, "offset", |app| {
+        app.merge
+            .status
+            .as_ref()
+            .is_some_and(|s| s.as_ref().is_ok_and(|t| t.contains("clock is")))
+    });
+    let offset = h.state().project.sensors[1].clock_offset_us;
+    assert!((offset - 37_250.0).abs() < 100.0, "offset {offset} µs");
+    // Hiding the first sensor leaves the second.
+    h.state_mut().view.style.hidden_sensors = 1;
+    h.step();
+}

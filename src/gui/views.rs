@@ -77,6 +77,7 @@ impl App {
         };
         if loader.poll()
             && let Some(c) = &loader.current
+            && !self.merge.on
         {
             self.view.set_points(c.points.clone(), c.ground_z);
         }
@@ -354,16 +355,9 @@ impl App {
             .as_ref()
             .ok()
             .and_then(|c| map_view::georef_of(c, self.fit_generation));
-        let cloud = self
-            .loader
-            .as_ref()
-            .and_then(|l| l.current.as_ref())
-            .map(|c| {
-                (
-                    c.request.first as u64 * 1000 + c.request.count as u64,
-                    &c.points,
-                )
-            });
+        // What the 3-D view shows (one sensor's frames, a merge, or the live frame).
+        let shown = self.view.shown_points().map(|(g, p)| (g, p.clone()));
+        let cloud = shown.as_ref().map(|(g, p)| (*g, p));
         let events = self.map_view.map_ui(ui, &markers, georef.as_ref(), cloud);
         let mut moved: Option<(usize, f64, f64)> = None;
         for e in events {

@@ -79,17 +79,21 @@ pub fn clock_offset_us(a: &FrameIndex, b: &FrameIndex) -> Result<(f64, f64), Syn
 }
 
 /// Matches every frame of A with the frame of B whose corrected start is nearest.
+/// The frame of B whose start (B's clock less `offset_us`) is nearest `start_a_us`.
+pub fn nearest_frame(starts_b_us: &[i64], start_a_us: i64, offset_us: f64) -> Option<usize> {
+    let shift = offset_us.round() as i64;
+    (0..starts_b_us.len()).min_by_key(|&j| (starts_b_us[j] - shift - start_a_us).abs())
+}
+
 pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<FrameMatch> {
     let shift = offset_us.round() as i64;
+    let starts_b: Vec<i64> = b.frames.iter().map(|f| f.start_time_us).collect();
     a.frames
         .iter()
         .enumerate()
         .filter_map(|(i, fa)| {
-            let (j, fb) = b
-                .frames
-                .iter()
-                .enumerate()
-                .min_by_key(|(_, fb)| (fb.start_time_us - shift - fa.start_time_us).abs())?;
+            let j = nearest_frame(&starts_b, fa.start_time_us, offset_us)?;
+            let fb = &b.frames[j];
             Some(FrameMatch {
                 a: i,
                 b: j,

@@ -1,0 +1,323 @@
+//! Several sensors at one site in one view: every sensor with a fit is brought into the
+//! calibrated sensor's LiDAR frame through the Earth (its `ecef_from_lidar`, then the active
+//! one's inverse), its frames matched in time (nearest start, after its clock offset), and
+//! packed with its own sensor number so both views can colour or hide sensors.
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
+
+use eframe::egui;
+use nalgebra::{Matrix4, Point3};
+use tiepoint_cloud::velodyne::nearest_frame;
+use tiepoint_cloud::{OpenOptions, PointCloud, open_path};
+use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
+use tiepoint_render::{ColourMode, Layer, PackedPoints};
+
+use super::App;
+use super::frames::{FrameLoader, FrameRequest, ground_height};
+
+#[derive(Default)]
+pub struct Merge {
+    pub on: bool,
+    /// Loaders of the other sensors, by sensor index.
+    pub others: Vec<(usize, FrameLoader)>,
+    /// What the shown merge was made of: (sensor, first frame, count) per part.
+    pub shown: Vec<(usize, usize, usize)>,
+    /// A clock-offset estimate running on a worker: (sensor, result).
+    estimating: Option<(usize, Receiver<Result<f64, String>>)>,
+    pub status: Option<Result<String, String>>,
+}
+
+/// `q = t · p` for every point, in f64, onto origin 0.
+fn transformed(cloud: &PointCloud, t: &Matrix4<f64>) -> PointCloud {
+    let mut c = cloud.clone();
+    c.origin = [0.0; 3];
+    c.positions = (0..cloud.len())
+        .map(|i| {
+            let p = t.transform_point(&Point3::from(cloud.position_f64(i)));
+            [p.x as f32, p.y as f32, p.z as f32]
+        })
+        .collect();
+    c
+}
+
+impl App {
+    /// `lidar_active_from_lidar_s` for every sensor with a fit of its own pairs.
+    fn transforms_to_active(&self) -> Vec<(usize, Matrix4<f64>)> {
+        let Ok(active) = &self.result else {
+            return Vec::new();
+        };
+        let Some(inv) = active.ecef_from_lidar.try_inverse() else {
+            return Vec::new();
+        };
+        self.project
+            .sensors
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != self.active)
+            .filter_map(|(k, s)| {
+                let c = calibrate(&s.pairs, &CalibrateOptions::new(s.model)).ok()?;
+                Some((k, inv * c.ecef_from_lidar))
+            })
+            .collect()
+    }
+
+    pub(super) fn set_merge(&mut self, on: bool, ctx: &egui::Context) {
+        self.merge.on = on;
+        self.merge.others.clear();
+        self.merge.shown.clear();
+        if on {
+            for (k, _) in self.transforms_to_active() {
+                if let Some(path) = self.project.sensors[k].capture.clone() {
+                    let first = FrameRequest {
+                        first: self.frame,
+                        count: self.accumulate,
+                    };
+                    self.merge
+                        .others
+                        .push((k, FrameLoader::open(&path, first, ctx)));
+                }
+            }
+            self.view.style.mode = ColourMode::Sensor;
+            self.merge.status = Some(if self.merge.others.is_empty() {
+                Err(
+                    "No other sensor has a fit yet: pair features for it first (choose it above)."
+                        .into(),
+                )
+            } else {
+                Ok(format!(
+                    "Merging {} other sensor(s) into this one's frame.",
+                    self.merge.others.len()
+                ))
+            });
+        } else if let Some(c) = self.loader.as_ref().and_then(|l| l.current.as_ref()) {
+            self.view.set_points(c.points.clone(), c.ground_z);
+        }
+    }
+
+    /// Asks every other sensor for the frames matching the active one's, and shows the merge
+    /// once all have arrived.
+    pub(super) fn poll_merge(&mut self) {
+        let Some(active) = self.loader.as_ref().and_then(|l| l.current.as_ref()) else {
+            return;
+        };
+        let start = active.meta.first().and_then(|m| m.start_time_us);
+        let count = active.request.count;
+        let offsets: Vec<f64> = self
+            .project
+            .sensors
+            .iter()
+            .map(|s| s.clock_offset_us)
+            .collect();
+        let own_offset = offsets.get(self.active).copied().unwrap_or(0.0);
+        let mut parts = vec![(self.active, active.request.first, count)];
+        let mut ready = true;
+        for (k, loader) in &mut self.merge.others {
+            loader.poll();
+            let starts: Vec<i64> = loader
+                .meta
+                .iter()
+                .map(|m| m.start_time_us.unwrap_or(0))
+                .collect();
+            let Some(j) = start.and_then(|t| nearest_frame(&starts, t, offsets[*k] - own_offset))
+            else {
+                ready = false;
+                continue;
+            };
+            let want = FrameRequest { first: j, count };
+            loader.request(want);
+            match &loader.current {
+                Some(c) if c.request == want => parts.push((*k, j, count)),
+                _ => ready = false,
+            }
+        }
+        if !ready || parts == self.merge.shown {
+            return;
+        }
+        let to_active = self.transforms_to_active();
+        let mut clouds: Vec<(usize, PointCloud, Vec<bool>)> = Vec::new();
+        for (c, m) in active.clouds.iter().zip(active.moving.iter()) {
+            clouds.push((self.active, c.clone(), m.clone()));
+        }
+        for (k, loader) in &self.merge.others {
+            let (Some(c), Some((_, t))) = (&loader.current, to_active.iter().find(|(s, _)| s == k))
+            else {
+                continue;
+            };
+            for (cloud, m) in c.clouds.iter().zip(c.moving.iter()) {
+                clouds.push((*k, transformed(cloud, t), m.clone()));
+            }
+        }
+        let layers: Vec<Layer<'_>> = clouds
+            .iter()
+            .map(|(k, cloud, m)| Layer {
+                cloud,
+                sensor_position: to_active
+                    .iter()
+                    .find(|(s, _)| s == k)
+                    .map_or([0.0; 3], |(_, t)| [t[(0, 3)], t[(1, 3)], t[(2, 3)]]),
+                sensor: *k,
+                moving: Some(m),
+            })
+            .collect();
+        let points = PackedPoints::from_layers(&layers);
+        points.grid();
+        let ground = ground_height(&points);
+        self.view.set_points(Arc::new(points), ground);
+        self.merge.shown = parts;
+    }
+
+    /// Estimates sensor `k`'s clock offset against the active one from the recording host's
+    /// clock, on a worker (indexing both captures takes a moment on big files).
+    pub(super) fn estimate_offset(&mut self, k: usize) {
+        let (Some(a), Some(b)) = (
+            self.project
+                .sensors
+                .get(self.active)
+                .and_then(|s| s.capture.clone()),
+            self.project.sensors.get(k).and_then(|s| s.capture.clone()),
+        ) else {
+            return;
+        };
+        let (tx, rx) = channel();
+        let ctx = self.ctx.clone();
+        let _ = std::thread::Builder::new()
+            .name("clock offset".into())
+            .spawn(move || {
+                let index =
+                    |p: &std::path::Path| match open_path(p, &OpenOptions::default(), &mut |_| {
+                        std::ops::ControlFlow::Continue(())
+                    }) {
+                        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => {
+                            Ok(capture.index)
+                        }
+                        Ok(_) => Err(format!("{} is not a capture", p.display())),
+                        Err(e) => Err(e.to_string()),
+                    };
+                let r = index(&a).and_then(|ia| {
+                    let ib = index(&b)?;
+                    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
+                        .map(|(o, _)| o)
+                        .map_err(|e| e.to_string())
+                });
+                let _ = tx.send(r);
+                ctx.request_repaint();
+            });
+        self.merge.estimating = Some((k, rx));
+    }
+
+    pub(super) fn poll_offset_estimate(&mut self) {
+        let Some((k, rx)) = &self.merge.estimating else {
+            return;
+        };
+        let k = *k;
+        let Ok(r) = rx.try_recv() else { return };
+        self.merge.estimating = None;
+        match r {
+            Ok(offset) => {
+                let own = self.project.sensors[self.active].clock_offset_us;
+                self.edit("clock offset", |p| {
+                    p.sensors[k].clock_offset_us = own + offset
+                });
+                self.merge.shown.clear();
+                self.merge.status = Some(Ok(format!(
+                    "{}'s clock is {:+.3} ms from {}'s (from the recording host's clock).",
+                    self.project.sensors[k].name,
+                    offset / 1e3,
+                    self.project.sensors[self.active].name
+                )));
+            }
+            Err(e) => self.merge.status = Some(Err(format!("No offset estimate: {e}."))),
+        }
+    }
+
+    /// Per sensor: its fit, visibility in the views, clock offset; the merge switch.
+    pub(super) fn sensors_ui(&mut self, ui: &mut egui::Ui) {
+        if self.project.sensors.len() < 2 {
+            return;
+        }
+        let ctx = ui.ctx().clone();
+        let mut on = self.merge.on;
+        if ui
+            .checkbox(&mut on, "merge the sensors in both views")
+            .on_hover_text("Every sensor with a fit of its own, brought into this sensor's frame through the Earth, frames matched in time")
+            .changed()
+        {
+            self.set_merge(on, &ctx);
+        }
+        let mut estimate = None;
+        let mut offset_edit = None;
+        egui::Grid::new("sensors").striped(true).show(ui, |ui| {
+            for (k, s) in self.project.sensors.iter().enumerate() {
+                let fit = calibrate(&s.pairs, &CalibrateOptions::new(s.model));
+                let mut shown = self.view.style.hidden_sensors & (1 << k) == 0;
+                if ui.checkbox(&mut shown, &s.name).changed() {
+                    self.view.style.hidden_sensors ^= 1 << k;
+                }
+                ui.label(match &fit {
+                    Ok(c) => format!("{} pairs, RMSE {:.3} m", s.pairs.len(), c.rmse.horizontal),
+                    Err(_) => format!("{} pairs, no fit", s.pairs.len()),
+                });
+                if k == self.active {
+                    ui.label("(shown)");
+                } else {
+                    let mut ms = (s.clock_offset_us - self.project.sensors[self.active].clock_offset_us) / 1e3;
+                    if ui
+                        .add(egui::DragValue::new(&mut ms).speed(0.1).suffix(" ms"))
+                        .on_hover_text("Its clock minus the shown sensor's: frames are matched by start time after this")
+                        .changed()
+                    {
+                        offset_edit = Some((k, ms));
+                    }
+                    if ui.button("estimate").clicked() {
+                        estimate = Some(k);
+                    }
+                }
+                ui.end_row();
+            }
+        });
+        if let Some((k, ms)) = offset_edit {
+            let own = self.project.sensors[self.active].clock_offset_us;
+            self.edit_merging(
+                &format!("clock offset {}", self.project.sensors[k].name),
+                |p| p.sensors[k].clock_offset_us = own + ms * 1e3,
+            );
+            self.merge.shown.clear();
+        }
+        if let Some(k) = estimate {
+            self.estimate_offset(k);
+        }
+        if self.merge.estimating.is_some() {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label("estimating the clock offset…");
+            });
+        }
+        super::status_ui(ui, &self.merge.status);
+        if self.merge.on {
+            for (k, l) in &self.merge.others {
+                if let (Some(c), Some(a)) = (
+                    &l.current,
+                    self.loader.as_ref().and_then(|l| l.current.as_ref()),
+                ) {
+                    let dt = match (
+                        c.meta.first().and_then(|m| m.start_time_us),
+                        a.meta.first().and_then(|m| m.start_time_us),
+                    ) {
+                        (Some(b), Some(a)) => format!(
+                            "{:+.1} ms",
+                            (b as f64 - self.project.sensors[*k].clock_offset_us - a as f64) / 1e3
+                        ),
+                        _ => "—".into(),
+                    };
+                    ui.label(format!(
+                        "{}: frame {} matched to frame {} (start Δt {dt})",
+                        self.project.sensors[*k].name,
+                        c.request.first + 1,
+                        a.request.first + 1
+                    ));
+                }
+            }
+        }
+    }
+}
