@@ -27,6 +27,23 @@ pub struct Sensor {
     /// This sensor's clock minus the first sensor's, µs (frame matching across sensors).
     #[serde(default)]
     pub clock_offset_us: f64,
+    /// The pair fit corrected by ICP against another sensor; the pair fit stays the original.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refined: Option<Refinement>,
+}
+
+/// An ICP refinement of a sensor's calibration, with where it came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Refinement {
+    pub ecef_from_lidar: [[f64; 4]; 4],
+    /// The sensor it was registered against.
+    pub against: String,
+    pub method: String,
+    pub rms_before_m: f64,
+    pub rms_after_m: f64,
+    pub inlier_fraction: f64,
+    pub iterations: usize,
+    pub converged: bool,
 }
 
 /// Where the views were, so a reopened project looks as it was left.
@@ -79,6 +96,7 @@ impl Project {
             pairs: Vec::new(),
             model: Model::Rigid,
             clock_offset_us: 0.0,
+            refined: None,
         });
         p
     }
@@ -165,6 +183,7 @@ fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> 
             pairs,
             model: Model::Rigid,
             clock_offset_us: 0.0,
+            refined: None,
         });
     }
     if let Some(f) = v["survey"].as_str() {

@@ -15,6 +15,7 @@ use tiepoint_render::{ColourMode, Layer, PackedPoints};
 
 use super::App;
 use super::frames::{FrameLoader, FrameRequest, ground_height};
+use crate::project::Refinement;
 
 #[derive(Default)]
 pub struct Merge {
@@ -25,6 +26,8 @@ pub struct Merge {
     pub shown: Vec<(usize, usize, usize)>,
     /// A clock-offset estimate running on a worker: (sensor, result).
     estimating: Option<(usize, Receiver<Result<f64, String>>)>,
+    /// An ICP refinement running on a worker: (sensor, result).
+    refining: Option<(usize, Receiver<Result<Refinement, String>>)>,
     pub status: Option<Result<String, String>>,
 }
 
@@ -56,8 +59,16 @@ impl App {
             .enumerate()
             .filter(|(k, _)| *k != self.active)
             .filter_map(|(k, s)| {
-                let c = calibrate(&s.pairs, &CalibrateOptions::new(s.model)).ok()?;
-                Some((k, inv * c.ecef_from_lidar))
+                // The ICP-refined calibration when there is one, else the pair fit.
+                let ecef_from_lidar = match &s.refined {
+                    Some(r) => Matrix4::from_fn(|i, j| r.ecef_from_lidar[i][j]),
+                    None => {
+                        calibrate(&s.pairs, &CalibrateOptions::new(s.model))
+                            .ok()?
+                            .ecef_from_lidar
+                    }
+                };
+                Some((k, inv * ecef_from_lidar))
             })
             .collect()
     }
@@ -206,6 +217,101 @@ impl App {
         self.merge.estimating = Some((k, rx));
     }
 
+    /// Refines sensor `k`'s calibration by point-to-plane ICP against the shown sensor, on
+    /// the static background of 5 frames of each, on a worker.
+    pub(super) fn refine_sensor(&mut self, k: usize) {
+        let (Ok(target), Some(t_sensor), Some(s_sensor)) = (
+            &self.result,
+            self.project.sensors.get(self.active),
+            self.project.sensors.get(k),
+        ) else {
+            return;
+        };
+        let Ok(source) = calibrate(&s_sensor.pairs, &CalibrateOptions::new(s_sensor.model)) else {
+            self.merge.status = Some(Err(format!(
+                "{} has no fit to refine: pair features for it first.",
+                s_sensor.name
+            )));
+            return;
+        };
+        let (Some(tc), Some(sc)) = (t_sensor.capture.clone(), s_sensor.capture.clone()) else {
+            return;
+        };
+        let generator = crate::cli::GENERATOR;
+        let target = tiepoint_core::calibration::CalibrationDocument::new(
+            target,
+            &t_sensor.pairs,
+            generator,
+        );
+        let source = tiepoint_core::calibration::CalibrationDocument::new(
+            &source,
+            &s_sensor.pairs,
+            generator,
+        );
+        let against = t_sensor.name.clone();
+        let (tx, rx) = channel();
+        let ctx = self.ctx.clone();
+        let _ = std::thread::Builder::new()
+            .name("icp".into())
+            .spawn(move || {
+                let r = crate::refine::refine(&target, &tc, &source, &sc, 5)
+                    .map(|r| Refinement {
+                        ecef_from_lidar: {
+                            let m = r.document.ecef_from_lidar_matrix();
+                            std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+                        },
+                        against,
+                        method:
+                            "point-to-plane ICP (Huber kernel) on the static background of 5 frames"
+                                .into(),
+                        rms_before_m: r.report.rms_before_m,
+                        rms_after_m: r.report.rms_after_m,
+                        inlier_fraction: r.report.inlier_fraction,
+                        iterations: r.report.iterations,
+                        converged: r.report.converged,
+                    })
+                    .map_err(|e| format!("{e:#}"));
+                let _ = tx.send(r);
+                ctx.request_repaint();
+            });
+        self.merge.refining = Some((k, rx));
+    }
+
+    pub(super) fn poll_refinement(&mut self) {
+        let Some((k, rx)) = &self.merge.refining else {
+            return;
+        };
+        let k = *k;
+        let Ok(r) = rx.try_recv() else { return };
+        self.merge.refining = None;
+        let name = self.project.sensors[k].name.clone();
+        match r {
+            Ok(refined) => {
+                self.merge.status = Some(Ok(format!(
+                    "{name} refined against {}: RMS {:.3} m before, {:.3} m after, {:.0} % inliers, {} iterations{}; the pair fit is kept as the original.",
+                    refined.against,
+                    refined.rms_before_m,
+                    refined.rms_after_m,
+                    refined.inlier_fraction * 100.0,
+                    refined.iterations,
+                    if refined.converged {
+                        ""
+                    } else {
+                        " (not converged)"
+                    }
+                )));
+                self.edit(&format!("refine {name}"), |p| {
+                    p.sensors[k].refined = Some(refined)
+                });
+            }
+            Err(e) => {
+                self.merge.status = Some(Err(format!(
+                    "{name} not refined (its calibration is unchanged): {e}."
+                )))
+            }
+        }
+    }
+
     pub(super) fn poll_offset_estimate(&mut self) {
         let Some((k, rx)) = &self.merge.estimating else {
             return;
@@ -246,6 +352,8 @@ impl App {
             self.set_merge(on, &ctx);
         }
         let mut estimate = None;
+        let mut refine = None;
+        let mut discard = None;
         let mut offset_edit = None;
         egui::Grid::new("sensors").striped(true).show(ui, |ui| {
             for (k, s) in self.project.sensors.iter().enumerate() {
@@ -254,9 +362,16 @@ impl App {
                 if ui.checkbox(&mut shown, &s.name).changed() {
                     self.view.style.hidden_sensors ^= 1 << k;
                 }
-                ui.label(match &fit {
-                    Ok(c) => format!("{} pairs, RMSE {:.3} m", s.pairs.len(), c.rmse.horizontal),
-                    Err(_) => format!("{} pairs, no fit", s.pairs.len()),
+                ui.label(match (&fit, &s.refined) {
+                    (Ok(c), None) => format!("{} pairs, RMSE {:.3} m", s.pairs.len(), c.rmse.horizontal),
+                    (Ok(c), Some(r)) => format!(
+                        "{} pairs, RMSE {:.3} m; ICP RMS {:.3} m, then {:.3} m",
+                        s.pairs.len(),
+                        c.rmse.horizontal,
+                        r.rms_before_m,
+                        r.rms_after_m
+                    ),
+                    (Err(_), _) => format!("{} pairs, no fit", s.pairs.len()),
                 });
                 if k == self.active {
                     ui.label("(shown)");
@@ -272,6 +387,16 @@ impl App {
                     if ui.button("estimate").clicked() {
                         estimate = Some(k);
                     }
+                    if ui
+                        .button(if s.refined.is_some() { "ICP again" } else { "ICP" })
+                        .on_hover_text("Refine its calibration against the shown sensor by point-to-plane ICP on their static background")
+                        .clicked()
+                    {
+                        refine = Some(k);
+                    }
+                    if s.refined.is_some() && ui.button("discard ICP").clicked() {
+                        discard = Some(k);
+                    }
                 }
                 ui.end_row();
             }
@@ -286,6 +411,21 @@ impl App {
         }
         if let Some(k) = estimate {
             self.estimate_offset(k);
+        }
+        if let Some(k) = refine {
+            self.refine_sensor(k);
+        }
+        if let Some(k) = discard {
+            let name = self.project.sensors[k].name.clone();
+            self.edit(&format!("discard {name}'s ICP"), |p| {
+                p.sensors[k].refined = None
+            });
+        }
+        if self.merge.refining.is_some() {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label("refining by ICP…");
+            });
         }
         if self.merge.estimating.is_some() {
             ui.horizontal(|ui| {

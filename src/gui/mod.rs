@@ -233,7 +233,7 @@ impl App {
             Start::Project(p) => app.open_project(&p, ctx),
             Start::Capture(p) => app.open_capture(&p, ctx),
             Start::Nothing => {
-                app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder, or open a capture (File → Open).".into());
+                app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder, or open a capture (File, Open).".into());
                 app.show_project(ctx);
             }
         }
@@ -343,7 +343,7 @@ impl App {
     fn save(&mut self, path: Option<PathBuf>) {
         let Some(path) = path.or_else(|| self.project_path.clone()) else {
             self.status = Some(Err(
-                "The project has no file yet: use File → Save as….".into()
+                "The project has no file yet: use File, Save as….".into()
             ));
             return;
         };
@@ -875,6 +875,7 @@ impl eframe::App for App {
             }
         }
         self.poll_offset_estimate();
+        self.poll_refinement();
         self.live_ui(&ctx);
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::left("side")

@@ -158,7 +158,7 @@ impl App {
                     ui.colored_label(Color32::YELLOW, format!("{map_pairs} basemap pairs have no height: the affine model's vertical part rests on the others only."));
                 }
                 egui::CollapsingHeader::new("Fitted matrices").show(ui, |ui| {
-                    ui.label("ecef_from_lidar (LiDAR metres → ECEF metres)");
+                    ui.label("ecef_from_lidar (LiDAR metres to ECEF metres)");
                     matrix_ui(ui, "ecef", &cal.ecef_from_lidar);
                     let o = cal.frame.origin();
                     ui.label(format!(

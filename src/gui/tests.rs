@@ -566,7 +566,43 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     });
     let offset = h.state().project.sensors[1].clock_offset_us;
     assert!((offset - 37_250.0).abs() < 100.0, "offset {offset} µs");
-    // Hiding the first sensor leaves the second.
-    h.state_mut().view.style.hidden_sensors = 1;
+    // ICP against NE: SW's pairs spoiled by 0.3 m first, as a rushed pairing would be.
+    let active = 1;
+    h.state_mut().edit("spoil SW", move |p| {
+        for q in &mut p.sensors[active].pairs {
+            if let Some(x) = &mut q.point_in_lidar {
+                x[0] += 0.3;
+            }
+        }
+    });
     h.step();
+    click_label(&mut h, "ICP");
+    wait(&mut h, "ICP", |app| {
+        app.project.sensors[1].refined.is_some()
+            || app.merge.status.as_ref().is_some_and(|s| s.is_err())
+    });
+    let r = h.state().project.sensors[1]
+        .refined
+        .clone()
+        .unwrap_or_else(|| panic!("{:?}", h.state().merge.status));
+    eprintln!(
+        "ICP in the app: {:.3} m to {:.3} m RMS, {:.0} % inliers, {} iterations",
+        r.rms_before_m,
+        r.rms_after_m,
+        r.inlier_fraction * 100.0,
+        r.iterations
+    );
+    assert!(r.rms_after_m < r.rms_before_m && r.converged, "{r:?}");
+    assert_eq!(r.against, "NE");
+    // The refined SW lands where the truth puts it, within a few centimetres.
+    let t = nalgebra::Matrix4::from_fn(|i, j| r.ecef_from_lidar[i][j]);
+    let moved = (t.fixed_view::<3, 1>(0, 3) - ecef_from_lidar.fixed_view::<3, 1>(0, 3)).norm();
+    assert!(
+        moved < 0.06,
+        "refined SW origin {moved:.3} m from the truth"
+    );
+    // Undo takes the refinement back; the pair fit is the original all along.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.step();
+    assert!(h.state().project.sensors[1].refined.is_none());
 }
