@@ -394,16 +394,15 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
         end,
         start
     );
-    // The survey's σ is 8.5 mm and a click's ~2 cm, but on the bundled site the decoded poles
-    // sit ~5 cm from where the truth puts them, in one direction (an open finding: see the
-    // closing note); the picked pairs carry that, the starter pairs (made from the truth) not.
-    assert!(cal.rmse.horizontal < 0.06, "{:?}", cal.rmse);
+    // The survey's σ is 8.5 mm and a click's ~2 cm: the fit sits within that. (Before pole
+    // axes were fitted as leaning lines, the sensor's 1.8° tilt put every pick 5–9 cm off.)
+    assert!(cal.rmse.horizontal < 0.03, "{:?}", cal.rmse);
     assert!(
-        cal.rmse.vertical.is_some_and(|v| v < 0.05),
+        cal.rmse.vertical.is_some_and(|v| v < 0.03),
         "{:?}",
         cal.rmse
     );
-    assert!(end < 0.06, "sensor {end:.3} m from the truth");
+    assert!(end < 0.03, "sensor {end:.3} m from the truth");
     assert!(!cal.pairs.iter().any(|r| r.outlier));
 
     // Export: Ctrl+E, then into the project's exports/ folder.

@@ -209,6 +209,12 @@ fn pole(
         .sensors
         .get(sensor_of(points.attributes(picked)))
         .map(|s| Vector3::new(f64::from(s[0]), f64::from(s[1]), f64::from(s[2])));
+    // The pole stands upright in the world, not necessarily in the sensor's frame (a sensor
+    // tilted 2° leans every pole by 2°): the axis is fitted as a line, and evaluated at the
+    // height asked for, not at the band's middle.
+    let lean = fit
+        .filter(|(c, _)| plausible(c))
+        .and_then(|(c, _)| leaning_axis(points, &used, &c));
     let mut snapped = match fit {
         Some((c, n)) if plausible(&c) => Snapped {
             position: [c.cx, c.cy, p.z],
@@ -232,11 +238,22 @@ fn pole(
             },
         })?,
     };
+    let axis_at = |z: f64| -> Option<[f64; 2]> {
+        lean.map(|a| [a.cx + a.ax * (z - a.zm), a.cy + a.ay * (z - a.zm)])
+    };
+    if let Some(xy) = axis_at(p.z) {
+        snapped.position[0] = xy[0];
+        snapped.position[1] = xy[1];
+    }
     if at_ground {
         let [x, y, _] = snapped.position;
         let r = snapped.radius_m.unwrap_or(0.05);
         let (z, far) = foot_height(points, x, y, r, p.z, visible)?;
         snapped.position[2] = z;
+        if let Some(xy) = axis_at(z) {
+            snapped.position[0] = xy[0];
+            snapped.position[1] = xy[1];
+        }
         if let Some(d) = far {
             snapped.how += &format!(
                 "; its foot is not seen, the ground is taken {d:.1} m away (check the height)"
@@ -244,6 +261,78 @@ fn pole(
         }
     }
     Ok(snapped)
+}
+
+/// A pole's axis as a line: centre (cx, cy) at height zm, leaning by (ax, ay) metres per metre.
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    cx: f64,
+    cy: f64,
+    zm: f64,
+    ax: f64,
+    ay: f64,
+}
+
+/// Fits a leaning cylinder of one radius to the pole's points (Gauss-Newton on the centre at
+/// mid-height, the lean and the radius), starting from the upright circle. None when the
+/// band is too short to tell a lean, or the lean is not a pole's (over 6°).
+fn leaning_axis(points: &PackedPoints, used: &[usize], c: &Circle) -> Option<Axis> {
+    let q: Vec<Vector3<f64>> = used.iter().map(|&i| pos(points, i)).collect();
+    let (zmin, zmax) = q
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.z), b.max(p.z))
+        });
+    // Thin posts (radius near the range noise) cannot tell a lean from noise.
+    if zmax - zmin < 1.0 || q.len() < 2 * MIN_POLE_POINTS || c.r < 0.06 {
+        return None;
+    }
+    let zm = q.iter().map(|p| p.z).sum::<f64>() / q.len() as f64;
+    // Points far off the upright circle (a sign, an arm) stay out of the fit.
+    let q: Vec<Vector3<f64>> = q
+        .into_iter()
+        .filter(|p| ((p.x - c.cx).hypot(p.y - c.cy) - c.r).abs() < 0.1)
+        .collect();
+    let mut x = nalgebra::SVector::<f64, 5>::new(c.cx, c.cy, 0.0, 0.0, c.r);
+    for _ in 0..10 {
+        let mut jtj = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = nalgebra::SVector::<f64, 5>::zeros();
+        for p in &q {
+            let dz = p.z - zm;
+            let (ex, ey) = (p.x - x[0] - x[2] * dz, p.y - x[1] - x[3] * dz);
+            let d = ex.hypot(ey).max(1e-9);
+            let (ux, uy) = (ex / d, ey / d);
+            let j = nalgebra::SVector::<f64, 5>::new(-ux, -uy, -ux * dz, -uy * dz, -1.0);
+            let r = d - x[4];
+            jtj += j * j.transpose();
+            jtr += j * r;
+        }
+        let step = jtj.lu().solve(&(-jtr))?;
+        x += step;
+        if step.norm() < 1e-7 {
+            break;
+        }
+    }
+    let lean = x[2].hypot(x[3]);
+    // Taken only when it fits clearly better than the upright circle.
+    let rms = |cx: f64, cy: f64, ax: f64, ay: f64, r: f64| {
+        (q.iter()
+            .map(|p| {
+                let dz = p.z - zm;
+                ((p.x - cx - ax * dz).hypot(p.y - cy - ay * dz) - r).powi(2)
+            })
+            .sum::<f64>()
+            / q.len() as f64)
+            .sqrt()
+    };
+    let better = rms(x[0], x[1], x[2], x[3], x[4]) < 0.85 * rms(c.cx, c.cy, 0.0, 0.0, c.r);
+    (better && lean < 0.1 && (0.01..=0.5).contains(&x[4])).then_some(Axis {
+        cx: x[0],
+        cy: x[1],
+        zm,
+        ax: x[2],
+        ay: x[3],
+    })
 }
 
 /// Height of the ground at a pole's foot: the ground points nearest the pole (the surface it
@@ -629,13 +718,20 @@ mod tests {
     /// A 0.12 m pole at (5, 0) seen from the origin (the front half), from z -2 to +2, and
     /// optionally the ground at z -3 around it.
     fn pole_scene(ground: bool) -> PackedPoints {
+        leaning_pole_scene(ground, 0.0)
+    }
+
+    /// The pole leaning by `lean` m/m along +x from its foot at (5, 0, -3), as a tilted
+    /// sensor sees an upright pole.
+    fn leaning_pole_scene(ground: bool, lean: f32) -> PackedPoints {
         let mut pts = Vec::new();
         let a = crate::points::pack_attributes(10.0, None, 0, 0, false);
         for k in 0..40 {
             let z = -2.0 + k as f32 * 0.1;
+            let cx = 5.0 + lean * (z + 3.0);
             for j in 0..9 {
                 let t = std::f32::consts::PI * (0.5 + j as f32 / 8.0);
-                pts.push([5.0 + 0.12 * t.cos(), 0.12 * t.sin(), z, f32::from_bits(a)]);
+                pts.push([cx + 0.12 * t.cos(), 0.12 * t.sin(), z, f32::from_bits(a)]);
             }
         }
         if ground {
@@ -651,6 +747,26 @@ mod tests {
         let mut p = PackedPoints::from_points(pts);
         p.sensors = vec![[0.0; 3]];
         p
+    }
+
+    #[test]
+    fn a_leaning_pole_snaps_to_its_foot_not_below_the_clicked_height() {
+        // 2° of sensor tilt: 1.9 cm per metre; the click is 3 m above the foot.
+        let s = leaning_pole_scene(true, 0.035);
+        let picked = (0..s.len())
+            .find(|&i| s.position(i)[2].abs() < 0.05)
+            .unwrap();
+        let got = snap(&s, picked, SnapMode::Pole { at_ground: true }, &|_| true).unwrap();
+        assert!(
+            (got.position[0] - 5.0).abs() < 0.01 && got.position[1].abs() < 0.01,
+            "foot at {:?}, want (5, 0)",
+            got.position
+        );
+        let at_click = snap(&s, picked, SnapMode::Pole { at_ground: false }, &|_| true).unwrap();
+        assert!(
+            (at_click.position[0] - (5.0 + 0.035 * 3.0)).abs() < 0.01,
+            "{at_click:?}"
+        );
     }
 
     #[test]
