@@ -290,6 +290,12 @@ impl App {
     fn open_capture(&mut self, path: &Path, ctx: &egui::Context) {
         self.project = Project::for_capture(path);
         self.project_path = None;
+        // Work on this capture that was never saved as a project, left by a crash.
+        let same = |p: &Project| {
+            let c = p.sensors.first().and_then(|s| s.capture.as_ref());
+            c.and_then(|c| c.canonicalize().ok()) == path.canonicalize().ok()
+        };
+        self.recovery = project::recoverable(None).filter(|(_, p)| same(p));
         remember_recent(&mut self.recent, path);
         self.show_project(ctx);
     }

@@ -605,3 +605,24 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     h.step();
     assert!(h.state().project.sensors[1].refined.is_none());
 }
+
+/// A capture opened on its own (never saved as a project): a crash still loses nothing.
+#[test]
+fn a_never_saved_capture_session_is_recovered_too() {
+    let (dir, _) = site_copy();
+    let capture = dir.path().join("sw.pcap");
+    let Some(mut h) = harness(Start::Capture(capture.clone())) else {
+        return;
+    };
+    assert!(h.state().project_path.is_none());
+    click_first(&mut h, "similarity");
+    assert!(h.state().dirty);
+    drop(h);
+    let mut h = harness(Start::Capture(capture)).unwrap();
+    assert!(
+        h.state().recovery.is_some(),
+        "the unsaved session's autosave is offered"
+    );
+    click_label(&mut h, "Recover");
+    assert_eq!(h.state().model(), Model::Similarity);
+}
