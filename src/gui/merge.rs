@@ -10,7 +10,6 @@ use eframe::egui;
 use nalgebra::{Matrix4, Point3};
 use tiepoint_cloud::velodyne::nearest_frame;
 use tiepoint_cloud::{OpenOptions, PointCloud, open_path};
-use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
 use tiepoint_render::{ColourMode, Layer, PackedPoints};
 
 use super::App;
@@ -62,11 +61,7 @@ impl App {
                 // The ICP-refined calibration when there is one, else the pair fit.
                 let ecef_from_lidar = match &s.refined {
                     Some(r) => Matrix4::from_fn(|i, j| r.ecef_from_lidar[i][j]),
-                    None => {
-                        calibrate(&s.pairs, &CalibrateOptions::new(s.model))
-                            .ok()?
-                            .ecef_from_lidar
-                    }
+                    None => self.sensor_fits.get(k)?.as_ref()?.ecef_from_lidar,
                 };
                 Some((k, inv * ecef_from_lidar))
             })
@@ -227,7 +222,7 @@ impl App {
         ) else {
             return;
         };
-        let Ok(source) = calibrate(&s_sensor.pairs, &CalibrateOptions::new(s_sensor.model)) else {
+        let Some(source) = self.sensor_fits.get(k).and_then(Option::as_ref) else {
             self.merge.status = Some(Err(format!(
                 "{} has no fit to refine: pair features for it first.",
                 s_sensor.name
@@ -244,7 +239,7 @@ impl App {
             generator,
         );
         let source = tiepoint_core::calibration::CalibrationDocument::new(
-            &source,
+            source,
             &s_sensor.pairs,
             generator,
         );
@@ -357,21 +352,21 @@ impl App {
         let mut offset_edit = None;
         egui::Grid::new("sensors").striped(true).show(ui, |ui| {
             for (k, s) in self.project.sensors.iter().enumerate() {
-                let fit = calibrate(&s.pairs, &CalibrateOptions::new(s.model));
+                let fit = self.sensor_fits.get(k).and_then(Option::as_ref);
                 let mut shown = self.view.style.hidden_sensors & (1 << k) == 0;
                 if ui.checkbox(&mut shown, &s.name).changed() {
                     self.view.style.hidden_sensors ^= 1 << k;
                 }
-                ui.label(match (&fit, &s.refined) {
-                    (Ok(c), None) => format!("{} pairs, RMSE {:.3} m", s.pairs.len(), c.rmse.horizontal),
-                    (Ok(c), Some(r)) => format!(
+                ui.label(match (fit, &s.refined) {
+                    (Some(c), None) => format!("{} pairs, RMSE {:.3} m", s.pairs.len(), c.rmse.horizontal),
+                    (Some(c), Some(r)) => format!(
                         "{} pairs, RMSE {:.3} m; ICP RMS {:.3} m, then {:.3} m",
                         s.pairs.len(),
                         c.rmse.horizontal,
                         r.rms_before_m,
                         r.rms_after_m
                     ),
-                    (Err(_), _) => format!("{} pairs, no fit", s.pairs.len()),
+                    (None, _) => format!("{} pairs, no fit", s.pairs.len()),
                 });
                 if k == self.active {
                     ui.label("(shown)");

@@ -161,6 +161,8 @@ pub struct App {
     /// Selected pair (index into the active sensor's pairs).
     selected: Option<usize>,
     result: Result<Calibration, String>,
+    /// Every sensor's fit of its own pairs (the active one's is `result`), redone on edits.
+    sensor_fits: Vec<Option<Calibration>>,
     /// The quality analysis of the current pairs, redone with every fit.
     quality: Option<tiepoint_core::report::Analysis>,
     problems: Vec<String>,
@@ -205,6 +207,7 @@ impl App {
             active: 0,
             selected: None,
             result: Err("no pairs yet".into()),
+            sensor_fits: Vec::new(),
             quality: None,
             problems: Vec::new(),
             status: None,
@@ -444,6 +447,12 @@ impl App {
     fn refit(&mut self) {
         let options = CalibrateOptions::new(self.model());
         self.result = calibrate(self.pairs(), &options).map_err(|e| e.to_string());
+        self.sensor_fits = self
+            .project
+            .sensors
+            .iter()
+            .map(|s| calibrate(&s.pairs, &CalibrateOptions::new(s.model)).ok())
+            .collect();
         // Small: a few pairs × 10 draws; a worker would take it for big sets.
         self.quality = tiepoint_core::report::analyze(
             self.pairs(),
