@@ -6,6 +6,7 @@
 mod cli;
 mod gui;
 mod mapping_io;
+mod motion_sync;
 mod project;
 mod refine;
 

@@ -23,11 +23,26 @@ pub struct Merge {
     pub others: Vec<(usize, FrameLoader)>,
     /// What the shown merge was made of: (sensor, first frame, count) per part.
     pub shown: Vec<(usize, usize, usize)>,
-    /// A clock-offset estimate running on a worker: (sensor, result).
-    estimating: Option<(usize, Receiver<Result<f64, String>>)>,
+    /// A clock-offset estimate running on a worker: (sensor, (offset µs, how) or why not).
+    estimating: Option<(usize, Receiver<Result<(f64, String), String>>)>,
     /// An ICP refinement running on a worker: (sensor, result).
     refining: Option<(usize, Receiver<Result<Refinement, String>>)>,
     pub status: Option<Result<String, String>>,
+}
+
+/// B's clock minus A's from the host clock both captures were recorded with.
+fn host_clock_offset(a: &std::path::Path, b: &std::path::Path) -> Result<f64, String> {
+    let index = |p: &std::path::Path| match open_path(p, &OpenOptions::default(), &mut |_| {
+        std::ops::ControlFlow::Continue(())
+    }) {
+        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => Ok(capture.index),
+        Ok(_) => Err(format!("{} is not a capture", p.display())),
+        Err(e) => Err(e.to_string()),
+    };
+    let (ia, ib) = (index(a)?, index(b)?);
+    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
+        .map(|(o, _)| o)
+        .map_err(|e| e.to_string())
 }
 
 /// `q = t · p` for every point, in f64, onto origin 0.
@@ -173,8 +188,9 @@ impl App {
         self.merge.shown = parts;
     }
 
-    /// Estimates sensor `k`'s clock offset against the active one from the recording host's
-    /// clock, on a worker (indexing both captures takes a moment on big files).
+    /// Estimates sensor `k`'s clock offset against the active one on a worker: from the moving
+    /// objects both see when both sensors have a fit (it works across recording computers),
+    /// else from the recording host's clock.
     pub(super) fn estimate_offset(&mut self, k: usize) {
         let (Some(a), Some(b)) = (
             self.project
@@ -185,26 +201,37 @@ impl App {
         ) else {
             return;
         };
+        // Both sensors in the active fit's ENU frame, when both have a fit.
+        let enu = |c: &tiepoint_core::calibrate::Calibration, frame: &Matrix4<f64>| {
+            frame * c.ecef_from_lidar
+        };
+        let motion = match (
+            self.result.as_ref().ok(),
+            self.sensor_fits.get(k).and_then(Option::as_ref),
+        ) {
+            (Some(ca), Some(cb)) => ca
+                .frame
+                .ecef_from_enu_matrix()
+                .try_inverse()
+                .map(|enu_from_ecef| (enu(ca, &enu_from_ecef), enu(cb, &enu_from_ecef))),
+            _ => None,
+        };
         let (tx, rx) = channel();
         let ctx = self.ctx.clone();
         let _ = std::thread::Builder::new()
             .name("clock offset".into())
             .spawn(move || {
-                let index =
-                    |p: &std::path::Path| match open_path(p, &OpenOptions::default(), &mut |_| {
-                        std::ops::ControlFlow::Continue(())
-                    }) {
-                        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => {
-                            Ok(capture.index)
-                        }
-                        Ok(_) => Err(format!("{} is not a capture", p.display())),
-                        Err(e) => Err(e.to_string()),
-                    };
-                let r = index(&a).and_then(|ia| {
-                    let ib = index(&b)?;
-                    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
-                        .map(|(o, _)| o)
-                        .map_err(|e| e.to_string())
+                let r = match motion {
+                    Some((ma, mb)) => {
+                        crate::motion_sync::offset_from_motion((&a, &ma), (&b, &mb), 22, 150_000.0)
+                            .map(|(o, n)| (o, format!("from {n} moving objects both sensors saw")))
+                            .map_err(|e| format!("{e:#}"))
+                    }
+                    None => Err("no fit for both sensors".to_string()),
+                }
+                .or_else(|why| {
+                    host_clock_offset(&a, &b)
+                        .map(|o| (o, format!("from the recording host's clock ({why})")))
                 });
                 let _ = tx.send(r);
                 ctx.request_repaint();
@@ -315,14 +342,14 @@ impl App {
         let Ok(r) = rx.try_recv() else { return };
         self.merge.estimating = None;
         match r {
-            Ok(offset) => {
+            Ok((offset, how)) => {
                 let own = self.project.sensors[self.active].clock_offset_us;
                 self.edit("clock offset", |p| {
                     p.sensors[k].clock_offset_us = own + offset
                 });
                 self.merge.shown.clear();
                 self.merge.status = Some(Ok(format!(
-                    "{}'s clock is {:+.3} ms from {}'s (from the recording host's clock).",
+                    "{}'s clock is {:+.3} ms from {}'s ({how}).",
                     self.project.sensors[k].name,
                     offset / 1e3,
                     self.project.sensors[self.active].name

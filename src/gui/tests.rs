@@ -555,7 +555,7 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
         .collect();
     let both = counts.iter().filter(|c| c.1 > 5 && c.2 > 5).count();
     assert!(both >= 3, "poles with points from both sensors: {counts:?}");
-    // The clock offset, from the host clock: 37.25 ms planted.
+    // The clock offset, from the traffic both sensors see: 37.25 ms planted.
     click_label(&mut h, "estimate");
     wait(&mut h, "offset", |app| {
         app.merge
@@ -564,7 +564,10 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
             .is_some_and(|s| s.as_ref().is_ok_and(|t| t.contains("clock is")))
     });
     let offset = h.state().project.sensors[1].clock_offset_us;
-    assert!((offset - 37_250.0).abs() < 100.0, "offset {offset} µs");
+    // Within a few ms with the starter-pair fit of NE (frames are 100 ms apart).
+    assert!((offset - 37_250.0).abs() < 5_000.0, "offset {offset} µs");
+    let said = h.state().merge.status.clone().unwrap().unwrap();
+    assert!(said.contains("moving objects"), "{said}");
     // ICP against NE: SW's pairs spoiled by 0.3 m first, as a rushed pairing would be.
     let active = 1;
     h.state_mut().edit("spoil SW", move |p| {
