@@ -88,3 +88,70 @@ fn sync_cli_prints_json_and_refuses_clouds() {
             && String::from_utf8_lossy(&out.stderr).contains("needs packet timestamps")
     );
 }
+
+/// Runs the binary; panics with its stderr when it fails.
+fn tiepoint(args: &[&str]) -> Vec<u8> {
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
+#[test]
+fn sync_cli_estimates_the_offset_from_the_traffic_given_both_calibrations() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/sample_data/site");
+    let tmp = tempfile::tempdir().unwrap();
+    // SW's pairs: its surveyed poles, placed in its frame by the truth (a perfect pairing).
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(format!("{dir}/truth.json")).unwrap())
+            .unwrap();
+    let m: Vec<Vec<f64>> =
+        serde_json::from_value(truth["sensors"][1]["ecef_from_lidar"].clone()).unwrap();
+    let lidar_from_ecef = nalgebra::Matrix4::from_fn(|r, c| m[r][c])
+        .try_inverse()
+        .unwrap();
+    let survey =
+        tiepoint_core::pairs::read_pairs_csv(Path::new(&format!("{dir}/survey.csv"))).unwrap();
+    let mut csv = String::from("id,label,x,y,z,lat,lon,h,source,enabled\n");
+    for s in survey.iter().filter(|s| s.label.contains("pole")) {
+        let h = s.h_m.unwrap();
+        let e = tiepoint_core::geodesy::Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, h).to_ecef();
+        let p = lidar_from_ecef.transform_point(&e.into());
+        csv += &format!(
+            "{},{},{},{},{},{},{},{h},gnss,true\n",
+            s.id, s.label, p.x, p.y, p.z, s.lat_deg, s.lon_deg
+        );
+    }
+    let sw_pairs = tmp.path().join("sw_pairs.csv");
+    std::fs::write(&sw_pairs, csv).unwrap();
+    let (ne, sw) = (tmp.path().join("ne.json"), tmp.path().join("sw.json"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    tiepoint(&[
+        "fit",
+        "--pairs",
+        &format!("{dir}/ne_starter_pairs.csv"),
+        "-o",
+        &s(&ne),
+    ]);
+    tiepoint(&["fit", "--pairs", &s(&sw_pairs), "-o", &s(&sw)]);
+    let out = tiepoint(&[
+        "sync",
+        &format!("{dir}/ne.pcap"),
+        &format!("{dir}/sw.pcap"),
+        "--calibrations",
+        &s(&ne),
+        &s(&sw),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+    assert_eq!(v["offset_source"], "moving objects");
+    let offset = v["offset_us"].as_f64().unwrap();
+    // 37.25 ms planted; within a few ms with NE's five starter pairs.
+    assert!((offset - 37_250.0).abs() < 5_000.0, "{offset} µs");
+}

@@ -18,9 +18,42 @@ pub struct SyncArgs {
     /// B's clock minus A's, µs, when known (else estimated from the recording host's clock).
     #[arg(long)]
     pub offset_us: Option<f64>,
+    /// Calibrations of A and B: estimate the offset from the moving objects both sensors see
+    /// (for captures recorded on different computers, where host clocks say nothing).
+    #[arg(long, num_args = 2, value_names = ["A.json", "B.json"], conflicts_with = "offset_us")]
+    pub calibrations: Option<Vec<PathBuf>>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// B's clock minus A's from their traffic, both sensors put in A's ENU frame by their
+/// calibration documents.
+fn motion_offset(
+    a: &std::path::Path,
+    b: &std::path::Path,
+    cal_a: &std::path::Path,
+    cal_b: &std::path::Path,
+) -> anyhow::Result<(f64, usize)> {
+    use tiepoint_core::calibration::CalibrationDocument;
+    use tiepoint_core::geodesy::LocalFrame;
+    let read = |p: &std::path::Path| -> anyhow::Result<CalibrationDocument> {
+        let text = std::fs::read_to_string(p)
+            .map_err(|e| anyhow::anyhow!("cannot read the calibration {}: {e}", p.display()))?;
+        serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{} is not a tiepoint calibration: {e}", p.display()))
+    };
+    let (da, db) = (read(cal_a)?, read(cal_b)?);
+    let frame = LocalFrame::new(da.origin);
+    let Some(enu_from_ecef) = frame.ecef_from_enu_matrix().try_inverse() else {
+        bail!("{}: its local frame cannot be inverted", cal_a.display());
+    };
+    crate::motion_sync::offset_from_motion(
+        (a, &(enu_from_ecef * da.ecef_from_lidar_matrix())),
+        (b, &(enu_from_ecef * db.ecef_from_lidar_matrix())),
+        50,
+        150_000.0,
+    )
 }
 
 pub fn run(args: &SyncArgs) -> anyhow::Result<()> {
@@ -35,7 +68,15 @@ pub fn run(args: &SyncArgs) -> anyhow::Result<()> {
         }
     };
     let (a, b) = (open(&args.a)?, open(&args.b)?);
-    let r = synchronise(&a, &b, args.offset_us)?;
+    let motion = match &args.calibrations {
+        Some(c) => Some(motion_offset(&args.a, &args.b, &c[0], &c[1])?),
+        None => None,
+    };
+    let mut r = synchronise(&a, &b, args.offset_us.or(motion.map(|m| m.0)))?;
+    if let Some((_, objects)) = motion {
+        r.offset_source = "moving objects";
+        eprintln!("offset from {objects} moving objects both sensors saw");
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());

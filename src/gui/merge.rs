@@ -16,6 +16,9 @@ use super::App;
 use super::frames::{FrameLoader, FrameRequest, ground_height};
 use crate::project::Refinement;
 
+/// B's clock minus A's in µs and how it was found, or why there is none.
+type OffsetEstimate = Result<(f64, String), String>;
+
 #[derive(Default)]
 pub struct Merge {
     pub on: bool,
@@ -24,7 +27,7 @@ pub struct Merge {
     /// What the shown merge was made of: (sensor, first frame, count) per part.
     pub shown: Vec<(usize, usize, usize)>,
     /// A clock-offset estimate running on a worker: (sensor, (offset µs, how) or why not).
-    estimating: Option<(usize, Receiver<Result<(f64, String), String>>)>,
+    estimating: Option<(usize, Receiver<OffsetEstimate>)>,
     /// An ICP refinement running on a worker: (sensor, result).
     refining: Option<(usize, Receiver<Result<Refinement, String>>)>,
     pub status: Option<Result<String, String>>,
