@@ -50,6 +50,8 @@ pub struct Georef {
 }
 
 pub enum MapEvent {
+    /// A pair's marker was clicked.
+    Selected(usize),
     Clicked {
         lat_deg: f64,
         lon_deg: f64,
@@ -430,7 +432,19 @@ impl MapView {
                 );
             }
         }
+        let on_marker = |p: Pos2| {
+            markers
+                .iter()
+                .filter(|m| m.index < usize::MAX / 2) // pairs, not surveyed points or the pick
+                .find(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
+                .map(|m| m.index)
+        };
         if response.clicked()
+            && let Some(p) = response.interact_pointer_pos()
+            && let Some(i) = on_marker(p)
+        {
+            events.push(MapEvent::Selected(i));
+        } else if response.clicked()
             && let Some(p) = response.interact_pointer_pos()
         {
             let (lat, lon) = self

@@ -188,6 +188,15 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     assert_ne!(rmse(app), rmse_h, "the new pair takes part in the fit");
     click_label(&mut h, "M1"); // it shows in the pair table
     assert_eq!(h.state().selected, Some(5));
+    // A pair's marker on the map selects it (and the map centres on it).
+    let f05 = h.state().pairs()[0].clone();
+    let at = h
+        .state()
+        .map_view
+        .screen_of(f05.lat_deg, f05.lon_deg)
+        .unwrap();
+    click_at(&mut h, at);
+    assert_eq!(h.state().selected, Some(0));
 
     // Back to rigid: it needs heights, so the fit says what to do; M1 becomes a check pair.
     click_first(&mut h, "rigid");
@@ -210,7 +219,7 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     assert!(rmse(h.state()).is_finite() && rmse0.is_finite());
 
     // Toggle (Space), delete (Del), undo and redo on the keyboard.
-    click_label(&mut h, "F05");
+    click_first(&mut h, "F05");
     let n = h.state().pairs().len();
     h.key_press(egui::Key::Space);
     h.step();
@@ -236,7 +245,7 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     assert_eq!(h.state().pairs()[0].id, "F05");
 
     // Edit: the role of the selected pair, through its combo box in the table.
-    click_label(&mut h, "F42");
+    click_first(&mut h, "F42");
     let i = h.state().selected.unwrap();
     let mut edited = h.state().pairs()[i].clone();
     edited.label = "sign post 6 (north face)".into();
@@ -258,7 +267,7 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
         return;
     };
     click_first(&mut h, "similarity");
-    click_label(&mut h, "F11");
+    click_first(&mut h, "F11");
     h.key_press(egui::Key::Space);
     h.step();
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
@@ -280,7 +289,7 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     assert_eq!(h.state().model(), Model::Similarity);
 
     // An edit, then the app dies without saving: the autosave is there...
-    click_label(&mut h, "F26");
+    click_first(&mut h, "F26");
     h.key_press(egui::Key::Delete);
     h.step();
     let edited = h.state().project.clone();

@@ -360,8 +360,10 @@ impl App {
         let cloud = shown.as_ref().map(|(g, p)| (*g, p));
         let events = self.map_view.map_ui(ui, &markers, georef.as_ref(), cloud);
         let mut moved: Option<(usize, f64, f64)> = None;
+        let mut selected = None;
         for e in events {
             match e {
+                MapEvent::Selected(i) => selected = Some(i),
                 MapEvent::Clicked { lat_deg, lon_deg } => {
                     self.status = Some(Ok(format!(
                         "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}",
@@ -382,6 +384,11 @@ impl App {
                     }
                 }
             }
+        }
+        // A pair's own marker selects it; a surveyed point's (not yet a pair) does nothing.
+        if let Some(i) = selected.filter(|&i| i < self.pairs().len()) {
+            let ctx = ui.ctx().clone();
+            self.select_pair(i, &ctx);
         }
         if let Some((i, lat, lon)) = moved {
             let active = self.active;
