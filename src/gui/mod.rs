@@ -195,6 +195,8 @@ pub struct App {
     ctx: egui::Context,
     live: live_panel::LivePanel,
     merge: merge::Merge,
+    /// The window title last set (set again only when it changes).
+    shown_title: String,
 }
 
 impl App {
@@ -231,6 +233,7 @@ impl App {
             ctx: ctx.clone(),
             live: live_panel::LivePanel::default(),
             merge: merge::Merge::default(),
+            shown_title: String::new(),
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -866,7 +869,11 @@ impl App {
 impl eframe::App for App {
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
-        ctx.send_viewport_cmd(egui::ViewportCommand::Title(self.title()));
+        let title = self.title();
+        if title != self.shown_title {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Title(title.clone()));
+            self.shown_title = title;
+        }
         self.dropped_files_ui(&ctx);
         self.shortcuts(&ctx);
         self.poll_dialog(&ctx);
