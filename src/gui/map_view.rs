@@ -247,7 +247,7 @@ impl MapView {
                 .as_ref()
                 .map_or("none".to_string(), |s| s.name().to_string());
             let mut chosen = None;
-            egui::ComboBox::from_id_salt("basemap")
+            let combo = egui::ComboBox::from_id_salt("basemap")
                 .selected_text(format!("Map: {current}"))
                 .show_ui(ui, |ui| {
                     if let Some(p) = project_source
@@ -270,6 +270,7 @@ impl MapView {
                         }
                     }
                 });
+            super::name_widget(&combo.response, egui::Role::ComboBox, "map source");
             if let Some(TileSource::Xyz {
                 terms: Some(t),
                 name,
@@ -315,7 +316,7 @@ impl MapView {
                 }
             });
             ui.checkbox(&mut self.show_cloud, "cloud");
-            egui::ComboBox::from_id_salt("map cloud colour")
+            let combo = egui::ComboBox::from_id_salt("map cloud colour")
                 .selected_text(match self.cloud_colour {
                     CloudColour::Height => "by height",
                     CloudColour::Intensity => "by intensity",
@@ -328,6 +329,7 @@ impl MapView {
                         "by intensity",
                     );
                 });
+            super::name_widget(&combo.response, egui::Role::ComboBox, "cloud colour on the map");
             ui.add(egui::Slider::new(&mut self.cloud_opacity, 0.0..=1.0).text("opacity"));
             ui.checkbox(&mut self.show_rings, "zones");
             ui.checkbox(&mut self.show_residuals, "residuals");

@@ -91,6 +91,11 @@ fn status_ui(ui: &mut egui::Ui, status: &Option<Result<String, String>>) {
     }
 }
 
+/// Gives a widget without a visible label its name for screen readers (and the UI tests).
+fn name_widget(r: &egui::Response, role: egui::Role, name: &str) {
+    r.widget_info(|| egui::WidgetInfo::labeled(role, true, name));
+}
+
 /// The bundled site: beside the working directory (`cargo run`) or the source tree.
 fn find_site() -> Option<PathBuf> {
     [

@@ -216,7 +216,7 @@ impl PointView {
         ui.horizontal_wrapped(|ui| {
             let before = self.style.mode;
             let has_rgb = self.points.as_ref().is_some_and(|p| p.rgb.is_some());
-            egui::ComboBox::from_id_salt("colour by")
+            let combo = egui::ComboBox::from_id_salt("colour by")
                 .selected_text(format!("Colour: {}", self.style.mode.name()))
                 .show_ui(ui, |ui| {
                     for m in ColourMode::ALL {
@@ -226,6 +226,7 @@ impl PointView {
                         });
                     }
                 });
+            super::name_widget(&combo.response, egui::Role::ComboBox, "colour by");
             if self.style.mode != before {
                 self.style.range = self.default_range(self.style.mode);
             }
@@ -258,13 +259,14 @@ impl PointView {
             ui.checkbox(&mut self.style.hide_moving, "hide moving")
                 .on_hover_text("Hides points in voxels few of the accumulated frames hit (needs 3 frames or more)");
             ui.separator();
-            egui::ComboBox::from_id_salt("snap")
+            let combo = egui::ComboBox::from_id_salt("snap")
                 .selected_text(format!("Snap: {}", self.snap_mode.name()))
                 .show_ui(ui, |ui| {
                     for m in SNAP_MODES {
                         ui.selectable_value(&mut self.snap_mode, m, m.name());
                     }
                 });
+            super::name_widget(&combo.response, egui::Role::ComboBox, "snap mode");
             ui.separator();
             let mut top = self.camera.projection == Projection::Orthographic;
             if ui

@@ -54,7 +54,7 @@ impl App {
                 .collect();
             if names.len() > 1 {
                 let mut active = self.active;
-                egui::ComboBox::from_id_salt("sensor")
+                let combo = egui::ComboBox::from_id_salt("sensor")
                     .selected_text(format!(
                         "Sensor {}",
                         names.get(active).cloned().unwrap_or_default()
@@ -64,6 +64,7 @@ impl App {
                             ui.selectable_value(&mut active, k, n);
                         }
                     });
+                super::name_widget(&combo.response, egui::Role::ComboBox, "sensor");
                 if active != self.active {
                     self.active = active;
                     self.selected = None;
@@ -227,19 +228,24 @@ impl App {
             ui.end_row();
             for (i, p) in self.pairs().iter().enumerate() {
                 let mut q = p.clone();
-                ui.checkbox(&mut q.enabled, "");
+                let on = ui.checkbox(&mut q.enabled, "");
+                let enabled = q.enabled;
+                on.widget_info(|| {
+                    egui::WidgetInfo::selected(egui::Role::CheckBox, true, enabled, format!("use {}", p.id))
+                });
                 let selected = self.selected == Some(i);
                 if ui.selectable_label(selected, &p.id).clicked() {
                     select = Some(i);
                 }
                 ui.label(&p.label);
-                egui::ComboBox::from_id_salt(("role", i))
+                let role = egui::ComboBox::from_id_salt(("role", i))
                     .selected_text(q.role.as_str())
                     .width(56.0)
                     .show_ui(ui, |ui| {
                         ui.selectable_value(&mut q.role, Role::Fit, "fit");
                         ui.selectable_value(&mut q.role, Role::Check, "check");
                     });
+                super::name_widget(&role.response, egui::Role::ComboBox, &format!("role of {}", p.id));
                 ui.label(p.source.as_str());
                 match results[i] {
                     Some((r, loo, outlier)) => {
