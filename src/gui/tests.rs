@@ -324,6 +324,11 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     click_label(&mut h, "Top-down");
     h.step();
     h.snapshot_options("main_window_top_down", &options);
+    // The export dialog over it, previewing the calibration document.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
+    h.run_steps(3);
+    assert!(h.state().export.open);
+    h.snapshot_options("export_dialog", &options);
 }
 
 /// The engineer's session on the sample site: starter pairs, then poles clicked in the cloud
