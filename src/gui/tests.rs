@@ -55,6 +55,9 @@ fn harness(start: Start) -> Option<Harness<'static, App>> {
         unsafe {
             std::env::set_var("XDG_CONFIG_HOME", home.join("config"));
             std::env::set_var("XDG_DATA_HOME", home.join("data"));
+            // A capture without a project shows OpenStreetMap: its (failing, offline) tile
+            // requests must not fill the user's cache either.
+            std::env::set_var("XDG_CACHE_HOME", home.join("cache"));
         }
     });
     let mut h = Harness::builder()
