@@ -676,9 +676,17 @@ impl App {
         }
     }
 
-    /// Ctrl+S: saves where the project lives, or asks where when it never was saved.
+    /// Ctrl+S: saves where the project lives, or asks where when it never was saved. The
+    /// bundled sample site stays as shipped: work on it is saved as a new project.
     fn save_or_ask(&mut self, ctx: &egui::Context) {
-        if self.project_path.is_some() {
+        let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
+        let here = self.project_path.as_ref().and_then(|p| p.canonicalize().ok());
+        if bundled.is_some() && bundled == here {
+            self.status = Some(Ok(
+                "The sample site stays as shipped: choose where to save your project.".into(),
+            ));
+            self.ask(Ask::SaveAs, ctx);
+        } else if self.project_path.is_some() {
             self.save(None);
         } else {
             self.ask(Ask::SaveAs, ctx);
