@@ -680,7 +680,10 @@ impl App {
     /// bundled sample site stays as shipped: work on it is saved as a new project.
     fn save_or_ask(&mut self, ctx: &egui::Context) {
         let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
-        let here = self.project_path.as_ref().and_then(|p| p.canonicalize().ok());
+        let here = self
+            .project_path
+            .as_ref()
+            .and_then(|p| p.canonicalize().ok());
         if bundled.is_some() && bundled == here {
             self.status = Some(Ok(
                 "The sample site stays as shipped: choose where to save your project.".into(),
