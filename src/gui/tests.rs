@@ -111,6 +111,11 @@ fn click_first(h: &mut Harness<'static, App>, label: &str) {
     h.step();
 }
 
+/// The sample site's ground truth (poses, clock offsets) from its `truth.json`.
+fn truth(site: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(site.join("truth.json")).unwrap()).unwrap()
+}
+
 fn rmse(app: &App) -> f64 {
     app.result.as_ref().map_or(f64::NAN, |c| c.rmse.horizontal)
 }
@@ -343,9 +348,7 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
     let Some(mut h) = harness(Start::Project(project)) else {
         return;
     };
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).unwrap())
-            .unwrap();
+    let truth = truth(dir.path());
     let ne = &truth["sensors"][0];
     let offset_from_truth = |app: &App| {
         let s = app.result.as_ref().unwrap().sensor;
@@ -496,17 +499,15 @@ fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
 }
 
 /// Two sensors: SW gets pairs (its surveyed poles, placed in its frame by the truth), the
-/// views merge it into NE's frame with frames matched in time, and the clock offset is
-/// estimated from the recording host's clock (the site plants 37.25 ms).
+/// views merge it into NE's frame with frames matched in time, the clock offset is estimated
+/// from the traffic both see (the site plants 37.25 ms), and ICP refines a spoiled SW.
 #[test]
 fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     let (dir, project) = site_copy();
     let Some(mut h) = harness(Start::Project(project)) else {
         return;
     };
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("truth.json")).unwrap())
-            .unwrap();
+    let truth = truth(dir.path());
     let sw = &truth["sensors"][1];
     let m: Vec<Vec<f64>> = serde_json::from_value(sw["ecef_from_lidar"].clone()).unwrap();
     let ecef_from_lidar = nalgebra::Matrix4::from_fn(|r, c| m[r][c]);
