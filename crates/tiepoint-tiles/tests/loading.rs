@@ -106,11 +106,13 @@ fn serve(stream: TcpStream, log: &Mutex<Vec<(String, String)>>, answer: &Answer)
         };
         let (status, body, delay) = answer(&path, nth);
         std::thread::sleep(delay);
-        let head = format!(
+        let mut reply = format!(
             "HTTP/1.1 {status} X\r\nContent-Length: {}\r\nContent-Type: image/png\r\n\r\n",
             body.len()
-        );
-        if out.write_all(head.as_bytes()).is_err() || out.write_all(&body).is_err() {
+        )
+        .into_bytes();
+        reply.extend_from_slice(&body);
+        if out.write_all(&reply).is_err() {
             return;
         }
     }
@@ -480,9 +482,16 @@ fn the_test_server_speaks_http() {
     let mut s = TcpStream::connect(server.base.trim_start_matches("http://")).unwrap();
     s.write_all(b"GET /1/2/3.png HTTP/1.1\r\nHost: x\r\nUser-Agent: raw\r\n\r\n")
         .unwrap();
+    // TCP may deliver the reply in pieces: read until the announced body is all here.
+    let mut got = Vec::new();
     let mut buf = [0u8; 128];
-    let n = s.read(&mut buf).unwrap();
-    let text = String::from_utf8_lossy(&buf[..n]);
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    while !got.ends_with(b"\r\n\r\nok") {
+        let n = s.read(&mut buf).unwrap();
+        assert!(n > 0, "closed early: {}", String::from_utf8_lossy(&got));
+        got.extend_from_slice(&buf[..n]);
+    }
+    let text = String::from_utf8_lossy(&got);
     assert!(
         text.starts_with("HTTP/1.1 200") && text.ends_with("ok"),
         "{text}"
