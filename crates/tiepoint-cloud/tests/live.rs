@@ -270,11 +270,12 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
             s.write_all(l.as_bytes()).unwrap();
             std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(800));
+        std::thread::sleep(Duration::from_millis(2500));
     });
     let rover = Rover::connect_tcp(&addr).unwrap();
-    rover.record_point(0.6, false);
-    let deadline = Instant::now() + Duration::from_secs(5);
+    // A window well beyond the ~0.3 s the feeder needs, so a loaded machine still fits it.
+    rover.record_point(2.0, false);
+    let deadline = Instant::now() + Duration::from_secs(10);
     let point = loop {
         if let Some(r) = rover.recorded() {
             break r.unwrap();
@@ -311,12 +312,18 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
             s.write_all(gga(k, lat0, lon0, 5, msl, n).as_bytes())
                 .unwrap();
         }
-        std::thread::sleep(Duration::from_millis(700));
+        std::thread::sleep(Duration::from_millis(2000));
     });
     let rover = Rover::connect_tcp(&addr).unwrap();
-    rover.record_point(0.4, false);
-    std::thread::sleep(Duration::from_millis(600));
-    let err = rover.recorded().unwrap().unwrap_err();
+    rover.record_point(1.5, false);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let err = loop {
+        if let Some(r) = rover.recorded() {
+            break r.unwrap_err();
+        }
+        assert!(Instant::now() < deadline, "the refusal never came");
+        std::thread::sleep(Duration::from_millis(20));
+    };
     assert!(err.to_string().contains("5 rejected"), "{err}");
     feeder.join().unwrap();
     assert!(Rover::connect_tcp("127.0.0.1:1").is_err());

@@ -215,7 +215,8 @@ fn read_loop(mut reader: impl BufRead, shared: &Mutex<Shared>) {
                     satellites: g.satellites,
                     hdop: g.hdop,
                 };
-                if let Some(a) = s.averaging.as_mut() {
+                // Only fixes inside the asked window count, however late `recorded` is asked.
+                if let Some(a) = s.averaging.as_mut().filter(|a| Instant::now() < a.until) {
                     let ok = fix.quality == RTK_FIXED
                         || (a.accept_float && matches!(fix.quality, 1 | 2 | 5));
                     if ok {
