@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use eframe::egui::{self, Color32};
 use tiepoint_cloud::live::rover::{Rover, quality_name};
+use tiepoint_cloud::live::serial::BAUD_RATES;
 use tiepoint_cloud::live::{ListenOptions, Listener};
 use tiepoint_core::pairs::{Pair, Role, Source};
 use tiepoint_render::{Layer, PackedPoints};
@@ -29,6 +30,8 @@ pub struct LivePanel {
     pub error: Option<String>,
     pub rover_open: bool,
     pub rover_addr: String,
+    /// The serial port's speed; None keeps what the port is set to.
+    pub rover_baud: Option<u32>,
     pub rover: Option<Rover>,
     pub seconds: f64,
     pub accept_float: bool,
@@ -48,6 +51,7 @@ impl Default for LivePanel {
             error: None,
             rover_open: false,
             rover_addr: "192.168.1.50:5017".into(),
+            rover_baud: Some(115_200),
             rover: None,
             seconds: 10.0,
             accept_float: false,
@@ -187,11 +191,26 @@ impl App {
                 ui.label("NMEA (GGA, GST) from the receiver or NTRIP client's TCP port (host:port), or a serial port (/dev/ttyUSB0):");
                 ui.horizontal(|ui| {
                     ui.add(egui::TextEdit::singleline(&mut live.rover_addr).desired_width(180.0));
+                    let serial = live.rover_addr.trim().starts_with('/');
+                    if serial {
+                        let shown = |b: Option<u32>| b.map_or("speed as set".to_string(), |b| format!("{b} baud"));
+                        let combo = egui::ComboBox::from_id_salt("rover baud")
+                            .selected_text(shown(live.rover_baud))
+                            .show_ui(ui, |ui| {
+                                for b in std::iter::once(None).chain(BAUD_RATES.map(Some)) {
+                                    ui.selectable_value(&mut live.rover_baud, b, shown(b));
+                                }
+                            });
+                        super::name_widget(&combo.response, egui::Role::ComboBox, "serial speed");
+                        combo
+                            .response
+                            .on_hover_text("The receiver's serial speed (USB receivers ignore it)");
+                    }
                     if live.rover.is_none() {
                         if ui.button("Connect").clicked() {
                             let addr = live.rover_addr.trim();
-                        let opened = if addr.starts_with('/') {
-                            Rover::open_serial(addr)
+                        let opened = if serial {
+                            Rover::open_serial(addr, live.rover_baud)
                         } else {
                             Rover::connect_tcp(addr)
                         };
@@ -242,9 +261,15 @@ impl App {
                     }
                 }
                 ui.label(format!(
-                    "{} sentences, {} with bad checksums",
-                    s.sentences, s.checksum_errors
+                    "{} sentences, {} with bad checksums, {} unreadable lines",
+                    s.sentences, s.checksum_errors, s.other_errors
                 ));
+                if s.sentences == 0 && s.checksum_errors + s.other_errors >= 3 {
+                    ui.colored_label(
+                        Color32::YELLOW,
+                        "Nothing readable arrives: the serial speed is probably wrong; try another one (Disconnect, choose, Connect).",
+                    );
+                }
                 if let Some(e) = &s.error {
                     ui.colored_label(Color32::LIGHT_RED, e);
                 }

@@ -498,6 +498,72 @@ fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
     assert!(h.state().live.listener.is_none());
 }
 
+/// On site with a rover on a serial port (a pseudo-terminal standing in for the USB-serial
+/// adapter): connect at a chosen speed, see the RTK-fixed solution, record a point into the
+/// survey with its ellipsoidal height.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_rover_on_a_serial_port_records_a_survey_point() {
+    use std::io::Write;
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let (mut master, slave) = tiepoint_cloud::live::serial::pseudo_terminal().unwrap();
+    let surveyed = h.state().project.survey.len();
+    h.state_mut().live.rover_open = true;
+    h.state_mut().live.rover_addr = slave;
+    h.state_mut().live.rover_baud = Some(9600);
+    h.state_mut().live.seconds = 1.0;
+    h.run_steps(3);
+    assert!(
+        h.query_by_label("serial speed").is_some(),
+        "a serial port offers its speed"
+    );
+    click_label(&mut h, "Connect");
+    // One RTK-fixed GGA per 50 ms at (39.5446700 N, 119.8088400 W), MSL 1392.512 m, N -22.381 m.
+    let feeding = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let more = feeding.clone();
+    let feeder = std::thread::spawn(move || {
+        let body =
+            "GNGGA,180000.00,3932.68020,N,11948.53040,W,4,14,0.7,1392.512,M,-22.381,M,1.0,0001";
+        let cs = body.bytes().fold(0u8, |a, b| a ^ b);
+        while more.load(std::sync::atomic::Ordering::Relaxed) {
+            if master
+                .write_all(format!("${body}*{cs:02X}\r\n").as_bytes())
+                .is_err()
+            {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    });
+    wait(&mut h, "an RTK fix", |app| {
+        app.live
+            .rover
+            .as_ref()
+            .is_some_and(|r| r.state().last.is_some_and(|f| f.quality == 4))
+    });
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains("RTK fixed").is_some(),
+        "the fix quality is shown"
+    );
+    click_label(&mut h, "Record point");
+    wait(&mut h, "the recorded point", |app| {
+        app.project.survey.len() > surveyed
+    });
+    feeding.store(false, std::sync::atomic::Ordering::Relaxed);
+    feeder.join().unwrap();
+    let p = h.state().project.survey.last().unwrap().clone();
+    assert!((p.lat_deg - 39.54467).abs() < 1e-8, "{}", p.lat_deg);
+    assert!((p.lon_deg + 119.80884).abs() < 1e-8, "{}", p.lon_deg);
+    let eh = p.h_m.unwrap();
+    assert!((eh - (1392.512 - 22.381)).abs() < 1e-6, "ellipsoidal {eh}");
+    click_label(&mut h, "Disconnect");
+    assert!(h.state().live.rover.is_none());
+}
+
 /// Two sensors: SW gets pairs (its surveyed poles, placed in its frame by the truth), the
 /// views merge it into NE's frame with frames matched in time, the clock offset is estimated
 /// from the traffic both see (the site plants 37.25 ms), and ICP refines a spoiled SW.

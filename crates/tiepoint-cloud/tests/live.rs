@@ -327,7 +327,7 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     assert!(err.to_string().contains("5 rejected"), "{err}");
     feeder.join().unwrap();
     assert!(Rover::connect_tcp("127.0.0.1:1").is_err());
-    let e = Rover::open_serial("/dev/ttyNOPE0")
+    let e = Rover::open_serial("/dev/ttyNOPE0", Some(115200))
         .err()
         .unwrap()
         .to_string();
@@ -338,10 +338,48 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     // A log file read like a serial port.
     let log = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(log.path(), gga(1, lat0, lon0, RTK_FIXED, msl, n)).unwrap();
-    let r = Rover::open_serial(log.path().to_str().unwrap()).unwrap();
+    let r = Rover::open_serial(log.path().to_str().unwrap(), None).unwrap();
     let t = Instant::now();
     while r.state().last.is_none() && t.elapsed() < Duration::from_secs(2) {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert_eq!(r.state().last.unwrap().quality, RTK_FIXED);
+}
+
+/// A pseudo-terminal is a real tty, as a USB-serial adapter is: the rover sets its speed,
+/// reads raw bytes, keeps a line cut by a quiet spell, and counts a wrong speed's garbage
+/// instead of giving up.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_rover_on_a_serial_port_gets_its_speed_and_survives_quiet_spells_and_garbage() {
+    use tiepoint_cloud::live::serial;
+    let (mut master, slave) = serial::pseudo_terminal().unwrap();
+    let rover = Rover::open_serial(&slave, Some(38400)).unwrap();
+    let port = serial::open(&slave, None).unwrap();
+    assert!(port.is_terminal);
+    assert_eq!(serial::input_baud(&port.file), Some(38400));
+
+    let (lat0, lon0, msl, n) = (39.5446700, -119.8088400, 1392.512, -22.381);
+    // What a receiver at another speed looks like: not text, not NMEA.
+    master
+        .write_all(&[0xff, 0xfe, 0x80, b'\n', 0xc3, b'x', b'\n'])
+        .unwrap();
+    let line = gga(7, lat0, lon0, RTK_FIXED, msl, n);
+    let (head, tail) = line.split_at(30);
+    master.write_all(head.as_bytes()).unwrap();
+    // Longer than the port's read timeout: the reader wakes with half a line.
+    std::thread::sleep(Duration::from_millis(1200));
+    assert!(rover.state().last.is_none());
+    master.write_all(tail.as_bytes()).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while rover.state().last.is_none() {
+        assert!(Instant::now() < deadline, "the fix never arrived");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let s = rover.state();
+    let fix = s.last.unwrap();
+    assert_eq!(fix.quality, RTK_FIXED);
+    assert!((fix.lat_deg - lat0).abs() < 1e-9 && (fix.lon_deg - lon0).abs() < 1e-9);
+    assert_eq!(s.other_errors, 2, "both garbage lines counted");
+    assert!(s.connected && s.error.is_none(), "{:?}", s.error);
 }

@@ -4,6 +4,7 @@
 pub mod listener;
 pub mod replay;
 pub mod rover;
+pub mod serial;
 pub mod splitter;
 
 pub use listener::{ListenError, ListenOptions, Listener, StreamHealth};

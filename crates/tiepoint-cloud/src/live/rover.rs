@@ -1,18 +1,23 @@
 //! A GNSS rover's NMEA stream (TCP, as NTRIP clients and receivers offer one, or a serial
-//! device read as a file) turned into survey points: fix quality, satellites, HDOP and the
+//! port set to the receiver's speed) turned into survey points: fix quality, satellites, HDOP and the
 //! receiver's σ (GST) kept current, and "record point" averaging N seconds of RTK-fixed
 //! solutions into latitude, longitude and *ellipsoidal* height (GGA gives height above the
 //! geoid plus the geoid separation; the sum is what the fit needs).
 
 use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use super::serial::{self, SerialError};
 use crate::velodyne::{NmeaError, NmeaSentence, parse_nmea};
 
 /// GGA fix quality 4: RTK fixed, the centimetre solution.
 pub const RTK_FIXED: u8 = 4;
+/// NMEA sentences are at most 82 characters; anything this long without a line end is noise
+/// (a wrong baud rate) and is dropped.
+const MAX_LINE: usize = 1024;
 /// WGS 84 radius for turning degrees of spread into metres (small spreads only).
 const R_M: f64 = 6_371_000.0;
 
@@ -71,10 +76,8 @@ pub struct SurveyPoint {
 pub enum RoverError {
     #[error("cannot connect to the rover at {addr}: {why}")]
     Connect { addr: String, why: String },
-    #[error(
-        "cannot open the serial port {path}: {why} (is the receiver plugged in, and may this user read it? set its speed first: stty -F {path} 115200)"
-    )]
-    Serial { path: String, why: String },
+    #[error(transparent)]
+    Serial(#[from] SerialError),
     #[error(
         "no usable fixes in {seconds:.0} s ({rejected} rejected as not RTK fixed); wait for a fixed solution or accept float"
     )]
@@ -98,6 +101,14 @@ struct Shared {
 
 pub struct Rover {
     shared: Arc<Mutex<Shared>>,
+    /// Set when the rover is dropped: the reader thread ends at its next read timeout.
+    stop: Arc<AtomicBool>,
+}
+
+impl Drop for Rover {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
 }
 
 impl Rover {
@@ -108,31 +119,33 @@ impl Rover {
             why: e.to_string(),
         })?;
         let _ = stream.set_read_timeout(Some(Duration::from_millis(500)));
-        Ok(Self::from_reader(BufReader::new(stream)))
+        Ok(Self::start(BufReader::new(stream), false))
     }
 
-    /// Reads NMEA from a serial device (`/dev/ttyUSB0`, `/dev/ttyACM0`), already set to the
-    /// receiver's speed.
-    pub fn open_serial(path: &str) -> Result<Self, RoverError> {
-        let f = std::fs::File::open(path).map_err(|e| RoverError::Serial {
-            path: path.to_string(),
-            why: e.to_string(),
-        })?;
-        Ok(Self::from_reader(BufReader::new(f)))
+    /// Reads NMEA from a serial port (`/dev/ttyUSB0`, `/dev/ttyACM0`) set to raw 8-N-1 at
+    /// `baud` (None keeps the speed the port has), or from a log file at that path.
+    pub fn open_serial(path: &str, baud: Option<u32>) -> Result<Self, RoverError> {
+        let port = serial::open(path, baud)?;
+        Ok(Self::start(BufReader::new(port.file), port.is_terminal))
     }
 
-    /// Reads NMEA from any line source: a serial device opened as a file (set its baud rate
-    /// first, e.g. `stty -F /dev/ttyUSB0 115200`), a log file, a socket.
+    /// Reads NMEA from any line source (a log file, a socket) until it ends.
     pub fn from_reader(reader: impl BufRead + Send + 'static) -> Self {
+        Self::start(reader, false)
+    }
+
+    /// `quiet_is_not_end`: a read of nothing means a quiet terminal, not the end of the stream.
+    fn start(reader: impl BufRead + Send + 'static, quiet_is_not_end: bool) -> Self {
         let shared = Arc::new(Mutex::new(Shared::default()));
         if let Ok(mut s) = shared.lock() {
             s.state.connected = true;
         }
-        let s = shared.clone();
+        let stop = Arc::new(AtomicBool::new(false));
+        let (s, st) = (shared.clone(), stop.clone());
         let _ = std::thread::Builder::new()
             .name("rover".into())
-            .spawn(move || read_loop(reader, &s));
-        Self { shared }
+            .spawn(move || read_loop(reader, &s, &st, quiet_is_not_end));
+        Self { shared, stop }
     }
 
     pub fn state(&self) -> RoverState {
@@ -171,19 +184,34 @@ impl Rover {
     }
 }
 
-fn read_loop(mut reader: impl BufRead, shared: &Mutex<Shared>) {
-    let mut line = String::new();
-    loop {
-        line.clear();
-        match reader.read_line(&mut line) {
+fn read_loop(
+    mut reader: impl BufRead,
+    shared: &Mutex<Shared>,
+    stop: &AtomicBool,
+    quiet_is_not_end: bool,
+) {
+    // Bytes, not text: a wrong baud rate gives garbage that must count as errors, not end
+    // the connection. A line cut by a read timeout keeps its start for the next read.
+    let mut bytes = Vec::new();
+    while !stop.load(Ordering::Relaxed) {
+        match reader.read_until(b'\n', &mut bytes) {
+            Ok(0) if quiet_is_not_end => continue,
             Ok(0) => break,
+            Ok(_) if quiet_is_not_end && !bytes.ends_with(b"\n") && bytes.len() < MAX_LINE => {
+                continue;
+            }
             Ok(_) => {}
             Err(e)
                 if matches!(
                     e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
                 ) =>
             {
+                if bytes.len() >= MAX_LINE {
+                    bytes.clear();
+                }
                 continue;
             }
             Err(e) => {
@@ -193,8 +221,13 @@ fn read_loop(mut reader: impl BufRead, shared: &Mutex<Shared>) {
                 break;
             }
         }
+        let line = String::from_utf8_lossy(&bytes).into_owned();
+        bytes.clear();
         let Ok(mut s) = shared.lock() else { return };
         if !line.trim_start().starts_with('$') {
+            if !line.trim().is_empty() {
+                s.state.other_errors += 1;
+            }
             continue;
         }
         match parse_nmea(&line) {

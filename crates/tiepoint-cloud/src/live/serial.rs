@@ -1,0 +1,213 @@
+//! A GNSS receiver's serial port (USB-serial adapters, a receiver's own USB CDC port) opened
+//! for reading NMEA: raw 8-N-1 at the receiver's speed, with a read timeout so a quiet port
+//! is not mistaken for its end and a closed rover stops its reader thread.
+//!
+//! Only the termios part needs the operating system; a path that is not a terminal (a log
+//! file, a named pipe) is read as it is.
+
+use std::fs::File;
+
+/// Speeds GNSS receivers are set to, slowest first.
+pub const BAUD_RATES: [u32; 9] = [
+    4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
+];
+
+/// How long one read waits on a quiet terminal before the reader looks up (tenths of a
+/// second, termios VTIME).
+const READ_TIMEOUT_DS: u8 = 5;
+
+/// An opened port: the file and whether it is a terminal (where a read of 0 bytes means
+/// "nothing yet", not "end of file").
+pub struct SerialPort {
+    pub file: File,
+    pub is_terminal: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SerialError {
+    #[error(
+        "cannot open the serial port {path}: {why} (is the receiver plugged in, and may this user read it? on Linux add yourself to the dialout group)"
+    )]
+    Open { path: String, why: String },
+    #[error(
+        "{baud} baud is not a serial speed this system sets; use one of {}",
+        list_rates()
+    )]
+    Speed { baud: u32 },
+    #[error("cannot set the serial port {path} to {what}: {why}")]
+    Configure {
+        path: String,
+        what: String,
+        why: String,
+    },
+}
+
+fn list_rates() -> String {
+    BAUD_RATES
+        .iter()
+        .map(u32::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Opens `path`; on a terminal sets raw 8-N-1, the read timeout and, when given, `baud`.
+pub fn open(path: &str, baud: Option<u32>) -> Result<SerialPort, SerialError> {
+    if let Some(b) = baud
+        && !BAUD_RATES.contains(&b)
+    {
+        return Err(SerialError::Speed { baud: b });
+    }
+    let file = open_file(path).map_err(|e| SerialError::Open {
+        path: path.to_string(),
+        why: e.to_string(),
+    })?;
+    let is_terminal = configure(&file, path, baud)?;
+    Ok(SerialPort { file, is_terminal })
+}
+
+#[cfg(unix)]
+fn open_file(path: &str) -> std::io::Result<File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    // O_NOCTTY: a receiver must never become this process's controlling terminal.
+    std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOCTTY)
+        .open(path)
+}
+
+#[cfg(not(unix))]
+fn open_file(path: &str) -> std::io::Result<File> {
+    File::open(path)
+}
+
+#[cfg(unix)]
+fn configure(file: &File, path: &str, baud: Option<u32>) -> Result<bool, SerialError> {
+    use std::os::fd::AsRawFd;
+    let fd = file.as_raw_fd();
+    // SAFETY: `fd` is open for the whole call; termios is plain data filled by tcgetattr.
+    if unsafe { libc::isatty(fd) } != 1 {
+        return Ok(false);
+    }
+    let failed = |what: &str| SerialError::Configure {
+        path: path.to_string(),
+        what: what.to_string(),
+        why: std::io::Error::last_os_error().to_string(),
+    };
+    let mut t: libc::termios = unsafe { std::mem::zeroed() };
+    if unsafe { libc::tcgetattr(fd, &mut t) } != 0 {
+        return Err(failed("raw mode"));
+    }
+    unsafe { libc::cfmakeraw(&mut t) };
+    t.c_cflag |= libc::CLOCAL | libc::CREAD;
+    t.c_cc[libc::VMIN] = 0;
+    t.c_cc[libc::VTIME] = READ_TIMEOUT_DS;
+    if let Some(b) = baud {
+        let speed = speed_constant(b).ok_or(SerialError::Speed { baud: b })?;
+        let what = format!("{b} baud");
+        if unsafe { libc::cfsetispeed(&mut t, speed) } != 0
+            || unsafe { libc::cfsetospeed(&mut t, speed) } != 0
+        {
+            return Err(failed(&what));
+        }
+    }
+    if unsafe { libc::tcsetattr(fd, libc::TCSANOW, &t) } != 0 {
+        return Err(failed(
+            &baud.map_or("raw mode".into(), |b| format!("{b} baud")),
+        ));
+    }
+    Ok(true)
+}
+
+#[cfg(not(unix))]
+fn configure(_file: &File, _path: &str, _baud: Option<u32>) -> Result<bool, SerialError> {
+    // Windows COM ports keep the speed set in Device Manager.
+    Ok(false)
+}
+
+#[cfg(unix)]
+pub(crate) fn speed_constant(baud: u32) -> Option<libc::speed_t> {
+    Some(match baud {
+        4800 => libc::B4800,
+        9600 => libc::B9600,
+        19200 => libc::B19200,
+        38400 => libc::B38400,
+        57600 => libc::B57600,
+        115200 => libc::B115200,
+        230400 => libc::B230400,
+        #[cfg(any(target_os = "linux", target_os = "android"))]
+        460800 => libc::B460800,
+        #[cfg(any(target_os = "linux", target_os = "android"))]
+        921600 => libc::B921600,
+        _ => return None,
+    })
+}
+
+/// The input speed a terminal is set to, in baud (for tests and the status line).
+#[cfg(unix)]
+pub fn input_baud(file: &File) -> Option<u32> {
+    use std::os::fd::AsRawFd;
+    let mut t: libc::termios = unsafe { std::mem::zeroed() };
+    if unsafe { libc::tcgetattr(file.as_raw_fd(), &mut t) } != 0 {
+        return None;
+    }
+    let speed = unsafe { libc::cfgetispeed(&t) };
+    BAUD_RATES
+        .into_iter()
+        .find(|&b| speed_constant(b) == Some(speed))
+}
+
+/// A pseudo-terminal pair: the writable master and the path of its slave, a real terminal
+/// that behaves as a USB-serial adapter does. For tests and demos of serial input without a
+/// receiver.
+#[cfg(target_os = "linux")]
+pub fn pseudo_terminal() -> std::io::Result<(File, String)> {
+    use std::os::fd::FromRawFd;
+    let err = std::io::Error::last_os_error;
+    // SAFETY: plain libc calls on a descriptor this function owns until it returns it in a
+    // File; `name` is NUL-terminated by ptsname_r.
+    unsafe {
+        let fd = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY);
+        if fd < 0 {
+            return Err(err());
+        }
+        let master = File::from_raw_fd(fd);
+        let mut name = [0 as libc::c_char; 128];
+        if libc::grantpt(fd) != 0
+            || libc::unlockpt(fd) != 0
+            || libc::ptsname_r(fd, name.as_mut_ptr(), name.len()) != 0
+        {
+            return Err(err());
+        }
+        let slave = std::ffi::CStr::from_ptr(name.as_ptr())
+            .to_string_lossy()
+            .into_owned();
+        Ok((master, slave))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_odd_speed_is_refused_with_the_list() {
+        let e = open("/dev/null", Some(12345)).err().unwrap().to_string();
+        assert!(e.contains("12345") && e.contains("115200"), "{e}");
+    }
+
+    #[test]
+    fn a_plain_file_is_read_as_it_is() {
+        let f = tempfile::NamedTempFile::new().unwrap();
+        let p = open(f.path().to_str().unwrap(), Some(9600)).unwrap();
+        assert!(!p.is_terminal);
+    }
+
+    #[test]
+    fn a_missing_port_names_itself_and_the_fix() {
+        let e = open("/dev/ttyNOPE9", None).err().unwrap().to_string();
+        assert!(
+            e.contains("/dev/ttyNOPE9") && e.contains("plugged in"),
+            "{e}"
+        );
+    }
+}
