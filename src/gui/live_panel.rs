@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use eframe::egui::{self, Color32};
 use tiepoint_cloud::live::rover::{Rover, quality_name};
-use tiepoint_cloud::live::serial::BAUD_RATES;
+use tiepoint_cloud::live::serial::{BAUD_RATES, looks_like_port};
 use tiepoint_cloud::live::{ListenOptions, Listener};
 use tiepoint_core::pairs::{Pair, Role, Source};
 use tiepoint_render::{Layer, PackedPoints};
@@ -191,7 +191,7 @@ impl App {
                 ui.label("NMEA (GGA, GST) from the receiver or NTRIP client's TCP port (host:port), or a serial port (/dev/ttyUSB0):");
                 ui.horizontal(|ui| {
                     ui.add(egui::TextEdit::singleline(&mut live.rover_addr).desired_width(180.0));
-                    let serial = live.rover_addr.trim().starts_with('/');
+                    let serial = looks_like_port(&live.rover_addr);
                     if serial {
                         let shown = |b: Option<u32>| b.map_or("speed as set".to_string(), |b| format!("{b} baud"));
                         let combo = egui::ComboBox::from_id_salt("rover baud")

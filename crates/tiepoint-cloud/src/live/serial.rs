@@ -50,6 +50,18 @@ fn list_rates() -> String {
         .join(", ")
 }
 
+/// Whether a rover address names a serial port (`/dev/ttyUSB0`, `COM3`, `\\.\COM12`) rather
+/// than a TCP `host:port`.
+pub fn looks_like_port(addr: &str) -> bool {
+    let a = addr.trim();
+    let com = |s: &str| {
+        s.len() > 3
+            && s.get(..3).is_some_and(|c| c.eq_ignore_ascii_case("com"))
+            && s.bytes().skip(3).all(|b| b.is_ascii_digit())
+    };
+    a.starts_with('/') || com(a) || a.strip_prefix("\\\\.\\").is_some_and(com)
+}
+
 /// Opens `path`; on a terminal sets raw 8-N-1, the read timeout and, when given, `baud`.
 pub fn open(path: &str, baud: Option<u32>) -> Result<SerialPort, SerialError> {
     if let Some(b) = baud
@@ -188,6 +200,29 @@ pub fn pseudo_terminal() -> std::io::Result<(File, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ports_and_tcp_addresses_are_told_apart() {
+        for port in [
+            "/dev/ttyUSB0",
+            "COM3",
+            "com12",
+            "\\\\.\\COM12",
+            " /dev/ttyACM0 ",
+        ] {
+            assert!(looks_like_port(port), "{port}");
+        }
+        for tcp in [
+            "192.168.1.50:5017",
+            "rover.local:2101",
+            "COM",
+            "COMPUTER:80",
+            "[::1]:5017",
+            "co€1",
+        ] {
+            assert!(!looks_like_port(tcp), "{tcp}");
+        }
+    }
 
     #[test]
     fn an_odd_speed_is_refused_with_the_list() {
