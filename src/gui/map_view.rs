@@ -161,7 +161,10 @@ impl MapView {
                     .is_remote()
                     .then(DiskCache::default_root)
                     .flatten()
-                    .map(|root| DiskCache::new(&root, &source));
+                    .map(|root| {
+                        trim_cache_once(&root);
+                        DiskCache::new(&root, &source)
+                    });
                 self.loader = Some(TileLoader::new(
                     reader,
                     LoaderOptions {
@@ -908,4 +911,28 @@ pub fn landing(c: &tiepoint_core::calibrate::Calibration, point_in_lidar: [f64; 
         .transform_point(&Vector3::from(point_in_lidar).into());
     let g = Geodetic::from_ecef(&e.coords);
     (g.lat_deg, g.lon_deg)
+}
+
+/// Trims the tile cache to its size limit once per run, on its own thread (a large cache
+/// takes a while to list), when the first online source opens.
+fn trim_cache_once(root: &std::path::Path) {
+    static STARTED: std::sync::Once = std::sync::Once::new();
+    let root = root.to_path_buf();
+    STARTED.call_once(|| {
+        let _ = std::thread::Builder::new()
+            .name("tile cache trim".into())
+            .spawn(move || {
+                match tiepoint_tiles::trim(&root, tiepoint_tiles::cache::DEFAULT_MAX_BYTES) {
+                    Ok(r) if r.removed_files > 0 => eprintln!(
+                        "tile cache {}: removed {} old files ({:.0} MB), kept {:.0} MB",
+                        root.display(),
+                        r.removed_files,
+                        r.removed_bytes as f64 / 1e6,
+                        r.kept_bytes as f64 / 1e6
+                    ),
+                    Ok(_) => {}
+                    Err(e) => eprintln!("tile cache {}: cannot trim: {e}", root.display()),
+                }
+            });
+    });
 }

@@ -12,6 +12,13 @@ use crate::source::TileSource;
 /// Re-fetch after a month; the OSM policy asks for at least a week of caching.
 pub const DEFAULT_MAX_AGE: Duration = Duration::from_secs(30 * 24 * 3600);
 
+/// The whole cache (every source) is trimmed to this: some 40,000 street tiles or 20,000
+/// imagery tiles, a few cities' worth of zoom 19.
+pub const DEFAULT_MAX_BYTES: u64 = 1 << 30;
+
+/// A temporary file older than this is left from a crash mid-write.
+const STALE_TEMP: Duration = Duration::from_secs(3600);
+
 #[derive(Clone, Debug)]
 pub struct DiskCache {
     dir: PathBuf,
@@ -106,6 +113,89 @@ impl DiskCache {
     }
 }
 
+/// What [`trim`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrimReport {
+    pub kept_files: usize,
+    pub kept_bytes: u64,
+    pub removed_files: usize,
+    pub removed_bytes: u64,
+}
+
+/// Keeps everything cached under `root` (all sources) within `max_bytes` by deleting the
+/// tiles fetched longest ago first, and removes temporary files a crash left behind. Safe to
+/// run while loaders write: a tile deleted under a reader is fetched again.
+pub fn trim(root: &Path, max_bytes: u64) -> std::io::Result<TrimReport> {
+    let mut files = Vec::new();
+    let mut dirs = Vec::new();
+    collect(root, 0, &mut files, &mut dirs)?;
+    let now = SystemTime::now();
+    let age = |t: SystemTime| now.duration_since(t).unwrap_or_default();
+    let mut report = TrimReport::default();
+    let (temps, mut kept): (Vec<_>, Vec<_>) = files.into_iter().partition(|(p, _, _)| {
+        p.file_name()
+            .is_some_and(|n| n.to_string_lossy().contains(".tmp-"))
+    });
+    for (path, bytes, modified) in temps {
+        if age(modified) > STALE_TEMP && std::fs::remove_file(&path).is_ok() {
+            report.removed_files += 1;
+            report.removed_bytes += bytes;
+        }
+    }
+    // Oldest first; what is left after the cut is the newest `max_bytes`.
+    kept.sort_by_key(|(_, _, modified)| *modified);
+    let mut total: u64 = kept.iter().map(|(_, b, _)| b).sum();
+    for (path, bytes, _) in &kept {
+        if total <= max_bytes {
+            break;
+        }
+        if std::fs::remove_file(path).is_ok() {
+            total -= bytes;
+            report.removed_files += 1;
+            report.removed_bytes += bytes;
+        }
+    }
+    report.kept_bytes = total;
+    report.kept_files = kept.iter().filter(|(p, _, _)| p.exists()).count();
+    // Emptied z/x folders, deepest first; a folder still in use is not empty and stays.
+    for d in dirs.iter().rev() {
+        let _ = std::fs::remove_dir(d);
+    }
+    Ok(report)
+}
+
+/// Files (path, size, modified) below `dir`, to the cache's depth (source/z/x/file).
+fn collect(
+    dir: &Path,
+    depth: usize,
+    files: &mut Vec<(PathBuf, u64, SystemTime)>,
+    dirs: &mut Vec<PathBuf>,
+) -> std::io::Result<()> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e),
+    };
+    for entry in entries.flatten() {
+        let Ok(kind) = entry.file_type() else {
+            continue;
+        };
+        let path = entry.path();
+        if kind.is_dir() && depth < 3 {
+            collect(&path, depth + 1, files, dirs)?;
+            if depth > 0 {
+                dirs.push(path);
+            }
+        } else if kind.is_file()
+            && let Ok(meta) = entry.metadata()
+        {
+            let modified = meta.modified().unwrap_or(SystemTime::UNIX_EPOCH);
+            files.push((path, meta.len(), modified));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,5 +222,57 @@ mod tests {
             old.get(t),
             Some(Cached::Tile { fresh: false, .. })
         ));
+    }
+
+    #[test]
+    fn trimming_keeps_the_newest_tiles_within_the_limit_and_clears_crash_leftovers() {
+        let root = tempfile::tempdir().unwrap();
+        let osm = DiskCache::new(root.path(), &TileSource::openstreetmap());
+        let other = DiskCache::new(root.path(), &TileSource::esri_world_imagery());
+        let base = SystemTime::now() - Duration::from_secs(10 * 24 * 3600);
+        let mut tiles = Vec::new();
+        for k in 0..10u32 {
+            let cache = if k % 2 == 0 { &osm } else { &other };
+            let t = TileId { z: 17, x: k, y: 7 };
+            cache.put(t, &vec![k as u8; 1000]).unwrap();
+            // Fetched k hours after `base`: tile 0 is the oldest.
+            let f = std::fs::File::options()
+                .write(true)
+                .open(cache.path(t, "tile"))
+                .unwrap();
+            f.set_modified(base + Duration::from_secs(3600 * k as u64))
+                .unwrap();
+            tiles.push((cache.clone(), t));
+        }
+        // A temporary file from a crash two hours ago, and one being written now.
+        let dead = osm.dir().join(".3.tile.tmp-999");
+        std::fs::write(&dead, [0u8; 500]).unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&dead)
+            .unwrap()
+            .set_modified(SystemTime::now() - Duration::from_secs(7200))
+            .unwrap();
+        let live = osm.dir().join(".4.tile.tmp-1000");
+        std::fs::write(&live, [0u8; 500]).unwrap();
+
+        let r = trim(root.path(), 6500).unwrap();
+        assert_eq!(r.removed_files, 5, "{r:?}"); // 4 oldest tiles and the dead temp file
+        assert_eq!(r.removed_bytes, 4500);
+        assert!(r.kept_bytes <= 6500, "{r:?}");
+        for (k, (cache, t)) in tiles.iter().enumerate() {
+            assert_eq!(cache.get(*t).is_some(), k >= 4, "tile {k}");
+        }
+        assert!(!dead.exists() && live.exists());
+        // The emptied column folders are gone; a second trim has nothing to do.
+        assert!(!osm.dir().join("17/0").exists());
+        assert!(osm.dir().join("17/4").exists());
+        let again = trim(root.path(), 6500).unwrap();
+        assert_eq!(again.removed_files, 0);
+        // A cache that was never made is nothing to trim.
+        assert_eq!(
+            trim(&root.path().join("nope"), 1).unwrap(),
+            TrimReport::default()
+        );
     }
 }

@@ -8,7 +8,7 @@ pub mod readers;
 pub mod source;
 pub mod view;
 
-pub use cache::DiskCache;
+pub use cache::{DiskCache, TrimReport, trim};
 pub use loader::{LoaderOptions, TileImage, TileLoader, TileState};
 pub use readers::{TileError, TileReader, open_reader, user_agent};
 pub use source::TileSource;
