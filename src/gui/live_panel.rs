@@ -1,5 +1,5 @@
-//! On site: a sensor streaming over UDP shown live in the 3-D view (pause to click on a
-//! frame, record to pcap), and a GNSS rover whose averaged fixes become surveyed points.
+//! On site: sensors streaming over UDP, each on its own port, shown live in the 3-D view and
+//! merged through their fits (pause to click on a frame, record each to pcap), and a GNSS rover whose averaged fixes become surveyed points.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -7,6 +7,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use eframe::egui::{self, Color32};
+use tiepoint_cloud::PointCloud;
 use tiepoint_cloud::live::rover::{Rover, quality_name};
 use tiepoint_cloud::live::serial::{BAUD_RATES, looks_like_port};
 use tiepoint_cloud::live::{ListenOptions, Listener};
@@ -14,20 +15,52 @@ use tiepoint_core::pairs::{Pair, Role, Source};
 use tiepoint_render::{Layer, PackedPoints};
 
 use super::App;
+use super::merge::transformed;
 
 /// A sensor that stops sending for this long is reported silent.
 const SILENT_AFTER: Duration = Duration::from_secs(2);
 
+/// One sensor's stream: the project sensor it feeds, where it listens, and its newest frame.
+pub struct LiveStream {
+    pub data_port: u16,
+    /// 0: no position packets.
+    pub position_port: u16,
+    pub listener: Option<Listener>,
+    pub record_path: String,
+    /// The newest frame received (kept while paused, and for the merge with the others).
+    pub newest: Option<PointCloud>,
+    pub message: Option<Result<String, String>>,
+}
+
+impl LiveStream {
+    /// Velodyne's factory ports for the first sensor; the next ones one port up each, as a
+    /// site with several sensors must set them apart.
+    fn for_sensor(k: usize) -> Self {
+        let k = k.min(100) as u16;
+        Self {
+            data_port: 2368 + k,
+            position_port: 8308 + k,
+            listener: None,
+            record_path: if k == 0 {
+                "live.pcap".into()
+            } else {
+                format!("live-{}.pcap", k + 1)
+            },
+            newest: None,
+            message: None,
+        }
+    }
+}
+
 pub struct LivePanel {
     pub open: bool,
     pub bind: String,
-    pub data_port: u16,
-    pub position_port: u16,
-    pub listener: Option<Listener>,
-    /// Keep the frame on screen (to click on it) while packets keep coming.
+    /// One per project sensor, in the project's order.
+    pub streams: Vec<LiveStream>,
+    /// Keep the frames on screen (to click on them) while packets keep coming.
     pub paused: bool,
-    pub record_path: String,
-    pub error: Option<String>,
+    /// Live frames were shown: the capture's go back in when the last stream stops.
+    pub was_listening: bool,
     pub rover_open: bool,
     pub rover_addr: String,
     /// The serial port's speed; None keeps what the port is set to.
@@ -43,12 +76,9 @@ impl Default for LivePanel {
         Self {
             open: false,
             bind: "0.0.0.0".into(),
-            data_port: 2368,
-            position_port: 8308,
-            listener: None,
+            streams: Vec::new(),
             paused: false,
-            record_path: "live.pcap".into(),
-            error: None,
+            was_listening: false,
             rover_open: false,
             rover_addr: "192.168.1.50:5017".into(),
             rover_baud: Some(115_200),
@@ -61,120 +91,136 @@ impl Default for LivePanel {
 }
 
 impl LivePanel {
-    /// The stream's state for the status bar.
+    /// Whether any sensor is listening (live frames then replace the capture's).
+    pub fn listening(&self) -> bool {
+        self.streams.iter().any(|s| s.listener.is_some())
+    }
+
+    /// A stream for every project sensor (new sensors get the next free ports).
+    pub fn match_sensors(&mut self, sensors: usize) {
+        while self.streams.len() < sensors {
+            let k = self.streams.len();
+            self.streams.push(LiveStream::for_sensor(k));
+        }
+        self.streams.truncate(sensors.max(1));
+    }
+
+    /// The streams' state for the status bar.
     pub fn status(&self) -> Option<String> {
-        let l = self.listener.as_ref()?;
-        let h = l.health();
-        Some(format!(
-            "live {}: {}{}{}",
-            l.data_addr.port(),
-            h.summary(SILENT_AFTER),
-            if self.paused { " · paused" } else { "" },
-            h.recording
-                .as_ref()
-                .filter(|_| l.is_recording())
-                .map_or(String::new(), |p| format!(" · recording {}", p.display()))
-        ))
+        let parts: Vec<String> = self
+            .streams
+            .iter()
+            .filter_map(|s| {
+                let l = s.listener.as_ref()?;
+                let h = l.health();
+                Some(format!(
+                    "live {}: {}{}",
+                    l.data_addr.port(),
+                    h.summary(SILENT_AFTER),
+                    h.recording
+                        .as_ref()
+                        .filter(|_| l.is_recording())
+                        .map_or(String::new(), |p| format!(" · recording {}", p.display()))
+                ))
+            })
+            .collect();
+        (!parts.is_empty()).then(|| parts.join(" | ") + if self.paused { " · paused" } else { "" })
     }
 }
 
 impl App {
-    /// Shows the newest live frame in the 3-D view (unless paused).
+    /// Shows the newest live frames in the 3-D view (unless paused): the shown sensor's as
+    /// they come, the other sensors' placed in its frame through their fits.
     pub(super) fn poll_live(&mut self, ctx: &egui::Context) {
-        let Some(l) = &self.live.listener else { return };
-        let frames = l.take_frames();
         ctx.request_repaint_after(Duration::from_millis(50));
-        if self.live.paused {
+        let mut fresh = false;
+        for s in &mut self.live.streams {
+            let Some(l) = &s.listener else { continue };
+            let newest = l.take_frames().pop();
+            if !self.live.paused && newest.is_some() {
+                s.newest = newest;
+                fresh = true;
+            }
+        }
+        if !fresh {
             return;
         }
-        if let Some(cloud) = frames.last() {
-            let points = PackedPoints::from_layers(&[Layer {
+        let to_active = self.transforms_to_active();
+        let mut clouds: Vec<(usize, PointCloud, [f64; 3])> = Vec::new();
+        for (k, s) in self.live.streams.iter().enumerate() {
+            let Some(cloud) = &s.newest else { continue };
+            if k == self.active {
+                clouds.push((k, cloud.clone(), [0.0; 3]));
+            } else if let Some((_, t)) = to_active.iter().find(|(j, _)| *j == k) {
+                clouds.push((k, transformed(cloud, t), [t[(0, 3)], t[(1, 3)], t[(2, 3)]]));
+            }
+        }
+        let layers: Vec<Layer<'_>> = clouds
+            .iter()
+            .map(|(k, cloud, origin)| Layer {
                 cloud,
-                sensor_position: [0.0; 3],
-                sensor: 0,
+                sensor_position: *origin,
+                sensor: *k,
                 moving: None,
-            }]);
-            points.grid();
-            let ground = super::frames::ground_height(&points);
-            self.view.set_points(Arc::new(points), ground);
+            })
+            .collect();
+        if layers.is_empty() {
+            return;
+        }
+        let points = PackedPoints::from_layers(&layers);
+        points.grid();
+        let ground = super::frames::ground_height(&points);
+        self.view.set_points(Arc::new(points), ground);
+    }
+
+    /// After the last live stream stops: the capture's frames (or their merge) again.
+    pub(super) fn show_capture_again(&mut self) {
+        self.merge.shown.clear();
+        if !self.merge.on
+            && let Some(c) = self.loader.as_ref().and_then(|l| l.current.as_ref())
+        {
+            self.view.set_points(c.points.clone(), c.ground_z);
         }
     }
 
     pub(super) fn live_ui(&mut self, ctx: &egui::Context) {
         let mut open = self.live.open;
-        egui::Window::new("Live sensor").open(&mut open).show(ctx, |ui| {
+        self.live.match_sensors(self.project.sensors.len());
+        let names: Vec<String> = self
+            .project
+            .sensors
+            .iter()
+            .map(|s| s.name.clone())
+            .collect();
+        let placed: Vec<usize> = self
+            .transforms_to_active()
+            .iter()
+            .map(|(k, _)| *k)
+            .collect();
+        let active = self.active;
+        egui::Window::new("Live sensors").open(&mut open).show(ctx, |ui| {
             let live = &mut self.live;
-            ui.label("Listen for a Velodyne on this computer's network (the sensor sends to this address).");
+            ui.label("Listen for Velodynes on this computer's network: each project sensor on its own port (set the sensor to send there).");
             ui.horizontal(|ui| {
                 ui.label("address");
-                ui.add(egui::TextEdit::singleline(&mut live.bind).desired_width(110.0));
-                ui.label("data port");
-                ui.add(egui::DragValue::new(&mut live.data_port));
-                ui.label("position port");
-                ui.add(egui::DragValue::new(&mut live.position_port));
-            });
-            ui.horizontal(|ui| {
-                if live.listener.is_none() {
-                    if ui.button("Start listening").clicked() {
-                        let parse = |port: u16| format!("{}:{port}", live.bind.trim()).parse::<SocketAddr>();
-                        match (parse(live.data_port), parse(live.position_port)) {
-                            (Ok(data), Ok(position)) => {
-                                let options = ListenOptions {
-                                    data,
-                                    position: (live.position_port != 0).then_some(position),
-                                    ..ListenOptions::on_port(live.data_port)
-                                };
-                                match Listener::start(options) {
-                                    Ok(l) => {
-                                        live.listener = Some(l);
-                                        live.error = None;
-                                    }
-                                    Err(e) => live.error = Some(format!("{e}.")),
-                                }
-                            }
-                            _ => {
-                                live.error = Some(format!(
-                                    "\u{201c}{}\u{201d} is not an IP address (0.0.0.0 listens on every network)",
-                                    live.bind
-                                ))
-                            }
-                        }
-                    }
-                } else if ui.button("Stop").clicked() {
-                    live.listener = None;
-                }
+                let r = ui.add(egui::TextEdit::singleline(&mut live.bind).desired_width(110.0));
+                super::name_widget(&r, egui::Role::TextInput, "listen address");
                 ui.checkbox(&mut live.paused, "pause")
-                    .on_hover_text("Keeps the current frame in the 3-D view so you can click on it");
+                    .on_hover_text("Keeps the current frames in the 3-D view so you can click on them");
             });
-            ui.horizontal(|ui| {
-                ui.label("record to");
-                ui.add(egui::TextEdit::singleline(&mut live.record_path).desired_width(220.0));
-                if let Some(l) = &live.listener {
-                    if l.is_recording() {
-                        if ui.button("Stop recording").clicked()
-                            && let Some(p) = l.finish_recording()
-                        {
-                            live.error = None;
-                            live.rover_status = Some(Ok(format!("Recorded {} (opens like any capture).", p.display())));
-                        }
-                    } else if ui.button("Record").clicked() {
-                        let path = PathBuf::from(live.record_path.trim());
-                        if let Err(e) = l.start_recording(&path, 1 << 30) {
-                            live.error = Some(format!("{e}."));
-                        }
+            let several = live.streams.len() > 1;
+            for (k, s) in live.streams.iter_mut().enumerate() {
+                let name = names.get(k).map_or("sensor", String::as_str);
+                ui.separator();
+                ui.push_id(k, |ui| {
+                    stream_ui(ui, s, name, &live.bind);
+                    if several && k != active && s.listener.is_some() && !placed.contains(&k) {
+                        ui.colored_label(
+                            Color32::YELLOW,
+                            format!("{name} has no fit yet: its frames are received and recorded but not shown in {}'s frame.", names.get(active).map_or("this", String::as_str)),
+                        );
                     }
-                }
-            });
-            if let Some(e) = &live.error {
-                ui.colored_label(Color32::LIGHT_RED, e);
-            }
-            if let Some(s) = live.status() {
-                ui.label(s);
-            }
-            if let Some(h) = live.listener.as_ref().map(|l| l.health())
-                && let Some(n) = &h.last_nmea
-            {
-                ui.label(format!("GPS in position packets: {n}"));
+                });
             }
         });
         self.live.open = open;
@@ -321,4 +367,84 @@ impl App {
             )));
         }
     }
+}
+
+/// One sensor's row: its ports, start and stop, recording, and how its stream is doing.
+fn stream_ui(ui: &mut egui::Ui, s: &mut LiveStream, name: &str, bind: &str) {
+    ui.horizontal(|ui| {
+        ui.strong(name);
+        ui.label("data port");
+        let r = ui.add_enabled(s.listener.is_none(), egui::DragValue::new(&mut s.data_port));
+        super::name_widget(&r, egui::Role::SpinButton, &format!("{name} data port"));
+        ui.label("position port");
+        let r = ui.add_enabled(
+            s.listener.is_none(),
+            egui::DragValue::new(&mut s.position_port),
+        );
+        super::name_widget(&r, egui::Role::SpinButton, &format!("{name} position port"));
+        if s.listener.is_none() {
+            if ui.button("Start listening").clicked() {
+                s.message = start_listening(s, bind).err().map(Err);
+            }
+        } else if ui.button("Stop").clicked() {
+            s.listener = None;
+            s.newest = None;
+        }
+    });
+    ui.horizontal(|ui| {
+        ui.label("record to");
+        let r = ui.add(egui::TextEdit::singleline(&mut s.record_path).desired_width(220.0));
+        super::name_widget(&r, egui::Role::TextInput, &format!("{name} recording file"));
+        if let Some(l) = &s.listener {
+            if l.is_recording() {
+                if ui.button("Stop recording").clicked()
+                    && let Some(p) = l.finish_recording()
+                {
+                    s.message = Some(Ok(format!(
+                        "Recorded {} (opens like any capture).",
+                        p.display()
+                    )));
+                }
+            } else if ui.button("Record").clicked() {
+                let path = PathBuf::from(s.record_path.trim());
+                s.message = l
+                    .start_recording(&path, 1 << 30)
+                    .err()
+                    .map(|e| Err(format!("{e}.")));
+            }
+        }
+    });
+    super::status_ui(ui, &s.message);
+    if let Some(l) = &s.listener {
+        let h = l.health();
+        ui.label(format!(
+            "port {}: {}",
+            l.data_addr.port(),
+            h.summary(SILENT_AFTER)
+        ));
+        if let Some(n) = &h.last_nmea {
+            ui.label(format!("GPS in position packets: {n}"));
+        }
+    }
+}
+
+fn start_listening(s: &mut LiveStream, bind: &str) -> Result<(), String> {
+    let parse = |port: u16| {
+        format!("{}:{port}", bind.trim())
+            .parse::<SocketAddr>()
+            .map_err(|_| {
+                format!(
+                    "\u{201c}{bind}\u{201d} is not an IP address (0.0.0.0 listens on every network)."
+                )
+            })
+    };
+    let options = ListenOptions {
+        data: parse(s.data_port)?,
+        position: (s.position_port != 0)
+            .then(|| parse(s.position_port))
+            .transpose()?,
+        ..ListenOptions::on_port(s.data_port)
+    };
+    s.listener = Some(Listener::start(options).map_err(|e| format!("{e}."))?);
+    Ok(())
 }

@@ -49,7 +49,7 @@ fn host_clock_offset(a: &std::path::Path, b: &std::path::Path) -> Result<f64, St
 }
 
 /// `q = t · p` for every point, in f64, onto origin 0.
-fn transformed(cloud: &PointCloud, t: &Matrix4<f64>) -> PointCloud {
+pub(super) fn transformed(cloud: &PointCloud, t: &Matrix4<f64>) -> PointCloud {
     let mut c = cloud.clone();
     c.origin = [0.0; 3];
     c.positions = (0..cloud.len())
@@ -63,7 +63,7 @@ fn transformed(cloud: &PointCloud, t: &Matrix4<f64>) -> PointCloud {
 
 impl App {
     /// `lidar_active_from_lidar_s` for every sensor with a fit of its own pairs.
-    fn transforms_to_active(&self) -> Vec<(usize, Matrix4<f64>)> {
+    pub(super) fn transforms_to_active(&self) -> Vec<(usize, Matrix4<f64>)> {
         let Ok(active) = &self.result else {
             return Vec::new();
         };

@@ -587,7 +587,7 @@ impl App {
                 }
             });
             ui.menu_button("On site", |ui| {
-                if ui.button("Live sensor (UDP)…").clicked() {
+                if ui.button("Live sensors (UDP)…").clicked() {
                     self.live.open = true;
                     ui.close();
                 }
@@ -904,9 +904,13 @@ impl eframe::App for App {
             capture.as_ref().map(|(p, n)| (p, *n)),
             folder.as_ref(),
         );
-        if self.live.listener.is_some() {
+        if self.live.listening() {
             self.poll_live(&ctx);
+            self.live.was_listening = true;
         } else {
+            if std::mem::take(&mut self.live.was_listening) {
+                self.show_capture_again();
+            }
             self.poll_frames(&ctx);
             if self.merge.on {
                 self.poll_merge();

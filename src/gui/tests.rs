@@ -337,6 +337,13 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     h.run_steps(3);
     assert!(h.state().export.open);
     h.snapshot_options("export_dialog", &options);
+    // On site: the live sensors (a row per project sensor) and the rover, not yet connected.
+    h.key_press(egui::Key::Escape);
+    h.state_mut().export.open = false;
+    h.state_mut().live.open = true;
+    h.state_mut().live.rover_open = true;
+    h.run_steps(3);
+    h.snapshot_options("on_site_windows", &options);
 }
 
 /// The engineer's session on the sample site: starter pairs, then poles clicked in the cloud
@@ -440,48 +447,77 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
     );
 }
 
-/// On site: the live window listens, a replayed capture streams in, its frames replace the
-/// file's in the 3-D view, and pausing keeps the frame still.
+/// On site with both sensors streaming: the live window listens on a port per sensor, the
+/// replayed captures stream in, SW's frames land in NE's frame through its fit, pausing keeps
+/// the frames still, and stopping brings the capture back.
 #[test]
-fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
-    let (_dir, project) = site_copy();
+fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
+    let (dir, project) = site_copy();
     let Some(mut h) = harness(Start::Project(project)) else {
         return;
     };
+    give_sw_true_pairs(&mut h, &truth(dir.path()));
+    let capture_points = h.state().view.point_count();
     h.state_mut().live.open = true;
     h.state_mut().live.bind = "127.0.0.1".into();
-    h.state_mut().live.data_port = 0; // any free port
-    h.state_mut().live.position_port = 0; // none
     // A new window sizes itself on its first frames before it takes clicks.
     h.run_steps(3);
-    click_label(&mut h, "Start listening");
-    let to = h
+    assert_eq!(h.state().live.streams.len(), 2, "a stream per sensor");
+    for s in &mut h.state_mut().live.streams {
+        s.data_port = 0; // any free port
+        s.position_port = 0; // none
+    }
+    click_first(&mut h, "Start listening");
+    click_first(&mut h, "Start listening");
+    let to: Vec<std::net::SocketAddr> = h
         .state()
         .live
-        .listener
-        .as_ref()
-        .expect("listening")
-        .data_addr;
+        .streams
+        .iter()
+        .map(|s| s.listener.as_ref().expect("listening").data_addr)
+        .collect();
+    assert_ne!(to[0], to[1]);
     let before = h.state().view.points_generation();
-    let options = tiepoint_cloud::live::ReplayOptions {
-        to,
-        position_to: Some("127.0.0.1:9".parse().unwrap()),
-        rate: 2.0,
-        looping: false,
-    };
-    let capture = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site/sw.pcap");
-    let sender = std::thread::spawn(move || {
-        tiepoint_cloud::live::replay(
-            &capture,
-            &options,
-            &std::sync::atomic::AtomicBool::new(false),
-        )
-    });
-    wait(&mut h, "live frames", |app| {
+    let senders: Vec<_> = ["ne.pcap", "sw.pcap"]
+        .into_iter()
+        .zip(to)
+        .map(|(file, to)| {
+            let options = tiepoint_cloud::live::ReplayOptions {
+                to,
+                position_to: Some("127.0.0.1:9".parse().unwrap()),
+                rate: 2.0,
+                looping: false,
+            };
+            let capture = dir.path().join(file);
+            std::thread::spawn(move || {
+                tiepoint_cloud::live::replay(
+                    &capture,
+                    &options,
+                    &std::sync::atomic::AtomicBool::new(false),
+                )
+            })
+        })
+        .collect();
+    wait(&mut h, "live frames of both sensors", |app| {
         app.view.points_generation() > before + 2
+            && app.view.has_sensor(0)
+            && app.view.has_sensor(1)
     });
     let status = h.state().live.status().unwrap();
-    assert!(status.contains("packets/s"), "{status}");
+    assert_eq!(status.matches("packets/s").count(), 2, "{status}");
+    // SW's points brought into NE's frame: some lie on NE's light pole F20.
+    let pole = lidar_of(h.state(), "F20");
+    let pts = h.state().view.packed().unwrap();
+    let sw_on_pole = (0..pts.len())
+        .filter(|&i| tiepoint_render::points::sensor_of(pts.attributes(i)) == 1)
+        .map(|i| pts.position(i))
+        .filter(|q| {
+            let x = f64::from(q[0]) + pts.origin[0] - pole[0];
+            let y = f64::from(q[1]) + pts.origin[1] - pole[1];
+            x.hypot(y) < 0.3 && f64::from(q[2]) > pole[2] + 0.5
+        })
+        .count();
+    assert!(sw_on_pole > 5, "{sw_on_pole} SW points on pole F20");
     h.state_mut().live.paused = true;
     h.step();
     let frozen = h.state().view.points_generation();
@@ -491,11 +527,21 @@ fn live_frames_from_a_replayed_sensor_reach_the_3d_view() {
     assert_eq!(
         h.state().view.points_generation(),
         frozen,
-        "paused: the frame stays"
+        "paused: the frames stay"
     );
-    sender.join().unwrap().unwrap();
-    click_label(&mut h, "Stop");
-    assert!(h.state().live.listener.is_none());
+    for s in senders {
+        s.join().unwrap().unwrap();
+    }
+    click_first(&mut h, "Stop");
+    click_first(&mut h, "Stop");
+    assert!(!h.state().live.listening());
+    h.step();
+    assert_eq!(
+        h.state().view.point_count(),
+        capture_points,
+        "the capture's frame is back"
+    );
+    assert!(!h.state().view.has_sensor(1));
 }
 
 /// On site with a rover on a serial port (a pseudo-terminal standing in for the USB-serial
@@ -564,16 +610,12 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
     assert!(h.state().live.rover.is_none());
 }
 
-/// Two sensors: SW gets pairs (its surveyed poles, placed in its frame by the truth), the
-/// views merge it into NE's frame with frames matched in time, the clock offset is estimated
-/// from the traffic both see (the site plants 37.25 ms), and ICP refines a spoiled SW.
-#[test]
-fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
-    let (dir, project) = site_copy();
-    let Some(mut h) = harness(Start::Project(project)) else {
-        return;
-    };
-    let truth = truth(dir.path());
+/// Eight of SW's surveyed poles as pairs, placed in SW's frame by the site's truth (what a
+/// careful operator would click). Returns SW's true `ecef_from_lidar`.
+fn give_sw_true_pairs(
+    h: &mut Harness<'static, App>,
+    truth: &serde_json::Value,
+) -> nalgebra::Matrix4<f64> {
     let sw = &truth["sensors"][1];
     let m: Vec<Vec<f64>> = serde_json::from_value(sw["ecef_from_lidar"].clone()).unwrap();
     let ecef_from_lidar = nalgebra::Matrix4::from_fn(|r, c| m[r][c]);
@@ -596,6 +638,20 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     h.state_mut()
         .edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
     h.step();
+    ecef_from_lidar
+}
+
+/// Two sensors: SW gets pairs (its surveyed poles, placed in its frame by the truth), the
+/// views merge it into NE's frame with frames matched in time, the clock offset is estimated
+/// from the traffic both see (the site plants 37.25 ms), and ICP refines a spoiled SW.
+#[test]
+fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let truth = truth(dir.path());
+    let ecef_from_lidar = give_sw_true_pairs(&mut h, &truth);
     let ne_points = h
         .state()
         .loader
