@@ -925,7 +925,9 @@ impl eframe::App for App {
             .default_size(420.0)
             .size_range(300.0..=680.0)
             .show(ui, |ui| {
-                egui::ScrollArea::both()
+                // Vertical only: text wraps at the panel's width; the wide pair table
+                // scrolls sideways on its own.
+                egui::ScrollArea::vertical()
                     .auto_shrink([false, false])
                     .show(ui, |ui| self.side_panel_ui(ui))
             });

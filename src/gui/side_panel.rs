@@ -10,6 +10,9 @@ use tiepoint_core::pairs::{Pair, Role};
 
 use super::{App, status_ui};
 
+/// The pair table's label column, so that the residuals stay in a 420 px panel.
+const LABEL_COLUMN_PX: f32 = 110.0;
+
 fn matrix_ui(ui: &mut egui::Ui, id: &str, m: &Matrix4<f64>) {
     egui::Grid::new(id).striped(true).show(ui, |ui| {
         for r in 0..4 {
@@ -45,7 +48,8 @@ impl App {
 
     fn sensor_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
-        ui.horizontal(|ui| {
+        // Wraps: the model names go to a second line in a narrow panel instead of off its edge.
+        ui.horizontal_wrapped(|ui| {
             let names: Vec<String> = self
                 .project
                 .sensors
@@ -221,8 +225,9 @@ impl App {
         });
         let mut edits: Vec<(usize, Pair)> = Vec::new();
         let mut select = None;
+        egui::ScrollArea::horizontal().id_salt("pair table").show(ui, |ui| {
         egui::Grid::new("pairs").striped(true).min_col_width(20.0).show(ui, |ui| {
-            for h in ["on", "id", "label", "role", "source", "dE", "dN", "dU", "LOO", ""] {
+            for h in ["on", "id", "label", "role", "source", "dE m", "dN m", "dU m", "LOO", ""] {
                 ui.strong(h);
             }
             ui.end_row();
@@ -237,7 +242,11 @@ impl App {
                 if ui.selectable_label(selected, &p.id).clicked() {
                     select = Some(i);
                 }
-                ui.label(&p.label);
+                // Long labels are cut to keep the residual columns in sight; the whole on hover.
+                ui.scope(|ui| {
+                    ui.set_max_width(LABEL_COLUMN_PX);
+                    ui.add(egui::Label::new(&p.label).truncate()).on_hover_text(&p.label);
+                });
                 let role = egui::ComboBox::from_id_salt(("role", i))
                     .selected_text(q.role.as_str())
                     .width(56.0)
@@ -275,6 +284,7 @@ impl App {
                     edits.push((i, q));
                 }
             }
+        });
         });
         if let Some(i) = select {
             self.select_pair(i, &ctx);
@@ -513,7 +523,7 @@ impl App {
             return;
         };
         ui.label(format!("Advice: {}", a.coverage.advice));
-        ui.horizontal(|ui| {
+        ui.horizontal_wrapped(|ui| {
             egui::Grid::new("zones").striped(true).show(ui, |ui| {
                 ui.strong("zone");
                 for q in QUADRANTS {
