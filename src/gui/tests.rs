@@ -346,6 +346,89 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     h.snapshot_options("on_site_windows", &options);
 }
 
+/// Closing the window: nothing asked when all is saved; with unsaved changes a prompt, where
+/// Cancel keeps the window and the work, Save writes the project and closes, and Close
+/// without saving closes and leaves the file as it was.
+#[test]
+fn closing_with_unsaved_changes_asks_first() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project.clone())) else {
+        return;
+    };
+    fn request_close(h: &mut Harness<'static, App>) {
+        h.input_mut()
+            .viewports
+            .entry(egui::ViewportId::ROOT)
+            .or_default()
+            .events
+            .push(egui::ViewportEvent::Close);
+        h.step();
+    }
+    fn sent(h: &Harness<'static, App>, cmd: &egui::ViewportCommand) -> bool {
+        h.output().viewport_output[&egui::ViewportId::ROOT]
+            .commands
+            .contains(cmd)
+    }
+    let prompt = "Save the changes to";
+    request_close(&mut h);
+    assert!(
+        !sent(&h, &egui::ViewportCommand::CancelClose),
+        "saved: it just closes"
+    );
+    h.step();
+    assert!(h.query_by_label_contains(prompt).is_none());
+
+    let disable_first = |p: &mut crate::project::Project| p.sensors[0].pairs[0].enabled = false;
+    h.state_mut().edit("disable", disable_first);
+    h.step();
+    request_close(&mut h);
+    assert!(sent(&h, &egui::ViewportCommand::CancelClose));
+    h.run_steps(2);
+    assert!(
+        h.query_by_label_contains(prompt).is_some(),
+        "the prompt is up"
+    );
+    click_label(&mut h, "Cancel");
+    assert!(h.query_by_label_contains(prompt).is_none());
+    assert!(
+        !h.state().project.sensors[0].pairs[0].enabled,
+        "the work is kept"
+    );
+
+    let on_disk = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    assert_ne!(
+        on_disk(&project)["sensors"][0]["pairs"][0]["enabled"],
+        false
+    );
+    request_close(&mut h);
+    h.run_steps(2);
+    h.get_by_label("Save").click();
+    h.step();
+    assert!(
+        sent(&h, &egui::ViewportCommand::Close),
+        "saved, then closed"
+    );
+    assert_eq!(
+        on_disk(&project)["sensors"][0]["pairs"][0]["enabled"],
+        false
+    );
+
+    // Once more with a change, closed without saving: the file keeps the saved state.
+    let saved = std::fs::read_to_string(&project).unwrap();
+    h.state_mut().allow_close = false;
+    h.state_mut()
+        .edit("enable", |p| p.sensors[0].pairs[0].enabled = true);
+    h.step();
+    request_close(&mut h);
+    h.run_steps(2);
+    h.get_by_label("Close without saving").click();
+    h.step();
+    assert!(sent(&h, &egui::ViewportCommand::Close));
+    assert_eq!(std::fs::read_to_string(&project).unwrap(), saved);
+}
+
 /// The engineer's session on the sample site: starter pairs, then poles clicked in the cloud
 /// and paired with their surveyed points until the study's ~13 pairs are in, then the
 /// calibration exported. The pose ends within the site's noise of the truth.
