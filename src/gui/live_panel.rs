@@ -4,9 +4,11 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
 
 use eframe::egui::{self, Color32};
+use nalgebra::Matrix4;
 use tiepoint_cloud::PointCloud;
 use tiepoint_cloud::live::rover::{Rover, quality_name};
 use tiepoint_cloud::live::serial::{BAUD_RATES, looks_like_port};
@@ -28,7 +30,7 @@ pub struct LiveStream {
     pub listener: Option<Listener>,
     pub record_path: String,
     /// The newest frame received (kept while paused, and for the merge with the others).
-    pub newest: Option<PointCloud>,
+    pub newest: Option<Arc<PointCloud>>,
     pub message: Option<Result<String, String>>,
 }
 
@@ -61,6 +63,11 @@ pub struct LivePanel {
     pub paused: bool,
     /// Live frames were shown: the capture's go back in when the last stream stops.
     pub was_listening: bool,
+    /// Frames arrived since the points on screen were built.
+    changed: bool,
+    /// The points being built from the newest frames on a worker (packing, placing the other
+    /// sensors and the picking grid take tens of ms at a million points: not on the UI thread).
+    building: Option<Receiver<(Arc<PackedPoints>, f32)>>,
     pub rover_open: bool,
     pub rover_addr: String,
     /// The serial port's speed; None keeps what the port is set to.
@@ -79,6 +86,8 @@ impl Default for LivePanel {
             streams: Vec::new(),
             paused: false,
             was_listening: false,
+            changed: false,
+            building: None,
             rover_open: false,
             rover_addr: "192.168.1.50:5017".into(),
             rover_baud: Some(115_200),
@@ -133,48 +142,67 @@ impl App {
     /// they come, the other sensors' placed in its frame through their fits.
     pub(super) fn poll_live(&mut self, ctx: &egui::Context) {
         ctx.request_repaint_after(Duration::from_millis(50));
-        let mut fresh = false;
+        let paused = self.live.paused;
         for s in &mut self.live.streams {
             let Some(l) = &s.listener else { continue };
             let newest = l.take_frames().pop();
-            if !self.live.paused && newest.is_some() {
-                s.newest = newest;
-                fresh = true;
+            if !paused && let Some(frame) = newest {
+                s.newest = Some(Arc::new(frame));
+                self.live.changed = true;
             }
         }
-        if !fresh {
+        if let Some(rx) = &self.live.building {
+            match rx.try_recv() {
+                Ok((points, ground)) => {
+                    self.live.building = None;
+                    // Built before a pause: the frame on screen stays the one paused on.
+                    if !paused {
+                        self.view.set_points(points, ground);
+                    }
+                }
+                Err(TryRecvError::Empty) => return,
+                Err(TryRecvError::Disconnected) => self.live.building = None,
+            }
+        }
+        if paused || !std::mem::take(&mut self.live.changed) {
             return;
         }
         let to_active = self.transforms_to_active();
-        let mut clouds: Vec<(usize, PointCloud, [f64; 3])> = Vec::new();
-        for (k, s) in self.live.streams.iter().enumerate() {
-            let Some(cloud) = &s.newest else { continue };
-            if k == self.active {
-                clouds.push((k, cloud.clone(), [0.0; 3]));
-            } else if let Some((_, t)) = to_active.iter().find(|(j, _)| *j == k) {
-                clouds.push((k, transformed(cloud, t), [t[(0, 3)], t[(1, 3)], t[(2, 3)]]));
-            }
-        }
-        let layers: Vec<Layer<'_>> = clouds
+        let active = self.active;
+        let frames: Vec<(usize, Arc<PointCloud>, Option<Matrix4<f64>>)> = self
+            .live
+            .streams
             .iter()
-            .map(|(k, cloud, origin)| Layer {
-                cloud,
-                sensor_position: *origin,
-                sensor: *k,
-                moving: None,
+            .enumerate()
+            .filter_map(|(k, s)| {
+                let cloud = s.newest.clone()?;
+                if k == active {
+                    return Some((k, cloud, None));
+                }
+                let (_, t) = to_active.iter().find(|(j, _)| *j == k)?;
+                Some((k, cloud, Some(*t)))
             })
             .collect();
-        if layers.is_empty() {
+        if frames.is_empty() {
             return;
         }
-        let points = PackedPoints::from_layers(&layers);
-        points.grid();
-        let ground = super::frames::ground_height(&points);
-        self.view.set_points(Arc::new(points), ground);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let ctx = ctx.clone();
+        let spawned = std::thread::Builder::new()
+            .name("live points".into())
+            .spawn(move || {
+                let _ = tx.send(build_points(&frames));
+                ctx.request_repaint();
+            });
+        if spawned.is_ok() {
+            self.live.building = Some(rx);
+        }
     }
 
     /// After the last live stream stops: the capture's frames (or their merge) again.
     pub(super) fn show_capture_again(&mut self) {
+        self.live.building = None;
+        self.live.changed = false;
         self.merge.shown.clear();
         if !self.merge.on
             && let Some(c) = self.loader.as_ref().and_then(|l| l.current.as_ref())
@@ -367,6 +395,31 @@ impl App {
             )));
         }
     }
+}
+
+/// The 3-D view's points from the newest frame of each sensor, the other sensors' moved into
+/// the shown one's frame by `t`; with the picking grid and the ground height.
+fn build_points(
+    frames: &[(usize, Arc<PointCloud>, Option<Matrix4<f64>>)],
+) -> (Arc<PackedPoints>, f32) {
+    let placed: Vec<Option<PointCloud>> = frames
+        .iter()
+        .map(|(_, cloud, t)| t.as_ref().map(|t| transformed(cloud, t)))
+        .collect();
+    let layers: Vec<Layer<'_>> = frames
+        .iter()
+        .zip(&placed)
+        .map(|((k, cloud, t), moved)| Layer {
+            cloud: moved.as_ref().unwrap_or(cloud),
+            sensor_position: t.map_or([0.0; 3], |t| [t[(0, 3)], t[(1, 3)], t[(2, 3)]]),
+            sensor: *k,
+            moving: None,
+        })
+        .collect();
+    let points = PackedPoints::from_layers(&layers);
+    points.grid();
+    let ground = super::frames::ground_height(&points);
+    (Arc::new(points), ground)
 }
 
 /// One sensor's row: its ports, start and stop, recording, and how its stream is doing.
