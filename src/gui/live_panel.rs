@@ -169,7 +169,7 @@ impl App {
         }
         let to_active = self.transforms_to_active();
         let active = self.active;
-        let frames: Vec<(usize, Arc<PointCloud>, Option<Matrix4<f64>>)> = self
+        let frames: Vec<LiveFrame> = self
             .live
             .streams
             .iter()
@@ -397,11 +397,13 @@ impl App {
     }
 }
 
+/// A sensor's newest frame and, for a sensor other than the shown one, what places it in the
+/// shown one's frame.
+type LiveFrame = (usize, Arc<PointCloud>, Option<Matrix4<f64>>);
+
 /// The 3-D view's points from the newest frame of each sensor, the other sensors' moved into
 /// the shown one's frame by `t`; with the picking grid and the ground height.
-fn build_points(
-    frames: &[(usize, Arc<PointCloud>, Option<Matrix4<f64>>)],
-) -> (Arc<PackedPoints>, f32) {
+fn build_points(frames: &[LiveFrame]) -> (Arc<PackedPoints>, f32) {
     let placed: Vec<Option<PointCloud>> = frames
         .iter()
         .map(|(_, cloud, t)| t.as_ref().map(|t| transformed(cloud, t)))
