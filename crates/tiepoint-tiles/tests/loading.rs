@@ -321,7 +321,9 @@ fn a_dead_or_slow_server_is_a_sentence_and_the_cache_still_serves() {
 #[test]
 fn the_queue_is_bounded_and_takes_the_newest_request_first() {
     let server = Server::start(Arc::new(|_, _| {
-        (200, png([5, 5, 5]), Duration::from_millis(40))
+        // Slow answers, so that the burst below is queued long before the workers are free
+        // again, even on a loaded machine.
+        (200, png([5, 5, 5]), Duration::from_millis(200))
     }));
     let reader = HttpReader::new(
         &format!("{}/{{z}}/{{x}}/{{y}}.png", server.base),
@@ -344,7 +346,7 @@ fn the_queue_is_bounded_and_takes_the_newest_request_first() {
     let last = *many.last().unwrap();
     let (images, _) = settle(&mut loader, &[last], |s| *s == TileState::Ready);
     assert!(images.contains_key(&last));
-    std::thread::sleep(Duration::from_millis(400));
+    std::thread::sleep(Duration::from_millis(1000));
     loader.poll();
     // 2 in flight at most when the burst came, plus the 4 newest queued.
     let fetched = server.log.lock().unwrap().len();
