@@ -325,3 +325,95 @@ fn extract_writes_a_frame_and_refuses_what_it_cannot_do() {
     let out = tiepoint(&["info", "/nonexistent/capture.pcap"]);
     assert!(!out.status.success() && text(&out.stderr).contains("/nonexistent/capture.pcap"));
 }
+
+/// `tiepoint record` as an engineer runs it over SSH: it listens, the sensor (the sample
+/// site's NE capture replayed) sends, Ctrl+C stops it, and the pcap it leaves is complete:
+/// it opens with the same frames as the capture that was sent. A sensor that never sends is
+/// a sentence and a failure.
+#[cfg(unix)]
+#[test]
+fn record_writes_a_complete_pcap_and_stops_cleanly_at_ctrl_c() {
+    use std::io::BufRead;
+    use std::ops::ControlFlow;
+    use std::process::Stdio;
+    use tiepoint_cloud::velodyne::DecodeOptions;
+    use tiepoint_cloud::{OpenOptions, open_path};
+
+    let dir = tempfile::tempdir().unwrap();
+    let out_path = dir.path().join("site.pcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(["record", "-o", out_path.to_str().unwrap()])
+        .args(["--bind", "127.0.0.1", "--port", "0", "--position-port", "0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut first = String::new();
+    stderr.read_line(&mut first).unwrap();
+    let addr: std::net::SocketAddr = first
+        .split_whitespace()
+        .nth(2)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or_else(|| panic!("no address in {first:?}"));
+    let capture = PathBuf::from(sample("site/ne.pcap"));
+    let options = tiepoint_cloud::live::ReplayOptions {
+        to: addr,
+        position_to: Some("127.0.0.1:9".parse().unwrap()),
+        // As the sensor sends: UDP gives no second chance to a packet a busy machine misses.
+        rate: 1.0,
+        looping: false,
+    };
+    let sent = tiepoint_cloud::live::replay(
+        &capture,
+        &options,
+        &std::sync::atomic::AtomicBool::new(false),
+    )
+    .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "exit {:?}", out.status);
+    let said = text(&out.stdout);
+    assert!(
+        said.contains(&format!("recorded {} data", sent.data_packets)),
+        "{said}"
+    );
+
+    let open = |p: &Path| {
+        let mut src = open_path(p, &OpenOptions::default(), &mut |_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        (0..src.frame_count())
+            .map(|k| src.frame(k, &DecodeOptions::default()).unwrap())
+            .collect::<Vec<_>>()
+    };
+    let (recorded, original) = (open(&out_path), open(&capture));
+    assert_eq!(recorded.len(), original.len());
+    for (k, (a, b)) in recorded.iter().zip(&original).enumerate() {
+        assert_eq!(a.positions, b.positions, "frame {k}");
+    }
+
+    // Nobody sends: a failure that says where it listened and what to check.
+    let out = tiepoint(&[
+        "record",
+        "-o",
+        dir.path().join("empty.pcap").to_str().unwrap(),
+        "--bind",
+        "127.0.0.1",
+        "--port",
+        "0",
+        "--position-port",
+        "0",
+        "--seconds",
+        "0.5",
+    ]);
+    assert!(!out.status.success());
+    let e = text(&out.stderr);
+    assert!(e.contains("no data packets arrived on 127.0.0.1:"), "{e}");
+}

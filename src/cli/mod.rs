@@ -7,6 +7,7 @@ mod export;
 mod extract;
 mod fit;
 mod info;
+mod record;
 mod refine;
 mod replay;
 mod simulate;
@@ -51,6 +52,8 @@ pub enum Command {
     Refine(refine::RefineArgs),
     /// Send a capture's packets over UDP at their recorded timing, as the sensor would.
     Replay(replay::ReplayArgs),
+    /// Record a sensor's packets from the network to a pcap, without the window.
+    Record(record::RecordArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -64,6 +67,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Sync(args) => sync::run(&args),
         Command::Refine(args) => refine::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Record(args) => record::run(&args),
         Command::Export(args) => export::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),

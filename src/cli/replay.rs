@@ -2,9 +2,9 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
 
 use clap::Args;
+use tiepoint_cloud::live::interrupt::stop_on_interrupt;
 use tiepoint_cloud::live::{ReplayOptions, replay};
 
 #[derive(Args, Debug)]
@@ -49,7 +49,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
             ""
         }
     );
-    let stats = replay(&args.capture, &options, &AtomicBool::new(false))?;
+    // Ctrl+C ends a loop cleanly, with the summary below.
+    let stats = replay(&args.capture, &options, stop_on_interrupt())?;
     println!(
         "sent {} data and {} position packets ({} skipped) in {} pass{}",
         stats.data_packets,

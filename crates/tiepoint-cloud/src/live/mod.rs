@@ -1,6 +1,7 @@
 //! On site: a sensor's packets received live (and recorded), a capture replayed as a
 //! sensor, and a GNSS rover's NMEA stream averaged into survey points.
 
+pub mod interrupt;
 pub mod listener;
 pub mod replay;
 pub mod rover;
