@@ -67,6 +67,8 @@ pub struct StreamHealth {
     pub recorded_bytes: u64,
     pub recording: Option<PathBuf>,
     pub error: Option<String>,
+    /// The data socket's receive buffer as the kernel granted it, bytes.
+    pub receive_buffer: Option<usize>,
 }
 
 impl StreamHealth {
@@ -88,7 +90,7 @@ impl StreamHealth {
             };
         }
         format!(
-            "{:.0} packets/s · {} frames · {} lost{}",
+            "{:.0} packets/s · {} frames · {} lost{}{}",
             self.rate_per_s,
             self.frames,
             self.lost,
@@ -96,6 +98,14 @@ impl StreamHealth {
                 format!(" · {} datagrams of the wrong size", self.wrong_size)
             } else {
                 String::new()
+            },
+            match self.receive_buffer {
+                // Losses with a small kernel buffer: the usual cure on Linux.
+                Some(b) if self.lost > 0 && b < WANTED_RECEIVE_BUFFER / 2 => format!(
+                    " (the system buffers only {} KB of packets: `sudo sysctl -w net.core.rmem_max={WANTED_RECEIVE_BUFFER}` and listen again)",
+                    b / 1024
+                ),
+                _ => String::new(),
             }
         )
     }
@@ -145,6 +155,48 @@ fn bind(addr: SocketAddr) -> Result<UdpSocket, ListenError> {
     s.set_read_timeout(Some(Duration::from_millis(100)))
         .map_err(|e| ListenError::Bind { addr, source: e })?;
     Ok(s)
+}
+
+/// What the data socket asks the kernel to buffer: ~2.5 s of a dual-return VLP-32C, so a busy
+/// laptop does not drop packets while the receiving thread waits for a core.
+pub const WANTED_RECEIVE_BUFFER: usize = 8 << 20;
+
+/// Asks for a [`WANTED_RECEIVE_BUFFER`] and returns what the kernel granted (it caps the ask
+/// at `net.core.rmem_max`), when it says.
+#[cfg(unix)]
+fn enlarge_receive_buffer(s: &UdpSocket) -> Option<usize> {
+    use std::os::fd::AsRawFd;
+    let fd = s.as_raw_fd();
+    let len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+    let want = WANTED_RECEIVE_BUFFER as libc::c_int;
+    // SAFETY: setsockopt/getsockopt with a c_int option value on a socket we own.
+    unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&want as *const libc::c_int).cast(),
+            len,
+        );
+        let mut got: libc::c_int = 0;
+        let mut got_len = len;
+        let ok = libc::getsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&mut got as *mut libc::c_int).cast(),
+            &mut got_len,
+        ) == 0;
+        // Linux reports twice the usable size (it counts its bookkeeping).
+        ok.then(|| {
+            usize::try_from(got).unwrap_or(0) / if cfg!(target_os = "linux") { 2 } else { 1 }
+        })
+    }
+}
+
+#[cfg(not(unix))]
+fn enlarge_receive_buffer(_: &UdpSocket) -> Option<usize> {
+    None
 }
 
 struct Recorder {
@@ -202,6 +254,7 @@ impl Recorder {
 impl Listener {
     pub fn start(options: ListenOptions) -> Result<Self, ListenError> {
         let data = bind(options.data)?;
+        let receive_buffer = enlarge_receive_buffer(&data);
         let data_addr = data.local_addr().map_err(|e| ListenError::Bind {
             addr: options.data,
             source: e,
@@ -219,7 +272,10 @@ impl Listener {
             .transpose()?;
         let shared = Arc::new(Shared {
             frames: Mutex::new(VecDeque::new()),
-            health: Mutex::new(StreamHealth::default()),
+            health: Mutex::new(StreamHealth {
+                receive_buffer,
+                ..StreamHealth::default()
+            }),
             stop: AtomicBool::new(false),
         });
         let recorder = Arc::new(Mutex::new(recorder));
@@ -435,5 +491,44 @@ fn record(
                 *r = None;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_data_socket_asks_for_a_large_buffer_and_losses_with_a_small_one_say_the_cure() {
+        let l = Listener::start(ListenOptions {
+            data: "127.0.0.1:0".parse().unwrap(),
+            ..ListenOptions::on_port(0)
+        })
+        .unwrap();
+        let granted = l.health().receive_buffer;
+        #[cfg(target_os = "linux")]
+        {
+            // At least the kernel's default, at most what was asked.
+            let b = granted.expect("the kernel says what it granted");
+            assert!((100_000..=WANTED_RECEIVE_BUFFER).contains(&b), "{b}");
+        }
+        let _ = granted;
+        let h = StreamHealth {
+            data_packets: 1000,
+            lost: 12,
+            last_packet: Some(Instant::now()),
+            receive_buffer: Some(212_992 / 2),
+            ..StreamHealth::default()
+        };
+        let text = h.summary(Duration::from_secs(2));
+        assert!(
+            text.contains("12 lost") && text.contains("net.core.rmem_max=8388608"),
+            "{text}"
+        );
+        let fine = StreamHealth {
+            lost: 0,
+            ..h.clone()
+        };
+        assert!(!fine.summary(Duration::from_secs(2)).contains("rmem_max"));
     }
 }
