@@ -297,7 +297,8 @@ impl App {
                 ui.horizontal(|ui| {
                     ui.strong(&p.id);
                     ui.label("label");
-                    ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(200.0));
+                    let r = ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(200.0));
+                    super::name_widget(&r, egui::Role::TextInput, &format!("label of {}", p.id));
                 });
                 egui::Grid::new("selected pair").show(ui, |ui| {
                     ui.label("reference");
@@ -486,14 +487,21 @@ impl App {
             .show(ui, |ui| {
                 egui::Grid::new("survey").striped(true).show(ui, |ui| {
                     for s in &waiting {
-                        if ui
-                            .add_enabled(self.view.pending.is_some(), egui::Button::new("pair"))
-                            .on_hover_text(
-                                "Pair this surveyed point with the point picked in the 3-D view",
-                            )
-                            .on_disabled_hover_text("Pick its feature in the 3-D view first")
-                            .clicked()
-                        {
+                        // Either order: with a pick waiting the two become a pair; without,
+                        // the next pick in the 3-D view completes it (click again to cancel).
+                        let waiting_for_pick =
+                            self.pending_survey.as_deref() == Some(s.id.as_str());
+                        let button = ui
+                            .add(egui::Button::selectable(waiting_for_pick, "pair"))
+                            .on_hover_text(if self.view.pending.is_some() {
+                                "Pair this surveyed point with the point picked in the 3-D view"
+                            } else if waiting_for_pick {
+                                "Waiting for its pick in the 3-D view; click to cancel"
+                            } else {
+                                "Then click its feature in the 3-D view"
+                            });
+                        super::name_widget(&button, egui::Role::Button, &format!("pair {}", s.id));
+                        if button.clicked() {
                             paired = Some(s.id.clone());
                         }
                         ui.label(&s.id);

@@ -133,14 +133,19 @@ fn lidar_of(app: &App, id: &str) -> [f64; 3] {
     p.coords.into()
 }
 
-/// Clicks the pole of surveyed point `id` in the 3-D view (1.5 m up its shaft).
-fn pick_pole(h: &mut Harness<'static, App>, id: &str) -> [f64; 3] {
+/// Clicks 1.5 m up surveyed pole `id` in the 3-D view (centred on it first).
+fn click_pole(h: &mut Harness<'static, App>, id: &str) {
     let at = lidar_of(h.state(), id);
     h.state_mut().view.focus_lidar(at);
     h.step();
     let up = [at[0], at[1], at[2] + 1.5];
     let pos = h.state().view.screen_of_lidar(up).unwrap();
     click_at(h, pos);
+}
+
+/// Picks surveyed pole `id` in the 3-D view: where the snap put it.
+fn pick_pole(h: &mut Harness<'static, App>, id: &str) -> [f64; 3] {
+    click_pole(h, id);
     h.state()
         .view
         .pending
@@ -210,18 +215,30 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     click_first(&mut h, "rigid");
     let why = h.state().result.as_ref().err().cloned().unwrap_or_default();
     assert!(why.contains("M1") && why.contains("check"), "{why}");
-    let active = h.state().active;
-    h.state_mut().edit("change role", move |p| {
-        p.sensors[active].pairs[5].role = tiepoint_core::pairs::Role::Check
-    });
-    h.step();
+    // Its role combo box in the table: check.
+    h.get_by_label("role of M1").click();
+    h.run_steps(2);
+    click_first(&mut h, "check");
+    assert_eq!(h.state().pairs()[5].role, tiepoint_core::pairs::Role::Check);
     assert!(h.state().result.is_ok());
-    // A surveyed pole paired through the survey list (with its height).
-    pick_pole(&mut h, "F23");
+    // A surveyed pole paired through the survey list (with its height): first its row, then
+    // its pole in the cloud.
     let before = h.state().pairs().len();
-    h.state_mut().pair_with_survey("F23");
-    h.step();
+    assert!(h.state().view.pending.is_none(), "{:?}", h.state().view.pending);
+    // The row is below the fold of the panel's survey list: pressed as a screen reader
+    // would, through AccessKit.
+    h.get_by_label("pair F23").click_accesskit();
+    h.run_steps(2);
+    assert_eq!(
+        h.state().pending_survey.as_deref(),
+        Some("F23"),
+        "{:?}",
+        h.state().status
+    );
+    click_pole(&mut h, "F23");
     assert_eq!(h.state().pairs().len(), before + 1);
+    assert_eq!(h.state().pairs().last().unwrap().id, "F23");
+    assert!(h.state().pending_survey.is_none());
     let pose1 = h.state().result.as_ref().unwrap().sensor;
     assert_ne!(pose1, pose0, "the fitted pose moved");
     assert!(rmse(h.state()).is_finite() && rmse0.is_finite());
@@ -252,16 +269,24 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     assert_eq!(h.state().pairs().len(), n);
     assert_eq!(h.state().pairs()[0].id, "F05");
 
-    // Edit: the role of the selected pair, through its combo box in the table.
+    // Edit the selected pair's label in its editor: typed (a space must not toggle the pair),
+    // Enter to finish; the typing is one step to undo.
     click_first(&mut h, "F42");
     let i = h.state().selected.unwrap();
-    let mut edited = h.state().pairs()[i].clone();
-    edited.label = "sign post 6 (north face)".into();
-    let active = h.state().active;
-    h.state_mut()
-        .edit_merging("edit F42", move |p| p.sensors[active].pairs[i] = edited);
+    let enabled = h.state().pairs()[i].enabled;
+    h.get_by_label("label of F42").focus();
+    h.step();
+    h.key_press(egui::Key::End);
+    h.get_by_label("label of F42").type_text(" (north face)");
+    h.step();
+    h.key_press(egui::Key::Enter);
     h.step();
     assert_eq!(h.state().pairs()[i].label, "sign post 6 (north face)");
+    assert_eq!(
+        h.state().pairs()[i].enabled,
+        enabled,
+        "typing a space is not Space"
+    );
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
     h.step();
     assert_eq!(h.state().pairs()[i].label, "sign post 6");
