@@ -512,8 +512,11 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
             at[0].hypot(at[1])
         );
         if picked[0].hypot(picked[1]) > 0.0 && (picked[0] - at[0]).hypot(picked[1] - at[1]) < 0.15 {
-            h.state_mut().pair_with_survey(id);
-            h.step();
+            // Its survey row's "pair" button (below the fold: through AccessKit).
+            let label = format!("pair {id}");
+            h.get_by_label(&label).click_accesskit();
+            h.run_steps(2);
+            assert!(h.state().pairs().iter().any(|p| &p.id == id), "{id} not paired");
             added.push(id.clone());
         }
     }
