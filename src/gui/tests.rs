@@ -224,7 +224,11 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     // A surveyed pole paired through the survey list (with its height): first its row, then
     // its pole in the cloud.
     let before = h.state().pairs().len();
-    assert!(h.state().view.pending.is_none(), "{:?}", h.state().view.pending);
+    assert!(
+        h.state().view.pending.is_none(),
+        "{:?}",
+        h.state().view.pending
+    );
     // The row is below the fold of the panel's survey list: pressed as a screen reader
     // would, through AccessKit.
     h.get_by_label("pair F23").click_accesskit();
@@ -516,7 +520,10 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
             let label = format!("pair {id}");
             h.get_by_label(&label).click_accesskit();
             h.run_steps(2);
-            assert!(h.state().pairs().iter().any(|p| &p.id == id), "{id} not paired");
+            assert!(
+                h.state().pairs().iter().any(|p| &p.id == id),
+                "{id} not paired"
+            );
             added.push(id.clone());
         }
     }
