@@ -333,7 +333,11 @@ impl MapView {
                     );
                 });
             super::name_widget(&combo.response, egui::Role::ComboBox, "cloud colour on the map");
-            ui.add(egui::Slider::new(&mut self.cloud_opacity, 0.0..=1.0).text("opacity"));
+            // One widget (no `.text`, which makes a group that a wrapping row cannot break).
+            ui.label("opacity");
+            let opacity = ui.add(egui::Slider::new(&mut self.cloud_opacity, 0.0..=1.0));
+            super::name_widget(&opacity, egui::Role::Slider, "cloud opacity");
+            opacity.on_hover_text("Opacity of the cloud drawn on the map");
             ui.checkbox(&mut self.show_rings, "zones");
             ui.checkbox(&mut self.show_residuals, "residuals");
             ui.add(

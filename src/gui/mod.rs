@@ -190,6 +190,8 @@ pub struct App {
     /// A surveyed point waiting for its pick in the 3-D view.
     pending_survey: Option<String>,
     layout: Layout,
+    /// The map's share of the width beside the 3-D view (the divider between them drags it).
+    map_share: f32,
     /// A native file dialog open on its own thread (it blocks the thread it runs on).
     asking: Option<(Ask, std::sync::mpsc::Receiver<Option<PathBuf>>)>,
     /// The close button was pressed with unsaved changes.
@@ -231,6 +233,7 @@ impl App {
             recovery: None,
             pending_survey: None,
             layout: Layout::Both,
+            map_share: 0.5,
             asking: None,
             closing: false,
             allow_close: false,
@@ -922,24 +925,35 @@ impl eframe::App for App {
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::left("side")
             .resizable(true)
-            .default_size(420.0)
+            .default_size(460.0)
             .size_range(300.0..=680.0)
             .show(ui, |ui| {
-                // Vertical only: text wraps at the panel's width; the wide pair table
-                // scrolls sideways on its own.
+                // Text wraps at the panel's width (which content never widens: the panel
+                // keeps the width it is given); the wide tables scroll sideways on their
+                // own, anything else wider scrolls the panel.
+                let width = ui.available_width();
                 egui::ScrollArea::vertical()
                     .auto_shrink([false, false])
-                    .show(ui, |ui| self.side_panel_ui(ui))
+                    .show(ui, |ui| {
+                        ui.set_max_width(width);
+                        self.side_panel_ui(ui)
+                    })
             });
         egui::Panel::bottom("status").show(ui, |ui| self.status_bar_ui(ui));
         let render_state = frame.wgpu_render_state();
         match self.layout {
             Layout::Both => {
-                egui::Panel::right("map")
-                    .resizable(true)
-                    .default_size(520.0)
-                    .show(ui, |ui| self.map_panel_ui(ui));
-                egui::CentralPanel::default().show(ui, |ui| self.point_panel_ui(ui, render_state));
+                egui::CentralPanel::default().show(ui, |ui| {
+                    let [cloud, map] = split_ui(ui, &mut self.map_share);
+                    let mut child =
+                        |rect: egui::Rect| ui.new_child(egui::UiBuilder::new().max_rect(rect));
+                    let mut left = child(cloud);
+                    left.set_clip_rect(cloud);
+                    self.point_panel_ui(&mut left, render_state);
+                    let mut right = child(map);
+                    right.set_clip_rect(map);
+                    self.map_panel_ui(&mut right);
+                });
             }
             Layout::Cloud => {
                 egui::CentralPanel::default().show(ui, |ui| self.point_panel_ui(ui, render_state));
@@ -949,4 +963,36 @@ impl eframe::App for App {
             }
         }
     }
+}
+
+/// Splits `ui`'s area into the 3-D view (left) and the map (right) at `map_share` of the
+/// width, with a divider to drag between them; the split stays proportional when the window
+/// is resized.
+fn split_ui(ui: &mut egui::Ui, map_share: &mut f32) -> [egui::Rect; 2] {
+    const GAP: f32 = 8.0;
+    let rect = ui.max_rect();
+    let x = rect.right() - rect.width() * *map_share;
+    let handle = egui::Rect::from_x_y_ranges(x - GAP / 2.0..=x + GAP / 2.0, rect.y_range());
+    let response = ui
+        .interact(
+            handle,
+            ui.scope_id().with("cloud|map divider"),
+            egui::Sense::drag(),
+        )
+        .on_hover_cursor(egui::CursorIcon::ResizeHorizontal);
+    if response.dragged()
+        && let Some(p) = response.interact_pointer_pos()
+    {
+        *map_share = ((rect.right() - p.x) / rect.width()).clamp(0.15, 0.85);
+    }
+    let stroke = if response.hovered() || response.dragged() {
+        ui.visuals().widgets.hovered.fg_stroke
+    } else {
+        ui.visuals().widgets.noninteractive.bg_stroke
+    };
+    ui.painter().vline(x, rect.y_range(), stroke);
+    [
+        egui::Rect::from_min_max(rect.min, egui::pos2(x - GAP / 2.0, rect.max.y)),
+        egui::Rect::from_min_max(egui::pos2(x + GAP / 2.0, rect.min.y), rect.max),
+    ]
 }

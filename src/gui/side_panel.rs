@@ -225,7 +225,12 @@ impl App {
         });
         let mut edits: Vec<(usize, Pair)> = Vec::new();
         let mut select = None;
-        egui::ScrollArea::horizontal().id_salt("pair table").show(ui, |ui| {
+        // A solid scroll bar below the table: a floating one lies over the last row and takes
+        // its clicks.
+        ui.spacing_mut().scroll = egui::style::ScrollStyle::solid();
+        egui::ScrollArea::horizontal()
+            .id_salt("pair table")
+            .show(ui, |ui| {
         egui::Grid::new("pairs").striped(true).min_col_width(20.0).show(ui, |ui| {
             for h in ["on", "id", "label", "role", "source", "dE m", "dN m", "dU m", "LOO", ""] {
                 ui.strong(h);
@@ -481,7 +486,10 @@ impl App {
             waiting.len()
         ));
         let mut paired = None;
-        egui::ScrollArea::vertical()
+        // Both ways: its coordinate columns are wider than a narrow panel (solid bars: see
+        // the pair table).
+        ui.spacing_mut().scroll = egui::style::ScrollStyle::solid();
+        egui::ScrollArea::both()
             .id_salt("survey list")
             .max_height(220.0)
             .show(ui, |ui| {
@@ -531,7 +539,7 @@ impl App {
             return;
         };
         ui.label(format!("Advice: {}", a.coverage.advice));
-        ui.horizontal_wrapped(|ui| {
+        ui.vertical(|ui| {
             egui::Grid::new("zones").striped(true).show(ui, |ui| {
                 ui.strong("zone");
                 for q in QUADRANTS {
@@ -551,7 +559,7 @@ impl App {
                     ui.end_row();
                 }
             });
-            ui.separator();
+            ui.add_space(4.0);
             egui::Grid::new("models").striped(true).show(ui, |ui| {
                 ui.strong("model");
                 ui.strong("leave-one-out RMSE");

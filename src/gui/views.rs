@@ -162,13 +162,13 @@ impl App {
                 self.frame = (self.frame + 1) % n;
             }
             let mut shown = self.frame + 1;
-            if ui
-                .add(egui::Slider::new(&mut shown, 1..=n).text(format!("of {n}")))
-                .changed()
-            {
+            let slider = ui.add(egui::Slider::new(&mut shown, 1..=n));
+            super::name_widget(&slider, egui::Role::Slider, "frame");
+            if slider.changed() {
                 self.frame = shown - 1;
                 self.playing = false;
             }
+            ui.label(format!("of {n}"));
             ui.label("accumulate");
             ui.add(egui::DragValue::new(&mut self.accumulate).range(1..=n.min(50)).suffix(" frames"))
                 .on_hover_text("Draws several consecutive frames together: the static scene gets denser; moving objects can be hidden");
