@@ -360,6 +360,12 @@ impl App {
                             Some(Ok(format!("Averaging {:.0} s of fixes…", live.seconds)));
                     }
                 });
+                if let Some(a) = rover.averaging() {
+                    ui.add(egui::ProgressBar::new(a.done as f32).text(format!(
+                        "averaging: {} fixes kept, {} left out",
+                        a.fixes, a.rejected
+                    )));
+                }
                 if let Some(r) = rover.recorded() {
                     match r {
                         Ok(p) => recorded = Some(p),
@@ -477,6 +483,15 @@ fn stream_ui(ui: &mut egui::Ui, s: &mut LiveStream, name: &str, bind: &str) {
             l.data_addr.port(),
             h.summary(SILENT_AFTER)
         ));
+        if l.is_recording() {
+            ui.label(format!(
+                "recording {} · {:.1} MB",
+                h.recording
+                    .as_ref()
+                    .map_or(String::new(), |p| p.display().to_string()),
+                h.recorded_bytes as f64 / 1e6
+            ));
+        }
         if let Some(n) = &h.last_nmea {
             ui.label(format!("GPS in position packets: {n}"));
         }

@@ -714,6 +714,14 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
         "the fix quality is shown"
     );
     click_label(&mut h, "Record point");
+    assert!(
+        h.state().live.rover.as_ref().unwrap().averaging().is_some(),
+        "averaging"
+    );
+    assert!(
+        h.query_by_label_contains("fixes kept").is_some(),
+        "its progress is shown"
+    );
     wait(&mut h, "the recorded point", |app| {
         app.project.survey.len() > surveyed
     });

@@ -275,6 +275,8 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     let rover = Rover::connect_tcp(&addr).unwrap();
     // A window well beyond the ~0.3 s the feeder needs, so a loaded machine still fits it.
     rover.record_point(2.0, false);
+    let started = rover.averaging().expect("averaging");
+    assert!(started.done < 0.5 && started.fixes == 0, "{started:?}");
     let deadline = Instant::now() + Duration::from_secs(10);
     let point = loop {
         if let Some(r) = rover.recorded() {
@@ -285,6 +287,7 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     };
     assert_eq!(point.fixes, 10);
     assert_eq!(point.rejected, 2, "float and no-fix are left out");
+    assert!(rover.averaging().is_none(), "done");
     assert!((point.lat_deg - want.0).abs() < 1e-10 && (point.lon_deg - want.1).abs() < 1e-10);
     let h = point.h_m.unwrap();
     assert!(

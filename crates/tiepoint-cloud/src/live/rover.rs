@@ -84,6 +84,15 @@ pub enum RoverError {
     NoFixes { seconds: f64, rejected: usize },
 }
 
+/// How far a "record point" has got.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AveragingProgress {
+    /// Share of the averaging time gone, 0–1.
+    pub done: f64,
+    pub fixes: usize,
+    pub rejected: usize,
+}
+
 struct Averaging {
     until: Instant,
     seconds: f64,
@@ -167,6 +176,26 @@ impl Rover {
                 rejected: 0,
             });
         }
+    }
+
+    /// While a point is being recorded: the share of its time gone (0–1), the fixes kept and
+    /// those left out so far.
+    pub fn averaging(&self) -> Option<AveragingProgress> {
+        let s = self.shared.lock().ok()?;
+        let a = s.averaging.as_ref()?;
+        let left = a
+            .until
+            .saturating_duration_since(Instant::now())
+            .as_secs_f64();
+        Some(AveragingProgress {
+            done: if a.seconds > 0.0 {
+                (1.0 - left / a.seconds).clamp(0.0, 1.0)
+            } else {
+                1.0
+            },
+            fixes: a.fixes.len(),
+            rejected: a.rejected,
+        })
     }
 
     /// The averaged point once the time is up (None while averaging or when none asked).
