@@ -623,6 +623,9 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     });
     let status = h.state().live.status().unwrap();
     assert_eq!(status.matches("packets/s").count(), 2, "{status}");
+    // The frame line says what is shown: the live frames, not the capture's.
+    assert!(h.query_by_label_contains("NE frame").is_some());
+    assert!(h.query_by_label_contains("SW frame").is_some());
     // SW's points brought into NE's frame: some lie on NE's light pole F20.
     let pole = lidar_of(h.state(), "F20");
     let pts = h.state().view.packed().unwrap();

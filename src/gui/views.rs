@@ -100,6 +100,44 @@ impl App {
 
     /// Slider, step and play buttons, accumulation, the frame's time and point count.
     pub(super) fn frames_ui(&mut self, ui: &mut eframe::egui::Ui) {
+        if self.live.listening() {
+            // Live frames replace the capture's: say what is shown, not the file's frame.
+            let placed: Vec<usize> = self
+                .transforms_to_active()
+                .iter()
+                .map(|(k, _)| *k)
+                .collect();
+            let parts: Vec<String> = self
+                .live
+                .streams
+                .iter()
+                .zip(&self.project.sensors)
+                .enumerate()
+                .filter(|(_, (s, _))| s.listener.is_some())
+                .map(|(k, (s, sensor))| match &s.newest {
+                    Some(f) => format!(
+                        "{} frame {} · {} points{}",
+                        sensor.name,
+                        f.meta.start_time_us.map_or("no time".to_string(), |t| {
+                            format_frame_time(t, f.meta.time_is_utc)
+                        }),
+                        f.len(),
+                        if k == self.active || placed.contains(&k) {
+                            ""
+                        } else {
+                            " (not shown: no fit)"
+                        }
+                    ),
+                    None => format!("{}: waiting for a frame", sensor.name),
+                })
+                .collect();
+            ui.label(format!(
+                "Live{}: {} (the capture comes back when the streams stop)",
+                if self.live.paused { ", paused" } else { "" },
+                parts.join(" | ")
+            ));
+            return;
+        }
         let Some(loader) = &self.loader else {
             ui.label("No capture to show.");
             return;
