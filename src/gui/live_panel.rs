@@ -1,6 +1,7 @@
 //! On site: sensors streaming over UDP, each on its own port, shown live in the 3-D view and
 //! merged through their fits (pause to click on a frame, record each to pcap), and a GNSS rover whose averaged fixes become surveyed points.
 
+use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -19,6 +20,10 @@ use tiepoint_render::{Layer, PackedPoints};
 use super::App;
 use super::merge::transformed;
 
+/// Live frames accumulated at most (the 3-D view's "accumulate", capped: a dual-return
+/// VLP-32C frame is 1.2 M points).
+const LIVE_ACCUMULATE_MAX: usize = 10;
+
 /// A sensor that stops sending for this long is reported silent.
 const SILENT_AFTER: Duration = Duration::from_secs(2);
 
@@ -29,12 +34,17 @@ pub struct LiveStream {
     pub position_port: u16,
     pub listener: Option<Listener>,
     pub record_path: String,
-    /// The newest frame received (kept while paused, and for the merge with the others).
-    pub newest: Option<Arc<PointCloud>>,
+    /// The latest frames received, newest last: as many as the 3-D view accumulates (kept
+    /// while paused, and for the merge with the others).
+    pub recent: VecDeque<Arc<PointCloud>>,
     pub message: Option<Result<String, String>>,
 }
 
 impl LiveStream {
+    pub fn newest(&self) -> Option<&Arc<PointCloud>> {
+        self.recent.back()
+    }
+
     /// Velodyne's factory ports for the first sensor; the next ones one port up each, as a
     /// site with several sensors must set them apart.
     fn for_sensor(k: usize) -> Self {
@@ -48,7 +58,7 @@ impl LiveStream {
             } else {
                 format!("live-{}.pcap", k + 1)
             },
-            newest: None,
+            recent: VecDeque::new(),
             message: None,
         }
     }
@@ -143,12 +153,19 @@ impl App {
     pub(super) fn poll_live(&mut self, ctx: &egui::Context) {
         ctx.request_repaint_after(Duration::from_millis(50));
         let paused = self.live.paused;
+        let keep = self.accumulate.clamp(1, LIVE_ACCUMULATE_MAX);
         for s in &mut self.live.streams {
             let Some(l) = &s.listener else { continue };
-            let newest = l.take_frames().pop();
-            if !paused && let Some(frame) = newest {
-                s.newest = Some(Arc::new(frame));
-                self.live.changed = true;
+            let frames = l.take_frames();
+            if paused || frames.is_empty() {
+                continue;
+            }
+            s.recent.extend(frames.into_iter().map(Arc::new));
+            self.live.changed = true;
+        }
+        for s in &mut self.live.streams {
+            while s.recent.len() > keep {
+                s.recent.pop_front();
             }
         }
         if let Some(rx) = &self.live.building {
@@ -175,13 +192,14 @@ impl App {
             .iter()
             .enumerate()
             .filter_map(|(k, s)| {
-                let cloud = s.newest.clone()?;
-                if k == active {
-                    return Some((k, cloud, None));
-                }
-                let (_, t) = to_active.iter().find(|(j, _)| *j == k)?;
-                Some((k, cloud, Some(*t)))
+                let place = if k == active {
+                    None
+                } else {
+                    Some(to_active.iter().find(|(j, _)| *j == k)?.1)
+                };
+                Some(s.recent.iter().map(move |cloud| (k, cloud.clone(), place)))
             })
+            .flatten()
             .collect();
         if frames.is_empty() {
             return;
@@ -407,7 +425,7 @@ impl App {
 /// shown one's frame.
 type LiveFrame = (usize, Arc<PointCloud>, Option<Matrix4<f64>>);
 
-/// The 3-D view's points from the newest frame of each sensor, the other sensors' moved into
+/// The 3-D view's points from the latest frames of each sensor, the other sensors' moved into
 /// the shown one's frame by `t`; with the picking grid and the ground height.
 fn build_points(frames: &[LiveFrame]) -> (Arc<PackedPoints>, f32) {
     let placed: Vec<Option<PointCloud>> = frames
@@ -449,7 +467,7 @@ fn stream_ui(ui: &mut egui::Ui, s: &mut LiveStream, name: &str, bind: &str) {
             }
         } else if ui.button("Stop").clicked() {
             s.listener = None;
-            s.newest = None;
+            s.recent.clear();
         }
     });
     ui.horizontal(|ui| {

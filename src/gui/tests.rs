@@ -623,9 +623,20 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     });
     let status = h.state().live.status().unwrap();
     assert_eq!(status.matches("packets/s").count(), 2, "{status}");
+    // The view accumulates live frames as it does the capture's (the site shows 3).
+    let accumulate = h.state().accumulate;
+    assert!(accumulate > 1);
+    wait(&mut h, "accumulated live frames", |app| {
+        app.live
+            .streams
+            .iter()
+            .all(|s| s.recent.len() == accumulate)
+    });
     // The frame line says what is shown: the live frames, not the capture's.
+    let before_them = format!("and {} before", accumulate - 1);
     assert!(h.query_by_label_contains("NE frame").is_some());
     assert!(h.query_by_label_contains("SW frame").is_some());
+    assert!(h.query_by_label_contains(&before_them).is_some());
     // SW's points brought into NE's frame: some lie on NE's light pole F20.
     let pole = lidar_of(h.state(), "F20");
     let pts = h.state().view.packed().unwrap();

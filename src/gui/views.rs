@@ -114,14 +114,19 @@ impl App {
                 .zip(&self.project.sensors)
                 .enumerate()
                 .filter(|(_, (s, _))| s.listener.is_some())
-                .map(|(k, (s, sensor))| match &s.newest {
+                .map(|(k, (s, sensor))| match s.newest() {
                     Some(f) => format!(
-                        "{} frame {} · {} points{}",
+                        "{} frame {}{} · {} points{}",
                         sensor.name,
                         f.meta.start_time_us.map_or("no time".to_string(), |t| {
                             format_frame_time(t, f.meta.time_is_utc)
                         }),
-                        f.len(),
+                        if s.recent.len() > 1 {
+                            format!(" and {} before", s.recent.len() - 1)
+                        } else {
+                            String::new()
+                        },
+                        s.recent.iter().map(|f| f.len()).sum::<usize>(),
                         if k == self.active || placed.contains(&k) {
                             ""
                         } else {
