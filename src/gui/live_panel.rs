@@ -11,6 +11,7 @@ use std::time::Duration;
 use eframe::egui::{self, Color32};
 use nalgebra::Matrix4;
 use tiepoint_cloud::PointCloud;
+use tiepoint_cloud::background::{STATIC_SHARE, VOXEL_M, moving_mask};
 use tiepoint_cloud::live::rover::{Rover, quality_name};
 use tiepoint_cloud::live::serial::{BAUD_RATES, looks_like_port};
 use tiepoint_cloud::live::{ListenOptions, Listener};
@@ -428,6 +429,21 @@ type LiveFrame = (usize, Arc<PointCloud>, Option<Matrix4<f64>>);
 /// The 3-D view's points from the latest frames of each sensor, the other sensors' moved into
 /// the shown one's frame by `t`; with the picking grid and the ground height.
 fn build_points(frames: &[LiveFrame]) -> (Arc<PackedPoints>, f32) {
+    // Moving points per sensor, from its own accumulated frames (as for a capture), so that
+    // "hide moving" and the colours work live too.
+    let mut moving: Vec<Vec<bool>> = vec![Vec::new(); frames.len()];
+    let mut sensors: Vec<usize> = frames.iter().map(|(k, _, _)| *k).collect();
+    sensors.dedup();
+    for k in sensors {
+        let mine: Vec<usize> = (0..frames.len()).filter(|&i| frames[i].0 == k).collect();
+        let clouds: Vec<&PointCloud> = mine.iter().map(|&i| &*frames[i].1).collect();
+        for (i, mask) in mine
+            .into_iter()
+            .zip(moving_mask(&clouds, VOXEL_M, STATIC_SHARE))
+        {
+            moving[i] = mask;
+        }
+    }
     let placed: Vec<Option<PointCloud>> = frames
         .iter()
         .map(|(_, cloud, t)| t.as_ref().map(|t| transformed(cloud, t)))
@@ -435,11 +451,12 @@ fn build_points(frames: &[LiveFrame]) -> (Arc<PackedPoints>, f32) {
     let layers: Vec<Layer<'_>> = frames
         .iter()
         .zip(&placed)
-        .map(|((k, cloud, t), moved)| Layer {
+        .zip(&moving)
+        .map(|(((k, cloud, t), moved), m)| Layer {
             cloud: moved.as_ref().unwrap_or(cloud),
             sensor_position: t.map_or([0.0; 3], |t| [t[(0, 3)], t[(1, 3)], t[(2, 3)]]),
             sensor: *k,
-            moving: None,
+            moving: Some(m),
         })
         .collect();
     let points = PackedPoints::from_layers(&layers);

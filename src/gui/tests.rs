@@ -637,6 +637,12 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     assert!(h.query_by_label_contains("NE frame").is_some());
     assert!(h.query_by_label_contains("SW frame").is_some());
     assert!(h.query_by_label_contains(&before_them).is_some());
+    // Accumulated, the traffic is told from the static scene, as for a capture.
+    wait(&mut h, "moving points in the live view", |app| {
+        app.view.packed().is_some_and(|p| {
+            (0..p.len()).any(|i| tiepoint_render::points::is_moving(p.attributes(i)))
+        })
+    });
     // SW's points brought into NE's frame: some lie on NE's light pole F20.
     let pole = lidar_of(h.state(), "F20");
     let pts = h.state().view.packed().unwrap();
