@@ -25,6 +25,9 @@ use super::merge::transformed;
 /// VLP-32C frame is 1.2 M points).
 const LIVE_ACCUMULATE_MAX: usize = 10;
 
+/// A rover position older than this is said to be old (receivers send 1–20 a second).
+const ROVER_STALE_AFTER: Duration = Duration::from_secs(3);
+
 /// A sensor that stops sending for this long is reported silent.
 const SILENT_AFTER: Duration = Duration::from_secs(2);
 
@@ -365,6 +368,19 @@ impl App {
                 }
                 if let Some(e) = &s.error {
                     ui.colored_label(Color32::LIGHT_RED, e);
+                } else if !s.connected {
+                    ui.colored_label(
+                        Color32::LIGHT_RED,
+                        "The rover's stream ended (the receiver or NTRIP client closed it): Disconnect, then Connect again.",
+                    );
+                }
+                if let Some(age) = s.last_at.map(|t| t.elapsed())
+                    && age > ROVER_STALE_AFTER
+                {
+                    ui.colored_label(
+                        Color32::YELLOW,
+                        format!("The last position is {:.0} s old.", age.as_secs_f64()),
+                    );
                 }
                 ui.horizontal(|ui| {
                     ui.add(

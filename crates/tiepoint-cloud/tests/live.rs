@@ -303,7 +303,18 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
     let state = rover.state();
     assert_eq!(state.checksum_errors, 1);
     assert_eq!(state.last.as_ref().unwrap().quality, RTK_FIXED);
+    assert!(state.last_at.is_some() && state.connected);
     feeder.join().unwrap();
+    // The server closed the connection: said so (not an error), the last fix kept.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while rover.state().connected {
+        assert!(
+            Instant::now() < deadline,
+            "the end of the stream went unnoticed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(rover.state().error.is_none() && rover.state().last.is_some());
 
     // Nothing but float: refused unless accepted.
     let server = TcpListener::bind("127.0.0.1:0").unwrap();

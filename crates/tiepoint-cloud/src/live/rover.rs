@@ -56,6 +56,8 @@ pub struct RoverState {
     pub other_errors: u64,
     pub connected: bool,
     pub error: Option<String>,
+    /// When the last position arrived (its age tells a stale fix).
+    pub last_at: Option<Instant>,
 }
 
 /// A point averaged from a rover's fixes.
@@ -288,6 +290,7 @@ fn read_loop(
                     }
                 }
                 s.state.last = Some(fix);
+                s.state.last_at = Some(Instant::now());
             }
             Ok(NmeaSentence::Gst(g)) => {
                 s.state.sentences += 1;
