@@ -46,7 +46,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         data: SocketAddr::new(args.bind, args.port),
         position: (args.position_port != 0).then(|| SocketAddr::new(args.bind, args.position_port)),
         record: Some(args.output.clone()),
-        rotate_bytes: args.rotate_mb.max(1) << 20,
+        rotate_bytes: args.rotate_mb.max(1).saturating_mul(1 << 20),
         ..ListenOptions::on_port(args.port)
     })?;
     eprintln!(
