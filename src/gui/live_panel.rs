@@ -119,13 +119,15 @@ impl LivePanel {
         self.streams.iter().any(|s| s.listener.is_some())
     }
 
-    /// A stream for every project sensor (new sensors get the next free ports).
+    /// A stream for every project sensor (new sensors get the next free ports); one at least,
+    /// so that a project without a sensor yet can still listen.
     pub fn match_sensors(&mut self, sensors: usize) {
-        while self.streams.len() < sensors {
+        let want = sensors.max(1);
+        while self.streams.len() < want {
             let k = self.streams.len();
             self.streams.push(LiveStream::for_sensor(k));
         }
-        self.streams.truncate(sensors.max(1));
+        self.streams.truncate(want);
     }
 
     /// The streams' state for the status bar.
