@@ -53,6 +53,9 @@ pub struct ViewState {
     pub map_zoom: Option<f64>,
     pub frame: usize,
     pub accumulate: usize,
+    /// The map's share of the width beside the 3-D view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_share: Option<f32>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

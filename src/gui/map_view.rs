@@ -179,6 +179,12 @@ impl MapView {
         self.source = Some(source);
     }
 
+    /// The map's area in the window (as last drawn).
+    #[cfg(test)]
+    pub fn rect(&self) -> Option<Rect> {
+        self.last_rect
+    }
+
     /// Where (lat, lon) appears in the window (as last drawn).
     #[cfg(test)]
     pub fn screen_of(&self, lat_deg: f64, lon_deg: f64) -> Option<Pos2> {

@@ -323,6 +323,9 @@ impl App {
         let v = self.project.view.clone();
         self.frame = v.frame;
         self.accumulate = v.accumulate.max(1);
+        if let Some(share) = v.map_share.filter(|s| (0.15..=0.85).contains(s)) {
+            self.map_share = share;
+        }
         let source = self
             .project
             .basemap
@@ -373,6 +376,7 @@ impl App {
             map_zoom: Some(self.map_view.camera.zoom),
             frame: self.frame,
             accumulate: self.accumulate,
+            map_share: Some(self.map_share),
         };
         let old_autosave = project::autosave_path(self.project_path.as_deref());
         match self.project.save(&path) {

@@ -307,6 +307,21 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     click_first(&mut h, "F11");
     h.key_press(egui::Key::Space);
     h.step();
+    // The divider between the 3-D view and the map, dragged 150 px right: a narrower map.
+    let map = h.state().map_view.rect().unwrap();
+    let from = egui::pos2(map.left() - 4.0, map.center().y);
+    h.hover_at(from);
+    h.step();
+    h.drag_at(from);
+    h.step();
+    for dx in [50.0, 100.0, 150.0] {
+        h.hover_at(from + egui::vec2(dx, 0.0));
+        h.step();
+    }
+    h.drop_at(from + egui::vec2(150.0, 0.0));
+    h.step();
+    let share = h.state().map_share;
+    assert!(share < 0.45, "the map's share is {share}");
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
     h.step();
     assert!(!h.state().dirty, "{:?}", h.state().status);
@@ -324,6 +339,11 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     reopened.view = saved.view.clone();
     assert_eq!(reopened, saved);
     assert_eq!(h.state().model(), Model::Similarity);
+    assert_eq!(
+        h.state().map_share,
+        share,
+        "the layout comes back with the project"
+    );
 
     // An edit, then the app dies without saving: the autosave is there...
     click_first(&mut h, "F26");
