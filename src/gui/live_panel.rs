@@ -432,10 +432,21 @@ impl App {
                 role: Role::Fit,
             };
             self.edit(&format!("record {id}"), |d| d.survey.push(point));
-            self.live.rover_status = Some(Ok(format!(
-                "{id} recorded from {} fixes (σ {:.3} m, {} rejected): pick it in the 3-D view and press \u{201c}pair\u{201d}.",
+            let recorded = format!(
+                "{id} recorded from {} fixes (σ {:.3} m, {} rejected)",
                 p.fixes, p.sigma_h_m, p.rejected
-            )));
+            );
+            // On site the feature is usually picked next (or was just picked): pair it then.
+            let next = if self.view.pending.is_some() {
+                self.pair_with_survey(&id);
+                "and paired with the point picked in the 3-D view".to_string()
+            } else {
+                self.pending_survey = Some(id.clone());
+                format!(
+                    "now click its feature in the 3-D view to pair it (Esc: keep {id} for later)"
+                )
+            };
+            self.live.rover_status = Some(Ok(format!("{recorded}, {next}.")));
         }
     }
 }

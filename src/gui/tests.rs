@@ -768,6 +768,14 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
     feeding.store(false, std::sync::atomic::Ordering::Relaxed);
     feeder.join().unwrap();
     let p = h.state().project.survey.last().unwrap().clone();
+    // Nothing was picked yet: the next pick in the 3-D view pairs it (here a pole, as the
+    // operator standing at it would click it).
+    assert_eq!(h.state().pending_survey.as_deref(), Some(p.id.as_str()));
+    click_pole(&mut h, "F25");
+    let paired = h.state().pairs().last().unwrap().clone();
+    assert_eq!(paired.id, p.id);
+    assert_eq!(paired.source, tiepoint_core::pairs::Source::Gnss);
+    assert!(paired.point_in_lidar.is_some());
     assert!((p.lat_deg - 39.54467).abs() < 1e-8, "{}", p.lat_deg);
     assert!((p.lon_deg + 119.80884).abs() < 1e-8, "{}", p.lon_deg);
     let eh = p.h_m.unwrap();
