@@ -7,6 +7,7 @@
 
 mod export_dialog;
 mod frames;
+mod help;
 mod live_panel;
 mod map_dialog;
 mod map_view;
@@ -201,6 +202,7 @@ pub struct App {
     /// For what follows an edit outside a frame's UI code (the basemap after an undo).
     ctx: egui::Context,
     live: live_panel::LivePanel,
+    help: help::Help,
     merge: merge::Merge,
     /// The window title last set (set again only when it changes).
     shown_title: String,
@@ -240,6 +242,7 @@ impl App {
             recent: load_recent(),
             ctx: ctx.clone(),
             live: live_panel::LivePanel::default(),
+            help: help::Help::default(),
             merge: merge::Merge::default(),
             shown_title: String::new(),
         };
@@ -619,6 +622,16 @@ impl App {
                     }
                 }
             });
+            ui.menu_button("Help", |ui| {
+                if ui.button("Keyboard and mouse (F1)").clicked() {
+                    self.help.shortcuts_open = true;
+                    ui.close();
+                }
+                if ui.button("About tiepoint").clicked() {
+                    self.help.about_open = true;
+                    ui.close();
+                }
+            });
             ui.separator();
             ui.label(self.title());
         });
@@ -926,6 +939,7 @@ impl eframe::App for App {
         self.poll_offset_estimate();
         self.poll_refinement();
         self.live_ui(&ctx);
+        self.help.ui(&ctx);
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
         egui::Panel::left("side")
             .resizable(true)

@@ -478,6 +478,38 @@ fn closing_with_unsaved_changes_asks_first() {
     assert_eq!(std::fs::read_to_string(&project).unwrap(), saved);
 }
 
+/// F1 lists every key and mouse action; Help → About names the version and the licence.
+#[test]
+fn f1_lists_the_keys_and_about_names_the_version() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    h.key_press(egui::Key::F1);
+    h.run_steps(3);
+    for (_, keys, what) in super::help::SHORTCUTS {
+        assert!(
+            h.query_all_by_label(keys).next().is_some(),
+            "{keys} not listed"
+        );
+        assert!(
+            h.query_all_by_label(what).next().is_some(),
+            "{what} not listed"
+        );
+    }
+    h.key_press(egui::Key::F1);
+    h.run_steps(2);
+    assert!(
+        h.query_by_label("focus on the point under the cursor")
+            .is_none()
+    );
+    click_label(&mut h, "Help");
+    click_label(&mut h, "About tiepoint");
+    h.run_steps(2);
+    let version = format!("tiepoint {}", env!("CARGO_PKG_VERSION"));
+    assert!(h.query_by_label(&version).is_some());
+}
+
 /// The engineer's session on the sample site: starter pairs, then poles clicked in the cloud
 /// and paired with their surveyed points until the study's ~13 pairs are in, then the
 /// calibration exported. The pose ends within the site's noise of the truth.
