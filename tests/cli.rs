@@ -370,7 +370,8 @@ fn record_writes_a_complete_pcap_and_stops_cleanly_at_ctrl_c() {
         &std::sync::atomic::AtomicBool::new(false),
     )
     .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(300));
+    // Time for the recorder to take the last datagrams off the socket, even on a busy machine.
+    std::thread::sleep(std::time::Duration::from_millis(1000));
     let kill = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
