@@ -244,11 +244,7 @@ impl App {
             .iter()
             .map(|s| s.name.clone())
             .collect();
-        let placed: Vec<usize> = self
-            .transforms_to_active()
-            .iter()
-            .map(|(k, _)| *k)
-            .collect();
+        let placed: Vec<usize> = self.placed_sensors();
         let active = self.active;
         egui::Window::new("Live sensors").open(&mut open).show(ctx, |ui| {
             let live = &mut self.live;

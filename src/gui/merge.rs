@@ -86,6 +86,14 @@ impl App {
             .collect()
     }
 
+    /// The other sensors that can be shown in the active one's frame (they have a fit).
+    pub(super) fn placed_sensors(&self) -> Vec<usize> {
+        self.transforms_to_active()
+            .into_iter()
+            .map(|(k, _)| k)
+            .collect()
+    }
+
     pub(super) fn set_merge(&mut self, on: bool, ctx: &egui::Context) {
         self.merge.on = on;
         self.merge.others.clear();

@@ -102,11 +102,7 @@ impl App {
     pub(super) fn frames_ui(&mut self, ui: &mut eframe::egui::Ui) {
         if self.live.listening() {
             // Live frames replace the capture's: say what is shown, not the file's frame.
-            let placed: Vec<usize> = self
-                .transforms_to_active()
-                .iter()
-                .map(|(k, _)| *k)
-                .collect();
+            let placed: Vec<usize> = self.placed_sensors();
             let parts: Vec<String> = self
                 .live
                 .streams
