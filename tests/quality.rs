@@ -64,8 +64,20 @@ fn check_point_statistics_match_a_direct_computation() {
         mean, report.geodesic_m.mean, report.great_circle_m.median, report.great_circle_m.max
     );
     assert!(report.great_circle_m.median == 0.0 || report.great_circle_m.median > 0.09);
+    // Equal to rounding: the report takes hypot(dE, dN), the direct route the vector norm.
     let direct = OffsetStats::of(&horizontal).unwrap();
-    assert_eq!(direct, report.horizontal_m);
+    let r = &report.horizontal_m;
+    assert_eq!(direct.count, r.count);
+    for (a, b) in [
+        (direct.mean, r.mean),
+        (direct.median, r.median),
+        (direct.p05, r.p05),
+        (direct.p95, r.p95),
+        (direct.max, r.max),
+        (direct.rms, r.rms),
+    ] {
+        assert!((a - b).abs() < 1e-12, "{direct:?} vs {r:?}");
+    }
 }
 
 #[test]

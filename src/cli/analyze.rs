@@ -7,7 +7,7 @@ use sha2::{Digest, Sha256};
 use tiepoint_core::calibrate::CalibrateOptions;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::read_pairs_csv;
-use tiepoint_core::report::{Analysis, analyze, to_html};
+use tiepoint_core::report::{Analysis, analyze_with_progress, to_html};
 
 use super::{GENERATOR, write_output};
 
@@ -43,14 +43,18 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     let pairs = read_pairs_csv(&args.pairs)?;
     let bytes = std::fs::read(&args.pairs)?;
     let inputs = vec![(args.pairs.display().to_string(), sha256_hex(&bytes))];
-    let a = analyze(
+    let mut progress =
+        super::progress::TerminalProgress::new(format!("analysing {}", args.pairs.display()));
+    let a = analyze_with_progress(
         &pairs,
         &CalibrateOptions::new(args.model),
         args.draws,
         GENERATOR,
         inputs,
+        &mut |stage, done, total| progress.step(&stage, done, total),
     )
     .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    drop(progress);
     if let Some(out) = &args.output {
         write_output(out, &to_html(&a))?;
     }

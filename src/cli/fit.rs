@@ -4,7 +4,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use clap::Args;
-use tiepoint_core::calibrate::{CalibrateOptions, Calibration, Residual, Rmse, calibrate};
+use tiepoint_core::calibrate::{
+    CalibrateOptions, Calibration, Residual, Rmse, calibrate_with_progress,
+};
 use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
@@ -77,13 +79,25 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         sensor_height_m: args.sensor_height,
         horizontal_scale: args.scale,
     };
-    let calibration = calibrate(&pairs, &options)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    let mut progress =
+        super::progress::TerminalProgress::new(format!("fitting {}", args.pairs.display()));
+    let calibration = calibrate_with_progress(&pairs, &options, &mut |done, total| {
+        progress.step(&"leave-one-out fit", done, total)
+    })
+    .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    drop(progress);
     let frame = match args.lidar_frame {
         LidarFrameArg::Velodyne => LidarFrame::Velodyne,
         LidarFrameArg::Ros => LidarFrame::Ros,
     };
     let document = CalibrationDocument::with_frame(&calibration, &pairs, GENERATOR, frame);
+    // Never write a document the validating reader would refuse.
+    if let Err((field, message)) = document.validate() {
+        anyhow::bail!(
+            "{}: the fitted calibration is not usable: `{field}` {message}",
+            args.pairs.display()
+        );
+    }
     if let Some(path) = &args.output {
         write_output(path, &document.to_json())?;
     }

@@ -1,6 +1,8 @@
 //! A calibration from reference pairs: the fit, every pair's residual and leave-one-out
 //! residual, outliers, check-point statistics and the sensor pose.
 
+use std::ops::ControlFlow;
+
 use nalgebra::{Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -147,7 +149,21 @@ pub enum CalibrateError {
     MissingHeights { model: Model, ids: Vec<String> },
     #[error("pair `{id}` has a non-finite coordinate")]
     NotFinite { id: String },
+    #[error(
+        "the {model} fit fails with pair `{id}` in it ({source}); without it the other pairs fit with an RMSE of {rmse_m:.3} m: check its coordinates (a mistyped digit?) or disable it"
+    )]
+    PairBreaksFit {
+        model: Model,
+        id: String,
+        rmse_m: f64,
+        source: FitError,
+    },
+    #[error("the calibration was cancelled")]
+    Cancelled,
 }
+
+/// Progress of long work: `(done, total)` steps; `Break` cancels it.
+pub type ProgressFn<'a> = &'a mut dyn FnMut(usize, usize) -> ControlFlow<()>;
 
 /// Default 1-σ (horizontal, vertical) by source, metres, for pairs without σ when some
 /// pairs have one: survey GNSS (Trimble R2 class, with the click), a basemap click, other.
@@ -162,6 +178,34 @@ fn default_sigma(source: Source) -> (f64, f64) {
 pub fn calibrate(
     pairs: &[Pair],
     options: &CalibrateOptions,
+) -> Result<Calibration, CalibrateError> {
+    calibrate_with_progress(pairs, options, &mut |_, _| ControlFlow::Continue(()))
+}
+
+/// [`calibrate`], reporting the leave-one-out fits (one per fit pair) to `progress`, which
+/// may cancel them.
+pub fn calibrate_with_progress(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    progress: ProgressFn<'_>,
+) -> Result<Calibration, CalibrateError> {
+    run(pairs, options, Some(progress))
+}
+
+/// The fit and its residuals without the leave-one-out study (no leave-one-out residuals,
+/// no outlier flags): for callers that only need the transform and plain residuals many
+/// times over, such as the sensitivity study.
+pub fn calibrate_without_loo(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+) -> Result<Calibration, CalibrateError> {
+    run(pairs, options, None)
+}
+
+fn run(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    mut loo: Option<ProgressFn<'_>>,
 ) -> Result<Calibration, CalibrateError> {
     let model = options.model;
     for p in pairs {
@@ -214,9 +258,19 @@ pub fn calibrate(
         horizontal_scale: options.horizontal_scale,
         sensor_up_m: options.sensor_height_m,
     };
-    let transform = fit::solve(model, &fit_obs, &solve_options)?;
+    let transform = fit::solve(model, &fit_obs, &solve_options)
+        .map_err(|e| name_breaking_pair(model, &fit_idx, &fit_obs, &solve_options, pairs, e))?;
     if transform.condition_number > model.condition_warning() {
         warnings.push(condition_warning(model, transform.condition_number));
+    }
+    let det = transform
+        .enu_from_lidar
+        .fixed_view::<3, 3>(0, 0)
+        .determinant();
+    if det < 0.0 {
+        warnings.push(format!(
+            "the affine fit mirrors the LiDAR's vertical (determinant {det:.3}): points off the pairs' near-plane map wrongly; use the rigid model or add pairs well above or below the others"
+        ));
     }
     if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
         warnings.push(format!(
@@ -253,7 +307,13 @@ pub fn calibrate(
         slot[r.index] = Some(k);
     }
     let mut loo_failures = 0;
-    for (k, &i) in fit_idx.iter().enumerate() {
+    let loo_count = if loo.is_some() { fit_idx.len() } else { 0 };
+    for (k, &i) in fit_idx.iter().enumerate().take(loo_count) {
+        if let Some(progress) = loo.as_mut()
+            && progress(k, loo_count).is_break()
+        {
+            return Err(CalibrateError::Cancelled);
+        }
         let others: Vec<Observation> = fit_obs
             .iter()
             .enumerate()
@@ -277,7 +337,9 @@ pub fn calibrate(
         ));
     }
 
-    flag_outliers(pairs, &mut results, model, &mut warnings);
+    if loo.is_some() {
+        flag_outliers(pairs, &mut results, model, &mut warnings);
+    }
 
     let fit_results = || fit_idx.iter().filter_map(|&i| slot[i]).map(|k| &results[k]);
     let rmse = Rmse::of(fit_results().map(|r| &r.residual)).unwrap_or_default();
@@ -304,6 +366,58 @@ pub fn calibrate(
         pairs: results,
         warnings,
     })
+}
+
+/// When the fit itself fails (no convergence, not finite), the pair whose removal lets the
+/// others fit best is named: a single mistyped coordinate is the usual cause. Otherwise the
+/// fit's own error stands.
+fn name_breaking_pair(
+    model: Model,
+    fit_idx: &[usize],
+    fit_obs: &[Observation],
+    options: &SolveOptions,
+    pairs: &[Pair],
+    error: FitError,
+) -> CalibrateError {
+    if !matches!(
+        error,
+        FitError::NoConvergence { .. }
+            | FitError::NotFinite
+            | FitError::OutOfRange
+            | FitError::ImplausibleScale { .. }
+    ) || fit_obs.len() != fit_idx.len()
+    {
+        return error.into();
+    }
+    let mut best: Option<(usize, f64)> = None;
+    for k in 0..fit_obs.len() {
+        let others: Vec<Observation> = fit_obs
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k)
+            .map(|(_, o)| *o)
+            .collect();
+        let Ok(t) = fit::solve(model, &others, options) else {
+            continue;
+        };
+        let sq: f64 = others
+            .iter()
+            .map(|o| (t.apply(&o.point_in_lidar) - o.point_in_enu).norm_squared())
+            .sum();
+        let rmse = (sq / others.len() as f64).sqrt();
+        if best.is_none_or(|(_, b)| rmse < b) {
+            best = Some((k, rmse));
+        }
+    }
+    match best {
+        Some((k, rmse_m)) => CalibrateError::PairBreaksFit {
+            model,
+            id: pairs[fit_idx[k]].id.clone(),
+            rmse_m,
+            source: error,
+        },
+        None => error.into(),
+    }
 }
 
 fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Option<Observation> {

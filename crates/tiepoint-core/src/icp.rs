@@ -164,7 +164,8 @@ pub fn normals(
                 let d = points[i] - c;
                 cov += d * d.transpose();
             }
-            let e = cov.symmetric_eigen();
+            // Bounded: a NaN that slipped into a cloud must not spin the eigen solver.
+            let e = cov.try_symmetric_eigen(f64::EPSILON, crate::fit::MAX_SOLVER_ITERATIONS)?;
             let (mut lo, mut mid) = (0, 1);
             for j in 0..3 {
                 if e.eigenvalues[j] < e.eigenvalues[lo] {

@@ -140,15 +140,16 @@ pub fn rotation_from_quaternion(q: [f64; 4]) -> Matrix3<f64> {
     m
 }
 
-/// The proper rotation closest to `m` in the Frobenius norm.
+/// The proper rotation closest to `m` in the Frobenius norm. The SVD is bounded; a matrix
+/// it cannot decompose (non-finite: documents are validated on reading, fits refuse such
+/// input) gives the identity.
 pub fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
-    let svd = m.svd(true, true);
-    match (svd.u, svd.v_t) {
-        (Some(u), Some(v_t)) => {
+    match crate::fit::svd3(m, "nearest rotation") {
+        Ok((u, _, v_t)) => {
             let d = (u * v_t).determinant().signum();
             u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t
         }
-        _ => Matrix3::identity(),
+        Err(_) => Matrix3::identity(),
     }
 }
 

@@ -2,10 +2,15 @@
 //! dissertation's sensitivity study (offset against the number of fit pairs, its Fig. 16),
 //! its zone scenarios (Fig. 17), and a comparison of the models.
 
+use std::ops::ControlFlow;
+
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::calibrate::{CalibrateOptions, Calibration, Residual, calibrate};
+use crate::calibrate::{
+    CalibrateError, CalibrateOptions, Calibration, ProgressFn, Residual, calibrate_with_progress,
+    calibrate_without_loo,
+};
 use crate::fit::Model;
 use crate::geodesy::{geodesic_distance_m, great_circle_dissertation_m};
 use crate::pairs::{Pair, Role};
@@ -229,7 +234,8 @@ fn offset_with(pool: &[Pair], fit: &[usize], model: Model) -> Option<f64> {
             ..p.clone()
         })
         .collect();
-    let cal = calibrate(&trial, &CalibrateOptions::new(model)).ok()?;
+    // Check pairs' plain residuals are already out of sample: no leave-one-out needed.
+    let cal = calibrate_without_loo(&trial, &CalibrateOptions::new(model)).ok()?;
     let offsets: Vec<f64> = cal
         .pairs
         .iter()
@@ -242,6 +248,21 @@ fn offset_with(pool: &[Pair], fit: &[usize], model: Model) -> Option<f64> {
 /// The sensitivity study: for every count k from the model's minimum to all but two of the
 /// enabled pairs, `draws` random subsets of k pairs are fitted and the others checked.
 pub fn sensitivity(pairs: &[Pair], model: Model, draws: usize, seed: u64) -> Option<Sensitivity> {
+    sensitivity_with_progress(pairs, model, draws, seed, &mut |_, _| {
+        ControlFlow::Continue(())
+    })
+    .ok()
+    .flatten()
+}
+
+/// [`sensitivity`], reporting each pair count done to `progress`, which may cancel it.
+pub fn sensitivity_with_progress(
+    pairs: &[Pair],
+    model: Model,
+    draws: usize,
+    seed: u64,
+    progress: ProgressFn<'_>,
+) -> Result<Option<Sensitivity>, CalibrateError> {
     let pool: Vec<Pair> = pairs
         .iter()
         .filter(|p| p.enabled && p.is_paired() && (!model.needs_heights() || p.h_m.is_some()))
@@ -250,11 +271,14 @@ pub fn sensitivity(pairs: &[Pair], model: Model, draws: usize, seed: u64) -> Opt
     let n = pool.len();
     let min = model.min_pairs();
     if n < min + 2 {
-        return None;
+        return Ok(None);
     }
     let mut rng = Draws(seed ^ (model as u64) << 32);
     let mut curve = Vec::new();
     for k in min..=n - 2 {
+        if progress(k - min, n - 1 - min).is_break() {
+            return Err(CalibrateError::Cancelled);
+        }
         let offsets: Vec<f64> = (0..draws)
             .filter_map(|_| offset_with(&pool, &rng.subset(n, k), model))
             .collect();
@@ -266,15 +290,18 @@ pub fn sensitivity(pairs: &[Pair], model: Model, draws: usize, seed: u64) -> Opt
             });
         }
     }
-    let best = curve
+    let Some(best) = curve
         .iter()
-        .min_by(|a, b| a.mean_offset_m.median.total_cmp(&b.mean_offset_m.median))?;
-    Some(Sensitivity {
+        .min_by(|a, b| a.mean_offset_m.median.total_cmp(&b.mean_offset_m.median))
+    else {
+        return Ok(None);
+    };
+    Ok(Some(Sensitivity {
         model,
         best_count: best.fit_pairs,
         best_offset_m: best.mean_offset_m.median,
         curve,
-    })
+    }))
 }
 
 /// One zone scenario of the dissertation's Fig. 17: fit only pairs of some zones, check the rest.
@@ -345,33 +372,54 @@ pub struct ModelComparison {
 /// check-point RMSE. Rigid is preferred unless another model is clearly (> 10 %) better: it
 /// has the fewest parameters and is what a LiDAR physically is.
 pub fn compare_models(pairs: &[Pair], options: &CalibrateOptions) -> ModelComparison {
-    let scores: Vec<ModelScore> = Model::ALL
-        .into_iter()
-        .map(|model| {
-            match calibrate(
-                pairs,
-                &CalibrateOptions {
-                    model,
-                    ..options.clone()
-                },
-            ) {
-                Ok(c) => ModelScore {
-                    model,
-                    loo_rmse_m: c.loo_rmse.map(|r| r.total.unwrap_or(r.horizontal)),
-                    check_rmse_m: c
-                        .check
-                        .map(|k| k.rmse_m.total.unwrap_or(k.rmse_m.horizontal)),
-                    error: None,
-                },
-                Err(e) => ModelScore {
-                    model,
-                    loo_rmse_m: None,
-                    check_rmse_m: None,
-                    error: Some(e.to_string()),
-                },
-            }
+    compare_models_with_progress(pairs, options, &mut |_, _| ControlFlow::Continue(()))
+        // The progress above never cancels; the arm keeps this total without a panic path.
+        .unwrap_or_else(|_| ModelComparison {
+            scores: Vec::new(),
+            recommended: Model::Rigid,
+            why: "the comparison was cancelled".into(),
         })
-        .collect();
+}
+
+/// [`compare_models`], reporting each model's leave-one-out fits to `progress` (steps
+/// across all models), which may cancel it.
+pub fn compare_models_with_progress(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    progress: ProgressFn<'_>,
+) -> Result<ModelComparison, CalibrateError> {
+    let models = Model::ALL.len();
+    let mut scores: Vec<ModelScore> = Vec::new();
+    for (m, model) in Model::ALL.into_iter().enumerate() {
+        let mut step = |done: usize, total: usize| progress(m * total + done, models * total);
+        let result = calibrate_with_progress(
+            pairs,
+            &CalibrateOptions {
+                model,
+                ..options.clone()
+            },
+            &mut step,
+        );
+        if matches!(result, Err(CalibrateError::Cancelled)) {
+            return Err(CalibrateError::Cancelled);
+        }
+        scores.push(match result {
+            Ok(c) => ModelScore {
+                model,
+                loo_rmse_m: c.loo_rmse.map(|r| r.total.unwrap_or(r.horizontal)),
+                check_rmse_m: c
+                    .check
+                    .map(|k| k.rmse_m.total.unwrap_or(k.rmse_m.horizontal)),
+                error: None,
+            },
+            Err(e) => ModelScore {
+                model,
+                loo_rmse_m: None,
+                check_rmse_m: None,
+                error: Some(e.to_string()),
+            },
+        });
+    }
     let score = |s: &ModelScore| s.loo_rmse_m.or(s.check_rmse_m);
     let best = scores.iter().filter(|s| score(s).is_some()).min_by(|a, b| {
         score(a)
@@ -405,11 +453,11 @@ pub fn compare_models(pairs: &[Pair], options: &CalibrateOptions) -> ModelCompar
         ),
         (None, None) => (Model::Rigid, "no model can be fitted yet".into()),
     };
-    ModelComparison {
+    Ok(ModelComparison {
         scores,
         recommended,
         why,
-    }
+    })
 }
 
 /// Counts of pairs per zone (rings × quadrants), and a sentence on what to collect next.

@@ -2,16 +2,17 @@
 //! printable HTML page with inline SVG plots (no scripts, no network), and as JSON.
 
 use std::fmt::Write as _;
+use std::ops::ControlFlow;
 
 use serde::Serialize;
 
-use crate::calibrate::{CalibrateError, CalibrateOptions, calibrate};
+use crate::calibrate::{CalibrateError, CalibrateOptions, calibrate_with_progress};
 use crate::calibration::CalibrationDocument;
 use crate::fit::Model;
 use crate::pairs::Pair;
 use crate::quality::{
     CheckReport, Coverage, ModelComparison, QUADRANTS, RINGS, Scenario, Sensitivity, check_report,
-    compare_models, coverage, sensitivity, zone_scenarios,
+    compare_models_with_progress, coverage, sensitivity_with_progress, zone_scenarios,
 };
 
 #[derive(Clone, Debug, Serialize)]
@@ -27,6 +28,24 @@ pub struct Analysis {
     pub inputs: Vec<(String, String)>,
 }
 
+/// The stages of [`analyze`], in order, as its progress names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    Fit,
+    Sensitivity(Model),
+    ModelComparison,
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stage::Fit => f.write_str("fit and leave-one-out"),
+            Stage::Sensitivity(m) => write!(f, "sensitivity study, {m} model"),
+            Stage::ModelComparison => f.write_str("model comparison"),
+        }
+    }
+}
+
 /// Runs the whole analysis. `draws`: random subsets per count in the sensitivity study.
 pub fn analyze(
     pairs: &[Pair],
@@ -35,7 +54,22 @@ pub fn analyze(
     generator: &str,
     inputs: Vec<(String, String)>,
 ) -> Result<Analysis, CalibrateError> {
-    let cal = calibrate(pairs, options)?;
+    analyze_with_progress(pairs, options, draws, generator, inputs, &mut |_, _, _| {
+        ControlFlow::Continue(())
+    })
+}
+
+/// [`analyze`], reporting `(stage, done, total)` to `progress`, which may cancel it
+/// ([`CalibrateError::Cancelled`]).
+pub fn analyze_with_progress(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    draws: usize,
+    generator: &str,
+    inputs: Vec<(String, String)>,
+    progress: &mut dyn FnMut(Stage, usize, usize) -> ControlFlow<()>,
+) -> Result<Analysis, CalibrateError> {
+    let cal = calibrate_with_progress(pairs, options, &mut |d, t| progress(Stage::Fit, d, t))?;
     let doc = CalibrationDocument::new(&cal, pairs, generator);
     let mut models = vec![options.model];
     for m in [Model::Rigid, Model::Affine] {
@@ -43,15 +77,19 @@ pub fn analyze(
             models.push(m);
         }
     }
-    let studies: Vec<Sensitivity> = models
-        .iter()
-        .filter_map(|&m| sensitivity(pairs, m, draws, 2021))
-        .collect();
+    let mut studies: Vec<Sensitivity> = Vec::new();
+    for &m in &models {
+        let mut step = |d, t| progress(Stage::Sensitivity(m), d, t);
+        studies.extend(sensitivity_with_progress(pairs, m, draws, 2021, &mut step)?);
+    }
     let coverage = coverage(pairs, &cal, studies.first());
+    let comparison = compare_models_with_progress(pairs, options, &mut |d, t| {
+        progress(Stage::ModelComparison, d, t)
+    })?;
     Ok(Analysis {
         check: check_report(pairs, &cal),
         scenarios: zone_scenarios(pairs, &cal, options.model),
-        models: compare_models(pairs, options),
+        models: comparison,
         coverage,
         sensitivity: studies,
         calibration: doc,

@@ -3,10 +3,13 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
-use super::{FitError, Observation, Transform, check_spread, principal_spreads, weighted_centroid};
+use super::{
+    FitError, Observation, Transform, check_spread, least_squares, principal_spreads,
+    weighted_centroid,
+};
 
 pub(super) fn solve(obs: &[Observation]) -> Result<Transform, FitError> {
-    let spreads = principal_spreads(obs, |_| 1.0);
+    let spreads = principal_spreads(obs, |_| 1.0)?;
     let condition = check_spread(&spreads, 3, |spread_m| FitError::Coplanar { spread_m })?;
     let (centroid, _) = weighted_centroid(obs.iter().map(|o| (o.point_in_lidar, 1.0)));
 
@@ -25,10 +28,7 @@ pub(super) fn solve(obs: &[Observation]) -> Result<Transform, FitError> {
             design[(i, 3)] = w;
             rhs[i] = w * o.point_in_enu[axis];
         }
-        let sol = design
-            .svd(true, true)
-            .solve(&rhs, 1e-14)
-            .map_err(|_| FitError::NotFinite)?;
+        let sol = least_squares(design, &rhs, 1e-14, "affine fit")?;
         for c in 0..3 {
             linear[(axis, c)] = sol[c];
         }

@@ -13,7 +13,7 @@ pub(super) fn solve(obs: &[Observation], options: &SolveOptions) -> Result<Trans
             ..*o
         })
         .collect();
-    let spreads = principal_spreads(&flat, |o| o.weight_h);
+    let spreads = principal_spreads(&flat, |o| o.weight_h)?;
     check_spread(&spreads, 1, |spread_m| FitError::Coincident { spread_m })?;
     let condition = if spreads[1] > 0.0 {
         spreads[0] / spreads[1]

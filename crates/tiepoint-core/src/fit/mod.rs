@@ -18,7 +18,7 @@ mod rotation;
 
 use std::fmt;
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Below this RMS spread (metres) along a direction the model needs, the pairs are
@@ -26,6 +26,17 @@ use serde::{Deserialize, Serialize};
 const MIN_SPREAD_M: f64 = 0.005;
 /// Above this ratio of principal spreads the geometry is numerically degenerate.
 const MAX_CONDITION: f64 = 1e6;
+/// Iteration cap for every SVD and eigen solve. nalgebra's plain constructors iterate until
+/// they converge, which on some inputs (a NaN, extreme magnitudes from a mistyped
+/// coordinate) is never; a 3×3 or 3n×7 problem converges in well under a hundred sweeps.
+pub(crate) const MAX_SOLVER_ITERATIONS: usize = 10_000;
+/// A fitted scale outside this is not a LiDAR measuring metres (millimetres? feet? a wrong
+/// pair?): similarity, horizontal and affine fits beyond it are refused, and so are
+/// documents that carry one.
+pub const SCALE_RANGE: std::ops::RangeInclusive<f64> = 0.5..=2.0;
+/// Coordinates beyond this (metres, about 5 Earth diameters) are not a place on Earth nor a
+/// LiDAR point: the solve refuses them rather than trusting float arithmetic on them.
+const MAX_COORDINATE_M: f64 = 1e8;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -162,6 +173,19 @@ pub enum FitError {
     NoVertical,
     #[error("the least-squares solution is not finite; the pairs are degenerate")]
     NotFinite,
+    #[error(
+        "the {what} did not converge in {MAX_SOLVER_ITERATIONS} iterations; the pairs are inconsistent (a mistyped coordinate?)"
+    )]
+    NoConvergence { what: &'static str },
+    #[error(
+        "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres is within a few per cent of 1, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
+    )]
+    ImplausibleScale { model: Model, scale: f64 },
+
+    #[error(
+        "a pair's coordinates are not finite or are {MAX_COORDINATE_M:e} m or more from the frame origin; check the pairs"
+    )]
+    OutOfRange,
 }
 
 /// Fits `model` to the observations.
@@ -177,16 +201,62 @@ pub fn solve(
             got: obs.len(),
         });
     }
+    let usable = |v: &Vector3<f64>| {
+        v.iter()
+            .all(|c| c.is_finite() && c.abs() < MAX_COORDINATE_M)
+    };
+    let weight_ok = |w: f64| w.is_finite() && w > 0.0;
+    if !obs.iter().all(|o| {
+        usable(&o.point_in_lidar)
+            && usable(&o.point_in_enu)
+            && weight_ok(o.weight_h)
+            && weight_ok(o.weight_v)
+    }) {
+        return Err(FitError::OutOfRange);
+    }
     let t = match model {
         Model::Rigid => rotation::solve(obs, false)?,
         Model::Similarity => rotation::solve(obs, true)?,
         Model::Affine => affine::solve(obs)?,
         Model::Horizontal => horizontal::solve(obs, options)?,
     };
-    if t.enu_from_lidar.iter().all(|v| v.is_finite()) && t.scale.is_finite() {
-        Ok(t)
-    } else {
-        Err(FitError::NotFinite)
+    if !(t.enu_from_lidar.iter().all(|v| v.is_finite()) && t.scale.is_finite()) {
+        return Err(FitError::NotFinite);
+    }
+    if let Some(scale) = implausible_scale(model, &t.enu_from_lidar.fixed_view::<3, 3>(0, 0).into())
+    {
+        return Err(FitError::ImplausibleScale { model, scale });
+    }
+    Ok(t)
+}
+
+/// The scale of a model's linear part when it is not one a LiDAR measuring metres can have
+/// (outside [`SCALE_RANGE`]), else `None`. Similarity and horizontal: the one scale (a
+/// mirror counts as implausible). Affine: the singular values of its action on the LiDAR's
+/// horizontal axes, the directions roadside pairs span (its vertical column, across their
+/// near-plane, is often wild — the condition warning covers that). Rigid: always 1.
+pub fn implausible_scale(model: Model, linear: &Matrix3<f64>) -> Option<f64> {
+    match model {
+        Model::Rigid => None,
+        Model::Similarity | Model::Horizontal => {
+            let det = linear.determinant();
+            let scale = det.cbrt();
+            (!(det > 0.0 && SCALE_RANGE.contains(&scale))).then_some(scale)
+        }
+        Model::Affine => {
+            let horizontal = DMatrix::from_fn(3, 2, |r, c| linear[(r, c)]);
+            if !horizontal.iter().all(|v| v.is_finite()) {
+                return Some(f64::NAN);
+            }
+            let Some(svd) = horizontal.try_svd(false, false, f64::EPSILON, MAX_SOLVER_ITERATIONS)
+            else {
+                return Some(f64::NAN);
+            };
+            svd.singular_values
+                .iter()
+                .copied()
+                .find(|s| !SCALE_RANGE.contains(s))
+        }
     }
 }
 
@@ -194,7 +264,7 @@ pub fn solve(
 pub(crate) fn principal_spreads(
     obs: &[Observation],
     weight: impl Fn(&Observation) -> f64,
-) -> Vector3<f64> {
+) -> Result<Vector3<f64>, FitError> {
     let (centroid, total) = weighted_centroid(obs.iter().map(|o| (o.point_in_lidar, weight(o))));
     let mut cov = Matrix3::zeros();
     for o in obs {
@@ -202,13 +272,66 @@ pub(crate) fn principal_spreads(
         cov += weight(o) * d * d.transpose();
     }
     cov /= total;
-    let mut s: Vec<f64> = cov
-        .symmetric_eigenvalues()
+    let eigen = cov
+        .try_symmetric_eigen(f64::EPSILON, MAX_SOLVER_ITERATIONS)
+        .ok_or(FitError::NoConvergence {
+            what: "spread of the LiDAR points",
+        })?;
+    let mut s: Vec<f64> = eigen
+        .eigenvalues
         .iter()
         .map(|v| v.max(0.0).sqrt())
         .collect();
     s.sort_by(|a, b| b.total_cmp(a));
-    Vector3::new(s[0], s[1], s[2])
+    Ok(Vector3::new(s[0], s[1], s[2]))
+}
+
+/// U, the singular values (descending) and Vᵀ.
+pub(crate) type Svd3 = (Matrix3<f64>, Vector3<f64>, Matrix3<f64>);
+
+/// U, the singular values (descending) and Vᵀ of a 3×3 matrix, by the general bidiagonal
+/// SVD with an iteration cap (nalgebra's 3×3 special case squares the matrix and iterates
+/// without a bound). `what` names the solve in the error.
+pub(crate) fn svd3(m: &Matrix3<f64>, what: &'static str) -> Result<Svd3, FitError> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return Err(FitError::NotFinite);
+    }
+    let svd = DMatrix::from_column_slice(3, 3, m.as_slice())
+        .try_svd(true, true, f64::EPSILON, MAX_SOLVER_ITERATIONS)
+        .ok_or(FitError::NoConvergence { what })?;
+    match (svd.u, svd.v_t) {
+        (Some(u), Some(v_t)) => Ok((
+            Matrix3::from_column_slice(u.as_slice()),
+            Vector3::from_column_slice(svd.singular_values.as_slice()),
+            Matrix3::from_column_slice(v_t.as_slice()),
+        )),
+        _ => Err(FitError::NoConvergence { what }),
+    }
+}
+
+/// The least-squares solution of `a·x = b` by a bounded SVD; singular values below
+/// `eps` × the largest are dropped.
+pub(crate) fn least_squares(
+    a: DMatrix<f64>,
+    b: &DVector<f64>,
+    eps: f64,
+    what: &'static str,
+) -> Result<DVector<f64>, FitError> {
+    if !(a.iter().all(|v| v.is_finite()) && b.iter().all(|v| v.is_finite())) {
+        return Err(FitError::NotFinite);
+    }
+    let svd = a
+        .try_svd(true, true, f64::EPSILON, MAX_SOLVER_ITERATIONS)
+        .ok_or(FitError::NoConvergence { what })?;
+    let largest = svd.singular_values.max();
+    let x = svd
+        .solve(b, eps * largest)
+        .map_err(|_| FitError::NoConvergence { what })?;
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err(FitError::NotFinite)
+    }
 }
 
 pub(crate) fn weighted_centroid(

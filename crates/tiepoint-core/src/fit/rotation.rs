@@ -4,14 +4,17 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, Vector3};
 
-use super::{FitError, Observation, Transform, check_spread, principal_spreads, weighted_centroid};
+use super::{
+    FitError, Observation, Transform, check_spread, least_squares, principal_spreads, svd3,
+    weighted_centroid,
+};
 
 const MAX_ITERATIONS: usize = 50;
 
 pub(super) fn solve(obs: &[Observation], with_scale: bool) -> Result<Transform, FitError> {
     // One weight per pair for the closed form: the mean of its three axis weights.
     let iso = |o: &Observation| (2.0 * o.weight_h + o.weight_v) / 3.0;
-    let spreads = principal_spreads(obs, iso);
+    let spreads = principal_spreads(obs, iso)?;
     let condition = check_spread(&spreads, 2, |spread_m| FitError::Collinear { spread_m })?;
 
     let (mu_lidar, total) = weighted_centroid(obs.iter().map(|o| (o.point_in_lidar, iso(o))));
@@ -27,20 +30,13 @@ pub(super) fn solve(obs: &[Observation], with_scale: bool) -> Result<Transform, 
     cross /= total;
     var_lidar /= total;
 
-    let svd = cross.svd(true, true);
-    let (u, v_t) = match (svd.u, svd.v_t) {
-        (Some(u), Some(v_t)) => (u, v_t),
-        _ => return Err(FitError::NotFinite),
-    };
+    let (u, singular_values, v_t) = svd3(&cross, "rotation fit")?;
     // Reflection guard: a proper rotation even when the best orthogonal fit is a mirror.
     let d = (u * v_t).determinant().signum();
     let guard = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
     let mut rotation = u * guard * v_t;
     let mut scale = if with_scale {
-        (svd.singular_values
-            .component_mul(&Vector3::new(1.0, 1.0, d)))
-        .sum()
-            / var_lidar
+        (singular_values.component_mul(&Vector3::new(1.0, 1.0, d))).sum() / var_lidar
     } else {
         1.0
     };
@@ -80,6 +76,15 @@ fn refine(
     let n_params = if with_scale { 7 } else { 6 };
     // Parametrise the translation about the LiDAR centroid so the columns are balanced.
     let mut t_c = *offset + *scale * *rotation * mu_lidar;
+    let cost = |rotation: &Matrix3<f64>, scale: f64, t_c: &Vector3<f64>| -> f64 {
+        obs.iter()
+            .map(|o| {
+                let r = scale * rotation * (o.point_in_lidar - mu_lidar) + t_c - o.point_in_enu;
+                o.weight_h * (r.x * r.x + r.y * r.y) + o.weight_v * r.z * r.z
+            })
+            .sum()
+    };
+    let mut current = cost(rotation, *scale, &t_c);
     for _ in 0..MAX_ITERATIONS {
         let mut jac = DMatrix::zeros(3 * obs.len(), n_params);
         let mut rhs = DVector::zeros(3 * obs.len());
@@ -101,28 +106,42 @@ fn refine(
                 rhs[row] = -w[k] * r[k];
             }
         }
-        let step = jac
-            .svd(true, true)
-            .solve(&rhs, 1e-12)
-            .map_err(|_| FitError::NotFinite)?;
-        let d_theta = Vector3::new(step[0], step[1], step[2]);
-        *rotation = Rotation3::new(d_theta).matrix() * *rotation;
-        t_c += Vector3::new(step[3], step[4], step[5]);
-        if with_scale {
-            *scale *= step[6].exp();
+        let step = least_squares(jac, &rhs, 1e-15, "weighted rotation fit")?;
+        // Damped: a step that does not lower the weighted cost is halved, so one wild
+        // pair cannot make the iteration run away (to an infinite scale, then NaN).
+        let mut accepted = None;
+        let mut factor = 1.0;
+        for _ in 0..40 {
+            let d_theta = factor * Vector3::new(step[0], step[1], step[2]);
+            let r_new = Rotation3::new(d_theta).matrix() * *rotation;
+            let t_new = t_c + factor * Vector3::new(step[3], step[4], step[5]);
+            let s_new = if with_scale {
+                *scale * (factor * step[6]).exp()
+            } else {
+                *scale
+            };
+            let c = cost(&r_new, s_new, &t_new);
+            if c.is_finite() && s_new.is_finite() && s_new > 0.0 && c <= current {
+                accepted = Some((r_new, s_new, t_new, c, d_theta));
+                break;
+            }
+            factor *= 0.5;
         }
-        if !step.iter().all(|v| v.is_finite()) {
-            return Err(FitError::NotFinite);
-        }
-        if d_theta.norm() < 1e-15 && step.rows(3, 3).norm() < 1e-12 {
+        let Some((r_new, s_new, t_new, c, d_theta)) = accepted else {
+            break; // no step lowers the cost: at the minimum to rounding
+        };
+        let moved = factor * step.rows(3, 3).norm();
+        *rotation = r_new;
+        *scale = s_new;
+        t_c = t_new;
+        current = c;
+        if d_theta.norm() < 1e-15 && moved < 1e-12 {
             break;
         }
     }
     // Re-orthonormalise: many small rotation products drift by an ulp or so.
-    let svd = rotation.svd(true, true);
-    if let (Some(u), Some(v_t)) = (svd.u, svd.v_t) {
-        *rotation = u * v_t;
-    }
+    let (u, _, v_t) = svd3(rotation, "re-orthonormalisation")?;
+    *rotation = u * v_t;
     *offset = t_c - *scale * *rotation * mu_lidar;
     Ok(())
 }
