@@ -52,11 +52,7 @@ pub fn static_background(
     if chosen.is_empty() {
         bail!("{}: no complete frames", capture.display());
     }
-    let to_enu = frame
-        .ecef_from_enu_matrix()
-        .try_inverse()
-        .unwrap_or_else(Matrix4::identity)
-        * doc.ecef_from_lidar_matrix();
+    let to_enu = frame.enu_from_ecef_matrix() * doc.ecef_from_lidar_matrix();
     // voxel → (frames that hit it, last frame seen, sum of points, number of points)
     let mut voxels: HashMap<[i32; 3], (u32, usize, Vector3<f64>, u32)> = HashMap::new();
     for (seen, &k) in chosen.iter().enumerate() {
@@ -110,9 +106,7 @@ fn corrected(
     corr.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
     corr.fixed_view_mut::<3, 1>(0, 3).copy_from(t);
     let ecef_from_enu = frame.ecef_from_enu_matrix();
-    let enu_from_ecef = ecef_from_enu
-        .try_inverse()
-        .unwrap_or_else(Matrix4::identity);
+    let enu_from_ecef = frame.enu_from_ecef_matrix();
     let mut document = source.with_ecef_from_lidar(
         &(ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix()),
     );
@@ -201,10 +195,7 @@ pub fn refine_key_points(
     source_points: &[Vector3<f64>],
 ) -> anyhow::Result<(CalibrationDocument, usize, f64, f64)> {
     let frame = LocalFrame::new(target.origin);
-    let enu_from_ecef = frame
-        .ecef_from_enu_matrix()
-        .try_inverse()
-        .unwrap_or_else(Matrix4::identity);
+    let enu_from_ecef = frame.enu_from_ecef_matrix();
     let to_enu = |doc: &CalibrationDocument, pts: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
         let m = enu_from_ecef * doc.ecef_from_lidar_matrix();
         pts.iter()

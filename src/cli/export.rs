@@ -29,13 +29,9 @@ fn parse_format(s: &str) -> Result<ExportFormat, String> {
     })
 }
 
-pub fn read_calibration(path: &PathBuf) -> anyhow::Result<CalibrationDocument> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(CalibrationDocument::from_json(
-        &text,
-        &path.display().to_string(),
-    )?)
+/// Reads a calibration through the core's validating reader.
+pub fn read_calibration(path: &std::path::Path) -> anyhow::Result<CalibrationDocument> {
+    Ok(CalibrationDocument::load(path)?)
 }
 
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {

@@ -7,6 +7,7 @@ mod export;
 mod extract;
 mod fit;
 mod info;
+mod progress;
 mod record;
 mod refine;
 mod replay;
@@ -90,11 +91,8 @@ pub fn parse_origin(s: &str) -> anyhow::Result<Geodetic> {
         Ok(v)
     };
     let (lat, lon, h) = (num(0, "latitude")?, num(1, "longitude")?, num(2, "height")?);
-    if !(-90.0..=90.0).contains(&lat) {
-        bail!("--origin: latitude {lat}° is outside −90..90° (the order is LAT,LON,H)");
-    }
-    if !(-180.0..=360.0).contains(&lon) {
-        bail!("--origin: longitude {lon}° is outside −180..180°");
+    if let Err(message) = tiepoint_core::geodesy::check_lat_lon_h(lat, lon, Some(h)) {
+        bail!("--origin: {message} (the order is LAT,LON,H)");
     }
     Ok(Geodetic::lat_lon_h(lat, lon, h))
 }

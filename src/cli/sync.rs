@@ -16,7 +16,7 @@ pub struct SyncArgs {
     /// The capture to match to it (sensor B).
     pub b: PathBuf,
     /// B's clock minus A's, µs, when known (else estimated from the recording host's clock).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_offset_us)]
     pub offset_us: Option<f64>,
     /// Calibrations of A and B: estimate the offset from the moving objects both sensors see
     /// (for captures recorded on different computers, where host clocks say nothing).
@@ -25,6 +25,21 @@ pub struct SyncArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// A clock offset in µs: finite and within a day (sensor clocks that far apart are not one
+/// site's, or the unit is wrong).
+fn parse_offset_us(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number of microseconds"))?;
+    if !v.is_finite() || v.abs() > 86_400e6 {
+        return Err(format!(
+            "{s} µs is not a clock offset: it must be a finite number within a day (±86400000000 µs)"
+        ));
+    }
+    Ok(v)
 }
 
 /// B's clock minus A's from their traffic, both sensors put in A's ENU frame by their
@@ -37,17 +52,11 @@ fn motion_offset(
 ) -> anyhow::Result<(f64, usize)> {
     use tiepoint_core::calibration::CalibrationDocument;
     use tiepoint_core::geodesy::LocalFrame;
-    let read = |p: &std::path::Path| -> anyhow::Result<CalibrationDocument> {
-        let text = std::fs::read_to_string(p)
-            .map_err(|e| anyhow::anyhow!("cannot read the calibration {}: {e}", p.display()))?;
-        serde_json::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{} is not a tiepoint calibration: {e}", p.display()))
-    };
-    let (da, db) = (read(cal_a)?, read(cal_b)?);
-    let frame = LocalFrame::new(da.origin);
-    let Some(enu_from_ecef) = frame.ecef_from_enu_matrix().try_inverse() else {
-        bail!("{}: its local frame cannot be inverted", cal_a.display());
-    };
+    let (da, db) = (
+        CalibrationDocument::load(cal_a)?,
+        CalibrationDocument::load(cal_b)?,
+    );
+    let enu_from_ecef = LocalFrame::new(da.origin).enu_from_ecef_matrix();
     crate::motion_sync::offset_from_motion(
         (a, &(enu_from_ecef * da.ecef_from_lidar_matrix())),
         (b, &(enu_from_ecef * db.ecef_from_lidar_matrix())),

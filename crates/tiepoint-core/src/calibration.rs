@@ -107,7 +107,23 @@ pub enum DocumentError {
         "{origin}: calibration version {found} is newer than this tiepoint reads ({VERSION}); update tiepoint"
     )]
     NewerVersion { origin: String, found: u32 },
+    #[error("{origin}: `{field}` {message}")]
+    Invalid {
+        origin: String,
+        field: String,
+        message: String,
+    },
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
+
+/// How far the document's two matrices, its origin and its sensor pose may disagree.
+const CONSISTENCY_M: f64 = 1e-3;
+/// Rigid rotations must be orthonormal to this (documents carry 17 significant digits).
+const ORTHONORMAL_TOLERANCE: f64 = 1e-6;
 
 fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
@@ -174,8 +190,30 @@ impl CalibrationDocument {
         serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
     }
 
-    /// Parses a document; `origin` names the file in messages.
+    /// Reads and validates the document at `path`: the one reader every command and the
+    /// app use.
+    pub fn load(path: &std::path::Path) -> Result<Self, DocumentError> {
+        let text = std::fs::read_to_string(path).map_err(|source| DocumentError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_json(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates a document ([`Self::validate`]); `origin` names the file in
+    /// messages.
     pub fn from_json(text: &str, origin: &str) -> Result<Self, DocumentError> {
+        let doc = Self::parse_unchecked(text, origin)?;
+        doc.validate()
+            .map_err(|(field, message)| DocumentError::Invalid {
+                origin: origin.to_string(),
+                field,
+                message,
+            })?;
+        Ok(doc)
+    }
+
+    fn parse_unchecked(text: &str, origin: &str) -> Result<Self, DocumentError> {
         let value: serde_json::Value =
             serde_json::from_str(text).map_err(|source| DocumentError::Json {
                 origin: origin.to_string(),
@@ -202,6 +240,177 @@ impl CalibrationDocument {
         })
     }
 
+    /// Checks that the document means one transform: finite numbers, proper 4×4 matrices,
+    /// a linear part the model allows (a rotation for rigid; a rotation times a plausible
+    /// scale for similarity and horizontal; an invertible, plausibly scaled matrix for
+    /// affine), `enu_from_lidar` and `ecef_from_lidar` agreeing through `origin` to 1 mm,
+    /// and the sensor pose agreeing with them. Returns the field at fault and a sentence.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |field: &str, message: String| Err((field.to_string(), message));
+        if self.version == 0 || self.version > VERSION {
+            return bad(
+                "version",
+                format!(
+                    "is {}; this tiepoint reads calibration versions 1 to {VERSION}",
+                    self.version
+                ),
+            );
+        }
+        check_place("origin", &self.origin)?;
+        let enu = self.enu_from_lidar_matrix();
+        let ecef = self.ecef_from_lidar_matrix();
+        for (field, m) in [("enu_from_lidar", &enu), ("ecef_from_lidar", &ecef)] {
+            if !m.iter().all(|v| v.is_finite()) {
+                return bad(field, "has a number that is not finite".into());
+            }
+            let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
+            if last != [0.0, 0.0, 0.0, 1.0] {
+                return bad(
+                    field,
+                    format!(
+                        "has last row {last:?}; a rigid-body or affine 4×4 matrix ends in 0 0 0 1"
+                    ),
+                );
+            }
+        }
+        let linear: nalgebra::Matrix3<f64> = enu.fixed_view::<3, 3>(0, 0).into();
+        let translation: nalgebra::Vector3<f64> = enu.fixed_view::<3, 1>(0, 3).into();
+        if translation.norm() > 1e6 {
+            return bad(
+                "enu_from_lidar",
+                format!(
+                    "puts the sensor {:.0} km from the origin; a calibration's origin is at the site",
+                    translation.norm() / 1e3
+                ),
+            );
+        }
+        let det = linear.determinant();
+        if det.is_nan() || det.abs() <= 1e-12 {
+            return bad(
+                "enu_from_lidar",
+                format!(
+                    "has a singular linear part (determinant {det:e}): it is not a sensor's pose"
+                ),
+            );
+        }
+        match self.model {
+            Model::Rigid => {
+                let off = (linear.transpose() * linear - nalgebra::Matrix3::identity())
+                    .abs()
+                    .max();
+                if off > ORTHONORMAL_TOLERANCE || det < 0.0 {
+                    return bad(
+                        "enu_from_lidar",
+                        format!(
+                            "is not a rotation (RᵀR differs from I by {off:.1e}, determinant {det:.6}) but the model is rigid"
+                        ),
+                    );
+                }
+            }
+            Model::Similarity | Model::Horizontal => {
+                let scale = det.cbrt();
+                let off = (linear.transpose() * linear / (scale * scale)
+                    - nalgebra::Matrix3::identity())
+                .abs()
+                .max();
+                if off > ORTHONORMAL_TOLERANCE || det < 0.0 {
+                    return bad(
+                        "enu_from_lidar",
+                        format!(
+                            "is not a rotation times one scale (off by {off:.1e}) but the model is {}",
+                            self.model
+                        ),
+                    );
+                }
+            }
+            Model::Affine => {}
+        }
+        if let Some(scale) = crate::fit::implausible_scale(self.model, &linear) {
+            return bad(
+                "enu_from_lidar",
+                format!(
+                    "scales the LiDAR by {scale}: a sensor measuring metres is within a few per cent of 1 (millimetres or feet? a wrong pair?)"
+                ),
+            );
+        }
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return bad(
+                "scale",
+                format!("is {}; it must be a positive number", self.scale),
+            );
+        }
+        if !(self.condition_number.is_finite() && self.condition_number >= 0.0) {
+            return bad(
+                "condition_number",
+                format!("is {}; it must be a number ≥ 0", self.condition_number),
+            );
+        }
+        // The two matrices through the origin's frame: probe points over a 200 m box.
+        let frame = crate::geodesy::LocalFrame::new(self.origin);
+        let via_enu = frame.ecef_from_enu_matrix() * enu;
+        let mut worst: f64 = 0.0;
+        for x in [-100.0, 100.0] {
+            for y in [-100.0, 100.0] {
+                for z in [-20.0, 20.0] {
+                    let p = nalgebra::Point3::new(x, y, z);
+                    worst =
+                        worst.max((via_enu.transform_point(&p) - ecef.transform_point(&p)).norm());
+                }
+            }
+        }
+        if worst.is_nan() || worst > CONSISTENCY_M {
+            return bad(
+                "ecef_from_lidar",
+                format!(
+                    "disagrees with `enu_from_lidar` at `origin` by up to {worst:.3} m (more than 1 mm): one of them was edited; fix it or write the document again with tiepoint fit"
+                ),
+            );
+        }
+        check_place("sensor", &self.sensor.position())?;
+        let pose = SensorPose::from_enu_from_lidar(&frame, &enu);
+        let apart = (pose.position().to_ecef() - self.sensor.position().to_ecef()).norm();
+        if apart.is_nan() || apart > CONSISTENCY_M {
+            return bad(
+                "sensor",
+                format!(
+                    "is {apart:.3} m from where `enu_from_lidar` puts the sensor: one of them was edited"
+                ),
+            );
+        }
+        let angle_off = |a: f64, b: f64| ((a - b + 180.0).rem_euclid(360.0) - 180.0).abs();
+        for (name, ours, theirs) in [
+            ("sensor.roll_deg", pose.roll_deg, self.sensor.roll_deg),
+            ("sensor.pitch_deg", pose.pitch_deg, self.sensor.pitch_deg),
+            ("sensor.yaw_deg", pose.yaw_deg, self.sensor.yaw_deg),
+            (
+                "sensor.heading_deg",
+                pose.heading_deg,
+                self.sensor.heading_deg,
+            ),
+        ] {
+            let off = angle_off(ours, theirs);
+            if off.is_nan() || off > 1e-6 {
+                return bad(
+                    name,
+                    format!(
+                        "is {theirs}°, but `enu_from_lidar` gives {ours}°: one of them was edited"
+                    ),
+                );
+            }
+        }
+        for (i, p) in self.pairs.iter().enumerate() {
+            let field = format!("pairs[{i}] ({})", p.id);
+            let lat_lon = [p.lat_deg, p.lon_deg];
+            let mut numbers = p.lidar_m.iter().flatten().chain(&p.h_m).chain(&lat_lon);
+            if !numbers.all(|v| v.is_finite()) {
+                return Err((field, "has a number that is not finite".into()));
+            }
+            crate::geodesy::check_lat_lon_h(p.lat_deg, p.lon_deg, p.h_m)
+                .map_err(|message| (field.clone(), format!("is wrong: {message}")))?;
+        }
+        Ok(())
+    }
+
     pub fn ecef_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
         nalgebra::Matrix4::from_fn(|r, c| self.ecef_from_lidar[r][c])
     }
@@ -214,17 +423,19 @@ impl CalibrationDocument {
     /// matrix, the sensor pose and the scale follow; pairs and quality figures are kept.
     pub fn with_ecef_from_lidar(&self, ecef_from_lidar: &nalgebra::Matrix4<f64>) -> Self {
         let frame = crate::geodesy::LocalFrame::new(self.origin);
-        let enu = frame
-            .ecef_from_enu_matrix()
-            .try_inverse()
-            .unwrap_or_else(nalgebra::Matrix4::identity)
-            * ecef_from_lidar;
+        let enu = frame.enu_from_ecef_matrix() * ecef_from_lidar;
         let mut d = self.clone();
         d.ecef_from_lidar = rows(ecef_from_lidar);
         d.enu_from_lidar = rows(&enu);
         d.sensor = SensorPose::from_enu_from_lidar(&frame, &enu);
         d
     }
+}
+
+/// A latitude, longitude and height that are a place on or near the Earth.
+fn check_place(field: &str, g: &Geodetic) -> Result<(), (String, String)> {
+    crate::geodesy::check_lat_lon_h(g.lat_deg, g.lon_deg, Some(g.h_m))
+        .map_err(|message| (field.to_string(), format!("is wrong: {message}")))
 }
 
 /// JSON has no infinity: a degenerate-looking condition number is written as f64::MAX.

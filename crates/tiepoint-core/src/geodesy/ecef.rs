@@ -36,6 +36,45 @@ impl Geodetic {
     }
 }
 
+/// Ellipsoidal heights a roadside feature, a sensor or a frame origin can have, metres: the
+/// Dead Sea shore is −430 m, the highest roads ~5,800 m; the geoid adds ±110 m.
+pub const PLAUSIBLE_HEIGHT_M: std::ops::RangeInclusive<f64> = -1_000.0..=10_000.0;
+
+/// Checks a latitude, longitude and (optional) height typed or read from a file: finite,
+/// latitude within ±90°, longitude within ±180°, height within [`PLAUSIBLE_HEIGHT_M`].
+/// The error is a sentence (without the file or field, which the caller adds).
+pub fn check_lat_lon_h(lat_deg: f64, lon_deg: f64, h_m: Option<f64>) -> Result<(), String> {
+    if !(lat_deg.is_finite() && lon_deg.is_finite() && h_m.is_none_or(f64::is_finite)) {
+        return Err("a coordinate is not a finite number".into());
+    }
+    if !(-90.0..=90.0).contains(&lat_deg) {
+        let hint = if (-90.0..=90.0).contains(&lon_deg) {
+            " (are latitude and longitude swapped?)"
+        } else {
+            ""
+        };
+        return Err(format!("latitude {lat_deg}° is outside −90..90°{hint}"));
+    }
+    if !(-180.0..=180.0).contains(&lon_deg) {
+        let hint = if (180.0..=360.0).contains(&lon_deg) {
+            format!(" (west is negative: {}°?)", lon_deg - 360.0)
+        } else {
+            String::new()
+        };
+        return Err(format!("longitude {lon_deg}° is outside −180..180°{hint}"));
+    }
+    if let Some(h) = h_m
+        && !PLAUSIBLE_HEIGHT_M.contains(&h)
+    {
+        return Err(format!(
+            "ellipsoidal height {h} m is outside {}..{} m: not on or near the Earth's surface (metres, not millimetres or feet?)",
+            PLAUSIBLE_HEIGHT_M.start(),
+            PLAUSIBLE_HEIGHT_M.end()
+        ));
+    }
+    Ok(())
+}
+
 /// sin and cos of an angle in degrees, reduced exactly to ±45° first (as GeographicLib's
 /// `sincosd`): `to_radians` on a large angle costs ~1e-9 m on the ground.
 pub(crate) fn sin_cos_deg(x_deg: f64) -> (f64, f64) {

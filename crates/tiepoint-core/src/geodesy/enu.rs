@@ -72,6 +72,17 @@ impl LocalFrame {
             .copy_from(&self.origin_in_ecef);
         m
     }
+
+    /// The inverse of [`Self::ecef_from_enu_matrix`], in closed form (a rotation and a
+    /// translation: no matrix inversion that could fail).
+    pub fn enu_from_ecef_matrix(&self) -> Matrix4<f64> {
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&self.enu_from_ecef);
+        m.fixed_view_mut::<3, 1>(0, 3)
+            .copy_from(&(-self.enu_from_ecef * self.origin_in_ecef));
+        m
+    }
 }
 
 #[cfg(test)]

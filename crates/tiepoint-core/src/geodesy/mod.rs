@@ -15,7 +15,9 @@ pub use distance::{
     GREAT_CIRCLE_RADIUS_DISSERTATION_M, MEAN_EARTH_RADIUS_M, enu_distance_3d_m,
     enu_distance_horizontal_m, geodesic_distance_m, great_circle_dissertation_m, haversine_m,
 };
-pub use ecef::{Geodetic, ecef_from_geodetic, geodetic_from_ecef};
+pub use ecef::{
+    Geodetic, PLAUSIBLE_HEIGHT_M, check_lat_lon_h, ecef_from_geodetic, geodetic_from_ecef,
+};
 pub use enu::LocalFrame;
 pub use local_series::QuadraticSeries;
 pub use mercator::{MAX_MERCATOR_LAT_DEG, TILE_SIZE_PX, TileId, WorldPixel};

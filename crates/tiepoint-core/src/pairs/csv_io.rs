@@ -172,32 +172,17 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
         }
         let lat_deg = number("lat")?;
         let lon_deg = number("lon")?;
-        if !(-90.0..=90.0).contains(&lat_deg) {
-            let hint = if (-90.0..=90.0).contains(&lon_deg) {
-                " (are `lat` and `lon` swapped?)"
-            } else {
-                ""
-            };
-            return Err(line_err(
-                line,
-                format!("latitude {lat_deg}° is outside −90..90°{hint}"),
-            ));
-        }
-        if !(-180.0..=360.0).contains(&lon_deg) {
-            return Err(line_err(
-                line,
-                format!("longitude {lon_deg}° is outside −180..180°"),
-            ));
-        }
         let h_m = optional_number("h")?;
-        if let Some(h) = h_m
-            && !(-12_000.0..=100_000.0).contains(&h)
-        {
-            return Err(line_err(
-                line,
-                format!("ellipsoidal height {h} m is not on or near the Earth; `h` must be metres"),
-            ));
-        }
+        crate::geodesy::check_lat_lon_h(lat_deg, lon_deg, h_m).map_err(|message| {
+            let column = if !(-90.0..=90.0).contains(&lat_deg) {
+                "lat"
+            } else if !(-180.0..=180.0).contains(&lon_deg) {
+                "lon"
+            } else {
+                "h"
+            };
+            line_err(line, format!("column `{column}`: {message}"))
+        })?;
         let sigma = |name: &str| -> Result<Option<f64>, PairsCsvError> {
             match optional_number(name)? {
                 Some(s) if s <= 0.0 => Err(line_err(

@@ -1,0 +1,231 @@
+//! The validating reader of calibration documents: every way a hand-edited or hostile
+//! document can mean something other than one sensor pose is refused with a sentence that
+//! names the field; a document tiepoint wrote reads back.
+
+use nalgebra::Vector3;
+use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
+use tiepoint_core::calibration::{CalibrationDocument, DocumentError};
+use tiepoint_core::fit::Model;
+use tiepoint_core::geodesy::{Geodetic, LocalFrame};
+use tiepoint_core::pairs::{Pair, Role, Source, read_pairs_csv_str};
+
+fn pairs() -> Vec<Pair> {
+    let frame = LocalFrame::new(Geodetic::lat_lon_h(39.5446, -119.8089, 1370.0));
+    (0..8)
+        .map(|i| {
+            let a = f64::from(i) * 0.8;
+            let p = Vector3::new(
+                (10.0 + 5.0 * f64::from(i)) * a.cos(),
+                (10.0 + 5.0 * f64::from(i)) * a.sin(),
+                -3.0 + 0.7 * f64::from(i % 3),
+            );
+            // A sensor turned 30° and 4 m up.
+            let (s, c) = 30f64.to_radians().sin_cos();
+            let enu = Vector3::new(c * p.x - s * p.y, s * p.x + c * p.y, p.z + 4.0);
+            let g = frame.reverse(&enu);
+            Pair {
+                id: format!("P{i}"),
+                label: String::new(),
+                point_in_lidar: Some(p.into()),
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                h_m: Some(g.h_m),
+                source: Source::Gnss,
+                sigma_h_m: None,
+                sigma_v_m: None,
+                enabled: true,
+                role: Role::Fit,
+            }
+        })
+        .collect()
+}
+
+fn document(model: Model) -> serde_json::Value {
+    let pairs = pairs();
+    let cal = calibrate(&pairs, &CalibrateOptions::new(model)).unwrap();
+    let doc = CalibrationDocument::new(&cal, &pairs, "test");
+    serde_json::from_str(&doc.to_json()).unwrap()
+}
+
+/// The error for `value`, which must be refused, as a sentence.
+fn refused(value: &serde_json::Value) -> String {
+    match CalibrationDocument::from_json(&value.to_string(), "cal.json") {
+        Ok(_) => panic!("accepted: {value}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn documents_tiepoint_writes_read_back() {
+    for model in [
+        Model::Rigid,
+        Model::Similarity,
+        Model::Affine,
+        Model::Horizontal,
+    ] {
+        let v = document(model);
+        CalibrationDocument::from_json(&v.to_string(), "cal.json")
+            .unwrap_or_else(|e| panic!("{model}: {e}"));
+    }
+}
+
+#[test]
+fn nonsense_documents_are_refused_naming_the_field() {
+    let base = document(Model::Rigid);
+    let set = |path: &[&str], to: serde_json::Value| {
+        let mut v = base.clone();
+        let mut at = &mut v;
+        for key in path {
+            at = match key.parse::<usize>() {
+                Ok(i) => &mut at[i],
+                Err(_) => &mut at[*key],
+            };
+        }
+        *at = to;
+        v
+    };
+    let zeros = serde_json::to_value([[0.0f64; 4]; 4]).unwrap();
+    let cases: Vec<(&str, serde_json::Value, &str)> = vec![
+        ("version 0", set(&["version"], 0.into()), "`version`"),
+        (
+            "zero matrix",
+            set(&["enu_from_lidar"], zeros.clone()),
+            "`enu_from_lidar`",
+        ),
+        (
+            "zero ECEF matrix",
+            set(&["ecef_from_lidar"], zeros),
+            "`ecef_from_lidar`",
+        ),
+        (
+            "singular",
+            set(
+                &["enu_from_lidar"],
+                serde_json::json!([
+                    [1.0, 0.0, 0.0, 0.0],
+                    [0.0, 1.0, 0.0, 0.0],
+                    [0.0, 0.0, 0.0, 0.0],
+                    [0.0, 0.0, 0.0, 1.0]
+                ]),
+            ),
+            "`enu_from_lidar`",
+        ),
+        (
+            "1e308",
+            set(&["enu_from_lidar", "0", "0"], 1e308.into()),
+            "`enu_from_lidar`",
+        ),
+        (
+            "not a rotation for rigid",
+            set(&["enu_from_lidar", "0", "1"], 0.3.into()),
+            "`enu_from_lidar`",
+        ),
+        (
+            "origin lat 91",
+            set(&["origin", "lat_deg"], 91.0.into()),
+            "`origin`",
+        ),
+        (
+            "origin lon 200",
+            set(&["origin", "lon_deg"], 200.0.into()),
+            "`origin`",
+        ),
+        (
+            "origin h 1e9",
+            set(&["origin", "h_m"], 1e9.into()),
+            "`origin`",
+        ),
+        (
+            "ECEF edited by 1 km",
+            set(
+                &["ecef_from_lidar", "0", "3"],
+                (base["ecef_from_lidar"][0][3].as_f64().unwrap() + 1000.0).into(),
+            ),
+            "`ecef_from_lidar`",
+        ),
+        (
+            "ENU translation edited by 1 km",
+            set(
+                &["enu_from_lidar", "0", "3"],
+                (base["enu_from_lidar"][0][3].as_f64().unwrap() + 1000.0).into(),
+            ),
+            "`ecef_from_lidar`",
+        ),
+        (
+            "sensor moved",
+            set(&["sensor", "h_m"], 0.0.into()),
+            "`sensor`",
+        ),
+        (
+            "sensor yaw edited",
+            set(&["sensor", "yaw_deg"], 12.0.into()),
+            "`sensor.yaw_deg`",
+        ),
+        ("scale 0", set(&["scale"], 0.0.into()), "`scale`"),
+        (
+            "pair lat 95",
+            set(&["pairs", "0", "lat_deg"], 95.0.into()),
+            "`pairs[0] (P0)`",
+        ),
+        (
+            "last row",
+            set(&["enu_from_lidar", "3", "0"], 0.5.into()),
+            "`enu_from_lidar`",
+        ),
+    ];
+    for (what, value, field) in cases {
+        let e = refused(&value);
+        assert!(e.starts_with("cal.json: "), "{what}: {e}");
+        assert!(e.contains(field), "{what}: expected {field} in: {e}");
+    }
+    // A newer version says to update.
+    let e = refused(&set(&["version"], 99.into()));
+    assert!(e.contains("update tiepoint"), "{e}");
+}
+
+#[test]
+fn a_similarity_document_with_a_wild_scale_is_refused() {
+    let mut v = document(Model::Similarity);
+    for row in 0..3 {
+        for col in 0..3 {
+            let x = v["enu_from_lidar"][row][col].as_f64().unwrap();
+            v["enu_from_lidar"][row][col] = (x * 1000.0).into();
+        }
+    }
+    let e = refused(&v);
+    assert!(
+        e.contains("`enu_from_lidar`") && e.contains("scales"),
+        "{e}"
+    );
+}
+
+#[test]
+fn load_names_the_file_it_cannot_read() {
+    let e = CalibrationDocument::load(std::path::Path::new("/nonexistent/cal.json")).unwrap_err();
+    assert!(matches!(e, DocumentError::Io { .. }));
+    assert!(e.to_string().contains("/nonexistent/cal.json"), "{e}");
+}
+
+#[test]
+fn pairs_outside_the_earth_are_refused_with_line_and_column() {
+    let header = "id,label,x,y,z,lat,lon,h,source,enabled\n";
+    for (row, column) in [
+        ("A,,1,2,3,39.5,200,1370,gnss,true", "`lon`"),
+        ("A,,1,2,3,39.5,360,1370,gnss,true", "`lon`"),
+        ("A,,1,2,3,39.5,-181,1370,gnss,true", "`lon`"),
+        ("A,,1,2,3,91,-119.8,1370,gnss,true", "`lat`"),
+        ("A,,1,2,3,39.5,-119.8,20000,gnss,true", "`h`"),
+        ("A,,1,2,3,39.5,-119.8,-1500,gnss,true", "`h`"),
+        ("A,,1,2,3,NaN,-119.8,1370,gnss,true", "`lat`"),
+        ("A,,1,2,3,39.5,inf,1370,gnss,true", "`lon`"),
+        ("A,,1,2,NaN,39.5,-119.8,1370,gnss,true", "`z`"),
+    ] {
+        let e = read_pairs_csv_str(&format!("{header}{row}\n"), "p.csv").unwrap_err();
+        let e = e.to_string();
+        assert!(e.starts_with("p.csv, line 2: "), "{row}: {e}");
+        assert!(e.contains(column), "{row}: expected {column} in: {e}");
+    }
+    // The edges of the Earth are places.
+    let ok = format!("{header}A,,1,2,3,-90,180,-999,gnss,true\nB,,1,2,3,90,-180,9999,gnss,true\n");
+    assert_eq!(read_pairs_csv_str(&ok, "p.csv").unwrap().len(), 2);
+}

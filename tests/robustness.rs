@@ -1,0 +1,542 @@
+//! The robustness matrix: every command on generated nonsense, each run with a wall-clock
+//! guard, counted. The goal is zero of each: panics, hangs, non-finite numbers in any output,
+//! and nonsense accepted with exit 0.
+//!
+//! Families: pairs (fit, analyze), calibration documents (export, apply, refine, sync), clock
+//! offsets (sync). Each case says what a user should get: a refusal (exit ≠ 0 with a sentence
+//! naming the file), or success (a valid run, with finite outputs).
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Far above any case's run time here (milliseconds to a few seconds); a hang is forever.
+const GUARD: Duration = Duration::from_secs(120);
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Expect {
+    /// Nonsense: exit ≠ 0, and stderr is a sentence naming `needle` (the file or field),
+    /// from tiepoint (`tiepoint: …`) or its argument parser (`error: …`).
+    Refused(&'static str),
+    /// A valid input: exit 0, finite outputs.
+    Accepted,
+    /// Either a result or a refusal is right (a gross blunder in a fit), but it must return.
+    Returns,
+}
+
+struct Case {
+    family: &'static str,
+    name: String,
+    args: Vec<String>,
+    expect: Expect,
+    /// Files the run writes, checked for non-finite numbers.
+    outputs: Vec<PathBuf>,
+}
+
+#[derive(Default)]
+struct Counts {
+    cases: usize,
+    panics: Vec<String>,
+    hangs: Vec<String>,
+    non_finite: Vec<String>,
+    accepted_nonsense: Vec<String>,
+    wrong: Vec<String>,
+}
+
+fn sample(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("sample_data")
+        .join(name)
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Runs the binary with a guard; `None` when it did not finish in time (it is killed).
+fn run_guarded(args: &[String]) -> Option<(Option<i32>, String, String)> {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start tiepoint");
+    // Drain both pipes on threads so a chatty child cannot block on a full pipe.
+    let mut out = child.stdout.take().expect("stdout");
+    let mut err = child.stderr.take().expect("stderr");
+    let t_out = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = out.read_to_end(&mut b);
+        b
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut b = Vec::new();
+        let _ = err.read_to_end(&mut b);
+        b
+    });
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait") {
+            break Some(status);
+        }
+        if started.elapsed() > GUARD {
+            let _ = child.kill();
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stdout = String::from_utf8_lossy(&t_out.join().unwrap_or_default()).into_owned();
+    let stderr = String::from_utf8_lossy(&t_err.join().unwrap_or_default()).into_owned();
+    status.map(|st| (st.code(), stdout, stderr))
+}
+
+/// Whether a text holds a non-finite number token (NaN, inf) — JSON, CSV, YAML, XML outputs.
+fn has_non_finite(text: &str) -> bool {
+    text.split(|c: char| !(c.is_ascii_alphanumeric() || c == '.' || c == '-' || c == '+'))
+        .any(|tok| {
+            let t = tok.trim_start_matches(['-', '+']).to_ascii_lowercase();
+            t == "nan" || t == "inf" || t == "infinity"
+        })
+}
+
+fn judge(case: &Case, counts: &mut Counts) {
+    counts.cases += 1;
+    let id = format!("{} / {}", case.family, case.name);
+    for o in &case.outputs {
+        let _ = std::fs::remove_file(o);
+    }
+    let Some((code, stdout, stderr)) = run_guarded(&case.args) else {
+        counts.hangs.push(id);
+        return;
+    };
+    if code == Some(101) || stderr.contains("panicked at") {
+        counts.panics.push(format!("{id}: {stderr}"));
+        return;
+    }
+    let mut texts = vec![stdout.clone()];
+    for o in &case.outputs {
+        if let Ok(bytes) = std::fs::read(o) {
+            texts.push(String::from_utf8_lossy(&bytes).into_owned());
+        }
+    }
+    if texts.iter().any(|t| has_non_finite(t)) {
+        counts.non_finite.push(id.clone());
+    }
+    let ok = code == Some(0);
+    match case.expect {
+        Expect::Refused(needle) => {
+            if ok {
+                counts.accepted_nonsense.push(format!("{id}: {stdout}"));
+            } else if !stderr.contains(needle)
+                || !(stderr.starts_with("tiepoint") || stderr.starts_with("error:"))
+            {
+                counts.wrong.push(format!(
+                    "{id}: expected a sentence naming {needle:?}, got: {stderr}"
+                ));
+            }
+            for o in &case.outputs {
+                if o.exists() {
+                    counts
+                        .wrong
+                        .push(format!("{id}: refused but wrote {}", o.display()));
+                }
+            }
+        }
+        Expect::Accepted => {
+            if !ok {
+                counts
+                    .wrong
+                    .push(format!("{id}: refused a valid input: {stderr}"));
+            }
+        }
+        Expect::Returns => {
+            if !ok && stderr.trim().is_empty() {
+                counts.wrong.push(format!("{id}: failed without a word"));
+            }
+        }
+    }
+}
+
+/// The bundled NE pairs with one field of one row replaced.
+fn edited_pairs(dir: &Path, name: &str, id: &str, column: &str, value: &str) -> PathBuf {
+    let text = std::fs::read_to_string(sample("ne_pairs.csv")).unwrap();
+    let header: Vec<&str> = text
+        .lines()
+        .find(|l| l.starts_with("id,"))
+        .unwrap()
+        .split(',')
+        .collect();
+    let col = header.iter().position(|h| *h == column).unwrap();
+    let out: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if l.starts_with(&format!("{id},")) {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f[col] = value;
+                f.join(",")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    let path = dir.join(name);
+    std::fs::write(&path, out.join("\n") + "\n").unwrap();
+    path
+}
+
+fn pair_cases(dir: &Path, cases: &mut Vec<Case>) {
+    let nonsense = [
+        ("lon 200", "NE03", "lon", "200"),
+        ("lon 360", "NE03", "lon", "360"),
+        ("lon -181", "NE03", "lon", "-181"),
+        ("lat 91", "NE04", "lat", "91"),
+        ("lat -90.5", "NE04", "lat", "-90.5"),
+        ("lat NaN", "NE04", "lat", "NaN"),
+        ("lon inf", "NE04", "lon", "inf"),
+        ("h 20000", "NE05", "h", "20000"),
+        ("h -5000", "NE05", "h", "-5000"),
+        ("h 1e308", "NE05", "h", "1e308"),
+        ("x NaN", "NE05", "x", "NaN"),
+        ("x 1e6 (millimetres)", "NE05", "x", "12661.2"),
+        ("sigma -1", "NE05", "sigma_h", "-1"),
+    ];
+    for (k, (name, id, column, value)) in nonsense.into_iter().enumerate() {
+        let path = edited_pairs(dir, &format!("bad{k}.csv"), id, column, value);
+        let out = dir.join(format!("bad{k}.json"));
+        cases.push(Case {
+            family: "pairs",
+            name: format!("fit: {name}"),
+            args: vec![
+                "fit".into(),
+                "--pairs".into(),
+                s(&path),
+                "-o".into(),
+                s(&out),
+            ],
+            expect: Expect::Refused("line"),
+            outputs: vec![out],
+        });
+        cases.push(Case {
+            family: "pairs",
+            name: format!("analyze: {name}"),
+            args: vec![
+                "analyze".into(),
+                "--pairs".into(),
+                s(&path),
+                "--draws".into(),
+                "2".into(),
+            ],
+            expect: Expect::Refused("line"),
+            outputs: vec![],
+        });
+    }
+    // Gross typos that are places on Earth: every model returns, fit or sentence.
+    let typos = [
+        ("NE03 lon -119.7 (the report)", "NE03", "lon", "-119.7"),
+        ("NE03 at lon 180", "NE03", "lon", "180"),
+        ("NE07 lat 3.5442", "NE07", "lat", "3.5441906139"),
+        (
+            "NE09 lon 119.8 (sign lost)",
+            "NE09",
+            "lon",
+            "119.8095117311",
+        ),
+        ("NE10 h 137.0", "NE10", "h", "137.0094"),
+        ("NE11 x 314.3", "NE11", "x", "314.314"),
+    ];
+    for (k, (name, id, column, value)) in typos.into_iter().enumerate() {
+        let path = edited_pairs(dir, &format!("typo{k}.csv"), id, column, value);
+        for model in ["rigid", "similarity", "affine", "horizontal"] {
+            let out = dir.join(format!("typo{k}-{model}.json"));
+            cases.push(Case {
+                family: "pairs",
+                name: format!("fit --model {model}: {name}"),
+                args: vec![
+                    "fit".into(),
+                    "--pairs".into(),
+                    s(&path),
+                    "--model".into(),
+                    model.into(),
+                    "-o".into(),
+                    s(&out),
+                ],
+                expect: Expect::Returns,
+                outputs: vec![out],
+            });
+        }
+        cases.push(Case {
+            family: "pairs",
+            name: format!("analyze: {name}"),
+            args: vec![
+                "analyze".into(),
+                "--pairs".into(),
+                s(&path),
+                "--draws".into(),
+                "2".into(),
+            ],
+            expect: Expect::Returns,
+            outputs: vec![],
+        });
+    }
+}
+
+/// A good calibration from the bundled pairs, as JSON.
+fn good_document(dir: &Path) -> serde_json::Value {
+    let out = dir.join("good.json");
+    let args = vec![
+        "fit".into(),
+        "--pairs".into(),
+        s(&sample("ne_pairs.csv")),
+        "-o".into(),
+        s(&out),
+    ];
+    let (code, _, stderr) = run_guarded(&args).expect("fit returns");
+    assert_eq!(code, Some(0), "{stderr}");
+    serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+}
+
+fn document_cases(dir: &Path, cases: &mut Vec<Case>) {
+    let good = good_document(dir);
+    let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = good.clone();
+        f(&mut v);
+        v
+    };
+    let scaled = |v: &mut serde_json::Value, key: &str, by: f64| {
+        for r in 0..3 {
+            for c in 0..3 {
+                let x = v[key][r][c].as_f64().unwrap();
+                v[key][r][c] = (x * by).into();
+            }
+        }
+    };
+    let docs: Vec<(&str, serde_json::Value)> = vec![
+        (
+            "zero matrices",
+            edit(&|v| {
+                v["enu_from_lidar"] = serde_json::to_value([[0.0f64; 4]; 4]).unwrap();
+                v["ecef_from_lidar"] = serde_json::to_value([[0.0f64; 4]; 4]).unwrap();
+            }),
+        ),
+        (
+            "singular ENU",
+            edit(&|v| v["enu_from_lidar"][2] = serde_json::json!([0.0, 0.0, 0.0, 0.0])),
+        ),
+        (
+            "1e308 in a matrix",
+            edit(&|v| v["ecef_from_lidar"][0][0] = 1e308.into()),
+        ),
+        (
+            "rigid but sheared",
+            edit(&|v| v["enu_from_lidar"][0][1] = 0.25.into()),
+        ),
+        (
+            "rigid but scaled by 2",
+            edit(&|v| {
+                scaled(v, "enu_from_lidar", 2.0);
+                scaled(v, "ecef_from_lidar", 2.0);
+            }),
+        ),
+        (
+            "origin lat 91",
+            edit(&|v| v["origin"]["lat_deg"] = 91.0.into()),
+        ),
+        (
+            "origin lon 200",
+            edit(&|v| v["origin"]["lon_deg"] = 200.0.into()),
+        ),
+        ("origin h 1e9", edit(&|v| v["origin"]["h_m"] = 1e9.into())),
+        ("version 0", edit(&|v| v["version"] = 0.into())),
+        ("version 7", edit(&|v| v["version"] = 7.into())),
+        (
+            "matrices 1 km apart",
+            edit(&|v| {
+                let x = v["ecef_from_lidar"][1][3].as_f64().unwrap();
+                v["ecef_from_lidar"][1][3] = (x + 1000.0).into();
+            }),
+        ),
+        ("not JSON", serde_json::Value::String("{ not json".into())),
+        (
+            "other format",
+            edit(&|v| v["format"] = "pdal-pipeline".into()),
+        ),
+    ];
+    let cloud = dir.join("cloud.csv");
+    std::fs::write(&cloud, "x,y,z\n1,2,-3\n10,-4,-2.5\n30,20,-3.3\n").unwrap();
+    let other = dir.join("other.json");
+    std::fs::write(&other, good.to_string()).unwrap();
+    let keypoints = dir.join("keys.csv");
+    std::fs::write(
+        &keypoints,
+        "x,y,z\n1.7,0.1,-2.8\n19.4,-10.6,-3.1\n12.7,18.3,-3.4\n",
+    )
+    .unwrap();
+    let sw = sample("site/sw.pcap");
+    let ne = sample("site/ne.pcap");
+    for (k, (name, doc)) in docs.into_iter().enumerate() {
+        let path = dir.join(format!("doc{k}.json"));
+        let text = match &doc {
+            serde_json::Value::String(raw) => raw.clone(),
+            v => v.to_string(),
+        };
+        std::fs::write(&path, text).unwrap();
+        let named = Expect::Refused("doc");
+        for format in ["pdal", "cloudcompare", "ros2", "v2x"] {
+            let out = dir.join(format!("doc{k}.{format}.out"));
+            cases.push(Case {
+                family: "documents",
+                name: format!("export {format}: {name}"),
+                args: vec![
+                    "export".into(),
+                    "--calib".into(),
+                    s(&path),
+                    "--format".into(),
+                    format.into(),
+                    "-o".into(),
+                    s(&out),
+                ],
+                expect: named,
+                outputs: vec![out],
+            });
+        }
+        let out = dir.join(format!("doc{k}.mapped.csv"));
+        cases.push(Case {
+            family: "documents",
+            name: format!("apply: {name}"),
+            args: vec![
+                "apply".into(),
+                "--calib".into(),
+                s(&path),
+                s(&cloud),
+                "-o".into(),
+                s(&out),
+            ],
+            expect: named,
+            outputs: vec![out],
+        });
+        let out = dir.join(format!("doc{k}.refined.json"));
+        cases.push(Case {
+            family: "documents",
+            name: format!("refine: {name}"),
+            args: vec![
+                "refine".into(),
+                "--target".into(),
+                s(&other),
+                "--source".into(),
+                s(&path),
+                "--target-keypoints".into(),
+                s(&keypoints),
+                "--source-keypoints".into(),
+                s(&keypoints),
+                "-o".into(),
+                s(&out),
+            ],
+            expect: named,
+            outputs: vec![out],
+        });
+        cases.push(Case {
+            family: "documents",
+            name: format!("sync --calibrations: {name}"),
+            args: vec![
+                "sync".into(),
+                s(&ne),
+                s(&sw),
+                "--calibrations".into(),
+                s(&other),
+                s(&path),
+            ],
+            expect: named,
+            outputs: vec![],
+        });
+    }
+    // And the good document works everywhere (the matrix is not refusing everything).
+    let out = dir.join("good.mapped.csv");
+    cases.push(Case {
+        family: "documents",
+        name: "apply: the good document".into(),
+        args: vec![
+            "apply".into(),
+            "--calib".into(),
+            s(&other),
+            s(&cloud),
+            "-o".into(),
+            s(&out),
+        ],
+        expect: Expect::Accepted,
+        outputs: vec![out],
+    });
+    for format in ["pdal", "cloudcompare", "ros2", "v2x"] {
+        cases.push(Case {
+            family: "documents",
+            name: format!("export {format}: the good document"),
+            args: vec![
+                "export".into(),
+                "--calib".into(),
+                s(&other),
+                "--format".into(),
+                format.into(),
+            ],
+            expect: Expect::Accepted,
+            outputs: vec![],
+        });
+    }
+}
+
+fn offset_cases(cases: &mut Vec<Case>) {
+    let (ne, sw) = (s(&sample("site/ne.pcap")), s(&sample("site/sw.pcap")));
+    for bad in ["NaN", "inf", "-inf", "1e300", "abc"] {
+        cases.push(Case {
+            family: "offsets",
+            name: format!("sync --offset-us {bad}"),
+            args: vec![
+                "sync".into(),
+                ne.clone(),
+                sw.clone(),
+                format!("--offset-us={bad}"),
+            ],
+            expect: Expect::Refused("offset"),
+            outputs: vec![],
+        });
+    }
+    cases.push(Case {
+        family: "offsets",
+        name: "sync --offset-us 37250".into(),
+        args: vec!["sync".into(), ne, sw, "--offset-us".into(), "37250".into()],
+        expect: Expect::Accepted,
+        outputs: vec![],
+    });
+}
+
+#[test]
+fn no_input_hangs_panics_leaks_non_finite_numbers_or_is_taken_for_sense() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cases = Vec::new();
+    pair_cases(dir.path(), &mut cases);
+    document_cases(dir.path(), &mut cases);
+    offset_cases(&mut cases);
+    let mut counts = Counts::default();
+    for case in &cases {
+        judge(case, &mut counts);
+    }
+    eprintln!(
+        "robustness: {} cases: {} panics, {} hangs, {} with non-finite output, {} nonsense accepted, {} other faults",
+        counts.cases,
+        counts.panics.len(),
+        counts.hangs.len(),
+        counts.non_finite.len(),
+        counts.accepted_nonsense.len(),
+        counts.wrong.len()
+    );
+    let faults: Vec<&String> = counts
+        .panics
+        .iter()
+        .chain(&counts.hangs)
+        .chain(&counts.non_finite)
+        .chain(&counts.accepted_nonsense)
+        .chain(&counts.wrong)
+        .collect();
+    assert!(faults.is_empty(), "{} faults:\n{:#?}", faults.len(), faults);
+}
