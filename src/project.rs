@@ -121,14 +121,53 @@ impl Project {
         if v["format"].as_str() != Some(FORMAT) {
             bail!("its \"format\" is not \"{FORMAT}\"");
         }
-        match v["version"].as_u64() {
-            Some(1) => from_version_1(&v, dir),
-            Some(2) => Ok(serde_json::from_value(v)?),
+        let project: Self = match v["version"].as_u64() {
+            Some(1) => from_version_1(&v, dir)?,
+            Some(2) => serde_json::from_value(v)?,
             Some(n) => bail!(
                 "it is version {n}; this tiepoint reads versions 1 and {VERSION} (a newer tiepoint wrote it?)"
             ),
             None => bail!("it has no \"version\""),
+        };
+        project.validate()?;
+        Ok(project)
+    }
+
+    /// Refuses what a hand edit can break and the fit would take for sense: references off
+    /// the Earth, non-finite LiDAR points, clock offsets or refined matrices.
+    fn validate(&self) -> anyhow::Result<()> {
+        let check_pair = |p: &Pair, whose: &str| -> anyhow::Result<()> {
+            tiepoint_core::geodesy::check_lat_lon_h(p.lat_deg, p.lon_deg, p.h_m)
+                .map_err(|m| anyhow::anyhow!("{whose} pair `{}`: {m}", p.id))?;
+            if !p.point_in_lidar.iter().flatten().all(|v| v.is_finite()) {
+                bail!("{whose} pair `{}`: its LiDAR point is not finite", p.id);
+            }
+            Ok(())
+        };
+        for s in &self.sensors {
+            let whose = format!("sensor `{}`,", s.name);
+            for p in &s.pairs {
+                check_pair(p, &whose)?;
+            }
+            if !s.clock_offset_us.is_finite() {
+                bail!(
+                    "sensor `{}`: its clock offset is not a finite number",
+                    s.name
+                );
+            }
+            if let Some(r) = &s.refined
+                && !r.ecef_from_lidar.iter().flatten().all(|v| v.is_finite())
+            {
+                bail!(
+                    "sensor `{}`: its ICP refinement holds a non-finite number",
+                    s.name
+                );
+            }
         }
+        for p in &self.survey {
+            check_pair(p, "survey")?;
+        }
+        Ok(())
     }
 
     fn resolve(&mut self, dir: &Path) {
@@ -390,6 +429,28 @@ mod tests {
         assert_eq!(back.sensors[0].pairs, p.sensors[0].pairs);
         assert_eq!(back.sensors[0].capture.as_deref(), Some(capture.as_path()));
         assert_eq!(back.survey, p.survey);
+    }
+
+    #[test]
+    fn a_hand_edited_project_with_a_pair_off_the_earth_is_refused_naming_it() {
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        let p = Project::open(&site.join("project.json")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.json");
+        let mut bad = p.clone();
+        bad.sensors[0].pairs[0].lon_deg = 200.0;
+        std::fs::write(&path, bad.to_json(&path)).unwrap();
+        let e = format!("{:#}", Project::open(&path).unwrap_err());
+        assert!(
+            e.contains("bad.json") && e.contains(&p.sensors[0].pairs[0].id),
+            "{e}"
+        );
+        assert!(e.contains("longitude 200"), "{e}");
+        let mut bad = p.clone();
+        bad.survey[0].h_m = Some(1e9);
+        std::fs::write(&path, bad.to_json(&path)).unwrap();
+        let e = format!("{:#}", Project::open(&path).unwrap_err());
+        assert!(e.contains(&p.survey[0].id) && e.contains("height"), "{e}");
     }
 
     #[test]

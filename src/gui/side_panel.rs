@@ -309,12 +309,14 @@ impl App {
                     ui.label("reference");
                     ui.add(
                         egui::DragValue::new(&mut q.lat_deg)
+                            .range(-90.0..=90.0)
                             .speed(1e-7)
                             .max_decimals(9)
                             .suffix("°"),
                     );
                     ui.add(
                         egui::DragValue::new(&mut q.lon_deg)
+                            .range(-180.0..=180.0)
                             .speed(1e-7)
                             .max_decimals(9)
                             .suffix("°"),
@@ -328,6 +330,7 @@ impl App {
                         }
                         ui.add(
                             egui::DragValue::new(&mut h)
+                                .range(tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M)
                                 .speed(0.001)
                                 .max_decimals(4)
                                 .suffix(" m"),
