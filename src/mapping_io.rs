@@ -405,14 +405,15 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             let f: Vec<&str> = line.split(',').collect();
             let num = |i: usize| -> anyhow::Result<f64> {
                 let s = f.get(i).map(|s| s.trim().trim_matches('"')).unwrap_or("");
-                s.parse().map_err(|_| {
-                    anyhow::anyhow!(
-                        "{}, line {}: column `{}` must be a number, found `{s}`",
+                match s.parse::<f64>() {
+                    Ok(v) if v.is_finite() => Ok(v),
+                    _ => Err(anyhow::anyhow!(
+                        "{}, line {}: column `{}` must be a finite number, found `{s}` (a row without a position has no place on the Earth: drop it first)",
                         input.display(),
                         k + 2,
                         names[i]
-                    )
-                })
+                    )),
+                }
             };
             let m = mapper.map([num(ix)?, num(iy)?, num(iz)?]);
             let mut out = line;

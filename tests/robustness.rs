@@ -2,8 +2,8 @@
 //! guard, counted. The goal is zero of each: panics, hangs, non-finite numbers in any output,
 //! and nonsense accepted with exit 0.
 //!
-//! Families: pairs (fit, analyze), calibration documents (export, apply, refine, sync), clock
-//! offsets (sync). Each case says what a user should get: a refusal (exit ≠ 0 with a sentence
+//! Families: pairs (fit, analyze), calibration documents (export, apply, refine, sync), track
+//! tables (apply), clock offsets (sync). Each case says what a user should get: a refusal (exit ≠ 0 with a sentence
 //! naming the file), or success (a valid run, with finite outputs).
 
 use std::io::Read;
@@ -485,6 +485,40 @@ fn document_cases(dir: &Path, cases: &mut Vec<Case>) {
     }
 }
 
+/// Track tables (`apply` on a CSV of LiDAR positions): a row without a finite position is
+/// refused with its line, never mapped to NaN.
+fn table_cases(dir: &Path, cases: &mut Vec<Case>) {
+    let good = good_document(dir);
+    let calib = dir.join("tables-calib.json");
+    std::fs::write(&calib, good.to_string()).unwrap();
+    let rows = [
+        ("NaN x", "1,NaN,2,-3", Expect::Refused("line 3")),
+        ("inf y", "1,5,inf,-3", Expect::Refused("line 3")),
+        ("empty z", "1,5,2,", Expect::Refused("line 3")),
+        ("text", "1,5,two,-3", Expect::Refused("line 3")),
+        ("good", "1,5,2,-3", Expect::Accepted),
+    ];
+    for (k, (name, row, expect)) in rows.into_iter().enumerate() {
+        let input = dir.join(format!("tracks{k}.csv"));
+        std::fs::write(&input, format!("track,x,y,z\n1,10,4,-2.5\n{row}\n")).unwrap();
+        let out = dir.join(format!("tracks{k}.mapped.csv"));
+        cases.push(Case {
+            family: "tables",
+            name: format!("apply tracks: {name}"),
+            args: vec![
+                "apply".into(),
+                "--calib".into(),
+                s(&calib),
+                s(&input),
+                "-o".into(),
+                s(&out),
+            ],
+            expect,
+            outputs: vec![out],
+        });
+    }
+}
+
 fn offset_cases(cases: &mut Vec<Case>) {
     let (ne, sw) = (s(&sample("site/ne.pcap")), s(&sample("site/sw.pcap")));
     for bad in ["NaN", "inf", "-inf", "1e300", "abc"] {
@@ -516,6 +550,7 @@ fn no_input_hangs_panics_leaks_non_finite_numbers_or_is_taken_for_sense() {
     let mut cases = Vec::new();
     pair_cases(dir.path(), &mut cases);
     document_cases(dir.path(), &mut cases);
+    table_cases(dir.path(), &mut cases);
     offset_cases(&mut cases);
     let mut counts = Counts::default();
     for case in &cases {
