@@ -12,7 +12,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Far above any case's run time here (milliseconds to a few seconds); a hang is forever.
-const GUARD: Duration = Duration::from_secs(120);
+/// `TIEPOINT_GUARD_S` shortens it (counting an older build's hangs).
+fn guard() -> Duration {
+    let s = std::env::var("TIEPOINT_GUARD_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(120);
+    Duration::from_secs(s)
+}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Expect {
@@ -55,8 +62,11 @@ fn s(p: &Path) -> String {
 }
 
 /// Runs the binary with a guard; `None` when it did not finish in time (it is killed).
+/// `TIEPOINT_UNDER_TEST` runs another build instead (to count an older one's faults).
 fn run_guarded(args: &[String]) -> Option<(Option<i32>, String, String)> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+    let binary = std::env::var_os("TIEPOINT_UNDER_TEST")
+        .unwrap_or_else(|| env!("CARGO_BIN_EXE_tiepoint").into());
+    let mut child = Command::new(binary)
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -81,7 +91,7 @@ fn run_guarded(args: &[String]) -> Option<(Option<i32>, String, String)> {
         if let Some(status) = child.try_wait().expect("wait") {
             break Some(status);
         }
-        if started.elapsed() > GUARD {
+        if started.elapsed() > guard() {
             let _ = child.kill();
             let _ = child.wait();
             break None;

@@ -267,7 +267,7 @@ fn run(
         .enu_from_lidar
         .fixed_view::<3, 3>(0, 0)
         .determinant();
-    if det < 0.0 {
+    if model == Model::Affine && det < 0.0 {
         warnings.push(format!(
             "the affine fit mirrors the LiDAR's vertical (determinant {det:.3}): points off the pairs' near-plane map wrongly; use the rigid model or add pairs well above or below the others"
         ));
@@ -400,9 +400,17 @@ fn name_breaking_pair(
         let Ok(t) = fit::solve(model, &others, options) else {
             continue;
         };
+        // 3-D where the reference has a height, horizontal otherwise (as the residuals).
         let sq: f64 = others
             .iter()
-            .map(|o| (t.apply(&o.point_in_lidar) - o.point_in_enu).norm_squared())
+            .map(|o| {
+                let d = t.apply(&o.point_in_lidar) - o.point_in_enu;
+                if o.has_height {
+                    d.norm_squared()
+                } else {
+                    d.xy().norm_squared()
+                }
+            })
             .sum();
         let rmse = (sq / others.len() as f64).sqrt();
         if best.is_none_or(|(_, b)| rmse < b) {
