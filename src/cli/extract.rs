@@ -6,6 +6,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use tiepoint_cloud::PointCloud;
 use tiepoint_cloud::formats::{csv, las, pcd, ply};
+use tiepoint_core::io::PendingFile;
 
 use super::cloud_args::InputArgs;
 use super::write_output_bytes;
@@ -53,12 +54,12 @@ pub fn write_cloud(path: &Path, ext: &str, cloud: &PointCloud) -> anyhow::Result
         "pcd" => pcd::write_pcd(&mut bytes, cloud)?,
         "ply" => ply::write_ply(&mut bytes, cloud)?,
         "las" => {
-            // The las crate writes to a path: write beside the target, then rename.
-            let tmp = path.with_extension("las.partial");
-            las::write_las(&tmp, cloud)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            return std::fs::rename(&tmp, path)
-                .with_context(|| format!("cannot write {}", path.display()));
+            // The las crate writes to a path: a temporary file of this call beside the
+            // target (removed on error), then renamed.
+            let fail = || format!("cannot write {}", path.display());
+            let (pending, _) = PendingFile::beside(path, "tmp").with_context(fail)?;
+            las::write_las(pending.temp_path(), cloud).with_context(fail)?;
+            return pending.replace().with_context(fail);
         }
         _ => bail!("unsupported output format .{ext}"),
     }
