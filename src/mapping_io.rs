@@ -8,9 +8,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use tiepoint_cloud::formats::las_writer::{LasPoint, LasVlr, LasWriter};
 use tiepoint_cloud::formats::push_fixed;
+use tiepoint_cloud::live::interrupt;
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{CloudSource, PointCloud};
 use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::io::{PendingFile, PublishError, remove_stale_temps};
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
 /// Points mapped and written per step.
@@ -48,22 +50,71 @@ impl MapClouds for Mapper {
     }
 }
 
-/// Runs `write(partial)` on a partial file beside `output` and renames it to `output` when
-/// it succeeds; on any error the partial file is removed and `output` is left as it was.
+/// The tag of `apply`'s partial files: `.NAME.partial-PID-N-NONCE.EXT` beside the output.
+const PARTIAL: &str = "partial";
+
+/// How long a dead process's partial file must have been left alone before it is removed.
+const STALE_PARTIAL: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// Runs `write(partial)` on a partial file beside `output` (a name no other run or call has)
+/// and publishes it as `output` when it succeeds; on any error, interruption (SIGINT, SIGTERM,
+/// SIGHUP, a closed pipe) or cancel the partial file is removed and `output` is left as it
+/// was. If another process wrote `output` while this one was writing, this run's result is
+/// not published and the error says so: of two runs to one output, the first to finish
+/// wins and the other fails. First removes partial files beside `output` that runs killed
+/// before (dead processes, untouched for a minute), with a note on stderr.
 fn via_partial<T>(
     output: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
-    let tmp = partial_path(output);
-    match write(&tmp) {
-        Ok(v) => {
-            std::fs::rename(&tmp, output)
-                .with_context(|| format!("cannot write {}", output.display()))?;
-            Ok(v)
+    remove_stale_partials(output);
+    let (pending, file) = PendingFile::beside(output, PARTIAL)
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    drop(file); // the writers open it by name
+    let v = write(pending.temp_path()).with_context(|| {
+        format!(
+            "{} was not written (its partial file was removed)",
+            output.display()
+        )
+    })?;
+    pending.publish().map_err(|e| match e {
+        PublishError::Replaced { .. } => anyhow::Error::new(e),
+        PublishError::Io(e) => {
+            anyhow::Error::new(e).context(format!("cannot write {}", output.display()))
         }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
+    })?;
+    Ok(v)
+}
+
+/// Removes the partial files of runs that were killed (`kill -9`, a crash, a power cut)
+/// beside `output`, and the unnamed ones older versions left, saying so on stderr.
+fn remove_stale_partials(output: &Path) {
+    let mut stderr = std::io::stderr();
+    for s in remove_stale_temps(output, PARTIAL, STALE_PARTIAL) {
+        let _ = writeln!(
+            stderr,
+            "note: removed {} ({:.1} MB), a partial output of process {} that is no longer \
+             running",
+            s.path.display(),
+            s.bytes as f64 / 1e6,
+            s.pid
+        );
+    }
+    // Before names carried the pid: `.NAME.partial.EXT`, removed when untouched for a minute.
+    let legacy = legacy_partial_path(output);
+    if let Ok(meta) = std::fs::metadata(&legacy) {
+        let idle = meta
+            .modified()
+            .ok()
+            .and_then(|m| m.elapsed().ok())
+            .unwrap_or_default();
+        if meta.is_file() && idle >= STALE_PARTIAL && std::fs::remove_file(&legacy).is_ok() {
+            let _ = writeln!(
+                stderr,
+                "note: removed {} ({:.1} MB), a partial output an earlier run left",
+                legacy.display(),
+                meta.len() as f64 / 1e6
+            );
         }
     }
 }
@@ -131,12 +182,13 @@ pub fn map_frames_to_file(
                 .step_by(CHUNK)
                 .map(|a| a..(a + CHUNK).min(cloud.len()))
             {
+                interrupt::check()?;
                 mapper.map_range(&cloud, part.clone(), &mut mapped);
                 sink.write(&cloud, part, &mapped, k, mapper.crs)?;
             }
             total += cloud.len() as u64;
             if progress(k, total).is_break() {
-                bail!("mapping was cancelled; nothing was written");
+                bail!("the mapping was cancelled");
             }
         }
         sink.finish()?;
@@ -144,7 +196,8 @@ pub fn map_frames_to_file(
     })
 }
 
-fn partial_path(out: &Path) -> PathBuf {
+/// The one partial file name earlier versions used for every run.
+fn legacy_partial_path(out: &Path) -> PathBuf {
     let name = out
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
@@ -398,6 +451,7 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
         writeln!(w, "{header},{},{},{}", c[0], c[1], c[2])?;
         let mut n = 0u64;
         for (k, line) in lines.enumerate() {
+            interrupt::check()?;
             let line = line?;
             if line.trim().is_empty() || line.starts_with('#') {
                 continue;

@@ -1,11 +1,13 @@
 //! `tiepoint apply`: data mapping, every LiDAR point (or track point) to WGS 84 longitude,
 //! latitude and ellipsoidal height — or to the local ENU frame or UTM.
 
+use std::io::{Write, stderr};
 use std::path::PathBuf;
 
 use anyhow::bail;
 use clap::{Args, ValueEnum};
 use tiepoint_cloud::CloudSource;
+use tiepoint_cloud::live::interrupt;
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
 use super::cloud_args::open_with_progress;
@@ -82,8 +84,10 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         if ext != "csv" {
             bail!("a CSV table maps to a CSV table: give -o OUT.csv");
         }
+        // A signal or a closed pipe stops the mapping, which removes its partial file.
+        interrupt::stop_on_interrupt_or_closed_pipe();
         let n = map_table(&args.input, &args.output, &mapper)?;
-        eprintln!("{n} rows mapped to {}", args.output.display());
+        let _ = writeln!(stderr(), "{n} rows mapped to {}", args.output.display());
         return Ok(());
     }
     let options = tiepoint_cloud::OpenOptions::default();
@@ -95,6 +99,9 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     let many = range.len() > 1;
     let started = std::time::Instant::now();
     let (first, last) = (range.start, range.end);
+    // From here on a signal or a closed pipe stops the mapping, which removes its partial
+    // file; stderr is written without panicking when it is gone.
+    interrupt::stop_on_interrupt_or_closed_pipe();
     let total = map_frames_to_file(
         &mut source,
         range.clone(),
@@ -104,22 +111,29 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         &args.output,
         &mut |k, total| {
             if many {
-                eprint!(
+                let _ = write!(
+                    stderr(),
                     "\rmapping frame {k} of {first}..{last}: {total} points, {:.1} s",
                     started.elapsed().as_secs_f64()
                 );
             }
             std::ops::ControlFlow::Continue(())
         },
-    )?;
+    );
     if many {
-        eprintln!();
+        // Ends the progress line, before the summary or the error.
+        let _ = writeln!(stderr());
     }
+    let total = total?;
     let what = if matches!(source, CloudSource::Capture { .. }) {
         format!("{} frames, ", range.len())
     } else {
         String::new()
     };
-    eprintln!("{what}{total} points mapped to {}", args.output.display());
+    let _ = writeln!(
+        stderr(),
+        "{what}{total} points mapped to {}",
+        args.output.display()
+    );
     Ok(())
 }
