@@ -18,13 +18,39 @@ fn main() -> ExitCode {
     let args = cli::Args::parse();
     let result = match args.command {
         None => gui::run(args.open),
-        Some(command) => cli::run(command),
+        Some(command) => {
+            end_quietly_on_closed_pipe();
+            cli::run(command)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("tiepoint: {err:#}");
-            ExitCode::FAILURE
+            use std::io::Write;
+            let interrupted = err
+                .chain()
+                .find_map(|e| e.downcast_ref::<tiepoint_cloud::live::interrupt::Interrupted>());
+            // Nobody reads a message on a closed pipe; and stderr may be gone.
+            if !interrupted.is_some_and(|i| i.is_closed_pipe()) {
+                let _ = writeln!(std::io::stderr(), "tiepoint: {err:#}");
+            }
+            match interrupted {
+                Some(i) => ExitCode::from(i.exit_code()),
+                None => ExitCode::FAILURE,
+            }
         }
+    }
+}
+
+/// A command whose output is piped into one that stops reading (`tiepoint info --json F |
+/// head`) ends quietly, as Unix tools do: SIGPIPE ends the process (Rust ignores it, and
+/// `println!` then panics with "failed printing to stdout"). Commands that write files either
+/// write them at once (atomically, no printing in between) or, as `apply`, catch SIGPIPE to
+/// remove their partial file first. Only for the commands: the window keeps Rust's default.
+fn end_quietly_on_closed_pipe() {
+    #[cfg(unix)]
+    // SAFETY: restores the default disposition of SIGPIPE before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
