@@ -326,6 +326,77 @@ fn extract_writes_a_frame_and_refuses_what_it_cannot_do() {
     assert!(!out.status.success() && text(&out.stderr).contains("/nonexistent/capture.pcap"));
 }
 
+/// A record length damaged in the middle of a capture (the sample VLP-16 capture, its middle
+/// record made to claim more bytes than the file holds): `info` and `extract` read past it,
+/// keep every other packet and say at which byte and how much they skipped, instead of
+/// calling the capture cut off there.
+#[test]
+fn info_and_extract_say_where_a_damaged_capture_was_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let original = format!(
+        "{}/tests/fixtures/velodyne/vlp16_600rpm.pcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let mut b = std::fs::read(&original).unwrap();
+    let mut offsets = Vec::new();
+    let mut at = 24;
+    while at + 16 <= b.len() {
+        offsets.push(at);
+        at += 16 + u32::from_le_bytes(b[at + 8..at + 12].try_into().unwrap()) as usize;
+    }
+    let at = offsets[offsets.len() / 2];
+    let past_end = (b.len() - at + 1000) as u32;
+    b[at + 8..at + 12].copy_from_slice(&past_end.to_le_bytes());
+    let damaged = dir.path().join("damaged.pcap");
+    std::fs::write(&damaged, &b).unwrap();
+    let damaged = damaged.to_str().unwrap();
+
+    let json = |path: &str| -> serde_json::Value {
+        let out = tiepoint(&["info", path, "--json"]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let (sound, v) = (json(&original), json(damaged));
+    let packets = |v: &serde_json::Value| {
+        v["data_packets"].as_u64().unwrap() + v["position_packets"].as_u64().unwrap()
+    };
+    assert_eq!(
+        packets(&v) + 1,
+        packets(&sound),
+        "only the damaged record is lost"
+    );
+    let warnings = v["warnings"].to_string();
+    assert!(
+        warnings.contains(&format!("byte {at}:"))
+            && warnings.contains("skipped")
+            && !warnings.contains("cut off"),
+        "{warnings}"
+    );
+    let out = tiepoint(&["info", damaged]);
+    assert!(
+        text(&out.stdout).contains(&format!("warning:  byte {at}:")),
+        "{}",
+        text(&out.stdout)
+    );
+
+    // The last frame, past the damage, extracts; the damage is said on the way.
+    let last = v["frame_count"].as_u64().unwrap() - 1;
+    let out = tiepoint(&[
+        "extract",
+        damaged,
+        "--frame",
+        &last.to_string(),
+        "-o",
+        dir.path().join("last.csv").to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains(&format!("byte {at}:")),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
 /// `tiepoint record` as an engineer runs it over SSH: it listens, the sensor (the sample
 /// site's NE capture replayed) sends, Ctrl+C stops it, and the pcap it leaves is complete:
 /// it opens with the same frames as the capture that was sent. A sensor that never sends is

@@ -317,16 +317,21 @@ fn truncated_capture_keeps_its_complete_frames_and_says_so() {
 #[test]
 fn hostile_lengths_are_refused_with_the_byte_offset() {
     let mut bytes = std::fs::read(fixture("velodyne/vlp16_600rpm.pcap")).unwrap();
-    // Second record's captured length → 4 GB.
+    // Second record's captured length → 4 GB: that record is skipped, the rest is read, and
+    // the warning names the byte and the length.
     let second = 24 + 16 + u32::from_le_bytes(bytes[32..36].try_into().unwrap()) as usize;
     bytes[second + 8..second + 12].copy_from_slice(&u32::MAX.to_le_bytes());
     let mut r = PcapReader::new(Cursor::new(bytes)).unwrap();
-    let e = build_index(&mut r, &IndexOptions::default(), &mut go)
-        .unwrap_err()
-        .to_string();
+    let index = build_index(&mut r, &IndexOptions::default(), &mut go).unwrap();
     assert!(
-        e.contains(&format!("byte {second}")) && e.contains("4294967295"),
-        "{e}"
+        index
+            .warnings
+            .iter()
+            .any(|w| w.contains(&format!("byte {second}:"))
+                && w.contains("4294967295")
+                && w.contains("skipped")),
+        "{:?}",
+        index.warnings
     );
 
     let recs = records(&std::fs::read(fixture("velodyne/vlp16_600rpm.pcap")).unwrap());

@@ -35,6 +35,12 @@ pub fn run(args: &ExtractArgs) -> anyhow::Result<()> {
         );
     }
     let (mut source, options) = args.input.open()?;
+    // What indexing found (damage skipped, a cut end, a second sensor) is said here too.
+    if let tiepoint_cloud::CloudSource::Capture { capture, .. } = &source {
+        for w in &capture.index.warnings {
+            eprintln!("warning: {}: {w}", args.input.file.display());
+        }
+    }
     let cloud = source.frame(args.frame, &options.decode)?;
     write_cloud(&args.output, &ext, &cloud)?;
     eprintln!(

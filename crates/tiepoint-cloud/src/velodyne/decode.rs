@@ -6,7 +6,7 @@ use super::index::{FrameIndex, IndexError};
 use super::packet::{BLOCKS, DataPacket, SLOTS};
 use super::{LaserTable, ReturnMode, SensorModel};
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
-use crate::pcap::{PcapReader, udp_datagram};
+use crate::pcap::{PcapError, PcapReader, udp_datagram};
 
 /// The Cartesian frame points are written in (see the module documentation).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -229,7 +229,13 @@ pub fn decode_frame<R: Read + Seek>(
     let firings = decoder.firings();
     reader.seek_to(entry.start_offset)?;
     let mut first = true;
-    while let Some(rec) = reader.next_record().map_err(IndexError::from)? {
+    loop {
+        let rec = match reader.next_record() {
+            Ok(Some(rec)) => rec,
+            // The end of a cut or damaged capture ends its last frame, as the index did.
+            Ok(None) | Err(PcapError::Truncated { .. } | PcapError::Unreadable { .. }) => break,
+            Err(e) => return Err(e.into()),
+        };
         let offset = rec.offset;
         if end.is_some_and(|(o, _)| offset > o) {
             break;

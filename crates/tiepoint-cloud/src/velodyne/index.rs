@@ -198,7 +198,7 @@ fn prescan<R: Read + Seek>(
     let mut records = 0u64;
     while let Some(rec) = match reader.next_record() {
         Ok(r) => r,
-        Err(PcapError::Truncated { .. }) => None,
+        Err(PcapError::Truncated { .. } | PcapError::Unreadable { .. }) => None,
         Err(e) => return Err(e.into()),
     } {
         records += 1;
@@ -332,6 +332,8 @@ pub fn build_index<R: Read + Seek>(
     let start = reader.position();
     let pre = prescan(reader, options.source)?;
     reader.seek_to(start)?;
+    // The pass below reads the same damage again and says it once.
+    drop(reader.take_warnings());
     let mode =
         ReturnMode::from_byte(pre.mode_byte).ok_or(IndexError::UnknownReturnMode(pre.mode_byte))?;
     let model = match options.model {
@@ -381,7 +383,17 @@ pub fn build_index<R: Read + Seek>(
             Ok(Some(r)) => r,
             Ok(None) => break,
             Err(PcapError::Truncated { offset }) => {
+                warnings.extend(reader.take_warnings());
                 warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
+                break;
+            }
+            Err(PcapError::Unreadable {
+                offset,
+                bytes,
+                reason,
+            }) => {
+                warnings.extend(reader.take_warnings());
+                warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
                 break;
             }
             Err(e) => return Err(e.into()),
@@ -492,6 +504,8 @@ pub fn build_index<R: Read + Seek>(
     if let Some(done) = current.take() {
         frames.push(done);
     }
+    // Damage read past in the middle of the capture.
+    warnings.extend(reader.take_warnings());
     if frames.is_empty() {
         return Err(IndexError::NoData(format!(
             "{other_packets} other packets were read"
