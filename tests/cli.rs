@@ -441,6 +441,11 @@ fn record_writes_a_complete_pcap_and_stops_cleanly_at_ctrl_c() {
         &std::sync::atomic::AtomicBool::new(false),
     )
     .unwrap();
+    // Another device on the port: a datagram of no Velodyne size, and one of a data
+    // packet's size that is not one. Neither is data; both are said at the end.
+    let stray = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    stray.send_to(&[0u8; 3000], addr).unwrap();
+    stray.send_to(&[0x55u8; 1206], addr).unwrap();
     // Time for the recorder to take the last datagrams off the socket, even on a busy machine.
     std::thread::sleep(std::time::Duration::from_millis(1000));
     let kill = Command::new("kill")
@@ -452,7 +457,9 @@ fn record_writes_a_complete_pcap_and_stops_cleanly_at_ctrl_c() {
     assert!(out.status.success(), "exit {:?}", out.status);
     let said = text(&out.stdout);
     assert!(
-        said.contains(&format!("recorded {} data", sent.data_packets)),
+        said.contains(&format!("recorded {} data", sent.data_packets))
+            && said.contains("1 datagram of the wrong size")
+            && said.contains("1 of a data packet's size but not Velodyne data"),
         "{said}"
     );
 

@@ -86,16 +86,20 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         );
     }
     println!(
-        "recorded {} data and {} position packets ({} frames, {} lost) in {seconds:.1} s to {}{}",
+        "recorded {} data and {} position packets ({} frames; {}{}) in {seconds:.1} s to {}{}",
         health.data_packets,
         health.position_packets,
         health.frames,
-        health.lost,
+        health.losses(),
+        health.strays("; "),
         args.output.display(),
         match last {
             Some(p) if p != args.output => format!(" … {}", p.display()),
             _ => String::new(),
         }
     );
+    if let Some(hint) = health.buffer_hint() {
+        eprintln!("warning: {hint}");
+    }
     Ok(())
 }

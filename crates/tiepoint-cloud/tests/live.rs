@@ -10,7 +10,9 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use tiepoint_cloud::live::rover::{RTK_FIXED, Rover};
-use tiepoint_cloud::live::{ListenError, ListenOptions, Listener, ReplayOptions, replay};
+use tiepoint_cloud::live::{
+    ListenError, ListenOptions, Listener, ReplayOptions, StreamHealth, replay,
+};
 use tiepoint_cloud::pcap::{PcapReader, udp_datagram};
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{CloudSource, OpenOptions, PointCloud, open_path};
@@ -27,9 +29,48 @@ fn listener(record: Option<PathBuf>) -> Listener {
         position: None,
         decode: DecodeOptions::default(),
         record,
-        rotate_bytes: 1 << 30,
+        ..ListenOptions::on_port(0)
     })
     .unwrap()
+}
+
+/// Waits (at most a minute, for a loaded machine) until `done` holds of the listener's
+/// health, or the counts stop changing for two seconds; returns the last health.
+fn settle(l: &Listener, done: impl Fn(&StreamHealth) -> bool) -> StreamHealth {
+    let guard = Instant::now() + Duration::from_secs(60);
+    let mut last = l.health();
+    let mut since = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(20));
+        let h = l.health();
+        if done(&h) || Instant::now() > guard {
+            return h;
+        }
+        let key = |h: &StreamHealth| (h.data_packets, h.dropped_here, h.wrong_size, h.not_velodyne);
+        if key(&h) != key(&last) {
+            since = Instant::now();
+        } else if since.elapsed() > Duration::from_secs(2) {
+            return h;
+        }
+        last = h;
+    }
+}
+
+/// (captured length, original length, UDP payload) of every record of a classic pcap.
+fn raw_records(path: &Path) -> Vec<(u32, u32, Vec<u8>)> {
+    let b = std::fs::read(path).unwrap();
+    let mut at = 24;
+    let mut out = Vec::new();
+    while at + 16 <= b.len() {
+        let u = |i: usize| u32::from_le_bytes(b[at + i..at + i + 4].try_into().unwrap());
+        let (incl, orig) = (u(8), u(12));
+        let frame = &b[at + 16..at + 16 + incl as usize];
+        let udp = udp_datagram(tiepoint_cloud::pcap::LinkType::ETHERNET, frame).unwrap();
+        out.push((incl, orig, udp.payload.to_vec()));
+        at += 16 + incl as usize;
+    }
+    assert_eq!(at, b.len(), "{}: the records fill the file", path.display());
+    out
 }
 
 /// Replays `path` into `l` at `rate`, collecting the frames as they come.
@@ -198,6 +239,131 @@ fn a_busy_port_a_silent_sensor_and_stray_datagrams_are_sentences() {
     std::thread::sleep(Duration::from_millis(300));
     let text = l.health().summary(Duration::from_millis(100));
     assert!(text.starts_with("no packets for"), "{text}");
+}
+
+/// Bytes that look like nothing (xorshift).
+fn noise(n: usize, seed: u64) -> Vec<u8> {
+    let mut x = seed | 1;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u8
+        })
+        .collect()
+}
+
+#[test]
+fn datagrams_are_recorded_whole_and_garbage_of_the_right_size_is_not_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("strays.pcap");
+    let l = listener(Some(out.clone()));
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let real = payloads(&fixture("sample_data/site/ne.pcap")).swap_remove(0);
+    let big = noise(3000, 1);
+    let largest = noise(65_507, 2);
+    let garbage = noise(1206, 3);
+    // The first block's flag right, the rest garbage.
+    let mut flagged = noise(1206, 4);
+    flagged[..2].copy_from_slice(&[0xff, 0xee]);
+    let sent = [&real, &big, &garbage, &largest, &flagged];
+    for d in sent {
+        s.send_to(d, l.data_addr).unwrap();
+    }
+    let h = settle(&l, |h| {
+        h.data_packets + h.wrong_size + h.not_velodyne == sent.len() as u64
+    });
+    assert_eq!(
+        (h.data_packets, h.wrong_size, h.not_velodyne),
+        (1, 2, 2),
+        "{h:?}"
+    );
+    let text = h.summary(Duration::from_secs(60));
+    assert!(
+        text.contains("2 datagrams of the wrong size")
+            && text.contains("2 of a data packet's size but not Velodyne data"),
+        "{text}"
+    );
+    assert_eq!(l.finish_recording().as_deref(), Some(out.as_path()));
+    // Every datagram whole, its true length in the record header.
+    let recorded = raw_records(&out);
+    assert_eq!(recorded.len(), sent.len());
+    for ((incl, orig, payload), d) in recorded.iter().zip(sent) {
+        assert_eq!(payload.len(), d.len());
+        assert!(
+            payload == d,
+            "a {}-byte datagram was recorded changed",
+            d.len()
+        );
+        assert_eq!((*incl, *orig), (42 + d.len() as u32, 42 + d.len() as u32));
+    }
+    // And the recording opens: the one data packet is its only frame.
+    let CloudSource::Capture { capture, .. } =
+        open_path(&out, &OpenOptions::default(), &mut |_| {
+            ControlFlow::Continue(())
+        })
+        .unwrap()
+    else {
+        panic!("not a capture")
+    };
+    assert_eq!(capture.index.data_packets, 1);
+}
+
+/// A listener that cannot keep up: bursts of datagrams into a receive buffer of a packet or
+/// two. Every datagram sent is either taken or counted as dropped by the kernel — the loss
+/// reported is the kernel's count, not the far smaller one the sensor's clock shows when the
+/// same few packets come round again and again (as `tiepoint replay --loop` sends them).
+#[cfg(target_os = "linux")]
+#[test]
+fn an_overloaded_listener_reports_every_datagram_the_kernel_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("overload.pcap");
+    let l = Listener::start(ListenOptions {
+        data: "127.0.0.1:0".parse().unwrap(),
+        record: Some(out.clone()),
+        receive_buffer: 1,
+        ..ListenOptions::on_port(0)
+    })
+    .unwrap();
+    assert_eq!(l.health().dropped_here, Some(0), "the kernel counts drops");
+    // 50 packets, round and round: the sensor's clock goes back every 50.
+    let mut data = payloads(&fixture("sample_data/site/ne.pcap"));
+    data.truncate(50);
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut sent = 0u64;
+    let guard = Instant::now() + Duration::from_secs(60);
+    // Short bursts, so that only the listener's socket overflows (nothing on the way).
+    while sent < 3000 || l.health().dropped_here == Some(0) {
+        for _ in 0..64 {
+            s.send_to(&data[sent as usize % data.len()], l.data_addr)
+                .unwrap();
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+        assert!(
+            Instant::now() < guard,
+            "nothing was dropped in a minute of bursts"
+        );
+    }
+    let h = settle(&l, |h| h.data_packets + h.dropped_here.unwrap_or(0) == sent);
+    let dropped = h.dropped_here.unwrap();
+    assert!(dropped > 0);
+    assert_eq!(h.data_packets + dropped, sent, "{h:?}");
+    assert!(h.lost >= sent - h.data_packets, "{h:?}");
+    assert_eq!(h.lost, dropped.max(h.clock_gaps));
+    assert_eq!((h.wrong_size, h.not_velodyne), (0, 0));
+    assert!(
+        h.losses().starts_with(&format!(
+            "{} lost: {dropped} dropped by this computer",
+            h.lost
+        )),
+        "{}",
+        h.losses()
+    );
+    // What was not dropped was recorded.
+    assert_eq!(l.finish_recording().as_deref(), Some(out.as_path()));
+    assert_eq!(payloads(&out).len() as u64, h.data_packets);
 }
 
 fn with_checksum(body: &str) -> String {

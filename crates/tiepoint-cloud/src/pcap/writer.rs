@@ -18,21 +18,35 @@ impl<W: Write> PcapWriter<W> {
         out.write_all(&4u16.to_le_bytes())?;
         out.write_all(&0i32.to_le_bytes())?;
         out.write_all(&0u32.to_le_bytes())?;
-        out.write_all(&65535u32.to_le_bytes())?;
+        // The snapshot length: the largest record the reader accepts, room for a whole
+        // 64 KiB datagram with its headers.
+        out.write_all(&(super::MAX_RECORD_BYTES as u32).to_le_bytes())?;
         out.write_all(&1u32.to_le_bytes())?; // Ethernet
         Ok(Self { out, nanosecond })
     }
 
     /// Writes one link-layer frame captured at `timestamp_ns` (ns since the Unix epoch).
     pub fn write_frame(&mut self, timestamp_ns: i64, frame: &[u8]) -> io::Result<()> {
+        self.write_captured(timestamp_ns, frame, frame.len())
+    }
+
+    /// Writes the captured start of a frame that was `original_len` bytes long: the record
+    /// header keeps both lengths, as pcap does for a packet cut short.
+    pub fn write_captured(
+        &mut self,
+        timestamp_ns: i64,
+        frame: &[u8],
+        original_len: usize,
+    ) -> io::Result<()> {
         let ts = timestamp_ns.max(0);
         let secs = (ts / 1_000_000_000) as u32;
         let sub = ts % 1_000_000_000;
         let frac = if self.nanosecond { sub } else { sub / 1000 } as u32;
         self.out.write_all(&secs.to_le_bytes())?;
         self.out.write_all(&frac.to_le_bytes())?;
+        let original = u32::try_from(original_len.max(frame.len())).unwrap_or(u32::MAX);
         self.out.write_all(&(frame.len() as u32).to_le_bytes())?;
-        self.out.write_all(&(frame.len() as u32).to_le_bytes())?;
+        self.out.write_all(&original.to_le_bytes())?;
         self.out.write_all(frame)
     }
 

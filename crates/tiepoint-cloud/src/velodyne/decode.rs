@@ -246,7 +246,8 @@ pub fn decode_frame<R: Read + Seek>(
         if !index.source.matches(&udp) {
             continue;
         }
-        let Some(p) = DataPacket::parse(udp.payload) else {
+        // The packets the index counted: garbage that starts like a data packet is not.
+        let Some(p) = DataPacket::parse(udp.payload).filter(DataPacket::is_well_formed) else {
             continue;
         };
         let from = if first {

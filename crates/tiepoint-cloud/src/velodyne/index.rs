@@ -196,6 +196,9 @@ fn prescan<R: Read + Seek>(
     let mut seen = [false; 360];
     let mut n = 0;
     let mut records = 0u64;
+    // The first packet that is not well formed (garbage that starts like one, or a sensor
+    // this does not know), for the error when no well-formed one comes.
+    let mut odd: Option<(DataSource, u8, u8)> = None;
     while let Some(rec) = match reader.next_record() {
         Ok(r) => r,
         Err(PcapError::Truncated { .. } | PcapError::Unreadable { .. }) => None,
@@ -215,6 +218,10 @@ fn prescan<R: Read + Seek>(
             src_ip: Some(udp.src_ip),
             port: Some(udp.dst_port),
         };
+        if !p.is_well_formed() {
+            odd.get_or_insert((this, p.product_byte(), p.return_mode_byte()));
+            continue;
+        }
         match source {
             None => source = Some(this),
             Some(s) if s != this => {
@@ -255,6 +262,11 @@ fn prescan<R: Read + Seek>(
         if n >= PRESCAN_PACKETS {
             break;
         }
+    }
+    if source.is_none()
+        && let Some((this, p, m)) = odd
+    {
+        (source, product, mode_byte) = (Some(this), p, m);
     }
     let Some(source) = source else {
         return Err(IndexError::NoData(format!("{records} records were read")));
@@ -430,7 +442,9 @@ pub fn build_index<R: Read + Seek>(
             }
             continue;
         }
-        let Some(p) = DataPacket::parse(udp.payload).filter(|_| pre.source.matches(&udp)) else {
+        let Some(p) = DataPacket::parse(udp.payload)
+            .filter(|p| p.is_well_formed() && pre.source.matches(&udp))
+        else {
             other_packets += 1;
             continue;
         };

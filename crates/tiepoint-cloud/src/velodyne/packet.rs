@@ -21,6 +21,14 @@ impl<'a> DataPacket<'a> {
             .then_some(Self { bytes: payload })
     }
 
+    /// Whether this is a data packet as a sensor sends it: a known return mode and its
+    /// blocks flagged 0xFFEE (all but a damaged one or two, which the decoder skips). Random
+    /// bytes of the right size practically never are.
+    pub fn is_well_formed(&self) -> bool {
+        (0..BLOCKS).filter(|&i| self.block_valid(i)).count() >= BLOCKS - 2
+            && self.return_mode().is_some()
+    }
+
     /// Whether block `i` carries the 0xFFEE upper-block flag (a corrupt block does not).
     pub fn block_valid(&self, i: usize) -> bool {
         let b = i * BLOCK_BYTES;
