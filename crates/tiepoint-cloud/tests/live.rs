@@ -64,6 +64,11 @@ fn raw_records(path: &Path) -> Vec<(u32, u32, Vec<u8>)> {
     while at + 16 <= b.len() {
         let u = |i: usize| u32::from_le_bytes(b[at + i..at + i + 4].try_into().unwrap());
         let (incl, orig) = (u(8), u(12));
+        let snaplen = u32::from_le_bytes(b[16..20].try_into().unwrap());
+        assert!(
+            incl <= snaplen,
+            "a {incl}-byte record past the snapshot length {snaplen}"
+        );
         let frame = &b[at + 16..at + 16 + incl as usize];
         let udp = udp_datagram(tiepoint_cloud::pcap::LinkType::ETHERNET, frame).unwrap();
         out.push((incl, orig, udp.payload.to_vec()));

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use super::splitter::FrameSplitter;
 use crate::cloud::PointCloud;
-use crate::pcap::{PcapWriter, ethernet_udp_frame};
+use crate::pcap::{MAX_RECORD_BYTES, PcapWriter, ethernet_udp_frame};
 use crate::velodyne::packet::DataPacket;
 use crate::velodyne::{
     DATA_PACKET_BYTES, DecodeOptions, POSITION_PACKET_BYTES, PositionPacket, parse_nmea,
@@ -480,7 +480,8 @@ impl Recorder {
         Ok(Self {
             base: base.to_path_buf(),
             part,
-            writer: PcapWriter::new(BufWriter::new(f), true)?,
+            // The snapshot length: room for a whole 64 KiB datagram with its headers.
+            writer: PcapWriter::with_snaplen(BufWriter::new(f), true, MAX_RECORD_BYTES as u32)?,
             bytes: 24,
             rotate,
         })

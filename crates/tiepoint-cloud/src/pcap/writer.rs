@@ -11,16 +11,22 @@ pub struct PcapWriter<W: Write> {
 }
 
 impl<W: Write> PcapWriter<W> {
-    pub fn new(mut out: W, nanosecond: bool) -> io::Result<Self> {
+    /// A writer whose file header gives a snapshot length of 65,535 bytes (what the
+    /// simulator writes: the bundled sample site regenerates byte for byte).
+    pub fn new(out: W, nanosecond: bool) -> io::Result<Self> {
+        Self::with_snaplen(out, nanosecond, 65_535)
+    }
+
+    /// A writer whose file header gives `snaplen`, the largest record it will hold (a
+    /// recorder of whole datagrams needs more than 65,535 with the headers).
+    pub fn with_snaplen(mut out: W, nanosecond: bool, snaplen: u32) -> io::Result<Self> {
         let magic: u32 = if nanosecond { 0xa1b2_3c4d } else { 0xa1b2_c3d4 };
         out.write_all(&magic.to_le_bytes())?;
         out.write_all(&2u16.to_le_bytes())?;
         out.write_all(&4u16.to_le_bytes())?;
         out.write_all(&0i32.to_le_bytes())?;
         out.write_all(&0u32.to_le_bytes())?;
-        // The snapshot length: the largest record the reader accepts, room for a whole
-        // 64 KiB datagram with its headers.
-        out.write_all(&(super::MAX_RECORD_BYTES as u32).to_le_bytes())?;
+        out.write_all(&snaplen.to_le_bytes())?;
         out.write_all(&1u32.to_le_bytes())?; // Ethernet
         Ok(Self { out, nanosecond })
     }
