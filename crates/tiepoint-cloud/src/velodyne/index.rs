@@ -196,9 +196,12 @@ fn prescan<R: Read + Seek>(
     let mut seen = [false; 360];
     let mut n = 0;
     let mut records = 0u64;
+    // The first packet that is not well formed (garbage that starts like one, or a sensor
+    // this does not know), for the error when no well-formed one comes.
+    let mut odd: Option<(DataSource, u8, u8)> = None;
     while let Some(rec) = match reader.next_record() {
         Ok(r) => r,
-        Err(PcapError::Truncated { .. }) => None,
+        Err(PcapError::Truncated { .. } | PcapError::Unreadable { .. }) => None,
         Err(e) => return Err(e.into()),
     } {
         records += 1;
@@ -215,6 +218,10 @@ fn prescan<R: Read + Seek>(
             src_ip: Some(udp.src_ip),
             port: Some(udp.dst_port),
         };
+        if !p.is_well_formed() {
+            odd.get_or_insert((this, p.product_byte(), p.return_mode_byte()));
+            continue;
+        }
         match source {
             None => source = Some(this),
             Some(s) if s != this => {
@@ -255,6 +262,11 @@ fn prescan<R: Read + Seek>(
         if n >= PRESCAN_PACKETS {
             break;
         }
+    }
+    if source.is_none()
+        && let Some((this, p, m)) = odd
+    {
+        (source, product, mode_byte) = (Some(this), p, m);
     }
     let Some(source) = source else {
         return Err(IndexError::NoData(format!("{records} records were read")));
@@ -332,6 +344,8 @@ pub fn build_index<R: Read + Seek>(
     let start = reader.position();
     let pre = prescan(reader, options.source)?;
     reader.seek_to(start)?;
+    // The pass below reads the same damage again and says it once.
+    drop(reader.take_warnings());
     let mode =
         ReturnMode::from_byte(pre.mode_byte).ok_or(IndexError::UnknownReturnMode(pre.mode_byte))?;
     let model = match options.model {
@@ -381,7 +395,17 @@ pub fn build_index<R: Read + Seek>(
             Ok(Some(r)) => r,
             Ok(None) => break,
             Err(PcapError::Truncated { offset }) => {
+                warnings.extend(reader.take_warnings());
                 warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
+                break;
+            }
+            Err(PcapError::Unreadable {
+                offset,
+                bytes,
+                reason,
+            }) => {
+                warnings.extend(reader.take_warnings());
+                warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
                 break;
             }
             Err(e) => return Err(e.into()),
@@ -418,7 +442,9 @@ pub fn build_index<R: Read + Seek>(
             }
             continue;
         }
-        let Some(p) = DataPacket::parse(udp.payload).filter(|_| pre.source.matches(&udp)) else {
+        let Some(p) = DataPacket::parse(udp.payload)
+            .filter(|p| p.is_well_formed() && pre.source.matches(&udp))
+        else {
             other_packets += 1;
             continue;
         };
@@ -492,6 +518,8 @@ pub fn build_index<R: Read + Seek>(
     if let Some(done) = current.take() {
         frames.push(done);
     }
+    // Damage read past in the middle of the capture.
+    warnings.extend(reader.take_warnings());
     if frames.is_empty() {
         return Err(IndexError::NoData(format!(
             "{other_packets} other packets were read"
