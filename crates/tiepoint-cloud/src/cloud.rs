@@ -128,6 +128,25 @@ impl PointCloud {
         }
     }
 
+    /// The points at `keep` (indices in order), with their attributes and this cloud's
+    /// origin and metadata.
+    pub fn subset(&self, keep: &[usize]) -> Self {
+        fn pick<T: Copy>(v: &Option<Vec<T>>, keep: &[usize]) -> Option<Vec<T>> {
+            v.as_ref().map(|v| keep.iter().map(|&i| v[i]).collect())
+        }
+        Self {
+            origin: self.origin,
+            positions: keep.iter().map(|&i| self.positions[i]).collect(),
+            intensity: pick(&self.intensity, keep),
+            ring: pick(&self.ring, keep),
+            azimuth_deg: pick(&self.azimuth_deg, keep),
+            time_offset_us: pick(&self.time_offset_us, keep),
+            return_type: pick(&self.return_type, keep),
+            rgb: pick(&self.rgb, keep),
+            meta: self.meta.clone(),
+        }
+    }
+
     /// Axis-aligned bounds (min, max) in absolute coordinates; `None` when empty.
     pub fn bounds(&self) -> Option<([f64; 3], [f64; 3])> {
         let mut it = self.positions.iter();

@@ -17,4 +17,7 @@ pub mod time;
 pub mod velodyne;
 
 pub use cloud::{FrameMeta, PointCloud, ReturnType};
-pub use open::{CloudSource, Format, OpenError, OpenOptions, open_path};
+pub use open::{
+    ChunkReader, CloudSource, CloudStats, DEFAULT_CHUNK, Decimation, Format, FrameChunks,
+    OpenError, OpenOptions, open_path,
+};

@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::cloud::{FrameMeta, PointCloud};
-use crate::formats::{FormatError, csv, las, pcd, ply};
+use crate::formats::chunk::append;
+use crate::formats::{Attributes, CloudHeader, FormatError, csv, las, pcd, ply};
 use crate::pcap::{CaptureFormat, PcapReader};
 use crate::velodyne::{
     DecodeOptions, FrameIndex, IndexError, IndexOptions, Progress, build_index, decode_frame,
@@ -83,12 +84,39 @@ pub enum CloudSource {
         format: Format,
         capture: Box<Capture>,
     },
+    /// A cloud file: only its header is read on opening; the points are streamed from the
+    /// file each time they are asked for.
     Cloud {
         path: PathBuf,
         format: Format,
-        cloud: Box<PointCloud>,
+        header: CloudHeader,
+        /// What the last read noticed (points left out, data the header does not count).
+        warnings: Vec<String>,
     },
 }
+
+/// A view of a cloud thinned to a budget: every `every`-th of `total` points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Decimation {
+    pub every: u64,
+    pub total: u64,
+}
+
+/// Points, count, bounds and attributes of a cloud, from its header where it states them
+/// (LAS/LAZ) or from one streamed pass.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CloudStats {
+    pub points: u64,
+    pub bounds: Option<([f64; 3], [f64; 3])>,
+    pub attributes: Attributes,
+    pub start_time_us: Option<i64>,
+    pub end_time_us: Option<i64>,
+    /// True when the figures are the header's (not counted from the points).
+    pub from_header: bool,
+}
+
+/// Points read per chunk when a caller does not choose.
+pub const DEFAULT_CHUNK: usize = 1 << 20;
 
 impl CloudSource {
     pub fn format(&self) -> Format {
@@ -110,31 +138,174 @@ impl CloudSource {
         }
     }
 
-    /// Frame `k` (0-based).
+    /// What the last read of a cloud noticed: points left out (non-finite coordinates),
+    /// data the header does not account for. Empty for captures (their index has its own).
+    pub fn read_warnings(&self) -> &[String] {
+        match self {
+            CloudSource::Capture { .. } => &[],
+            CloudSource::Cloud { warnings, .. } => warnings,
+        }
+    }
+
+    fn no_such_frame(&self, k: usize) -> OpenError {
+        OpenError {
+            path: self.path().to_path_buf(),
+            kind: IndexError::NoSuchFrame {
+                frame: k,
+                frames: self.frame_count(),
+            }
+            .into(),
+        }
+    }
+
+    /// Frame `k` (0-based), whole. For big cloud files prefer [`Self::chunks`] or
+    /// [`Self::frame_view`]: this holds every point.
     pub fn frame(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, OpenError> {
+        let mut chunks = self.chunks(k, options, usize::MAX)?;
+        let mut all = PointCloud::default();
+        while let Some(c) = chunks.next_chunk()? {
+            append(&mut all, c);
+        }
+        Ok(all)
+    }
+
+    /// Frame `k` in chunks of at most `max_points` points (a capture's frame is one chunk:
+    /// frames are small). Memory is bounded by a chunk, except for a PCD
+    /// `binary_compressed` file, whose data is one compressed block by the format.
+    pub fn chunks(
+        &mut self,
+        k: usize,
+        options: &DecodeOptions,
+        max_points: usize,
+    ) -> Result<FrameChunks<'_>, OpenError> {
+        if k >= self.frame_count() {
+            return Err(self.no_such_frame(k));
+        }
         match self {
             CloudSource::Capture { path, capture, .. } => {
                 let Capture { reader, index } = capture.as_mut();
-                decode_frame(reader, index, k, options).map_err(|e| OpenError {
+                let frame = decode_frame(reader, index, k, options).map_err(|e| OpenError {
                     path: path.clone(),
                     kind: e.into(),
+                })?;
+                Ok(FrameChunks {
+                    inner: Chunks::One(Some(Box::new(frame))),
+                    max_points,
                 })
             }
-            CloudSource::Cloud { path, cloud, .. } => {
-                if k == 0 {
-                    Ok(PointCloud::clone(cloud))
-                } else {
-                    Err(OpenError {
-                        path: path.clone(),
-                        kind: IndexError::NoSuchFrame {
-                            frame: k,
-                            frames: 1,
-                        }
-                        .into(),
-                    })
-                }
+            CloudSource::Cloud {
+                path,
+                format,
+                warnings,
+                ..
+            } => {
+                let reader = Box::new(ChunkReader::open(path, *format)?);
+                warnings.clear();
+                Ok(FrameChunks {
+                    inner: Chunks::Reader { reader, warnings },
+                    max_points,
+                })
             }
         }
+    }
+
+    /// Frame `k`, thinned to at most `budget` points for display: every k-th point of a
+    /// cloud above the budget (k a power of two, from the header's count where it has one),
+    /// read chunk by chunk so that memory stays near the budget. `None` when nothing was
+    /// left out.
+    pub fn frame_view(
+        &mut self,
+        k: usize,
+        options: &DecodeOptions,
+        budget: usize,
+    ) -> Result<(PointCloud, Option<Decimation>), OpenError> {
+        let budget = budget.max(1);
+        let declared = match self {
+            CloudSource::Cloud { header, .. } => header.points,
+            CloudSource::Capture { .. } => None,
+        };
+        let mut every = 1u64;
+        while declared.is_some_and(|n| n.div_ceil(every) > budget as u64) {
+            every *= 2;
+        }
+        let mut chunks = self.chunks(k, options, DEFAULT_CHUNK)?;
+        let mut out = PointCloud::default();
+        let mut seen = 0u64;
+        while let Some(c) = chunks.next_chunk()? {
+            let n = c.len() as u64;
+            if every == 1 {
+                append(&mut out, c);
+            } else {
+                let first = (every - seen % every) % every;
+                let keep: Vec<usize> = (first..n)
+                    .step_by(every as usize)
+                    .map(|i| i as usize)
+                    .collect();
+                append(&mut out, c.subset(&keep));
+            }
+            seen += n;
+            while out.len() > budget {
+                every *= 2;
+                let keep: Vec<usize> = (0..out.len()).step_by(2).collect();
+                out = out.subset(&keep);
+            }
+        }
+        Ok((
+            out,
+            (every > 1).then_some(Decimation { every, total: seen }),
+        ))
+    }
+
+    /// Count, bounds and attributes: a capture's from its index; a LAS/LAZ header's when it
+    /// states valid bounds; else from one streamed pass over the points.
+    pub fn stats(&mut self, k: usize, options: &DecodeOptions) -> Result<CloudStats, OpenError> {
+        if let CloudSource::Cloud { header, .. } = self
+            && let (Some(points), Some(bounds)) = (header.points, header.bounds)
+        {
+            return Ok(CloudStats {
+                points,
+                bounds: Some(bounds),
+                attributes: header.attributes,
+                start_time_us: None,
+                end_time_us: None,
+                from_header: true,
+            });
+        }
+        let mut chunks = self.chunks(k, options, DEFAULT_CHUNK)?;
+        let mut s = CloudStats {
+            points: 0,
+            bounds: None,
+            attributes: Attributes::default(),
+            start_time_us: None,
+            end_time_us: None,
+            from_header: false,
+        };
+        let mut first = true;
+        while let Some(c) = chunks.next_chunk()? {
+            if first {
+                s.attributes = Attributes::of(&c);
+                first = false;
+            }
+            s.points += c.len() as u64;
+            if let Some((lo, hi)) = c.bounds() {
+                s.bounds = Some(match s.bounds {
+                    None => (lo, hi),
+                    Some((a, b)) => (
+                        std::array::from_fn(|i| a[i].min(lo[i])),
+                        std::array::from_fn(|i| b[i].max(hi[i])),
+                    ),
+                });
+            }
+            s.start_time_us = match (s.start_time_us, c.meta.start_time_us) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            };
+            s.end_time_us = match (s.end_time_us, c.meta.end_time_us) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            };
+        }
+        Ok(s)
     }
 
     pub fn frame_meta(&self, k: usize) -> Option<FrameMeta> {
@@ -142,8 +313,125 @@ impl CloudSource {
             CloudSource::Capture { capture, .. } => {
                 (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
             }
-            CloudSource::Cloud { cloud, .. } => (k == 0).then(|| cloud.meta.clone()),
+            CloudSource::Cloud { .. } => (k == 0).then(FrameMeta::default),
         }
+    }
+}
+
+/// The chunks of one frame (see [`CloudSource::chunks`]).
+pub struct FrameChunks<'a> {
+    inner: Chunks<'a>,
+    max_points: usize,
+}
+
+enum Chunks<'a> {
+    One(Option<Box<PointCloud>>),
+    Reader {
+        reader: Box<ChunkReader>,
+        warnings: &'a mut Vec<String>,
+    },
+}
+
+impl FrameChunks<'_> {
+    /// The next chunk, `None` at the end (after which the source's
+    /// [`CloudSource::read_warnings`] are complete).
+    pub fn next_chunk(&mut self) -> Result<Option<PointCloud>, OpenError> {
+        match &mut self.inner {
+            Chunks::One(c) => Ok(c.take().map(|c| *c)),
+            Chunks::Reader { reader, warnings } => {
+                let c = reader.read_chunk(self.max_points)?;
+                if c.is_none() {
+                    warnings.clear();
+                    warnings.extend_from_slice(reader.warnings());
+                }
+                Ok(c)
+            }
+        }
+    }
+}
+
+/// A cloud file read chunk by chunk, whatever its format; errors name the file.
+pub struct ChunkReader {
+    path: PathBuf,
+    inner: Reader,
+}
+
+enum Reader {
+    Pcd(pcd::PcdReader<BufReader<File>>),
+    Ply(ply::PlyReader<BufReader<File>>),
+    Csv(csv::CsvReader<BufReader<File>>),
+    Las(Box<las::LasReader>),
+}
+
+impl ChunkReader {
+    /// Opens a cloud file of `format` (not a capture) and reads its header.
+    pub fn open(path: &Path, format: Format) -> Result<Self, OpenError> {
+        let fail = |kind: OpenErrorKind| OpenError {
+            path: path.to_path_buf(),
+            kind,
+        };
+        let buffered = || -> Result<(BufReader<File>, u64), OpenError> {
+            let f = File::open(path).map_err(|e| fail(e.into()))?;
+            let len = f.metadata().map_err(|e| fail(e.into()))?.len();
+            Ok((BufReader::with_capacity(1 << 16, f), len))
+        };
+        let inner = match format {
+            Format::Las | Format::Laz => Reader::Las(Box::new(
+                las::LasReader::open(path).map_err(|e| fail(e.into()))?,
+            )),
+            Format::Pcd => {
+                let (r, len) = buffered()?;
+                Reader::Pcd(pcd::PcdReader::new(r, len).map_err(|e| fail(e.into()))?)
+            }
+            Format::Ply => {
+                let (r, len) = buffered()?;
+                Reader::Ply(ply::PlyReader::new(r, len).map_err(|e| fail(e.into()))?)
+            }
+            Format::Csv => {
+                let (r, _) = buffered()?;
+                Reader::Csv(csv::CsvReader::new(r).map_err(|e| fail(e.into()))?)
+            }
+            Format::Pcap | Format::Pcapng => {
+                return Err(fail(OpenErrorKind::Unknown));
+            }
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            inner,
+        })
+    }
+
+    pub fn header(&self) -> &CloudHeader {
+        match &self.inner {
+            Reader::Pcd(r) => r.header(),
+            Reader::Ply(r) => r.header(),
+            Reader::Csv(r) => r.header(),
+            Reader::Las(r) => r.header(),
+        }
+    }
+
+    /// What reading noticed; complete once [`Self::read_chunk`] has returned `None`.
+    pub fn warnings(&self) -> &[String] {
+        match &self.inner {
+            Reader::Pcd(r) => r.warnings(),
+            Reader::Ply(r) => r.warnings(),
+            Reader::Csv(r) => r.warnings(),
+            Reader::Las(r) => r.warnings(),
+        }
+    }
+
+    /// The next at most `max_points` points, `None` at the end.
+    pub fn read_chunk(&mut self, max_points: usize) -> Result<Option<PointCloud>, OpenError> {
+        match &mut self.inner {
+            Reader::Pcd(r) => r.read_chunk(max_points),
+            Reader::Ply(r) => r.read_chunk(max_points),
+            Reader::Csv(r) => r.read_chunk(max_points),
+            Reader::Las(r) => r.read_chunk(max_points),
+        }
+        .map_err(|e| OpenError {
+            path: self.path.clone(),
+            kind: e.into(),
+        })
     }
 }
 
@@ -237,33 +525,13 @@ pub fn open_path(
                 capture: Box::new(Capture { reader, index }),
             })
         }
-        Format::Las | Format::Laz => {
-            let cloud = las::read_las(path).map_err(|e| fail(e.into()))?;
+        Format::Las | Format::Laz | Format::Pcd | Format::Ply | Format::Csv => {
+            let reader = ChunkReader::open(path, format)?;
             Ok(CloudSource::Cloud {
                 path: path_buf,
                 format,
-                cloud: Box::new(cloud),
-            })
-        }
-        Format::Pcd | Format::Ply | Format::Csv => {
-            let bytes = std::fs::read(path).map_err(|e| fail(e.into()))?;
-            let cloud = match format {
-                Format::Pcd => pcd::read_pcd(&bytes),
-                Format::Ply => ply::read_ply(&bytes),
-                _ => match std::str::from_utf8(&bytes) {
-                    Ok(t) => csv::read_csv(t),
-                    Err(e) => Err(FormatError::new(
-                        "CSV",
-                        crate::formats::Location::Byte(e.valid_up_to() as u64),
-                        "the file is not text",
-                    )),
-                },
-            }
-            .map_err(|e| fail(e.into()))?;
-            Ok(CloudSource::Cloud {
-                path: path_buf,
-                format,
-                cloud: Box::new(cloud),
+                header: reader.header().clone(),
+                warnings: reader.warnings().to_vec(),
             })
         }
     }

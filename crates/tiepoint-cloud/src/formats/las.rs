@@ -2,94 +2,341 @@
 
 use std::path::Path;
 
+use super::chunk::{Attributes, ChunkBuilder, CloudHeader, dropped_warning};
 use super::{FormatError, Location};
 use crate::cloud::{PointCloud, ReturnType};
 
+/// Reads a whole LAS/LAZ file.
 pub fn read_las(path: &Path) -> Result<PointCloud, FormatError> {
-    let fmt = if path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("laz"))
-    {
-        "LAZ"
+    let mut r = LasReader::open(path)?;
+    super::read_all_chunks(|max| r.read_chunk(max))
+}
+
+/// A LAS/LAZ file read chunk by chunk through the `las` crate's streaming reader.
+pub struct LasReader {
+    reader: las::Reader,
+    fmt: &'static str,
+    n: u64,
+    done: u64,
+    /// GPS time of the file's first point: times are offsets from it.
+    t0: Option<f64>,
+    buf: Vec<las::Point>,
+    dropped: u64,
+    warnings: Vec<String>,
+    finished: bool,
+    header: CloudHeader,
+}
+
+/// The largest |coordinate| a LAS header may make reachable (i32 × scale + offset): beyond
+/// it every coordinate is nonsense or overflows.
+const MAX_REACH: f64 = 1e12;
+
+/// A header number as a person reads it: 1e308, not 309 digits.
+fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-6..1e9).contains(&v.abs()) {
+        format!("{v:e}")
     } else {
-        "LAS"
+        format!("{v}")
+    }
+}
+
+/// The `las` and `laz` crates allocate by two sizes read from the file: the first EVLR's
+/// length and a LAZ chunk table's entry count. Both are checked against the file here, so
+/// a hostile file is refused instead of aborting the program for lack of memory.
+fn check_sizes_the_las_crate_trusts(
+    path: &Path,
+    raw: &las::raw::Header,
+    compressed: bool,
+    file_len: u64,
+) -> Result<(), (u64, String)> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|x| (0, format!("cannot read the file: {x}")))?;
+    let mut at = |pos: u64, buf: &mut [u8]| -> bool {
+        f.seek(SeekFrom::Start(pos)).is_ok() && f.read_exact(buf).is_ok()
     };
-    let mut reader = las::Reader::from_path(path)
-        .map_err(|e| FormatError::new(fmt, Location::None, e.to_string()))?;
-    let header = reader.header().clone();
-    let n = header.number_of_points();
-    // The header's count must fit in the file (a point record is ≥ 20 bytes, LAZ compresses
-    // roughly 10×): a lying header must not make us reserve gigabytes.
-    let file_len = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    if n > file_len.saturating_mul(if fmt == "LAZ" { 40 } else { 1 }) / 20 + 1 {
-        return Err(FormatError::new(
-            fmt,
-            Location::None,
-            format!("the header claims {n} points, more than a {file_len}-byte file can hold"),
-        ));
-    }
-    let mut xyz = Vec::with_capacity(n as usize);
-    let (mut inten, mut rgb, mut gps, mut ret) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut any_rgb = false;
-    for (k, point) in reader.points().enumerate() {
-        let p =
-            point.map_err(|e| FormatError::new(fmt, Location::None, format!("point {k}: {e}")))?;
-        xyz.push([p.x, p.y, p.z]);
-        inten.push(f32::from(p.intensity));
-        if let Some(c) = p.color {
-            any_rgb = true;
-            rgb.push(
-                [c.red, c.green, c.blue].map(|v| if v > 255 { (v >> 8) as u8 } else { v as u8 }),
-            );
-        } else {
-            rgb.push([0; 3]);
+    if let Some(evlr) = &raw.evlr {
+        let start = evlr.start_of_first_evlr;
+        let mut len = [0u8; 8];
+        if !at(start.saturating_add(20), &mut len)
+            || start
+                .saturating_add(60)
+                .saturating_add(u64::from_le_bytes(len))
+                > file_len
+        {
+            return Err((
+                235,
+                format!(
+                    "the header puts an extended VLR at byte {start} that does not fit in the {file_len}-byte file"
+                ),
+            ));
         }
-        gps.push(p.gps_time);
-        ret.push(match (p.return_number, p.number_of_returns) {
-            (_, 0 | 1) => ReturnType::Single,
-            (r, n) if r == n => ReturnType::Last,
-            _ => ReturnType::Strongest,
-        });
     }
-    let mut cloud = PointCloud::from_f64_positions(&xyz);
-    cloud.intensity = Some(inten);
-    cloud.rgb = any_rgb.then_some(rgb);
-    cloud.return_type = Some(ret);
-    if gps.iter().all(Option::is_some) && !gps.is_empty() {
-        // GPS time (seconds): kept as offsets from the first point, µs.
-        let t0 = gps[0].unwrap_or(0.0);
-        cloud.time_offset_us = Some(
-            gps.iter()
-                .map(|t| ((t.unwrap_or(t0) - t0) * 1e6) as f32)
-                .collect(),
-        );
+    if compressed {
+        let data = u64::from(raw.offset_to_point_data);
+        let mut b = [0u8; 8];
+        if !at(data, &mut b) {
+            return Err((
+                data,
+                "the LAZ data ends before its chunk table offset".into(),
+            ));
+        }
+        let mut table = i64::from_le_bytes(b);
+        if table <= data as i64 {
+            // Written at the end when the writer could not seek back.
+            if file_len < 8 || !at(file_len - 8, &mut b) {
+                return Err((data, "the LAZ chunk table offset cannot be read".into()));
+            }
+            table = i64::from_le_bytes(b);
+        }
+        if table > data as i64 {
+            let mut n = [0u8; 4];
+            if !at(table as u64 + 4, &mut n) {
+                return Err((
+                    data,
+                    format!("the LAZ chunk table offset {table} is beyond the end of the file"),
+                ));
+            }
+            let chunks = u64::from(u32::from_le_bytes(n));
+            // Each chunk holds at least one point, stored whole (≥ 20 bytes).
+            if chunks > file_len.saturating_sub(data) / 20 + 1 {
+                return Err((
+                    table as u64 + 4,
+                    format!(
+                        "the LAZ chunk table claims {chunks} chunks, more than the {file_len}-byte file can hold"
+                    ),
+                ));
+            }
+        }
     }
-    Ok(cloud)
+    Ok(())
+}
+
+impl LasReader {
+    /// Reads and checks the header (scale, offset, point count against the file's size,
+    /// bounds); no point is read yet.
+    pub fn open(path: &Path) -> Result<Self, FormatError> {
+        let fmt = if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("laz"))
+        {
+            "LAZ"
+        } else {
+            "LAS"
+        };
+        let e = |at: Location, m: String| FormatError::new(fmt, at, m);
+        let file = std::fs::File::open(path)
+            .map_err(|x| e(Location::None, format!("cannot read the file: {x}")))?;
+        let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
+        let raw = las::raw::Header::read_from(std::io::BufReader::new(file))
+            .map_err(|x| e(Location::None, format!("the header cannot be read: {x}")))?;
+        // Scale and offset: byte offsets of the fields in the public header block.
+        let axes = [
+            ("x", raw.x_scale_factor, raw.x_offset, 131, 155),
+            ("y", raw.y_scale_factor, raw.y_offset, 139, 163),
+            ("z", raw.z_scale_factor, raw.z_offset, 147, 171),
+        ];
+        for (axis, scale, offset, at_scale, at_offset) in axes {
+            if !scale.is_finite() || scale == 0.0 || scale.abs() * 2f64.powi(31) > MAX_REACH {
+                return Err(e(
+                    Location::Byte(at_scale),
+                    format!(
+                        "the header's {axis} scale factor is {}: every coordinate would be nonsense (expected a small positive number such as 0.001); the file is damaged",
+                        num(scale)
+                    ),
+                ));
+            }
+            if !offset.is_finite() || offset.abs() > MAX_REACH {
+                return Err(e(
+                    Location::Byte(at_offset),
+                    format!(
+                        "the header's {axis} offset is {}: every coordinate would be nonsense (beyond ±{MAX_REACH:e}); the file is damaged",
+                        num(offset)
+                    ),
+                ));
+            }
+        }
+        let n = raw
+            .large_file
+            .as_ref()
+            .map(|l| l.number_of_point_records)
+            .filter(|&c| c > 0)
+            .unwrap_or(u64::from(raw.number_of_point_records));
+        let compressed = raw.point_data_record_format & 0xc0 != 0;
+        let record = u64::from(raw.point_data_record_length).max(1);
+        let start = u64::from(raw.offset_to_point_data);
+        if compressed {
+            // LAZ compresses roughly 10×; a point record is ≥ 20 bytes.
+            if n > file_len.saturating_mul(40) / 20 + 1 {
+                return Err(e(
+                    Location::Byte(107),
+                    format!(
+                        "the header claims {n} points, more than a {file_len}-byte file can hold"
+                    ),
+                ));
+            }
+        } else if start.saturating_add(n.saturating_mul(record)) > file_len {
+            return Err(e(
+                Location::Byte(107),
+                format!(
+                    "the header claims {n} points of {record} bytes from byte {start}, but the file ends at byte {file_len} (room for {}): the file is cut short or its header is wrong",
+                    file_len.saturating_sub(start) / record
+                ),
+            ));
+        }
+        check_sizes_the_las_crate_trusts(path, &raw, compressed, file_len)
+            .map_err(|(at, m)| e(Location::Byte(at), m))?;
+        let reader = las::Reader::from_path(path).map_err(|x| e(Location::None, x.to_string()))?;
+        let h = reader.header();
+        let pf = h.point_format();
+        let b = h.bounds();
+        let (lo, hi) = ([b.min.x, b.min.y, b.min.z], [b.max.x, b.max.y, b.max.z]);
+        let mut warnings = Vec::new();
+        let bounds_ok = (0..3).all(|k| lo[k].is_finite() && hi[k].is_finite() && lo[k] <= hi[k]);
+        if !bounds_ok && n > 0 {
+            warnings.push(format!(
+                "the header's bounds (min {lo:?}, max {hi:?}) are not finite or not ordered and were ignored"
+            ));
+        }
+        let header = CloudHeader {
+            points: Some(n),
+            bounds: (bounds_ok && n > 0).then_some((lo, hi)),
+            attributes: Attributes {
+                intensity: true,
+                time: pf.has_gps_time,
+                return_type: true,
+                rgb: pf.has_color,
+                ..Default::default()
+            },
+        };
+        Ok(Self {
+            reader,
+            fmt,
+            n,
+            done: 0,
+            t0: None,
+            buf: Vec::new(),
+            dropped: 0,
+            warnings,
+            finished: false,
+            header,
+        })
+    }
+
+    pub fn header(&self) -> &CloudHeader {
+        &self.header
+    }
+
+    /// What reading noticed; complete once [`Self::read_chunk`] has returned `None`.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The next at most `max_points` points, `None` at the end.
+    pub fn read_chunk(&mut self, max_points: usize) -> Result<Option<PointCloud>, FormatError> {
+        if self.finished {
+            return Ok(None);
+        }
+        let take = (max_points.max(1) as u64).min(self.n - self.done);
+        self.buf.clear();
+        let got = self
+            .reader
+            .read_points_into(take, &mut self.buf)
+            .map_err(|x| {
+                FormatError::new(
+                    self.fmt,
+                    Location::None,
+                    format!("point {}: {x}", self.done),
+                )
+            })?;
+        if got < take {
+            return Err(FormatError::new(
+                self.fmt,
+                Location::None,
+                format!(
+                    "the points end after {} of the {} the header announces",
+                    self.done + got,
+                    self.n
+                ),
+            ));
+        }
+        let mut b = ChunkBuilder::new(self.header.attributes, self.buf.len());
+        b.time_is_offset = true;
+        for p in &self.buf {
+            if !b.accept([p.x, p.y, p.z]) {
+                continue;
+            }
+            if let Some(v) = b.intensity.as_mut() {
+                v.push(f32::from(p.intensity));
+            }
+            if let Some(v) = b.rgb.as_mut() {
+                let c = p.color.unwrap_or_default();
+                v.push(
+                    [c.red, c.green, c.blue]
+                        .map(|v| if v > 255 { (v >> 8) as u8 } else { v as u8 }),
+                );
+            }
+            if let Some(v) = b.time.as_mut() {
+                let t = p.gps_time.unwrap_or(0.0);
+                let t0 = *self.t0.get_or_insert(t);
+                v.push((t - t0) * 1e6);
+            }
+            if let Some(v) = b.ret.as_mut() {
+                v.push(match (p.return_number, p.number_of_returns) {
+                    (_, 0 | 1) => ReturnType::Single,
+                    (r, n) if r == n => ReturnType::Last,
+                    _ => ReturnType::Strongest,
+                });
+            }
+        }
+        self.done += got;
+        self.dropped += b.dropped;
+        if self.done == self.n {
+            self.finished = true;
+            if let Some(w) = dropped_warning(self.dropped, self.n, false) {
+                self.warnings.push(w);
+            }
+        }
+        Ok(Some(b.finish()))
+    }
 }
 
 /// Writes LAS 1.2, point format 1 (with GPS time holding the point's absolute time in
 /// seconds when known), 0.1 mm scale, offset at the cloud's origin.
 pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<(), FormatError> {
+    let mut w = las_writer(path, cloud.origin)?;
+    write_las_points(&mut w, cloud)?;
+    w.close()
+        .map_err(|x| FormatError::new("LAS", Location::None, x.to_string()))
+}
+
+/// A writer for [`write_las`]'s format with its offset at `origin`; the `las` crate writes
+/// the counts and bounds into the header on `close`.
+pub fn las_writer(
+    path: &Path,
+    origin: [f64; 3],
+) -> Result<las::Writer<std::io::BufWriter<std::fs::File>>, FormatError> {
     let e = |m: String| FormatError::new("LAS", Location::None, m);
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(1).map_err(|x| e(x.to_string()))?;
+    let t = |k: usize| las::Transform {
+        scale: 1e-4,
+        offset: origin[k],
+    };
     builder.transforms = las::Vector {
-        x: las::Transform {
-            scale: 1e-4,
-            offset: cloud.origin[0],
-        },
-        y: las::Transform {
-            scale: 1e-4,
-            offset: cloud.origin[1],
-        },
-        z: las::Transform {
-            scale: 1e-4,
-            offset: cloud.origin[2],
-        },
+        x: t(0),
+        y: t(1),
+        z: t(2),
     };
     builder.generating_software = "tiepoint".into();
     let header = builder.into_header().map_err(|x| e(x.to_string()))?;
-    let mut w = las::Writer::from_path(path, header).map_err(|x| e(x.to_string()))?;
+    las::Writer::from_path(path, header).map_err(|x| e(x.to_string()))
+}
+
+/// Writes `cloud`'s points to a [`las_writer`].
+pub fn write_las_points(
+    w: &mut las::Writer<std::io::BufWriter<std::fs::File>>,
+    cloud: &PointCloud,
+) -> Result<(), FormatError> {
     let start = cloud.meta.start_time_us.unwrap_or(0) as f64;
     for i in 0..cloud.len() {
         let p = cloud.position_f64(i);
@@ -108,7 +355,8 @@ pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<(), FormatError> {
             user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
             ..Default::default()
         };
-        w.write_point(point).map_err(|x| e(x.to_string()))?;
+        w.write_point(point)
+            .map_err(|x| FormatError::new("LAS", Location::None, x.to_string()))?;
     }
-    w.close().map_err(|x| e(x.to_string()))
+    Ok(())
 }

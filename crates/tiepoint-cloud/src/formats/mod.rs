@@ -2,16 +2,35 @@
 //! [`PointCloud`](crate::PointCloud), writers take one.
 //!
 //! Every reader bounds what it allocates by the file's real size, so a header that lies
-//! about its point count gives an error, not an out-of-memory abort.
+//! about its point count gives an error, not an out-of-memory abort. Every reader streams
+//! (`read_chunk(max_points)`), so memory is bounded by a chunk, not by the file, and none
+//! returns a non-finite coordinate: such points are left out and counted in a warning.
 
+pub mod chunk;
 pub mod csv;
 pub mod las;
 pub mod las_writer;
 mod lzf;
 pub mod pcd;
 pub mod ply;
+pub mod writer;
 
 use std::fmt;
+
+pub use chunk::{Attributes, CloudHeader, MAX_ABS_COORD};
+
+use crate::cloud::PointCloud;
+
+/// Gathers every chunk of a reader into one cloud.
+pub(crate) fn read_all_chunks(
+    mut next: impl FnMut(usize) -> Result<Option<PointCloud>, FormatError>,
+) -> Result<PointCloud, FormatError> {
+    let mut all = PointCloud::default();
+    while let Some(c) = next(usize::MAX)? {
+        chunk::append(&mut all, c);
+    }
+    Ok(all)
+}
 
 /// An error in a point-cloud file, with where it happened.
 #[derive(Debug, thiserror::Error)]

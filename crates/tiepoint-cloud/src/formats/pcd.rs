@@ -1,15 +1,25 @@
 //! PCD (Point Cloud Library) v0.7 (and v0.6 headers): `ascii`, `binary` and
 //! `binary_compressed` data, any fields. x, y, z are required; `intensity`/`reflectivity`,
 //! `ring`/`channel`/`laser_id`, `rgb`/`rgba` (packed) or `r`,`g`,`b` become attributes;
-//! other fields are skipped. Points with a non-finite coordinate (organised clouds) are
-//! dropped.
+//! other fields are skipped. Points with a non-finite coordinate (organised clouds mark
+//! pixels without a return so) are dropped and counted in a warning.
+//!
+//! [`PcdReader`] streams: `ascii` and `binary` data are read chunk by chunk, so memory is
+//! bounded by the chunk. `binary_compressed` data is one LZF block by the format's design
+//! (all x, then all y, …), so it is decompressed whole: bounded by the file (its header's
+//! sizes are checked against the file first), not by the chunk.
 
-use std::io::Write;
+use std::io::{BufRead, Write};
 
+use super::chunk::{
+    Attributes, ChunkBuilder, CloudHeader, dropped_warning, io_err, read_line_limited,
+};
 use super::{FormatError, Location, is_intensity, is_ring, lzf};
 use crate::cloud::{PointCloud, ReturnType};
 
 const F: &str = "PCD";
+/// The longest header or ascii data line accepted.
+const MAX_LINE: usize = 1 << 20;
 
 #[derive(Clone, Debug)]
 struct Field {
@@ -42,405 +52,633 @@ fn err(loc: Location, m: impl Into<String>) -> FormatError {
     FormatError::new(F, loc, m)
 }
 
-/// Parses a PCD file's bytes.
+enum Data {
+    Ascii,
+    Binary,
+    /// The decompressed block and where each field's column starts in it.
+    Compressed {
+        raw: Vec<u8>,
+        starts: Vec<usize>,
+    },
+}
+
+/// A PCD file read chunk by chunk.
+pub struct PcdReader<R> {
+    src: R,
+    fields: Vec<Field>,
+    record: usize,
+    n: usize,
+    data: Data,
+    xyz: [usize; 3],
+    i_int: Option<usize>,
+    i_ring: Option<usize>,
+    i_rgb: Option<usize>,
+    i_rgb3: Option<[usize; 3]>,
+    rgb_scale: Option<f64>,
+    /// Ascii: the first value of each field on a line.
+    value_starts: Vec<usize>,
+    values_per_point: usize,
+    /// The fields decoded.
+    wanted: Vec<usize>,
+    done: usize,
+    line_no: usize,
+    byte_pos: u64,
+    organised: bool,
+    dropped: u64,
+    warnings: Vec<String>,
+    finished: bool,
+    header: CloudHeader,
+    line: Vec<u8>,
+    buf: Vec<u8>,
+}
+
+/// Parses a PCD file's bytes, whole.
 pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
-    let mut fields: Vec<Field> = Vec::new();
-    let (mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new());
-    let mut points: Option<usize> = None;
-    let (mut width, mut height) = (None, 1usize);
-    let mut pos = 0usize;
-    let mut line_no = 0usize;
-    let data_kind;
-    loop {
-        let Some(nl) = bytes[pos..].iter().position(|&b| b == b'\n') else {
-            return Err(err(
-                Location::Line(line_no + 1),
-                "the header ends before its DATA line",
-            ));
-        };
-        line_no += 1;
-        let line = String::from_utf8_lossy(&bytes[pos..pos + nl])
-            .trim()
-            .to_string();
-        pos += nl + 1;
-        if line.is_empty() || line.starts_with('#') {
-            continue;
+    let mut r = PcdReader::new(bytes, bytes.len() as u64)?;
+    super::read_all_chunks(|max| r.read_chunk(max))
+}
+
+impl<R: BufRead> PcdReader<R> {
+    /// Reads the header; `total_len` is the size of the whole file, against which the
+    /// header's counts are checked before anything is allocated.
+    pub fn new(mut src: R, total_len: u64) -> Result<Self, FormatError> {
+        let mut fields: Vec<Field> = Vec::new();
+        let (mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new());
+        let mut points: Option<usize> = None;
+        let (mut width, mut height) = (None, None::<usize>);
+        let mut pos = 0u64;
+        let mut line_no = 0usize;
+        let mut raw_line = Vec::new();
+        let data_kind;
+        loop {
+            let got = read_line_limited(&mut src, &mut raw_line, MAX_LINE)
+                .map_err(|e| io_err(F, Location::Line(line_no + 1), e))?
+                .map_err(|()| {
+                    err(
+                        Location::Line(line_no + 1),
+                        "a header line is longer than 1 MiB: is this a PCD file?",
+                    )
+                })?;
+            if got == 0 || raw_line.last() != Some(&b'\n') {
+                return Err(err(
+                    Location::Line(line_no + 1),
+                    "the header ends before its DATA line",
+                ));
+            }
+            line_no += 1;
+            pos += got as u64;
+            let line = String::from_utf8_lossy(&raw_line).trim().to_string();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let mut it = line.split_whitespace();
+            let key = it.next().unwrap_or("").to_ascii_uppercase();
+            let rest: Vec<&str> = it.collect();
+            let parse_usize = |v: &str| {
+                v.parse::<usize>().map_err(|_| {
+                    err(
+                        Location::Line(line_no),
+                        format!("`{v}` is not a count in `{key}`"),
+                    )
+                })
+            };
+            match key.as_str() {
+                "VERSION" | "VIEWPOINT" => {}
+                "FIELDS" | "COLUMNS" => {
+                    fields = rest
+                        .iter()
+                        .map(|n| Field {
+                            name: n.to_ascii_lowercase(),
+                            size: 4,
+                            kind: b'F',
+                            count: 1,
+                            offset: 0,
+                        })
+                        .collect()
+                }
+                "SIZE" => {
+                    sizes = rest
+                        .iter()
+                        .map(|v| parse_usize(v))
+                        .collect::<Result<_, _>>()?
+                }
+                "TYPE" => {
+                    types = rest
+                        .iter()
+                        .map(|v| v.bytes().next().unwrap_or(b'?').to_ascii_uppercase())
+                        .collect()
+                }
+                "COUNT" => {
+                    counts = rest
+                        .iter()
+                        .map(|v| parse_usize(v))
+                        .collect::<Result<_, _>>()?
+                }
+                "WIDTH" => width = Some(parse_usize(rest.first().unwrap_or(&""))?),
+                "HEIGHT" => height = Some(parse_usize(rest.first().unwrap_or(&""))?),
+                "POINTS" => points = Some(parse_usize(rest.first().unwrap_or(&""))?),
+                "DATA" => {
+                    data_kind = rest
+                        .first()
+                        .map(|s| s.to_ascii_lowercase())
+                        .unwrap_or_default();
+                    break;
+                }
+                other => {
+                    return Err(err(
+                        Location::Line(line_no),
+                        format!("unknown header entry `{other}`: is this a PCD file?"),
+                    ));
+                }
+            }
         }
-        let mut it = line.split_whitespace();
-        let key = it.next().unwrap_or("").to_ascii_uppercase();
-        let rest: Vec<&str> = it.collect();
-        let parse_usize = |v: &str| {
-            v.parse::<usize>().map_err(|_| {
-                err(
-                    Location::Line(line_no),
-                    format!("`{v}` is not a count in `{key}`"),
-                )
-            })
+        if fields.is_empty() {
+            return Err(err(Location::None, "the header names no FIELDS"));
+        }
+        let n_fields = fields.len();
+        for (what, len) in [("SIZE", sizes.len()), ("TYPE", types.len())] {
+            if len != n_fields && !(len == 0 && data_kind == "ascii") {
+                return Err(err(
+                    Location::None,
+                    format!("{what} lists {len} entries for {n_fields} fields"),
+                ));
+            }
+        }
+        if !counts.is_empty() && counts.len() != n_fields {
+            return Err(err(
+                Location::None,
+                format!("COUNT lists {} entries for {n_fields} fields", counts.len()),
+            ));
+        }
+        let mut offset = 0;
+        for (k, f) in fields.iter_mut().enumerate() {
+            f.size = sizes.get(k).copied().unwrap_or(4);
+            f.kind = types.get(k).copied().unwrap_or(b'F');
+            f.count = counts.get(k).copied().unwrap_or(1);
+            if !matches!(
+                (f.kind, f.size),
+                (b'F', 4 | 8) | (b'U' | b'I', 1 | 2 | 4 | 8)
+            ) {
+                return Err(err(
+                    Location::None,
+                    format!(
+                        "field `{}` has unsupported TYPE {} SIZE {}",
+                        f.name, f.kind as char, f.size
+                    ),
+                ));
+            }
+            if f.count == 0 || f.count > 4096 {
+                return Err(err(
+                    Location::None,
+                    format!("field `{}` has COUNT {}", f.name, f.count),
+                ));
+            }
+            f.offset = offset;
+            offset += f.size * f.count;
+        }
+        let record = offset;
+        let height_v = height.unwrap_or(1);
+        let wh = width.map(|w| w.checked_mul(height_v));
+        let n = match (points, wh) {
+            (_, Some(None)) => {
+                return Err(err(
+                    Location::None,
+                    "WIDTH × HEIGHT overflows: the header is damaged",
+                ));
+            }
+            (Some(p), Some(Some(wh))) if p != wh => {
+                return Err(err(
+                    Location::None,
+                    format!(
+                        "WIDTH {} × HEIGHT {height_v} = {wh} points, but POINTS says {p}: the header contradicts itself; correct WIDTH, HEIGHT or POINTS",
+                        width.unwrap_or(0)
+                    ),
+                ));
+            }
+            (Some(p), _) => p,
+            (None, Some(Some(wh))) => wh,
+            (None, None) => {
+                return Err(err(
+                    Location::None,
+                    "the header gives neither POINTS nor WIDTH",
+                ));
+            }
         };
-        match key.as_str() {
-            "VERSION" | "VIEWPOINT" => {}
-            "FIELDS" | "COLUMNS" => {
-                fields = rest
-                    .iter()
-                    .map(|n| Field {
-                        name: n.to_ascii_lowercase(),
-                        size: 4,
-                        kind: b'F',
-                        count: 1,
-                        offset: 0,
-                    })
-                    .collect()
+        let find = |names: &[&str]| fields.iter().position(|f| names.contains(&f.name.as_str()));
+        let xyz = match (find(&["x"]), find(&["y"]), find(&["z"])) {
+            (Some(x), Some(y), Some(z)) => [x, y, z],
+            _ => return Err(err(Location::None, "the cloud has no x, y, z fields")),
+        };
+        let i_int = fields.iter().position(|f| is_intensity(&f.name));
+        let i_ring = fields.iter().position(|f| is_ring(&f.name));
+        let i_rgb = find(&["rgb", "rgba"]).filter(|&k| fields[k].size == 4);
+        let i_rgb3 = match (
+            find(&["r", "red"]),
+            find(&["g", "green"]),
+            find(&["b", "blue"]),
+        ) {
+            (Some(r), Some(g), Some(b)) if i_rgb.is_none() => Some([r, g, b]),
+            _ => None,
+        };
+        let rgb_scale = i_rgb3.and_then(|c| c.iter().all(|&k| fields[k].size == 1).then_some(1.0));
+        let data_len = total_len.saturating_sub(pos);
+        let mut warnings = Vec::new();
+        let data = match data_kind.as_str() {
+            "ascii" => Data::Ascii,
+            "binary" => {
+                let need = (n as u64)
+                    .checked_mul(record as u64)
+                    .ok_or_else(|| err(Location::None, "point count overflows"))?;
+                if data_len < need {
+                    return Err(err(
+                        Location::Byte(total_len),
+                        format!(
+                            "the file ends after {} of {n} points ({need} data bytes expected)",
+                            data_len / record.max(1) as u64
+                        ),
+                    ));
+                }
+                if data_len > need {
+                    let extra = data_len - need;
+                    warnings.push(format!(
+                        "{extra} bytes follow the {n} points the header announces (room for {} more of {record} bytes) and were ignored: is POINTS right?",
+                        extra / record.max(1) as u64
+                    ));
+                }
+                Data::Binary
             }
-            "SIZE" => {
-                sizes = rest
-                    .iter()
-                    .map(|v| parse_usize(v))
-                    .collect::<Result<_, _>>()?
-            }
-            "TYPE" => {
-                types = rest
-                    .iter()
-                    .map(|v| v.bytes().next().unwrap_or(b'?').to_ascii_uppercase())
-                    .collect()
-            }
-            "COUNT" => {
-                counts = rest
-                    .iter()
-                    .map(|v| parse_usize(v))
-                    .collect::<Result<_, _>>()?
-            }
-            "WIDTH" => width = Some(parse_usize(rest.first().unwrap_or(&""))?),
-            "HEIGHT" => height = parse_usize(rest.first().unwrap_or(&""))?,
-            "POINTS" => points = Some(parse_usize(rest.first().unwrap_or(&""))?),
-            "DATA" => {
-                data_kind = rest
-                    .first()
-                    .map(|s| s.to_ascii_lowercase())
-                    .unwrap_or_default();
-                break;
+            "binary_compressed" => {
+                let mut sizes = [0u8; 8];
+                src.read_exact(&mut sizes).map_err(|_| {
+                    err(
+                        Location::Byte(pos),
+                        "binary_compressed data has no size header",
+                    )
+                })?;
+                let csize = u32::from_le_bytes(sizes[0..4].try_into().unwrap_or_default()) as u64;
+                let usize_ = u32::from_le_bytes(sizes[4..8].try_into().unwrap_or_default()) as u64;
+                if Some(usize_) != (n as u64).checked_mul(record as u64) {
+                    return Err(err(
+                        Location::Byte(pos + 4),
+                        format!(
+                            "uncompressed size {usize_} does not match {n} points of {record} bytes"
+                        ),
+                    ));
+                }
+                if usize_ / 140 > csize + 1 {
+                    return Err(err(
+                        Location::Byte(pos),
+                        format!("{csize} compressed bytes cannot hold {usize_} bytes of points"),
+                    ));
+                }
+                let held = data_len.saturating_sub(8);
+                if csize > held {
+                    return Err(err(
+                        Location::Byte(pos),
+                        format!("compressed data claims {csize} bytes, the file holds {held}"),
+                    ));
+                }
+                if held > csize {
+                    warnings.push(format!(
+                        "{} bytes follow the compressed block of {csize} bytes and were ignored",
+                        held - csize
+                    ));
+                }
+                let mut comp = vec![0u8; csize as usize];
+                src.read_exact(&mut comp)
+                    .map_err(|e| io_err(F, Location::Byte(pos + 8), e))?;
+                let raw = lzf::decompress(&comp, usize_ as usize)
+                    .map_err(|m| err(Location::Byte(pos + 8), m))?;
+                // Field-major after decompression: all x, then all y, …
+                let mut starts = Vec::with_capacity(n_fields);
+                let mut s = 0;
+                for f in &fields {
+                    starts.push(s);
+                    s += n * f.size * f.count;
+                }
+                Data::Compressed { raw, starts }
             }
             other => {
                 return Err(err(
                     Location::Line(line_no),
-                    format!("unknown header entry `{other}`: is this a PCD file?"),
+                    format!("DATA `{other}` is not ascii, binary or binary_compressed"),
                 ));
             }
-        }
-    }
-    if fields.is_empty() {
-        return Err(err(Location::None, "the header names no FIELDS"));
-    }
-    let n_fields = fields.len();
-    for (what, len) in [("SIZE", sizes.len()), ("TYPE", types.len())] {
-        if len != n_fields
-            && !(what == "SIZE" && len == 0 && data_kind == "ascii")
-            && !(what == "TYPE" && len == 0 && data_kind == "ascii")
-        {
-            return Err(err(
-                Location::None,
-                format!("{what} lists {len} entries for {n_fields} fields"),
-            ));
-        }
-    }
-    let mut offset = 0;
-    for (k, f) in fields.iter_mut().enumerate() {
-        f.size = sizes.get(k).copied().unwrap_or(4);
-        f.kind = types.get(k).copied().unwrap_or(b'F');
-        f.count = counts.get(k).copied().unwrap_or(1);
-        if !matches!(
-            (f.kind, f.size),
-            (b'F', 4 | 8) | (b'U' | b'I', 1 | 2 | 4 | 8)
-        ) {
-            return Err(err(
-                Location::None,
-                format!(
-                    "field `{}` has unsupported TYPE {} SIZE {}",
-                    f.name, f.kind as char, f.size
-                ),
-            ));
-        }
-        if f.count == 0 || f.count > 4096 {
-            return Err(err(
-                Location::None,
-                format!("field `{}` has COUNT {}", f.name, f.count),
-            ));
-        }
-        f.offset = offset;
-        offset += f.size * f.count;
-    }
-    let record = offset;
-    let n = points
-        .or(width.map(|w| w * height))
-        .ok_or_else(|| err(Location::None, "the header gives neither POINTS nor WIDTH"))?;
-    let find = |names: &[&str]| fields.iter().position(|f| names.contains(&f.name.as_str()));
-    let (ix, iy, iz) = match (find(&["x"]), find(&["y"]), find(&["z"])) {
-        (Some(x), Some(y), Some(z)) => (x, y, z),
-        _ => return Err(err(Location::None, "the cloud has no x, y, z fields")),
-    };
-    let i_int = fields.iter().position(|f| is_intensity(&f.name));
-    let i_ring = fields.iter().position(|f| is_ring(&f.name));
-    let i_rgb = find(&["rgb", "rgba"]);
-    let i_rgb3 = match (
-        find(&["r", "red"]),
-        find(&["g", "green"]),
-        find(&["b", "blue"]),
-    ) {
-        (Some(r), Some(g), Some(b)) => Some((r, g, b)),
-        _ => None,
-    };
-
-    // Only the fields we keep are decoded, column by column (one allocation per field).
-    let mut wanted: Vec<usize> = vec![ix, iy, iz];
-    wanted.extend(i_int);
-    wanted.extend(i_ring);
-    if let Some((r, g, b)) = i_rgb3 {
-        wanted.extend([r, g, b]);
-    }
-    let slot = |k: usize| wanted.iter().position(|&w| w == k);
-    let mut cols: Vec<Vec<f64>> = wanted.iter().map(|_| Vec::new()).collect();
-    // Binary float32 x, y, z (the common case) go from the bytes to the f32 positions without
-    // an f64 copy of the cloud.
-    let fast_xyz = data_kind == "binary"
-        && [ix, iy, iz]
+        };
+        let value_starts: Vec<usize> = fields
             .iter()
-            .all(|&k| fields[k].kind == b'F' && fields[k].size == 4 && fields[k].count == 1);
-    let mut rgb_packed: Vec<u32> = Vec::new();
-    let data = &bytes[pos..];
-    match data_kind.as_str() {
-        "ascii" => {
-            let text = String::from_utf8_lossy(data);
-            let values_per_point: usize = fields.iter().map(|f| f.count).sum();
-            let starts: Vec<usize> = fields
-                .iter()
-                .scan(0, |acc, f| {
-                    let s = *acc;
-                    *acc += f.count;
-                    Some(s)
-                })
-                .collect();
-            let mut count = 0;
-            for (k, line) in text.lines().enumerate() {
-                let line = line.trim();
-                if line.is_empty() {
-                    continue;
-                }
-                if count == n {
-                    break;
-                }
-                let toks: Vec<&str> = line.split_whitespace().collect();
-                if toks.len() < values_per_point {
-                    return Err(err(
-                        Location::Line(line_no + k + 1),
-                        format!("{} values, the fields need {values_per_point}", toks.len()),
-                    ));
-                }
-                let parse = |t: &str| -> Result<f64, FormatError> {
-                    t.parse().map_err(|_| {
-                        err(
-                            Location::Line(line_no + k + 1),
-                            format!("`{t}` is not a number"),
-                        )
-                    })
-                };
-                for (c, &fi) in wanted.iter().enumerate() {
-                    cols[c].push(parse(toks[starts[fi]])?);
-                }
-                if let Some(fi) = i_rgb {
-                    let v = parse(toks[starts[fi]])?;
-                    rgb_packed.push(if fields[fi].kind == b'F' {
-                        (v as f32).to_bits()
-                    } else {
-                        v as u32
-                    });
-                }
-                count += 1;
-            }
-            if count < n {
-                return Err(err(
-                    Location::None,
-                    format!("the header says {n} points, the data holds {count}"),
-                ));
-            }
-        }
-        "binary" => {
-            let need = n
-                .checked_mul(record)
-                .ok_or_else(|| err(Location::None, "point count overflows"))?;
-            if data.len() < need {
-                return Err(err(
-                    Location::Byte((pos + data.len()) as u64),
-                    format!(
-                        "the file ends after {} of {n} points ({need} data bytes expected)",
-                        data.len() / record.max(1)
-                    ),
-                ));
-            }
-            for (c, &fi) in wanted.iter().enumerate() {
-                if fast_xyz && c < 3 {
-                    continue; // read straight from the bytes below
-                }
-                let f = &fields[fi];
-                cols[c] = (0..n)
-                    .map(|p| f.read(&data[p * record + f.offset..]))
-                    .collect();
-            }
-            if let Some(k) = i_rgb {
-                let o = fields[k].offset;
-                rgb_packed = (0..n)
-                    .map(|p| {
-                        u32::from_le_bytes(
-                            data[p * record + o..p * record + o + 4]
-                                .try_into()
-                                .unwrap_or_default(),
-                        )
-                    })
-                    .collect();
-            }
-        }
-        "binary_compressed" => {
-            if data.len() < 8 {
-                return Err(err(
-                    Location::Byte(pos as u64),
-                    "binary_compressed data has no size header",
-                ));
-            }
-            let csize = u32::from_le_bytes(data[0..4].try_into().unwrap_or_default()) as usize;
-            let usize_ = u32::from_le_bytes(data[4..8].try_into().unwrap_or_default()) as usize;
-            if usize_ != n * record {
-                return Err(err(
-                    Location::Byte(pos as u64 + 4),
-                    format!(
-                        "uncompressed size {usize_} does not match {n} points of {record} bytes"
-                    ),
-                ));
-            }
-            if usize_ / 140 > csize + 1 {
-                return Err(err(
-                    Location::Byte(pos as u64),
-                    format!("{csize} compressed bytes cannot hold {usize_} bytes of points"),
-                ));
-            }
-            let comp = data.get(8..8 + csize).ok_or_else(|| {
-                err(
-                    Location::Byte(pos as u64),
-                    format!(
-                        "compressed data claims {csize} bytes, the file holds {}",
-                        data.len() - 8
-                    ),
-                )
-            })?;
-            // Field-major after decompression: all x, then all y, …
-            let raw = lzf::decompress(comp, usize_)
-                .map_err(|m| err(Location::Byte(pos as u64 + 8), m))?;
-            let mut starts = Vec::with_capacity(n_fields);
-            let mut s = 0;
-            for f in &fields {
-                starts.push(s);
-                s += n * f.size * f.count;
-            }
-            for (c, &fi) in wanted.iter().enumerate() {
-                let f = &fields[fi];
-                cols[c] = (0..n)
-                    .map(|p| f.read(&raw[starts[fi] + p * f.size * f.count..]))
-                    .collect();
-            }
-            if let Some(k) = i_rgb {
-                let step = fields[k].size * fields[k].count;
-                rgb_packed = (0..n)
-                    .map(|p| {
-                        u32::from_le_bytes(
-                            raw[starts[k] + p * step..starts[k] + p * step + 4]
-                                .try_into()
-                                .unwrap_or_default(),
-                        )
-                    })
-                    .collect();
-            }
-        }
-        other => {
-            return Err(err(
-                Location::Line(line_no),
-                format!("DATA `{other}` is not ascii, binary or binary_compressed"),
-            ));
-        }
+            .scan(0, |acc, f| {
+                let s = *acc;
+                *acc += f.count;
+                Some(s)
+            })
+            .collect();
+        let values_per_point = fields.iter().map(|f| f.count).sum();
+        let mut wanted = xyz.to_vec();
+        wanted.extend(i_int);
+        wanted.extend(i_ring);
+        wanted.extend(i_rgb);
+        wanted.extend(i_rgb3.iter().flatten());
+        let header = CloudHeader {
+            points: Some(n as u64),
+            bounds: None,
+            attributes: Attributes {
+                intensity: i_int.is_some(),
+                ring: i_ring.is_some(),
+                rgb: i_rgb.is_some() || i_rgb3.is_some(),
+                ..Default::default()
+            },
+        };
+        Ok(Self {
+            src,
+            fields,
+            record,
+            n,
+            data,
+            xyz,
+            i_int,
+            i_ring,
+            i_rgb,
+            i_rgb3,
+            rgb_scale,
+            value_starts,
+            values_per_point,
+            wanted,
+            done: 0,
+            line_no,
+            byte_pos: pos,
+            organised: height_v > 1,
+            dropped: 0,
+            warnings,
+            finished: false,
+            header,
+            line: Vec::new(),
+            buf: Vec::new(),
+        })
     }
 
-    let raw_xyz = |p: usize| -> [f64; 3] {
-        [ix, iy, iz].map(|k| {
-            let at = p * record + fields[k].offset;
-            f64::from(f32::from_le_bytes([
-                data[at],
-                data[at + 1],
-                data[at + 2],
-                data[at + 3],
-            ]))
-        })
-    };
-    let xyz = |p: usize| -> [f64; 3] {
-        if fast_xyz {
-            raw_xyz(p)
-        } else {
-            [cols[0][p], cols[1][p], cols[2][p]]
+    pub fn header(&self) -> &CloudHeader {
+        &self.header
+    }
+
+    /// What reading noticed (points left out, bytes ignored); complete once
+    /// [`Self::read_chunk`] has returned `None`.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The next at most `max_points` points (fewer when some are dropped), `None` at the end.
+    pub fn read_chunk(&mut self, max_points: usize) -> Result<Option<PointCloud>, FormatError> {
+        if self.finished {
+            return Ok(None);
         }
-    };
-    let total = if fast_xyz { n } else { cols[0].len() };
-    let finite = |p: usize| xyz(p).iter().all(|v| v.is_finite());
-    let all_finite = (0..total).all(finite);
-    let keep: Vec<usize> = if all_finite {
-        Vec::new() // every point: indices are the identity
-    } else {
-        (0..total).filter(|&p| finite(p)).collect()
-    };
-    let kept = if all_finite { total } else { keep.len() };
-    let src = |i: usize| if all_finite { i } else { keep[i] };
-    let mut cloud = PointCloud::from_position_fn(kept, |i| xyz(src(i)));
-    let col = |k: Option<usize>| k.and_then(slot).map(|c| &cols[c]);
-    cloud.intensity = col(i_int).map(|c| (0..kept).map(|i| c[src(i)] as f32).collect());
-    cloud.ring = col(i_ring).map(|c| {
-        (0..kept)
-            .map(|i| c[src(i)].clamp(0.0, 65535.0) as u16)
-            .collect()
-    });
-    if i_rgb.is_some() {
-        cloud.rgb = Some(
-            (0..kept)
-                .map(|i| {
-                    let v = rgb_packed[src(i)];
-                    [(v >> 16) as u8, (v >> 8) as u8, v as u8]
-                })
-                .collect(),
-        );
-    } else if let Some((r, g, b)) = i_rgb3 {
-        let (cr, cg, cb) = (col(Some(r)), col(Some(g)), col(Some(b)));
-        if let (Some(cr), Some(cg), Some(cb)) = (cr, cg, cb) {
-            let scale = if (0..kept).any(|i| {
-                let p = src(i);
-                cr[p] > 255.0 || cg[p] > 255.0 || cb[p] > 255.0
-            }) {
-                1.0 / 257.0
-            } else {
-                1.0
-            };
-            cloud.rgb = Some(
-                (0..kept)
-                    .map(|i| {
-                        let p = src(i);
-                        [cr[p], cg[p], cb[p]].map(|v| (v * scale).clamp(0.0, 255.0) as u8)
-                    })
-                    .collect(),
+        let take = max_points.max(1).min(self.n - self.done);
+        let mut b = ChunkBuilder::new(self.header.attributes, take.min(1 << 20));
+        let mut rgb3: Vec<[f64; 3]> = Vec::new();
+        match &self.data {
+            Data::Binary => {
+                let bytes = take * self.record;
+                self.buf.resize(bytes, 0);
+                self.src
+                    .read_exact(&mut self.buf)
+                    .map_err(|e| io_err(F, Location::Byte(self.byte_pos), e))?;
+                self.byte_pos += bytes as u64;
+                let (buf, fields, rec) = (&self.buf, &self.fields, self.record);
+                for p in 0..take {
+                    let at = |k: usize| &buf[p * rec + fields[k].offset..];
+                    let v = |k: usize| fields[k].read(at(k));
+                    let bits =
+                        |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
+                    self.push_point(&mut b, &mut rgb3, v, bits);
+                }
+            }
+            Data::Compressed { raw, starts } => {
+                let fields = &self.fields;
+                for p in self.done..self.done + take {
+                    let at = |k: usize| &raw[starts[k] + p * fields[k].size * fields[k].count..];
+                    let v = |k: usize| fields[k].read(at(k));
+                    let bits =
+                        |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
+                    Self::push_with(
+                        self.xyz,
+                        self.i_int,
+                        self.i_ring,
+                        self.i_rgb,
+                        self.i_rgb3,
+                        &mut b,
+                        &mut rgb3,
+                        v,
+                        bits,
+                    );
+                }
+            }
+            Data::Ascii => {
+                let mut got = 0;
+                while got < take {
+                    let line_no = self.line_no + 1;
+                    let len = read_line_limited(&mut self.src, &mut self.line, MAX_LINE)
+                        .map_err(|e| io_err(F, Location::Line(line_no), e))?
+                        .map_err(|()| {
+                            err(Location::Line(line_no), "a data line is longer than 1 MiB")
+                        })?;
+                    if len == 0 {
+                        return Err(err(
+                            Location::Line(line_no),
+                            format!(
+                                "the header says {} points, the data holds {}",
+                                self.n,
+                                self.done + got
+                            ),
+                        ));
+                    }
+                    self.line_no = line_no;
+                    let text = String::from_utf8_lossy(&self.line);
+                    let toks: Vec<&str> = text.split_whitespace().collect();
+                    if toks.is_empty() {
+                        continue;
+                    }
+                    if toks.len() < self.values_per_point {
+                        return Err(err(
+                            Location::Line(line_no),
+                            format!(
+                                "{} values, the fields need {}",
+                                toks.len(),
+                                self.values_per_point
+                            ),
+                        ));
+                    }
+                    let mut bad = None;
+                    let starts = &self.value_starts;
+                    let v = |k: usize| -> f64 {
+                        let t = toks[starts[k]];
+                        t.parse().unwrap_or(f64::NAN)
+                    };
+                    for &k in &self.wanted {
+                        let t = toks[starts[k]];
+                        if t.parse::<f64>().is_err() {
+                            bad = Some(t.to_string());
+                        }
+                    }
+                    if let Some(t) = bad {
+                        return Err(err(
+                            Location::Line(line_no),
+                            format!("`{t}` is not a number"),
+                        ));
+                    }
+                    let fields = &self.fields;
+                    let bits = |k: usize| {
+                        let x = v(k);
+                        if fields[k].kind == b'F' {
+                            (x as f32).to_bits()
+                        } else {
+                            x as u32
+                        }
+                    };
+                    Self::push_with(
+                        self.xyz,
+                        self.i_int,
+                        self.i_ring,
+                        self.i_rgb,
+                        self.i_rgb3,
+                        &mut b,
+                        &mut rgb3,
+                        v,
+                        bits,
+                    );
+                    got += 1;
+                }
+            }
+        }
+        self.done += take;
+        self.dropped += b.dropped;
+        if let Some(rgb) = b.rgb.as_mut().filter(|_| self.i_rgb3.is_some()) {
+            // 8-bit or 16-bit channels: decided on the first chunk, kept for the file.
+            let scale = *self.rgb_scale.get_or_insert_with(|| {
+                if rgb3.iter().flatten().any(|&v| v > 255.0) {
+                    1.0 / 257.0
+                } else {
+                    1.0
+                }
+            });
+            rgb.extend(
+                rgb3.iter()
+                    .map(|c| c.map(|v| (v * scale).clamp(0.0, 255.0) as u8)),
             );
         }
+        if self.done == self.n {
+            self.finish()?;
+        }
+        Ok(Some(b.finish()))
     }
-    Ok(cloud)
+
+    fn push_point(
+        &self,
+        b: &mut ChunkBuilder,
+        rgb3: &mut Vec<[f64; 3]>,
+        v: impl Fn(usize) -> f64,
+        bits: impl Fn(usize) -> u32,
+    ) {
+        Self::push_with(
+            self.xyz,
+            self.i_int,
+            self.i_ring,
+            self.i_rgb,
+            self.i_rgb3,
+            b,
+            rgb3,
+            v,
+            bits,
+        );
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn push_with(
+        xyz: [usize; 3],
+        i_int: Option<usize>,
+        i_ring: Option<usize>,
+        i_rgb: Option<usize>,
+        i_rgb3: Option<[usize; 3]>,
+        b: &mut ChunkBuilder,
+        rgb3: &mut Vec<[f64; 3]>,
+        v: impl Fn(usize) -> f64,
+        bits: impl Fn(usize) -> u32,
+    ) {
+        if !b.accept(xyz.map(&v)) {
+            return;
+        }
+        if let (Some(k), Some(out)) = (i_int, b.intensity.as_mut()) {
+            out.push(v(k) as f32);
+        }
+        if let (Some(k), Some(out)) = (i_ring, b.ring.as_mut()) {
+            let r = v(k);
+            out.push(if r.is_finite() {
+                r.clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            });
+        }
+        if let (Some(k), Some(out)) = (i_rgb, b.rgb.as_mut()) {
+            let c = bits(k);
+            out.push([(c >> 16) as u8, (c >> 8) as u8, c as u8]);
+        }
+        if let Some(c) = i_rgb3 {
+            rgb3.push(c.map(&v));
+        }
+    }
+
+    /// After the last point: ascii lines the header does not count, and the drop count.
+    fn finish(&mut self) -> Result<(), FormatError> {
+        self.finished = true;
+        if matches!(self.data, Data::Ascii) {
+            let mut extra = 0u64;
+            let first_extra = self.line_no + 1;
+            loop {
+                match read_line_limited(&mut self.src, &mut self.line, MAX_LINE) {
+                    Ok(Ok(0)) => break,
+                    Ok(Ok(_)) => {
+                        if !self.line.iter().all(u8::is_ascii_whitespace) {
+                            extra += 1;
+                        }
+                    }
+                    // A line too long to be a point: counted, and the rest not read.
+                    Ok(Err(())) => {
+                        extra += 1;
+                        break;
+                    }
+                    Err(e) => return Err(io_err(F, Location::Line(first_extra), e)),
+                }
+            }
+            if extra > 0 {
+                self.warnings.push(format!(
+                    "{extra} data lines from line {first_extra} on follow the {} points the header announces and were ignored: is POINTS right?",
+                    self.n
+                ));
+            }
+        }
+        if let Some(w) = dropped_warning(self.dropped, self.n as u64, self.organised) {
+            self.warnings.push(w);
+        }
+        Ok(())
+    }
 }
 
 /// Writes a binary PCD with x y z (relative to nothing: absolute f32 unless the cloud's
 /// origin is large, then F8 doubles), intensity, ring, azimuth_deg, time_us (absolute, F8),
 /// return.
 pub fn write_pcd(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()> {
-    let big = cloud.origin.iter().any(|v| v.abs() >= 1e4);
+    let big = needs_f8(cloud);
+    write_pcd_header(out, &cloud.len().to_string(), big)?;
+    write_pcd_points(out, cloud, big)
+}
+
+/// Whether a cloud's x, y, z need doubles in a PCD.
+pub fn needs_f8(cloud: &PointCloud) -> bool {
+    cloud.origin.iter().any(|v| v.abs() >= 1e4)
+}
+
+/// The header of [`write_pcd`] with `count` (digits) as WIDTH and POINTS.
+pub fn write_pcd_header(out: &mut impl Write, count: &str, big: bool) -> std::io::Result<()> {
     let xyz_size = if big { 8 } else { 4 };
-    let n = cloud.len();
     writeln!(
         out,
         "# .PCD v0.7 - Point Cloud Data file format (written by tiepoint)"
@@ -455,8 +693,18 @@ pub fn write_pcd(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()
     writeln!(out, "COUNT 1 1 1 1 1 1 1 1")?;
     writeln!(
         out,
-        "WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary"
-    )?;
+        "WIDTH {count}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {count}\nDATA binary"
+    )
+}
+
+/// The records of [`write_pcd`] for `cloud`'s points.
+pub fn write_pcd_points(
+    out: &mut impl Write,
+    cloud: &PointCloud,
+    big: bool,
+) -> std::io::Result<()> {
+    let xyz_size = if big { 8 } else { 4 };
+    let n = cloud.len();
     let start = cloud.meta.start_time_us.unwrap_or(0) as f64;
     let mut buf = Vec::with_capacity(n * (3 * xyz_size + 19));
     for i in 0..n {
@@ -525,6 +773,18 @@ mod tests {
         let c = read_pcd(&header).unwrap();
         assert_eq!(c.positions, a.positions);
         assert_eq!(c.intensity, a.intensity);
+
+        // Bytes after the compressed block are reported with their number.
+        header.extend_from_slice(&[0; 7]);
+        let mut r = PcdReader::new(&header[..], header.len() as u64).unwrap();
+        while r.read_chunk(1).unwrap().is_some() {}
+        assert!(
+            r.warnings()
+                .iter()
+                .any(|w| w.contains("7 bytes follow the compressed block of")),
+            "{:?}",
+            r.warnings()
+        );
     }
 
     #[test]

@@ -1,13 +1,21 @@
 //! PLY (Stanford): `ascii`, `binary_little_endian`, `binary_big_endian`. Reads the `vertex`
 //! element's x, y, z, intensity-like and red/green/blue properties; other elements and list
 //! properties are skipped correctly.
+//!
+//! [`PlyReader`] streams the vertices chunk by chunk. Vertices with a non-finite coordinate
+//! are left out and counted; data the header does not account for (bytes or values after
+//! the last element) is reported.
 
-use std::io::Write;
+use std::io::{BufRead, Read, Write};
 
+use super::chunk::{
+    Attributes, ChunkBuilder, CloudHeader, dropped_warning, io_err, read_line_limited,
+};
 use super::{FormatError, Location, is_intensity};
 use crate::cloud::PointCloud;
 
 const F: &str = "PLY";
+const MAX_LINE: usize = 1 << 20;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Scalar {
@@ -88,204 +96,445 @@ fn err(loc: Location, m: impl Into<String>) -> FormatError {
     FormatError::new(F, loc, m)
 }
 
+/// Parses a PLY file's bytes, whole.
 pub fn read_ply(bytes: &[u8]) -> Result<PointCloud, FormatError> {
-    if !bytes.starts_with(b"ply") {
-        return Err(err(Location::Byte(0), "the file does not start with `ply`"));
-    }
-    let mut pos = 0;
-    let mut line_no = 0;
-    let mut format = None;
-    let mut elements: Vec<Element> = Vec::new();
-    loop {
-        let nl = bytes[pos..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .ok_or_else(|| err(Location::Line(line_no + 1), "the header has no end_header"))?;
-        line_no += 1;
-        let line = String::from_utf8_lossy(&bytes[pos..pos + nl])
-            .trim()
-            .to_string();
-        pos += nl + 1;
-        let t: Vec<&str> = line.split_whitespace().collect();
-        match t.first().copied() {
-            Some("end_header") => break,
-            Some("format") => format = t.get(1).map(|s| s.to_string()),
-            Some("element") => {
-                let count = t
-                    .get(2)
-                    .and_then(|c| c.parse().ok())
-                    .ok_or_else(|| err(Location::Line(line_no), "element without a count"))?;
-                elements.push(Element {
-                    name: t.get(1).unwrap_or(&"").to_string(),
-                    count,
-                    props: Vec::new(),
-                });
-            }
-            Some("property") => {
-                let e = elements
-                    .last_mut()
-                    .ok_or_else(|| err(Location::Line(line_no), "property before any element"))?;
-                let bad = || {
+    let mut r = PlyReader::new(bytes, bytes.len() as u64)?;
+    super::read_all_chunks(|max| r.read_chunk(max))
+}
+
+/// A PLY file read chunk by chunk.
+pub struct PlyReader<R> {
+    src: R,
+    ascii: bool,
+    be: bool,
+    elements: Vec<Element>,
+    vertex: Option<usize>,
+    xyz: [usize; 3],
+    ii: Option<usize>,
+    rgb: Option<[usize; 3]>,
+    rgb_scale: f64,
+    /// The element read next (all before it are done).
+    next_element: usize,
+    done: usize,
+    byte_pos: u64,
+    total_len: u64,
+    /// Ascii: the current line and how far into it the values are taken.
+    line: String,
+    cursor: usize,
+    line_no: usize,
+    raw: Vec<u8>,
+    vals: Vec<f64>,
+    dropped: u64,
+    warnings: Vec<String>,
+    finished: bool,
+    header: CloudHeader,
+}
+
+impl<R: BufRead> PlyReader<R> {
+    /// Reads the header; `total_len` is the whole file's size.
+    pub fn new(mut src: R, total_len: u64) -> Result<Self, FormatError> {
+        let mut pos = 0u64;
+        let mut line_no = 0;
+        let mut format = None;
+        let mut elements: Vec<Element> = Vec::new();
+        let mut raw = Vec::new();
+        loop {
+            let got = read_line_limited(&mut src, &mut raw, MAX_LINE)
+                .map_err(|e| io_err(F, Location::Line(line_no + 1), e))?
+                .map_err(|()| {
                     err(
-                        Location::Line(line_no),
-                        format!("unknown property type in `{line}`"),
+                        Location::Line(line_no + 1),
+                        "a header line is longer than 1 MiB",
                     )
-                };
-                if t.get(1) == Some(&"list") {
-                    let count = Scalar::parse(t.get(2).unwrap_or(&"")).ok_or_else(bad)?;
-                    let item = Scalar::parse(t.get(3).unwrap_or(&"")).ok_or_else(bad)?;
-                    e.props.push(Property {
-                        name: t.get(4).unwrap_or(&"").to_string(),
-                        kind: item,
-                        list: Some(count),
-                    });
-                } else {
-                    let kind = Scalar::parse(t.get(1).unwrap_or(&"")).ok_or_else(bad)?;
-                    e.props.push(Property {
-                        name: t.get(2).unwrap_or(&"").to_ascii_lowercase(),
-                        kind,
-                        list: None,
+                })?;
+            if line_no == 0 && !raw.starts_with(b"ply") {
+                return Err(err(Location::Byte(0), "the file does not start with `ply`"));
+            }
+            if got == 0 || raw.last() != Some(&b'\n') {
+                return Err(err(
+                    Location::Line(line_no + 1),
+                    "the header has no end_header",
+                ));
+            }
+            line_no += 1;
+            pos += got as u64;
+            let line = String::from_utf8_lossy(&raw).trim().to_string();
+            let t: Vec<&str> = line.split_whitespace().collect();
+            match t.first().copied() {
+                Some("end_header") => break,
+                Some("format") => format = t.get(1).map(|s| s.to_string()),
+                Some("element") => {
+                    let count = t
+                        .get(2)
+                        .and_then(|c| c.parse().ok())
+                        .ok_or_else(|| err(Location::Line(line_no), "element without a count"))?;
+                    elements.push(Element {
+                        name: t.get(1).unwrap_or(&"").to_string(),
+                        count,
+                        props: Vec::new(),
                     });
                 }
-            }
-            _ => {} // ply, comment, obj_info
-        }
-    }
-    let (ascii, be) = match format.as_deref() {
-        Some("ascii") => (true, false),
-        Some("binary_little_endian") => (false, false),
-        Some("binary_big_endian") => (false, true),
-        other => return Err(err(Location::None, format!("unsupported format {other:?}"))),
-    };
-    let data = &bytes[pos..];
-    let mut xyz = Vec::new();
-    let (mut intensity, mut rgb) = (Vec::new(), Vec::new());
-    let mut cursor = 0usize;
-    let mut tokens = if ascii {
-        Some(
-            std::str::from_utf8(data)
-                .map_err(|_| err(Location::Byte(pos as u64), "ascii data is not text"))?
-                .split_ascii_whitespace(),
-        )
-    } else {
-        None
-    };
-    for e in &elements {
-        let is_vertex = e.name == "vertex";
-        let find = |n: &[&str]| e.props.iter().position(|p| n.contains(&p.name.as_str()));
-        let (ix, iy, iz) = (find(&["x"]), find(&["y"]), find(&["z"]));
-        let ii = e.props.iter().position(|p| is_intensity(&p.name));
-        let (ir, ig, ib) = (
-            find(&["red", "r"]),
-            find(&["green", "g"]),
-            find(&["blue", "b"]),
-        );
-        if is_vertex && (ix.is_none() || iy.is_none() || iz.is_none()) {
-            return Err(err(Location::None, "the vertex element has no x, y, z"));
-        }
-        // A binary element of fixed-size scalars cannot have more items than bytes left.
-        let fixed: Option<usize> = e
-            .props
-            .iter()
-            .map(|p| p.list.is_none().then_some(p.kind.size()))
-            .sum();
-        if let (false, Some(sz)) = (ascii, fixed)
-            && e.count.saturating_mul(sz) > data.len() - cursor.min(data.len())
-        {
-            return Err(err(
-                Location::Byte((pos + data.len()) as u64),
-                format!(
-                    "the file ends before the {} {} items the header announces",
-                    e.count, e.name
-                ),
-            ));
-        }
-        let mut vals = vec![0.0f64; e.props.len()];
-        for item in 0..e.count {
-            for (k, p) in e.props.iter().enumerate() {
-                if let Some(toks) = tokens.as_mut() {
-                    let mut next = || -> Result<f64, FormatError> {
-                        let tok = toks.next().ok_or_else(|| {
-                            err(
-                                Location::None,
-                                format!("the data ends in {} item {item}", e.name),
-                            )
-                        })?;
-                        tok.parse().map_err(|_| {
-                            err(
-                                Location::None,
-                                format!("`{tok}` in {} item {item} is not a number", e.name),
-                            )
-                        })
-                    };
-                    if p.list.is_some() {
-                        let n = next()? as usize;
-                        for _ in 0..n {
-                            next()?;
-                        }
-                    } else {
-                        vals[k] = next()?;
-                    }
-                } else {
-                    let at = (pos + cursor) as u64;
-                    let short = || {
+                Some("property") => {
+                    let e = elements.last_mut().ok_or_else(|| {
+                        err(Location::Line(line_no), "property before any element")
+                    })?;
+                    let bad = || {
                         err(
-                            Location::Byte(at),
-                            format!("the file ends in {} item {item}", e.name),
+                            Location::Line(line_no),
+                            format!("unknown property type in `{line}`"),
                         )
                     };
-                    if let Some(ct) = p.list {
-                        let c = data.get(cursor..cursor + ct.size()).ok_or_else(short)?;
-                        let n = ct.read(c, be).max(0.0) as usize;
-                        cursor += ct.size();
-                        let skip = n.checked_mul(p.kind.size()).ok_or_else(short)?;
-                        if cursor + skip > data.len() {
-                            return Err(short());
-                        }
-                        cursor += skip;
+                    if t.get(1) == Some(&"list") {
+                        let count = Scalar::parse(t.get(2).unwrap_or(&"")).ok_or_else(bad)?;
+                        let item = Scalar::parse(t.get(3).unwrap_or(&"")).ok_or_else(bad)?;
+                        e.props.push(Property {
+                            name: t.get(4).unwrap_or(&"").to_string(),
+                            kind: item,
+                            list: Some(count),
+                        });
                     } else {
-                        let b = data.get(cursor..cursor + p.kind.size()).ok_or_else(short)?;
-                        vals[k] = p.kind.read(b, be);
-                        cursor += p.kind.size();
+                        let kind = Scalar::parse(t.get(1).unwrap_or(&"")).ok_or_else(bad)?;
+                        e.props.push(Property {
+                            name: t.get(2).unwrap_or(&"").to_ascii_lowercase(),
+                            kind,
+                            list: None,
+                        });
                     }
                 }
+                _ => {} // ply, comment, obj_info
             }
-            if is_vertex {
-                let (x, y, z) = (
-                    vals[ix.unwrap_or(0)],
-                    vals[iy.unwrap_or(0)],
-                    vals[iz.unwrap_or(0)],
-                );
-                if x.is_finite() && y.is_finite() && z.is_finite() {
-                    xyz.push([x, y, z]);
-                    if let Some(i) = ii {
-                        intensity.push(vals[i] as f32);
-                    }
-                    if let (Some(r), Some(g), Some(b)) = (ir, ig, ib) {
-                        let scale = if e.props[r].kind.size() > 1 {
-                            1.0 / 257.0
-                        } else {
-                            1.0
-                        };
-                        rgb.push([r, g, b].map(|k| (vals[k] * scale).clamp(0.0, 255.0) as u8));
-                    }
+        }
+        let (ascii, be) = match format.as_deref() {
+            Some("ascii") => (true, false),
+            Some("binary_little_endian") => (false, false),
+            Some("binary_big_endian") => (false, true),
+            other => return Err(err(Location::None, format!("unsupported format {other:?}"))),
+        };
+        let vertex = elements.iter().position(|e| e.name == "vertex");
+        let (mut xyz, mut ii, mut rgb, mut rgb_scale) = ([0; 3], None, None, 1.0);
+        if let Some(v) = vertex {
+            let e = &elements[v];
+            let find = |n: &[&str]| {
+                e.props
+                    .iter()
+                    .position(|p| p.list.is_none() && n.contains(&p.name.as_str()))
+            };
+            xyz = match (find(&["x"]), find(&["y"]), find(&["z"])) {
+                (Some(x), Some(y), Some(z)) => [x, y, z],
+                _ => return Err(err(Location::None, "the vertex element has no x, y, z")),
+            };
+            ii = e
+                .props
+                .iter()
+                .position(|p| p.list.is_none() && is_intensity(&p.name));
+            if let (Some(r), Some(g), Some(b)) = (
+                find(&["red", "r"]),
+                find(&["green", "g"]),
+                find(&["blue", "b"]),
+            ) {
+                rgb = Some([r, g, b]);
+                if e.props[r].kind.size() > 1 {
+                    rgb_scale = 1.0 / 257.0;
                 }
             }
         }
+        // Binary elements of fixed-size scalars cannot have more items than bytes left.
+        if !ascii {
+            let data_len = total_len.saturating_sub(pos);
+            let mut need = 0u64;
+            for e in &elements {
+                let Some(sz) = e.fixed_size() else { break };
+                need = need.saturating_add((e.count as u64).saturating_mul(sz as u64));
+                if need > data_len {
+                    return Err(err(
+                        Location::Byte(total_len),
+                        format!(
+                            "the file ends before the {} {} items the header announces",
+                            e.count, e.name
+                        ),
+                    ));
+                }
+            }
+        }
+        let max_props = elements.iter().map(|e| e.props.len()).max().unwrap_or(0);
+        let header = CloudHeader {
+            points: Some(vertex.map_or(0, |v| elements[v].count as u64)),
+            bounds: None,
+            attributes: Attributes {
+                intensity: ii.is_some(),
+                rgb: rgb.is_some(),
+                ..Default::default()
+            },
+        };
+        Ok(Self {
+            src,
+            ascii,
+            be,
+            elements,
+            vertex,
+            xyz,
+            ii,
+            rgb,
+            rgb_scale,
+            next_element: 0,
+            done: 0,
+            byte_pos: pos,
+            total_len,
+            line: String::new(),
+            cursor: 0,
+            line_no,
+            raw,
+            vals: vec![0.0; max_props],
+            dropped: 0,
+            warnings: Vec::new(),
+            finished: false,
+            header,
+        })
     }
-    let mut cloud = PointCloud::from_f64_positions(&xyz);
-    cloud.intensity = (!intensity.is_empty()).then_some(intensity);
-    cloud.rgb = (!rgb.is_empty()).then_some(rgb);
-    Ok(cloud)
+
+    pub fn header(&self) -> &CloudHeader {
+        &self.header
+    }
+
+    /// What reading noticed; complete once [`Self::read_chunk`] has returned `None`.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The next at most `max_points` vertices (fewer when some are dropped), `None` at the end.
+    pub fn read_chunk(&mut self, max_points: usize) -> Result<Option<PointCloud>, FormatError> {
+        if self.finished {
+            return Ok(None);
+        }
+        let Some(v) = self.vertex else {
+            self.skip_elements(self.elements.len())?;
+            self.finish()?;
+            return Ok(None);
+        };
+        self.skip_elements(v)?;
+        let count = self.elements[v].count;
+        let take = max_points.max(1).min(count - self.done);
+        let mut b = ChunkBuilder::new(self.header.attributes, take.min(1 << 20));
+        for _ in 0..take {
+            self.read_item(v, self.done)?;
+            let vals = &self.vals;
+            if b.accept(self.xyz.map(|k| vals[k])) {
+                if let (Some(i), Some(out)) = (self.ii, b.intensity.as_mut()) {
+                    out.push(vals[i] as f32);
+                }
+                if let (Some(c), Some(out)) = (self.rgb, b.rgb.as_mut()) {
+                    let s = self.rgb_scale;
+                    out.push(c.map(|k| {
+                        let x = vals[k] * s;
+                        if x.is_finite() {
+                            x.clamp(0.0, 255.0) as u8
+                        } else {
+                            0
+                        }
+                    }));
+                }
+            }
+            self.done += 1;
+        }
+        self.dropped += b.dropped;
+        if self.done == count {
+            self.next_element = v + 1;
+            self.skip_elements(self.elements.len())?;
+            self.finish()?;
+        }
+        Ok(Some(b.finish()))
+    }
+
+    /// Reads and discards the elements from `next_element` up to `until`.
+    fn skip_elements(&mut self, until: usize) -> Result<(), FormatError> {
+        while self.next_element < until {
+            let e = self.next_element;
+            for item in 0..self.elements[e].count {
+                self.read_item(e, item)?;
+            }
+            self.next_element += 1;
+        }
+        Ok(())
+    }
+
+    /// Reads item `item` of element `e` into `vals` (list properties are skipped).
+    fn read_item(&mut self, e: usize, item: usize) -> Result<(), FormatError> {
+        for k in 0..self.elements[e].props.len() {
+            let (kind, list) = {
+                let p = &self.elements[e].props[k];
+                (p.kind, p.list)
+            };
+            if let Some(ct) = list {
+                let n = self.scalar(ct, e, item)?;
+                if !(0.0..=f64::from(u32::MAX)).contains(&n) {
+                    return Err(self.here(format!(
+                        "list `{}` of {} item {item} has {n} entries",
+                        self.elements[e].props[k].name, self.elements[e].name
+                    )));
+                }
+                let n = n as u64;
+                if self.ascii {
+                    for _ in 0..n {
+                        self.scalar(kind, e, item)?;
+                    }
+                } else {
+                    let skip = n * kind.size() as u64;
+                    if self.byte_pos + skip > self.total_len {
+                        return Err(self.short(e, item));
+                    }
+                    let skipped =
+                        std::io::copy(&mut (&mut self.src).take(skip), &mut std::io::sink())
+                            .map_err(|x| io_err(F, Location::Byte(self.byte_pos), x))?;
+                    if skipped < skip {
+                        return Err(self.short(e, item));
+                    }
+                    self.byte_pos += skip;
+                }
+            } else {
+                self.vals[k] = self.scalar(kind, e, item)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn short(&self, e: usize, item: usize) -> FormatError {
+        err(
+            Location::Byte(self.byte_pos),
+            format!(
+                "the file ends in {} item {item} of the {} the header announces",
+                self.elements[e].name, self.elements[e].count
+            ),
+        )
+    }
+
+    fn here(&self, m: String) -> FormatError {
+        if self.ascii {
+            err(Location::Line(self.line_no), m)
+        } else {
+            err(Location::Byte(self.byte_pos), m)
+        }
+    }
+
+    fn scalar(&mut self, kind: Scalar, e: usize, item: usize) -> Result<f64, FormatError> {
+        if !self.ascii {
+            let n = kind.size();
+            let mut b = [0u8; 8];
+            self.src.read_exact(&mut b[..n]).map_err(|x| {
+                if x.kind() == std::io::ErrorKind::UnexpectedEof {
+                    self.short(e, item)
+                } else {
+                    io_err(F, Location::Byte(self.byte_pos), x)
+                }
+            })?;
+            self.byte_pos += n as u64;
+            return Ok(kind.read(&b, self.be));
+        }
+        loop {
+            let rest = &self.line[self.cursor..];
+            let start = rest.len() - rest.trim_start().len();
+            let rest = &rest[start..];
+            if !rest.is_empty() {
+                let len = rest
+                    .find(|c: char| c.is_ascii_whitespace())
+                    .unwrap_or(rest.len());
+                let tok = &rest[..len];
+                self.cursor += start + len;
+                return tok.parse().map_err(|_| {
+                    err(
+                        Location::Line(self.line_no),
+                        format!(
+                            "`{tok}` in {} item {item} is not a number",
+                            self.elements[e].name
+                        ),
+                    )
+                });
+            }
+            if !self.next_line()? {
+                return Err(err(
+                    Location::Line(self.line_no),
+                    format!(
+                        "the data ends in {} item {item} of the {} the header announces",
+                        self.elements[e].name, self.elements[e].count
+                    ),
+                ));
+            }
+        }
+    }
+
+    /// Ascii: the next line into `line`; false at the end of the file.
+    fn next_line(&mut self) -> Result<bool, FormatError> {
+        let got = read_line_limited(&mut self.src, &mut self.raw, MAX_LINE)
+            .map_err(|x| io_err(F, Location::Line(self.line_no + 1), x))?
+            .map_err(|()| {
+                err(
+                    Location::Line(self.line_no + 1),
+                    "a data line is longer than 1 MiB",
+                )
+            })?;
+        if got == 0 {
+            return Ok(false);
+        }
+        self.line_no += 1;
+        self.line = String::from_utf8(std::mem::take(&mut self.raw))
+            .map_err(|_| err(Location::Line(self.line_no), "ascii data is not text"))?;
+        self.cursor = 0;
+        Ok(true)
+    }
+
+    /// After the last element: data the header does not account for, and the drop count.
+    fn finish(&mut self) -> Result<(), FormatError> {
+        self.finished = true;
+        if self.ascii {
+            let mut extra = self.line[self.cursor..].split_whitespace().count() as u64;
+            let from = self.line_no;
+            while self.next_line()? {
+                extra += self.line.split_whitespace().count() as u64;
+            }
+            if extra > 0 {
+                self.warnings.push(format!(
+                    "{extra} values from line {from} on follow the elements the header announces and were ignored: are the element counts right?"
+                ));
+            }
+        } else {
+            let extra = self.total_len.saturating_sub(self.byte_pos);
+            if extra > 0 {
+                self.warnings.push(format!(
+                    "{extra} bytes from byte {} on follow the elements the header announces and were ignored: are the element counts right?",
+                    self.byte_pos
+                ));
+            }
+        }
+        let total = self.vertex.map_or(0, |v| self.elements[v].count as u64);
+        if let Some(w) = dropped_warning(self.dropped, total, false) {
+            self.warnings.push(w);
+        }
+        Ok(())
+    }
+}
+
+impl Element {
+    /// The size of one item when every property is a fixed-size scalar.
+    fn fixed_size(&self) -> Option<usize> {
+        self.props
+            .iter()
+            .map(|p| p.list.is_none().then_some(p.kind.size()))
+            .sum()
+    }
 }
 
 /// Writes binary little-endian PLY: double x y z, float intensity, uchar red green blue.
 pub fn write_ply(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()> {
+    write_ply_header(out, &cloud.len().to_string())?;
+    write_ply_points(out, cloud)
+}
+
+/// The header of [`write_ply`] with `count` (digits) vertices.
+pub fn write_ply_header(out: &mut impl Write, count: &str) -> std::io::Result<()> {
     writeln!(
         out,
         "ply\nformat binary_little_endian 1.0\ncomment written by tiepoint"
     )?;
-    writeln!(out, "element vertex {}", cloud.len())?;
+    writeln!(out, "element vertex {count}")?;
     writeln!(
         out,
         "property double x\nproperty double y\nproperty double z\nproperty float intensity"
@@ -293,7 +542,11 @@ pub fn write_ply(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()
     writeln!(
         out,
         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header"
-    )?;
+    )
+}
+
+/// The vertex records of [`write_ply`] for `cloud`'s points.
+pub fn write_ply_points(out: &mut impl Write, cloud: &PointCloud) -> std::io::Result<()> {
     let mut buf = Vec::with_capacity(cloud.len() * 31);
     for i in 0..cloud.len() {
         for v in cloud.position_f64(i) {
