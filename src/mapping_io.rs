@@ -50,7 +50,7 @@ impl MapClouds for Mapper {
 
 /// Runs `write(partial)` on a partial file beside `output` and renames it to `output` when
 /// it succeeds; on any error the partial file is removed and `output` is left as it was.
-fn via_partial<T>(
+pub(crate) fn via_partial<T>(
     output: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
@@ -125,16 +125,19 @@ pub fn map_frames_to_file(
         let mut total = 0u64;
         let mut mapped = Vec::new();
         for k in range.clone() {
-            let cloud = source.frame(k, decode)?;
-            // In chunks: a reused buffer instead of a mapped copy of the whole cloud.
-            for part in (0..cloud.len())
-                .step_by(CHUNK)
-                .map(|a| a..(a + CHUNK).min(cloud.len()))
-            {
-                mapper.map_range(&cloud, part.clone(), &mut mapped);
-                sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+            // A cloud file is streamed from its reader chunk by chunk (a capture's frame is
+            // one chunk); each chunk is mapped in parts into a reused buffer.
+            let mut chunks = source.chunks(k, decode, CHUNK)?;
+            while let Some(cloud) = chunks.next_chunk()? {
+                for part in (0..cloud.len())
+                    .step_by(CHUNK)
+                    .map(|a| a..(a + CHUNK).min(cloud.len()))
+                {
+                    mapper.map_range(&cloud, part.clone(), &mut mapped);
+                    sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+                }
+                total += cloud.len() as u64;
             }
-            total += cloud.len() as u64;
             if progress(k, total).is_break() {
                 bail!("mapping was cancelled; nothing was written");
             }
@@ -357,9 +360,20 @@ impl Sink {
     }
 }
 
+/// What [`map_table`] did: rows mapped, and rows left out because their x, y or z is not a
+/// finite number within ±1e10 (with the first such line).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TableMapped {
+    pub rows: u64,
+    pub skipped: u64,
+    pub first_skipped_line: Option<usize>,
+}
+
 /// Tracks and other tables: every row keeps its columns and gains the mapped three; x, y, z
-/// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row.
-pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result<u64> {
+/// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row. A row whose
+/// x, y or z is not finite (NaN, inf) or absurd is left out and counted: no non-finite
+/// coordinate is ever written.
+pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result<TableMapped> {
     let file =
         std::fs::File::open(input).with_context(|| format!("cannot read {}", input.display()))?;
     let mut lines = std::io::BufReader::new(file).lines();
@@ -397,6 +411,7 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
         let c = mapper.columns();
         writeln!(w, "{header},{},{},{}", c[0], c[1], c[2])?;
         let mut n = 0u64;
+        let (mut skipped, mut first_skipped_line) = (0u64, None);
         for (k, line) in lines.enumerate() {
             let line = line?;
             if line.trim().is_empty() || line.starts_with('#') {
@@ -414,7 +429,17 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
                     )
                 })
             };
-            let m = mapper.map([num(ix)?, num(iy)?, num(iz)?]);
+            let p = [num(ix)?, num(iy)?, num(iz)?];
+            let m = mapper.map(p);
+            let usable = |v: &[f64; 3]| {
+                v.iter()
+                    .all(|c| c.is_finite() && c.abs() <= tiepoint_cloud::formats::MAX_ABS_COORD)
+            };
+            if !usable(&p) || !m.iter().all(|c| c.is_finite()) {
+                skipped += 1;
+                first_skipped_line.get_or_insert(k + 2);
+                continue;
+            }
             let mut out = line;
             let decimals = if mapper.crs == OutputCrs::Wgs84 { 9 } else { 4 };
             out.push(',');
@@ -428,6 +453,10 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             n += 1;
         }
         w.flush()?;
-        Ok(n)
+        Ok(TableMapped {
+            rows: n,
+            skipped,
+            first_skipped_line,
+        })
     })
 }

@@ -409,10 +409,13 @@ fn frames_round_trip_through_every_output_format() {
         if ext != "las" {
             std::fs::write(&path, &bytes).unwrap();
         }
-        let back = open_path(&path, &OpenOptions::default(), &mut go).unwrap();
-        let CloudSource::Cloud { cloud, format, .. } = back else {
-            panic!("{ext}: not a cloud")
-        };
+        let mut back = open_path(&path, &OpenOptions::default(), &mut go).unwrap();
+        assert!(
+            matches!(back, CloudSource::Cloud { .. }),
+            "{ext}: not a cloud"
+        );
+        let format = back.format();
+        let cloud = back.frame(0, &DecodeOptions::default()).unwrap();
         assert_eq!(format.name(), ext);
         assert_eq!(cloud.len(), frame.len(), "{ext}");
         for i in (0..frame.len()).step_by(97) {
@@ -443,9 +446,8 @@ fn real_las_and_laz_files() {
     )
     .unwrap();
     assert_eq!(s.format(), Format::Laz);
-    let CloudSource::Cloud { cloud, .. } = s else {
-        panic!()
-    };
+    let mut s = s;
+    let cloud = s.frame(0, &DecodeOptions::default()).unwrap();
     assert_eq!(cloud.len(), 110_000);
     assert!(cloud.rgb.is_some() && cloud.time_offset_us.is_some());
     let (lo, hi) = cloud.bounds().unwrap();
@@ -459,9 +461,8 @@ fn real_las_and_laz_files() {
         &mut go,
     )
     .unwrap();
-    let CloudSource::Cloud { cloud, .. } = s else {
-        panic!()
-    };
+    let mut s = s;
+    let cloud = s.frame(0, &DecodeOptions::default()).unwrap();
     assert_eq!(cloud.len(), 5380);
     let (lo, _) = cloud.bounds().unwrap();
     assert!((-94.7..-94.6).contains(&lo[0]));

@@ -82,8 +82,15 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         if ext != "csv" {
             bail!("a CSV table maps to a CSV table: give -o OUT.csv");
         }
-        let n = map_table(&args.input, &args.output, &mapper)?;
-        eprintln!("{n} rows mapped to {}", args.output.display());
+        let t = map_table(&args.input, &args.output, &mapper)?;
+        if let (true, Some(line)) = (t.skipped > 0, t.first_skipped_line) {
+            eprintln!(
+                "warning: {}: {} rows (the first on line {line}) have an x, y or z that is not a finite number and were left out",
+                args.input.display(),
+                t.skipped
+            );
+        }
+        eprintln!("{} rows mapped to {}", t.rows, args.output.display());
         return Ok(());
     }
     let options = tiepoint_cloud::OpenOptions::default();
@@ -114,6 +121,9 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     )?;
     if many {
         eprintln!();
+    }
+    for w in source.read_warnings() {
+        eprintln!("warning: {}: {w}", source.path().display());
     }
     let what = if matches!(source, CloudSource::Capture { .. }) {
         format!("{} frames, ", range.len())

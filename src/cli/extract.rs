@@ -1,14 +1,14 @@
 //! `tiepoint extract`: one frame to CSV, PCD, PLY or LAS.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::Args;
-use tiepoint_cloud::PointCloud;
-use tiepoint_cloud::formats::{csv, las, pcd, ply};
+use tiepoint_cloud::DEFAULT_CHUNK;
+use tiepoint_cloud::formats::writer::CloudWriter;
 
 use super::cloud_args::InputArgs;
-use super::write_output_bytes;
+use crate::mapping_io::via_partial;
 
 #[derive(Args, Debug)]
 pub struct ExtractArgs {
@@ -35,32 +35,24 @@ pub fn run(args: &ExtractArgs) -> anyhow::Result<()> {
         );
     }
     let (mut source, options) = args.input.open()?;
-    let cloud = source.frame(args.frame, &options.decode)?;
-    write_cloud(&args.output, &ext, &cloud)?;
+    // Chunk by chunk from the reader to the writer: memory is bounded by a chunk, not by
+    // the cloud.
+    let mut chunks = source.chunks(args.frame, &options.decode, DEFAULT_CHUNK)?;
+    let count = via_partial(&args.output, |tmp| {
+        let mut w = CloudWriter::create(tmp, &ext)?;
+        while let Some(chunk) = chunks.next_chunk()? {
+            w.write(chunk)?;
+        }
+        Ok(w.finish()?)
+    })?;
+    drop(chunks);
+    for w in source.read_warnings() {
+        eprintln!("warning: {}: {w}", source.path().display());
+    }
     eprintln!(
-        "frame {} ({} points) written to {}",
+        "frame {} ({count} points) written to {}",
         args.frame,
-        cloud.len(),
         args.output.display()
     );
     Ok(())
-}
-
-pub fn write_cloud(path: &Path, ext: &str, cloud: &PointCloud) -> anyhow::Result<()> {
-    let mut bytes = Vec::new();
-    match ext {
-        "csv" => csv::write_csv(&mut bytes, cloud)?,
-        "pcd" => pcd::write_pcd(&mut bytes, cloud)?,
-        "ply" => ply::write_ply(&mut bytes, cloud)?,
-        "las" => {
-            // The las crate writes to a path: write beside the target, then rename.
-            let tmp = path.with_extension("las.partial");
-            las::write_las(&tmp, cloud)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            return std::fs::rename(&tmp, path)
-                .with_context(|| format!("cannot write {}", path.display()));
-        }
-        _ => bail!("unsupported output format .{ext}"),
-    }
-    write_output_bytes(path, &bytes)
 }

@@ -4,8 +4,9 @@ use std::fmt::Write as _;
 
 use clap::Args;
 use serde_json::json;
+use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::velodyne::NmeaSentence;
-use tiepoint_cloud::{CloudSource, PointCloud};
+use tiepoint_cloud::{CloudSource, CloudStats};
 
 use super::cloud_args::InputArgs;
 
@@ -19,36 +20,49 @@ pub struct InfoArgs {
 }
 
 pub fn run(args: &InfoArgs) -> anyhow::Result<()> {
-    let (source, _) = args.input.open()?;
+    let (mut source, options) = args.input.open()?;
+    let stats = cloud_stats(&mut source, &options.decode)?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&info_json(&source))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&info_json(&source, stats.as_ref()))?
+        );
     } else {
-        print!("{}", info_text(&source));
+        print!("{}", info_text(&source, stats.as_ref()));
+    }
+    for w in source.read_warnings() {
+        eprintln!("warning: {}: {w}", source.path().display());
     }
     Ok(())
+}
+
+/// A cloud's figures: the header's where it states them (LAS/LAZ: count and bounds, no
+/// point read), else one streamed pass (memory bounded by a chunk). `None` for captures.
+pub fn cloud_stats(
+    source: &mut CloudSource,
+    decode: &DecodeOptions,
+) -> anyhow::Result<Option<CloudStats>> {
+    Ok(match source {
+        CloudSource::Capture { .. } => None,
+        CloudSource::Cloud { .. } => Some(source.stats(0, decode)?),
+    })
 }
 
 fn utc(us: i64) -> String {
     tiepoint_cloud::time::format_utc_us(us)
 }
 
-fn cloud_summary(c: &PointCloud) -> serde_json::Value {
-    let bounds = c.bounds().map(|(lo, hi)| json!({"min": lo, "max": hi}));
+fn cloud_summary(c: &CloudStats) -> serde_json::Value {
+    let bounds = c.bounds.map(|(lo, hi)| json!({"min": lo, "max": hi}));
     json!({
-        "points": c.len(),
+        "points": c.points,
         "bounds_m": bounds,
-        "attributes": {
-            "intensity": c.intensity.is_some(),
-            "ring": c.ring.is_some(),
-            "azimuth": c.azimuth_deg.is_some(),
-            "time": c.time_offset_us.is_some(),
-            "return": c.return_type.is_some(),
-            "rgb": c.rgb.is_some(),
-        },
+        "from_header": c.from_header,
+        "attributes": c.attributes,
     })
 }
 
-pub fn info_json(source: &CloudSource) -> serde_json::Value {
+pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json::Value {
     match source {
         CloudSource::Capture {
             format, capture, ..
@@ -78,19 +92,31 @@ pub fn info_json(source: &CloudSource) -> serde_json::Value {
                 "warnings": i.warnings,
             })
         }
-        CloudSource::Cloud { format, cloud, .. } => {
-            let mut v = cloud_summary(cloud);
+        CloudSource::Cloud {
+            format, warnings, ..
+        } => {
+            let empty = CloudStats {
+                points: 0,
+                bounds: None,
+                attributes: Default::default(),
+                start_time_us: None,
+                end_time_us: None,
+                from_header: false,
+            };
+            let c = stats.unwrap_or(&empty);
+            let mut v = cloud_summary(c);
             v["format"] = json!(format.name());
             v["sensor_model"] = json!(null);
             v["return_mode"] = json!(null);
             v["frame_count"] = json!(1);
-            v["frames"] = json!([{"index": 0, "points": cloud.len(), "start_time_us": cloud.meta.start_time_us, "end_time_us": cloud.meta.end_time_us}]);
+            v["frames"] = json!([{"index": 0, "points": c.points, "start_time_us": c.start_time_us, "end_time_us": c.end_time_us}]);
+            v["warnings"] = json!(warnings);
             v
         }
     }
 }
 
-pub fn info_text(source: &CloudSource) -> String {
+pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
     let mut o = String::new();
     let _ = writeln!(
         o,
@@ -162,22 +188,29 @@ pub fn info_text(source: &CloudSource) -> String {
                 let _ = writeln!(o, "warning:  {w}");
             }
         }
-        CloudSource::Cloud { cloud, .. } => {
-            let _ = writeln!(o, "points:   {}", cloud.len());
-            if let Some((lo, hi)) = cloud.bounds() {
+        CloudSource::Cloud { .. } => {
+            let Some(c) = stats else { return o };
+            let said = if c.from_header {
+                " (from the header)"
+            } else {
+                ""
+            };
+            let _ = writeln!(o, "points:   {}{said}", c.points);
+            if let Some((lo, hi)) = c.bounds {
                 let _ = writeln!(
                     o,
-                    "bounds:   x {:.3}..{:.3}, y {:.3}..{:.3}, z {:.3}..{:.3}",
+                    "bounds:   x {:.3}..{:.3}, y {:.3}..{:.3}, z {:.3}..{:.3}{said}",
                     lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
                 );
             }
+            let a = c.attributes;
             let attrs: Vec<&str> = [
-                ("intensity", cloud.intensity.is_some()),
-                ("ring", cloud.ring.is_some()),
-                ("azimuth", cloud.azimuth_deg.is_some()),
-                ("time", cloud.time_offset_us.is_some()),
-                ("return", cloud.return_type.is_some()),
-                ("rgb", cloud.rgb.is_some()),
+                ("intensity", a.intensity),
+                ("ring", a.ring),
+                ("azimuth", a.azimuth),
+                ("time", a.time),
+                ("return", a.return_type),
+                ("rgb", a.rgb),
             ]
             .into_iter()
             .filter_map(|(n, b)| b.then_some(n))

@@ -12,8 +12,13 @@ use std::time::Instant;
 use eframe::egui;
 use tiepoint_cloud::background::{STATIC_SHARE, VOXEL_M, moving_mask};
 use tiepoint_cloud::velodyne::DecodeOptions;
-use tiepoint_cloud::{FrameMeta, OpenOptions, PointCloud, open_path};
+use tiepoint_cloud::{Decimation, FrameMeta, OpenOptions, PointCloud, open_path};
 use tiepoint_render::{Layer, PackedPoints};
+
+/// The most points of a cloud file the view holds: above it, every k-th point is shown
+/// (k = the smallest power of two that fits), and the frame line says so. About 1.2 GB of
+/// memory for the cloud, its GPU copy and the picking grid.
+pub const VIEW_BUDGET_POINTS: usize = 20_000_000;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FrameRequest {
@@ -33,6 +38,10 @@ pub struct LoadedFrames {
     /// Height of the ground under the sensor (5th percentile within 15 m), metres.
     pub ground_z: f32,
     pub load_ms: f64,
+    /// Set when a cloud above [`VIEW_BUDGET_POINTS`] is shown thinned.
+    pub decimation: Option<Decimation>,
+    /// What reading the file noticed (points left out, data the header does not count).
+    pub warnings: Vec<String>,
 }
 
 enum Reply {
@@ -191,9 +200,16 @@ fn worker(
         let last = (first + request.count.max(1)).min(frames);
         let mut clouds: Vec<PointCloud> = Vec::new();
         let mut failed = None;
+        let mut decimation = None;
+        let mut warnings = Vec::new();
         for k in first..last {
-            match source.frame(k, &DecodeOptions::default()) {
-                Ok(c) => clouds.push(c),
+            // A capture's frame whole; a cloud file streamed and thinned to the budget.
+            match source.frame_view(k, &DecodeOptions::default(), VIEW_BUDGET_POINTS) {
+                Ok((c, d)) => {
+                    decimation = decimation.or(d);
+                    warnings.extend(source.read_warnings().iter().cloned());
+                    clouds.push(c);
+                }
                 Err(e) => {
                     failed = Some(format!("frame {}: {e}.", k + 1));
                     break;
@@ -231,6 +247,8 @@ fn worker(
             points: Arc::new(points),
             ground_z,
             load_ms: started.elapsed().as_secs_f64() * 1e3,
+            decimation,
+            warnings,
         })));
     }
 }

@@ -163,7 +163,11 @@ impl MapDialog {
                             }
                         },
                     )?;
-                    Ok(format!("{points} points written to {}.", out.display()))
+                    let mut note = format!("{points} points written to {}.", out.display());
+                    for w in source.read_warnings() {
+                        note.push_str(&format!(" Warning: {w}."));
+                    }
+                    Ok(note)
                 };
                 let _ = tx.send(run().map_err(|e| format!("{e:#}.")));
             });

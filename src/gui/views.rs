@@ -16,6 +16,16 @@ use super::point_view::{Marker, Picked};
 
 /// A frame's start time: UTC clock time, or µs past the hour when the capture did not say
 /// which hour.
+/// The frame line's note for a cloud shown thinned.
+pub(super) fn decimation_note(d: tiepoint_cloud::Decimation) -> String {
+    format!(
+        "showing 1 in {} of {} points (the view holds at most {} M; picking and the fit use the points shown)",
+        d.every,
+        d.total,
+        super::frames::VIEW_BUDGET_POINTS / 1_000_000
+    )
+}
+
 fn format_frame_time(t_us: i64, utc: bool) -> String {
     let s = t_us.rem_euclid(86_400_000_000);
     let (h, m, sec) = (
@@ -236,6 +246,12 @@ impl App {
                 },
                 c.load_ms
             ));
+            if let Some(d) = c.decimation {
+                ui.label(decimation_note(d));
+            }
+            for w in &c.warnings {
+                ui.colored_label(egui::Color32::from_rgb(230, 160, 40), format!("⚠ {w}"));
+            }
         }
     }
 

@@ -115,8 +115,9 @@ pub struct CloudStats {
     pub from_header: bool,
 }
 
-/// Points read per chunk when a caller does not choose.
-pub const DEFAULT_CHUNK: usize = 1 << 20;
+/// Points read per chunk when a caller does not choose: about 60 MB of peak memory for a
+/// LAS file (the `las` crate's points are large), whatever the file's size.
+pub const DEFAULT_CHUNK: usize = 1 << 18;
 
 impl CloudSource {
     pub fn format(&self) -> Format {

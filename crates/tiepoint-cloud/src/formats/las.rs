@@ -348,10 +348,13 @@ pub fn write_las_points(
                 .intensity
                 .as_ref()
                 .map_or(0, |v| v[i].clamp(0.0, 65535.0) as u16),
-            gps_time: cloud
-                .time_offset_us
-                .as_ref()
-                .map(|t| (start + f64::from(t[i])) * 1e-6),
+            // Point format 1 has a GPS time: 0 for a cloud without times.
+            gps_time: Some(
+                cloud
+                    .time_offset_us
+                    .as_ref()
+                    .map_or(0.0, |t| (start + f64::from(t[i])) * 1e-6),
+            ),
             user_data: cloud.ring.as_ref().map_or(0, |r| r[i].min(255) as u8),
             ..Default::default()
         };
