@@ -63,7 +63,7 @@ const STALE_PARTIAL: std::time::Duration = std::time::Duration::from_secs(60);
 /// not published and the error says so: of two runs to one output, the first to finish
 /// wins and the other fails. First removes partial files beside `output` that runs killed
 /// before (dead processes, untouched for a minute), with a note on stderr.
-fn via_partial<T>(
+pub(crate) fn via_partial<T>(
     output: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
@@ -176,17 +176,20 @@ pub fn map_frames_to_file(
         let mut total = 0u64;
         let mut mapped = Vec::new();
         for k in range.clone() {
-            let cloud = source.frame(k, decode)?;
-            // In chunks: a reused buffer instead of a mapped copy of the whole cloud.
-            for part in (0..cloud.len())
-                .step_by(CHUNK)
-                .map(|a| a..(a + CHUNK).min(cloud.len()))
-            {
-                interrupt::check()?;
-                mapper.map_range(&cloud, part.clone(), &mut mapped);
-                sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+            // A cloud file is streamed from its reader chunk by chunk (a capture's frame is
+            // one chunk); each chunk is mapped in parts into a reused buffer.
+            let mut chunks = source.chunks(k, decode, CHUNK)?;
+            while let Some(cloud) = chunks.next_chunk()? {
+                for part in (0..cloud.len())
+                    .step_by(CHUNK)
+                    .map(|a| a..(a + CHUNK).min(cloud.len()))
+                {
+                    interrupt::check()?;
+                    mapper.map_range(&cloud, part.clone(), &mut mapped);
+                    sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+                }
+                total += cloud.len() as u64;
             }
-            total += cloud.len() as u64;
             if progress(k, total).is_break() {
                 bail!("the mapping was cancelled");
             }
@@ -410,9 +413,20 @@ impl Sink {
     }
 }
 
+/// What [`map_table`] did: rows mapped, and rows left out because their x, y or z is not a
+/// finite number within ±1e10 (with the first such line).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TableMapped {
+    pub rows: u64,
+    pub skipped: u64,
+    pub first_skipped_line: Option<usize>,
+}
+
 /// Tracks and other tables: every row keeps its columns and gains the mapped three; x, y, z
-/// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row.
-pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result<u64> {
+/// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row. A row whose
+/// x, y or z is not finite (NaN, inf) or absurd is left out and counted: no non-finite
+/// coordinate is ever written.
+pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result<TableMapped> {
     let file =
         std::fs::File::open(input).with_context(|| format!("cannot read {}", input.display()))?;
     let mut lines = std::io::BufReader::new(file).lines();
@@ -450,6 +464,7 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
         let c = mapper.columns();
         writeln!(w, "{header},{},{},{}", c[0], c[1], c[2])?;
         let mut n = 0u64;
+        let (mut skipped, mut first_skipped_line) = (0u64, None);
         for (k, line) in lines.enumerate() {
             interrupt::check()?;
             let line = line?;
@@ -459,17 +474,28 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             let f: Vec<&str> = line.split(',').collect();
             let num = |i: usize| -> anyhow::Result<f64> {
                 let s = f.get(i).map(|s| s.trim().trim_matches('"')).unwrap_or("");
-                match s.parse::<f64>() {
-                    Ok(v) if v.is_finite() => Ok(v),
-                    _ => Err(anyhow::anyhow!(
-                        "{}, line {}: column `{}` must be a finite number, found `{s}` (a row without a position has no place on the Earth: drop it first)",
+                // Text that is not a number is refused; NaN or inf parse and are left out
+                // below, counted.
+                s.parse().map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}, line {}: column `{}` must be a number, found `{s}`",
                         input.display(),
                         k + 2,
                         names[i]
-                    )),
-                }
+                    )
+                })
             };
-            let m = mapper.map([num(ix)?, num(iy)?, num(iz)?]);
+            let p = [num(ix)?, num(iy)?, num(iz)?];
+            let m = mapper.map(p);
+            let usable = |v: &[f64; 3]| {
+                v.iter()
+                    .all(|c| c.is_finite() && c.abs() <= tiepoint_cloud::formats::MAX_ABS_COORD)
+            };
+            if !usable(&p) || !m.iter().all(|c| c.is_finite()) {
+                skipped += 1;
+                first_skipped_line.get_or_insert(k + 2);
+                continue;
+            }
             let mut out = line;
             let decimals = if mapper.crs == OutputCrs::Wgs84 { 9 } else { 4 };
             out.push(',');
@@ -483,6 +509,10 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             n += 1;
         }
         w.flush()?;
-        Ok(n)
+        Ok(TableMapped {
+            rows: n,
+            skipped,
+            first_skipped_line,
+        })
     })
 }

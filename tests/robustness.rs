@@ -28,6 +28,8 @@ enum Expect {
     Refused(&'static str),
     /// A valid input: exit 0, finite outputs.
     Accepted,
+    /// Damaged but usable: exit 0 with a warning on stderr holding `needle`, finite outputs.
+    Warned(&'static str),
     /// Either a result or a refusal is right (a gross blunder in a fit), but it must return.
     Returns,
 }
@@ -160,6 +162,13 @@ fn judge(case: &Case, counts: &mut Counts) {
                 counts
                     .wrong
                     .push(format!("{id}: refused a valid input: {stderr}"));
+            }
+        }
+        Expect::Warned(needle) => {
+            if !ok || !stderr.contains(needle) {
+                counts.wrong.push(format!(
+                    "{id}: expected exit 0 with a warning naming {needle:?}, got {code:?}: {stderr}"
+                ));
             }
         }
         Expect::Returns => {
@@ -495,15 +504,16 @@ fn document_cases(dir: &Path, cases: &mut Vec<Case>) {
     }
 }
 
-/// Track tables (`apply` on a CSV of LiDAR positions): a row without a finite position is
-/// refused with its line, never mapped to NaN.
+/// Track tables (`apply` on a CSV of LiDAR positions): a row whose position is not a number
+/// is refused with its line; NaN or inf rows are left out with a warning that counts them,
+/// never mapped to NaN.
 fn table_cases(dir: &Path, cases: &mut Vec<Case>) {
     let good = good_document(dir);
     let calib = dir.join("tables-calib.json");
     std::fs::write(&calib, good.to_string()).unwrap();
     let rows = [
-        ("NaN x", "1,NaN,2,-3", Expect::Refused("line 3")),
-        ("inf y", "1,5,inf,-3", Expect::Refused("line 3")),
+        ("NaN x", "1,NaN,2,-3", Expect::Warned("left out")),
+        ("inf y", "1,5,inf,-3", Expect::Warned("left out")),
         ("empty z", "1,5,2,", Expect::Refused("line 3")),
         ("text", "1,5,two,-3", Expect::Refused("line 3")),
         ("good", "1,5,2,-3", Expect::Accepted),

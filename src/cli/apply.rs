@@ -86,8 +86,16 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         }
         // A signal or a closed pipe stops the mapping, which removes its partial file.
         interrupt::stop_on_interrupt_or_closed_pipe();
-        let n = map_table(&args.input, &args.output, &mapper)?;
-        let _ = writeln!(stderr(), "{n} rows mapped to {}", args.output.display());
+        let t = map_table(&args.input, &args.output, &mapper)?;
+        if let (true, Some(line)) = (t.skipped > 0, t.first_skipped_line) {
+            let _ = writeln!(
+                stderr(),
+                "warning: {}: {} rows (the first on line {line}) have an x, y or z that is not a finite number and were left out",
+                args.input.display(),
+                t.skipped
+            );
+        }
+        let _ = writeln!(stderr(), "{} rows mapped to {}", t.rows, args.output.display());
         return Ok(());
     }
     let options = tiepoint_cloud::OpenOptions::default();
@@ -125,6 +133,9 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         let _ = writeln!(stderr());
     }
     let total = total?;
+    for w in source.read_warnings() {
+        let _ = writeln!(stderr(), "warning: {}: {w}", source.path().display());
+    }
     let what = if matches!(source, CloudSource::Capture { .. }) {
         format!("{} frames, ", range.len())
     } else {
