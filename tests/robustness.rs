@@ -3,7 +3,8 @@
 //! and nonsense accepted with exit 0.
 //!
 //! Families: pairs (fit, analyze), calibration documents (export, apply, refine, sync), track
-//! tables (apply), clock offsets (sync). Each case says what a user should get: a refusal (exit ≠ 0 with a sentence
+//! tables (apply), point clouds with damaged headers and points and damaged captures (info,
+//! extract, apply), clock offsets (sync). Each case says what a user should get: a refusal (exit ≠ 0 with a sentence
 //! naming the file), or success (a valid run, with finite outputs).
 
 use std::io::Read;
@@ -28,7 +29,7 @@ enum Expect {
     Refused(&'static str),
     /// A valid input: exit 0, finite outputs.
     Accepted,
-    /// Damaged but usable: exit 0 with a warning on stderr holding `needle`, finite outputs.
+    /// Damaged but usable: exit 0 with a warning holding `needle`, finite outputs.
     Warned(&'static str),
     /// Either a result or a refusal is right (a gross blunder in a fit), but it must return.
     Returns,
@@ -68,6 +69,15 @@ fn s(p: &Path) -> String {
 fn run_guarded(args: &[String]) -> Option<(Option<i32>, String, String)> {
     let binary = std::env::var_os("TIEPOINT_UNDER_TEST")
         .unwrap_or_else(|| env!("CARGO_BIN_EXE_tiepoint").into());
+    run_binary(&binary, args)
+}
+
+/// Makes a case's input with this build (whatever build is under test).
+fn run_setup(args: &[String]) -> Option<(Option<i32>, String, String)> {
+    run_binary(env!("CARGO_BIN_EXE_tiepoint").as_ref(), args)
+}
+
+fn run_binary(binary: &std::ffi::OsStr, args: &[String]) -> Option<(Option<i32>, String, String)> {
     let mut child = Command::new(binary)
         .args(args)
         .stdin(Stdio::null())
@@ -165,7 +175,8 @@ fn judge(case: &Case, counts: &mut Counts) {
             }
         }
         Expect::Warned(needle) => {
-            if !ok || !stderr.contains(needle) {
+            // `info` prints its warnings in its report (stdout), the others on stderr.
+            if !ok || !(stderr.contains(needle) || stdout.contains(needle)) {
                 counts.wrong.push(format!(
                     "{id}: expected exit 0 with a warning naming {needle:?}, got {code:?}: {stderr}"
                 ));
@@ -312,7 +323,7 @@ fn good_document(dir: &Path) -> serde_json::Value {
         "-o".into(),
         s(&out),
     ];
-    let (code, _, stderr) = run_guarded(&args).expect("fit returns");
+    let (code, _, stderr) = run_setup(&args).expect("fit returns");
     assert_eq!(code, Some(0), "{stderr}");
     serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
 }
@@ -539,6 +550,237 @@ fn table_cases(dir: &Path, cases: &mut Vec<Case>) {
     }
 }
 
+/// Point clouds with damaged headers or points, through `info`, `extract` and `apply`.
+fn cloud_cases(dir: &Path, cases: &mut Vec<Case>) {
+    let good = good_document(dir);
+    let calib = dir.join("clouds-calib.json");
+    std::fs::write(&calib, good.to_string()).unwrap();
+    // A small LAS written by tiepoint itself, then damaged in its header.
+    let csv = dir.join("small.csv");
+    let mut rows = String::from("x,y,z,intensity\n");
+    for i in 0..200 {
+        let a = f64::from(i) * 0.3;
+        rows.push_str(&format!(
+            "{:.3},{:.3},{:.3},{}\n",
+            20.0 * a.cos(),
+            20.0 * a.sin(),
+            -3.0 + 0.01 * f64::from(i),
+            i % 100
+        ));
+    }
+    std::fs::write(&csv, &rows).unwrap();
+    let las = dir.join("small.las");
+    let made =
+        run_setup(&["extract".into(), s(&csv), "-o".into(), s(&las)]).expect("extract returns");
+    assert_eq!(made.0, Some(0), "{}", made.2);
+    let las_bytes = std::fs::read(&las).unwrap();
+    let patched = |name: &str, at: usize, bytes: &[u8]| -> PathBuf {
+        let mut b = las_bytes.clone();
+        b[at..at + bytes.len()].copy_from_slice(bytes);
+        let p = dir.join(name);
+        std::fs::write(&p, b).unwrap();
+        p
+    };
+    // LAS 1.2 header: point count (u32) at 107, scale factors (f64) at 131, offsets at 155.
+    let mut inputs: Vec<(String, PathBuf, Expect)> = vec![
+        (
+            "LAS x scale NaN".into(),
+            patched("nan-scale.las", 131, &f64::NAN.to_le_bytes()),
+            Expect::Refused("scale"),
+        ),
+        (
+            "LAS z scale 0".into(),
+            patched("zero-scale.las", 147, &0f64.to_le_bytes()),
+            Expect::Refused("scale"),
+        ),
+        (
+            "LAS y scale 1e308".into(),
+            patched("huge-scale.las", 139, &1e308f64.to_le_bytes()),
+            Expect::Refused("scale"),
+        ),
+        (
+            "LAS x offset inf".into(),
+            patched("inf-offset.las", 155, &f64::INFINITY.to_le_bytes()),
+            Expect::Refused("offset"),
+        ),
+        (
+            "LAS 4e9 points claimed".into(),
+            patched("many.las", 107, &u32::MAX.to_le_bytes()),
+            Expect::Refused("many.las"),
+        ),
+        (
+            "LAS cut in half".into(),
+            {
+                let p = dir.join("half.las");
+                std::fs::write(&p, &las_bytes[..las_bytes.len() / 2]).unwrap();
+                p
+            },
+            Expect::Returns,
+        ),
+    ];
+    let text = |name: &str, body: &str| -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        p
+    };
+    let pcd = |w: usize, h: usize, n: usize, data: &str| {
+        format!(
+            "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {w}\nHEIGHT {h}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA ascii\n{data}"
+        )
+    };
+    let three = "1 2 -3\n10 4 -2.5\n30 20 -3.3\n";
+    inputs.extend([
+        ("PCD WIDTH×HEIGHT ≠ POINTS".into(), text("wh.pcd", &pcd(3, 2, 3, three)), Expect::Refused("wh.pcd")),
+        ("PCD POINTS above the data".into(), text("short.pcd", &pcd(5, 1, 5, three)), Expect::Refused("short.pcd")),
+        ("PCD data beyond POINTS".into(), text("long.pcd", &pcd(2, 1, 2, three)), Expect::Warned("long.pcd")),
+        ("PCD NaN points".into(), text("nan.pcd", &pcd(3, 1, 3, "nan nan nan\n10 4 -2.5\n30 20 -3.3\n")), Expect::Warned("left out")),
+        ("CSV cloud NaN row".into(), text("nan.xyz", "1 2 -3\nNaN 4 -2.5\n30 20 -3.3\n"), Expect::Warned("left out")),
+        ("CSV cloud 1e300 row".into(), text("huge.xyz", "1 2 -3\n1e300 4 -2.5\n30 20 -3.3\n"), Expect::Warned("left out")),
+        ("PLY more vertices than data".into(), text("short.ply", "ply\nformat ascii 1.0\nelement vertex 9\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 -3\n10 4 -2.5\n"), Expect::Refused("short.ply")),
+        ("PLY inf vertex".into(), text("inf.ply", "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\ninf 2 -3\n10 4 -2.5\n"), Expect::Warned("left out")),
+        ("empty file".into(), text("empty.pcd", ""), Expect::Refused("empty.pcd")),
+        ("binary garbage".into(), text("garbage.las", "LASF\u{1}\u{2}garbage"), Expect::Refused("garbage.las")),
+    ]);
+    for (k, (name, input, expect)) in inputs.into_iter().enumerate() {
+        let warned_or_returns = |e: Expect| {
+            if matches!(e, Expect::Refused(_)) {
+                e
+            } else {
+                Expect::Returns
+            }
+        };
+        cases.push(Case {
+            family: "clouds",
+            name: format!("info: {name}"),
+            args: vec!["info".into(), s(&input)],
+            // info reads a LAS header only: it may not see damaged points.
+            expect: warned_or_returns(expect),
+            outputs: vec![],
+        });
+        for ext in ["csv", "las"] {
+            let out = dir.join(format!("cloud{k}.extract.{ext}"));
+            cases.push(Case {
+                family: "clouds",
+                name: format!("extract to {ext}: {name}"),
+                args: vec!["extract".into(), s(&input), "-o".into(), s(&out)],
+                expect,
+                outputs: vec![out],
+            });
+        }
+        let out = dir.join(format!("cloud{k}.mapped.csv"));
+        cases.push(Case {
+            family: "clouds",
+            name: format!("apply: {name}"),
+            args: vec![
+                "apply".into(),
+                "--calib".into(),
+                s(&calib),
+                s(&input),
+                "-o".into(),
+                s(&out),
+            ],
+            expect,
+            outputs: vec![out],
+        });
+    }
+}
+
+/// The sample capture damaged: record lengths broken mid-file, cut ends, flipped bytes.
+fn capture_cases(dir: &Path, cases: &mut Vec<Case>) {
+    let pcap = std::fs::read(sample("site/ne.pcap")).unwrap();
+    let mut damaged: Vec<(String, Vec<u8>, Expect)> = Vec::new();
+    // Walk the classic pcap records (24-byte file header, 16-byte record headers).
+    let mut records = Vec::new();
+    let mut at = 24;
+    while at + 16 <= pcap.len() {
+        records.push(at);
+        let len = u32::from_le_bytes(pcap[at + 8..at + 12].try_into().unwrap()) as usize;
+        at += 16 + len;
+    }
+    for (which, value) in [
+        (records.len() / 2, 0xFFFF_FFF0u32),
+        (records.len() / 3, 7),
+        (records.len() / 4, 1_000_000),
+    ] {
+        let mut b = pcap.clone();
+        b[records[which] + 8..records[which] + 12].copy_from_slice(&value.to_le_bytes());
+        damaged.push((
+            format!("record {which} length {value}"),
+            b,
+            Expect::Warned("byte"),
+        ));
+    }
+    for cut in [pcap.len() - 1, pcap.len() / 2 + 3, 24 + 16 + 5, 10] {
+        let expect = if cut < 24 {
+            Expect::Refused("cut")
+        } else {
+            Expect::Returns
+        };
+        damaged.push((format!("cut at byte {cut}"), pcap[..cut].to_vec(), expect));
+    }
+    let mut seed: u64 = 15;
+    for round in 0..6 {
+        let mut b = pcap.clone();
+        for _ in 0..(20 << round) {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let i = (seed >> 33) as usize % b.len();
+            b[i] ^= (seed >> 7) as u8 | 1;
+        }
+        damaged.push((format!("{} flipped bytes", 20 << round), b, Expect::Returns));
+    }
+    let good = good_document(dir);
+    let calib = dir.join("captures-calib.json");
+    std::fs::write(&calib, good.to_string()).unwrap();
+    for (k, (name, bytes, expect)) in damaged.into_iter().enumerate() {
+        let input = dir.join(format!("damaged{k}.pcap"));
+        std::fs::write(&input, bytes).unwrap();
+        cases.push(Case {
+            family: "captures",
+            name: format!("info: {name}"),
+            args: vec!["info".into(), s(&input)],
+            expect,
+            outputs: vec![],
+        });
+        let out = dir.join(format!("damaged{k}.csv"));
+        let lenient = if matches!(expect, Expect::Refused(_)) {
+            expect
+        } else {
+            Expect::Returns
+        };
+        cases.push(Case {
+            family: "captures",
+            name: format!("extract frame 1: {name}"),
+            args: vec![
+                "extract".into(),
+                s(&input),
+                "--frame".into(),
+                "1".into(),
+                "-o".into(),
+                s(&out),
+            ],
+            expect: lenient,
+            outputs: vec![out],
+        });
+        let out = dir.join(format!("damaged{k}.mapped.csv"));
+        cases.push(Case {
+            family: "captures",
+            name: format!("apply: {name}"),
+            args: vec![
+                "apply".into(),
+                "--calib".into(),
+                s(&calib),
+                s(&input),
+                "-o".into(),
+                s(&out),
+            ],
+            expect: lenient,
+            outputs: vec![out],
+        });
+    }
+}
+
 fn offset_cases(cases: &mut Vec<Case>) {
     let (ne, sw) = (s(&sample("site/ne.pcap")), s(&sample("site/sw.pcap")));
     for bad in ["NaN", "inf", "-inf", "1e300", "abc"] {
@@ -571,6 +813,8 @@ fn no_input_hangs_panics_leaks_non_finite_numbers_or_is_taken_for_sense() {
     pair_cases(dir.path(), &mut cases);
     document_cases(dir.path(), &mut cases);
     table_cases(dir.path(), &mut cases);
+    cloud_cases(dir.path(), &mut cases);
+    capture_cases(dir.path(), &mut cases);
     offset_cases(&mut cases);
     let mut counts = Counts::default();
     for case in &cases {
