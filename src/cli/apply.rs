@@ -95,7 +95,12 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
                 t.skipped
             );
         }
-        let _ = writeln!(stderr(), "{} rows mapped to {}", t.rows, args.output.display());
+        let _ = writeln!(
+            stderr(),
+            "{} rows mapped to {}",
+            t.rows,
+            args.output.display()
+        );
         return Ok(());
     }
     let options = tiepoint_cloud::OpenOptions::default();
