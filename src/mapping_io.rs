@@ -160,7 +160,7 @@ fn las_point(
 
 /// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
 /// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
-/// points so far)` is called after each frame; `Break` cancels.
+/// points so far)` is called after each chunk and each frame; `Break` cancels.
 pub fn map_frames_to_file(
     source: &mut CloudSource,
     range: std::ops::Range<usize>,
@@ -189,6 +189,11 @@ pub fn map_frames_to_file(
                     sink.write(&cloud, part, &mapped, k, mapper.crs)?;
                 }
                 total += cloud.len() as u64;
+                // Per chunk too: a single big cloud is one frame, and the window's Cancel
+                // and progress must not wait for all of it.
+                if progress(k, total).is_break() {
+                    bail!("the mapping was cancelled");
+                }
             }
             if progress(k, total).is_break() {
                 bail!("the mapping was cancelled");

@@ -69,6 +69,9 @@ pub struct Project {
     pub basemap: Option<TileSource>,
     #[serde(default)]
     pub view: ViewState,
+    /// What opening it changed or noticed (pairs off the Earth turned off), for the window.
+    #[serde(skip)]
+    pub load_warnings: Vec<String>,
 }
 
 impl Project {
@@ -84,6 +87,7 @@ impl Project {
                 accumulate: 3,
                 ..ViewState::default()
             },
+            load_warnings: Vec::new(),
         }
     }
 
@@ -121,7 +125,7 @@ impl Project {
         if v["format"].as_str() != Some(FORMAT) {
             bail!("its \"format\" is not \"{FORMAT}\"");
         }
-        let project: Self = match v["version"].as_u64() {
+        let mut project: Self = match v["version"].as_u64() {
             Some(1) => from_version_1(&v, dir)?,
             Some(2) => serde_json::from_value(v)?,
             Some(n) => bail!(
@@ -133,20 +137,33 @@ impl Project {
         Ok(project)
     }
 
-    /// Refuses what a hand edit can break and the fit would take for sense: references off
-    /// the Earth, non-finite LiDAR points, clock offsets or refined matrices.
-    fn validate(&self) -> anyhow::Result<()> {
-        let check_pair = |p: &Pair, whose: &str| -> anyhow::Result<()> {
-            tiepoint_core::geodesy::check_lat_lon_h(p.lat_deg, p.lon_deg, p.h_m)
-                .map_err(|m| anyhow::anyhow!("{whose} pair `{}`: {m}", p.id))?;
+    /// Refuses what no edit can mean (non-finite LiDAR points, clock offsets, refined
+    /// matrices) and turns off pairs whose reference is off the Earth (a hand edit, or an
+    /// older tiepoint that took longitudes up to 360°), saying which in `load_warnings`:
+    /// the project still opens, so they can be corrected in the pair editor.
+    fn validate(&mut self) -> anyhow::Result<()> {
+        let mut warnings = Vec::new();
+        let mut check_pair = |p: &mut Pair, whose: &str| -> anyhow::Result<()> {
             if !p.point_in_lidar.iter().flatten().all(|v| v.is_finite()) {
                 bail!("{whose} pair `{}`: its LiDAR point is not finite", p.id);
             }
+            if let Err(m) = tiepoint_core::geodesy::check_lat_lon_h(p.lat_deg, p.lon_deg, p.h_m) {
+                if !(p.lat_deg.is_finite() && p.lon_deg.is_finite()) {
+                    bail!("{whose} pair `{}`: {m}", p.id);
+                }
+                if p.enabled {
+                    p.enabled = false;
+                    warnings.push(format!(
+                        "{whose} pair `{}`: {m}; it was turned off: correct it in the pair editor",
+                        p.id
+                    ));
+                }
+            }
             Ok(())
         };
-        for s in &self.sensors {
+        for s in &mut self.sensors {
             let whose = format!("sensor `{}`,", s.name);
-            for p in &s.pairs {
+            for p in &mut s.pairs {
                 check_pair(p, &whose)?;
             }
             if !s.clock_offset_us.is_finite() {
@@ -164,9 +181,10 @@ impl Project {
                 );
             }
         }
-        for p in &self.survey {
+        for p in &mut self.survey {
             check_pair(p, "survey")?;
         }
+        self.load_warnings = warnings;
         Ok(())
     }
 
@@ -432,25 +450,34 @@ mod tests {
     }
 
     #[test]
-    fn a_hand_edited_project_with_a_pair_off_the_earth_is_refused_naming_it() {
+    fn a_pair_off_the_earth_in_a_project_is_turned_off_and_named() {
         let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
         let p = Project::open(&site.join("project.json")).unwrap();
+        assert!(p.load_warnings.is_empty(), "{:?}", p.load_warnings);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bad.json");
         let mut bad = p.clone();
         bad.sensors[0].pairs[0].lon_deg = 200.0;
-        std::fs::write(&path, bad.to_json(&path)).unwrap();
-        let e = format!("{:#}", Project::open(&path).unwrap_err());
-        assert!(
-            e.contains("bad.json") && e.contains(&p.sensors[0].pairs[0].id),
-            "{e}"
-        );
-        assert!(e.contains("longitude 200"), "{e}");
-        let mut bad = p.clone();
         bad.survey[0].h_m = Some(1e9);
         std::fs::write(&path, bad.to_json(&path)).unwrap();
-        let e = format!("{:#}", Project::open(&path).unwrap_err());
-        assert!(e.contains(&p.survey[0].id) && e.contains("height"), "{e}");
+        let back = Project::open(&path).unwrap();
+        assert!(!back.sensors[0].pairs[0].enabled);
+        assert!(!back.survey[0].enabled);
+        let said = back.load_warnings.join("\n");
+        assert!(
+            said.contains(&p.sensors[0].pairs[0].id) && said.contains("longitude 200"),
+            "{said}"
+        );
+        assert!(
+            said.contains(&p.survey[0].id) && said.contains("height"),
+            "{said}"
+        );
+        // A LiDAR point that is not a number cannot be corrected: the file is refused.
+        let text =
+            bad.to_json(&path)
+                .replacen("\"point_in_lidar\": [", "\"point_in_lidar\": [1e999, ", 1);
+        std::fs::write(&path, text).unwrap();
+        assert!(Project::open(&path).is_err());
     }
 
     #[test]

@@ -167,11 +167,32 @@ mod signals {
     use super::*;
     use std::os::unix::process::ExitStatusExt;
 
-    /// Starts an apply of the whole NE capture to `out`, waits until it writes its partial
-    /// file and sends it `signal`.
+    /// Starts an apply of a track table fed through a named pipe to `out`, so that the run
+    /// is certainly still going (blocked reading its next row) when it gets `signal` — a
+    /// capture could be mapped completely before a loaded machine delivers the signal.
+    /// Waits until it writes its partial file, signals it, then sends one more row.
     fn apply_and_signal(calib: &Path, out: &Path, signal: i32) -> (Output, PathBuf) {
+        use std::io::Write;
         let dir = out.parent().unwrap();
-        let child = spawn_apply(calib, "wgs84", out);
+        let fifo = dir.join("tracks-fifo.csv");
+        let _ = std::fs::remove_file(&fifo);
+        let c_path = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: a NUL-terminated path; mkfifo only creates a file.
+        assert_eq!(unsafe { libc::mkfifo(c_path.as_ptr(), 0o600) }, 0);
+        let child = bin()
+            .args(["apply", "--calib"])
+            .arg(calib)
+            .arg(&fifo)
+            .arg("-o")
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Opening the pipe's writing end waits for the child to open it for reading.
+        let mut rows = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+        rows.write_all(b"track,x,y,z\n1,10,4,-2.5\n").unwrap();
+        rows.flush().unwrap();
         let start = Instant::now();
         let partial = loop {
             if let Some(p) = files_with(dir, ".partial-").pop() {
@@ -183,7 +204,14 @@ mod signals {
         let pid = i32::try_from(child.id()).unwrap();
         // SAFETY: signals the child this test started.
         assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
-        (wait(child, "apply"), partial)
+        std::thread::sleep(Duration::from_millis(200));
+        // The next row wakes the reader, which then sees the signal (after SIGKILL nobody
+        // reads: the write fails, which is fine).
+        let _ = rows.write_all(b"2,11,4,-2.5\n");
+        drop(rows);
+        let o = wait(child, "apply");
+        let _ = std::fs::remove_file(&fifo);
+        (o, partial)
     }
 
     #[test]
@@ -198,8 +226,7 @@ mod signals {
             let out = dir.path().join("mapped.csv");
             let (o, partial) = apply_and_signal(&calib, &out, signal);
             let err = text(&o.stderr);
-            // The signal comes a millisecond after the partial file appears, long before
-            // the mapping (22 frames, 0.8 M points) is done.
+            // The run is blocked on its input when the signal comes (see apply_and_signal).
             assert_eq!(o.status.code(), Some(code), "signal {signal}: {err}");
             assert!(
                 err.contains("interrupted") && err.contains("was not written"),

@@ -1,13 +1,15 @@
 //! `tiepoint record`: a sensor's packets written to a pcap without the window — on the
 //! cabinet computer over SSH, or a laptop left at the pole.
 
+use std::io::Write as _;
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use clap::Args;
-use tiepoint_cloud::live::interrupt::stop_on_interrupt;
+
+use tiepoint_cloud::live::interrupt::stop_on_interrupt_or_closed_pipe;
 use tiepoint_cloud::live::{ListenOptions, Listener};
 
 #[derive(Args, Debug)]
@@ -41,7 +43,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
     {
         anyhow::bail!("--seconds must be a positive number of seconds, not {s}");
     }
-    let stop = stop_on_interrupt();
+    let stop = stop_on_interrupt_or_closed_pipe();
     let listener = Listener::start(ListenOptions {
         data: SocketAddr::new(args.bind, args.port),
         position: (args.position_port != 0).then(|| SocketAddr::new(args.bind, args.position_port)),
@@ -49,7 +51,8 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         rotate_bytes: args.rotate_mb.max(1).saturating_mul(1 << 20),
         ..ListenOptions::on_port(args.port)
     })?;
-    eprintln!(
+    let _ = writeln!(
+        std::io::stderr(),
         "listening on {} and recording to {}; {}",
         listener.data_addr,
         args.output.display(),
@@ -67,7 +70,8 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         drop(listener.take_frames());
         if Instant::now() >= next_report {
             next_report += REPORT_EVERY;
-            eprintln!(
+            let _ = writeln!(
+                std::io::stderr(),
                 "{:.0} s: {}",
                 started.elapsed().as_secs_f64(),
                 listener.health().summary(Duration::from_secs(2))
@@ -85,7 +89,8 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
             args.output.display()
         );
     }
-    println!(
+    let _ = writeln!(
+        std::io::stdout(),
         "recorded {} data and {} position packets ({} frames; {}{}) in {seconds:.1} s to {}{}",
         health.data_packets,
         health.position_packets,
@@ -99,7 +104,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         }
     );
     if let Some(hint) = health.buffer_hint() {
-        eprintln!("warning: {hint}");
+        let _ = writeln!(std::io::stderr(), "warning: {hint}");
     }
     Ok(())
 }

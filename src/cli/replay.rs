@@ -1,10 +1,12 @@
 //! `tiepoint replay`: a capture sent over UDP at its recorded timing, as the sensor would.
 
+use std::io::Write as _;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::Args;
-use tiepoint_cloud::live::interrupt::stop_on_interrupt;
+
+use tiepoint_cloud::live::interrupt::stop_on_interrupt_or_closed_pipe;
 use tiepoint_cloud::live::{ReplayOptions, replay};
 
 #[derive(Args, Debug)]
@@ -38,7 +40,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         rate: args.rate,
         looping: args.looping,
     };
-    eprintln!(
+    let _ = writeln!(
+        std::io::stderr(),
         "replaying {} to {} at {}× {}",
         args.capture.display(),
         args.to,
@@ -50,8 +53,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     );
     // Ctrl+C ends a loop cleanly, with the summary below.
-    let stats = replay(&args.capture, &options, stop_on_interrupt())?;
-    println!(
+    let stats = replay(&args.capture, &options, stop_on_interrupt_or_closed_pipe())?;
+    let _ = writeln!(
+        std::io::stdout(),
         "sent {} data and {} position packets ({} skipped) in {} pass{}",
         stats.data_packets,
         stats.position_packets,

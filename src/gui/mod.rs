@@ -293,11 +293,16 @@ impl App {
     fn open_project(&mut self, path: &Path, ctx: &egui::Context) {
         match Project::open(path) {
             Ok(p) => {
+                let warnings = p.load_warnings.join("; ");
                 self.project = p;
                 self.project_path = Some(path.to_path_buf());
                 self.recovery = project::recoverable(Some(path));
                 remember_recent(&mut self.recent, path);
-                self.status = Some(Ok(format!("Opened {}.", path.display())));
+                self.status = Some(if warnings.is_empty() {
+                    Ok(format!("Opened {}.", path.display()))
+                } else {
+                    Err(format!("Opened {}, but {warnings}.", path.display()))
+                });
             }
             Err(e) => self.status = Some(Err(format!("{e:#}."))),
         }

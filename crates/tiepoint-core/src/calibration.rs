@@ -122,8 +122,6 @@ pub enum DocumentError {
 
 /// How far the document's two matrices, its origin and its sensor pose may disagree.
 const CONSISTENCY_M: f64 = 1e-3;
-/// Rigid rotations must be orthonormal to this (documents carry 17 significant digits).
-const ORTHONORMAL_TOLERANCE: f64 = 1e-6;
 
 fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
@@ -284,46 +282,8 @@ impl CalibrationDocument {
                 ),
             );
         }
-        let det = linear.determinant();
-        if det.is_nan() || det.abs() <= 1e-12 {
-            return bad(
-                "enu_from_lidar",
-                format!(
-                    "has a singular linear part (determinant {det:e}): it is not a sensor's pose"
-                ),
-            );
-        }
-        match self.model {
-            Model::Rigid => {
-                let off = (linear.transpose() * linear - nalgebra::Matrix3::identity())
-                    .abs()
-                    .max();
-                if off > ORTHONORMAL_TOLERANCE || det < 0.0 {
-                    return bad(
-                        "enu_from_lidar",
-                        format!(
-                            "is not a rotation (RᵀR differs from I by {off:.1e}, determinant {det:.6}) but the model is rigid"
-                        ),
-                    );
-                }
-            }
-            Model::Similarity | Model::Horizontal => {
-                let scale = det.cbrt();
-                let off = (linear.transpose() * linear / (scale * scale)
-                    - nalgebra::Matrix3::identity())
-                .abs()
-                .max();
-                if off > ORTHONORMAL_TOLERANCE || det < 0.0 {
-                    return bad(
-                        "enu_from_lidar",
-                        format!(
-                            "is not a rotation times one scale (off by {off:.1e}) but the model is {}",
-                            self.model
-                        ),
-                    );
-                }
-            }
-            Model::Affine => {}
+        if let Err(message) = crate::fit::linear_part_scale(self.model, &linear) {
+            return bad("enu_from_lidar", message);
         }
         if let Some(scale) = crate::fit::implausible_scale(self.model, &linear) {
             return bad(
@@ -398,15 +358,17 @@ impl CalibrationDocument {
                 );
             }
         }
+        // The pair records are the fit's provenance, not the transform: only numbers that
+        // cannot be printed are refused (older versions wrote longitudes up to 360°).
         for (i, p) in self.pairs.iter().enumerate() {
-            let field = format!("pairs[{i}] ({})", p.id);
             let lat_lon = [p.lat_deg, p.lon_deg];
             let mut numbers = p.lidar_m.iter().flatten().chain(&p.h_m).chain(&lat_lon);
             if !numbers.all(|v| v.is_finite()) {
-                return Err((field, "has a number that is not finite".into()));
+                return Err((
+                    format!("pairs[{i}] ({})", p.id),
+                    "has a number that is not finite".into(),
+                ));
             }
-            crate::geodesy::check_lat_lon_h(p.lat_deg, p.lon_deg, p.h_m)
-                .map_err(|message| (field.clone(), format!("is wrong: {message}")))?;
         }
         Ok(())
     }

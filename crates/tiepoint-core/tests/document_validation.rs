@@ -70,6 +70,40 @@ fn documents_tiepoint_writes_read_back() {
 }
 
 #[test]
+fn a_horizontal_fit_with_a_scale_reads_back_and_a_wild_one_is_refused() {
+    let pairs = pairs();
+    let options = CalibrateOptions {
+        horizontal_scale: true,
+        ..CalibrateOptions::new(Model::Horizontal)
+    };
+    let cal = calibrate(&pairs, &options).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&CalibrationDocument::new(&cal, &pairs, "test").to_json()).unwrap();
+    CalibrationDocument::from_json(&v.to_string(), "h.json").unwrap();
+    // The same document with its horizontal scale made 3 (both matrices, kept consistent).
+    let frame = LocalFrame::new(cal.frame.origin());
+    let mut enu = cal.transform.enu_from_lidar;
+    for r in 0..2 {
+        for c in 0..2 {
+            enu[(r, c)] *= 3.0;
+        }
+    }
+    let ecef = frame.ecef_from_enu_matrix() * enu;
+    for r in 0..4 {
+        for c in 0..4 {
+            v["enu_from_lidar"][r][c] = enu[(r, c)].into();
+            v["ecef_from_lidar"][r][c] = ecef[(r, c)].into();
+        }
+    }
+    let e = refused(&v);
+    assert!(e.contains("scales the LiDAR by 3"), "{e}");
+    // A horizontal matrix that scales one axis only is not of the model's form.
+    v["enu_from_lidar"][0][0] = (enu[(0, 0)] / 2.0).into();
+    let e = refused(&v);
+    assert!(e.contains("`enu_from_lidar`"), "{e}");
+}
+
+#[test]
 fn nonsense_documents_are_refused_naming_the_field() {
     let base = document(Model::Rigid);
     let set = |path: &[&str], to: serde_json::Value| {
@@ -162,11 +196,6 @@ fn nonsense_documents_are_refused_naming_the_field() {
             "`sensor.yaw_deg`",
         ),
         ("scale 0", set(&["scale"], 0.0.into()), "`scale`"),
-        (
-            "pair lat 95",
-            set(&["pairs", "0", "lat_deg"], 95.0.into()),
-            "`pairs[0] (P0)`",
-        ),
         (
             "last row",
             set(&["enu_from_lidar", "3", "0"], 0.5.into()),

@@ -230,19 +230,83 @@ pub fn solve(
     Ok(t)
 }
 
+/// How far a linear part may be from its model's form (documents carry 17 digits).
+const FORM_TOLERANCE: f64 = 1e-6;
+
+/// The scale of a linear part of `model`'s form, or a sentence saying how it is not of that
+/// form: rigid, a rotation (scale 1); similarity, a rotation times one scale; horizontal, a
+/// rotation times a scale in one plane and 1 across it (its singular values are s, s, 1 —
+/// also after an ICP refinement rotated it); affine, any invertible matrix (its scale: the
+/// cube root of the determinant's size). Used by the fit and by the document reader.
+pub fn linear_part_scale(model: Model, linear: &Matrix3<f64>) -> Result<f64, String> {
+    let det = linear.determinant();
+    if !det.is_finite() || det.abs() <= 1e-12 {
+        return Err(format!(
+            "has a singular linear part (determinant {det:e}): it is not a sensor's pose"
+        ));
+    }
+    let off_rotation = |scale: f64| {
+        (linear.transpose() * linear / (scale * scale) - Matrix3::identity())
+            .abs()
+            .max()
+    };
+    match model {
+        Model::Rigid => {
+            let off = off_rotation(1.0);
+            if off > FORM_TOLERANCE || det < 0.0 {
+                return Err(format!(
+                    "is not a rotation (RᵀR differs from I by {off:.1e}, determinant {det:.6}) but the model is rigid"
+                ));
+            }
+            Ok(1.0)
+        }
+        Model::Similarity => {
+            let scale = det.cbrt();
+            let off = off_rotation(scale);
+            if off > FORM_TOLERANCE || det < 0.0 {
+                return Err(format!(
+                    "is not a rotation times one scale (off by {off:.1e}) but the model is similarity"
+                ));
+            }
+            Ok(scale)
+        }
+        Model::Horizontal => {
+            let not_horizontal = || {
+                format!(
+                    "is not a rotation times a horizontal scale (its singular values are not s, s, 1) but the model is horizontal"
+                )
+            };
+            if det < 0.0 {
+                return Err(not_horizontal());
+            }
+            let (_, sv, _) = svd3(linear, "horizontal scale").map_err(|e| e.to_string())?;
+            let close = |a: f64, b: f64| (a - b).abs() <= FORM_TOLERANCE * a.abs().max(b.abs());
+            let (a, b, c) = (sv[0], sv[1], sv[2]);
+            if close(a, b) && close(c, 1.0) {
+                Ok(a)
+            } else if close(b, c) && close(a, 1.0) {
+                Ok(b)
+            } else {
+                Err(not_horizontal())
+            }
+        }
+        Model::Affine => Ok(det.abs().cbrt()),
+    }
+}
+
 /// The scale of a model's linear part when it is not one a LiDAR measuring metres can have
-/// (outside [`SCALE_RANGE`]), else `None`. Similarity and horizontal: the one scale (a
-/// mirror counts as implausible). Affine: the singular values of its action on the LiDAR's
-/// horizontal axes, the directions roadside pairs span (its vertical column, across their
-/// near-plane, is often wild — the condition warning covers that). Rigid: always 1.
+/// (outside [`SCALE_RANGE`]), else `None`. Similarity and horizontal: their one scale.
+/// Affine: the singular values of its action on the LiDAR's horizontal axes, the directions
+/// roadside pairs span (its vertical column, across their near-plane, is often wild — the
+/// condition warning covers that). Rigid: always 1. A linear part not of the model's form
+/// ([`linear_part_scale`]) gives NaN.
 pub fn implausible_scale(model: Model, linear: &Matrix3<f64>) -> Option<f64> {
     match model {
         Model::Rigid => None,
-        Model::Similarity | Model::Horizontal => {
-            let det = linear.determinant();
-            let scale = det.cbrt();
-            (!(det > 0.0 && SCALE_RANGE.contains(&scale))).then_some(scale)
-        }
+        Model::Similarity | Model::Horizontal => match linear_part_scale(model, linear) {
+            Ok(scale) => (!SCALE_RANGE.contains(&scale)).then_some(scale),
+            Err(_) => Some(f64::NAN),
+        },
         Model::Affine => {
             let horizontal = DMatrix::from_fn(3, 2, |r, c| linear[(r, c)]);
             if !horizontal.iter().all(|v| v.is_finite()) {
