@@ -341,9 +341,12 @@ fn an_overloaded_listener_reports_every_datagram_the_kernel_dropped() {
     // Short bursts, so that only the listener's socket overflows (nothing on the way).
     while sent < 3000 || l.health().dropped_here == Some(0) {
         for _ in 0..64 {
-            s.send_to(&data[sent as usize % data.len()], l.data_addr)
-                .unwrap();
-            sent += 1;
+            // A send the kernel refuses (ENOBUFS on a loaded machine) was not sent.
+            if s.send_to(&data[sent as usize % data.len()], l.data_addr)
+                .is_ok()
+            {
+                sent += 1;
+            }
         }
         std::thread::sleep(Duration::from_millis(2));
         assert!(

@@ -741,6 +741,13 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_coordinate_of_a_type_pcd_does_not_have_is_refused_naming_it() {
+        let half = b"VERSION .7\nFIELDS x y z\nSIZE 2 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n";
+        let e = read_pcd(half).unwrap_err().to_string();
+        assert!(e.contains("field `x` has unsupported TYPE F SIZE 2"), "{e}");
+    }
+
+    #[test]
     fn ascii_binary_and_compressed_agree() {
         let ascii = b"VERSION .7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\nDATA ascii\n1 2 3 10\n4 5 6 20\nnan nan nan 0\n";
         let a = read_pcd(ascii).unwrap();
