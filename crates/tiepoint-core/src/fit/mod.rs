@@ -272,9 +272,7 @@ pub fn linear_part_scale(model: Model, linear: &Matrix3<f64>) -> Result<f64, Str
         }
         Model::Horizontal => {
             let not_horizontal = || {
-                format!(
-                    "is not a rotation times a horizontal scale (its singular values are not s, s, 1) but the model is horizontal"
-                )
+                "is not a rotation times a horizontal scale (its singular values are not s, s, 1) but the model is horizontal".to_string()
             };
             if det < 0.0 {
                 return Err(not_horizontal());
