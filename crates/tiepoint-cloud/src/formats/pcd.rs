@@ -459,17 +459,7 @@ impl<R: BufRead> PcdReader<R> {
                     let v = |k: usize| fields[k].read(at(k));
                     let bits =
                         |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
-                    Self::push_with(
-                        self.xyz,
-                        self.i_int,
-                        self.i_ring,
-                        self.i_rgb,
-                        self.i_rgb3,
-                        &mut b,
-                        &mut rgb3,
-                        v,
-                        bits,
-                    );
+                    self.push_point(&mut b, &mut rgb3, v, bits);
                 }
             }
             Data::Ascii => {
@@ -534,17 +524,7 @@ impl<R: BufRead> PcdReader<R> {
                             x as u32
                         }
                     };
-                    Self::push_with(
-                        self.xyz,
-                        self.i_int,
-                        self.i_ring,
-                        self.i_rgb,
-                        self.i_rgb3,
-                        &mut b,
-                        &mut rgb3,
-                        v,
-                        bits,
-                    );
+                    self.push_point(&mut b, &mut rgb3, v, bits);
                     got += 1;
                 }
             }
@@ -571,6 +551,7 @@ impl<R: BufRead> PcdReader<R> {
         Ok(Some(b.finish()))
     }
 
+    /// One point into the chunk (dropped there when its coordinates are not usable).
     fn push_point(
         &self,
         b: &mut ChunkBuilder,
@@ -578,38 +559,13 @@ impl<R: BufRead> PcdReader<R> {
         v: impl Fn(usize) -> f64,
         bits: impl Fn(usize) -> u32,
     ) {
-        Self::push_with(
-            self.xyz,
-            self.i_int,
-            self.i_ring,
-            self.i_rgb,
-            self.i_rgb3,
-            b,
-            rgb3,
-            v,
-            bits,
-        );
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn push_with(
-        xyz: [usize; 3],
-        i_int: Option<usize>,
-        i_ring: Option<usize>,
-        i_rgb: Option<usize>,
-        i_rgb3: Option<[usize; 3]>,
-        b: &mut ChunkBuilder,
-        rgb3: &mut Vec<[f64; 3]>,
-        v: impl Fn(usize) -> f64,
-        bits: impl Fn(usize) -> u32,
-    ) {
-        if !b.accept(xyz.map(&v)) {
+        if !b.accept(self.xyz.map(&v)) {
             return;
         }
-        if let (Some(k), Some(out)) = (i_int, b.intensity.as_mut()) {
+        if let (Some(k), Some(out)) = (self.i_int, b.intensity.as_mut()) {
             out.push(v(k) as f32);
         }
-        if let (Some(k), Some(out)) = (i_ring, b.ring.as_mut()) {
+        if let (Some(k), Some(out)) = (self.i_ring, b.ring.as_mut()) {
             let r = v(k);
             out.push(if r.is_finite() {
                 r.clamp(0.0, 65535.0) as u16
@@ -617,11 +573,11 @@ impl<R: BufRead> PcdReader<R> {
                 0
             });
         }
-        if let (Some(k), Some(out)) = (i_rgb, b.rgb.as_mut()) {
+        if let (Some(k), Some(out)) = (self.i_rgb, b.rgb.as_mut()) {
             let c = bits(k);
             out.push([(c >> 16) as u8, (c >> 8) as u8, c as u8]);
         }
-        if let Some(c) = i_rgb3 {
+        if let Some(c) = self.i_rgb3 {
             rgb3.push(c.map(&v));
         }
     }
