@@ -5,10 +5,6 @@
 
 mod cli;
 mod gui;
-mod mapping_io;
-mod motion_sync;
-mod project;
-mod refine;
 
 use std::process::ExitCode;
 

@@ -12,7 +12,7 @@ use tiepoint_core::mapping::{Mapper, OutputCrs};
 
 use super::cloud_args::open_with_progress;
 use super::export::read_calibration;
-use crate::mapping_io::{map_frames_to_file, map_table, output_extension};
+use tiepoint_workflow::map_files::{map_frames_to_file, map_table, output_extension};
 
 /// The output coordinates (see `tiepoint_core::mapping::OutputCrs`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

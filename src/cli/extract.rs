@@ -8,7 +8,7 @@ use tiepoint_cloud::DEFAULT_CHUNK;
 use tiepoint_cloud::formats::writer::CloudWriter;
 
 use super::cloud_args::InputArgs;
-use crate::mapping_io::via_partial;
+use tiepoint_workflow::map_files::via_partial;
 
 #[derive(Args, Debug)]
 pub struct ExtractArgs {

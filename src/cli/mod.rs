@@ -20,7 +20,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use tiepoint_core::geodesy::Geodetic;
 
-pub const GENERATOR: &str = concat!("tiepoint ", env!("CARGO_PKG_VERSION"));
+pub use tiepoint_workflow::GENERATOR;
 
 #[derive(Parser, Debug)]
 #[command(name = "tiepoint", version, about = "Georeference roadside LiDAR sensors: pairs in, LiDAR → WGS 84 calibration out.", long_about = None)]

@@ -6,7 +6,7 @@ use clap::Args;
 
 use super::export::read_calibration;
 use super::write_output;
-use crate::refine::{read_key_points, refine, refine_key_points};
+use tiepoint_workflow::refine::{read_key_points, refine, refine_key_points};
 
 #[derive(Args, Debug)]
 pub struct RefineArgs {

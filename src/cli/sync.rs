@@ -57,7 +57,7 @@ fn motion_offset(
         CalibrationDocument::load(cal_b)?,
     );
     let enu_from_ecef = LocalFrame::new(da.origin).enu_from_ecef_matrix();
-    crate::motion_sync::offset_from_motion(
+    tiepoint_workflow::clock_offset::offset_from_motion(
         (a, &(enu_from_ecef * da.ecef_from_lidar_matrix())),
         (b, &(enu_from_ecef * db.ecef_from_lidar_matrix())),
         50,

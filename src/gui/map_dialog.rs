@@ -11,7 +11,7 @@ use tiepoint_cloud::{OpenOptions, open_path};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
-use crate::mapping_io::map_frames_to_file;
+use tiepoint_workflow::map_files::map_frames_to_file;
 
 struct Job {
     done: Arc<AtomicUsize>,

@@ -14,7 +14,7 @@ use tiepoint_render::{ColourMode, Layer, PackedPoints};
 
 use super::App;
 use super::frames::{FrameLoader, FrameRequest, ground_height};
-use crate::project::Refinement;
+use tiepoint_workflow::project::Refinement;
 
 /// B's clock minus A's in µs and how it was found, or why there is none.
 type OffsetEstimate = Result<(f64, String), String>;
@@ -233,11 +233,14 @@ impl App {
             .name("clock offset".into())
             .spawn(move || {
                 let r = match motion {
-                    Some((ma, mb)) => {
-                        crate::motion_sync::offset_from_motion((&a, &ma), (&b, &mb), 22, 150_000.0)
-                            .map(|(o, n)| (o, format!("from {n} moving objects both sensors saw")))
-                            .map_err(|e| format!("{e:#}"))
-                    }
+                    Some((ma, mb)) => tiepoint_workflow::clock_offset::offset_from_motion(
+                        (&a, &ma),
+                        (&b, &mb),
+                        22,
+                        150_000.0,
+                    )
+                    .map(|(o, n)| (o, format!("from {n} moving objects both sensors saw")))
+                    .map_err(|e| format!("{e:#}")),
                     None => Err("no fit for both sensors".to_string()),
                 }
                 .or_else(|why| {
@@ -270,7 +273,7 @@ impl App {
         let (Some(tc), Some(sc)) = (t_sensor.capture.clone(), s_sensor.capture.clone()) else {
             return;
         };
-        let generator = crate::cli::GENERATOR;
+        let generator = tiepoint_workflow::GENERATOR;
         let target = tiepoint_core::calibration::CalibrationDocument::new(
             target,
             &t_sensor.pairs,
@@ -287,7 +290,7 @@ impl App {
         let _ = std::thread::Builder::new()
             .name("icp".into())
             .spawn(move || {
-                let r = crate::refine::refine(&target, &tc, &source, &sc, 5)
+                let r = tiepoint_workflow::refine::refine(&target, &tc, &source, &sc, 5)
                     .map(|r| Refinement {
                         ecef_from_lidar: {
                             let m = r.document.ecef_from_lidar_matrix();

@@ -31,7 +31,7 @@ use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
 
-use crate::project::{self, History, Project};
+use tiepoint_workflow::project::{self, History, Project};
 
 /// What the window opens on.
 #[derive(Clone, Debug, PartialEq)]
@@ -481,7 +481,7 @@ impl App {
             self.pairs(),
             &options,
             10,
-            crate::cli::GENERATOR,
+            tiepoint_workflow::GENERATOR,
             Vec::new(),
         )
         .ok();
@@ -502,7 +502,7 @@ impl App {
         self.result
             .as_ref()
             .ok()
-            .map(|c| CalibrationDocument::new(c, self.pairs(), crate::cli::GENERATOR))
+            .map(|c| CalibrationDocument::new(c, self.pairs(), tiepoint_workflow::GENERATOR))
     }
 
     fn import_survey(&mut self, path: &Path) {

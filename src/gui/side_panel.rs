@@ -605,7 +605,7 @@ impl App {
                 self.pairs(),
                 &options,
                 10,
-                crate::cli::GENERATOR,
+                tiepoint_workflow::GENERATOR,
                 inputs,
             ) {
                 Err(e) => Err(format!("No report: {e}.")),

@@ -427,7 +427,8 @@ fn closing_with_unsaved_changes_asks_first() {
     h.step();
     assert!(h.query_by_label_contains(prompt).is_none());
 
-    let disable_first = |p: &mut crate::project::Project| p.sensors[0].pairs[0].enabled = false;
+    let disable_first =
+        |p: &mut tiepoint_workflow::project::Project| p.sensors[0].pairs[0].enabled = false;
     h.state_mut().edit("disable", disable_first);
     h.step();
     request_close(&mut h);

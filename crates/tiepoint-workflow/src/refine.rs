@@ -1,6 +1,6 @@
 //! Refining one sensor's calibration against another's: the static background of several
 //! frames of each capture, in the target's ENU frame, registered by point-to-plane ICP.
-//! Shared by `tiepoint refine` and (later) the app.
+//! Shared by `tiepoint refine` and the app (ICP from the window).
 
 use std::collections::HashMap;
 use std::ops::ControlFlow;

@@ -63,7 +63,7 @@ const STALE_PARTIAL: std::time::Duration = std::time::Duration::from_secs(60);
 /// not published and the error says so: of two runs to one output, the first to finish
 /// wins and the other fails. First removes partial files beside `output` that runs killed
 /// before (dead processes, untouched for a minute), with a note on stderr.
-pub(crate) fn via_partial<T>(
+pub fn via_partial<T>(
     output: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<T>,
 ) -> anyhow::Result<T> {
