@@ -191,7 +191,7 @@ impl App {
             return;
         }
         let to_active = self.transforms_to_active();
-        let active = self.active;
+        let active = self.session.active();
         let frames: Vec<LiveFrame> = self
             .live
             .streams
@@ -237,15 +237,15 @@ impl App {
 
     pub(super) fn live_ui(&mut self, ctx: &egui::Context) {
         let mut open = self.live.open;
-        self.live.match_sensors(self.project.sensors.len());
+        self.live.match_sensors(self.session.project().sensors.len());
         let names: Vec<String> = self
-            .project
+            .project()
             .sensors
             .iter()
             .map(|s| s.name.clone())
             .collect();
         let placed: Vec<usize> = self.placed_sensors();
-        let active = self.active;
+        let active = self.session.active();
         egui::Window::new("Live sensors").open(&mut open).show(ctx, |ui| {
             let live = &mut self.live;
             ui.label("Listen for Velodynes on this computer's network: each project sensor on its own port (set the sensor to send there).");
@@ -412,7 +412,7 @@ impl App {
         if let Some(p) = recorded {
             let id = (1..)
                 .map(|k| format!("R{k}"))
-                .find(|id| !self.project.survey.iter().any(|s| &s.id == id))
+                .find(|id| !self.session.project().survey.iter().any(|s| &s.id == id))
                 .unwrap_or_default();
             let point = Pair {
                 id: id.clone(),
@@ -433,11 +433,11 @@ impl App {
                 p.fixes, p.sigma_h_m, p.rejected
             );
             // On site the feature is usually picked next (or was just picked): pair it then.
-            let next = if self.view.pending.is_some() {
-                self.pair_with_survey(&id);
+            let next = if self.session.pairing.cloud().is_some() {
+                self.session.pair_survey_point(&id);
                 "and paired with the point picked in the 3-D view".to_string()
             } else {
-                self.pending_survey = Some(id.clone());
+                self.session.pair_survey_point(&id);
                 format!(
                     "now click its feature in the 3-D view to pair it (Esc: keep {id} for later)"
                 )

@@ -9,7 +9,6 @@ use std::sync::Arc;
 
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use nalgebra::{Matrix4, Vector3, Vector4};
-use tiepoint_core::geodesy::Geodetic;
 use tiepoint_render::PackedPoints;
 use tiepoint_render::colour;
 use tiepoint_tiles::{
@@ -93,7 +92,8 @@ pub struct MapView {
     pub show_rings: bool,
     pub show_residuals: bool,
     pub residual_scale: f64,
-    /// The last click on the map (the pending reference half of a pair).
+    /// The pending reference half of a pair, drawn as a white cross (set from the session's
+    /// pairing before each frame; the map only reports clicks).
     pub pending: Option<(f64, f64)>,
     /// Remote sources the user accepted the terms of.
     pub accepted_terms: Vec<String>,
@@ -465,7 +465,6 @@ impl MapView {
             let (lat, lon) = self
                 .camera
                 .to_lat_lon(f64::from(p.x - rect.min.x), f64::from(p.y - rect.min.y));
-            self.pending = Some((lat, lon));
             events.push(MapEvent::Clicked {
                 lat_deg: lat,
                 lon_deg: lon,
@@ -902,24 +901,20 @@ fn wrap(text: &str, width: usize) -> String {
 }
 
 /// The fit's view for the map: ENU about the fit's frame, sensor, heading.
-pub fn georef_of(c: &tiepoint_core::calibrate::Calibration, generation: u64) -> Option<Georef> {
-    let enu_from_lidar = c.frame.ecef_from_enu_matrix().try_inverse()? * c.ecef_from_lidar;
+pub fn georef_of(c: &tiepoint_core::calibrate::Calibration, generation: u64) -> Georef {
     let o = c.frame.origin();
-    Some(Georef {
+    Georef {
         sensor: (c.sensor.lat_deg, c.sensor.lon_deg),
         heading_deg: c.sensor.heading_deg,
-        enu_from_lidar,
+        enu_from_lidar: c.transform.enu_from_lidar,
         frame_origin: (o.lat_deg, o.lon_deg),
         generation,
-    })
+    }
 }
 
 /// Where a LiDAR point lands under the fit, (lat, lon).
 pub fn landing(c: &tiepoint_core::calibrate::Calibration, point_in_lidar: [f64; 3]) -> (f64, f64) {
-    let e = c
-        .ecef_from_lidar
-        .transform_point(&Vector3::from(point_in_lidar).into());
-    let g = Geodetic::from_ecef(&e.coords);
+    let g = c.geodetic_from_lidar(&Vector3::from(point_in_lidar));
     (g.lat_deg, g.lon_deg)
 }
 

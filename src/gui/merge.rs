@@ -64,22 +64,22 @@ pub(super) fn transformed(cloud: &PointCloud, t: &Matrix4<f64>) -> PointCloud {
 impl App {
     /// `lidar_active_from_lidar_s` for every sensor with a fit of its own pairs.
     pub(super) fn transforms_to_active(&self) -> Vec<(usize, Matrix4<f64>)> {
-        let Ok(active) = &self.result else {
+        let Ok(active) = self.session.fit() else {
             return Vec::new();
         };
         let Some(inv) = active.ecef_from_lidar.try_inverse() else {
             return Vec::new();
         };
-        self.project
+        self.session.project()
             .sensors
             .iter()
             .enumerate()
-            .filter(|(k, _)| *k != self.active)
+            .filter(|(k, _)| *k != self.session.active())
             .filter_map(|(k, s)| {
                 // The ICP-refined calibration when there is one, else the pair fit.
                 let ecef_from_lidar = match &s.refined {
                     Some(r) => Matrix4::from_fn(|i, j| r.ecef_from_lidar[i][j]),
-                    None => self.sensor_fits.get(k)?.as_ref()?.ecef_from_lidar,
+                    None => self.session.sensor_fit(k)?.ecef_from_lidar,
                 };
                 Some((k, inv * ecef_from_lidar))
             })
@@ -100,7 +100,7 @@ impl App {
         self.merge.shown.clear();
         if on {
             for (k, _) in self.transforms_to_active() {
-                if let Some(path) = self.project.sensors[k].capture.clone() {
+                if let Some(path) = self.session.project().sensors[k].capture.clone() {
                     let first = FrameRequest {
                         first: self.frame,
                         count: self.accumulate,
@@ -136,13 +136,13 @@ impl App {
         let start = active.meta.first().and_then(|m| m.start_time_us);
         let count = active.request.count;
         let offsets: Vec<f64> = self
-            .project
+            .project()
             .sensors
             .iter()
             .map(|s| s.clock_offset_us)
             .collect();
-        let own_offset = offsets.get(self.active).copied().unwrap_or(0.0);
-        let mut parts = vec![(self.active, active.request.first, count)];
+        let own_offset = offsets.get(self.session.active()).copied().unwrap_or(0.0);
+        let mut parts = vec![(self.session.active(), active.request.first, count)];
         let mut ready = true;
         for (k, loader) in &mut self.merge.others {
             loader.poll();
@@ -169,7 +169,7 @@ impl App {
         let to_active = self.transforms_to_active();
         let mut clouds: Vec<(usize, PointCloud, Vec<bool>)> = Vec::new();
         for (c, m) in active.clouds.iter().zip(active.moving.iter()) {
-            clouds.push((self.active, c.clone(), m.clone()));
+            clouds.push((self.session.active(), c.clone(), m.clone()));
         }
         for (k, loader) in &self.merge.others {
             let (Some(c), Some((_, t))) = (&loader.current, to_active.iter().find(|(s, _)| s == k))
@@ -204,11 +204,11 @@ impl App {
     /// else from the recording host's clock.
     pub(super) fn estimate_offset(&mut self, k: usize) {
         let (Some(a), Some(b)) = (
-            self.project
+            self.session.project()
                 .sensors
-                .get(self.active)
+                .get(self.session.active())
                 .and_then(|s| s.capture.clone()),
-            self.project.sensors.get(k).and_then(|s| s.capture.clone()),
+            self.session.project().sensors.get(k).and_then(|s| s.capture.clone()),
         ) else {
             return;
         };
@@ -217,14 +217,13 @@ impl App {
             frame * c.ecef_from_lidar
         };
         let motion = match (
-            self.result.as_ref().ok(),
-            self.sensor_fits.get(k).and_then(Option::as_ref),
+            self.session.fit().as_ref().ok(),
+            self.session.sensor_fit(k),
         ) {
-            (Some(ca), Some(cb)) => ca
-                .frame
-                .ecef_from_enu_matrix()
-                .try_inverse()
-                .map(|enu_from_ecef| (enu(ca, &enu_from_ecef), enu(cb, &enu_from_ecef))),
+            (Some(ca), Some(cb)) => {
+                let enu_from_ecef = ca.frame.enu_from_ecef_matrix();
+                Some((enu(ca, &enu_from_ecef), enu(cb, &enu_from_ecef)))
+            }
             _ => None,
         };
         let (tx, rx) = channel();
@@ -257,13 +256,13 @@ impl App {
     /// the static background of 5 frames of each, on a worker.
     pub(super) fn refine_sensor(&mut self, k: usize) {
         let (Ok(target), Some(t_sensor), Some(s_sensor)) = (
-            &self.result,
-            self.project.sensors.get(self.active),
-            self.project.sensors.get(k),
+            self.session.fit(),
+            self.session.project().sensors.get(self.session.active()),
+            self.session.project().sensors.get(k),
         ) else {
             return;
         };
-        let Some(source) = self.sensor_fits.get(k).and_then(Option::as_ref) else {
+        let Some(source) = self.session.sensor_fit(k) else {
             self.merge.status = Some(Err(format!(
                 "{} has no fit to refine: pair features for it first.",
                 s_sensor.name
@@ -320,7 +319,7 @@ impl App {
         let k = *k;
         let Ok(r) = rx.try_recv() else { return };
         self.merge.refining = None;
-        let name = self.project.sensors[k].name.clone();
+        let name = self.session.project().sensors[k].name.clone();
         match r {
             Ok(refined) => {
                 self.merge.status = Some(Ok(format!(
@@ -357,16 +356,16 @@ impl App {
         self.merge.estimating = None;
         match r {
             Ok((offset, how)) => {
-                let own = self.project.sensors[self.active].clock_offset_us;
+                let own = self.session.project().sensors[self.session.active()].clock_offset_us;
                 self.edit("clock offset", |p| {
                     p.sensors[k].clock_offset_us = own + offset
                 });
                 self.merge.shown.clear();
                 self.merge.status = Some(Ok(format!(
                     "{}'s clock is {:+.3} ms from {}'s ({how}).",
-                    self.project.sensors[k].name,
+                    self.session.project().sensors[k].name,
                     offset / 1e3,
-                    self.project.sensors[self.active].name
+                    self.session.project().sensors[self.session.active()].name
                 )));
             }
             Err(e) => self.merge.status = Some(Err(format!("No offset estimate: {e}."))),
@@ -375,7 +374,7 @@ impl App {
 
     /// Per sensor: its fit, visibility in the views, clock offset; the merge switch.
     pub(super) fn sensors_ui(&mut self, ui: &mut egui::Ui) {
-        if self.project.sensors.len() < 2 {
+        if self.session.project().sensors.len() < 2 {
             return;
         }
         let ctx = ui.ctx().clone();
@@ -392,8 +391,8 @@ impl App {
         let mut discard = None;
         let mut offset_edit = None;
         egui::Grid::new("sensors").striped(true).show(ui, |ui| {
-            for (k, s) in self.project.sensors.iter().enumerate() {
-                let fit = self.sensor_fits.get(k).and_then(Option::as_ref);
+            for (k, s) in self.session.project().sensors.iter().enumerate() {
+                let fit = self.session.sensor_fit(k);
                 let mut shown = self.view.style.hidden_sensors & (1 << k) == 0;
                 if ui.checkbox(&mut shown, &s.name).changed() {
                     self.view.style.hidden_sensors ^= 1 << k;
@@ -409,10 +408,10 @@ impl App {
                     ),
                     (None, _) => format!("{} pairs, no fit", s.pairs.len()),
                 });
-                if k == self.active {
+                if k == self.session.active() {
                     ui.label("(shown)");
                 } else {
-                    let mut ms = (s.clock_offset_us - self.project.sensors[self.active].clock_offset_us) / 1e3;
+                    let mut ms = (s.clock_offset_us - self.session.project().sensors[self.session.active()].clock_offset_us) / 1e3;
                     if ui
                         .add(egui::DragValue::new(&mut ms).speed(0.1).suffix(" ms"))
                         .on_hover_text("Its clock minus the shown sensor's: frames are matched by start time after this")
@@ -438,9 +437,9 @@ impl App {
             }
         });
         if let Some((k, ms)) = offset_edit {
-            let own = self.project.sensors[self.active].clock_offset_us;
+            let own = self.session.project().sensors[self.session.active()].clock_offset_us;
             self.edit_merging(
-                &format!("clock offset {}", self.project.sensors[k].name),
+                &format!("clock offset {}", self.session.project().sensors[k].name),
                 |p| p.sensors[k].clock_offset_us = own + ms * 1e3,
             );
             self.merge.shown.clear();
@@ -452,7 +451,7 @@ impl App {
             self.refine_sensor(k);
         }
         if let Some(k) = discard {
-            let name = self.project.sensors[k].name.clone();
+            let name = self.session.project().sensors[k].name.clone();
             self.edit(&format!("discard {name}'s ICP"), |p| {
                 p.sensors[k].refined = None
             });
@@ -482,13 +481,13 @@ impl App {
                     ) {
                         (Some(b), Some(a)) => format!(
                             "{:+.1} ms",
-                            (b as f64 - self.project.sensors[*k].clock_offset_us - a as f64) / 1e3
+                            (b as f64 - self.session.project().sensors[*k].clock_offset_us - a as f64) / 1e3
                         ),
                         _ => "—".into(),
                     };
                     ui.label(format!(
                         "{}: frame {} matched to frame {} (start Δt {dt})",
-                        self.project.sensors[*k].name,
+                        self.session.project().sensors[*k].name,
                         c.request.first + 1,
                         a.request.first + 1
                     ));

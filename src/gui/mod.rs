@@ -1,6 +1,12 @@
 //! The desktop app: one window where a capture and a map become a calibration. The 3-D view
-//! and the basemap side by side, the pairs and the live fit beside them; every edit goes
-//! through `App::edit` (undo, redo, autosave, refit in the same frame).
+//! and the basemap side by side, the pairs and the live fit beside them.
+//!
+//! The document, its history, the selection, the pairing and the fits live in
+//! `tiepoint_workflow::session::Session`, which has no egui in it: every edit goes through
+//! `Session::edit` (undo, redo, autosave), and the fits come back from its worker a few
+//! milliseconds later (`poll_session` takes them once per frame; the UI shows the last fit
+//! and "fitting…" meanwhile). This module holds the window's own state (layout, dialogs,
+//! recent files) and the frame loop.
 //!
 //! `side_panel.rs` draws the fit, the pair table and the guidance; `views.rs` the 3-D view,
 //! the map and pairing between them; `frames.rs` decodes frames on a worker.
@@ -26,12 +32,13 @@ use frames::{FrameLoader, FrameRequest};
 use map_dialog::MapDialog;
 use map_view::MapView;
 use point_view::PointView;
-use tiepoint_core::calibrate::{CalibrateOptions, Calibration, calibrate};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
-
-use tiepoint_workflow::project::{self, History, Project};
+use tiepoint_workflow::fitting::{FitFn, default_fit};
+use tiepoint_workflow::jobs::Waker;
+use tiepoint_workflow::project::{self, Project};
+use tiepoint_workflow::session::Session;
 
 /// What the window opens on.
 #[derive(Clone, Debug, PartialEq)]
@@ -69,7 +76,7 @@ pub fn run(open: Option<PathBuf>) -> anyhow::Result<()> {
     eframe::run_native(
         "tiepoint",
         options,
-        Box::new(move |cc| Ok(Box::new(App::new(&cc.egui_ctx, start)))),
+        Box::new(move |cc| Ok(Box::new(App::new(&cc.egui_ctx, start, default_fit())))),
     )
     .map_err(|e| {
         anyhow::anyhow!(
@@ -156,21 +163,10 @@ enum Layout {
 }
 
 pub struct App {
-    project: Project,
-    /// Where the project is saved; None until it is.
-    project_path: Option<PathBuf>,
-    history: History<Project>,
-    /// Changed since the last save.
-    dirty: bool,
-    /// The sensor being calibrated.
-    active: usize,
-    /// Selected pair (index into the active sensor's pairs).
-    selected: Option<usize>,
-    result: Result<Calibration, String>,
-    /// Every sensor's fit of its own pairs (the active one's is `result`), redone on edits.
-    sensor_fits: Vec<Option<Calibration>>,
-    /// The quality analysis of the current pairs, redone with every fit.
-    quality: Option<tiepoint_core::report::Analysis>,
+    /// The project, its history, selection, pairing and fits (no egui in it).
+    session: Session,
+    /// The solver the session's fits use (tests put one there that fails or never ends).
+    fit: FitFn,
     problems: Vec<String>,
     status: Option<Result<String, String>>,
     export: ExportDialog,
@@ -184,12 +180,6 @@ pub struct App {
     /// UI time of the last playback step, seconds.
     last_step: f64,
     map_view: MapView,
-    /// Bumped by every refit, so views redo what depends on the fit.
-    fit_generation: u64,
-    /// An autosave newer than the project, offered back.
-    recovery: Option<(PathBuf, Project)>,
-    /// A surveyed point waiting for its pick in the 3-D view.
-    pending_survey: Option<String>,
     layout: Layout,
     /// The map's share of the width beside the 3-D view (the divider between them drags it).
     map_share: f32,
@@ -208,18 +198,22 @@ pub struct App {
     shown_title: String,
 }
 
+/// Wakes the window when a worker has something to show.
+fn waker(ctx: &egui::Context) -> Waker {
+    let ctx = ctx.clone();
+    std::sync::Arc::new(move || ctx.request_repaint())
+}
+
 impl App {
-    pub fn new(ctx: &egui::Context, start: Start) -> Self {
+    pub fn new(ctx: &egui::Context, start: Start, fit: FitFn) -> Self {
         let mut app = Self {
-            project: Project::new("untitled"),
-            project_path: None,
-            history: History::new(200),
-            dirty: false,
-            active: 0,
-            selected: None,
-            result: Err("no pairs yet".into()),
-            sensor_fits: Vec::new(),
-            quality: None,
+            session: Session::with_fit(
+                Project::new("untitled"),
+                None,
+                fit.clone(),
+                waker(ctx),
+            ),
+            fit,
             problems: Vec::new(),
             status: None,
             export: ExportDialog::default(),
@@ -231,9 +225,6 @@ impl App {
             playing: false,
             last_step: 0.0,
             map_view: MapView::new(),
-            fit_generation: 0,
-            recovery: None,
-            pending_survey: None,
             layout: Layout::Both,
             map_share: 0.5,
             asking: None,
@@ -258,45 +249,34 @@ impl App {
     }
 
     fn pairs(&self) -> &[Pair] {
-        self.project
-            .sensors
-            .get(self.active)
-            .map_or(&[], |s| s.pairs.as_slice())
+        self.session.pairs()
     }
 
     fn model(&self) -> Model {
-        self.project
-            .sensors
-            .get(self.active)
-            .map_or(Model::Rigid, |s| s.model)
+        self.session.model()
     }
 
-    /// The project's folder (exports and reports go below it).
-    fn folder(&self) -> Option<PathBuf> {
-        self.project_path
-            .as_ref()
-            .and_then(|p| p.parent().map(Path::to_path_buf))
+    fn project(&self) -> &Project {
+        self.session.project()
     }
 
     fn title(&self) -> String {
         let file = self
-            .project_path
-            .as_ref()
+            .session
+            .path()
             .map_or("not saved".to_string(), |p| p.display().to_string());
         format!(
             "tiepoint — {}{} ({file})",
-            self.project.name,
-            if self.dirty { " *" } else { "" }
+            self.project().name,
+            if self.session.is_dirty() { " *" } else { "" }
         )
     }
 
     fn open_project(&mut self, path: &Path, ctx: &egui::Context) {
-        match Project::open(path) {
-            Ok(p) => {
-                let warnings = p.load_warnings.join("; ");
-                self.project = p;
-                self.project_path = Some(path.to_path_buf());
-                self.recovery = project::recoverable(Some(path));
+        match Session::open(path, self.fit.clone(), waker(ctx)) {
+            Ok(session) => {
+                let warnings = session.project().load_warnings.join("; ");
+                self.session = session;
                 remember_recent(&mut self.recent, path);
                 self.status = Some(if warnings.is_empty() {
                     Ok(format!("Opened {}.", path.display()))
@@ -310,32 +290,21 @@ impl App {
     }
 
     fn open_capture(&mut self, path: &Path, ctx: &egui::Context) {
-        self.project = Project::for_capture(path);
-        self.project_path = None;
-        // Work on this capture that was never saved as a project, left by a crash.
-        let same = |p: &Project| {
-            let c = p.sensors.first().and_then(|s| s.capture.as_ref());
-            c.and_then(|c| c.canonicalize().ok()) == path.canonicalize().ok()
-        };
-        self.recovery = project::recoverable(None).filter(|(_, p)| same(p));
+        self.session = Session::for_capture(path, self.fit.clone(), waker(ctx));
         remember_recent(&mut self.recent, path);
         self.show_project(ctx);
     }
 
     /// After the document was replaced: views, frames, basemap and fit follow it.
     fn show_project(&mut self, ctx: &egui::Context) {
-        self.history.clear();
-        self.dirty = false;
-        self.active = 0;
-        self.selected = None;
-        let v = self.project.view.clone();
+        let v = self.project().view.clone();
         self.frame = v.frame;
         self.accumulate = v.accumulate.max(1);
         if let Some(share) = v.map_share.filter(|s| (0.15..=0.85).contains(s)) {
             self.map_share = share;
         }
         let source = self
-            .project
+            .project()
             .basemap
             .clone()
             .unwrap_or_else(tiepoint_tiles::TileSource::openstreetmap);
@@ -347,16 +316,16 @@ impl App {
         }
         self.view = PointView::new(0);
         self.load_sensor(ctx);
-        self.refit();
+        self.fit_arrived();
     }
 
     /// Starts decoding the active sensor's capture.
     fn load_sensor(&mut self, ctx: &egui::Context) {
         self.merge = merge::Merge::default();
         self.loader = self
-            .project
+            .project()
             .sensors
-            .get(self.active)
+            .get(self.session.active())
             .and_then(|s| s.capture.clone())
             .map(|path| {
                 FrameLoader::open(
@@ -368,138 +337,87 @@ impl App {
                     ctx,
                 )
             });
-        self.view.pending = None;
+        self.session.pairing.clear();
     }
 
     fn save(&mut self, path: Option<PathBuf>) {
-        let Some(path) = path.or_else(|| self.project_path.clone()) else {
-            self.status = Some(Err(
-                "The project has no file yet: use File, Save as….".into()
-            ));
-            return;
-        };
         let (lat, lon) = self.map_view.camera.centre_lat_lon();
-        self.project.view = project::ViewState {
+        let view = project::ViewState {
             map_centre: Some((lat, lon)),
             map_zoom: Some(self.map_view.camera.zoom),
             frame: self.frame,
             accumulate: self.accumulate,
             map_share: Some(self.map_share),
         };
-        let old_autosave = project::autosave_path(self.project_path.as_deref());
-        match self.project.save(&path) {
-            Ok(()) => {
-                let _ = std::fs::remove_file(old_autosave);
-                self.project_path = Some(path.clone());
-                self.dirty = false;
+        self.status = Some(match self.session.save(path, view) {
+            Ok(path) => {
                 remember_recent(&mut self.recent, &path);
-                self.status = Some(Ok(format!("Saved {}.", path.display())));
+                Ok(format!("Saved {}.", path.display()))
             }
-            Err(e) => {
-                self.status = Some(Err(format!(
-                    "{e:#}. Nothing was lost: the autosave holds your work."
-                )))
-            }
-        }
+            Err(e) => Err(e),
+        });
     }
 
-    /// One undoable change to the document; the fit, views and autosave follow at once.
+    /// One undoable change to the document; the fit and the autosave follow on workers.
     fn edit(&mut self, what: &str, f: impl FnOnce(&mut Project)) {
-        if self.history.edit(&mut self.project, what, f) {
-            self.changed();
-        }
+        self.session.edit(what, f);
     }
 
     /// Like `edit`, but a change right after another of the same name joins it: typing a
     /// label or dragging a marker is one step to undo.
     fn edit_merging(&mut self, what: &str, f: impl FnOnce(&mut Project)) {
-        if self.history.can_undo() == Some(what) {
-            let before = self.project.clone();
-            self.history.amend(&mut self.project, f);
-            if self.project != before {
-                self.changed();
-            }
-        } else {
-            self.edit(what, f);
-        }
+        self.session.edit_merging(what, f);
     }
 
     fn undo(&mut self) {
-        match self.history.undo(&mut self.project) {
-            Some(what) => {
-                self.status = Some(Ok(format!("Undid: {what}.")));
-                self.changed();
-            }
-            None => self.status = Some(Ok("Nothing to undo.".into())),
-        }
+        self.status = Some(Ok(match self.session.undo() {
+            Some(what) => format!("Undid: {what}."),
+            None => "Nothing to undo.".into(),
+        }));
     }
 
     fn redo(&mut self) {
-        match self.history.redo(&mut self.project) {
-            Some(what) => {
-                self.status = Some(Ok(format!("Redid: {what}.")));
-                self.changed();
-            }
-            None => self.status = Some(Ok("Nothing to redo.".into())),
-        }
+        self.status = Some(Ok(match self.session.redo() {
+            Some(what) => format!("Redid: {what}."),
+            None => "Nothing to redo.".into(),
+        }));
     }
 
-    fn changed(&mut self) {
-        self.dirty = true;
-        self.active = self
-            .active
-            .min(self.project.sensors.len().saturating_sub(1));
-        if self.selected.is_some_and(|i| i >= self.pairs().len()) {
-            self.selected = None;
+    /// Takes the session's news once per frame: new fits redo what depends on them.
+    fn poll_session(&mut self, ctx: &egui::Context) {
+        let polled = self.session.poll();
+        if polled.fit_changed {
+            self.fit_arrived();
         }
-        self.refit();
+        if let Some(e) = polled.autosave_error {
+            self.status = Some(Err(e));
+        }
         // An undone or redone basemap choice takes the map with it.
-        if let Some(b) = &self.project.basemap
+        if let Some(b) = &self.project().basemap
             && self.map_view.source() != Some(b)
         {
-            let (b, ctx) = (b.clone(), self.ctx.clone());
-            self.map_view.set_source(b, &ctx);
-        }
-        if let Err(e) = project::autosave(&self.project, self.project_path.as_deref()) {
-            self.status = Some(Err(format!(
-                "Cannot autosave ({e:#}); save the project to keep your changes."
-            )));
+            let b = b.clone();
+            self.map_view.set_source(b, ctx);
         }
     }
 
-    fn refit(&mut self) {
-        let options = CalibrateOptions::new(self.model());
-        self.result = calibrate(self.pairs(), &options).map_err(|e| e.to_string());
-        self.sensor_fits = self
-            .project
-            .sensors
-            .iter()
-            .map(|s| calibrate(&s.pairs, &CalibrateOptions::new(s.model)).ok())
-            .collect();
-        // Small: a few pairs × 10 draws; a worker would take it for big sets.
-        self.quality = tiepoint_core::report::analyze(
-            self.pairs(),
-            &options,
-            10,
-            tiepoint_workflow::GENERATOR,
-            Vec::new(),
-        )
-        .ok();
+    /// What follows a new fit: north in the 3-D view, the merge, where the map looks.
+    fn fit_arrived(&mut self) {
         self.view.north_deg = self.north_in_lidar_deg();
-        self.fit_generation += 1;
         // A merge made with the old fit is redone.
         self.merge.shown.clear();
-        if let Ok(c) = &self.result {
+        if let Ok(c) = self.session.fit() {
             let (lat, lon) = (c.sensor.lat_deg, c.sensor.lon_deg);
             self.map_view.centre_once(lat, lon);
-        } else if let Some(p) = self.pairs().first().or(self.project.survey.first()) {
+        } else if let Some(p) = self.pairs().first().or(self.project().survey.first()) {
             let (lat, lon) = (p.lat_deg, p.lon_deg);
             self.map_view.centre_once(lat, lon);
         }
     }
 
     fn document(&self) -> Option<CalibrationDocument> {
-        self.result
+        self.session
+            .fit()
             .as_ref()
             .ok()
             .map(|c| CalibrationDocument::new(c, self.pairs(), tiepoint_workflow::GENERATOR))
@@ -509,12 +427,7 @@ impl App {
         match read_pairs_csv(path) {
             Ok(points) => {
                 let n = points.len();
-                self.edit("import survey", |p| {
-                    for s in points {
-                        p.survey.retain(|q| q.id != s.id);
-                        p.survey.push(s);
-                    }
-                });
+                self.session.import_survey(points);
                 self.status = Some(Ok(format!(
                     "Imported {n} surveyed points from {}.",
                     path.display()
@@ -578,7 +491,7 @@ impl App {
                 }
             });
             ui.menu_button("Edit", |ui| {
-                let undo = self.history.can_undo().map(|w| format!("Undo {w}"));
+                let undo = self.session.can_undo().map(|w| format!("Undo {w}"));
                 if ui
                     .add_enabled(
                         undo.is_some(),
@@ -589,7 +502,7 @@ impl App {
                 {
                     self.undo();
                 }
-                let redo = self.history.can_redo().map(|w| format!("Redo {w}"));
+                let redo = self.session.can_redo().map(|w| format!("Redo {w}"));
                 if ui
                     .add_enabled(
                         redo.is_some(),
@@ -705,16 +618,13 @@ impl App {
     /// bundled sample site stays as shipped: work on it is saved as a new project.
     fn save_or_ask(&mut self, ctx: &egui::Context) {
         let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
-        let here = self
-            .project_path
-            .as_ref()
-            .and_then(|p| p.canonicalize().ok());
+        let here = self.session.path().and_then(|p| p.canonicalize().ok());
         if bundled.is_some() && bundled == here {
             self.status = Some(Ok(
                 "The sample site stays as shipped: choose where to save your project.".into(),
             ));
             self.ask(Ask::SaveAs, ctx);
-        } else if self.project_path.is_some() {
+        } else if self.session.path().is_some() {
             self.save(None);
         } else {
             self.ask(Ask::SaveAs, ctx);
@@ -747,9 +657,7 @@ impl App {
         if pressed(Key::Escape) {
             self.export.open = false;
             self.map.open = false;
-            self.view.pending = None;
-            self.map_view.pending = None;
-            self.pending_survey = None;
+            self.session.pairing.clear();
         }
         for (key, layout) in [
             (Key::Num1, Layout::Both),
@@ -762,7 +670,7 @@ impl App {
         }
         if !typing
             && !cmd
-            && let Some(i) = self.selected
+            && let Some(i) = self.session.selected()
         {
             if pressed(Key::Space) {
                 self.toggle_pair(i);
@@ -774,28 +682,13 @@ impl App {
     }
 
     fn toggle_pair(&mut self, i: usize) {
-        let active = self.active;
-        self.edit("toggle pair", |p| {
-            if let Some(q) = p.sensors[active].pairs.get_mut(i) {
-                q.enabled = !q.enabled;
-            }
-        });
+        self.session.toggle_pair(i);
     }
 
     fn delete_pair(&mut self, i: usize) {
-        let active = self.active;
-        let id = self
-            .pairs()
-            .get(i)
-            .map(|p| p.id.clone())
-            .unwrap_or_default();
-        self.edit(&format!("delete {id}"), |p| {
-            if i < p.sensors[active].pairs.len() {
-                p.sensors[active].pairs.remove(i);
-            }
-        });
-        self.selected = None;
-        self.status = Some(Ok(format!("Deleted {id} (Ctrl+Z brings it back).")));
+        if let Some(id) = self.session.delete_pair(i) {
+            self.status = Some(Ok(format!("Deleted {id} (Ctrl+Z brings it back).")));
+        }
     }
 
     /// Cursor positions in both views and the state of the fit.
@@ -815,7 +708,11 @@ impl App {
             };
             ui.separator();
             let n = self.pairs().iter().filter(|p| p.is_fit()).count();
-            match &self.result {
+            if self.session.fit_pending() {
+                ui.spinner();
+                ui.label(tiepoint_workflow::session::FITTING);
+            }
+            match self.session.fit() {
                 Ok(c) => ui.label(format!(
                     "fit: {} from {n} pairs · RMSE {:.3} m horizontal{}",
                     self.model().as_str(),
@@ -830,7 +727,7 @@ impl App {
                 ui.separator();
                 ui.label(s);
             }
-            if let Some(id) = &self.pending_survey {
+            if let Some(id) = self.session.pairing.awaiting() {
                 ui.separator();
                 ui.colored_label(egui::Color32::YELLOW, format!("waiting for a pick of {id}"));
             }
@@ -839,7 +736,10 @@ impl App {
 
     /// The prompt before closing with unsaved changes, and the recovery offer.
     fn dialogs_ui(&mut self, ctx: &egui::Context) {
-        if ctx.input(|i| i.viewport().close_requested()) && self.dirty && !self.allow_close {
+        if ctx.input(|i| i.viewport().close_requested())
+            && self.session.is_dirty()
+            && !self.allow_close
+        {
             ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
             self.closing = true;
         }
@@ -851,12 +751,12 @@ impl App {
                 .show(ctx, |ui| {
                     ui.label(format!(
                         "Save the changes to {} before closing?",
-                        self.project.name
+                        self.project().name
                     ));
                     ui.horizontal(|ui| {
                         if ui.button("Save").clicked() {
                             self.save(None);
-                            if !self.dirty {
+                            if !self.session.is_dirty() {
                                 self.allow_close = true;
                                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
                             }
@@ -872,7 +772,7 @@ impl App {
                 });
         }
         let mut choice = None;
-        if let Some((path, recovered)) = &self.recovery {
+        if let Some((path, recovered)) = &self.session.recovery {
             egui::Window::new("Recover unsaved work")
                 .collapsible(false)
                 .resizable(false)
@@ -893,16 +793,13 @@ impl App {
                     });
                 });
         }
-        match (choice, self.recovery.take()) {
-            (Some(true), Some((_, recovered))) => {
-                self.edit("recover autosave", |p| *p = recovered);
+        match choice {
+            Some(true) => {
+                self.session.recover();
                 self.status = Some(Ok("Recovered the autosave; save to keep it.".into()));
             }
-            (Some(false), Some((path, _))) => {
-                let _ = std::fs::remove_file(path);
-            }
-            (None, r) => self.recovery = r,
-            _ => {}
+            Some(false) => self.session.discard_recovery(),
+            None => {}
         }
     }
 }
@@ -915,12 +812,13 @@ impl eframe::App for App {
             ctx.send_viewport_cmd(egui::ViewportCommand::Title(title.clone()));
             self.shown_title = title;
         }
+        self.poll_session(&ctx);
         self.dropped_files_ui(&ctx);
         self.shortcuts(&ctx);
         self.poll_dialog(&ctx);
         self.dialogs_ui(&ctx);
         let doc = self.document();
-        let folder = self.folder();
+        let folder = self.session.folder();
         self.export.ui(&ctx, doc.as_ref(), folder.as_deref());
         let capture = self.loader.as_ref().map(|l| (l.path.clone(), l.frames));
         self.map.ui(

@@ -59,7 +59,8 @@ pub struct PointView {
     pub residual_scale: f32,
     /// Direction of north in the LiDAR frame, degrees counter-clockwise from +x (from the fit).
     pub north_deg: Option<f32>,
-    /// The last pick, shown until the next one (the pending LiDAR half of a pair).
+    /// The pending LiDAR half of a pair, drawn as a white marker (set from the session's
+    /// pairing before each frame; the view only reports picks).
     pub pending: Option<[f64; 3]>,
     points: Option<Arc<PackedPoints>>,
     points_generation: u64,
@@ -316,7 +317,7 @@ impl PointView {
         let viewport = Viewport::new(f64::from(rect.width()), f64::from(rect.height()));
         self.last_rect = Some(rect);
         self.handle_input(ui, &response, rect, &viewport);
-        let picked = if response.clicked() && self.points.is_some() {
+        let mut picked = if response.clicked() && self.points.is_some() {
             Some(
                 match response
                     .interact_pointer_pos()
@@ -331,9 +332,10 @@ impl PointView {
         } else {
             None
         };
-        if let Some(Picked::Snapped(s)) = &picked {
+        // The pick in the LiDAR frame (the points are kept about a local origin).
+        if let Some(Picked::Snapped(s)) = &mut picked {
             let o = self.origin();
-            self.pending = Some(std::array::from_fn(|k| s.position[k] + o[k]));
+            s.position = std::array::from_fn(|k| s.position[k] + o[k]);
         }
         self.hover = response
             .hover_pos()

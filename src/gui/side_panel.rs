@@ -26,7 +26,7 @@ fn matrix_ui(ui: &mut egui::Ui, id: &str, m: &Matrix4<f64>) {
 
 impl App {
     pub(super) fn side_panel_ui(&mut self, ui: &mut egui::Ui) {
-        ui.heading(&self.project.name);
+        ui.heading(&self.session.project().name);
         for p in &self.problems {
             ui.colored_label(Color32::LIGHT_RED, p);
         }
@@ -51,13 +51,13 @@ impl App {
         // Wraps: the model names go to a second line in a narrow panel instead of off its edge.
         ui.horizontal_wrapped(|ui| {
             let names: Vec<String> = self
-                .project
+                .project()
                 .sensors
                 .iter()
                 .map(|s| s.name.clone())
                 .collect();
             if names.len() > 1 {
-                let mut active = self.active;
+                let mut active = self.session.active();
                 let combo = egui::ComboBox::from_id_salt("sensor")
                     .selected_text(format!(
                         "Sensor {}",
@@ -69,11 +69,10 @@ impl App {
                         }
                     });
                 super::name_widget(&combo.response, egui::Role::ComboBox, "sensor");
-                if active != self.active {
-                    self.active = active;
-                    self.selected = None;
+                if active != self.session.active() {
+                    self.session.set_active(active);
                     self.load_sensor(&ctx);
-                    self.refit();
+                    self.fit_arrived();
                 }
             } else if let Some(n) = names.first() {
                 ui.label(format!("Sensor {n}"));
@@ -85,7 +84,7 @@ impl App {
                 ui.selectable_value(&mut model, m, m.as_str());
             }
             if model != before {
-                let active = self.active;
+                let active = self.session.active();
                 self.edit(&format!("model {}", model.as_str()), |p| {
                     if let Some(s) = p.sensors.get_mut(active) {
                         s.model = model;
@@ -111,7 +110,20 @@ impl App {
 
     fn fit_ui(&mut self, ui: &mut egui::Ui) {
         let fmt = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.3} m"));
-        match &self.result {
+        // The fit runs on a worker: a slow one (hundreds of pairs) shows the last result
+        // with this note until the new one arrives.
+        if self.session.fit_pending() && self.session.pending_for().as_millis() > 150 {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label(format!(
+                    "fitting the changed pairs ({:.1} s)… the figures below are the last fit's",
+                    self.session.pending_for().as_secs_f64()
+                ));
+            });
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_millis(100));
+        }
+        match self.session.fit() {
             Err(e) => {
                 ui.colored_label(Color32::LIGHT_RED, format!("No fit: {e}."));
             }
@@ -146,11 +158,7 @@ impl App {
                     ui.colored_label(Color32::YELLOW, format!("Warning: {w}."));
                 }
                 let n_fit = self.pairs().iter().filter(|p| p.is_fit()).count();
-                let needed = match self.model() {
-                    Model::Affine => 4,
-                    Model::Horizontal => 2,
-                    _ => 3,
-                };
+                let needed = self.model().min_pairs();
                 if n_fit < needed + 2 {
                     ui.colored_label(Color32::YELLOW, format!("{n_fit} fit pairs: the {} model needs {needed}; with so few, one mis-click cannot be seen. Add more.", self.model().as_str()));
                 }
@@ -178,17 +186,17 @@ impl App {
 
     fn pair_table_ui(&mut self, ui: &mut egui::Ui) {
         let ctx = ui.ctx().clone();
-        let fit = self.result.as_ref().ok();
         let results: Vec<Option<(tiepoint_core::calibrate::Residual, Option<f64>, bool)>> = (0
             ..self.pairs().len())
             .map(|i| {
-                fit.and_then(|c| c.pairs.iter().find(|r| r.index == i))
+                self.session
+                    .pair_result(i)
                     .map(|r| (r.residual, r.loo_residual.map(|l| l.offset_m()), r.outlier))
             })
             .collect();
         ui.horizontal(|ui| {
             ui.strong(format!("Pairs ({})", self.pairs().len()));
-            let sel = self.selected;
+            let sel = self.session.selected();
             if ui
                 .add_enabled(sel.is_some(), egui::Button::new("Toggle"))
                 .on_hover_text("Space")
@@ -207,20 +215,13 @@ impl App {
             }
             if ui
                 .add_enabled(
-                    sel.is_some() && self.view.pending.is_some(),
+                    sel.is_some() && self.session.pairing.cloud().is_some(),
                     egui::Button::new("Re-pick"),
                 )
                 .on_hover_text("Give the selected pair the point picked in the 3-D view")
                 .clicked()
-                && let (Some(i), Some(at)) = (sel, self.view.pending)
             {
-                let active = self.active;
-                self.edit("re-pick", |p| {
-                    if let Some(q) = p.sensors[active].pairs.get_mut(i) {
-                        q.point_in_lidar = Some(at);
-                    }
-                });
-                self.view.pending = None;
+                self.status = self.session.repick_selected().map(Ok);
             }
         });
         let mut edits: Vec<(usize, Pair)> = Vec::new();
@@ -243,7 +244,7 @@ impl App {
                 on.widget_info(|| {
                     egui::WidgetInfo::selected(egui::Role::CheckBox, true, enabled, format!("use {}", p.id))
                 });
-                let selected = self.selected == Some(i);
+                let selected = self.session.selected() == Some(i);
                 if ui.selectable_label(selected, &p.id).clicked() {
                     select = Some(i);
                 }
@@ -294,7 +295,7 @@ impl App {
         if let Some(i) = select {
             self.select_pair(i, &ctx);
         }
-        if let Some(i) = self.selected
+        if let Some(i) = self.session.selected()
             && let Some(p) = self.pairs().get(i)
         {
             let mut q = p.clone();
@@ -326,7 +327,7 @@ impl App {
                     ui.checkbox(&mut has_h, "h");
                     if has_h {
                         if h.is_nan() {
-                            h = self.result.as_ref().map_or(0.0, |c| c.sensor.h_m);
+                            h = self.session.fit().as_ref().map_or(0.0, |c| c.sensor.h_m);
                         }
                         ui.add(
                             egui::DragValue::new(&mut h)
@@ -368,13 +369,13 @@ impl App {
                 });
             });
             if q != *p {
-                let active = self.active;
+                let active = self.session.active();
                 let id = q.id.clone();
                 self.edit_merging(&format!("edit {id}"), |d| d.sensors[active].pairs[i] = q);
             }
         }
         for (i, q) in edits {
-            let active = self.active;
+            let active = self.session.active();
             let what = if q.enabled != self.pairs()[i].enabled {
                 "toggle pair"
             } else if q.role != self.pairs()[i].role {
@@ -388,7 +389,7 @@ impl App {
 
     /// Selects pair `i` and centres both views on it.
     pub(super) fn select_pair(&mut self, i: usize, _ctx: &egui::Context) {
-        self.selected = Some(i);
+        self.session.select(Some(i));
         if let Some(p) = self.pairs().get(i).cloned() {
             self.map_view.centre_on(p.lat_deg, p.lon_deg);
             if let Some(at) = p.point_in_lidar {
@@ -399,7 +400,7 @@ impl App {
 
     /// Per pair, the fit residual and the leave-one-out residual as bars (metres).
     fn residual_plot_ui(&mut self, ui: &mut egui::Ui) {
-        let Ok(cal) = &self.result else { return };
+        let Ok(cal) = self.session.fit() else { return };
         if cal.pairs.is_empty() {
             return;
         }
@@ -477,7 +478,7 @@ impl App {
     fn survey_ui(&mut self, ui: &mut egui::Ui) {
         let picked: Vec<&str> = self.pairs().iter().map(|p| p.id.as_str()).collect();
         let waiting: Vec<Pair> = self
-            .project
+            .project()
             .survey
             .iter()
             .filter(|s| !picked.contains(&s.id.as_str()))
@@ -485,7 +486,7 @@ impl App {
             .collect();
         ui.label(format!(
             "Survey: {} GNSS points, {} not yet picked in the cloud. Pick the feature in the 3-D view and press \u{201c}pair\u{201d}, or the other way round.",
-            self.project.survey.len(),
+            self.session.project().survey.len(),
             waiting.len()
         ));
         let mut paired = None;
@@ -501,10 +502,10 @@ impl App {
                         // Either order: with a pick waiting the two become a pair; without,
                         // the next pick in the 3-D view completes it (click again to cancel).
                         let waiting_for_pick =
-                            self.pending_survey.as_deref() == Some(s.id.as_str());
+                            self.session.pairing.awaiting() == Some(s.id.as_str());
                         let button = ui
                             .add(egui::Button::selectable(waiting_for_pick, "pair"))
-                            .on_hover_text(if self.view.pending.is_some() {
+                            .on_hover_text(if self.session.pairing.cloud().is_some() {
                                 "Pair this surveyed point with the point picked in the 3-D view"
                             } else if waiting_for_pick {
                                 "Waiting for its pick in the 3-D view; click to cancel"
@@ -524,21 +525,22 @@ impl App {
                 });
             });
         if let Some(id) = paired {
-            if self.view.pending.is_some() {
-                self.pair_with_survey(&id);
-            } else if self.pending_survey.as_deref() == Some(id.as_str()) {
-                self.pending_survey = None;
-            } else {
-                self.status = Some(Ok(format!("Now click {id} in the 3-D view (Esc cancels).")));
-                self.pending_survey = Some(id);
-            }
+            self.status = Some(Ok(self.session.pair_survey_point(&id)));
         }
     }
 
     fn quality_ui(&self, ui: &mut egui::Ui) {
         use tiepoint_core::quality::{QUADRANTS, RINGS};
-        let Some(a) = &self.quality else {
-            ui.label("No analysis: the fit needs more pairs.");
+        if self.session.analysis_pending() {
+            ui.horizontal(|ui| {
+                ui.spinner();
+                ui.label("analysing the changed pairs (zones, models, sensitivity)…");
+            });
+        }
+        let Some(a) = self.session.analysis() else {
+            if !self.session.analysis_pending() {
+                ui.label("No analysis: the fit needs more pairs.");
+            }
             return;
         };
         ui.label(format!("Advice: {}", a.coverage.advice));
@@ -591,7 +593,7 @@ impl App {
 
     /// Writes the quality report of the current pairs into the project's `exports/` folder.
     pub(super) fn write_report(&mut self) {
-        let Some(dir) = self.folder() else {
+        let Some(dir) = self.session.folder() else {
             self.status = Some(Err(
                 "Save the project first: the report goes into its exports/ folder.".into(),
             ));

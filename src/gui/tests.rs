@@ -37,6 +37,44 @@ fn copy_dir(from: &Path, to: &Path) {
 
 /// A harness on the CPU adapter, or None (skipped) when there is none outside CI.
 fn harness(start: Start) -> Option<Harness<'static, App>> {
+    harness_with(start, tiepoint_workflow::fitting::default_fit())
+}
+
+/// Steps that also wait for the session's fits: they run on a worker, so what an edit does
+/// to the fit shows a few milliseconds (frames) later.
+trait Settled {
+    /// Steps until the fit and analysis answer the last edit.
+    fn settle(&mut self);
+    fn step_settled(&mut self);
+    fn run_steps_settled(&mut self, n: usize);
+}
+
+impl Settled for Harness<'static, App> {
+    fn settle(&mut self) {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while self.state().session.fit_pending() || self.state().session.analysis_pending() {
+            assert!(Instant::now() < deadline, "the fit never arrived");
+            std::thread::sleep(Duration::from_millis(2));
+            self.step();
+        }
+    }
+
+    fn step_settled(&mut self) {
+        self.step();
+        self.settle();
+    }
+
+    fn run_steps_settled(&mut self, n: usize) {
+        self.run_steps(n);
+        self.settle();
+    }
+}
+
+/// A harness whose fits use `fit` (a solver forced to fail or never to end).
+fn harness_with(
+    start: Start,
+    fit: tiepoint_workflow::fitting::FitFn,
+) -> Option<Harness<'static, App>> {
     let has_adapter = tiepoint_render::Offscreen::new(tiepoint_render::AdapterChoice::Cpu).is_ok();
     if !has_adapter {
         assert!(
@@ -63,7 +101,7 @@ fn harness(start: Start) -> Option<Harness<'static, App>> {
     let mut h = Harness::builder()
         .with_size(egui::vec2(1600.0, 960.0))
         .wgpu()
-        .build_eframe(move |cc| App::new(&cc.egui_ctx, start));
+        .build_eframe(move |cc| App::new(&cc.egui_ctx, start, fit));
     wait(&mut h, "frames decoded", |app| app.view.has_points());
     Some(h)
 }
@@ -73,32 +111,32 @@ fn wait(h: &mut Harness<'static, App>, what: &str, done: impl Fn(&App) -> bool) 
     let deadline = Instant::now() + Duration::from_secs(30);
     while !done(h.state()) {
         assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        h.step();
+        h.step_settled();
         std::thread::sleep(Duration::from_millis(10));
     }
-    h.step();
+    h.step_settled();
 }
 
 fn click_at(h: &mut Harness<'static, App>, pos: Pos2) {
     h.hover_at(pos);
-    h.step();
+    h.step_settled();
     h.drag_at(pos);
-    h.step();
+    h.step_settled();
     h.event(egui::Event::PointerButton {
         pos,
         button: egui::PointerButton::Primary,
         pressed: false,
         modifiers: egui::Modifiers::NONE,
     });
-    h.step();
-    h.step();
+    h.step_settled();
+    h.step_settled();
 }
 
 /// Clicks the widget labelled `label`; what it changed shows from the next frame on.
 fn click_label(h: &mut Harness<'static, App>, label: &str) {
     h.get_by_label(label).click();
-    h.step();
-    h.step();
+    h.step_settled();
+    h.step_settled();
 }
 
 /// Clicks the first widget labelled `label` (the model names also head the guidance table).
@@ -107,8 +145,8 @@ fn click_first(h: &mut Harness<'static, App>, label: &str) {
         .next()
         .unwrap_or_else(|| panic!("no widget labelled {label}"))
         .click();
-    h.step();
-    h.step();
+    h.step_settled();
+    h.step_settled();
 }
 
 /// The sample site's ground truth (poses, clock offsets) from its `truth.json`.
@@ -117,13 +155,13 @@ fn truth(site: &Path) -> serde_json::Value {
 }
 
 fn rmse(app: &App) -> f64 {
-    app.result.as_ref().map_or(f64::NAN, |c| c.rmse.horizontal)
+    app.session.fit().as_ref().map_or(f64::NAN, |c| c.rmse.horizontal)
 }
 
 /// Where surveyed point `id` lies in the LiDAR frame under the current fit.
 fn lidar_of(app: &App, id: &str) -> [f64; 3] {
-    let s = app.project.survey.iter().find(|s| s.id == id).unwrap();
-    let cal = app.result.as_ref().unwrap();
+    let s = app.session.project().survey.iter().find(|s| s.id == id).unwrap();
+    let cal = app.session.fit().as_ref().unwrap();
     let e = Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, s.h_m.unwrap()).to_ecef();
     let p = cal
         .ecef_from_lidar
@@ -137,7 +175,7 @@ fn lidar_of(app: &App, id: &str) -> [f64; 3] {
 fn click_pole(h: &mut Harness<'static, App>, id: &str) {
     let at = lidar_of(h.state(), id);
     h.state_mut().view.focus_lidar(at);
-    h.step();
+    h.step_settled();
     let up = [at[0], at[1], at[2] + 1.5];
     let pos = h.state().view.screen_of_lidar(up).unwrap();
     click_at(h, pos);
@@ -147,8 +185,9 @@ fn click_pole(h: &mut Harness<'static, App>, id: &str) {
 fn pick_pole(h: &mut Harness<'static, App>, id: &str) -> [f64; 3] {
     click_pole(h, id);
     h.state()
-        .view
-        .pending
+        .session
+        .pairing
+        .cloud()
         .unwrap_or_else(|| panic!("no pick at {id}: {:?}", h.state().status))
 }
 
@@ -160,8 +199,8 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     };
     let app = h.state();
     assert_eq!(app.pairs().len(), 5);
-    assert!(app.result.is_ok(), "{:?}", app.result.as_ref().err());
-    let (rmse0, pose0) = (rmse(app), app.result.as_ref().unwrap().sensor);
+    assert!(app.session.fit().is_ok(), "{:?}", app.session.fit().as_ref().err());
+    let (rmse0, pose0) = (rmse(app), app.session.fit().as_ref().unwrap().sensor);
 
     // A map click has no height: fit it with the horizontal model.
     click_first(&mut h, "horizontal");
@@ -176,7 +215,7 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     // ...then on the map, at the surveyed position.
     let s = h
         .state()
-        .project
+        .session.project()
         .survey
         .iter()
         .find(|s| s.id == "F25")
@@ -184,14 +223,14 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
         .clone();
     let on_map = h.state().map_view.screen_of(s.lat_deg, s.lon_deg).unwrap();
     click_at(&mut h, on_map);
-    assert!(h.state().map_view.pending.is_some());
+    assert!(h.state().session.pairing.map().is_some());
     click_label(&mut h, "Add pair from the two clicks");
     let app = h.state();
     assert_eq!(app.pairs().len(), 6);
     let added = app.pairs().last().unwrap();
     assert_eq!(added.source, tiepoint_core::pairs::Source::Map);
     assert!(
-        app.result
+        app.session.fit()
             .as_ref()
             .unwrap()
             .pairs
@@ -200,7 +239,7 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     );
     assert_ne!(rmse(app), rmse_h, "the new pair takes part in the fit");
     click_label(&mut h, "M1"); // it shows in the pair table
-    assert_eq!(h.state().selected, Some(5));
+    assert_eq!(h.state().session.selected(), Some(5));
     // A pair's marker on the map selects it (and the map centres on it).
     let f05 = h.state().pairs()[0].clone();
     let at = h
@@ -209,32 +248,32 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
         .screen_of(f05.lat_deg, f05.lon_deg)
         .unwrap();
     click_at(&mut h, at);
-    assert_eq!(h.state().selected, Some(0));
+    assert_eq!(h.state().session.selected(), Some(0));
 
     // Back to rigid: it needs heights, so the fit says what to do; M1 becomes a check pair.
     click_first(&mut h, "rigid");
-    let why = h.state().result.as_ref().err().cloned().unwrap_or_default();
+    let why = h.state().session.fit().as_ref().err().cloned().unwrap_or_default();
     assert!(why.contains("M1") && why.contains("check"), "{why}");
     // Its role combo box in the table: check.
     h.get_by_label("role of M1").click();
-    h.run_steps(2);
+    h.run_steps_settled(2);
     click_first(&mut h, "check");
     assert_eq!(h.state().pairs()[5].role, tiepoint_core::pairs::Role::Check);
-    assert!(h.state().result.is_ok());
+    assert!(h.state().session.fit().is_ok());
     // A surveyed pole paired through the survey list (with its height): first its row, then
     // its pole in the cloud.
     let before = h.state().pairs().len();
     assert!(
-        h.state().view.pending.is_none(),
+        h.state().session.pairing.cloud().is_none(),
         "{:?}",
-        h.state().view.pending
+        h.state().session.pairing.cloud()
     );
     // The row is below the fold of the panel's survey list: pressed as a screen reader
     // would, through AccessKit.
     h.get_by_label("pair F23").click_accesskit();
-    h.run_steps(2);
+    h.run_steps_settled(2);
     assert_eq!(
-        h.state().pending_survey.as_deref(),
+        h.state().session.pairing.awaiting(),
         Some("F23"),
         "{:?}",
         h.state().status
@@ -242,8 +281,8 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     click_pole(&mut h, "F23");
     assert_eq!(h.state().pairs().len(), before + 1);
     assert_eq!(h.state().pairs().last().unwrap().id, "F23");
-    assert!(h.state().pending_survey.is_none());
-    let pose1 = h.state().result.as_ref().unwrap().sensor;
+    assert!(h.state().session.pairing.awaiting().is_none());
+    let pose1 = h.state().session.fit().as_ref().unwrap().sensor;
     assert_ne!(pose1, pose0, "the fitted pose moved");
     assert!(rmse(h.state()).is_finite() && rmse0.is_finite());
 
@@ -251,40 +290,40 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     click_first(&mut h, "F05");
     let n = h.state().pairs().len();
     h.key_press(egui::Key::Space);
-    h.step();
+    h.step_settled();
     assert!(!h.state().pairs()[0].enabled);
     let r_off = rmse(h.state());
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
-    h.step();
+    h.step_settled();
     assert!(h.state().pairs()[0].enabled);
     assert_ne!(rmse(h.state()), r_off);
     h.key_press_modifiers(
         egui::Modifiers::COMMAND | egui::Modifiers::SHIFT,
         egui::Key::Z,
     );
-    h.step();
+    h.step_settled();
     assert!(!h.state().pairs()[0].enabled);
     h.key_press(egui::Key::Delete);
-    h.step();
+    h.step_settled();
     assert_eq!(h.state().pairs().len(), n - 1);
     assert_ne!(h.state().pairs()[0].id, "F05");
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
-    h.step();
+    h.step_settled();
     assert_eq!(h.state().pairs().len(), n);
     assert_eq!(h.state().pairs()[0].id, "F05");
 
     // Edit the selected pair's label in its editor: typed (a space must not toggle the pair),
     // Enter to finish; the typing is one step to undo.
     click_first(&mut h, "F42");
-    let i = h.state().selected.unwrap();
+    let i = h.state().session.selected().unwrap();
     let enabled = h.state().pairs()[i].enabled;
     h.get_by_label("label of F42").focus();
-    h.step();
+    h.step_settled();
     h.key_press(egui::Key::End);
     h.get_by_label("label of F42").type_text(" (north face)");
-    h.step();
+    h.step_settled();
     h.key_press(egui::Key::Enter);
-    h.step();
+    h.step_settled();
     assert_eq!(h.state().pairs()[i].label, "sign post 6 (north face)");
     assert_eq!(
         h.state().pairs()[i].enabled,
@@ -292,9 +331,9 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
         "typing a space is not Space"
     );
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
-    h.step();
+    h.step_settled();
     assert_eq!(h.state().pairs()[i].label, "sign post 6");
-    assert!(h.state().dirty);
+    assert!(h.state().session.is_dirty());
 }
 
 #[test]
@@ -306,36 +345,36 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     click_first(&mut h, "similarity");
     click_first(&mut h, "F11");
     h.key_press(egui::Key::Space);
-    h.step();
+    h.step_settled();
     // The divider between the 3-D view and the map, dragged 150 px right: a narrower map.
     let map = h.state().map_view.rect().unwrap();
     let from = egui::pos2(map.left() - 4.0, map.center().y);
     h.hover_at(from);
-    h.step();
+    h.step_settled();
     h.drag_at(from);
-    h.step();
+    h.step_settled();
     for dx in [50.0, 100.0, 150.0] {
         h.hover_at(from + egui::vec2(dx, 0.0));
-        h.step();
+        h.step_settled();
     }
     h.drop_at(from + egui::vec2(150.0, 0.0));
-    h.step();
+    h.step_settled();
     let share = h.state().map_share;
     assert!(share < 0.45, "the map's share is {share}");
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
-    h.step();
-    assert!(!h.state().dirty, "{:?}", h.state().status);
-    let saved = h.state().project.clone();
+    h.step_settled();
+    assert!(!h.state().session.is_dirty(), "{:?}", h.state().status);
+    let saved = h.state().session.project().clone();
     drop(h);
     let text = std::fs::read_to_string(&project).unwrap();
     assert!(text.contains("\"version\": 2") && text.contains("\"capture\": \"ne.pcap\""));
 
     let mut h = harness(Start::Project(project.clone())).unwrap();
     assert!(
-        h.state().recovery.is_none(),
+        h.state().session.recovery.is_none(),
         "nothing to recover after a save"
     );
-    let mut reopened = h.state().project.clone();
+    let mut reopened = h.state().session.project().clone();
     reopened.view = saved.view.clone();
     assert_eq!(reopened, saved);
     assert_eq!(h.state().model(), Model::Similarity);
@@ -348,18 +387,18 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     // An edit, then the app dies without saving: the autosave is there...
     click_first(&mut h, "F26");
     h.key_press(egui::Key::Delete);
-    h.step();
-    let edited = h.state().project.clone();
+    h.step_settled();
+    let edited = h.state().session.project().clone();
     assert!(dir.path().join("project.autosave.json").is_file());
     drop(h);
     // ...and the next start offers it back; recovering loses nothing.
     let mut h = harness(Start::Project(project)).unwrap();
-    assert!(h.state().recovery.is_some());
+    assert!(h.state().session.recovery.is_some());
     click_label(&mut h, "Recover");
     let app = h.state();
-    assert!(app.recovery.is_none());
-    assert_eq!(app.project.sensors, edited.sensors);
-    assert!(app.dirty);
+    assert!(app.session.recovery.is_none());
+    assert_eq!(app.session.project().sensors, edited.sensors);
+    assert!(app.session.is_dirty());
 }
 
 #[test]
@@ -369,21 +408,21 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
         return;
     };
     wait(&mut h, "tiles", |app| app.map_view.tiles_loading() == 0);
-    h.step();
+    h.step_settled();
     // The paths in the title and the status line differ per run; the rest must not.
     h.state_mut().status = None;
-    h.state_mut().project_path = None;
-    h.step();
+    h.state_mut().session.detach_path();
+    h.step_settled();
     let options = egui_kittest::SnapshotOptions::default()
         .threshold(2.0)
         .max_failed_pixels(4000);
     h.snapshot_options("main_window", &options);
     click_label(&mut h, "Top-down");
-    h.step();
+    h.step_settled();
     h.snapshot_options("main_window_top_down", &options);
     // The export dialog over it, previewing the calibration document.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
-    h.run_steps(3);
+    h.run_steps_settled(3);
     assert!(h.state().export.open);
     h.snapshot_options("export_dialog", &options);
     // On site: the live sensors (a row per project sensor) and the rover, not yet connected.
@@ -391,7 +430,7 @@ fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     h.state_mut().export.open = false;
     h.state_mut().live.open = true;
     h.state_mut().live.rover_open = true;
-    h.run_steps(3);
+    h.run_steps_settled(3);
     h.snapshot_options("on_site_windows", &options);
 }
 
@@ -411,7 +450,7 @@ fn closing_with_unsaved_changes_asks_first() {
             .or_default()
             .events
             .push(egui::ViewportEvent::Close);
-        h.step();
+        h.step_settled();
     }
     fn sent(h: &Harness<'static, App>, cmd: &egui::ViewportCommand) -> bool {
         h.output().viewport_output[&egui::ViewportId::ROOT]
@@ -424,16 +463,16 @@ fn closing_with_unsaved_changes_asks_first() {
         !sent(&h, &egui::ViewportCommand::CancelClose),
         "saved: it just closes"
     );
-    h.step();
+    h.step_settled();
     assert!(h.query_by_label_contains(prompt).is_none());
 
     let disable_first =
         |p: &mut tiepoint_workflow::project::Project| p.sensors[0].pairs[0].enabled = false;
-    h.state_mut().edit("disable", disable_first);
-    h.step();
+    h.state_mut().session.edit("disable", disable_first);
+    h.step_settled();
     request_close(&mut h);
     assert!(sent(&h, &egui::ViewportCommand::CancelClose));
-    h.run_steps(2);
+    h.run_steps_settled(2);
     assert!(
         h.query_by_label_contains(prompt).is_some(),
         "the prompt is up"
@@ -441,7 +480,7 @@ fn closing_with_unsaved_changes_asks_first() {
     click_label(&mut h, "Cancel");
     assert!(h.query_by_label_contains(prompt).is_none());
     assert!(
-        !h.state().project.sensors[0].pairs[0].enabled,
+        !h.state().session.project().sensors[0].pairs[0].enabled,
         "the work is kept"
     );
 
@@ -453,9 +492,9 @@ fn closing_with_unsaved_changes_asks_first() {
         false
     );
     request_close(&mut h);
-    h.run_steps(2);
+    h.run_steps_settled(2);
     h.get_by_label("Save").click();
-    h.step();
+    h.step_settled();
     assert!(
         sent(&h, &egui::ViewportCommand::Close),
         "saved, then closed"
@@ -469,12 +508,12 @@ fn closing_with_unsaved_changes_asks_first() {
     let saved = std::fs::read_to_string(&project).unwrap();
     h.state_mut().allow_close = false;
     h.state_mut()
-        .edit("enable", |p| p.sensors[0].pairs[0].enabled = true);
-    h.step();
+        .session.edit("enable", |p| p.sensors[0].pairs[0].enabled = true);
+    h.step_settled();
     request_close(&mut h);
-    h.run_steps(2);
+    h.run_steps_settled(2);
     h.get_by_label("Close without saving").click();
-    h.step();
+    h.step_settled();
     assert!(sent(&h, &egui::ViewportCommand::Close));
     assert_eq!(std::fs::read_to_string(&project).unwrap(), saved);
 }
@@ -487,7 +526,7 @@ fn f1_lists_the_keys_and_about_names_the_version() {
         return;
     };
     h.key_press(egui::Key::F1);
-    h.run_steps(3);
+    h.run_steps_settled(3);
     for (_, keys, what) in super::help::SHORTCUTS {
         assert!(
             h.query_all_by_label(keys).next().is_some(),
@@ -499,14 +538,14 @@ fn f1_lists_the_keys_and_about_names_the_version() {
         );
     }
     h.key_press(egui::Key::F1);
-    h.run_steps(2);
+    h.run_steps_settled(2);
     assert!(
         h.query_by_label("focus on the point under the cursor")
             .is_none()
     );
     click_label(&mut h, "Help");
     click_label(&mut h, "About tiepoint");
-    h.run_steps(2);
+    h.run_steps_settled(2);
     let version = format!("tiepoint {}", env!("CARGO_PKG_VERSION"));
     assert!(h.query_by_label(&version).is_some());
 }
@@ -523,7 +562,7 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
     let truth = truth(dir.path());
     let ne = &truth["sensors"][0];
     let offset_from_truth = |app: &App| {
-        let s = app.result.as_ref().unwrap().sensor;
+        let s = app.session.fit().as_ref().unwrap().sensor;
         let t = Geodetic::lat_lon_h(
             ne["lat_deg"].as_f64().unwrap(),
             ne["lon_deg"].as_f64().unwrap(),
@@ -544,17 +583,17 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
         if !(5.0..35.0).contains(&at[0].hypot(at[1])) {
             continue;
         }
-        h.state_mut().view.pending = None;
+        h.state_mut().session.pairing.clear();
         let focus = at;
         h.state_mut().view.focus_lidar(focus);
-        h.step();
+        h.step_settled();
         let pos = h
             .state()
             .view
             .screen_of_lidar([at[0], at[1], at[2] + 1.5])
             .unwrap();
         click_at(&mut h, pos);
-        let Some(picked) = h.state().view.pending else {
+        let Some(picked) = h.state().session.pairing.cloud() else {
             eprintln!("{id}: {:?}", h.state().status);
             continue;
         };
@@ -572,7 +611,7 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
             // Its survey row's "pair" button (below the fold: through AccessKit).
             let label = format!("pair {id}");
             h.get_by_label(&label).click_accesskit();
-            h.run_steps(2);
+            h.run_steps_settled(2);
             assert!(
                 h.state().pairs().iter().any(|p| &p.id == id),
                 "{id} not paired"
@@ -582,7 +621,7 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
     }
     let app = h.state();
     assert!(added.len() >= 6, "only {added:?} could be paired");
-    let cal = app.result.as_ref().unwrap();
+    let cal = app.session.fit().as_ref().unwrap();
     let end = offset_from_truth(app);
     eprintln!(
         "walk-through: {} pairs (added {added:?}); RMSE h {:.4} m v {:?}; sensor {:.4} m from the truth (was {:.4} m)",
@@ -605,8 +644,8 @@ fn walk_through_from_the_sample_site_to_an_exported_calibration() {
 
     // Export: Ctrl+E, then into the project's exports/ folder.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
-    h.step();
-    h.step();
+    h.step_settled();
+    h.step_settled();
     click_label(&mut h, "Save to the project folder");
     let exports = dir.path().join("exports");
     let written: Vec<_> = std::fs::read_dir(&exports).unwrap().flatten().collect();
@@ -632,7 +671,7 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     h.state_mut().live.open = true;
     h.state_mut().live.bind = "127.0.0.1".into();
     // A new window sizes itself on its first frames before it takes clicks.
-    h.run_steps(3);
+    h.run_steps_settled(3);
     assert_eq!(h.state().live.streams.len(), 2, "a stream per sensor");
     for s in &mut h.state_mut().live.streams {
         s.data_port = 0; // any free port
@@ -710,11 +749,11 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
         .count();
     assert!(sw_on_pole > 5, "{sw_on_pole} SW points on pole F20");
     h.state_mut().live.paused = true;
-    h.step();
+    h.step_settled();
     let frozen = h.state().view.points_generation();
     std::thread::sleep(Duration::from_millis(300));
-    h.step();
-    h.step();
+    h.step_settled();
+    h.step_settled();
     assert_eq!(
         h.state().view.points_generation(),
         frozen,
@@ -726,7 +765,7 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     click_first(&mut h, "Stop");
     click_first(&mut h, "Stop");
     assert!(!h.state().live.listening());
-    h.step();
+    h.step_settled();
     assert_eq!(
         h.state().view.point_count(),
         capture_points,
@@ -747,12 +786,12 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
         return;
     };
     let (mut master, slave) = tiepoint_cloud::live::serial::pseudo_terminal().unwrap();
-    let surveyed = h.state().project.survey.len();
+    let surveyed = h.state().session.project().survey.len();
     h.state_mut().live.rover_open = true;
     h.state_mut().live.rover_addr = slave;
     h.state_mut().live.rover_baud = Some(9600);
     h.state_mut().live.seconds = 1.0;
-    h.run_steps(3);
+    h.run_steps_settled(3);
     assert!(
         h.query_by_label("serial speed").is_some(),
         "a serial port offers its speed"
@@ -781,7 +820,7 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
             .as_ref()
             .is_some_and(|r| r.state().last.is_some_and(|f| f.quality == 4))
     });
-    h.run_steps(2);
+    h.run_steps_settled(2);
     assert!(
         h.query_by_label_contains("RTK fixed").is_some(),
         "the fix quality is shown"
@@ -796,14 +835,14 @@ fn a_rover_on_a_serial_port_records_a_survey_point() {
         "its progress is shown"
     );
     wait(&mut h, "the recorded point", |app| {
-        app.project.survey.len() > surveyed
+        app.session.project().survey.len() > surveyed
     });
     feeding.store(false, std::sync::atomic::Ordering::Relaxed);
     feeder.join().unwrap();
-    let p = h.state().project.survey.last().unwrap().clone();
+    let p = h.state().session.project().survey.last().unwrap().clone();
     // Nothing was picked yet: the next pick in the 3-D view pairs it (here a pole, as the
     // operator standing at it would click it).
-    assert_eq!(h.state().pending_survey.as_deref(), Some(p.id.as_str()));
+    assert_eq!(h.state().session.pairing.awaiting(), Some(p.id.as_str()));
     click_pole(&mut h, "F25");
     let paired = h.state().pairs().last().unwrap().clone();
     assert_eq!(paired.id, p.id);
@@ -829,7 +868,7 @@ fn give_sw_true_pairs(
     let lidar_from_ecef = ecef_from_lidar.try_inverse().unwrap();
     let pairs: Vec<tiepoint_core::pairs::Pair> = h
         .state()
-        .project
+        .session.project()
         .survey
         .iter()
         .filter(|s| s.label.contains("pole"))
@@ -843,8 +882,8 @@ fn give_sw_true_pairs(
         })
         .collect();
     h.state_mut()
-        .edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
-    h.step();
+        .session.edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
+    h.step_settled();
     ecef_from_lidar
 }
 
@@ -910,27 +949,27 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
             .as_ref()
             .is_some_and(|s| s.as_ref().is_ok_and(|t| t.contains("clock is")))
     });
-    let offset = h.state().project.sensors[1].clock_offset_us;
+    let offset = h.state().session.project().sensors[1].clock_offset_us;
     // Within a few ms with the starter-pair fit of NE (frames are 100 ms apart).
     assert!((offset - 37_250.0).abs() < 5_000.0, "offset {offset} µs");
     let said = h.state().merge.status.clone().unwrap().unwrap();
     assert!(said.contains("moving objects"), "{said}");
     // ICP against NE: SW's pairs spoiled by 0.3 m first, as a rushed pairing would be.
     let active = 1;
-    h.state_mut().edit("spoil SW", move |p| {
+    h.state_mut().session.edit("spoil SW", move |p| {
         for q in &mut p.sensors[active].pairs {
             if let Some(x) = &mut q.point_in_lidar {
                 x[0] += 0.3;
             }
         }
     });
-    h.step();
+    h.step_settled();
     click_label(&mut h, "ICP");
     wait(&mut h, "ICP", |app| {
-        app.project.sensors[1].refined.is_some()
+        app.session.project().sensors[1].refined.is_some()
             || app.merge.status.as_ref().is_some_and(|s| s.is_err())
     });
-    let r = h.state().project.sensors[1]
+    let r = h.state().session.project().sensors[1]
         .refined
         .clone()
         .unwrap_or_else(|| panic!("{:?}", h.state().merge.status));
@@ -952,8 +991,8 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     );
     // Undo takes the refinement back; the pair fit is the original all along.
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
-    h.step();
-    assert!(h.state().project.sensors[1].refined.is_none());
+    h.step_settled();
+    assert!(h.state().session.project().sensors[1].refined.is_none());
 }
 
 /// A capture opened on its own (never saved as a project): a crash still loses nothing.
@@ -964,13 +1003,13 @@ fn a_never_saved_capture_session_is_recovered_too() {
     let Some(mut h) = harness(Start::Capture(capture.clone())) else {
         return;
     };
-    assert!(h.state().project_path.is_none());
+    assert!(h.state().session.path().is_none());
     click_first(&mut h, "similarity");
-    assert!(h.state().dirty);
+    assert!(h.state().session.is_dirty());
     drop(h);
     let mut h = harness(Start::Capture(capture)).unwrap();
     assert!(
-        h.state().recovery.is_some(),
+        h.state().session.recovery.is_some(),
         "the unsaved session's autosave is offered"
     );
     click_label(&mut h, "Recover");

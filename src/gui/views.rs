@@ -6,8 +6,6 @@ use std::path::PathBuf;
 
 use eframe::egui;
 use eframe::egui_wgpu;
-use tiepoint_core::fit::Model;
-use tiepoint_core::pairs::Pair;
 
 use super::App;
 use super::frames::FrameRequest;
@@ -50,18 +48,21 @@ impl App {
         self.view.toolbar_ui(ui);
         self.frames_ui(ui);
         let markers = self.markers();
+        self.view.pending = self.session.pairing.cloud();
         if let Some(picked) = self.view.view_ui(ui, render_state, &markers) {
-            if let (Picked::Snapped(_), Some(id)) = (&picked, self.pending_survey.take()) {
-                self.pair_with_survey(&id);
+            if let Picked::Snapped(s) = &picked
+                && let Some(paired) = self.session.picked(s.position)
+            {
+                self.status = Some(Ok(paired));
                 return;
             }
             self.status = Some(match picked {
                 Picked::Snapped(s) => Ok(format!(
                     "Picked ({}): x {:.3}, y {:.3}, z {:.3} m · spread {:.1} cm · {} points{} — {}.{}",
                     self.view.snap_mode.name(),
-                    self.view.pending.map_or(s.position[0], |p| p[0]),
-                    self.view.pending.map_or(s.position[1], |p| p[1]),
-                    self.view.pending.map_or(s.position[2], |p| p[2]),
+                    s.position[0],
+                    s.position[1],
+                    s.position[2],
                     s.spread_m * 100.0,
                     s.points_used,
                     s.radius_m.map_or(String::new(), |r| format!(
@@ -69,7 +70,7 @@ impl App {
                         r * 100.0
                     )),
                     s.how,
-                    if self.map_view.pending.is_some() {
+                    if self.session.pairing.map().is_some() {
                         " \u{201c}Add pair from the two clicks\u{201d} pairs it with the map click."
                     } else {
                         " Click it on the map, or \u{201c}pair\u{201d} a surveyed point."
@@ -117,7 +118,7 @@ impl App {
                 .live
                 .streams
                 .iter()
-                .zip(&self.project.sensors)
+                .zip(&self.session.project().sensors)
                 .enumerate()
                 .filter(|(_, (s, _))| s.listener.is_some())
                 .map(|(k, (s, sensor))| match s.newest() {
@@ -133,7 +134,7 @@ impl App {
                             String::new()
                         },
                         s.recent.iter().map(|f| f.len()).sum::<usize>(),
-                        if k == self.active || placed.contains(&k) {
+                        if k == self.session.active() || placed.contains(&k) {
                             ""
                         } else {
                             " (not shown: no fit)"
@@ -259,7 +260,7 @@ impl App {
     pub(super) fn markers(&self) -> Vec<Marker> {
         use eframe::egui::Color32;
         use tiepoint_core::geodesy::Geodetic;
-        let fit = self.result.as_ref().ok();
+        let fit = self.session.fit().as_ref().ok();
         let lidar_from_ecef = fit.and_then(|c| c.ecef_from_lidar.try_inverse());
         self.pairs()
             .iter()
@@ -287,7 +288,7 @@ impl App {
                     label: p.id.clone(),
                     colour,
                     reference,
-                    selected: self.selected == Some(i),
+                    selected: self.session.selected() == Some(i),
                 })
             })
             .chain(self.pending_map_in_lidar().map(|at| Marker {
@@ -303,8 +304,8 @@ impl App {
     /// The pending map click in the LiDAR frame (on the ground), so both views show it.
     fn pending_map_in_lidar(&self) -> Option<[f64; 3]> {
         use tiepoint_core::geodesy::Geodetic;
-        let (lat, lon) = self.map_view.pending?;
-        let c = self.result.as_ref().ok()?;
+        let (lat, lon) = self.session.pairing.map()?;
+        let c = self.session.fit().as_ref().ok()?;
         let e = Geodetic::lat_lon_h(lat, lon, c.sensor.h_m).to_ecef();
         let p = c.ecef_from_lidar.try_inverse()?.transform_point(&e.into());
         Some([p.x, p.y, self.view.ground_z()])
@@ -312,35 +313,11 @@ impl App {
 
     /// Direction of north in the LiDAR frame under the current fit.
     pub(super) fn north_in_lidar_deg(&self) -> Option<f32> {
-        let c = self.result.as_ref().ok()?;
-        let enu_from_lidar = c.frame.ecef_from_enu_matrix().try_inverse()? * c.ecef_from_lidar;
+        let c = self.session.fit().as_ref().ok()?;
+        let enu_from_lidar = c.transform.enu_from_lidar;
         // Row 1 of the rotation is north expressed in LiDAR axes.
         let (x, y) = (enu_from_lidar[(1, 0)], enu_from_lidar[(1, 1)]);
         Some(y.atan2(x).to_degrees() as f32)
-    }
-
-    /// Makes a pair of surveyed point `id` and the point picked in the 3-D view.
-    pub(super) fn pair_with_survey(&mut self, id: &str) {
-        let (Some(at), Some(s)) = (
-            self.view.pending,
-            self.project.survey.iter().find(|s| s.id == id).cloned(),
-        ) else {
-            return;
-        };
-        let mut pair = s;
-        pair.point_in_lidar = Some(at);
-        pair.enabled = true;
-        let active = self.active;
-        self.edit(&format!("pair {id}"), |p| {
-            if let Some(sensor) = p.sensors.get_mut(active) {
-                sensor.pairs.push(pair);
-            }
-        });
-        self.view.pending = None;
-        self.status = Some(Ok(format!(
-            "Paired {id} with the picked point; {} pairs now.",
-            self.pairs().len()
-        )));
     }
 
     /// Files dropped on the window: a project opens; tiles become the basemap; a PAIRS.csv
@@ -376,7 +353,7 @@ impl App {
     /// The basemap with its toolbar, and the pair made of a cloud pick and a map click.
     pub(super) fn map_panel_ui(&mut self, ui: &mut eframe::egui::Ui) {
         use eframe::egui;
-        let project_tiles = self.project.basemap.clone();
+        let project_tiles = self.session.project().basemap.clone();
         // A source chosen on the map is the project's from now on (saved with it).
         if let Some(s) = self.map_view.toolbar_ui(ui, project_tiles.as_ref()) {
             self.edit("basemap", |p| p.basemap = Some(s));
@@ -385,7 +362,7 @@ impl App {
             ui.colored_label(egui::Color32::LIGHT_RED, e);
         }
         ui.horizontal(|ui| {
-            let both = self.view.pending.is_some() && self.map_view.pending.is_some();
+            let both = self.session.pairing.is_complete();
             if ui
                 .add_enabled(both, egui::Button::new("Add pair from the two clicks"))
                 .on_disabled_hover_text("Click the feature in the 3-D view and on the map first")
@@ -398,7 +375,7 @@ impl App {
                 ui.spinner();
                 ui.label(format!("loading {loading} tiles"));
             }
-            if let Ok(c) = &self.result
+            if let Ok(c) = self.session.fit()
                 && ui.button("Centre on sensor").clicked()
             {
                 self.map_view.centre_on(c.sensor.lat_deg, c.sensor.lon_deg);
@@ -406,13 +383,15 @@ impl App {
         });
         let markers = self.map_markers();
         let georef = self
-            .result
+            .session
+            .fit()
             .as_ref()
             .ok()
-            .and_then(|c| map_view::georef_of(c, self.fit_generation));
+            .map(|c| map_view::georef_of(c, self.session.fit_generation()));
         // What the 3-D view shows (one sensor's frames, a merge, or the live frame).
         let shown = self.view.shown_points().map(|(g, p)| (g, p.clone()));
         let cloud = shown.as_ref().map(|(g, p)| (*g, p));
+        self.map_view.pending = self.session.pairing.map();
         let events = self.map_view.map_ui(ui, &markers, georef.as_ref(), cloud);
         let mut moved: Option<(usize, f64, f64)> = None;
         let mut selected = None;
@@ -420,9 +399,10 @@ impl App {
             match e {
                 MapEvent::Selected(i) => selected = Some(i),
                 MapEvent::Clicked { lat_deg, lon_deg } => {
+                    self.session.pairing.map_clicked(lat_deg, lon_deg);
                     self.status = Some(Ok(format!(
                         "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}",
-                        if self.view.pending.is_some() {
+                        if self.session.pairing.cloud().is_some() {
                             "; \u{201c}Add pair from the two clicks\u{201d} makes a pair of it and the cloud pick."
                         } else {
                             "; now click the same feature in the 3-D view."
@@ -446,7 +426,7 @@ impl App {
             self.select_pair(i, &ctx);
         }
         if let Some((i, lat, lon)) = moved {
-            let active = self.active;
+            let active = self.session.active();
             let id = self.pairs()[i].id.clone();
             // One drag is one step: successive moves of the same marker merge.
             self.edit_merging(&format!("move {id} on the map"), |p| {
@@ -460,7 +440,7 @@ impl App {
     /// surveyed points still to pick (grey).
     pub(super) fn map_markers(&self) -> Vec<MapMarker> {
         use eframe::egui::Color32;
-        let fit = self.result.as_ref().ok();
+        let fit = self.session.fit().as_ref().ok();
         let colours: Vec<Color32> = self.markers().iter().map(|m| m.colour).collect();
         let mut k = 0;
         let mut out: Vec<MapMarker> = self
@@ -480,7 +460,7 @@ impl App {
                     lon_deg: p.lon_deg,
                     label: p.id.clone(),
                     colour,
-                    selected: self.selected == Some(i),
+                    selected: self.session.selected() == Some(i),
                     predicted: fit
                         .zip(p.point_in_lidar)
                         .map(|(c, at)| map_view::landing(c, at)),
@@ -488,7 +468,7 @@ impl App {
             })
             .collect();
         // The pending cloud pick, where it lands under the fit.
-        if let (Some(at), Ok(c)) = (self.view.pending, &self.result) {
+        if let (Some(at), Ok(c)) = (self.session.pairing.cloud(), self.session.fit()) {
             let (lat_deg, lon_deg) = map_view::landing(c, at);
             out.push(MapMarker {
                 index: usize::MAX,
@@ -502,7 +482,7 @@ impl App {
         }
         let picked: Vec<&str> = self.pairs().iter().map(|p| p.id.as_str()).collect();
         for (j, s) in self
-            .project
+            .project()
             .survey
             .iter()
             .filter(|s| !picked.contains(&s.id.as_str()))
@@ -521,49 +501,10 @@ impl App {
         out
     }
 
-    /// A pair from the point picked in the cloud and the place clicked on the map. A map
-    /// click has no height: models that need heights take it as a check pair.
+    /// A pair from the point picked in the cloud and the place clicked on the map.
     pub(super) fn pair_from_clicks(&mut self) {
-        use tiepoint_core::pairs::{Role, Source};
-        let (Some(at), Some((lat, lon))) = (self.view.pending, self.map_view.pending) else {
-            return;
-        };
-        let n = (1..)
-            .map(|k| format!("M{k}"))
-            .find(|id| !self.pairs().iter().any(|p| &p.id == id))
-            .unwrap_or_default();
-        let needs_heights = self.model() != Model::Horizontal;
-        let mut pair = Pair {
-            id: n.clone(),
-            label: "map click".into(),
-            point_in_lidar: Some(at),
-            lat_deg: lat,
-            lon_deg: lon,
-            h_m: None,
-            source: Source::Map,
-            sigma_h_m: None,
-            sigma_v_m: None,
-            enabled: true,
-            role: Role::Fit,
-        };
-        if needs_heights {
-            pair.role = Role::Check;
+        if let Some(m) = self.session.pair_from_clicks() {
+            self.status = Some(Ok(m));
         }
-        let active = self.active;
-        self.edit(&format!("add {n}"), |p| {
-            if let Some(sensor) = p.sensors.get_mut(active) {
-                sensor.pairs.push(pair);
-            }
-        });
-        self.view.pending = None;
-        self.map_view.pending = None;
-        self.status = Some(Ok(if needs_heights {
-            format!(
-                "Added {n} as a check pair: a map click has no height and the {} model needs one; the horizontal model fits with it.",
-                self.model().as_str()
-            )
-        } else {
-            format!("Added {n}; {} pairs now.", self.pairs().len())
-        }));
     }
 }

@@ -9,9 +9,13 @@
 //! renderer: the app's panels read a `Session` and send it commands; tests drive it directly.
 
 pub mod clock_offset;
+pub mod fitting;
+pub mod jobs;
 pub mod map_files;
+pub mod pairing;
 pub mod project;
 pub mod refine;
+pub mod session;
 
 /// Written into every calibration, report and export as the program that made it.
 pub const GENERATOR: &str = concat!("tiepoint ", env!("CARGO_PKG_VERSION"));
