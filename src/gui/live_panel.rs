@@ -237,7 +237,8 @@ impl App {
 
     pub(super) fn live_ui(&mut self, ctx: &egui::Context) {
         let mut open = self.live.open;
-        self.live.match_sensors(self.session.project().sensors.len());
+        self.live
+            .match_sensors(self.session.project().sensors.len());
         let names: Vec<String> = self
             .project()
             .sensors

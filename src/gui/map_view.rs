@@ -520,6 +520,20 @@ impl MapView {
         }
         // Nearest level; beyond the source's maximum its tiles are scaled up (overzoom).
         let z = (self.camera.zoom.round() as i64).clamp(i64::from(min_z), i64::from(max_z)) as u8;
+        // Zoomed far out of a source that starts at a deep level (a site's orthophoto from
+        // z 17): its tiles would be millions of specks. Say so instead of asking for them.
+        if f64::from(z) > self.camera.zoom + 3.0 {
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                format!(
+                    "This basemap starts at zoom {min_z}: zoom in (or Centre on sensor) to see it."
+                ),
+                egui::FontId::proportional(13.0),
+                Color32::LIGHT_GRAY,
+            );
+            return;
+        }
         let font = egui::FontId::proportional(11.0);
         for tile in self.camera.visible_tiles(z) {
             let r = self.camera.tile_rect(tile);

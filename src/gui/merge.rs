@@ -70,7 +70,8 @@ impl App {
         let Some(inv) = active.ecef_from_lidar.try_inverse() else {
             return Vec::new();
         };
-        self.session.project()
+        self.session
+            .project()
             .sensors
             .iter()
             .enumerate()
@@ -204,11 +205,16 @@ impl App {
     /// else from the recording host's clock.
     pub(super) fn estimate_offset(&mut self, k: usize) {
         let (Some(a), Some(b)) = (
-            self.session.project()
+            self.session
+                .project()
                 .sensors
                 .get(self.session.active())
                 .and_then(|s| s.capture.clone()),
-            self.session.project().sensors.get(k).and_then(|s| s.capture.clone()),
+            self.session
+                .project()
+                .sensors
+                .get(k)
+                .and_then(|s| s.capture.clone()),
         ) else {
             return;
         };
@@ -216,10 +222,7 @@ impl App {
         let enu = |c: &tiepoint_core::calibrate::Calibration, frame: &Matrix4<f64>| {
             frame * c.ecef_from_lidar
         };
-        let motion = match (
-            self.session.fit().as_ref().ok(),
-            self.session.sensor_fit(k),
-        ) {
+        let motion = match (self.session.fit().as_ref().ok(), self.session.sensor_fit(k)) {
             (Some(ca), Some(cb)) => {
                 let enu_from_ecef = ca.frame.enu_from_ecef_matrix();
                 Some((enu(ca, &enu_from_ecef), enu(cb, &enu_from_ecef)))
@@ -481,7 +484,10 @@ impl App {
                     ) {
                         (Some(b), Some(a)) => format!(
                             "{:+.1} ms",
-                            (b as f64 - self.session.project().sensors[*k].clock_offset_us - a as f64) / 1e3
+                            (b as f64
+                                - self.session.project().sensors[*k].clock_offset_us
+                                - a as f64)
+                                / 1e3
                         ),
                         _ => "—".into(),
                     };

@@ -196,6 +196,8 @@ pub struct App {
     merge: merge::Merge,
     /// The window title last set (set again only when it changes).
     shown_title: String,
+    /// The session's revision the window last followed (`poll_session`).
+    seen_revision: u64,
 }
 
 /// Wakes the window when a worker has something to show.
@@ -207,12 +209,7 @@ fn waker(ctx: &egui::Context) -> Waker {
 impl App {
     pub fn new(ctx: &egui::Context, start: Start, fit: FitFn) -> Self {
         let mut app = Self {
-            session: Session::with_fit(
-                Project::new("untitled"),
-                None,
-                fit.clone(),
-                waker(ctx),
-            ),
+            session: Session::with_fit(Project::new("untitled"), None, fit.clone(), waker(ctx)),
             fit,
             problems: Vec::new(),
             status: None,
@@ -236,6 +233,7 @@ impl App {
             help: help::Help::default(),
             merge: merge::Merge::default(),
             shown_title: String::new(),
+            seen_revision: 0,
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -393,11 +391,14 @@ impl App {
             self.status = Some(Err(e));
         }
         // An undone or redone basemap choice takes the map with it.
-        if let Some(b) = &self.project().basemap
-            && self.map_view.source() != Some(b)
-        {
-            let b = b.clone();
-            self.map_view.set_source(b, ctx);
+        if self.session.revision() != self.seen_revision {
+            self.seen_revision = self.session.revision();
+            if let Some(b) = &self.project().basemap
+                && self.map_view.source() != Some(b)
+            {
+                let b = b.clone();
+                self.map_view.set_source(b, ctx);
+            }
         }
     }
 
@@ -409,7 +410,9 @@ impl App {
         if let Ok(c) = self.session.fit() {
             let (lat, lon) = (c.sensor.lat_deg, c.sensor.lon_deg);
             self.map_view.centre_once(lat, lon);
-        } else if let Some(p) = self.pairs().first().or(self.project().survey.first()) {
+        } else if !self.session.fit_pending()
+            && let Some(p) = self.pairs().first().or(self.project().survey.first())
+        {
             let (lat, lon) = (p.lat_deg, p.lon_deg);
             self.map_view.centre_once(lat, lon);
         }

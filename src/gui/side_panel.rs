@@ -407,14 +407,15 @@ impl App {
         let rows: Vec<(String, f64, Option<f64>, bool)> = cal
             .pairs
             .iter()
-            .map(|r| {
-                let p = &self.pairs()[r.index];
-                (
+            // The fit shown may be a frame older than the pairs (it runs on a worker).
+            .filter_map(|r| {
+                let p = self.pairs().get(r.index)?;
+                Some((
                     p.id.clone(),
                     r.residual.offset_m(),
                     r.loo_residual.map(|l| l.offset_m()),
                     r.outlier,
-                )
+                ))
             })
             .collect();
         let top = rows

@@ -155,12 +155,21 @@ fn truth(site: &Path) -> serde_json::Value {
 }
 
 fn rmse(app: &App) -> f64 {
-    app.session.fit().as_ref().map_or(f64::NAN, |c| c.rmse.horizontal)
+    app.session
+        .fit()
+        .as_ref()
+        .map_or(f64::NAN, |c| c.rmse.horizontal)
 }
 
 /// Where surveyed point `id` lies in the LiDAR frame under the current fit.
 fn lidar_of(app: &App, id: &str) -> [f64; 3] {
-    let s = app.session.project().survey.iter().find(|s| s.id == id).unwrap();
+    let s = app
+        .session
+        .project()
+        .survey
+        .iter()
+        .find(|s| s.id == id)
+        .unwrap();
     let cal = app.session.fit().as_ref().unwrap();
     let e = Geodetic::lat_lon_h(s.lat_deg, s.lon_deg, s.h_m.unwrap()).to_ecef();
     let p = cal
@@ -199,7 +208,11 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     };
     let app = h.state();
     assert_eq!(app.pairs().len(), 5);
-    assert!(app.session.fit().is_ok(), "{:?}", app.session.fit().as_ref().err());
+    assert!(
+        app.session.fit().is_ok(),
+        "{:?}",
+        app.session.fit().as_ref().err()
+    );
     let (rmse0, pose0) = (rmse(app), app.session.fit().as_ref().unwrap().sensor);
 
     // A map click has no height: fit it with the horizontal model.
@@ -215,7 +228,8 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     // ...then on the map, at the surveyed position.
     let s = h
         .state()
-        .session.project()
+        .session
+        .project()
         .survey
         .iter()
         .find(|s| s.id == "F25")
@@ -230,7 +244,8 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
     let added = app.pairs().last().unwrap();
     assert_eq!(added.source, tiepoint_core::pairs::Source::Map);
     assert!(
-        app.session.fit()
+        app.session
+            .fit()
             .as_ref()
             .unwrap()
             .pairs
@@ -252,7 +267,14 @@ fn a_pair_clicked_in_the_cloud_and_on_the_map_changes_the_fit_and_edits_undo() {
 
     // Back to rigid: it needs heights, so the fit says what to do; M1 becomes a check pair.
     click_first(&mut h, "rigid");
-    let why = h.state().session.fit().as_ref().err().cloned().unwrap_or_default();
+    let why = h
+        .state()
+        .session
+        .fit()
+        .as_ref()
+        .err()
+        .cloned()
+        .unwrap_or_default();
     assert!(why.contains("M1") && why.contains("check"), "{why}");
     // Its role combo box in the table: check.
     h.get_by_label("role of M1").click();
@@ -508,7 +530,8 @@ fn closing_with_unsaved_changes_asks_first() {
     let saved = std::fs::read_to_string(&project).unwrap();
     h.state_mut().allow_close = false;
     h.state_mut()
-        .session.edit("enable", |p| p.sensors[0].pairs[0].enabled = true);
+        .session
+        .edit("enable", |p| p.sensors[0].pairs[0].enabled = true);
     h.step_settled();
     request_close(&mut h);
     h.run_steps_settled(2);
@@ -868,7 +891,8 @@ fn give_sw_true_pairs(
     let lidar_from_ecef = ecef_from_lidar.try_inverse().unwrap();
     let pairs: Vec<tiepoint_core::pairs::Pair> = h
         .state()
-        .session.project()
+        .session
+        .project()
         .survey
         .iter()
         .filter(|s| s.label.contains("pole"))
@@ -882,7 +906,8 @@ fn give_sw_true_pairs(
         })
         .collect();
     h.state_mut()
-        .session.edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
+        .session
+        .edit("SW pairs", move |p| p.sensors[1].pairs = pairs);
     h.step_settled();
     ecef_from_lidar
 }

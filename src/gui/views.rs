@@ -267,7 +267,7 @@ impl App {
             .enumerate()
             .filter_map(|(i, p)| {
                 let at = p.point_in_lidar?;
-                let result = fit.and_then(|c| c.pairs.iter().find(|r| r.index == i));
+                let result = self.session.pair_result(i);
                 let colour = match (p.enabled, p.role, result.is_some_and(|r| r.outlier)) {
                     (false, _, _) => Color32::GRAY,
                     (_, _, true) => Color32::from_rgb(255, 80, 80),

@@ -184,8 +184,8 @@ fn worker(
             waker();
         };
         fitted.resize(request.sensors.len(), None);
-        let Some(active) = (!request.sensors.is_empty())
-            .then(|| request.active.min(request.sensors.len() - 1))
+        let Some(active) =
+            (!request.sensors.is_empty()).then(|| request.active.min(request.sensors.len() - 1))
         else {
             send(FitReply::Done { generation });
             continue;

@@ -54,9 +54,10 @@ impl Pairing {
     /// The pending map click, (lat, lon) in degrees.
     pub fn map(&self) -> Option<(f64, f64)> {
         match self {
-            Self::Map { lat_deg, lon_deg } | Self::Both { lat_deg, lon_deg, .. } => {
-                Some((*lat_deg, *lon_deg))
-            }
+            Self::Map { lat_deg, lon_deg }
+            | Self::Both {
+                lat_deg, lon_deg, ..
+            } => Some((*lat_deg, *lon_deg)),
             _ => None,
         }
     }
@@ -78,7 +79,10 @@ impl Pairing {
     pub fn picked(&mut self, at: [f64; 3]) -> AfterPick {
         match std::mem::take(self) {
             Self::AwaitingPick(id) => AfterPick::CompletesSurvey(id),
-            Self::Map { lat_deg, lon_deg } | Self::Both { lat_deg, lon_deg, .. } => {
+            Self::Map { lat_deg, lon_deg }
+            | Self::Both {
+                lat_deg, lon_deg, ..
+            } => {
                 *self = Self::Both {
                     at,
                     lat_deg,
@@ -155,10 +159,7 @@ mod tests {
     #[test]
     fn a_survey_point_waiting_is_completed_by_the_next_pick() {
         let mut p = Pairing::AwaitingPick("R1".into());
-        assert_eq!(
-            p.picked([0.0; 3]),
-            AfterPick::CompletesSurvey("R1".into())
-        );
+        assert_eq!(p.picked([0.0; 3]), AfterPick::CompletesSurvey("R1".into()));
         assert_eq!(p, Pairing::Idle);
     }
 

@@ -49,6 +49,8 @@ pub struct Session {
     /// An autosave newer than the project, offered back.
     pub recovery: Option<(PathBuf, Project)>,
     fits: Fits,
+    /// Bumped by every change of the project.
+    revision: u64,
     runner: FitRunner,
     autosaver: Autosaver,
 }
@@ -96,6 +98,7 @@ impl Session {
                 analysis_answered: 0,
                 since: Instant::now(),
             },
+            revision: 0,
             runner: FitRunner::start(fit, Arc::clone(&waker)),
             autosaver: Autosaver::start(waker),
         };
@@ -245,8 +248,15 @@ impl Session {
         self.history.can_redo()
     }
 
+    /// Bumped by every change of the project (an edit, undo, redo): what the window derives
+    /// from the project is redone when it moves.
+    pub fn revision(&self) -> u64 {
+        self.revision
+    }
+
     fn changed(&mut self) {
         self.dirty = true;
+        self.revision += 1;
         self.active = self
             .active
             .min(self.project.sensors.len().saturating_sub(1));
@@ -371,7 +381,11 @@ impl Session {
             sigma_h_m: None,
             sigma_v_m: None,
             enabled: true,
-            role: if needs_heights { Role::Check } else { Role::Fit },
+            role: if needs_heights {
+                Role::Check
+            } else {
+                Role::Fit
+            },
         };
         self.add_pair(&format!("add {id}"), pair);
         self.pairing.clear();
