@@ -37,7 +37,9 @@ fn copy_dir(from: &Path, to: &Path) {
 
 /// A harness on the CPU adapter, or None (skipped) when there is none outside CI.
 fn harness(start: Start) -> Option<Harness<'static, App>> {
-    harness_with(start, tiepoint_workflow::fitting::default_fit())
+    let mut h = harness_with(start, tiepoint_workflow::fitting::default_fit())?;
+    h.settle();
+    Some(h)
 }
 
 /// Steps that also wait for the session's fits: they run on a worker, so what an edit does
@@ -53,7 +55,13 @@ impl Settled for Harness<'static, App> {
     fn settle(&mut self) {
         let deadline = Instant::now() + Duration::from_secs(60);
         while self.state().session.fit_pending() || self.state().session.analysis_pending() {
-            assert!(Instant::now() < deadline, "the fit never arrived");
+            assert!(
+                Instant::now() < deadline,
+                "the fit never arrived (fit pending {}, analysis pending {}): {:?}",
+                self.state().session.fit_pending(),
+                self.state().session.analysis_pending(),
+                self.state().session.fit().as_ref().err()
+            );
             std::thread::sleep(Duration::from_millis(2));
             self.step();
         }
@@ -102,19 +110,25 @@ fn harness_with(
         .with_size(egui::vec2(1600.0, 960.0))
         .wgpu()
         .build_eframe(move |cc| App::new(&cc.egui_ctx, start, fit));
-    wait(&mut h, "frames decoded", |app| app.view.has_points());
+    wait_unsettled(&mut h, "frames decoded", |app| app.view.has_points());
     Some(h)
 }
 
 /// Steps until `done`, at most 30 s of wall time.
 fn wait(h: &mut Harness<'static, App>, what: &str, done: impl Fn(&App) -> bool) {
+    wait_unsettled(h, what, done);
+    h.settle();
+}
+
+/// Like `wait`, without waiting for the fits (for a solver that never ends).
+fn wait_unsettled(h: &mut Harness<'static, App>, what: &str, done: impl Fn(&App) -> bool) {
     let deadline = Instant::now() + Duration::from_secs(30);
     while !done(h.state()) {
         assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        h.step_settled();
+        h.step();
         std::thread::sleep(Duration::from_millis(10));
     }
-    h.step_settled();
+    h.step();
 }
 
 fn click_at(h: &mut Harness<'static, App>, pos: Pos2) {
@@ -1039,4 +1053,82 @@ fn a_never_saved_capture_session_is_recovered_too() {
     );
     click_label(&mut h, "Recover");
     assert_eq!(h.state().model(), Model::Similarity);
+}
+
+/// A solver that never finishes (it only stops when a newer edit supersedes it) must not
+/// take the window with it: the UI keeps taking edits and says that it is fitting; a newer
+/// edit cancels the hung fit, and a solver that fails says why in the window.
+#[test]
+fn a_fit_that_never_ends_leaves_the_window_responsive_and_a_failing_one_says_why() {
+    use std::ops::ControlFlow;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use tiepoint_core::calibrate::CalibrateError;
+    use tiepoint_core::fit::FitError;
+
+    let (_dir, project) = site_copy();
+    // While `hang` is set, every fit spins (honouring cancellation, as the real LOO does);
+    // then each fit fails as a solver that cannot converge.
+    let hang = Arc::new(AtomicBool::new(true));
+    let solver_hang = Arc::clone(&hang);
+    let fit: tiepoint_workflow::fitting::FitFn = Arc::new(move |_pairs, _options, progress| {
+        while solver_hang.load(Ordering::Relaxed) {
+            if progress(0, 1).is_break() {
+                return Err(CalibrateError::Cancelled);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let _ = progress(1, 1) == ControlFlow::Continue(());
+        Err(CalibrateError::Fit(FitError::NoConvergence {
+            what: "rotation of the pairs",
+        }))
+    });
+    // Frames decode and draw although the fit never answers.
+    let Some(mut h) = harness_with(Start::Project(project), fit) else {
+        return;
+    };
+    assert!(h.state().session.fit_pending());
+    std::thread::sleep(Duration::from_millis(200));
+    h.run_steps(3);
+    assert!(
+        h.get_all_by_label_contains("fitting").next().is_some(),
+        "the window says it is fitting"
+    );
+    // Edits still go through: select a pair, toggle it with Space, undo it.
+    h.get_all_by_label("F05").next().unwrap().click();
+    h.run_steps(2);
+    assert_eq!(h.state().session.selected(), Some(0));
+    h.key_press(egui::Key::Space);
+    h.run_steps(2);
+    assert!(!h.state().pairs()[0].enabled);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.run_steps(2);
+    assert!(h.state().pairs()[0].enabled);
+    assert!(
+        h.state().session.fit_pending(),
+        "still hung, nothing shown as fitted"
+    );
+
+    // The solver now fails: the next edit supersedes the hung fit and the failure is a
+    // sentence in the window.
+    hang.store(false, Ordering::Relaxed);
+    h.key_press(egui::Key::Space);
+    h.run_steps(2);
+    h.settle();
+    h.run_steps(2);
+    let why = h
+        .state()
+        .session
+        .fit()
+        .as_ref()
+        .err()
+        .cloned()
+        .unwrap_or_default();
+    assert!(why.contains("did not converge"), "{why}");
+    assert!(
+        h.get_all_by_label_contains("No fit: the rotation of the pairs did not converge")
+            .next()
+            .is_some(),
+        "the side panel says why"
+    );
 }
