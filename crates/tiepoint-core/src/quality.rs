@@ -101,14 +101,21 @@ pub fn check_report(pairs: &[Pair], cal: &Calibration) -> Option<CheckReport> {
     })
 }
 
-/// The zones of the dissertation's Table 5 around the sensor.
+/// Horizontal range from the sensor (m) below which a point is in the near zone
+/// (the dissertation's Table 5). A point at exactly this range is in the middle zone.
+pub const NEAR_ZONE_M: f64 = 12.5;
+/// Horizontal range from the sensor (m) beyond which a point is in the far zone
+/// (the dissertation's Table 5). A point at exactly this range is in the middle zone.
+pub const FAR_ZONE_M: f64 = 25.0;
+
+/// The range rings of the dissertation's Table 5 around the sensor, by horizontal range.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub enum Ring {
-    /// < 12.5 m
+    /// Closer than [`NEAR_ZONE_M`] (12.5 m).
     Near,
-    /// 12.5–25 m
+    /// From [`NEAR_ZONE_M`] to [`FAR_ZONE_M`] (12.5–25 m), both included.
     Middle,
-    /// > 25 m
+    /// Beyond [`FAR_ZONE_M`] (25 m).
     Far,
 }
 
@@ -125,9 +132,9 @@ pub const QUADRANTS: [Quadrant; 4] = [Quadrant::NE, Quadrant::NW, Quadrant::SE, 
 
 impl Ring {
     pub fn of(range_m: f64) -> Self {
-        if range_m < 12.5 {
+        if range_m < NEAR_ZONE_M {
             Ring::Near
-        } else if range_m <= 25.0 {
+        } else if range_m <= FAR_ZONE_M {
             Ring::Middle
         } else {
             Ring::Far
@@ -530,6 +537,7 @@ mod tests {
 
     #[test]
     fn zones_follow_the_dissertation_table() {
+        assert_eq!((NEAR_ZONE_M, FAR_ZONE_M), (12.5, 25.0));
         assert_eq!(Ring::of(12.4), Ring::Near);
         assert_eq!(Ring::of(12.5), Ring::Middle);
         assert_eq!(Ring::of(25.0), Ring::Middle);

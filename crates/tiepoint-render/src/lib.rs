@@ -1,6 +1,21 @@
 //! The 3-D point view of tiepoint, without the UI: camera, colour maps, point packing,
 //! GPU rendering (wgpu), picking and snapping. The app connects it to egui through one
 //! paint callback; tests and benchmarks render offscreen on a CPU adapter.
+//!
+//! Render draws with wgpu only: it must not import egui (or any other UI toolkit), so the
+//! app owns windows and input and hands this crate a render pass. It reads clouds from
+//! `tiepoint-cloud` and does no fitting (no `tiepoint-core`). Coordinates are in the
+//! LiDAR frame, metres, packed relative to a cloud origin as f32.
+//!
+//! - [`camera`]: orbit/top-down camera, projection and viewport.
+//! - [`colour`]: colour maps (height, intensity, ring, RGB, …).
+//! - [`points`]: clouds packed for the GPU.
+//! - [`gpu`]: the wgpu pipelines for points and lines.
+//! - [`overlay`]: lines and labels drawn over the points (zone rings, pairs, residuals).
+//! - [`offscreen`]: rendering to a texture without a window.
+//! - [`pick`], [`snap`], [`spatial`]: the point under the cursor and snapping to features.
+
+#![warn(missing_docs)]
 
 pub mod camera;
 pub mod colour;

@@ -1,6 +1,18 @@
 //! Map tiles for tiepoint's basemap, without the UI: where tiles come from (an XYZ server,
 //! a folder, an MBTiles file), the persistent cache, a loader that fetches and decodes on
 //! worker threads with retries, and the map camera's f64 Web Mercator arithmetic.
+//!
+//! Tiles must not import a UI toolkit (egui, eframe, wgpu): it hands decoded RGBA images
+//! ([`TileImage`]) to the app, which uploads and draws them. Tile arithmetic comes from
+//! `tiepoint-core`'s geodesy.
+//!
+//! - [`source`]: where tiles come from.
+//! - [`readers`]: reading one tile from a server, a folder or an MBTiles file.
+//! - [`cache`]: the persistent disk cache and its trimming.
+//! - [`loader`]: background fetching and decoding.
+//! - [`view`]: the map camera (zoom, centre, scale bar).
+
+#![warn(missing_docs)]
 
 pub mod cache;
 pub mod loader;
