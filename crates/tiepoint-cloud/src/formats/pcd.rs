@@ -10,6 +10,7 @@
 //! sizes are checked against the file first), not by the chunk.
 
 use std::io::{BufRead, Write};
+use std::ops::ControlFlow;
 
 use super::chunk::{
     Attributes, ChunkBuilder, CloudHeader, dropped_warning, io_err, read_line_limited,
@@ -98,123 +99,152 @@ pub fn read_pcd(bytes: &[u8]) -> Result<PointCloud, FormatError> {
     super::read_all_chunks(|max| r.read_chunk(max))
 }
 
-impl<R: BufRead> PcdReader<R> {
-    /// Reads the header; `total_len` is the size of the whole file, against which the
-    /// header's counts are checked before anything is allocated.
-    pub fn new(mut src: R, total_len: u64) -> Result<Self, FormatError> {
-        let mut fields: Vec<Field> = Vec::new();
-        let (mut sizes, mut types, mut counts) = (Vec::new(), Vec::new(), Vec::new());
-        let mut points: Option<usize> = None;
-        let (mut width, mut height) = (None, None::<usize>);
-        let mut pos = 0u64;
-        let mut line_no = 0usize;
-        let mut raw_line = Vec::new();
-        let data_kind;
-        loop {
-            let got = read_line_limited(&mut src, &mut raw_line, MAX_LINE)
-                .map_err(|e| io_err(F, Location::Line(line_no + 1), e))?
-                .map_err(|()| {
-                    err(
-                        Location::Line(line_no + 1),
-                        "a header line is longer than 1 MiB: is this a PCD file?",
-                    )
-                })?;
-            if got == 0 || raw_line.last() != Some(&b'\n') {
+/// The header's entries as written, before they are checked against each other.
+#[derive(Default)]
+struct RawHeader {
+    /// From FIELDS, with the defaults (F4, count 1) until [`RawHeader::layout`].
+    fields: Vec<Field>,
+    sizes: Vec<usize>,
+    types: Vec<u8>,
+    counts: Vec<usize>,
+    points: Option<usize>,
+    width: Option<usize>,
+    height: Option<usize>,
+    /// The DATA entry, lower case.
+    data_kind: String,
+    /// Bytes of header read: where the data starts.
+    pos: u64,
+    /// Lines of header read, the DATA line included.
+    line_no: usize,
+}
+
+/// Reads header lines up to and including DATA.
+fn read_header(src: &mut impl BufRead) -> Result<RawHeader, FormatError> {
+    let mut h = RawHeader::default();
+    let mut raw_line = Vec::new();
+    loop {
+        let got = read_line_limited(src, &mut raw_line, MAX_LINE)
+            .map_err(|e| io_err(F, Location::Line(h.line_no + 1), e))?
+            .map_err(|()| {
+                err(
+                    Location::Line(h.line_no + 1),
+                    "a header line is longer than 1 MiB: is this a PCD file?",
+                )
+            })?;
+        if got == 0 || raw_line.last() != Some(&b'\n') {
+            return Err(err(
+                Location::Line(h.line_no + 1),
+                "the header ends before its DATA line",
+            ));
+        }
+        h.line_no += 1;
+        h.pos += got as u64;
+        let line = String::from_utf8_lossy(&raw_line).trim().to_string();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        if h.entry(&line)?.is_break() {
+            return Ok(h);
+        }
+    }
+}
+
+impl RawHeader {
+    /// One header line (not empty, not a comment); `Break` after DATA.
+    fn entry(&mut self, line: &str) -> Result<ControlFlow<()>, FormatError> {
+        let line_no = self.line_no;
+        let mut it = line.split_whitespace();
+        let key = it.next().unwrap_or("").to_ascii_uppercase();
+        let rest: Vec<&str> = it.collect();
+        let parse_usize = |v: &str| {
+            v.parse::<usize>().map_err(|_| {
+                err(
+                    Location::Line(line_no),
+                    format!("`{v}` is not a count in `{key}`"),
+                )
+            })
+        };
+        match key.as_str() {
+            "VERSION" | "VIEWPOINT" => {}
+            "FIELDS" | "COLUMNS" => {
+                self.fields = rest
+                    .iter()
+                    .map(|n| Field {
+                        name: n.to_ascii_lowercase(),
+                        size: 4,
+                        kind: b'F',
+                        count: 1,
+                        offset: 0,
+                    })
+                    .collect()
+            }
+            "SIZE" => {
+                self.sizes = rest
+                    .iter()
+                    .map(|v| parse_usize(v))
+                    .collect::<Result<_, _>>()?
+            }
+            "TYPE" => {
+                self.types = rest
+                    .iter()
+                    .map(|v| v.bytes().next().unwrap_or(b'?').to_ascii_uppercase())
+                    .collect()
+            }
+            "COUNT" => {
+                self.counts = rest
+                    .iter()
+                    .map(|v| parse_usize(v))
+                    .collect::<Result<_, _>>()?
+            }
+            "WIDTH" => self.width = Some(parse_usize(rest.first().unwrap_or(&""))?),
+            "HEIGHT" => self.height = Some(parse_usize(rest.first().unwrap_or(&""))?),
+            "POINTS" => self.points = Some(parse_usize(rest.first().unwrap_or(&""))?),
+            "DATA" => {
+                self.data_kind = rest
+                    .first()
+                    .map(|s| s.to_ascii_lowercase())
+                    .unwrap_or_default();
+                return Ok(ControlFlow::Break(()));
+            }
+            other => {
                 return Err(err(
-                    Location::Line(line_no + 1),
-                    "the header ends before its DATA line",
+                    Location::Line(line_no),
+                    format!("unknown header entry `{other}`: is this a PCD file?"),
                 ));
             }
-            line_no += 1;
-            pos += got as u64;
-            let line = String::from_utf8_lossy(&raw_line).trim().to_string();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
-            let mut it = line.split_whitespace();
-            let key = it.next().unwrap_or("").to_ascii_uppercase();
-            let rest: Vec<&str> = it.collect();
-            let parse_usize = |v: &str| {
-                v.parse::<usize>().map_err(|_| {
-                    err(
-                        Location::Line(line_no),
-                        format!("`{v}` is not a count in `{key}`"),
-                    )
-                })
-            };
-            match key.as_str() {
-                "VERSION" | "VIEWPOINT" => {}
-                "FIELDS" | "COLUMNS" => {
-                    fields = rest
-                        .iter()
-                        .map(|n| Field {
-                            name: n.to_ascii_lowercase(),
-                            size: 4,
-                            kind: b'F',
-                            count: 1,
-                            offset: 0,
-                        })
-                        .collect()
-                }
-                "SIZE" => {
-                    sizes = rest
-                        .iter()
-                        .map(|v| parse_usize(v))
-                        .collect::<Result<_, _>>()?
-                }
-                "TYPE" => {
-                    types = rest
-                        .iter()
-                        .map(|v| v.bytes().next().unwrap_or(b'?').to_ascii_uppercase())
-                        .collect()
-                }
-                "COUNT" => {
-                    counts = rest
-                        .iter()
-                        .map(|v| parse_usize(v))
-                        .collect::<Result<_, _>>()?
-                }
-                "WIDTH" => width = Some(parse_usize(rest.first().unwrap_or(&""))?),
-                "HEIGHT" => height = Some(parse_usize(rest.first().unwrap_or(&""))?),
-                "POINTS" => points = Some(parse_usize(rest.first().unwrap_or(&""))?),
-                "DATA" => {
-                    data_kind = rest
-                        .first()
-                        .map(|s| s.to_ascii_lowercase())
-                        .unwrap_or_default();
-                    break;
-                }
-                other => {
-                    return Err(err(
-                        Location::Line(line_no),
-                        format!("unknown header entry `{other}`: is this a PCD file?"),
-                    ));
-                }
-            }
         }
-        if fields.is_empty() {
+        Ok(ControlFlow::Continue(()))
+    }
+
+    /// Gives each field its SIZE, TYPE, COUNT and offset in a record, checking that the
+    /// lists match FIELDS; the record's length in bytes.
+    fn layout(&mut self) -> Result<usize, FormatError> {
+        if self.fields.is_empty() {
             return Err(err(Location::None, "the header names no FIELDS"));
         }
-        let n_fields = fields.len();
-        for (what, len) in [("SIZE", sizes.len()), ("TYPE", types.len())] {
-            if len != n_fields && !(len == 0 && data_kind == "ascii") {
+        let n_fields = self.fields.len();
+        for (what, len) in [("SIZE", self.sizes.len()), ("TYPE", self.types.len())] {
+            if len != n_fields && !(len == 0 && self.data_kind == "ascii") {
                 return Err(err(
                     Location::None,
                     format!("{what} lists {len} entries for {n_fields} fields"),
                 ));
             }
         }
-        if !counts.is_empty() && counts.len() != n_fields {
+        if !self.counts.is_empty() && self.counts.len() != n_fields {
             return Err(err(
                 Location::None,
-                format!("COUNT lists {} entries for {n_fields} fields", counts.len()),
+                format!(
+                    "COUNT lists {} entries for {n_fields} fields",
+                    self.counts.len()
+                ),
             ));
         }
         let mut offset = 0;
-        for (k, f) in fields.iter_mut().enumerate() {
-            f.size = sizes.get(k).copied().unwrap_or(4);
-            f.kind = types.get(k).copied().unwrap_or(b'F');
-            f.count = counts.get(k).copied().unwrap_or(1);
+        for (k, f) in self.fields.iter_mut().enumerate() {
+            f.size = self.sizes.get(k).copied().unwrap_or(4);
+            f.kind = self.types.get(k).copied().unwrap_or(b'F');
+            f.count = self.counts.get(k).copied().unwrap_or(1);
             if !matches!(
                 (f.kind, f.size),
                 (b'F', 4 | 8) | (b'U' | b'I', 1 | 2 | 4 | 8)
@@ -236,41 +266,55 @@ impl<R: BufRead> PcdReader<R> {
             f.offset = offset;
             offset += f.size * f.count;
         }
-        let record = offset;
-        let height_v = height.unwrap_or(1);
-        let wh = width.map(|w| w.checked_mul(height_v));
-        let n = match (points, wh) {
-            (_, Some(None)) => {
-                return Err(err(
-                    Location::None,
-                    "WIDTH × HEIGHT overflows: the header is damaged",
-                ));
-            }
-            (Some(p), Some(Some(wh))) if p != wh => {
-                return Err(err(
-                    Location::None,
-                    format!(
-                        "WIDTH {} × HEIGHT {height_v} = {wh} points, but POINTS says {p}: the header contradicts itself; correct WIDTH, HEIGHT or POINTS",
-                        width.unwrap_or(0)
-                    ),
-                ));
-            }
-            (Some(p), _) => p,
-            (None, Some(Some(wh))) => wh,
-            (None, None) => {
-                return Err(err(
-                    Location::None,
-                    "the header gives neither POINTS nor WIDTH",
-                ));
-            }
-        };
+        Ok(offset)
+    }
+
+    /// The number of points: POINTS, or WIDTH × HEIGHT, which must agree when both are given.
+    fn point_count(&self) -> Result<usize, FormatError> {
+        let height_v = self.height.unwrap_or(1);
+        let wh = self.width.map(|w| w.checked_mul(height_v));
+        match (self.points, wh) {
+            (_, Some(None)) => Err(err(
+                Location::None,
+                "WIDTH × HEIGHT overflows: the header is damaged",
+            )),
+            (Some(p), Some(Some(wh))) if p != wh => Err(err(
+                Location::None,
+                format!(
+                    "WIDTH {} × HEIGHT {height_v} = {wh} points, but POINTS says {p}: the header contradicts itself; correct WIDTH, HEIGHT or POINTS",
+                    self.width.unwrap_or(0)
+                ),
+            )),
+            (Some(p), _) => Ok(p),
+            (None, Some(Some(wh))) => Ok(wh),
+            (None, None) => Err(err(
+                Location::None,
+                "the header gives neither POINTS nor WIDTH",
+            )),
+        }
+    }
+}
+
+/// Which fields become coordinates and attributes.
+struct Columns {
+    xyz: [usize; 3],
+    i_int: Option<usize>,
+    i_ring: Option<usize>,
+    /// Packed `rgb`/`rgba` (4 bytes).
+    i_rgb: Option<usize>,
+    /// Separate `r`, `g`, `b` channels (only without a packed one).
+    i_rgb3: Option<[usize; 3]>,
+    /// 1 for 8-bit channels; otherwise decided on the first chunk.
+    rgb_scale: Option<f64>,
+}
+
+impl Columns {
+    fn find(fields: &[Field]) -> Result<Self, FormatError> {
         let find = |names: &[&str]| fields.iter().position(|f| names.contains(&f.name.as_str()));
         let xyz = match (find(&["x"]), find(&["y"]), find(&["z"])) {
             (Some(x), Some(y), Some(z)) => [x, y, z],
             _ => return Err(err(Location::None, "the cloud has no x, y, z fields")),
         };
-        let i_int = fields.iter().position(|f| is_intensity(&f.name));
-        let i_ring = fields.iter().position(|f| is_ring(&f.name));
         let i_rgb = find(&["rgb", "rgba"]).filter(|&k| fields[k].size == 4);
         let i_rgb3 = match (
             find(&["r", "red"]),
@@ -280,87 +324,141 @@ impl<R: BufRead> PcdReader<R> {
             (Some(r), Some(g), Some(b)) if i_rgb.is_none() => Some([r, g, b]),
             _ => None,
         };
-        let rgb_scale = i_rgb3.and_then(|c| c.iter().all(|&k| fields[k].size == 1).then_some(1.0));
-        let data_len = total_len.saturating_sub(pos);
+        Ok(Self {
+            xyz,
+            i_int: fields.iter().position(|f| is_intensity(&f.name)),
+            i_ring: fields.iter().position(|f| is_ring(&f.name)),
+            i_rgb,
+            i_rgb3,
+            rgb_scale: i_rgb3.and_then(|c| c.iter().all(|&k| fields[k].size == 1).then_some(1.0)),
+        })
+    }
+
+    /// The fields decoded, in the order ascii values are checked.
+    fn wanted(&self) -> Vec<usize> {
+        let mut wanted = self.xyz.to_vec();
+        wanted.extend(self.i_int);
+        wanted.extend(self.i_ring);
+        wanted.extend(self.i_rgb);
+        wanted.extend(self.i_rgb3.iter().flatten());
+        wanted
+    }
+}
+
+/// Checks that binary data holds the `n` records of `record` bytes the header announces
+/// (`data_len` bytes follow the header); more is a warning.
+fn check_binary(
+    n: usize,
+    record: usize,
+    data_len: u64,
+    total_len: u64,
+    warnings: &mut Vec<String>,
+) -> Result<(), FormatError> {
+    let need = (n as u64)
+        .checked_mul(record as u64)
+        .ok_or_else(|| err(Location::None, "point count overflows"))?;
+    if data_len < need {
+        return Err(err(
+            Location::Byte(total_len),
+            format!(
+                "the file ends after {} of {n} points ({need} data bytes expected)",
+                data_len / record.max(1) as u64
+            ),
+        ));
+    }
+    if data_len > need {
+        let extra = data_len - need;
+        warnings.push(format!(
+            "{extra} bytes follow the {n} points the header announces (room for {} more of {record} bytes) and were ignored: is POINTS right?",
+            extra / record.max(1) as u64
+        ));
+    }
+    Ok(())
+}
+
+/// Reads and decompresses `binary_compressed` data at byte `pos` (`data_len` bytes follow
+/// the header), checking its sizes against the header and the file before allocating.
+fn read_compressed(
+    src: &mut impl BufRead,
+    fields: &[Field],
+    n: usize,
+    record: usize,
+    pos: u64,
+    data_len: u64,
+    warnings: &mut Vec<String>,
+) -> Result<Data, FormatError> {
+    let mut sizes = [0u8; 8];
+    src.read_exact(&mut sizes).map_err(|_| {
+        err(
+            Location::Byte(pos),
+            "binary_compressed data has no size header",
+        )
+    })?;
+    let csize = u32::from_le_bytes(sizes[0..4].try_into().unwrap_or_default()) as u64;
+    let usize_ = u32::from_le_bytes(sizes[4..8].try_into().unwrap_or_default()) as u64;
+    if Some(usize_) != (n as u64).checked_mul(record as u64) {
+        return Err(err(
+            Location::Byte(pos + 4),
+            format!("uncompressed size {usize_} does not match {n} points of {record} bytes"),
+        ));
+    }
+    if usize_ / 140 > csize + 1 {
+        return Err(err(
+            Location::Byte(pos),
+            format!("{csize} compressed bytes cannot hold {usize_} bytes of points"),
+        ));
+    }
+    let held = data_len.saturating_sub(8);
+    if csize > held {
+        return Err(err(
+            Location::Byte(pos),
+            format!("compressed data claims {csize} bytes, the file holds {held}"),
+        ));
+    }
+    if held > csize {
+        warnings.push(format!(
+            "{} bytes follow the compressed block of {csize} bytes and were ignored",
+            held - csize
+        ));
+    }
+    let mut comp = vec![0u8; csize as usize];
+    src.read_exact(&mut comp)
+        .map_err(|e| io_err(F, Location::Byte(pos + 8), e))?;
+    let raw =
+        lzf::decompress(&comp, usize_ as usize).map_err(|m| err(Location::Byte(pos + 8), m))?;
+    // Field-major after decompression: all x, then all y, …
+    let mut starts = Vec::with_capacity(fields.len());
+    let mut s = 0;
+    for f in fields {
+        starts.push(s);
+        s += n * f.size * f.count;
+    }
+    Ok(Data::Compressed { raw, starts })
+}
+
+impl<R: BufRead> PcdReader<R> {
+    /// Reads the header; `total_len` is the size of the whole file, against which the
+    /// header's counts are checked before anything is allocated.
+    pub fn new(mut src: R, total_len: u64) -> Result<Self, FormatError> {
+        let mut h = read_header(&mut src)?;
+        let record = h.layout()?;
+        let n = h.point_count()?;
+        let cols = Columns::find(&h.fields)?;
+        let fields = std::mem::take(&mut h.fields);
+        let data_len = total_len.saturating_sub(h.pos);
         let mut warnings = Vec::new();
-        let data = match data_kind.as_str() {
+        let data = match h.data_kind.as_str() {
             "ascii" => Data::Ascii,
             "binary" => {
-                let need = (n as u64)
-                    .checked_mul(record as u64)
-                    .ok_or_else(|| err(Location::None, "point count overflows"))?;
-                if data_len < need {
-                    return Err(err(
-                        Location::Byte(total_len),
-                        format!(
-                            "the file ends after {} of {n} points ({need} data bytes expected)",
-                            data_len / record.max(1) as u64
-                        ),
-                    ));
-                }
-                if data_len > need {
-                    let extra = data_len - need;
-                    warnings.push(format!(
-                        "{extra} bytes follow the {n} points the header announces (room for {} more of {record} bytes) and were ignored: is POINTS right?",
-                        extra / record.max(1) as u64
-                    ));
-                }
+                check_binary(n, record, data_len, total_len, &mut warnings)?;
                 Data::Binary
             }
             "binary_compressed" => {
-                let mut sizes = [0u8; 8];
-                src.read_exact(&mut sizes).map_err(|_| {
-                    err(
-                        Location::Byte(pos),
-                        "binary_compressed data has no size header",
-                    )
-                })?;
-                let csize = u32::from_le_bytes(sizes[0..4].try_into().unwrap_or_default()) as u64;
-                let usize_ = u32::from_le_bytes(sizes[4..8].try_into().unwrap_or_default()) as u64;
-                if Some(usize_) != (n as u64).checked_mul(record as u64) {
-                    return Err(err(
-                        Location::Byte(pos + 4),
-                        format!(
-                            "uncompressed size {usize_} does not match {n} points of {record} bytes"
-                        ),
-                    ));
-                }
-                if usize_ / 140 > csize + 1 {
-                    return Err(err(
-                        Location::Byte(pos),
-                        format!("{csize} compressed bytes cannot hold {usize_} bytes of points"),
-                    ));
-                }
-                let held = data_len.saturating_sub(8);
-                if csize > held {
-                    return Err(err(
-                        Location::Byte(pos),
-                        format!("compressed data claims {csize} bytes, the file holds {held}"),
-                    ));
-                }
-                if held > csize {
-                    warnings.push(format!(
-                        "{} bytes follow the compressed block of {csize} bytes and were ignored",
-                        held - csize
-                    ));
-                }
-                let mut comp = vec![0u8; csize as usize];
-                src.read_exact(&mut comp)
-                    .map_err(|e| io_err(F, Location::Byte(pos + 8), e))?;
-                let raw = lzf::decompress(&comp, usize_ as usize)
-                    .map_err(|m| err(Location::Byte(pos + 8), m))?;
-                // Field-major after decompression: all x, then all y, …
-                let mut starts = Vec::with_capacity(n_fields);
-                let mut s = 0;
-                for f in &fields {
-                    starts.push(s);
-                    s += n * f.size * f.count;
-                }
-                Data::Compressed { raw, starts }
+                read_compressed(&mut src, &fields, n, record, h.pos, data_len, &mut warnings)?
             }
             other => {
                 return Err(err(
-                    Location::Line(line_no),
+                    Location::Line(h.line_no),
                     format!("DATA `{other}` is not ascii, binary or binary_compressed"),
                 ));
             }
@@ -374,18 +472,13 @@ impl<R: BufRead> PcdReader<R> {
             })
             .collect();
         let values_per_point = fields.iter().map(|f| f.count).sum();
-        let mut wanted = xyz.to_vec();
-        wanted.extend(i_int);
-        wanted.extend(i_ring);
-        wanted.extend(i_rgb);
-        wanted.extend(i_rgb3.iter().flatten());
         let header = CloudHeader {
             points: Some(n as u64),
             bounds: None,
             attributes: Attributes {
-                intensity: i_int.is_some(),
-                ring: i_ring.is_some(),
-                rgb: i_rgb.is_some() || i_rgb3.is_some(),
+                intensity: cols.i_int.is_some(),
+                ring: cols.i_ring.is_some(),
+                rgb: cols.i_rgb.is_some() || cols.i_rgb3.is_some(),
                 ..Default::default()
             },
         };
@@ -395,19 +488,19 @@ impl<R: BufRead> PcdReader<R> {
             record,
             n,
             data,
-            xyz,
-            i_int,
-            i_ring,
-            i_rgb,
-            i_rgb3,
-            rgb_scale,
+            wanted: cols.wanted(),
+            xyz: cols.xyz,
+            i_int: cols.i_int,
+            i_ring: cols.i_ring,
+            i_rgb: cols.i_rgb,
+            i_rgb3: cols.i_rgb3,
+            rgb_scale: cols.rgb_scale,
             value_starts,
             values_per_point,
-            wanted,
             done: 0,
-            line_no,
-            byte_pos: pos,
-            organised: height_v > 1,
+            line_no: h.line_no,
+            byte_pos: h.pos,
+            organised: h.height.unwrap_or(1) > 1,
             dropped: 0,
             warnings,
             finished: false,
@@ -435,102 +528,131 @@ impl<R: BufRead> PcdReader<R> {
         let take = max_points.max(1).min(self.n - self.done);
         let mut b = ChunkBuilder::new(self.header.attributes, take.min(1 << 20));
         let mut rgb3: Vec<[f64; 3]> = Vec::new();
-        match &self.data {
-            Data::Binary => {
-                let bytes = take * self.record;
-                self.buf.resize(bytes, 0);
-                self.src
-                    .read_exact(&mut self.buf)
-                    .map_err(|e| io_err(F, Location::Byte(self.byte_pos), e))?;
-                self.byte_pos += bytes as u64;
-                let (buf, fields, rec) = (&self.buf, &self.fields, self.record);
-                for p in 0..take {
-                    let at = |k: usize| &buf[p * rec + fields[k].offset..];
-                    let v = |k: usize| fields[k].read(at(k));
-                    let bits =
-                        |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
-                    self.push_point(&mut b, &mut rgb3, v, bits);
-                }
-            }
-            Data::Compressed { raw, starts } => {
-                let fields = &self.fields;
-                for p in self.done..self.done + take {
-                    let at = |k: usize| &raw[starts[k] + p * fields[k].size * fields[k].count..];
-                    let v = |k: usize| fields[k].read(at(k));
-                    let bits =
-                        |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
-                    self.push_point(&mut b, &mut rgb3, v, bits);
-                }
-            }
-            Data::Ascii => {
-                let mut got = 0;
-                while got < take {
-                    let line_no = self.line_no + 1;
-                    let len = read_line_limited(&mut self.src, &mut self.line, MAX_LINE)
-                        .map_err(|e| io_err(F, Location::Line(line_no), e))?
-                        .map_err(|()| {
-                            err(Location::Line(line_no), "a data line is longer than 1 MiB")
-                        })?;
-                    if len == 0 {
-                        return Err(err(
-                            Location::Line(line_no),
-                            format!(
-                                "the header says {} points, the data holds {}",
-                                self.n,
-                                self.done + got
-                            ),
-                        ));
-                    }
-                    self.line_no = line_no;
-                    let text = String::from_utf8_lossy(&self.line);
-                    let toks: Vec<&str> = text.split_whitespace().collect();
-                    if toks.is_empty() {
-                        continue;
-                    }
-                    if toks.len() < self.values_per_point {
-                        return Err(err(
-                            Location::Line(line_no),
-                            format!(
-                                "{} values, the fields need {}",
-                                toks.len(),
-                                self.values_per_point
-                            ),
-                        ));
-                    }
-                    let mut bad = None;
-                    let starts = &self.value_starts;
-                    let v = |k: usize| -> f64 {
-                        let t = toks[starts[k]];
-                        t.parse().unwrap_or(f64::NAN)
-                    };
-                    for &k in &self.wanted {
-                        let t = toks[starts[k]];
-                        if t.parse::<f64>().is_err() {
-                            bad = Some(t.to_string());
-                        }
-                    }
-                    if let Some(t) = bad {
-                        return Err(err(
-                            Location::Line(line_no),
-                            format!("`{t}` is not a number"),
-                        ));
-                    }
-                    let fields = &self.fields;
-                    let bits = |k: usize| {
-                        let x = v(k);
-                        if fields[k].kind == b'F' {
-                            (x as f32).to_bits()
-                        } else {
-                            x as u32
-                        }
-                    };
-                    self.push_point(&mut b, &mut rgb3, v, bits);
-                    got += 1;
-                }
-            }
+        match self.data {
+            Data::Binary => self.read_binary(take, &mut b, &mut rgb3)?,
+            Data::Compressed { .. } => self.read_compressed(take, &mut b, &mut rgb3),
+            Data::Ascii => self.read_ascii(take, &mut b, &mut rgb3)?,
         }
         self.done += take;
         self.dropped += b.dropped;
+        self.push_rgb3(&mut b, &rgb3);
+        if self.done == self.n {
+            self.finish()?;
+        }
+        Ok(Some(b.finish()))
+    }
+
+    /// `take` records of binary data.
+    fn read_binary(
+        &mut self,
+        take: usize,
+        b: &mut ChunkBuilder,
+        rgb3: &mut Vec<[f64; 3]>,
+    ) -> Result<(), FormatError> {
+        let bytes = take * self.record;
+        self.buf.resize(bytes, 0);
+        self.src
+            .read_exact(&mut self.buf)
+            .map_err(|e| io_err(F, Location::Byte(self.byte_pos), e))?;
+        self.byte_pos += bytes as u64;
+        let (buf, fields, rec) = (&self.buf, &self.fields, self.record);
+        for p in 0..take {
+            let at = |k: usize| &buf[p * rec + fields[k].offset..];
+            let v = |k: usize| fields[k].read(at(k));
+            let bits = |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
+            self.push_point(b, rgb3, v, bits);
+        }
+        Ok(())
+    }
+
+    /// The next `take` points of the decompressed (field-major) block.
+    fn read_compressed(&self, take: usize, b: &mut ChunkBuilder, rgb3: &mut Vec<[f64; 3]>) {
+        let Data::Compressed { raw, starts } = &self.data else {
+            return;
+        };
+        let fields = &self.fields;
+        for p in self.done..self.done + take {
+            let at = |k: usize| &raw[starts[k] + p * fields[k].size * fields[k].count..];
+            let v = |k: usize| fields[k].read(at(k));
+            let bits = |k: usize| u32::from_le_bytes(at(k)[..4].try_into().unwrap_or_default());
+            self.push_point(b, rgb3, v, bits);
+        }
+    }
+
+    /// `take` points from ascii lines (blank lines skipped).
+    fn read_ascii(
+        &mut self,
+        take: usize,
+        b: &mut ChunkBuilder,
+        rgb3: &mut Vec<[f64; 3]>,
+    ) -> Result<(), FormatError> {
+        let mut got = 0;
+        while got < take {
+            let line_no = self.line_no + 1;
+            let len = read_line_limited(&mut self.src, &mut self.line, MAX_LINE)
+                .map_err(|e| io_err(F, Location::Line(line_no), e))?
+                .map_err(|()| err(Location::Line(line_no), "a data line is longer than 1 MiB"))?;
+            if len == 0 {
+                return Err(err(
+                    Location::Line(line_no),
+                    format!(
+                        "the header says {} points, the data holds {}",
+                        self.n,
+                        self.done + got
+                    ),
+                ));
+            }
+            self.line_no = line_no;
+            let text = String::from_utf8_lossy(&self.line);
+            let toks: Vec<&str> = text.split_whitespace().collect();
+            if toks.is_empty() {
+                continue;
+            }
+            if toks.len() < self.values_per_point {
+                return Err(err(
+                    Location::Line(line_no),
+                    format!(
+                        "{} values, the fields need {}",
+                        toks.len(),
+                        self.values_per_point
+                    ),
+                ));
+            }
+            let mut bad = None;
+            let starts = &self.value_starts;
+            let v = |k: usize| -> f64 {
+                let t = toks[starts[k]];
+                t.parse().unwrap_or(f64::NAN)
+            };
+            for &k in &self.wanted {
+                let t = toks[starts[k]];
+                if t.parse::<f64>().is_err() {
+                    bad = Some(t.to_string());
+                }
+            }
+            if let Some(t) = bad {
+                return Err(err(
+                    Location::Line(line_no),
+                    format!("`{t}` is not a number"),
+                ));
+            }
+            let fields = &self.fields;
+            let bits = |k: usize| {
+                let x = v(k);
+                if fields[k].kind == b'F' {
+                    (x as f32).to_bits()
+                } else {
+                    x as u32
+                }
+            };
+            self.push_point(b, rgb3, v, bits);
+            got += 1;
+        }
+        Ok(())
+    }
+
+    /// Separate r, g, b channels of the chunk's kept points into its colours, as 8 bits.
+    fn push_rgb3(&mut self, b: &mut ChunkBuilder, rgb3: &[[f64; 3]]) {
         if let Some(rgb) = b.rgb.as_mut().filter(|_| self.i_rgb3.is_some()) {
             // 8-bit or 16-bit channels: decided on the first chunk, kept for the file.
             let scale = *self.rgb_scale.get_or_insert_with(|| {
@@ -545,10 +667,6 @@ impl<R: BufRead> PcdReader<R> {
                     .map(|c| c.map(|v| (v * scale).clamp(0.0, 255.0) as u8)),
             );
         }
-        if self.done == self.n {
-            self.finish()?;
-        }
-        Ok(Some(b.finish()))
     }
 
     /// One point into the chunk (dropped there when its coordinates are not usable).

@@ -271,7 +271,24 @@ fn prescan<R: Read + Seek>(
     let Some(source) = source else {
         return Err(IndexError::NoData(format!("{records} records were read")));
     };
-    // The largest run of azimuth degrees never seen (circularly): a cropped sector.
+    let cut_cdeg = cut_azimuth_cdeg(&seen);
+    Ok(Prescan {
+        source: DataSource {
+            src_ip: wanted.src_ip.or(source.src_ip),
+            port: wanted.port.or(source.port),
+        },
+        product,
+        mode_byte,
+        period_us: median(&mut deltas),
+        packet_azimuth_cdeg: median(&mut az_steps),
+        cut_cdeg,
+        other_sources,
+    })
+}
+
+/// Where to cut frames, 0.01°: the middle of the largest run of azimuth degrees never seen
+/// (circularly) when it is a cropped sector (20°–359°), else 0.
+fn cut_azimuth_cdeg(seen: &[bool; 360]) -> u16 {
     let (mut best_len, mut best_start, mut run, mut run_start) = (0usize, 0usize, 0usize, 0usize);
     for k in 0..720 {
         if !seen[k % 360] {
@@ -287,23 +304,11 @@ fn prescan<R: Read + Seek>(
             run = 0;
         }
     }
-    let cut_cdeg = if (20..360).contains(&best_len) {
+    if (20..360).contains(&best_len) {
         (((best_start + best_len / 2) % 360) * 100) as u16
     } else {
         0
-    };
-    Ok(Prescan {
-        source: DataSource {
-            src_ip: wanted.src_ip.or(source.src_ip),
-            port: wanted.port.or(source.port),
-        },
-        product,
-        mode_byte,
-        period_us: median(&mut deltas),
-        packet_azimuth_cdeg: median(&mut az_steps),
-        cut_cdeg,
-        other_sources,
-    })
+    }
 }
 
 /// Time from device clock reading `a` to `b` (µs past the hour), across the top of the hour.
@@ -324,8 +329,6 @@ pub fn absolute_time_us(device_us: f64, reference_us: i64) -> i64 {
     t
 }
 
-/// Indexes a Velodyne capture in one pass. `progress` is called every few MB; returning
-/// `ControlFlow::Break` cancels.
 /// A frame ends where the azimuth, counted from the cut, falls back by more than this
 /// (0.01°): a wrap, not jitter between blocks.
 pub(crate) const WRAP_SLACK_CDEG: f64 = 1000.0;
@@ -336,6 +339,8 @@ pub(crate) fn relative_azimuth_cdeg(p: &DataPacket<'_>, i: usize, cut_cdeg: f64)
         .then(|| (f64::from(p.azimuth_cdeg(i)) - cut_cdeg).rem_euclid(36000.0))
 }
 
+/// Indexes a Velodyne capture in one pass. `progress` is called every few MB; returning
+/// `ControlFlow::Break` cancels.
 pub fn build_index<R: Read + Seek>(
     reader: &mut PcapReader<R>,
     options: &IndexOptions,
@@ -346,6 +351,58 @@ pub fn build_index<R: Read + Seek>(
     reader.seek_to(start)?;
     // The pass below reads the same damage again and says it once.
     drop(reader.take_warnings());
+    let (mode, model) = identify(&pre, options)?;
+    let mut warnings = prescan_warnings(&pre, model);
+    let total = reader.file_len();
+    let mut pass = Pass::new(&pre, model, mode);
+    pass.run(reader, total, &mut warnings, progress)?;
+    // Damage read past in the middle of the capture.
+    warnings.extend(reader.take_warnings());
+    let Pass {
+        mut frames,
+        gps,
+        data_packets,
+        position_packets,
+        other_packets,
+        lost,
+        ..
+    } = pass;
+    if frames.is_empty() {
+        return Err(IndexError::NoData(format!(
+            "{other_packets} other packets were read"
+        )));
+    }
+    let time_reference = stamp_times(&mut frames, &gps);
+    let _ = progress(Progress {
+        bytes_done: total,
+        bytes_total: total,
+        frames: frames.len(),
+    });
+
+    Ok(FrameIndex {
+        model,
+        return_mode: mode,
+        product_byte: pre.product,
+        packet_period_us: pre.period_us.unwrap_or(model.packet_period_us(mode)),
+        cut_azimuth_cdeg: pre.cut_cdeg,
+        source: pre.source,
+        frames,
+        gps,
+        time_reference,
+        data_packets,
+        position_packets,
+        other_packets,
+        lost_packets: lost,
+        warnings,
+    })
+}
+
+/// The return mode from the packets, and the model: given, or told from the product byte
+/// and the packet period.
+fn identify(
+    pre: &Prescan,
+    options: &IndexOptions,
+) -> Result<(ReturnMode, SensorModel), IndexError> {
     let mode =
         ReturnMode::from_byte(pre.mode_byte).ok_or(IndexError::UnknownReturnMode(pre.mode_byte))?;
     let model = match options.model {
@@ -359,6 +416,11 @@ pub fn build_index<R: Read + Seek>(
             }
         })?,
     };
+    Ok((mode, model))
+}
+
+/// What the prescan noticed that the user should know: other sensors, odd firmware.
+fn prescan_warnings(pre: &Prescan, model: SensorModel) -> Vec<String> {
     let mut warnings = Vec::new();
     if pre.other_sources {
         warnings.push(format!(
@@ -373,172 +435,242 @@ pub fn build_index<R: Read + Seek>(
     if pre.product == 0x21 && model == SensorModel::Vlp16 {
         warnings.push("product byte 0x21 (HDL-32E) but a VLP-16's packet period: decoded as VLP-16 (old firmware)".into());
     }
-    let dual = mode == ReturnMode::Dual;
-    let firings = if dual { BLOCKS / 2 } else { BLOCKS };
-    let period = model.block_period_us();
-    let nominal_packet_us = model.packet_period_us(mode);
-    let cut = f64::from(pre.cut_cdeg);
+    warnings
+}
 
-    let mut frames: Vec<FrameEntry> = Vec::new();
-    let mut gps = Vec::new();
-    let (mut data_packets, mut position_packets, mut other_packets, mut lost) =
-        (0u64, 0u64, 0u64, 0u64);
-    let mut prev_rel: Option<f64> = None;
-    let mut prev_ts: Option<u32> = None;
-    let mut prev_az: Option<f64> = None;
-    let mut current: Option<FrameEntry> = None;
-    let mut last_report = 0u64;
-    let total = reader.file_len();
+/// The pass over the capture: what it has found so far, and what it remembers of the
+/// previous packet to tell wraps, gaps and losses.
+struct Pass {
+    model: SensorModel,
+    dual: bool,
+    /// Firings per packet: blocks, or block pairs in dual mode.
+    firings: usize,
+    /// Time between firings, µs.
+    period: f64,
+    /// The cut azimuth, 0.01°.
+    cut: f64,
+    cut_cdeg: u16,
+    packet_azimuth_cdeg: Option<f64>,
+    source: DataSource,
 
-    loop {
-        let rec = match reader.next_record() {
-            Ok(Some(r)) => r,
-            Ok(None) => break,
-            Err(PcapError::Truncated { offset }) => {
-                warnings.extend(reader.take_warnings());
-                warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
-                break;
-            }
-            Err(PcapError::Unreadable {
-                offset,
-                bytes,
-                reason,
-            }) => {
-                warnings.extend(reader.take_warnings());
-                warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
-                break;
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let offset = rec.offset;
-        if offset - last_report >= 4 << 20 {
-            last_report = offset;
-            if progress(Progress {
-                bytes_done: offset,
-                bytes_total: total,
-                frames: frames.len(),
-            })
-            .is_break()
-            {
-                return Err(IndexError::Cancelled);
-            }
+    frames: Vec<FrameEntry>,
+    gps: Vec<GpsFix>,
+    data_packets: u64,
+    position_packets: u64,
+    other_packets: u64,
+    lost: u64,
+    prev_rel: Option<f64>,
+    prev_ts: Option<u32>,
+    prev_az: Option<f64>,
+    current: Option<FrameEntry>,
+}
+
+impl Pass {
+    fn new(pre: &Prescan, model: SensorModel, mode: ReturnMode) -> Self {
+        let dual = mode == ReturnMode::Dual;
+        Self {
+            model,
+            dual,
+            firings: if dual { BLOCKS / 2 } else { BLOCKS },
+            period: model.block_period_us(),
+            cut: f64::from(pre.cut_cdeg),
+            cut_cdeg: pre.cut_cdeg,
+            packet_azimuth_cdeg: pre.packet_azimuth_cdeg,
+            source: pre.source,
+            frames: Vec::new(),
+            gps: Vec::new(),
+            data_packets: 0,
+            position_packets: 0,
+            other_packets: 0,
+            lost: 0,
+            prev_rel: None,
+            prev_ts: None,
+            prev_az: None,
+            current: None,
         }
-        let host_us = rec.timestamp_ns.div_euclid(1000);
-        let Some(udp) = udp_datagram(rec.link, rec.data) else {
-            other_packets += 1;
-            continue;
-        };
-        if let Some(pos) = PositionPacket::parse(udp.payload) {
-            position_packets += 1;
-            if let Some(sentence) = pos.nmea().and_then(|s| parse_nmea(s).ok())
-                && gps.len() < MAX_FIXES
-            {
-                gps.push(GpsFix {
-                    device_us: pos.timestamp_us(),
-                    host_us,
-                    pps: pos.pps(),
-                    sentence,
-                });
+    }
+
+    /// Reads every record to the end (or to damage nothing readable follows), reporting
+    /// progress every 4 MiB of the `total` bytes.
+    fn run<R: Read + Seek>(
+        &mut self,
+        reader: &mut PcapReader<R>,
+        total: u64,
+        warnings: &mut Vec<String>,
+        progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+    ) -> Result<(), IndexError> {
+        let mut last_report = 0u64;
+        loop {
+            let rec = match reader.next_record() {
+                Ok(Some(r)) => r,
+                Ok(None) => break,
+                Err(PcapError::Truncated { offset }) => {
+                    warnings.extend(reader.take_warnings());
+                    warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
+                    break;
+                }
+                Err(PcapError::Unreadable {
+                    offset,
+                    bytes,
+                    reason,
+                }) => {
+                    warnings.extend(reader.take_warnings());
+                    warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            };
+            let offset = rec.offset;
+            if offset - last_report >= 4 << 20 {
+                last_report = offset;
+                if progress(Progress {
+                    bytes_done: offset,
+                    bytes_total: total,
+                    frames: self.frames.len(),
+                })
+                .is_break()
+                {
+                    return Err(IndexError::Cancelled);
+                }
             }
-            continue;
+            let host_us = rec.timestamp_ns.div_euclid(1000);
+            let Some(udp) = udp_datagram(rec.link, rec.data) else {
+                self.other_packets += 1;
+                continue;
+            };
+            if let Some(pos) = PositionPacket::parse(udp.payload) {
+                self.position_packet(&pos, host_us);
+                continue;
+            }
+            let Some(p) = DataPacket::parse(udp.payload)
+                .filter(|p| p.is_well_formed() && self.source.matches(&udp))
+            else {
+                self.other_packets += 1;
+                continue;
+            };
+            self.data_packet(&p, offset, host_us);
         }
-        let Some(p) = DataPacket::parse(udp.payload)
-            .filter(|p| p.is_well_formed() && pre.source.matches(&udp))
-        else {
-            other_packets += 1;
-            continue;
-        };
-        data_packets += 1;
+        if let Some(done) = self.current.take() {
+            self.frames.push(done);
+        }
+        Ok(())
+    }
+
+    /// Keeps the packet's GPS sentence (up to [`MAX_FIXES`]).
+    fn position_packet(&mut self, pos: &PositionPacket<'_>, host_us: i64) {
+        self.position_packets += 1;
+        if let Some(sentence) = pos.nmea().and_then(|s| parse_nmea(s).ok())
+            && self.gps.len() < MAX_FIXES
+        {
+            self.gps.push(GpsFix {
+                device_us: pos.timestamp_us(),
+                host_us,
+                pps: pos.pps(),
+                sentence,
+            });
+        }
+    }
+
+    /// A data packet at record byte `offset`: its firings into frames, its losses counted.
+    fn data_packet(&mut self, p: &DataPacket<'_>, offset: u64, host_us: i64) {
+        self.data_packets += 1;
         let ts = p.timestamp_us();
         let mut gap = false;
-        if let Some(prev) = prev_ts {
+        if let Some(prev) = self.prev_ts {
             let d = hour_delta_us(prev, ts);
             gap = d > MAX_GAP_US && d < 3.6e9 - MAX_GAP_US;
         }
-        prev_ts = Some(ts);
-        // Lost packets from the azimuth the sensor turned between the previous packet's last
-        // firing and this packet's first (one firing's step when nothing is lost).
+        self.prev_ts = Some(ts);
+        let missing = self.missing_before(p);
+        let mut wrapped_here = false;
+        for f in 0..self.firings {
+            wrapped_here |= self.firing(p, f, gap, offset, host_us);
+        }
+        // In a capture cropped to a sector the unseen sector is a time gap at every frame
+        // boundary, not a loss.
+        if !(self.cut_cdeg != 0 && wrapped_here) {
+            self.lost += missing;
+        }
+    }
+
+    /// Lost packets from the azimuth the sensor turned between the previous packet's last
+    /// firing and this packet's first (one firing's step when nothing is lost).
+    fn missing_before(&mut self, p: &DataPacket<'_>) -> u64 {
         let mut missing = 0;
         if p.block_valid(0) && p.azimuth_cdeg(0) < 36000 {
             let az = f64::from(p.azimuth_cdeg(0));
-            if let (Some(prev), Some(step)) = (prev_az, pre.packet_azimuth_cdeg) {
-                let firing_step = step / firings as f64;
+            if let (Some(prev), Some(step)) = (self.prev_az, self.packet_azimuth_cdeg) {
+                let firing_step = step / self.firings as f64;
                 let d = (az - prev).rem_euclid(36000.0);
-                missing = ((d / firing_step - 1.0) / firings as f64).round().max(0.0) as u64;
+                missing = ((d / firing_step - 1.0) / self.firings as f64)
+                    .round()
+                    .max(0.0) as u64;
             }
         }
         if let Some(last) = (0..BLOCKS)
             .rev()
             .find(|&i| p.block_valid(i) && p.azimuth_cdeg(i) < 36000)
         {
-            prev_az = Some(f64::from(p.azimuth_cdeg(last)));
+            self.prev_az = Some(f64::from(p.azimuth_cdeg(last)));
         }
-        let mut wrapped_here = false;
-
-        for f in 0..firings {
-            let i = if dual { 2 * f } else { f };
-            let Some(rel) = relative_azimuth_cdeg(&p, i, cut) else {
-                continue;
-            };
-            let wrapped = prev_rel.is_some_and(|pr| rel + WRAP_SLACK_CDEG < pr);
-            prev_rel = Some(rel);
-            let firing_us = f64::from(ts) + f as f64 * period;
-            wrapped_here |= wrapped;
-            if current.is_none() || wrapped || (gap && f == 0) {
-                if let Some(done) = current.take() {
-                    frames.push(done);
-                }
-                current = Some(FrameEntry {
-                    start_offset: offset,
-                    start_firing: f as u8,
-                    packets: 0,
-                    points: 0,
-                    start_device_us: firing_us.round() as u32 % 3_600_000_000,
-                    end_device_us: 0,
-                    start_host_us: host_us,
-                    start_time_us: 0,
-                    end_time_us: 0,
-                });
-            }
-            if let Some(c) = current.as_mut() {
-                if f == 0 || c.packets == 0 {
-                    c.packets += 1;
-                }
-                c.points += firing_points(&p, f, dual);
-                let last_slot = model.slot_offset_us(SLOTS - 1);
-                c.end_device_us = (firing_us + last_slot).round() as u32 % 3_600_000_000;
-            }
-        }
-        // In a capture cropped to a sector the unseen sector is a time gap at every frame
-        // boundary, not a loss.
-        if !(pre.cut_cdeg != 0 && wrapped_here) {
-            lost += missing;
-        }
-    }
-    if let Some(done) = current.take() {
-        frames.push(done);
-    }
-    // Damage read past in the middle of the capture.
-    warnings.extend(reader.take_warnings());
-    if frames.is_empty() {
-        return Err(IndexError::NoData(format!(
-            "{other_packets} other packets were read"
-        )));
+        missing
     }
 
-    // The hour: from a valid GPRMC if there is one (the host clock may be off), else from
-    // the host clock of each frame's first packet.
+    /// Firing `f` of a packet: starts a new frame at a wrap, a gap or the first firing, and
+    /// counts into the current one. Whether the azimuth wrapped here.
+    fn firing(
+        &mut self,
+        p: &DataPacket<'_>,
+        f: usize,
+        gap: bool,
+        offset: u64,
+        host_us: i64,
+    ) -> bool {
+        let i = if self.dual { 2 * f } else { f };
+        let Some(rel) = relative_azimuth_cdeg(p, i, self.cut) else {
+            return false;
+        };
+        let wrapped = self.prev_rel.is_some_and(|pr| rel + WRAP_SLACK_CDEG < pr);
+        self.prev_rel = Some(rel);
+        let firing_us = f64::from(p.timestamp_us()) + f as f64 * self.period;
+        if self.current.is_none() || wrapped || (gap && f == 0) {
+            if let Some(done) = self.current.take() {
+                self.frames.push(done);
+            }
+            self.current = Some(FrameEntry {
+                start_offset: offset,
+                start_firing: f as u8,
+                packets: 0,
+                points: 0,
+                start_device_us: firing_us.round() as u32 % 3_600_000_000,
+                end_device_us: 0,
+                start_host_us: host_us,
+                start_time_us: 0,
+                end_time_us: 0,
+            });
+        }
+        if let Some(c) = self.current.as_mut() {
+            if f == 0 || c.packets == 0 {
+                c.packets += 1;
+            }
+            c.points += firing_points(p, f, self.dual);
+            let last_slot = self.model.slot_offset_us(SLOTS - 1);
+            c.end_device_us = (firing_us + last_slot).round() as u32 % 3_600_000_000;
+        }
+        wrapped
+    }
+}
+
+/// Absolute start and end times of each frame. The hour: from a valid GPRMC if there is one
+/// (the host clock may be off), else from the host clock of each frame's first packet.
+/// Returns which it was, "gprmc" or "pcap".
+fn stamp_times(frames: &mut [FrameEntry], gps: &[GpsFix]) -> &'static str {
     let correction_us = gps.iter().find_map(|g| match &g.sentence {
         NmeaSentence::Rmc(r) if r.valid => r
             .time_utc_us
             .map(|t| absolute_time_us(f64::from(g.device_us), t) - g.host_us),
         _ => None,
     });
-    let time_reference = if correction_us.is_some() {
-        "gprmc"
-    } else {
-        "pcap"
-    };
     for f in frames.iter_mut() {
         let reference = f.start_host_us + correction_us.unwrap_or(0);
         f.start_time_us = absolute_time_us(f64::from(f.start_device_us), reference);
@@ -548,28 +680,11 @@ pub fn build_index<R: Read + Seek>(
         }
         f.end_time_us = f.start_time_us + span;
     }
-    let _ = progress(Progress {
-        bytes_done: total,
-        bytes_total: total,
-        frames: frames.len(),
-    });
-
-    Ok(FrameIndex {
-        model,
-        return_mode: mode,
-        product_byte: pre.product,
-        packet_period_us: pre.period_us.unwrap_or(nominal_packet_us),
-        cut_azimuth_cdeg: pre.cut_cdeg,
-        source: pre.source,
-        frames,
-        gps,
-        time_reference,
-        data_packets,
-        position_packets,
-        other_packets,
-        lost_packets: lost,
-        warnings,
-    })
+    if correction_us.is_some() {
+        "gprmc"
+    } else {
+        "pcap"
+    }
 }
 
 #[cfg(test)]
