@@ -17,10 +17,13 @@ use crate::pose::SensorPose;
 /// `OUTLIER_FLOOR_M`, so that neither centimetre scatter nor a basemap click's metre-level
 /// uncertainty is called a mis-click.
 pub const OUTLIER_FACTOR: f64 = 3.0;
+/// Smallest leave-one-out offset (m) ever flagged as an outlier; see [`OUTLIER_FACTOR`].
 pub const OUTLIER_FLOOR_M: f64 = 0.05;
 
+/// How to calibrate: the model and the frame it is fitted in.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CalibrateOptions {
+    /// The LiDAR → ENU transform model to fit.
     pub model: Model,
     /// Origin of the local ENU frame; default: the centroid of the fit pairs' references.
     pub origin: Option<Geodetic>,
@@ -32,6 +35,7 @@ pub struct CalibrateOptions {
 }
 
 impl CalibrateOptions {
+    /// Defaults for `model`: origin at the pairs' centroid, no sensor height, no horizontal scale.
     pub fn new(model: Model) -> Self {
         Self {
             model,
@@ -46,16 +50,21 @@ impl CalibrateOptions {
 /// reference has no height.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Residual {
+    /// East offset, m.
     pub e: f64,
+    /// North offset, m.
     pub n: f64,
+    /// Up offset, m; `None` when the reference has no height.
     pub u: Option<f64>,
 }
 
 impl Residual {
+    /// Length of the East/North offset, m.
     pub fn horizontal_m(&self) -> f64 {
         self.e.hypot(self.n)
     }
 
+    /// 3-D length, m; `None` without a height.
     pub fn total_m(&self) -> Option<f64> {
         self.u.map(|u| self.e.hypot(self.n).hypot(u))
     }
@@ -65,32 +74,40 @@ impl Residual {
         self.total_m().unwrap_or_else(|| self.horizontal_m())
     }
 
+    /// [e, n, u] in metres, `u` possibly `None` (the document's `residual_enu_m`).
     pub fn to_array(&self) -> [Option<f64>; 3] {
         [Some(self.e), Some(self.n), self.u]
     }
 }
 
+/// The fit's verdict on one pair with a LiDAR point.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairResult {
     /// The pair's index in the input (unpicked pairs have no result).
     pub index: usize,
+    /// Transformed LiDAR point minus reference, ENU m.
     pub residual: Residual,
     /// Residual when the pair is predicted by a fit without it (for check and disabled pairs
     /// the plain residual, which already is out of sample). `None` when the remaining pairs
     /// cannot be fitted.
     pub loo_residual: Option<Residual>,
+    /// Flagged by the outlier rule ([`OUTLIER_FACTOR`], [`OUTLIER_FLOOR_M`]): a likely mis-click.
     pub outlier: bool,
 }
 
 /// Root-mean-square offsets in metres. `vertical` and `total` are `None` with no heights.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Rmse {
+    /// RMS of the East/North offsets, m.
     pub horizontal: f64,
+    /// RMS of the Up offsets, m (pairs with a height only).
     pub vertical: Option<f64>,
+    /// √(horizontal² + vertical²), m.
     pub total: Option<f64>,
 }
 
 impl Rmse {
+    /// RMSE over `residuals`; `None` when there are none.
     pub fn of<'a>(residuals: impl Iterator<Item = &'a Residual>) -> Option<Self> {
         let (mut h2, mut nh, mut v2, mut nv) = (0.0, 0usize, 0.0, 0usize);
         for r in residuals {
@@ -117,47 +134,82 @@ impl Rmse {
 /// Offsets of the check points (role `check`, not used by the fit).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CheckStats {
+    /// Number of check pairs.
     pub count: usize,
+    /// RMSE over the check pairs, m.
     pub rmse_m: Rmse,
+    /// Mean East/North offset, m.
     pub mean_horizontal_m: f64,
+    /// Largest East/North offset, m.
     pub max_horizontal_m: f64,
+    /// Mean offset, m (3-D where heights exist).
     pub mean_offset_m: f64,
+    /// Largest offset, m (3-D where heights exist).
     pub max_offset_m: f64,
 }
 
+/// A fitted calibration: the transform, the sensor pose and how well the pairs agree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
+    /// The model that was fitted.
     pub model: Model,
+    /// The local ENU frame the transform maps into (its origin: see [`CalibrateOptions::origin`]).
     pub frame: LocalFrame,
+    /// LiDAR → ENU in `frame`.
     pub transform: Transform,
+    /// LiDAR → ECEF (EPSG:4978), 4×4, column vectors.
     pub ecef_from_lidar: Matrix4<f64>,
+    /// The sensor's position (WGS 84) and attitude.
     pub sensor: SensorPose,
     /// True when the fit used σ-derived weights.
     pub weighted: bool,
+    /// RMSE of the fit pairs' residuals, m.
     pub rmse: Rmse,
+    /// Leave-one-out RMSE of the fit pairs, m; `None` when too few pairs remain to refit.
     pub loo_rmse: Option<Rmse>,
+    /// Offsets of the check pairs; `None` without check pairs.
     pub check: Option<CheckStats>,
+    /// One result per pair with a LiDAR point, in input order.
     pub pairs: Vec<PairResult>,
+    /// Sentences about doubtful results (poor conditioning, outliers, scale), for the user.
     pub warnings: Vec<String>,
 }
 
+/// Why [`calibrate`] could not produce a calibration.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum CalibrateError {
+    /// The solver refused the pairs.
     #[error(transparent)]
     Fit(#[from] FitError),
+    /// A model that needs heights ([`Model::needs_heights`]) got fit pairs without one.
     #[error("the {model} model needs an ellipsoidal height on every fit pair; {} have none ({}); give heights, set those pairs to role `check`, or use the horizontal model", ids.len(), ids.join(", "))]
-    MissingHeights { model: Model, ids: Vec<String> },
+    MissingHeights {
+        /// The model asked for.
+        model: Model,
+        /// The ids of the fit pairs without a height.
+        ids: Vec<String>,
+    },
+    /// A pair's coordinates are NaN or infinite.
     #[error("pair `{id}` has a non-finite coordinate")]
-    NotFinite { id: String },
+    NotFinite {
+        /// The pair's id.
+        id: String,
+    },
+    /// The fit fails with this pair and succeeds without it: the pair is almost surely wrong.
     #[error(
         "the {model} fit fails with pair `{id}` in it ({source}); without it the other pairs fit with an RMSE of {rmse_m:.3} m: check its coordinates (a mistyped digit?) or disable it"
     )]
     PairBreaksFit {
+        /// The model asked for.
         model: Model,
+        /// The id of the pair that breaks the fit.
         id: String,
+        /// RMSE of the fit without the pair, m.
         rmse_m: f64,
+        /// Why the fit with the pair failed.
         source: FitError,
     },
+    /// The progress callback returned `Break`.
     #[error("the calibration was cancelled")]
     Cancelled,
 }
@@ -175,6 +227,8 @@ fn default_sigma(source: Source) -> (f64, f64) {
     }
 }
 
+/// Fits `options.model` to the enabled fit pairs with a LiDAR point, with residuals,
+/// leave-one-out residuals, outlier flags and the sensor pose.
 pub fn calibrate(
     pairs: &[Pair],
     options: &CalibrateOptions,

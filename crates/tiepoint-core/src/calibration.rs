@@ -10,9 +10,12 @@ use crate::geodesy::Geodetic;
 use crate::pairs::{Pair, Role, Source};
 use crate::pose::SensorPose;
 
+/// The document's `format` value.
 pub const FORMAT: &str = "tiepoint-calibration";
+/// The newest document version this build reads and the one it writes.
 pub const VERSION: u32 = 1;
 
+/// A 4×4 matrix as JSON writes it: rows of columns.
 pub type Matrix4Rows = [[f64; 4]; 4];
 
 /// How the LiDAR coordinates of the pairs are oriented.
@@ -39,13 +42,16 @@ impl LidarFrame {
     }
 }
 
+/// The calibration document, version [`VERSION`]: what `tiepoint` writes and the exporters read.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationDocument {
     /// Always "tiepoint-calibration".
     pub format: String,
+    /// The document version; newer than [`VERSION`] is refused.
     pub version: u32,
     /// The program that wrote it, e.g. "tiepoint 0.1.0".
     pub generator: String,
+    /// The fitted model.
     pub model: Model,
     /// The convention of the LiDAR coordinates: `velodyne` (+y forward, the manual's and
     /// VeloView's) or `ros` (+x forward, REP 103). Older documents without it: velodyne.
@@ -57,15 +63,23 @@ pub struct CalibrationDocument {
     pub ecef_from_lidar: Matrix4Rows,
     /// 4×4, row-major, column vectors: [E N U 1]ᵀ at `origin` = M·[x y z 1]ᵀ.
     pub enu_from_lidar: Matrix4Rows,
+    /// The sensor's position (WGS 84) and attitude.
     pub sensor: SensorPose,
+    /// The transform's scale (1 for rigid).
     pub scale: f64,
+    /// Conditioning of the fit ([`crate::fit::Transform::condition_number`]); 1 is ideal.
     pub condition_number: f64,
     /// Whether σ-derived weights were used.
     pub weighted: bool,
+    /// RMSE of the fit pairs, m.
     pub rmse_m: Rmse,
+    /// Leave-one-out RMSE of the fit pairs, m; null when it could not be computed.
     pub loo_rmse_m: Option<Rmse>,
+    /// Offsets of the check pairs, m; null without check pairs.
     pub check_m: Option<CheckStats>,
+    /// Sentences about doubtful results, as the fit reported them.
     pub warnings: Vec<String>,
+    /// Every pair, picked or not, with its residuals.
     pub pairs: Vec<PairRecord>,
     /// Set when the transform was refined against another sensor (tiepoint refine); the
     /// pairs' residuals are those of the pair fit.
@@ -73,49 +87,85 @@ pub struct CalibrationDocument {
     pub refinement: Option<serde_json::Value>,
 }
 
+/// One pair as the document records it, with the fit's residuals.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PairRecord {
+    /// The pair's id, unique in the document.
     pub id: String,
+    /// Free text naming the feature.
     pub label: String,
+    /// Disabled pairs are kept but not fitted or checked.
     pub enabled: bool,
+    /// Fit or check pair.
     pub role: Role,
+    /// Where the reference came from.
     pub source: Source,
     /// The LiDAR half, metres; null for a surveyed point not yet picked in the cloud.
     pub lidar_m: Option<[f64; 3]>,
+    /// Reference latitude, WGS 84 degrees.
     pub lat_deg: f64,
+    /// Reference longitude, WGS 84 degrees.
     pub lon_deg: f64,
+    /// Reference ellipsoidal height, m; null for basemap clicks.
     pub h_m: Option<f64>,
+    /// 1-σ horizontal uncertainty of the reference, m.
     pub sigma_h_m: Option<f64>,
+    /// 1-σ vertical uncertainty of the reference, m.
     pub sigma_v_m: Option<f64>,
     /// Transformed LiDAR point minus reference, [dE, dN, dU] metres; dU null without height;
     /// null for an unpicked point.
     pub residual_enu_m: Option<[Option<f64>; 3]>,
+    /// Residual of a fit without this pair, [dE, dN, dU] m; null when it could not be computed.
     pub loo_residual_enu_m: Option<[Option<f64>; 3]>,
+    /// Flagged by the outlier rule.
     pub outlier: bool,
 }
 
+/// Why a calibration document could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum DocumentError {
+    /// The text is not JSON of a calibration document.
     #[error("{origin}: not a calibration document: {source}")]
     Json {
+        /// Where the text came from (a path, or a name the caller gave).
         origin: String,
+        /// The JSON error, with its line and column.
         source: serde_json::Error,
     },
+    /// `format` is not [`FORMAT`]: another kind of JSON.
     #[error("{origin}: `format` is \"{found}\", expected \"{FORMAT}\"")]
-    WrongFormat { origin: String, found: String },
+    WrongFormat {
+        /// Where the text came from.
+        origin: String,
+        /// The `format` value found.
+        found: String,
+    },
+    /// Written by a newer tiepoint than this one reads.
     #[error(
         "{origin}: calibration version {found} is newer than this tiepoint reads ({VERSION}); update tiepoint"
     )]
-    NewerVersion { origin: String, found: u32 },
+    NewerVersion {
+        /// Where the text came from.
+        origin: String,
+        /// The document's version.
+        found: u32,
+    },
+    /// A field is out of range, or the matrices, origin and pose disagree.
     #[error("{origin}: `{field}` {message}")]
     Invalid {
+        /// Where the text came from.
         origin: String,
+        /// The field's name.
         field: String,
+        /// What is wrong with it, as a sentence fragment.
         message: String,
     },
+    /// The file could not be read.
     #[error("cannot read {}: {source}", path.display())]
     Io {
+        /// The file.
         path: std::path::PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
@@ -128,10 +178,13 @@ fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
 }
 
 impl CalibrationDocument {
+    /// The document for `calibration` and its `pairs`; `generator` names the writing program
+    /// (e.g. "tiepoint 0.1.0").
     pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
         Self::with_frame(calibration, pairs, generator, LidarFrame::Velodyne)
     }
 
+    /// As [`Self::new`], in the given LiDAR frame convention.
     pub fn with_frame(
         calibration: &Calibration,
         pairs: &[Pair],
@@ -183,6 +236,7 @@ impl CalibrationDocument {
         }
     }
 
+    /// Pretty-printed JSON, numbers in their shortest exact form.
     pub fn to_json(&self) -> String {
         // Serialising plain structs of finite numbers cannot fail.
         serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
@@ -373,10 +427,12 @@ impl CalibrationDocument {
         Ok(())
     }
 
+    /// `ecef_from_lidar` as a matrix: LiDAR → ECEF (EPSG:4978), m.
     pub fn ecef_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
         nalgebra::Matrix4::from_fn(|r, c| self.ecef_from_lidar[r][c])
     }
 
+    /// `enu_from_lidar` as a matrix: LiDAR → ENU at `origin`, m.
     pub fn enu_from_lidar_matrix(&self) -> nalgebra::Matrix4<f64> {
         nalgebra::Matrix4::from_fn(|r, c| self.enu_from_lidar[r][c])
     }

@@ -13,22 +13,35 @@ use crate::calibration::{CalibrationDocument, LidarFrame};
 use crate::geodesy::{Geodetic, LocalFrame};
 use crate::pose::{nearest_rotation, quaternion_from_rotation, roll_pitch_yaw};
 
+/// A format [`export`] writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ExportFormat {
+    /// The calibration document itself (JSON).
     Json,
+    /// A PDAL pipeline: LiDAR → ECEF → WGS 84 geographic, to LAS.
     Pdal,
+    /// CloudCompare `-APPLY_TRANS` matrix, LiDAR → ECEF (float32 there: 0.2–0.8 m off).
     CloudCompare,
+    /// CloudCompare `-APPLY_TRANS` matrix, LiDAR → ENU at the origin: the one to use.
     CloudCompareEnu,
+    /// A ROS 2 launch file publishing the sensor's static transforms.
     Ros2,
+    /// A URDF xacro with the sensor's joint.
     Urdf,
+    /// Autoware's sensor and map-projector YAMLs.
     Autoware,
+    /// GeoJSON of the sensor position and the pairs.
     GeoJson,
+    /// KML of the sensor position and the pairs.
     Kml,
+    /// A V2X sensor configuration (JSON).
     V2x,
+    /// The pairs back as CSV, readable by [`crate::pairs::read_pairs_csv`].
     PairsCsv,
 }
 
 impl ExportFormat {
+    /// Every format, in the order the UI and the CLI list them.
     pub const ALL: [ExportFormat; 11] = [
         Self::Json,
         Self::Pdal,
@@ -43,6 +56,7 @@ impl ExportFormat {
         Self::PairsCsv,
     ];
 
+    /// The format's name on the command line (`--format`).
     pub fn name(&self) -> &'static str {
         match self {
             Self::Json => "json",
@@ -59,6 +73,7 @@ impl ExportFormat {
         }
     }
 
+    /// A format by its [`Self::name`], ignoring case; `None` for an unknown name.
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL
             .into_iter()
@@ -84,18 +99,23 @@ impl ExportFormat {
 /// (Autoware's two YAMLs).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExportFile {
+    /// Empty for the main file, else the companion file's name.
     pub name: &'static str,
+    /// The file's contents.
     pub text: String,
 }
 
 /// A pose of the sensor in a parent frame, in the forms the exporters write.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FramePose {
+    /// The sensor origin in the parent frame, m.
     pub translation: Vector3<f64>,
+    /// LiDAR axes → parent axes (a proper rotation, scale removed).
     pub rotation: Matrix3<f64>,
 }
 
 impl FramePose {
+    /// Unit quaternion [x, y, z, w] of `rotation`, w ≥ 0.
     pub fn quaternion(&self) -> [f64; 4] {
         quaternion_from_rotation(&self.rotation)
     }
@@ -134,6 +154,7 @@ fn f(v: f64) -> String {
     format!("{v:?}")
 }
 
+/// The files of `format` for a calibration document: the main file first.
 pub fn export(doc: &CalibrationDocument, format: ExportFormat) -> Vec<ExportFile> {
     let main = |text: String| vec![ExportFile { name: "", text }];
     match format {

@@ -11,6 +11,7 @@ pub struct KdTree<'a> {
 }
 
 impl<'a> KdTree<'a> {
+    /// Builds the tree over `points` (O(n log n)); the points are borrowed, not copied.
     pub fn new(points: &'a [Vector3<f64>]) -> Self {
         let mut nodes: Vec<usize> = (0..points.len()).collect();
         fn build(points: &[Vector3<f64>], idx: &mut [usize], depth: usize) {
@@ -184,6 +185,7 @@ pub fn normals(
         .collect()
 }
 
+/// Tuning of [`point_to_plane`]; the defaults suit two roadside sensors calibrated to within ~1 m.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct IcpOptions {
     /// Correspondences farther than this are ignored at the start, metres.
@@ -192,6 +194,7 @@ pub struct IcpOptions {
     pub final_distance_m: f64,
     /// Huber threshold, metres.
     pub huber_m: f64,
+    /// Gauss-Newton iterations at most.
     pub max_iterations: usize,
 }
 
@@ -206,25 +209,36 @@ impl Default for IcpOptions {
     }
 }
 
+/// What [`point_to_plane`] found and how well it converged.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct IcpReport {
     /// The correction: p_target ≈ rotation·p_source + translation (ENU).
     pub rotation: [[f64; 3]; 3],
+    /// The correction's translation, ENU m.
     pub translation_m: [f64; 3],
+    /// The correction's rotation angle, degrees.
     pub rotation_deg: f64,
+    /// RMS point-to-plane distance before the correction (final gate), m.
     pub rms_before_m: f64,
+    /// RMS point-to-plane distance after the correction (final gate), m.
     pub rms_after_m: f64,
+    /// Share of the source points with a target neighbour within the final gate, 0–1.
     pub inlier_fraction: f64,
+    /// Iterations run.
     pub iterations: usize,
+    /// The step became negligible with the gate at its final size.
     pub converged: bool,
 }
 
+/// Why [`point_to_plane`] refused to return a correction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IcpError {
+    /// Too few source points near the target: (per cent overlapping, gate in m).
     #[error(
         "the clouds do not overlap: only {0:.1} % of the source points have a target neighbour within {1} m; check that both calibrations are roughly right and that the sensors see a common area"
     )]
     NoOverlap(f64, f64),
+    /// The correction is too large to be a refinement: (translation in m, rotation in degrees).
     #[error(
         "ICP diverged: it would move the sensor by {0:.2} m and turn it by {1:.2}°, more than a refinement should; the calibration is kept"
     )]
@@ -383,10 +397,15 @@ mod tests {
 /// The result of [`key_point_alignment`]: p_target ≈ rotation·p_source + translation.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KeyPointAlignment {
+    /// p_target ≈ rotation·p_source.
     pub rotation: Matrix3<f64>,
+    /// … + translation, ENU m.
     pub translation: Vector3<f64>,
+    /// Key points matched.
     pub matched: usize,
+    /// RMS distance of the matched key points before, m.
     pub rms_before_m: f64,
+    /// RMS distance of the matched key points after, m.
     pub rms_after_m: f64,
 }
 

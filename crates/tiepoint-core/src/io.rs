@@ -124,7 +124,9 @@ pub fn process_alive(pid: u32) -> bool {
 /// A temporary file removed by [`remove_stale_temps`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct StaleTemp {
+    /// The file removed.
     pub path: PathBuf,
+    /// Its size, bytes.
     pub bytes: u64,
     /// The process that made it (no longer running).
     pub pid: u32,
@@ -206,8 +208,10 @@ impl FileIdentity {
 pub enum PublishError {
     /// Another process wrote the target after the pending file was made.
     Replaced {
+        /// The published file.
         target: PathBuf,
     },
+    /// Writing, syncing or renaming failed.
     Io(std::io::Error),
 }
 
@@ -284,6 +288,7 @@ impl PendingFile {
         &self.temp
     }
 
+    /// The file this will publish to.
     pub fn target(&self) -> &Path {
         &self.target
     }

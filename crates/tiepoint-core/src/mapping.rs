@@ -6,6 +6,7 @@ use nalgebra::{Matrix4, Point3, Vector3};
 use crate::calibration::CalibrationDocument;
 use crate::geodesy::{LocalFrame, QuadraticSeries, UtmZone};
 
+/// The coordinates [`Mapper`] writes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OutputCrs {
     /// Longitude, latitude (degrees) and ellipsoidal height (m): EPSG:4979.
@@ -23,6 +24,7 @@ const EPSG_4979_WKT: &str = r#"GEOGCRS["WGS 84",DATUM["World Geodetic System 198
 /// then ENU → output by a second-order series near the origin (sub-micrometre, see
 /// `QuadraticSeries`) or the exact conversion farther out.
 pub struct Mapper {
+    /// What [`Mapper::map`] returns.
     pub crs: OutputCrs,
     enu_from_lidar: Matrix4<f64>,
     frame: LocalFrame,
@@ -31,6 +33,7 @@ pub struct Mapper {
 }
 
 impl Mapper {
+    /// A mapper for `doc`'s transform into `crs` (UTM: the zone of the calibration origin).
     pub fn new(doc: &CalibrationDocument, crs: OutputCrs) -> Self {
         let frame = LocalFrame::new(doc.origin);
         let utm = UtmZone::of(doc.origin.lat_deg, doc.origin.lon_deg);
@@ -58,6 +61,7 @@ impl Mapper {
         [e, n, g.h_m]
     }
 
+    /// Column names of the three outputs, in order (e.g. `lon_deg`, `lat_deg`, `h_m`).
     pub fn columns(&self) -> [&'static str; 3] {
         match self.crs {
             OutputCrs::Wgs84 => ["lon_deg", "lat_deg", "h_m"],
@@ -66,6 +70,7 @@ impl Mapper {
         }
     }
 
+    /// A LiDAR point (m) in the output coordinates, in [`Self::columns`] order.
     pub fn map(&self, p: [f64; 3]) -> [f64; 3] {
         let enu = self
             .enu_from_lidar

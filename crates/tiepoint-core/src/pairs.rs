@@ -21,6 +21,7 @@ pub enum Source {
 }
 
 impl Source {
+    /// The source's name in CSV and JSON.
     pub fn as_str(&self) -> &'static str {
         match self {
             Source::Gnss => "gnss",
@@ -29,6 +30,7 @@ impl Source {
         }
     }
 
+    /// A source by name, ignoring case (`gps`, `rtk`, `basemap` accepted; empty is manual).
     pub fn parse(s: &str) -> Option<Self> {
         match s.trim().to_ascii_lowercase().as_str() {
             "gnss" | "gps" | "rtk" => Some(Source::Gnss),
@@ -43,12 +45,15 @@ impl Source {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
+    /// Used by the fit.
     #[default]
     Fit,
+    /// Kept out of the fit to check it.
     Check,
 }
 
 impl Role {
+    /// The role's name in CSV and JSON.
     pub fn as_str(&self) -> &'static str {
         match self {
             Role::Fit => "fit",
@@ -56,6 +61,7 @@ impl Role {
         }
     }
 
+    /// A role by name, ignoring case (empty is fit).
     pub fn parse(s: &str) -> Option<Self> {
         match s.trim().to_ascii_lowercase().as_str() {
             "fit" | "" => Some(Role::Fit),
@@ -68,24 +74,33 @@ impl Role {
 /// One reference pair.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pair {
+    /// Unique id (CSV `id`).
     pub id: String,
+    /// Free text naming the feature (a pole base, a lane-marking corner).
     pub label: String,
     /// The feature in the sensor frame, metres; `None` until it is picked in the cloud (a
     /// surveyed point waiting for its LiDAR half).
     pub point_in_lidar: Option<[f64; 3]>,
+    /// Reference latitude, WGS 84 degrees.
     pub lat_deg: f64,
+    /// Reference longitude, WGS 84 degrees.
     pub lon_deg: f64,
     /// Ellipsoidal (WGS 84) height, metres; `None` for basemap clicks.
     pub h_m: Option<f64>,
+    /// Where the reference came from; sets the default σ.
     pub source: Source,
     /// 1-σ uncertainty of the reference position, horizontal and vertical, metres.
     pub sigma_h_m: Option<f64>,
+    /// 1-σ vertical uncertainty of the reference, m.
     pub sigma_v_m: Option<f64>,
+    /// Disabled pairs are kept but neither fitted nor checked.
     pub enabled: bool,
+    /// Fit or check pair.
     pub role: Role,
 }
 
 impl Pair {
+    /// The LiDAR half as a vector, m; `None` until picked.
     pub fn lidar(&self) -> Option<Vector3<f64>> {
         self.point_in_lidar.map(Vector3::from)
     }

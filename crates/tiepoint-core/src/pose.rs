@@ -15,14 +15,22 @@ use serde::{Deserialize, Serialize};
 
 use crate::geodesy::{Geodetic, LocalFrame};
 
+/// The sensor's position and attitude (conventions in the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SensorPose {
+    /// Latitude of the LiDAR origin, WGS 84 degrees.
     pub lat_deg: f64,
+    /// Longitude of the LiDAR origin, WGS 84 degrees.
     pub lon_deg: f64,
+    /// Ellipsoidal height of the LiDAR origin, m.
     pub h_m: f64,
+    /// Rotation about the LiDAR x axis, degrees.
     pub roll_deg: f64,
+    /// Rotation about the rotated y axis, degrees.
     pub pitch_deg: f64,
+    /// Angle of the LiDAR +x axis from East, counter-clockwise, degrees in (−180, 180].
     pub yaw_deg: f64,
+    /// Compass bearing of the LiDAR +y axis, clockwise from true North, degrees in [0, 360).
     pub heading_deg: f64,
 }
 
@@ -52,6 +60,7 @@ impl SensorPose {
         }
     }
 
+    /// The LiDAR origin as a geodetic position.
     pub fn position(&self) -> Geodetic {
         Geodetic::lat_lon_h(self.lat_deg, self.lon_deg, self.h_m)
     }

@@ -18,12 +18,19 @@ use crate::pairs::{Pair, Role};
 /// Summary of a set of offsets, metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct OffsetStats {
+    /// Number of offsets.
     pub count: usize,
+    /// Mean, m.
     pub mean: f64,
+    /// Median, m.
     pub median: f64,
+    /// 5th percentile, m.
     pub p05: f64,
+    /// 95th percentile, m.
     pub p95: f64,
+    /// Largest, m.
     pub max: f64,
+    /// Root mean square, m.
     pub rms: f64,
 }
 
@@ -56,15 +63,20 @@ impl OffsetStats {
 /// Check points: offsets of pairs with role `check` (not used by the fit).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CheckReport {
+    /// East/North offsets, m.
     pub horizontal_m: OffsetStats,
+    /// Absolute Up offsets, m; `None` when no check pair has a height.
     pub vertical_m: Option<OffsetStats>,
+    /// 3-D offsets, m; `None` when no check pair has a height.
     pub total_m: Option<OffsetStats>,
     /// The dissertation's figure: great-circle distance (eq. 19, R = 6 371 004 m) between
     /// the reference and the mapped LiDAR point, beside the ellipsoidal geodesic.
     pub great_circle_m: OffsetStats,
+    /// Ellipsoidal geodesic distance (GeographicLib) between the reference and the mapped point, m.
     pub geodesic_m: OffsetStats,
 }
 
+/// Statistics of the check pairs' offsets; `None` without check pairs.
 pub fn check_report(pairs: &[Pair], cal: &Calibration) -> Option<CheckReport> {
     let checks: Vec<(&Pair, &Residual)> = cal
         .pairs
@@ -119,18 +131,26 @@ pub enum Ring {
     Far,
 }
 
+/// Compass quadrants around the sensor (ENU East/North of the sensor).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 pub enum Quadrant {
+    /// East ≥ 0, North ≥ 0.
     NE,
+    /// East < 0, North ≥ 0.
     NW,
+    /// East ≥ 0, North < 0.
     SE,
+    /// East < 0, North < 0.
     SW,
 }
 
+/// The rings, near to far.
 pub const RINGS: [Ring; 3] = [Ring::Near, Ring::Middle, Ring::Far];
+/// The quadrants, in the order [`Coverage::counts`] uses.
 pub const QUADRANTS: [Quadrant; 4] = [Quadrant::NE, Quadrant::NW, Quadrant::SE, Quadrant::SW];
 
 impl Ring {
+    /// The ring of a horizontal range from the sensor, m.
     pub fn of(range_m: f64) -> Self {
         if range_m < NEAR_ZONE_M {
             Ring::Near
@@ -141,6 +161,7 @@ impl Ring {
         }
     }
 
+    /// A label with the ring's range, e.g. "near (< 12.5 m)".
     pub fn name(&self) -> &'static str {
         match self {
             Ring::Near => "near (< 12.5 m)",
@@ -151,6 +172,7 @@ impl Ring {
 }
 
 impl Quadrant {
+    /// The quadrant of an offset East and North of the sensor (any unit).
     pub fn of(east: f64, north: f64) -> Self {
         match (east >= 0.0, north >= 0.0) {
             (true, true) => Quadrant::NE,
@@ -160,6 +182,7 @@ impl Quadrant {
         }
     }
 
+    /// "NE", "NW", "SE" or "SW".
     pub fn name(&self) -> &'static str {
         match self {
             Quadrant::NE => "NE",
@@ -186,18 +209,24 @@ pub fn zones(pairs: &[Pair], cal: &Calibration) -> Vec<Option<(Ring, Quadrant)>>
 /// Mean offset of one draw of the sensitivity study, with what it used.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CountPoint {
+    /// Fit pairs drawn.
     pub fit_pairs: usize,
+    /// Draws made with that many pairs.
     pub draws: usize,
     /// Statistics over the draws of each draw's mean check offset (3-D where heights exist).
     pub mean_offset_m: OffsetStats,
 }
 
+/// The dissertation's sensitivity study (Fig. 16) for one model: offset against fit pairs.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Sensitivity {
+    /// The model fitted in every draw.
     pub model: Model,
+    /// One point per fit-pair count, ascending.
     pub curve: Vec<CountPoint>,
     /// The count with the lowest median offset, and that offset.
     pub best_count: usize,
+    /// That count's median offset, m.
     pub best_offset_m: f64,
 }
 
@@ -314,11 +343,16 @@ pub fn sensitivity_with_progress(
 /// One zone scenario of the dissertation's Fig. 17: fit only pairs of some zones, check the rest.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Scenario {
+    /// What the scenario fits, e.g. "only near (< 12.5 m) pairs".
     pub name: String,
+    /// Pairs fitted.
     pub fit_pairs: usize,
+    /// Mean offset of the other pairs, m; `None` when too few (or all) pairs fall in the zones.
     pub mean_offset_m: Option<f64>,
 }
 
+/// The zone scenarios of the dissertation's Fig. 17: each ring alone, each quadrant alone,
+/// and everything within [`FAR_ZONE_M`].
 pub fn zone_scenarios(pairs: &[Pair], cal: &Calibration, model: Model) -> Vec<Scenario> {
     let z = zones(pairs, cal);
     let pool: Vec<(Pair, (Ring, Quadrant))> = pairs
@@ -362,16 +396,24 @@ pub fn zone_scenarios(pairs: &[Pair], cal: &Calibration, model: Model) -> Vec<Sc
 /// A model's quality on the same pairs.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelScore {
+    /// The model scored.
     pub model: Model,
+    /// Leave-one-out RMSE, m (3-D where heights exist); `None` when it failed.
     pub loo_rmse_m: Option<f64>,
+    /// Check-pair RMSE, m (3-D where heights exist); `None` without check pairs.
     pub check_rmse_m: Option<f64>,
+    /// Why the model could not be fitted, if it could not.
     pub error: Option<String>,
 }
 
+/// Every model compared on the same pairs, and the one to use.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelComparison {
+    /// One score per model, in [`Model::ALL`] order.
     pub scores: Vec<ModelScore>,
+    /// The model recommended.
     pub recommended: Model,
+    /// Why, as a sentence.
     pub why: String,
 }
 
@@ -472,9 +514,11 @@ pub fn compare_models_with_progress(
 pub struct Coverage {
     /// counts[ring][quadrant], in RINGS × QUADRANTS order.
     pub counts: [[usize; 4]; 3],
+    /// What to collect next, as a sentence.
     pub advice: String,
 }
 
+/// Pairs per zone and advice on where more would help (using the sensitivity study if given).
 pub fn coverage(pairs: &[Pair], cal: &Calibration, sensitivity: Option<&Sensitivity>) -> Coverage {
     let mut counts = [[0usize; 4]; 3];
     for (p, z) in pairs.iter().zip(zones(pairs, cal)) {

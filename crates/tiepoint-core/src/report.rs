@@ -15,14 +15,20 @@ use crate::quality::{
     compare_models_with_progress, coverage, sensitivity_with_progress, zone_scenarios,
 };
 
+/// Everything the calibration report shows, computed once (see [`analyze`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct Analysis {
+    /// The calibration document the report is about.
     pub calibration: CalibrationDocument,
+    /// Check-pair statistics; `None` without check pairs.
     pub check: Option<CheckReport>,
     /// The fitted model's sensitivity study, then the others compared at the same counts.
     pub sensitivity: Vec<Sensitivity>,
+    /// The zone scenarios (Fig. 17).
     pub scenarios: Vec<Scenario>,
+    /// Every model on the same pairs.
     pub models: ModelComparison,
+    /// Pairs per zone and what to collect next.
     pub coverage: Coverage,
     /// (file name, SHA-256) of the inputs.
     pub inputs: Vec<(String, String)>,
@@ -31,8 +37,11 @@ pub struct Analysis {
 /// The stages of [`analyze`], in order, as its progress names them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
+    /// Fitting the calibration.
     Fit,
+    /// The sensitivity study of one model.
     Sensitivity(Model),
+    /// Comparing the models.
     ModelComparison,
 }
 
@@ -289,6 +298,7 @@ fn residual_svg(doc: &CalibrationDocument) -> String {
     s
 }
 
+/// The report as one self-contained HTML page (inline SVG, no scripts, no network).
 pub fn to_html(a: &Analysis) -> String {
     let d = &a.calibration;
     let s = &d.sensor;

@@ -38,16 +38,23 @@ pub const SCALE_RANGE: std::ops::RangeInclusive<f64> = 0.5..=2.0;
 /// LiDAR point: the solve refuses them rather than trusting float arithmetic on them.
 const MAX_COORDINATE_M: f64 = 1e8;
 
+/// The LiDAR → ENU transform models.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Model {
+    /// Rotation and translation (6 parameters): what a LiDAR physically is.
     Rigid,
+    /// Rigid plus one scale (7 parameters).
     Similarity,
+    /// Any linear map plus translation (12 parameters); needs pairs out of one plane.
     Affine,
+    /// Heading and East/North translation (optionally a scale) from 2-D pairs; the vertical
+    /// from heights or the sensor height.
     Horizontal,
 }
 
 impl Model {
+    /// Every model, in the order they are offered.
     pub const ALL: [Model; 4] = [
         Model::Rigid,
         Model::Similarity,
@@ -55,6 +62,7 @@ impl Model {
         Model::Horizontal,
     ];
 
+    /// The model's name in documents and on the command line.
     pub fn as_str(&self) -> &'static str {
         match self {
             Model::Rigid => "rigid",
@@ -64,6 +72,7 @@ impl Model {
         }
     }
 
+    /// A model by its name, ignoring case; `None` for an unknown name.
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL
             .into_iter()
@@ -104,14 +113,19 @@ impl fmt::Display for Model {
 /// least-squares weights (1/σ²) for the horizontal and vertical components.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Observation {
+    /// The feature in the LiDAR frame, m.
     pub point_in_lidar: Vector3<f64>,
     /// The reference in ENU; `z` (Up) only counts when `has_height`.
     pub point_in_enu: Vector3<f64>,
+    /// Whether `point_in_enu.z` is a measured height.
     pub has_height: bool,
+    /// Weight of the East and North components, 1/σ_h² (1/m²).
     pub weight_h: f64,
+    /// Weight of the Up component, 1/σ_v² (1/m²).
     pub weight_v: f64,
 }
 
+/// Options of [`solve`] for the horizontal model.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SolveOptions {
     /// Horizontal model: also fit a scale.
@@ -123,6 +137,7 @@ pub struct SolveOptions {
 /// A solved transform.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transform {
+    /// LiDAR → ENU, 4×4, column vectors, m.
     pub enu_from_lidar: Matrix4<f64>,
     /// 1 for rigid; the fitted scale for similarity and horizontal; det^(1/3) for affine.
     pub scale: f64,
@@ -133,6 +148,7 @@ pub struct Transform {
 }
 
 impl Transform {
+    /// A LiDAR point (m) in ENU (m).
     pub fn apply(&self, point_in_lidar: &Vector3<f64>) -> Vector3<f64> {
         self.enu_from_lidar
             .transform_point(&(*point_in_lidar).into())
@@ -147,41 +163,71 @@ impl Transform {
     }
 }
 
+/// Why [`solve`] refused the observations; each message says what to do.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum FitError {
+    /// Fewer observations than [`Model::min_pairs`].
     #[error("the {model} model needs at least {needed} enabled fit pairs, there are {got}; add {} more", needed - got)]
     TooFewPairs {
+        /// The model asked for.
         model: Model,
+        /// The pairs the model needs.
         needed: usize,
+        /// The pairs given.
         got: usize,
     },
+    /// The LiDAR points lie on one line.
     #[error(
         "the pairs lie on one line (their LiDAR points spread {spread_m:.3} m across it), so the rotation about that line is unknown; add a pair away from the line"
     )]
-    Collinear { spread_m: f64 },
+    Collinear {
+        /// The points' spread across the line, m.
+        spread_m: f64,
+    },
+    /// The LiDAR points lie in one plane (affine only).
     #[error(
         "the pairs lie in one plane (their LiDAR points spread {spread_m:.3} m out of it), so the affine model cannot be solved; add a pair well above or below the others (a pole top, a roof corner) or use the rigid model"
     )]
-    Coplanar { spread_m: f64 },
+    Coplanar {
+        /// The points' spread out of the plane, m.
+        spread_m: f64,
+    },
+    /// The LiDAR points are all at one place.
     #[error(
         "the pairs are all at one place (they spread {spread_m:.3} m), so no direction can be fitted; add pairs further apart"
     )]
-    Coincident { spread_m: f64 },
+    Coincident {
+        /// The points' spread, m.
+        spread_m: f64,
+    },
+    /// The horizontal model has neither heights nor a sensor height.
     #[error(
         "no pair has an ellipsoidal height and no sensor height was given, so the vertical is unknown; give the sensor height above the ground or add a surveyed pair"
     )]
     NoVertical,
+    /// The solution came out NaN or infinite.
     #[error("the least-squares solution is not finite; the pairs are degenerate")]
     NotFinite,
+    /// An iterative step did not converge.
     #[error(
         "the {what} did not converge in {MAX_SOLVER_ITERATIONS} iterations; the pairs are inconsistent (a mistyped coordinate?)"
     )]
-    NoConvergence { what: &'static str },
+    NoConvergence {
+        /// Which step ("rotation", …).
+        what: &'static str,
+    },
+    /// The fitted scale is outside [`SCALE_RANGE`]: some coordinate is wrong.
     #[error(
         "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres is within a few per cent of 1, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
     )]
-    ImplausibleScale { model: Model, scale: f64 },
+    ImplausibleScale {
+        /// The model fitted.
+        model: Model,
+        /// The scale it found.
+        scale: f64,
+    },
 
+    /// A coordinate is not finite or implausibly far (≥ 1e8 m) from the frame origin.
     #[error(
         "a pair's coordinates are not finite or are {MAX_COORDINATE_M:e} m or more from the frame origin; check the pairs"
     )]

@@ -9,12 +9,16 @@ use super::{WGS84_A, WGS84_E2};
 /// silently at a call site.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Geodetic {
+    /// Geodetic latitude, degrees, positive north.
     pub lat_deg: f64,
+    /// Longitude, degrees, positive east.
     pub lon_deg: f64,
+    /// Height above the WGS 84 ellipsoid, m.
     pub h_m: f64,
 }
 
 impl Geodetic {
+    /// A position from latitude, longitude (degrees) and ellipsoidal height (m), in that order.
     pub const fn lat_lon_h(lat_deg: f64, lon_deg: f64, h_m: f64) -> Self {
         Self {
             lat_deg,
@@ -23,14 +27,17 @@ impl Geodetic {
         }
     }
 
+    /// ECEF (EPSG:4978) coordinates, m.
     pub fn to_ecef(&self) -> Vector3<f64> {
         ecef_from_geodetic(self)
     }
 
+    /// The geodetic position of ECEF coordinates (m).
     pub fn from_ecef(point_in_ecef: &Vector3<f64>) -> Self {
         geodetic_from_ecef(point_in_ecef)
     }
 
+    /// Whether all three values are finite.
     pub fn is_finite(&self) -> bool {
         self.lat_deg.is_finite() && self.lon_deg.is_finite() && self.h_m.is_finite()
     }

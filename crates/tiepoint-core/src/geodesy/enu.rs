@@ -16,6 +16,7 @@ pub struct LocalFrame {
 }
 
 impl LocalFrame {
+    /// The ENU frame tangent at `origin`.
     pub fn new(origin: Geodetic) -> Self {
         let (sin_lat, cos_lat) = sin_cos_deg(origin.lat_deg);
         let (sin_lon, cos_lon) = sin_cos_deg(origin.lon_deg);
@@ -32,10 +33,12 @@ impl LocalFrame {
         }
     }
 
+    /// The frame's origin.
     pub fn origin(&self) -> Geodetic {
         self.origin
     }
 
+    /// The origin in ECEF, m.
     pub fn origin_in_ecef(&self) -> Vector3<f64> {
         self.origin_in_ecef
     }
@@ -55,10 +58,12 @@ impl LocalFrame {
         self.enu_from_ecef.transpose() * point_in_enu + self.origin_in_ecef
     }
 
+    /// Geodetic position → ENU in this frame, m.
     pub fn forward(&self, p: &Geodetic) -> Vector3<f64> {
         self.enu_from_ecef(&ecef_from_geodetic(p))
     }
 
+    /// ENU position in this frame (m) → geodetic position.
     pub fn reverse(&self, point_in_enu: &Vector3<f64>) -> Geodetic {
         geodetic_from_ecef(&self.ecef_from_enu(point_in_enu))
     }

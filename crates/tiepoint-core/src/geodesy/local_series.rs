@@ -73,6 +73,7 @@ impl QuadraticSeries {
         )
     }
 
+    /// Horizontal distance from the origin (m) within which the series is used.
     pub fn radius_m(&self) -> f64 {
         self.radius_m
     }

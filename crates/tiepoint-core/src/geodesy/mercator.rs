@@ -12,8 +12,11 @@ pub const MAX_MERCATOR_LAT_DEG: f64 = 85.051_128_779_806_59;
 /// from 85.05° N, 256·2^zoom pixels across the world.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WorldPixel {
+    /// World pixels right from 180° W.
     pub x: f64,
+    /// World pixels down from 85.05° N.
     pub y: f64,
+    /// The zoom level (fractional zooms allowed).
     pub zoom: f64,
 }
 
@@ -39,6 +42,7 @@ impl WorldPixel {
         (lat_deg, lon_deg)
     }
 
+    /// As [`Self::from_lat_lon`] (the height is ignored).
     pub fn from_geodetic(p: &Geodetic, zoom: f64) -> Self {
         Self::from_lat_lon(p.lat_deg, p.lon_deg, zoom)
     }
@@ -69,12 +73,16 @@ fn world_size_px(zoom: f64) -> f64 {
 /// One XYZ tile (Google/OSM scheme: y grows southwards).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct TileId {
+    /// Zoom level.
     pub z: u8,
+    /// Column, from 180° W.
     pub x: u32,
+    /// Row, from 85.05° N (southwards).
     pub y: u32,
 }
 
 impl TileId {
+    /// The tile at zoom `z` holding a position (degrees).
     pub fn containing(lat_deg: f64, lon_deg: f64, z: u8) -> Self {
         WorldPixel::from_lat_lon(lat_deg, lon_deg, f64::from(z)).tile()
     }

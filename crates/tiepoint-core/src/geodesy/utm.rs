@@ -8,7 +8,9 @@ const K0: f64 = 0.9996;
 /// A UTM zone (1–60) and hemisphere.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UtmZone {
+    /// Zone number, 1–60.
     pub zone: u8,
+    /// Northern hemisphere (false northing 0) or southern (10 000 000 m).
     pub north: bool,
 }
 
@@ -22,10 +24,12 @@ impl UtmZone {
         }
     }
 
+    /// The zone's central meridian, degrees.
     pub fn central_meridian_deg(&self) -> f64 {
         f64::from(self.zone) * 6.0 - 183.0
     }
 
+    /// The EPSG code of the zone's projected CRS (326zz north, 327zz south).
     pub fn epsg(&self) -> u32 {
         (if self.north { 32600 } else { 32700 }) + u32::from(self.zone)
     }

@@ -14,39 +14,66 @@ const REQUIRED: [&str; 10] = [
 /// LiDAR coordinates beyond this are not metres from a roadside sensor (VLP-32C: 200 m).
 const MAX_LIDAR_RANGE_M: f64 = 1_000.0;
 
+/// Why a pairs CSV could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum PairsCsvError {
+    /// The file could not be opened or read.
     #[error("cannot read {}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The file has no header line.
     #[error("{origin}: the file is empty; expected the header `{}`", REQUIRED.join(","))]
-    Empty { origin: String },
+    Empty {
+        /// The file (or the name the caller gave the text).
+        origin: String,
+    },
+    /// A required column is missing from the header.
     #[error("{origin}, line 1: the header has no `{column}` column; expected at least `{}`", REQUIRED.join(","))]
-    MissingColumn { origin: String, column: String },
+    MissingColumn {
+        /// The file (or the name the caller gave the text).
+        origin: String,
+        /// The missing column.
+        column: String,
+    },
+    /// A row cannot be read.
     #[error("{origin}, line {line}: {message}")]
     Line {
+        /// The file (or the name the caller gave the text).
         origin: String,
+        /// The row's line, 1-based (the header is line 1).
         line: u64,
+        /// What is wrong, as a sentence.
         message: String,
     },
+    /// Two rows share an id.
     #[error(
         "{origin}, line {line}: id `{id}` is already used on line {first_line}; every pair needs its own id"
     )]
     DuplicateId {
+        /// The file (or the name the caller gave the text).
         origin: String,
+        /// The second row's line.
         line: u64,
+        /// The id both use.
         id: String,
+        /// The first row's line.
         first_line: u64,
     },
+    /// The file could not be written.
     #[error("cannot write {}: {source}", path.display())]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
 
+/// Reads a pairs CSV (header with at least the required columns; see the README).
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, PairsCsvError> {
     let mut text = String::new();
     std::fs::File::open(path)
