@@ -12,7 +12,9 @@ use crate::velodyne::{ReturnMode, SensorModel};
 pub enum ReturnType {
     /// Single-return mode or a file that does not say.
     Single = 0,
+    /// Dual mode: the strongest return.
     Strongest = 1,
+    /// Dual mode (or last-return mode): the last return.
     Last = 2,
     /// Dual mode, the strongest and the last return are the same: one point.
     StrongestAndLast = 3,
@@ -21,10 +23,12 @@ pub enum ReturnType {
 }
 
 impl ReturnType {
+    /// The code stored in files (0–4).
     pub fn code(self) -> u8 {
         self as u8
     }
 
+    /// The type of a stored code; unknown codes are [`ReturnType::Single`].
     pub fn from_code(c: u8) -> Self {
         match c {
             1 => Self::Strongest,
@@ -39,21 +43,30 @@ impl ReturnType {
 /// Metadata of one frame (one rotation of a spinning sensor, or a whole file).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct FrameMeta {
+    /// The frame's number in its capture (0 for a file).
     pub index: usize,
+    /// The sensor model, when a capture tells it.
     pub sensor_model: Option<SensorModel>,
+    /// The return mode, when a capture tells it.
     pub return_mode: Option<ReturnMode>,
     /// Time of the first and last point, µs since the Unix epoch (UTC) when the capture
     /// tells the hour, else µs past the top of the hour.
     pub start_time_us: Option<i64>,
+    /// Time of the last point (as `start_time_us`).
     pub end_time_us: Option<i64>,
+    /// Whether the times are UTC (the capture told the hour) or µs past the hour.
     pub time_is_utc: bool,
 }
 
+/// A point cloud in the sensor's LiDAR frame (m): f32 positions relative to an f64 origin,
+/// with optional per-point attributes, each as long as `positions` when present.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PointCloud {
     /// Positions are `origin + positions[i]`, metres, in the file's frame.
     pub origin: [f64; 3],
+    /// Point offsets from `origin`, m.
     pub positions: Vec<[f32; 3]>,
+    /// Intensity or reflectivity, as the source gives it (Velodyne: 0–255).
     pub intensity: Option<Vec<f32>>,
     /// Laser ring, 0 = lowest beam.
     pub ring: Option<Vec<u16>>,
@@ -61,16 +74,21 @@ pub struct PointCloud {
     pub azimuth_deg: Option<Vec<f32>>,
     /// Per-point time, µs after `meta.start_time_us`.
     pub time_offset_us: Option<Vec<f32>>,
+    /// What each point is among its laser's returns.
     pub return_type: Option<Vec<ReturnType>>,
+    /// Colour, 8 bits per channel.
     pub rgb: Option<Vec<[u8; 3]>>,
+    /// The frame's metadata.
     pub meta: FrameMeta,
 }
 
 impl PointCloud {
+    /// Number of points.
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
+    /// Whether the cloud has no points.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }

@@ -17,19 +17,28 @@ use crate::velodyne::{
     DecodeOptions, FrameIndex, IndexError, IndexOptions, Progress, build_index, decode_frame,
 };
 
+/// A file format [`open_path`] recognises by content.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
+    /// Classic libpcap capture.
     Pcap,
+    /// pcapng capture.
     Pcapng,
+    /// Point Cloud Library PCD.
     Pcd,
+    /// ASPRS LAS.
     Las,
+    /// LAZ (compressed LAS).
     Laz,
+    /// Stanford PLY.
     Ply,
+    /// CSV or XYZ text.
     Csv,
 }
 
 impl Format {
+    /// Lower-case name, e.g. "pcapng".
     pub fn name(&self) -> &'static str {
         match self {
             Format::Pcap => "pcap",
@@ -43,18 +52,24 @@ impl Format {
     }
 }
 
+/// Why a file could not be opened or read.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenErrorKind {
+    /// Reading the file failed.
     #[error("cannot read it: {0}")]
     Io(#[from] std::io::Error),
+    /// The capture could not be indexed.
     #[error("{0}")]
     Capture(#[from] IndexError),
+    /// The cloud file is malformed.
     #[error("{0}")]
     Format(#[from] FormatError),
+    /// Nothing recognisable at the start of the file.
     #[error(
         "the format is not recognised: expected a pcap/pcapng capture, PCD, LAS/LAZ, PLY, CSV or XYZ file"
     )]
     Unknown,
+    /// The file has no bytes.
     #[error("the file is empty")]
     Empty,
 }
@@ -63,32 +78,48 @@ pub enum OpenErrorKind {
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {kind}", path.display())]
 pub struct OpenError {
+    /// The file.
     pub path: PathBuf,
+    /// What went wrong.
     pub kind: OpenErrorKind,
 }
 
+/// How to open captures (cloud files need no options).
 #[derive(Clone, Debug, Default)]
 pub struct OpenOptions {
+    /// How to index a capture: sensor model, data source.
     pub index: IndexOptions,
+    /// How to decode frames: convention, laser table, minimum range.
     pub decode: DecodeOptions,
 }
 
+/// An open capture: the reader and its frame index.
 pub struct Capture {
+    /// The capture, seekable to any frame.
     pub reader: PcapReader<BufReader<File>>,
+    /// Where every frame lies in it.
     pub index: FrameIndex,
 }
 
+/// An opened file, ready to give clouds.
 pub enum CloudSource {
+    /// A Velodyne capture of many frames.
     Capture {
+        /// The file.
         path: PathBuf,
+        /// Pcap or pcapng.
         format: Format,
+        /// The reader and its index.
         capture: Box<Capture>,
     },
     /// A cloud file: only its header is read on opening; the points are streamed from the
     /// file each time they are asked for.
     Cloud {
+        /// The file.
         path: PathBuf,
+        /// The cloud format.
         format: Format,
+        /// What the file's header says.
         header: CloudHeader,
         /// What the last read noticed (points left out, data the header does not count).
         warnings: Vec<String>,
@@ -98,7 +129,9 @@ pub enum CloudSource {
 /// A view of a cloud thinned to a budget: every `every`-th of `total` points.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Decimation {
+    /// Every this-many-th point is kept.
     pub every: u64,
+    /// Points in the full cloud.
     pub total: u64,
 }
 
@@ -106,10 +139,15 @@ pub struct Decimation {
 /// (LAS/LAZ) or from one streamed pass.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CloudStats {
+    /// Points in the cloud.
     pub points: u64,
+    /// (min, max) of the positions, m; `None` for an empty cloud.
     pub bounds: Option<([f64; 3], [f64; 3])>,
+    /// The per-point attributes.
     pub attributes: Attributes,
+    /// Time of the first point, µs (UTC or past the hour, as [`FrameMeta`]).
     pub start_time_us: Option<i64>,
+    /// Time of the last point, µs.
     pub end_time_us: Option<i64>,
     /// True when the figures are the header's (not counted from the points).
     pub from_header: bool,
@@ -120,18 +158,21 @@ pub struct CloudStats {
 pub const DEFAULT_CHUNK: usize = 1 << 18;
 
 impl CloudSource {
+    /// The file's format.
     pub fn format(&self) -> Format {
         match self {
             CloudSource::Capture { format, .. } | CloudSource::Cloud { format, .. } => *format,
         }
     }
 
+    /// The file opened.
     pub fn path(&self) -> &Path {
         match self {
             CloudSource::Capture { path, .. } | CloudSource::Cloud { path, .. } => path,
         }
     }
 
+    /// Frames: a capture's count, 1 for a cloud file.
     pub fn frame_count(&self) -> usize {
         match self {
             CloudSource::Capture { capture, .. } => capture.index.frames.len(),
@@ -309,6 +350,7 @@ impl CloudSource {
         Ok(s)
     }
 
+    /// Frame `k`'s metadata; `None` past the last frame.
     pub fn frame_meta(&self, k: usize) -> Option<FrameMeta> {
         match self {
             CloudSource::Capture { capture, .. } => {
@@ -402,6 +444,7 @@ impl ChunkReader {
         })
     }
 
+    /// What the file's header says (point count, bounds, attributes).
     pub fn header(&self) -> &CloudHeader {
         match &self.inner {
             Reader::Pcd(r) => r.header(),

@@ -18,16 +18,23 @@ pub const MAX_ABS_COORD: f64 = 1e10;
 /// The per-point attributes a file carries (the same for every chunk of it).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Attributes {
+    /// Per-point intensity (or reflectivity).
     pub intensity: bool,
+    /// Laser ring.
     pub ring: bool,
+    /// Firing azimuth.
     pub azimuth: bool,
+    /// Per-point time.
     pub time: bool,
+    /// Return type (strongest, last, …).
     #[serde(rename = "return")]
     pub return_type: bool,
+    /// Colour.
     pub rgb: bool,
 }
 
 impl Attributes {
+    /// The attributes `cloud` carries.
     pub fn of(cloud: &PointCloud) -> Self {
         Self {
             intensity: cloud.intensity.is_some(),
@@ -48,6 +55,7 @@ pub struct CloudHeader {
     pub points: Option<u64>,
     /// Bounds the header states (LAS), checked to be finite and ordered.
     pub bounds: Option<([f64; 3], [f64; 3])>,
+    /// The per-point attributes the file carries.
     pub attributes: Attributes,
 }
 

@@ -145,6 +145,7 @@ impl<R: BufRead> CsvReader<R> {
         })
     }
 
+    /// What the file's header line says.
     pub fn header(&self) -> &CloudHeader {
         &self.header
     }

@@ -222,6 +222,7 @@ impl LasReader {
         })
     }
 
+    /// What the LAS header says (point count, bounds, attributes).
     pub fn header(&self) -> &CloudHeader {
         &self.header
     }

@@ -10,12 +10,17 @@ const RECORD_BYTES: u16 = 30;
 
 /// One variable-length record (CRS, notes).
 pub struct LasVlr {
+    /// The VLR's user id, e.g. "LASF_Projection".
     pub user_id: &'static str,
+    /// The record id within the user id (2112: OGC WKT).
     pub record_id: u16,
+    /// Free text, at most 32 bytes.
     pub description: &'static str,
+    /// The record's payload.
     pub data: Vec<u8>,
 }
 
+/// Writes a LAS 1.4 file point by point; the header is completed by [`Self::finish`].
 pub struct LasWriter {
     out: BufWriter<std::fs::File>,
     scale: [f64; 3],
@@ -32,10 +37,15 @@ pub struct LasWriter {
 /// One point: coordinates in the output CRS and the attributes format 6 keeps.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct LasPoint {
+    /// Coordinates in the output CRS (m, or degrees for geographic).
     pub xyz: [f64; 3],
+    /// Intensity, 0–65535.
     pub intensity: u16,
+    /// LAS user data byte.
     pub user_data: u8,
+    /// LAS point source id.
     pub point_source_id: u16,
+    /// GPS time (LAS adjusted standard time, s).
     pub gps_time: f64,
 }
 
@@ -128,6 +138,7 @@ impl LasWriter {
         Ok(())
     }
 
+    /// Appends one point (a point outside i32 at the file's scale and offset is clamped).
     pub fn write(&mut self, p: &LasPoint) -> std::io::Result<()> {
         let mut rec = [0u8; RECORD_BYTES as usize];
         for k in 0..3 {

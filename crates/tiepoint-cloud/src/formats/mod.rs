@@ -35,15 +35,22 @@ pub(crate) fn read_all_chunks(
 /// An error in a point-cloud file, with where it happened.
 #[derive(Debug, thiserror::Error)]
 pub struct FormatError {
+    /// The format's name, e.g. "PCD".
     pub format: &'static str,
+    /// Where in the file.
     pub location: Location,
+    /// What is wrong, as a sentence.
     pub message: String,
 }
 
+/// Where in a file an error is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Location {
+    /// Not a place (the header as a whole, or the file's size).
     None,
+    /// A line, 1-based (text formats and headers).
     Line(usize),
+    /// A byte offset from the start of the file.
     Byte(u64),
 }
 

@@ -510,6 +510,7 @@ impl<R: BufRead> PcdReader<R> {
         })
     }
 
+    /// What the PCD header says (point count, attributes).
     pub fn header(&self) -> &CloudHeader {
         &self.header
     }

@@ -292,6 +292,7 @@ impl<R: BufRead> PlyReader<R> {
         })
     }
 
+    /// What the PLY header says (vertex count, attributes).
     pub fn header(&self) -> &CloudHeader {
         &self.header
     }

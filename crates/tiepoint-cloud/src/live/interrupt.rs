@@ -52,6 +52,7 @@ impl Interrupted {
         self.signal == 13
     }
 
+    /// The signal's name as a user knows it (e.g. "Ctrl+C").
     pub fn name(&self) -> &'static str {
         match self.signal {
             1 => "SIGHUP (the terminal closed)",

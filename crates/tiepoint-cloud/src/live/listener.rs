@@ -34,15 +34,18 @@ const DATAGRAM_BYTES: usize = 1 << 16;
 /// The largest UDP payload an IPv4 packet (what the recording's frames are) can carry.
 const MAX_IPV4_PAYLOAD: usize = 65_535 - 28;
 
+/// Where to listen for a sensor and what to do with its packets.
 #[derive(Clone, Debug)]
 pub struct ListenOptions {
     /// Where data packets arrive (e.g. 0.0.0.0:2368).
     pub data: SocketAddr,
     /// Where position packets arrive (e.g. 0.0.0.0:8308); None to ignore them.
     pub position: Option<SocketAddr>,
+    /// How frames are decoded.
     pub decode: DecodeOptions,
     /// Record every packet to this pcap file (`name.pcap`, then `name-2.pcap`… past `rotate_bytes`).
     pub record: Option<PathBuf>,
+    /// Start a new file after this many bytes (default 1 GiB).
     pub rotate_bytes: u64,
     /// The receive buffer asked of the kernel for the data socket, bytes (it grants at most
     /// its limit: `net.core.rmem_max` on Linux).
@@ -50,6 +53,7 @@ pub struct ListenOptions {
 }
 
 impl ListenOptions {
+    /// Listening on all interfaces, data on `data_port`, no position port, no recording.
     pub fn on_port(data_port: u16) -> Self {
         Self {
             data: SocketAddr::from(([0, 0, 0, 0], data_port)),
@@ -62,9 +66,12 @@ impl ListenOptions {
     }
 }
 
+/// What the listener has received and lost so far.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StreamHealth {
+    /// Velodyne data packets received.
     pub data_packets: u64,
+    /// Position (GPS) packets received.
     pub position_packets: u64,
     /// Datagrams of neither size (another device on the port?).
     pub wrong_size: u64,
@@ -78,16 +85,23 @@ pub struct StreamHealth {
     pub dropped_here: Option<u64>,
     /// Data packets missing from the sensor's own clock (lost anywhere on the way).
     pub clock_gaps: u64,
+    /// Frames completed.
     pub frames: u64,
     /// Frames dropped because the consumer did not take them in time.
     pub frames_dropped: u64,
     /// Data packets per second over the last second.
     pub rate_per_s: f64,
+    /// When the last datagram arrived.
     pub last_packet: Option<Instant>,
+    /// The last NMEA sentence from a position packet.
     pub last_nmea: Option<String>,
+    /// Position packets whose NMEA could not be parsed.
     pub nmea_errors: u64,
+    /// Bytes written to the recording.
     pub recorded_bytes: u64,
+    /// The file being recorded to.
     pub recording: Option<PathBuf>,
+    /// The last error of the receiving thread (the listener stops on it).
     pub error: Option<String>,
     /// The data socket's receive buffer as the kernel granted it, bytes.
     pub receive_buffer: Option<usize>,
@@ -182,20 +196,33 @@ fn raise_buffer_command(bytes: usize) -> String {
     }
 }
 
+/// Why listening or recording could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum ListenError {
+    /// Another program holds the UDP port.
     #[error(
         "UDP port {port} on {ip} is in use (another Velodyne viewer, a ROS driver or a second tiepoint?); close it or listen on another port"
     )]
-    PortInUse { ip: String, port: u16 },
+    PortInUse {
+        /// The address asked for.
+        ip: String,
+        /// The port asked for.
+        port: u16,
+    },
+    /// The socket could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
+        /// The address asked for.
         addr: SocketAddr,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The recording file could not be created.
     #[error("cannot record to {path}: {source}")]
     Record {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
@@ -239,11 +266,13 @@ impl Shared {
     }
 }
 
+/// A sensor received live on a background thread: frames and health to poll.
 pub struct Listener {
     shared: Arc<Shared>,
     recorder: Arc<Mutex<Option<Recorder>>>,
     /// The data socket again, to ask the kernel for its drop count.
     query: Option<UdpSocket>,
+    /// The address the data socket is bound to (the actual port when 0 was asked).
     pub data_addr: SocketAddr,
 }
 
@@ -521,6 +550,7 @@ impl Recorder {
 }
 
 impl Listener {
+    /// Binds the sockets and starts receiving.
     pub fn start(options: ListenOptions) -> Result<Self, ListenError> {
         let data = bind(options.data)?;
         let receive_buffer = enlarge_receive_buffer(&data, options.receive_buffer);
@@ -597,6 +627,7 @@ impl Listener {
         h.clone()
     }
 
+    /// Asks the receiving thread to stop (it ends at its next timeout).
     pub fn stop(&self) {
         self.shared.stop.store(true, Ordering::SeqCst);
     }
@@ -614,6 +645,7 @@ impl Listener {
         Ok(())
     }
 
+    /// Whether packets are being recorded.
     pub fn is_recording(&self) -> bool {
         self.recorder.lock().is_ok_and(|r| r.is_some())
     }

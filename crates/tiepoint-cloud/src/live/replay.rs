@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use crate::pcap::{PcapReader, udp_datagram};
 use crate::velodyne::{DATA_PACKET_BYTES, POSITION_PACKET_BYTES};
 
+/// How to replay a capture as a sensor would send it.
 #[derive(Clone, Debug)]
 pub struct ReplayOptions {
     /// Where data packets go (the sensor's default: port 2368).
@@ -18,28 +19,48 @@ pub struct ReplayOptions {
     pub position_to: Option<SocketAddr>,
     /// 1 is the recorded speed, 2 twice as fast; 0 as fast as possible.
     pub rate: f64,
+    /// Start over at the end until stopped.
     pub looping: bool,
 }
 
+/// What a replay sent.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct ReplayStats {
+    /// Data packets sent.
     pub data_packets: u64,
+    /// Position packets sent.
     pub position_packets: u64,
+    /// Records that are not Velodyne-sized UDP datagrams, left out.
     pub skipped: u64,
+    /// Passes over the capture (more than 1 when looping).
     pub passes: u32,
 }
 
+/// Why a replay stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
+    /// The capture could not be read.
     #[error("{path}: {message}")]
-    Read { path: String, message: String },
+    Read {
+        /// The capture.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// A packet could not be sent.
     #[error("cannot send to {to}: {source}")]
     Send {
+        /// The destination.
         to: SocketAddr,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// The capture holds no data or position packets.
     #[error("{path} holds no Velodyne packets to replay")]
-    Empty { path: String },
+    Empty {
+        /// The capture.
+        path: String,
+    },
 }
 
 /// Replays `path` until it ends (or `stop` is set; with `looping`, until `stop`).

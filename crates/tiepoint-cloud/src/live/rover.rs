@@ -21,18 +21,26 @@ const MAX_LINE: usize = 1024;
 /// WGS 84 radius for turning degrees of spread into metres (small spreads only).
 const R_M: f64 = 6_371_000.0;
 
+/// One GGA fix from the rover.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RoverFix {
+    /// Seconds into the UTC day.
     pub seconds_of_day: f64,
+    /// Latitude, WGS 84 degrees.
     pub lat_deg: f64,
+    /// Longitude, WGS 84 degrees.
     pub lon_deg: f64,
     /// Ellipsoidal height (altitude above the geoid + geoid separation), when both are given.
     pub h_m: Option<f64>,
+    /// GGA fix quality (see [`quality_name`]).
     pub quality: u8,
+    /// Satellites in use.
     pub satellites: Option<u8>,
+    /// Horizontal dilution of precision.
     pub hdop: Option<f64>,
 }
 
+/// A GGA fix quality as words ("RTK fixed", …).
 pub fn quality_name(q: u8) -> &'static str {
     match q {
         0 => "no fix",
@@ -45,16 +53,24 @@ pub fn quality_name(q: u8) -> &'static str {
     }
 }
 
+/// What the rover has sent so far.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RoverState {
+    /// The newest fix.
     pub last: Option<RoverFix>,
     /// The receiver's 1-σ horizontal and vertical estimate (GST), metres.
     pub sigma_h_m: Option<f64>,
+    /// The receiver's 1-σ vertical estimate (GST), m.
     pub sigma_v_m: Option<f64>,
+    /// NMEA sentences read.
     pub sentences: u64,
+    /// Sentences with a wrong checksum.
     pub checksum_errors: u64,
+    /// Sentences that could not be parsed for other reasons.
     pub other_errors: u64,
+    /// Whether the connection (TCP or serial) is open.
     pub connected: bool,
+    /// Why the connection ended, if it did.
     pub error: Option<String>,
     /// When the last position arrived (its age tells a stale fix).
     pub last_at: Option<Instant>,
@@ -63,27 +79,46 @@ pub struct RoverState {
 /// A point averaged from a rover's fixes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SurveyPoint {
+    /// Averaged latitude, WGS 84 degrees.
     pub lat_deg: f64,
+    /// Averaged longitude, WGS 84 degrees.
     pub lon_deg: f64,
+    /// Averaged ellipsoidal height, m; `None` without heights.
     pub h_m: Option<f64>,
+    /// Fixes averaged.
     pub fixes: usize,
     /// Spread of the averaged fixes (1 σ), or the receiver's σ when larger, metres.
     pub sigma_h_m: f64,
+    /// Vertical spread (1 σ), or the receiver's σ when larger, m; `None` without heights.
     pub sigma_v_m: Option<f64>,
     /// Fixes left out (not RTK fixed, unless accepted).
     pub rejected: usize,
 }
 
+/// Why a rover could not be used or a point not recorded.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RoverError {
+    /// The TCP connection failed.
     #[error("cannot connect to the rover at {addr}: {why}")]
-    Connect { addr: String, why: String },
+    Connect {
+        /// The address given.
+        addr: String,
+        /// The error.
+        why: String,
+    },
+    /// The serial port could not be opened or set up.
     #[error(transparent)]
     Serial(#[from] SerialError),
+    /// The averaging time passed without a usable fix.
     #[error(
         "no usable fixes in {seconds:.0} s ({rejected} rejected as not RTK fixed); wait for a fixed solution or accept float"
     )]
-    NoFixes { seconds: f64, rejected: usize },
+    NoFixes {
+        /// The averaging time, s.
+        seconds: f64,
+        /// Fixes left out (not RTK fixed).
+        rejected: usize,
+    },
 }
 
 /// How far a "record point" has got.
@@ -91,7 +126,9 @@ pub enum RoverError {
 pub struct AveragingProgress {
     /// Share of the averaging time gone, 0–1.
     pub done: f64,
+    /// Fixes taken so far.
     pub fixes: usize,
+    /// Fixes left out so far.
     pub rejected: usize,
 }
 
@@ -110,6 +147,7 @@ struct Shared {
     done: Option<Result<SurveyPoint, RoverError>>,
 }
 
+/// A GNSS rover streaming NMEA (TCP or serial), read on a background thread.
 pub struct Rover {
     shared: Arc<Mutex<Shared>>,
     /// Set when the rover is dropped: the reader thread ends at its next read timeout.
@@ -159,6 +197,7 @@ impl Rover {
         Self { shared, stop }
     }
 
+    /// A snapshot of what the rover has sent.
     pub fn state(&self) -> RoverState {
         self.shared
             .lock()

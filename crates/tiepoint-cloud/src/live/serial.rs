@@ -19,25 +19,42 @@ const READ_TIMEOUT_DS: u8 = 5;
 /// An opened port: the file and whether it is a terminal (where a read of 0 bytes means
 /// "nothing yet", not "end of file").
 pub struct SerialPort {
+    /// The opened device.
     pub file: File,
+    /// Whether it is a terminal (else a plain file or pipe: 0 bytes means its end).
     pub is_terminal: bool,
 }
 
+/// Why a serial port could not be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SerialError {
+    /// The device could not be opened.
     #[error(
         "cannot open the serial port {path}: {why} (is the receiver plugged in, and may this user read it? on Linux add yourself to the dialout group)"
     )]
-    Open { path: String, why: String },
+    Open {
+        /// The device path.
+        path: String,
+        /// The system's error.
+        why: String,
+    },
+    /// The speed is not one this system sets.
     #[error(
         "{baud} baud is not a serial speed this system sets; use one of {}",
         list_rates()
     )]
-    Speed { baud: u32 },
+    Speed {
+        /// The speed asked for.
+        baud: u32,
+    },
+    /// The terminal settings could not be applied.
     #[error("cannot set the serial port {path} to {what}: {why}")]
     Configure {
+        /// The device path.
         path: String,
+        /// The setting (speed, raw mode, …).
         what: String,
+        /// The system's error.
         why: String,
     },
 }

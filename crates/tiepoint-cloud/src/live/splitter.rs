@@ -11,6 +11,7 @@ use crate::velodyne::{DecodeOptions, FrameDecoder, ReturnMode, SensorModel};
 /// HDL-32E when the product byte does not).
 const WARM_UP_PACKETS: usize = 8;
 
+/// Cuts a live stream of data packets into frames at an azimuth, decoding as it goes.
 pub struct FrameSplitter {
     options: DecodeOptions,
     /// Azimuth where frames are cut, 0.01°.
@@ -23,10 +24,12 @@ pub struct FrameSplitter {
     frames: usize,
     frame_start_us: Option<u32>,
     last_firing_us: Option<u32>,
+    /// Why the stream cannot be decoded (unknown return mode or sensor); set once.
     pub error: Option<String>,
 }
 
 impl FrameSplitter {
+    /// A splitter cutting frames at `cut_cdeg` (0.01°).
     pub fn new(options: DecodeOptions, cut_cdeg: u16) -> Self {
         Self {
             options,
@@ -43,6 +46,7 @@ impl FrameSplitter {
         }
     }
 
+    /// The model and return mode, once the warm-up packets told them.
     pub fn model(&self) -> Option<(SensorModel, ReturnMode)> {
         self.model
     }

@@ -5,20 +5,32 @@
 pub struct LinkType(pub u16);
 
 impl LinkType {
+    /// BSD loopback (4-byte address family).
     pub const NULL: Self = Self(0);
+    /// Ethernet II, with 802.1Q VLAN tags.
     pub const ETHERNET: Self = Self(1);
+    /// Raw IP, no link header.
     pub const RAW: Self = Self(101);
+    /// Linux cooked capture v1 (`any` interface).
     pub const LINUX_SLL: Self = Self(113);
+    /// Raw IPv4.
     pub const IPV4: Self = Self(228);
+    /// Linux cooked capture v2.
     pub const LINUX_SLL2: Self = Self(276);
 }
 
+/// A UDP datagram found in a captured frame, borrowing its payload.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UdpDatagram<'a> {
+    /// Source IPv4 address.
     pub src_ip: [u8; 4],
+    /// Destination IPv4 address.
     pub dst_ip: [u8; 4],
+    /// Source UDP port.
     pub src_port: u16,
+    /// Destination UDP port (2368 data, 8308 position, by Velodyne default).
     pub dst_port: u16,
+    /// The UDP payload.
     pub payload: &'a [u8],
 }
 

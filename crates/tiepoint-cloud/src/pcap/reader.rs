@@ -3,42 +3,73 @@ use std::io::{self, Read, Seek, SeekFrom};
 use super::MAX_RECORD_BYTES;
 use super::net::LinkType;
 
+/// Why a capture cannot be read (further).
 #[derive(Debug, thiserror::Error)]
 pub enum PcapError {
+    /// Reading the file failed.
     #[error("cannot read the capture: {0}")]
     Io(#[from] io::Error),
+    /// The file starts with neither pcap's nor pcapng's magic bytes (the first four given).
     #[error("not a pcap or pcapng capture (the file starts with bytes {0:02x?})")]
     NotPcap([u8; 4]),
+    /// A header or record is malformed.
     #[error("byte {offset}: {message}")]
-    Corrupt { offset: u64, message: String },
+    Corrupt {
+        /// Byte offset of the damage in the file.
+        offset: u64,
+        /// What is wrong.
+        message: String,
+    },
+    /// The file ends inside a record.
     #[error(
         "the capture ends in the middle of a record at byte {offset} (it was probably cut off while recording)"
     )]
-    Truncated { offset: u64 },
+    Truncated {
+        /// Byte offset of the incomplete record.
+        offset: u64,
+    },
     /// Damage with nothing readable after it: the rest of the file is not a record.
     #[error(
         "byte {offset}: {reason}, and no readable record follows in the last {bytes} bytes of the capture"
     )]
     Unreadable {
+        /// Byte offset of the damage.
         offset: u64,
+        /// Bytes from there to the end of the file.
         bytes: u64,
+        /// What is wrong.
         reason: String,
     },
 }
 
+/// The container format of a capture, as its header says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CaptureFormat {
-    Pcap { nanosecond: bool, big_endian: bool },
-    Pcapng { big_endian: bool },
+    /// Classic pcap.
+    Pcap {
+        /// Timestamps in ns (magic 0xa1b23c4d) rather than µs.
+        nanosecond: bool,
+        /// Written big-endian.
+        big_endian: bool,
+    },
+    /// pcapng.
+    Pcapng {
+        /// The section is big-endian.
+        big_endian: bool,
+    },
 }
 
 /// One captured packet: where its record starts in the file, when it was captured (host
 /// clock, ns since the Unix epoch), its link type, and the captured link-layer bytes.
 #[derive(Debug)]
 pub struct Record<'a> {
+    /// Byte offset of the record's header in the file.
     pub offset: u64,
+    /// Capture time (host clock), ns since the Unix epoch.
     pub timestamp_ns: i64,
+    /// The interface's link type.
     pub link: LinkType,
+    /// The captured bytes, from the link-layer header on.
     pub data: &'a [u8],
 }
 
@@ -273,6 +304,7 @@ impl<R: Read + Seek> PcapReader<R> {
         Ok(reader)
     }
 
+    /// The capture's container format.
     pub fn format(&self) -> CaptureFormat {
         self.format
     }

@@ -5,6 +5,7 @@ use std::io::{self, Write};
 
 use super::net::ethernet_udp_frame;
 
+/// Writes a classic pcap (Ethernet link type) record by record.
 pub struct PcapWriter<W: Write> {
     out: W,
     nanosecond: bool,
@@ -68,6 +69,7 @@ impl<W: Write> PcapWriter<W> {
         self.write_frame(timestamp_ns, &frame)
     }
 
+    /// The underlying writer (flushing is the caller's).
     pub fn into_inner(self) -> W {
         self.out
     }

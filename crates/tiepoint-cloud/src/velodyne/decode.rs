@@ -18,8 +18,10 @@ pub enum Convention {
     Ros,
 }
 
+/// How [`FrameDecoder`] turns returns into points.
 #[derive(Clone, Debug, Default)]
 pub struct DecodeOptions {
+    /// The axis convention of the decoded LiDAR frame.
     pub convention: Convention,
     /// Use this laser table instead of the built-in one for the detected model.
     pub table: Option<LaserTable>,
@@ -41,6 +43,7 @@ pub struct FrameDecoder {
 }
 
 impl FrameDecoder {
+    /// A decoder for `model`'s packets in return mode `mode`.
     pub fn new(model: SensorModel, mode: ReturnMode, options: &DecodeOptions) -> Self {
         let table = options
             .table

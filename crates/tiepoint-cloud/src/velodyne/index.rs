@@ -21,22 +21,40 @@ const MAX_GAP_US: f64 = 500_000.0;
 /// At most this many GPS sentences are kept (one per second is ~3 days).
 const MAX_FIXES: usize = 250_000;
 
+/// Why a capture could not be indexed (or a frame not found in it).
 #[derive(Debug, thiserror::Error)]
 pub enum IndexError {
+    /// The capture file itself is unreadable (not pcap, damaged header).
     #[error(transparent)]
     Pcap(#[from] PcapError),
+    /// Reading the capture failed.
     #[error("cannot read the capture: {0}")]
     Io(#[from] std::io::Error),
+    /// No Velodyne data packet in the capture; the text says what was read instead.
     #[error("the capture holds no Velodyne data packets (1206-byte UDP payloads); {0}")]
     NoData(String),
+    /// The model could not be detected; give it in [`IndexOptions::model`].
     #[error(
         "the sensor model cannot be told from product byte {product:#04x} and a packet period of {period} µs; give the model explicitly"
     )]
-    UnknownModel { product: u8, period: String },
+    UnknownModel {
+        /// The packets' product byte (1205).
+        product: u8,
+        /// The median packet period, µs, or "unknown".
+        period: String,
+    },
+    /// The packets' return-mode byte (1204) is none of 0x37, 0x38, 0x39.
     #[error("return mode byte {0:#04x} is unknown (expected 0x37 strongest, 0x38 last, 0x39 dual)")]
     UnknownReturnMode(u8),
+    /// A frame number past the end of the index.
     #[error("frame {frame} does not exist: the capture has {frames} frames (0..{})", frames.saturating_sub(1))]
-    NoSuchFrame { frame: usize, frames: usize },
+    NoSuchFrame {
+        /// The frame asked for.
+        frame: usize,
+        /// Frames in the capture.
+        frames: usize,
+    },
+    /// The progress callback returned `Break`.
     #[error("indexing was cancelled")]
     Cancelled,
 }
@@ -44,83 +62,111 @@ pub enum IndexError {
 /// Which sensor's packets to use: the first data source seen unless given.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct DataSource {
+    /// The sensor's IPv4 address; `None`: any.
     pub src_ip: Option<[u8; 4]>,
+    /// The UDP destination port; `None`: any.
     pub port: Option<u16>,
 }
 
 impl DataSource {
+    /// Whether a datagram comes from this source.
     pub fn matches(&self, udp: &UdpDatagram<'_>) -> bool {
         self.src_ip.is_none_or(|ip| ip == udp.src_ip) && self.port.is_none_or(|p| p == udp.dst_port)
     }
 }
 
+/// How to index a capture.
 #[derive(Clone, Debug, Default)]
 pub struct IndexOptions {
     /// Force the model (else: product byte and packet period).
     pub model: Option<SensorModel>,
+    /// Whose packets to index.
     pub source: DataSource,
 }
 
+/// How far [`build_index`] has got.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Progress {
+    /// Bytes of the capture read.
     pub bytes_done: u64,
+    /// Size of the capture, bytes.
     pub bytes_total: u64,
+    /// Frames found so far.
     pub frames: usize,
 }
 
+/// Where one frame (one rotation, cut at [`FrameIndex::cut_azimuth_cdeg`]) lies in the capture.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub struct FrameEntry {
     /// Byte offset of the record holding the frame's first firing.
     pub start_offset: u64,
     /// Firing (block, or block pair in dual mode) within that packet.
     pub start_firing: u8,
+    /// Data packets the frame spans.
     pub packets: u32,
     /// Returns with non-zero distance (identical dual returns once): the decoded point count.
     pub points: u32,
     /// Device clock, µs past the hour, of the first and last firing.
     pub start_device_us: u32,
+    /// Device clock, µs past the hour, of the last firing's last laser.
     pub end_device_us: u32,
     /// Host clock (pcap) of the first packet, µs since the Unix epoch.
     pub start_host_us: i64,
     /// Absolute times of the first and last firing, µs since the Unix epoch.
     pub start_time_us: i64,
+    /// Absolute time of the last firing's last laser, µs since the Unix epoch.
     pub end_time_us: i64,
 }
 
+/// A GPS sentence from a position packet.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GpsFix {
     /// Device clock of the position packet, µs past the hour.
     pub device_us: u32,
+    /// Host clock (pcap) of the packet, µs since the Unix epoch.
     pub host_us: i64,
+    /// The sensor's PPS lock at the time.
     pub pps: PpsStatus,
+    /// The NMEA sentence the packet carries.
     pub sentence: NmeaSentence,
 }
 
+/// Everything one pass over a capture learns: frames, GPS fixes, packet counts.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FrameIndex {
+    /// The sensor model (given or detected).
     pub model: SensorModel,
+    /// The return mode of the data packets.
     pub return_mode: ReturnMode,
+    /// The data packets' product byte (1205).
     pub product_byte: u8,
     /// Median device-clock time between data packets, µs.
     pub packet_period_us: f64,
     /// Frames are cut where the azimuth passes this angle (0.01°): 0 for full rotations,
     /// the middle of the unseen sector for captures cropped to a sector.
     pub cut_azimuth_cdeg: u16,
+    /// Whose packets were indexed.
     pub source: DataSource,
+    /// The frames in capture order.
     pub frames: Vec<FrameEntry>,
+    /// GPS sentences from position packets, at most 250 000.
     pub gps: Vec<GpsFix>,
     /// Where the hour of the device clock came from: "gprmc" or "pcap".
     pub time_reference: &'static str,
+    /// Data packets of the indexed source.
     pub data_packets: u64,
+    /// Position (GPS) packets.
     pub position_packets: u64,
     /// Packets from other sources, of other sizes, or not UDP.
     pub other_packets: u64,
     /// Estimated from the azimuth the sensor turned between packets.
     pub lost_packets: u64,
+    /// What was read past: damage, truncation, other sensors, odd firmware.
     pub warnings: Vec<String>,
 }
 
 impl FrameIndex {
+    /// Frame `k`'s metadata for its decoded cloud (panics if `k` is out of range).
     pub fn frame_meta(&self, k: usize) -> FrameMeta {
         let e = &self.frames[k];
         FrameMeta {
@@ -133,6 +179,7 @@ impl FrameIndex {
         }
     }
 
+    /// Points in all frames.
     pub fn total_points(&self) -> u64 {
         self.frames.iter().map(|f| u64::from(f.points)).sum()
     }

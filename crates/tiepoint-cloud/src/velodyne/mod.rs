@@ -33,20 +33,26 @@ pub use tables::{LaserTable, TableError};
 
 use serde::Serialize;
 
+/// The Velodyne sensors whose packets tiepoint decodes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 pub enum SensorModel {
+    /// VLP-16 (Puck): 16 lasers, ±15°.
     #[serde(rename = "VLP-16")]
     Vlp16,
+    /// VLP-32C (Ultra Puck): 32 lasers, −25° to +15°.
     #[serde(rename = "VLP-32C")]
     Vlp32c,
+    /// HDL-32E: 32 lasers, −30.67° to +10.67°.
     #[serde(rename = "HDL-32E")]
     Hdl32e,
 }
 
 impl SensorModel {
+    /// Every supported model.
     pub const ALL: [SensorModel; 3] =
         [SensorModel::Vlp16, SensorModel::Vlp32c, SensorModel::Hdl32e];
 
+    /// The model's name as Velodyne writes it, e.g. "VLP-32C".
     pub fn name(&self) -> &'static str {
         match self {
             SensorModel::Vlp16 => "VLP-16",
@@ -55,6 +61,7 @@ impl SensorModel {
         }
     }
 
+    /// A model from a name, ignoring case and punctuation ("vlp-16", "puck", "hdl32").
     pub fn parse(s: &str) -> Option<Self> {
         let k: String = s
             .chars()
@@ -103,6 +110,7 @@ impl SensorModel {
         }
     }
 
+    /// Lasers of the sensor: 16 or 32.
     pub fn lasers(&self) -> usize {
         match self {
             SensorModel::Vlp16 => 16,
@@ -146,15 +154,20 @@ impl SensorModel {
     }
 }
 
+/// Which returns the sensor reports (data packet byte 1204).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ReturnMode {
+    /// The strongest return of each firing (0x37).
     Strongest,
+    /// The last return of each firing (0x38).
     Last,
+    /// Strongest and last, in block pairs (0x39).
     Dual,
 }
 
 impl ReturnMode {
+    /// The mode of a return-mode byte; `None` for an unknown one.
     pub fn from_byte(b: u8) -> Option<Self> {
         match b {
             0x37 => Some(Self::Strongest),
@@ -164,6 +177,7 @@ impl ReturnMode {
         }
     }
 
+    /// "strongest", "last" or "dual".
     pub fn name(&self) -> &'static str {
         match self {
             ReturnMode::Strongest => "strongest",

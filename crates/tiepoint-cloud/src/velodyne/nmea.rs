@@ -2,6 +2,7 @@
 
 use serde::Serialize;
 
+/// A recommended-minimum fix (`RMC`): time, date, validity, position and motion.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RmcFix {
     /// µs since the Unix epoch (UTC) of the fix, when the date is present.
@@ -10,20 +11,30 @@ pub struct RmcFix {
     pub seconds_of_day: f64,
     /// `A` (valid) or `V` (warning).
     pub valid: bool,
+    /// Latitude, degrees, positive north.
     pub lat_deg: Option<f64>,
+    /// Longitude, degrees, positive east.
     pub lon_deg: Option<f64>,
+    /// Speed over ground, knots.
     pub speed_knots: Option<f64>,
+    /// Course over ground, degrees clockwise from true North.
     pub course_deg: Option<f64>,
 }
 
+/// A fix with quality (`GGA`): position, satellites and altitude.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GgaFix {
+    /// Seconds into the UTC day.
     pub seconds_of_day: f64,
+    /// Latitude, degrees, positive north.
     pub lat_deg: Option<f64>,
+    /// Longitude, degrees, positive east.
     pub lon_deg: Option<f64>,
     /// 0 invalid, 1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float, …
     pub quality: u8,
+    /// Satellites in use.
     pub satellites: Option<u8>,
+    /// Horizontal dilution of precision.
     pub hdop: Option<f64>,
     /// Height above mean sea level (orthometric), metres.
     pub altitude_msl_m: Option<f64>,
@@ -34,31 +45,54 @@ pub struct GgaFix {
 /// GNSS pseudorange error statistics: the receiver's own 1-σ estimate of its fix.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GstFix {
+    /// Seconds into the UTC day.
     pub seconds_of_day: f64,
+    /// 1-σ latitude error, m.
     pub sigma_lat_m: Option<f64>,
+    /// 1-σ longitude error, m.
     pub sigma_lon_m: Option<f64>,
+    /// 1-σ altitude error, m.
     pub sigma_alt_m: Option<f64>,
 }
 
+/// A parsed NMEA sentence.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum NmeaSentence {
+    /// `RMC`.
     Rmc(RmcFix),
+    /// `GGA`.
     Gga(GgaFix),
+    /// `GST`.
     Gst(GstFix),
 }
 
+/// Why a line is not a usable NMEA sentence.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum NmeaError {
+    /// The line does not start with `$`.
     #[error("not an NMEA sentence (no leading `$`)")]
     NoDollar,
+    /// The `*hh` checksum does not match the sentence.
     #[error(
         "NMEA checksum mismatch: the sentence says {stated:02X}, its bytes give {computed:02X}"
     )]
-    Checksum { stated: u8, computed: u8 },
+    Checksum {
+        /// The checksum the sentence gives.
+        stated: u8,
+        /// The XOR of its bytes.
+        computed: u8,
+    },
+    /// A sentence type other than RMC, GGA, GST (its name).
     #[error("unsupported NMEA sentence `{0}`")]
     Unsupported(String),
+    /// A field cannot be parsed.
     #[error("malformed NMEA field `{field}` in `{sentence}`")]
-    Field { sentence: String, field: String },
+    Field {
+        /// The sentence type.
+        sentence: String,
+        /// The field's text.
+        field: String,
+    },
 }
 
 /// Parses one sentence. A missing checksum is accepted; a wrong one is an error.

@@ -2,7 +2,9 @@
 
 use super::ReturnMode;
 
+/// UDP payload size of a data packet, bytes.
 pub const DATA_PACKET_BYTES: usize = 1206;
+/// UDP payload size of a position (GPS) packet, bytes.
 pub const POSITION_PACKET_BYTES: usize = 512;
 pub const BLOCKS: usize = 12;
 pub const SLOTS: usize = 32;
@@ -60,14 +62,17 @@ impl<'a> DataPacket<'a> {
         ])
     }
 
+    /// The raw return-mode byte (1204).
     pub fn return_mode_byte(&self) -> u8 {
         self.bytes[1204]
     }
 
+    /// The return mode; `None` for an unknown byte.
     pub fn return_mode(&self) -> Option<ReturnMode> {
         ReturnMode::from_byte(self.bytes[1204])
     }
 
+    /// The product (model) byte (1205): 0x21 HDL-32E, 0x22 VLP-16, 0x28 VLP-32C, ….
     pub fn product_byte(&self) -> u8 {
         self.bytes[1205]
     }
@@ -87,12 +92,17 @@ impl<'a> DataPacket<'a> {
     }
 }
 
+/// The PPS (pulse per second) lock of a sensor's clock to its GPS.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PpsStatus {
+    /// No PPS signal.
     Absent,
+    /// PPS seen, not yet locked.
     Synchronizing,
+    /// Locked: the device clock is GPS time.
     Locked,
+    /// A status byte the manual calls an error (or unknown).
     Error,
 }
 
@@ -103,10 +113,12 @@ pub struct PositionPacket<'a> {
 }
 
 impl<'a> PositionPacket<'a> {
+    /// `None` unless the payload is 512 bytes.
     pub fn parse(payload: &'a [u8]) -> Option<Self> {
         (payload.len() == POSITION_PACKET_BYTES).then_some(Self { bytes: payload })
     }
 
+    /// µs past the top of the hour when the packet was sent (device clock).
     pub fn timestamp_us(&self) -> u32 {
         u32::from_le_bytes([
             self.bytes[198],
@@ -116,6 +128,7 @@ impl<'a> PositionPacket<'a> {
         ])
     }
 
+    /// The PPS status byte (202).
     pub fn pps(&self) -> PpsStatus {
         match self.bytes[202] {
             0 => PpsStatus::Absent,

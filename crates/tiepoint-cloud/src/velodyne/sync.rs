@@ -11,15 +11,20 @@ use serde::Serialize;
 
 use super::FrameIndex;
 
+/// A frame of capture A and the frame of capture B closest to it in time.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FrameMatch {
+    /// Frame index in A.
     pub a: usize,
+    /// Frame index in B.
     pub b: usize,
     /// B's start minus A's start (B's clock corrected by the offset), µs.
     pub start_dt_us: i64,
+    /// B's end minus A's end (offset-corrected), µs.
     pub end_dt_us: i64,
 }
 
+/// How two sensors' captures line up in time.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SyncReport {
     /// B's clock minus A's clock, µs.
@@ -28,11 +33,14 @@ pub struct SyncReport {
     pub offset_source: &'static str,
     /// Median absolute deviation of the per-frame estimates, µs (host-clock jitter).
     pub offset_spread_us: Option<f64>,
+    /// One match per frame of A that has a frame of B near it.
     pub matches: Vec<FrameMatch>,
 }
 
+/// Why two captures could not be synchronised.
 #[derive(Debug, thiserror::Error)]
 pub enum SyncError {
+    /// A capture ("A" or "B") has no frames with times.
     #[error("capture {0} has no frames with times")]
     NoFrames(&'static str),
 }
@@ -85,6 +93,8 @@ pub fn nearest_frame(starts_b_us: &[i64], start_a_us: i64, offset_us: f64) -> Op
     (0..starts_b_us.len()).min_by_key(|&j| (starts_b_us[j] - shift - start_a_us).abs())
 }
 
+/// Pairs each frame of `a` with the frame of `b` nearest in time, with B's clock
+/// shifted by `offset_us` (B minus A).
 pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<FrameMatch> {
     let shift = offset_us.round() as i64;
     let starts_b: Vec<i64> = b.frames.iter().map(|f| f.start_time_us).collect();
@@ -104,6 +114,8 @@ pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<Frame
         .collect()
 }
 
+/// The clock offset between two captures (given, or from the host clocks) and their
+/// frame matches.
 pub fn synchronise(
     a: &FrameIndex,
     b: &FrameIndex,

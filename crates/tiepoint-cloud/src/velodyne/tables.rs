@@ -36,20 +36,36 @@ impl Laser {
     }
 }
 
+/// Per-laser calibration of a sensor: angles and offsets, as ros-drivers' YAML holds them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LaserTable {
+    /// One entry per laser, by laser id.
     pub lasers: Vec<Laser>,
+    /// Distance unit of the raw returns, m.
     pub distance_resolution_m: f64,
     /// Ring number of each laser: its rank by vertical angle, 0 = lowest.
     pub rings: Vec<u16>,
 }
 
+/// Why a laser table could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum TableError {
+    /// Not YAML of a ros-drivers calibration.
     #[error("{origin}: not a ros-drivers calibration YAML: {message}")]
-    Yaml { origin: String, message: String },
+    Yaml {
+        /// The file (or the name given).
+        origin: String,
+        /// The YAML error.
+        message: String,
+    },
+    /// YAML, but a value is missing or out of range.
     #[error("{origin}: {message}")]
-    Invalid { origin: String, message: String },
+    Invalid {
+        /// The file (or the name given).
+        origin: String,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 #[derive(Deserialize)]
@@ -75,6 +91,7 @@ struct YamlLaser {
 }
 
 impl LaserTable {
+    /// The manufacturer's nominal table for `model`.
     pub fn built_in(model: SensorModel) -> Self {
         let header = format!("# {}", model.name());
         let mut lasers = Vec::new();
