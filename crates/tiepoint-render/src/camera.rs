@@ -4,8 +4,10 @@
 
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
 
+/// How the camera projects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Projection {
+    /// Perspective with the vertical field of view `fov_y_deg`.
     Perspective,
     /// Parallel projection; the visible height is the perspective one at `distance_m`.
     Orthographic,
@@ -14,11 +16,14 @@ pub enum Projection {
 /// Screen coordinates are logical pixels from the top-left corner of the view, y down.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Viewport {
+    /// Width, logical pixels (at least 1).
     pub width: f64,
+    /// Height, logical pixels (at least 1).
     pub height: f64,
 }
 
 impl Viewport {
+    /// A viewport of at least 1 × 1 pixels.
     pub fn new(width: f64, height: f64) -> Self {
         Self {
             width: width.max(1.0),
@@ -26,11 +31,13 @@ impl Viewport {
         }
     }
 
+    /// Width over height.
     pub fn aspect(&self) -> f64 {
         self.width / self.height
     }
 }
 
+/// The orbit camera (see the module docs), in f64 metres about the render origin, z up.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
     /// The point orbited about.
@@ -39,8 +46,11 @@ pub struct Camera {
     pub yaw_deg: f64,
     /// Elevation of the eye above the target's horizon, degrees; 90 looks straight down.
     pub pitch_deg: f64,
+    /// Distance of the eye from the target, m ([`MIN_DISTANCE_M`]..[`MAX_DISTANCE_M`]).
     pub distance_m: f64,
+    /// Vertical field of view, degrees (perspective).
     pub fov_y_deg: f64,
+    /// Perspective or orthographic.
     pub projection: Projection,
     /// Radius of what is shown (sets the far plane).
     pub scene_radius_m: f64,
@@ -60,13 +70,17 @@ impl Default for Camera {
     }
 }
 
+/// The closest the eye may come to the target, m.
 pub const MIN_DISTANCE_M: f64 = 0.2;
+/// The farthest the eye may go from the target, m.
 pub const MAX_DISTANCE_M: f64 = 100_000.0;
 
 /// A point projected onto the screen.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ScreenPoint {
+    /// Logical pixels from the view's left edge.
     pub x: f64,
+    /// Logical pixels from the view's top edge, down.
     pub y: f64,
     /// Reverse-Z depth, 1 at the near plane, 0 at the far plane.
     pub depth: f64,
@@ -86,14 +100,17 @@ impl Camera {
         Vector3::new(-sy, cy, 0.0)
     }
 
+    /// Screen up, perpendicular to `right` and the view direction.
     pub fn up(&self) -> Vector3<f64> {
         self.right().cross(&-self.back())
     }
 
+    /// The eye's position, m about the render origin.
     pub fn eye(&self) -> Vector3<f64> {
         self.target + self.back() * self.distance_m
     }
 
+    /// World (render-origin metres) → view space: right, up, back.
     pub fn view(&self) -> Matrix4<f64> {
         let (r, u, b) = (self.right(), self.up(), self.back());
         let e = self.eye();
@@ -126,6 +143,7 @@ impl Camera {
         2.0 * self.distance_m * self.tan_half_fov() / viewport.height
     }
 
+    /// View space → wgpu clip space, reverse Z.
     pub fn projection_matrix(&self, viewport: &Viewport) -> Matrix4<f64> {
         let (near, far) = self.clip_planes();
         let a = viewport.aspect();
@@ -158,6 +176,7 @@ impl Camera {
         }
     }
 
+    /// World (render-origin metres) → clip space.
     pub fn view_projection(&self, viewport: &Viewport) -> Matrix4<f64> {
         self.projection_matrix(viewport) * self.view()
     }

@@ -5,17 +5,26 @@
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum ColourMode {
+    /// One colour for every point (`PointStyle::solid`).
     Solid = 0,
+    /// Intensity ramp.
     Intensity = 1,
+    /// Height (z) ramp, m.
     Height = 2,
+    /// A colour per laser ring.
     Ring = 3,
+    /// A colour per return type.
     Return = 4,
+    /// The file's own colours (white where none).
     Rgb = 5,
+    /// Distance from the sensor ramp, m.
     Distance = 6,
+    /// A colour per sensor.
     Sensor = 7,
 }
 
 impl ColourMode {
+    /// Every mode, in the order the UI lists them.
     pub const ALL: [ColourMode; 8] = [
         Self::Intensity,
         Self::Height,
@@ -27,6 +36,7 @@ impl ColourMode {
         Self::Solid,
     ];
 
+    /// Lower-case name, e.g. "intensity".
     pub fn name(self) -> &'static str {
         match self {
             Self::Solid => "solid",

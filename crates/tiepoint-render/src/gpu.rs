@@ -10,6 +10,7 @@ use crate::points::PackedPoints;
 
 /// Colour target of a view. Colours are in display (gamma) space end to end, like egui's.
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+/// Depth target of a view (reverse Z: cleared to 0, greater is nearer).
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Points per storage buffer (64 MiB): under every adapter's default binding limit.
 pub const POINTS_PER_CHUNK: usize = 4 << 20;
@@ -40,16 +41,23 @@ pub fn shader_sources() -> [(&'static str, String); 4] {
 /// How points look. Sizes are in logical pixels (scaled by the display's pixels per point).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PointStyle {
+    /// What colours the points.
     pub mode: ColourMode,
     /// Pixels, or metres when `size_in_metres` (then shrinking with distance).
     pub size: f32,
+    /// `size` is in metres (points shrink with distance) rather than pixels.
     pub size_in_metres: bool,
+    /// Smallest point size, pixels.
     pub min_px: f32,
+    /// Largest point size, pixels.
     pub max_px: f32,
+    /// Round points instead of squares.
     pub round: bool,
     /// Ramp limits (intensity, height in m, distance in m).
     pub range: (f32, f32),
+    /// The colour of [`ColourMode::Solid`], RGB 0–1.
     pub solid: [f32; 3],
+    /// Hide points flagged as moving.
     pub hide_moving: bool,
     /// Bit k set: sensor k hidden.
     pub hidden_sensors: u32,
@@ -57,7 +65,9 @@ pub struct PointStyle {
     pub sensor_position: [f32; 3],
     /// Eye-dome lighting strength; 0 turns it off.
     pub edl_strength: f32,
+    /// Eye-dome lighting radius, pixels.
     pub edl_radius_px: f32,
+    /// Clear colour, RGB 0–1 (display space).
     pub background: [f32; 3],
 }
 
@@ -110,7 +120,9 @@ pub const MAX_SPLAT_PX: f32 = 5.0;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 pub struct LineVertex {
+    /// Position about the render origin, m.
     pub position: [f32; 3],
+    /// RGBA8 colour.
     pub colour: [u8; 4],
 }
 
@@ -127,10 +139,12 @@ struct Chunk {
 }
 
 impl GpuPoints {
+    /// Points uploaded.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether no points were uploaded.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -141,6 +155,7 @@ impl GpuPoints {
     }
 }
 
+/// Line segments on the GPU (two vertices each).
 #[derive(Default)]
 pub struct GpuLines {
     buffer: Option<wgpu::Buffer>,
@@ -149,6 +164,7 @@ pub struct GpuLines {
 
 /// A view's own render targets and uniforms, sized to the view in physical pixels.
 pub struct Targets {
+    /// Size of the targets, physical pixels.
     pub size: [u32; 2],
     colour_view: wgpu::TextureView,
     depth_view: wgpu::TextureView,
@@ -159,10 +175,12 @@ pub struct Targets {
 }
 
 impl Targets {
+    /// The colour target (before compositing).
     pub fn colour_view(&self) -> &wgpu::TextureView {
         &self.colour_view
     }
 
+    /// The depth target.
     pub fn depth_view(&self) -> &wgpu::TextureView {
         &self.depth_view
     }
@@ -218,6 +236,7 @@ fn depth_state(write: bool) -> Option<wgpu::DepthStencilState> {
     })
 }
 
+/// The compiled module of one of [`shader_sources`] by name (panics for an unknown name).
 pub fn shader_module(device: &wgpu::Device, name: &str) -> wgpu::ShaderModule {
     let source = shader_sources()
         .into_iter()
@@ -438,6 +457,7 @@ impl Renderer {
         }
     }
 
+    /// Uploads line vertices (two per segment).
     pub fn upload_lines(&self, device: &wgpu::Device, lines: &[LineVertex]) -> GpuLines {
         if lines.is_empty() {
             return GpuLines::default();

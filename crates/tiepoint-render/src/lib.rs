@@ -7,7 +7,7 @@
 //! `tiepoint-cloud` and does no fitting (no `tiepoint-core`). Coordinates are in the
 //! LiDAR frame, metres, packed relative to a cloud origin as f32.
 //!
-//! - [`camera`]: orbit/top-down camera, projection and viewport.
+//! - [`camera`]: the orbit camera (perspective or orthographic) and viewport.
 //! - [`colour`]: colour maps (height, intensity, ring, RGB, …).
 //! - [`points`]: clouds packed for the GPU.
 //! - [`gpu`]: the wgpu pipelines for points and lines.

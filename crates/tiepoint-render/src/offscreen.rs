@@ -8,18 +8,30 @@ use crate::gpu::{GpuLines, GpuPoints, PointStyle, Renderer, Targets};
 /// Destination format of offscreen images.
 pub const IMAGE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 
+/// Why no offscreen device could be made.
 #[derive(Debug, thiserror::Error)]
 pub enum AdapterError {
+    /// No adapter of the kind asked for.
     #[error(
         "no graphics adapter{}: install Mesa's software Vulkan driver (Debian: mesa-vulkan-drivers) or a GPU driver; WGPU_BACKEND={}",
         if *.cpu_only { " running on the CPU" } else { "" },
         std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "(not set)".into())
     )]
-    None { cpu_only: bool },
+    None {
+        /// Only a CPU adapter was acceptable.
+        cpu_only: bool,
+    },
+    /// The adapter would not give a device.
     #[error("the adapter {adapter} refused a device: {message}")]
-    Device { adapter: String, message: String },
+    Device {
+        /// The adapter's name.
+        adapter: String,
+        /// wgpu's error.
+        message: String,
+    },
 }
 
+/// Which adapter [`Offscreen::new`] takes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AdapterChoice {
     /// A CPU adapter (lavapipe, llvmpipe): deterministic, what tests use.
@@ -28,21 +40,30 @@ pub enum AdapterChoice {
     Any,
 }
 
+/// A wgpu device and renderer without a window.
 pub struct Offscreen {
+    /// The device.
     pub device: wgpu::Device,
+    /// Its queue.
     pub queue: wgpu::Queue,
+    /// The adapter chosen (name, backend, type).
     pub adapter: wgpu::AdapterInfo,
+    /// A renderer for [`IMAGE_FORMAT`].
     pub renderer: Renderer,
 }
 
+/// An image read back from the GPU.
 pub struct Image {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
     /// RGBA8, rows top to bottom.
     pub rgba: Vec<u8>,
 }
 
 impl Image {
+    /// The RGBA of pixel (x, y), y down (panics outside the image).
     pub fn pixel(&self, x: u32, y: u32) -> [u8; 4] {
         let i = ((y * self.width + x) * 4) as usize;
         [
@@ -67,6 +88,7 @@ fn rank(info: &wgpu::AdapterInfo, choice: AdapterChoice) -> Option<u8> {
 }
 
 impl Offscreen {
+    /// A device on the best adapter of `choice` and a renderer on it.
     pub fn new(choice: AdapterChoice) -> Result<Self, AdapterError> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
@@ -167,6 +189,7 @@ impl Offscreen {
         self.wait();
     }
 
+    /// Blocks until the GPU has finished the submitted work.
     pub fn wait(&self) {
         let _ = self.device.poll(wgpu::PollType::Wait {
             submission_index: None,

@@ -4,26 +4,36 @@
 
 use crate::gpu::LineVertex;
 
+/// An 8-bit RGBA colour (display space).
 pub type Rgba = [u8; 4];
 
+/// The metre grid.
 pub const GRID: Rgba = [90, 96, 104, 150];
+/// The zone rings.
 pub const RINGS: Rgba = [240, 200, 80, 200];
+/// The quadrant lines.
 pub const QUADRANT: Rgba = [240, 200, 80, 120];
 
 /// A text label at a 3-D position (about the render origin).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Label {
+    /// Where the label is, m about the render origin.
     pub position: [f32; 3],
+    /// The label's text.
     pub text: String,
 }
 
+/// Lines and labels to draw over the points.
 #[derive(Default, Clone, Debug)]
 pub struct Overlay {
+    /// Line segments, two vertices each.
     pub lines: Vec<LineVertex>,
+    /// Text labels for the UI to draw.
     pub labels: Vec<Label>,
 }
 
 impl Overlay {
+    /// Adds one segment from `a` to `b` (m about the render origin).
     pub fn segment(&mut self, a: [f32; 3], b: [f32; 3], colour: Rgba) {
         self.lines.push(LineVertex {
             position: a,
@@ -94,6 +104,7 @@ impl Overlay {
         }
     }
 
+    /// Adds a horizontal circle of radius `r` (m) about `c` as `segments` segments (at least 8).
     pub fn circle(&mut self, c: [f32; 3], r: f32, colour: Rgba, segments: usize) {
         let segments = segments.max(8);
         let at = |k: usize| {

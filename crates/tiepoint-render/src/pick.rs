@@ -8,8 +8,10 @@ use nalgebra::{Matrix4, Vector4};
 use crate::camera::{Camera, Viewport};
 use crate::points::PackedPoints;
 
+/// The point under the cursor.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pick {
+    /// Its index in the packed points.
     pub index: usize,
     /// Distance from the cursor, logical pixels.
     pub pixels: f64,

@@ -6,7 +6,9 @@
 
 use tiepoint_cloud::PointCloud;
 
+/// The ring field's value for a point without a ring.
 pub const NO_RING: u32 = 255;
+/// Sensors the attribute word can tell apart.
 pub const MAX_SENSORS: usize = 16;
 
 /// f32 → IEEE 754 half, round to nearest even (decoded by `half_to_f32` in the shader).
@@ -44,6 +46,8 @@ pub fn f16_bits(v: f32) -> u16 {
     sign | r as u16
 }
 
+/// The attribute word of a point (layout in the module docs); ring is capped at 254 and
+/// sensor at 15.
 pub fn pack_attributes(
     intensity: f32,
     ring: Option<u16>,
@@ -59,10 +63,12 @@ pub fn pack_attributes(
         | u32::from(moving) << 31
 }
 
+/// The sensor number of an attribute word.
 pub fn sensor_of(attributes: u32) -> usize {
     ((attributes >> 27) & 15) as usize
 }
 
+/// Whether an attribute word marks the point as moving.
 pub fn is_moving(attributes: u32) -> bool {
     attributes >> 31 == 1
 }
@@ -89,7 +95,9 @@ pub fn intensity_of(attributes: u32) -> f32 {
 /// Range of values, for the legend's default limits.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Range {
+    /// Smallest finite value.
     pub min: f32,
+    /// Largest finite value.
     pub max: f32,
 }
 
@@ -126,7 +134,9 @@ pub struct PackedPoints {
     pub points: Vec<[f32; 4]>,
     /// RGBA8 per point when any cloud had colours (others white).
     pub rgb: Option<Vec<u32>>,
+    /// Range of the intensities.
     pub intensity: Range,
+    /// Range of the heights (z about `origin`), m.
     pub height: Range,
     /// Per sensor, the sensor origin about `origin` (distance colouring, rings, axes).
     pub sensors: Vec<[f32; 3]>,
@@ -139,28 +149,34 @@ pub struct PackedPoints {
 
 /// One cloud to add, with what it is.
 pub struct Layer<'a> {
+    /// The cloud.
     pub cloud: &'a PointCloud,
     /// Position of the sensor in the cloud's own frame (the LiDAR origin for captures).
     pub sensor_position: [f64; 3],
+    /// Its sensor's number (0–15), for sensor colours and hiding.
     pub sensor: usize,
     /// Per point: part of something moving (from a static/dynamic split), if known.
     pub moving: Option<&'a [bool]>,
 }
 
 impl PackedPoints {
+    /// Points packed.
     pub fn len(&self) -> usize {
         self.points.len()
     }
 
+    /// Whether there are no points.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
 
+    /// Point `i`'s position about `origin`, m.
     pub fn position(&self, i: usize) -> [f32; 3] {
         let p = self.points[i];
         [p[0], p[1], p[2]]
     }
 
+    /// Point `i`'s attribute word.
     pub fn attributes(&self, i: usize) -> u32 {
         self.points[i][3].to_bits()
     }

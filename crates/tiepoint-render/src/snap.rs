@@ -6,12 +6,16 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::points::{PackedPoints, sensor_of};
 
+/// What a picked point snaps to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SnapMode {
+    /// The picked point itself.
     Nearest,
+    /// The highest point within a small radius of the click.
     Highest,
     /// The axis of the vertical cylinder around the click, at the ground or clicked height.
     Pole {
+        /// Snap to the pole's foot (the ground) rather than the clicked height.
         at_ground: bool,
     },
     /// Where two vertical planes meet, at the clicked height.
@@ -19,6 +23,7 @@ pub enum SnapMode {
 }
 
 impl SnapMode {
+    /// Lower-case name for menus, e.g. "pole (at ground)".
     pub fn name(self) -> &'static str {
         match self {
             Self::Nearest => "nearest point",
@@ -30,11 +35,14 @@ impl SnapMode {
     }
 }
 
+/// Where a snap landed, and how sure it is.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Snapped {
+    /// The snapped position, m about the render origin.
     pub position: [f64; 3],
     /// One-sigma horizontal uncertainty of `position`, metres.
     pub spread_m: f64,
+    /// Points the result was computed from.
     pub points_used: usize,
     /// Pole radius, metres, when a circle was fitted.
     pub radius_m: Option<f64>,
@@ -42,27 +50,45 @@ pub struct Snapped {
     pub how: String,
 }
 
+/// Why a snap found nothing to snap to.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SnapError {
+    /// Too few points around the click for the fit.
     #[error(
         "only {found} points within {radius_m} m of the click above the ground; a {what} needs at least {needed}"
     )]
     TooFewPoints {
+        /// What was being fitted ("pole", "corner").
         what: &'static str,
+        /// Points found.
         found: usize,
+        /// Points needed.
         needed: usize,
+        /// The search radius, m.
         radius_m: f64,
     },
+    /// The points do not fit a vertical cylinder.
     #[error(
         "the points around the click are not a pole: {why}; try 'nearest point' or click the pole's middle"
     )]
-    NotAPole { why: String },
+    NotAPole {
+        /// Why, as a sentence fragment.
+        why: String,
+    },
+    /// The points do not fit two vertical planes.
     #[error("no corner here: {why}; click close to where the two walls meet")]
-    NotACorner { why: String },
+    NotACorner {
+        /// Why, as a sentence fragment.
+        why: String,
+    },
+    /// Too few ground points at the pole's foot to give its height.
     #[error(
         "the ground around the pole is not in the cloud ({found} points within 1 m of its foot; the sensor may not see it, as under its own pole); snap at the clicked height instead"
     )]
-    NoGround { found: usize },
+    NoGround {
+        /// Ground points found within 1 m of the foot.
+        found: usize,
+    },
 }
 
 fn pos(points: &PackedPoints, i: usize) -> Vector3<f64> {
@@ -103,6 +129,8 @@ fn ground_height(points: &PackedPoints, c: &Vector3<f64>, visible: &dyn Fn(u32) 
     percentile(zs, 0.05).unwrap_or(c.z)
 }
 
+/// Snaps the point `picked` of `points` by `mode`, using only points whose attribute word
+/// `visible` accepts.
 pub fn snap(
     points: &PackedPoints,
     picked: usize,

@@ -8,16 +8,21 @@ const CELL_M: f32 = 1.0;
 /// Keeps cell keys in 32 bits, whatever the extent (a stray point 10 km away).
 const MAX_CELLS: f64 = (1u64 << 31) as f64;
 
+/// One occupied grid cell.
 #[derive(Clone, Debug)]
 pub struct Cell {
+    /// Lower corner of its points' bounding box, m.
     pub min: [f32; 3],
+    /// Upper corner of its points' bounding box, m.
     pub max: [f32; 3],
     /// Range into `Grid::order`.
     pub start: u32,
+    /// End (exclusive) of the range into `Grid::order`.
     pub end: u32,
 }
 
 impl Cell {
+    /// Centre of the bounding box.
     pub fn centre(&self) -> [f32; 3] {
         std::array::from_fn(|k| 0.5 * (self.min[k] + self.max[k]))
     }
@@ -29,14 +34,17 @@ impl Cell {
     }
 }
 
+/// A uniform grid over packed points (see the module docs).
 #[derive(Clone, Debug, Default)]
 pub struct Grid {
+    /// The occupied cells.
     pub cells: Vec<Cell>,
     /// Point indices, cell by cell.
     pub order: Vec<u32>,
 }
 
 impl Grid {
+    /// Builds the grid over `points` (x, y, z about the render origin; w ignored).
     pub fn build(points: &[[f32; 4]]) -> Self {
         if points.is_empty() {
             return Self::default();
@@ -91,6 +99,7 @@ impl Grid {
         Self { cells, order }
     }
 
+    /// The indices of the points in `cell`.
     pub fn points_of<'a>(&'a self, cell: &Cell) -> &'a [u32] {
         &self.order[cell.start as usize..cell.end as usize]
     }
