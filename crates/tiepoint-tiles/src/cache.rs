@@ -19,6 +19,7 @@ pub const DEFAULT_MAX_BYTES: u64 = 1 << 30;
 /// A temporary file older than this is left from a crash mid-write.
 const STALE_TEMP: Duration = Duration::from_secs(3600);
 
+/// One source's tiles on disk, `{z}/{x}/{y}.tile` (or `.none` for a missing tile).
 #[derive(Clone, Debug)]
 pub struct DiskCache {
     dir: PathBuf,
@@ -28,12 +29,16 @@ pub struct DiskCache {
 /// What the cache holds for a tile.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Cached {
+    /// The tile's bytes (PNG, JPEG, … as the source sent them).
     Tile {
+        /// The bytes.
         bytes: Vec<u8>,
+        /// Younger than the cache's maximum age.
         fresh: bool,
     },
     /// The server said it has no such tile.
     Missing {
+        /// Younger than the cache's maximum age.
         fresh: bool,
     },
 }
@@ -47,6 +52,7 @@ impl DiskCache {
         }
     }
 
+    /// Tiles older than `max_age` count as stale (default [`DEFAULT_MAX_AGE`]).
     pub fn with_max_age(mut self, max_age: Duration) -> Self {
         self.max_age = max_age;
         self
@@ -61,6 +67,7 @@ impl DiskCache {
             .map(|c| c.join("tiepoint").join("tiles"))
     }
 
+    /// This source's cache folder.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
@@ -80,6 +87,7 @@ impl DiskCache {
             .is_some_and(|age| age <= self.max_age)
     }
 
+    /// The cached tile or missing marker; `None` when nothing is cached.
     pub fn get(&self, t: TileId) -> Option<Cached> {
         let tile = self.path(t, "tile");
         if let Ok(bytes) = std::fs::read(&tile) {
@@ -94,6 +102,7 @@ impl DiskCache {
         })
     }
 
+    /// Stores a tile's bytes atomically (and drops a missing marker).
     pub fn put(&self, t: TileId, bytes: &[u8]) -> std::io::Result<()> {
         let path = self.path(t, "tile");
         if let Some(parent) = path.parent() {
@@ -104,6 +113,7 @@ impl DiskCache {
         Ok(())
     }
 
+    /// Records that the source has no such tile.
     pub fn put_missing(&self, t: TileId) -> std::io::Result<()> {
         let path = self.path(t, "none");
         if let Some(parent) = path.parent() {
@@ -116,9 +126,13 @@ impl DiskCache {
 /// What [`trim`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrimReport {
+    /// Files kept.
     pub kept_files: usize,
+    /// Bytes kept.
     pub kept_bytes: u64,
+    /// Files removed (oldest first).
     pub removed_files: usize,
+    /// Bytes removed.
     pub removed_bytes: u64,
 }
 

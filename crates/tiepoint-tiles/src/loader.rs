@@ -19,32 +19,43 @@ use crate::readers::{TileError, TileReader};
 /// A decoded tile, RGBA8, row-major from the north-west corner.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TileImage {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
+    /// RGBA8 pixels, `width × height × 4` bytes.
     pub rgba: Vec<u8>,
 }
 
+/// Where a requested tile stands.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TileState {
+    /// Requested, not yet delivered.
     Loading,
     /// Delivered by `poll`; the caller keeps the image.
     Ready,
     /// The source has no such tile.
     Missing,
+    /// Fetching or decoding failed.
     Failed {
+        /// Why, as a sentence.
         error: String,
         /// When it will be tried again (None: it will not).
         retry_in: Option<Duration>,
     },
 }
 
+/// How a [`TileLoader`] fetches.
 pub struct LoaderOptions {
+    /// Worker threads (the OSM policy allows 2 connections).
     pub threads: usize,
     /// Requests waiting beyond this are dropped, oldest first.
     pub max_queued: usize,
     /// First retry delay; doubled per failure up to `max_backoff`.
     pub backoff: Duration,
+    /// Longest retry delay.
     pub max_backoff: Duration,
+    /// Where fetched tiles are kept between runs; `None`: no disk cache.
     pub cache: Option<DiskCache>,
 }
 
@@ -81,6 +92,7 @@ struct Shared {
     notify: Box<dyn Fn() + Send + Sync>,
 }
 
+/// Fetches and decodes tiles on worker threads, with retries and an optional disk cache.
 pub struct TileLoader {
     shared: Arc<Shared>,
     results: Receiver<(TileId, Outcome)>,

@@ -13,6 +13,7 @@ use crate::source::{TileSource, expand_template};
 /// Tiles are small; anything bigger is not a tile.
 const MAX_TILE_BYTES: u64 = 8 << 20;
 
+/// Why a tile could not be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TileError {
     /// Worth trying again later: the server failed, timed out or could not be reached.
@@ -24,6 +25,7 @@ pub enum TileError {
 }
 
 impl TileError {
+    /// Whether trying again later may help.
     pub fn is_transient(&self) -> bool {
         matches!(self, Self::Transient(_))
     }
@@ -31,6 +33,7 @@ impl TileError {
 
 /// One source's tiles. `Ok(None)`: the source has no such tile (404, not in the file).
 pub trait TileReader: Send + Sync {
+    /// The tile's encoded bytes; `Ok(None)` when the source has no such tile.
     fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError>;
 }
 
@@ -42,6 +45,7 @@ pub fn user_agent() -> String {
     )
 }
 
+/// Tiles from an XYZ server over HTTP(S).
 pub struct HttpReader {
     agent: ureq::Agent,
     template: String,
@@ -50,6 +54,8 @@ pub struct HttpReader {
 }
 
 impl HttpReader {
+    /// A reader for a URL template (see [`crate::TileSource::Xyz`]), each request limited to
+    /// `timeout`.
     pub fn new(template: &str, subdomains: &[String], tms: bool, timeout: Duration) -> Self {
         let agent = ureq::Agent::config_builder()
             .timeout_global(Some(timeout))
@@ -66,6 +72,7 @@ impl HttpReader {
         }
     }
 
+    /// The URL of `tile`.
     pub fn url(&self, tile: TileId) -> String {
         expand_template(&self.template, &self.subdomains, self.tms, tile)
     }
@@ -110,6 +117,7 @@ impl TileReader for HttpReader {
     }
 }
 
+/// Tiles from a folder of `{z}/{x}/{y}.png|jpg|jpeg|webp`.
 pub struct FolderReader {
     root: PathBuf,
     tms: bool,
@@ -118,6 +126,8 @@ pub struct FolderReader {
 const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "webp"];
 
 impl FolderReader {
+    /// A reader of the folder `root` (`tms`: rows counted from the south); an error if it is
+    /// not a folder.
     pub fn new(root: &Path, tms: bool) -> Result<Self, TileError> {
         if !root.is_dir() {
             return Err(TileError::Permanent(format!(
@@ -157,20 +167,28 @@ impl TileReader for FolderReader {
 /// What an MBTiles file says of itself (its `metadata` table).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct MbtilesInfo {
+    /// The tileset's name.
     pub name: Option<String>,
+    /// The tile encoding, e.g. "png" or "jpg".
     pub format: Option<String>,
+    /// Lowest zoom level held.
     pub min_zoom: Option<u8>,
+    /// Highest zoom level held.
     pub max_zoom: Option<u8>,
+    /// Attribution to show with the map.
     pub attribution: Option<String>,
 }
 
+/// Tiles from an MBTiles file (SQLite).
 pub struct MbtilesReader {
     path: PathBuf,
     connection: Mutex<Connection>,
+    /// What the file's metadata says.
     pub info: MbtilesInfo,
 }
 
 impl MbtilesReader {
+    /// Opens the file read-only and reads its metadata.
     pub fn open(path: &Path) -> Result<Self, TileError> {
         let fail = |why: String| TileError::Permanent(format!("{}: {why}", path.display()));
         if !path.is_file() {

@@ -7,21 +7,29 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use tiepoint_core::geodesy::TileId;
 
+/// Where a basemap's tiles come from (a project stores it as JSON, tagged by `kind`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum TileSource {
     /// `https://{s}.example.org/{z}/{x}/{y}.png`; `{s}` takes one of `subdomains`, `{-y}`
     /// (or `tms`) the row counted from the south.
     Xyz {
+        /// Shown in the UI.
         name: String,
+        /// The URL template.
         template: String,
+        /// Values of `{s}`, taken in turn.
         #[serde(default)]
         subdomains: Vec<String>,
+        /// Rows counted from the south (TMS) for `{y}`.
         #[serde(default)]
         tms: bool,
+        /// Lowest zoom level served.
         #[serde(default)]
         min_zoom: u8,
+        /// Highest zoom level served.
         max_zoom: u8,
+        /// Attribution shown with the map (required by most servers).
         attribution: String,
         /// Terms of use the user should read before turning the source on.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -30,17 +38,28 @@ pub enum TileSource {
     /// A folder of `{z}/{x}/{y}.png|jpg|jpeg|webp`; `template` may name the layout
     /// (relative paths resolve against the project's folder).
     Folder {
+        /// Shown in the UI.
         name: String,
+        /// The folder.
         path: PathBuf,
+        /// Rows counted from the south (TMS).
         #[serde(default)]
         tms: bool,
+        /// Lowest zoom level held.
         #[serde(default)]
         min_zoom: u8,
+        /// Highest zoom level held.
         max_zoom: u8,
+        /// Attribution shown with the map.
         attribution: String,
     },
     /// An MBTiles file (SQLite, TMS rows); zooms and attribution come from its metadata.
-    Mbtiles { name: String, path: PathBuf },
+    Mbtiles {
+        /// Shown in the UI.
+        name: String,
+        /// The file.
+        path: PathBuf,
+    },
 }
 
 /// The tile server's request path for `tile`, `{s}` taken from `subdomains` in turn.
@@ -97,12 +116,14 @@ impl TileSource {
         }
     }
 
+    /// The name shown in the UI.
     pub fn name(&self) -> &str {
         match self {
             Self::Xyz { name, .. } | Self::Folder { name, .. } | Self::Mbtiles { name, .. } => name,
         }
     }
 
+    /// Whether tiles come over the network (an XYZ server).
     pub fn is_remote(&self) -> bool {
         matches!(self, Self::Xyz { .. })
     }

@@ -6,18 +6,22 @@ use tiepoint_core::geodesy::{TILE_SIZE_PX, TileId, WorldPixel};
 
 /// WGS 84 equatorial radius: Web Mercator's sphere.
 const A_M: f64 = 6_378_137.0;
+/// Deepest zoom the map goes to.
 pub const MAX_ZOOM: f64 = 24.0;
 
+/// The map's view: centre and fractional zoom over Web Mercator.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MapCamera {
     /// Centre in world pixels at zoom 0 (0..256 across the world).
     pub centre: [f64; 2],
+    /// Fractional zoom level, 0..[`MAX_ZOOM`].
     pub zoom: f64,
     /// View size, logical pixels.
     pub size: [f64; 2],
 }
 
 impl MapCamera {
+    /// A view of `size` logical pixels centred on a position (degrees) at `zoom`.
     pub fn looking_at(lat_deg: f64, lon_deg: f64, zoom: f64, size: [f64; 2]) -> Self {
         let w = WorldPixel::from_lat_lon(lat_deg, lon_deg, 0.0);
         Self {
@@ -31,6 +35,7 @@ impl MapCamera {
         2f64.powf(self.zoom)
     }
 
+    /// Screen position (logical pixels) of a latitude and longitude (degrees).
     pub fn to_screen(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
         let w = WorldPixel::from_lat_lon(lat_deg, lon_deg, 0.0);
         let s = self.scale();
@@ -51,6 +56,7 @@ impl MapCamera {
         .to_lat_lon()
     }
 
+    /// (lat, lon) in degrees of the view's centre.
     pub fn centre_lat_lon(&self) -> (f64, f64) {
         self.to_lat_lon(self.size[0] / 2.0, self.size[1] / 2.0)
     }
@@ -61,6 +67,7 @@ impl MapCamera {
         lat.to_radians().cos() * 2.0 * std::f64::consts::PI * A_M / (TILE_SIZE_PX * self.scale())
     }
 
+    /// Moves the map by (dx, dy) logical pixels, as a drag does.
     pub fn pan(&mut self, dx: f64, dy: f64) {
         let s = self.scale();
         self.centre[0] = (self.centre[0] - dx / s).clamp(0.0, TILE_SIZE_PX);
