@@ -25,22 +25,30 @@ const HOUR_US: i64 = 3_600_000_000;
 /// One simulated sensor.
 #[derive(Clone, Debug, Serialize)]
 pub struct Sensor {
+    /// Name, e.g. "NE"; also names its files (`ne.pcap`).
     pub name: String,
     /// LiDAR origin in the site's ENU frame, metres.
     pub position_enu_m: [f64; 3],
+    /// Rotation about the LiDAR x axis, degrees (conventions of `tiepoint_core::pose`).
     pub roll_deg: f64,
+    /// Rotation about the rotated y axis, degrees.
     pub pitch_deg: f64,
+    /// Angle of the LiDAR +x axis from East, counter-clockwise, degrees.
     pub yaw_deg: f64,
     /// The sensor's clock minus true (GPS) time, µs: its "µs past the hour" are offset.
     pub clock_offset_us: i64,
     /// Rotation angle (azimuth) at the capture start, degrees.
     pub start_azimuth_deg: f64,
+    /// IPv4 source address of its packets.
     pub ip: [u8; 4],
+    /// 1-σ range noise, m.
     pub range_noise_m: f64,
+    /// Share of returns dropped at short range (0–1); more are dropped with distance.
     pub dropout: f64,
 }
 
 impl Sensor {
+    /// LiDAR axes → site ENU axes.
     pub fn enu_from_lidar(&self) -> Matrix3<f64> {
         tiepoint_core::pose::rotation_from_roll_pitch_yaw(
             self.roll_deg.to_radians(),

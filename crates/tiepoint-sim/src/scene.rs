@@ -11,28 +11,46 @@ use crate::rng::{Rng, hash2};
 
 /// Half-widths of the roads: McCarran runs north-south (|E| < 11 m), Evans east-west (|N| < 9 m).
 pub const NS_HALF_WIDTH: f64 = 11.0;
+/// Half-width of Evans Ave (east-west), m.
 pub const EW_HALF_WIDTH: f64 = 9.0;
+/// Sidewalk width beyond the road edge, m.
 pub const SIDEWALK_WIDTH: f64 = 4.0;
+/// Kerb height above the road, m.
 pub const KERB_HEIGHT: f64 = 0.15;
 /// The site's extent: ±SITE_HALF metres around the centre.
 pub const SITE_HALF: f64 = 90.0;
 
+/// What a surface is made of: sets its reflectivity and orthophoto colour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Material {
+    /// Road surface.
     Asphalt,
+    /// Lane markings and crosswalks (retro-reflective).
     Paint,
+    /// Sidewalks, kerbs.
     Concrete,
+    /// Verges.
     Grass,
+    /// Building roofs.
     Roof,
+    /// Name, e.g. "NE"; also names its files (`ne.pcap`).
     Wall,
+    /// Poles, mast arms, cabinets.
     Metal,
+    /// Sign faces (retro-reflective).
     Sign,
+    /// Tree trunks.
     Bark,
+    /// Tree crowns.
     Foliage,
+    /// Vehicle bodies.
     CarBody,
+    /// Vehicle windows.
     Glass,
+    /// Pedestrians.
     Person,
+    /// Signal heads and bollards.
     Plastic,
 }
 
@@ -78,30 +96,44 @@ impl Material {
     }
 }
 
+/// A primitive's geometry, ENU m.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     /// Axis-aligned box, min and max corners.
     Box {
+        /// Lower corner.
         min: Vector3<f64>,
+        /// Upper corner.
         max: Vector3<f64>,
     },
     /// Vertical cylinder: axis through (cx, cy), z from z0 to z1.
     Cylinder {
+        /// Axis East, m.
         cx: f64,
+        /// Axis North, m.
         cy: f64,
+        /// Radius, m.
         r: f64,
+        /// Bottom height, m.
         z0: f64,
+        /// Top height, m.
         z1: f64,
     },
+    /// Sphere (tree crowns).
     Sphere {
+        /// Centre.
         c: Vector3<f64>,
+        /// Radius, m.
         r: f64,
     },
 }
 
+/// One solid of the scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Primitive {
+    /// Its geometry.
     pub shape: Shape,
+    /// What it is made of.
     pub material: Material,
     /// Colour tint for the orthophoto (cars come in colours).
     pub tint: [f64; 3],
@@ -231,8 +263,11 @@ impl Primitive {
 /// A surveyable feature: the point a GNSS rover is held on.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Feature {
+    /// Unique id, as in the pairs CSV.
     pub id: String,
+    /// Free text, e.g. "kerb corner NE".
     pub label: String,
+    /// What kind of feature, e.g. "kerb_corner".
     pub kind: &'static str,
     /// ENU at the site centre, metres.
     pub enu_m: [f64; 3],
@@ -243,15 +278,18 @@ pub struct Feature {
 /// Something that moves in a straight line: a box (vehicle) or a cylinder (pedestrian).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Mover {
+    /// "vehicle" or "pedestrian".
     pub kind: &'static str,
     /// Position of the centre at t = 0 (the capture start) and velocity, ENU metres, m/s.
     pub start_m: [f64; 3],
+    /// Velocity, ENU m/s.
     pub velocity_mps: [f64; 3],
     /// Half extents (vehicles) or radius in x (pedestrians), metres.
     pub half_m: [f64; 3],
 }
 
 impl Mover {
+    /// Where the mover is at `t_s` seconds after the capture start.
     pub fn primitive_at(&self, t_s: f64) -> Primitive {
         let c = Vector3::from(self.start_m) + Vector3::from(self.velocity_mps) * t_s;
         let h = Vector3::from(self.half_m);
@@ -269,9 +307,13 @@ impl Mover {
     }
 }
 
+/// The whole site: fixed primitives, movers and the surveyable features.
 pub struct Scene {
+    /// Everything that does not move.
     pub statics: Vec<Primitive>,
+    /// Vehicles and pedestrians.
     pub movers: Vec<Mover>,
+    /// Points a rover can be held on.
     pub features: Vec<Feature>,
     grid: Grid,
 }

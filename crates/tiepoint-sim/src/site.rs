@@ -23,13 +23,17 @@ pub const SURVEY_SIGMA_H_M: f64 = 0.0085;
 pub const SURVEY_SIGMA_V_M: f64 = 0.012;
 pub const CLICK_SIGMA_M: f64 = 0.02;
 
+/// The site's ENU frame, at the intersection's centre.
 pub fn site_frame() -> LocalFrame {
     LocalFrame::new(CENTRE)
 }
 
+/// What [`simulate`] writes and where.
 #[derive(Clone, Debug)]
 pub struct SimulateOptions {
+    /// Output folder.
     pub out: PathBuf,
+    /// Seed: the same seed and options write the same bytes.
     pub seed: u64,
     /// Complete rotations per capture (10 Hz); a partial one comes before and after them.
     pub frames: usize,
@@ -37,22 +41,31 @@ pub struct SimulateOptions {
     pub small: bool,
 }
 
+/// Why the simulation could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// A file could not be written.
     #[error("cannot write {}: {source}", path.display())]
     Write {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
 
+/// What [`simulate`] wrote.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
     /// Every file written, relative to the output folder, sorted.
     pub files: Vec<String>,
+    /// Velodyne data packets written, both sensors.
     pub data_packets: u64,
+    /// Returns (points) in them.
     pub returns: u64,
+    /// Orthophoto tiles written.
     pub tiles: usize,
+    /// Surveyable features.
     pub features: usize,
 }
 
@@ -81,22 +94,36 @@ pub struct FeatureTruth {
     pub radius_m: Option<f64>,
 }
 
+/// The ground truth (`truth.json`): what the simulated site really is, for tests and checks.
 #[derive(Clone, Debug, Serialize)]
 pub struct Truth {
+    /// Always "tiepoint-sample-site-truth".
     pub format: &'static str,
+    /// The seed used.
     pub seed: u64,
+    /// The site centre (the ENU frame's origin).
     pub centre: Geodetic,
+    /// Capture start, µs since the Unix epoch (UTC).
     pub start_utc_us: i64,
+    /// Capture length, s.
     pub duration_s: f64,
+    /// Sensor rotation rate, Hz.
     pub rotation_hz: f64,
     /// Imagery shows a point at p at p + this (ENU metres).
     pub misregistration_enu_m: [f64; 2],
+    /// 1-σ horizontal survey error per axis, m.
     pub survey_sigma_h_m: f64,
+    /// 1-σ vertical survey error, m.
     pub survey_sigma_v_m: f64,
+    /// 1-σ error of a click in the cloud, m.
     pub click_sigma_m: f64,
+    /// The sensors, with their true poses.
     pub sensors: Vec<SensorTruth>,
+    /// The features, with their true positions.
     pub features: Vec<FeatureTruth>,
+    /// The movers.
     pub movers: Vec<crate::scene::Mover>,
+    /// The orthophoto tiles.
     pub tiles: TilesTruth,
 }
 
@@ -171,6 +198,8 @@ fn visible(scene: &Scene, s: &Sensor, f: &crate::scene::Feature) -> bool {
     }
 }
 
+/// Writes the sample site to `o.out`: captures, orthophoto tiles, GNSS survey, truth;
+/// `progress` is told each step.
 pub fn simulate(o: &SimulateOptions, progress: &mut dyn FnMut(&str)) -> Result<Summary, SimError> {
     let dir = &o.out;
     let mkdir = |p: &Path| {
