@@ -512,7 +512,7 @@ pub fn compare_models_with_progress(
 /// Counts of pairs per zone (rings × quadrants), and a sentence on what to collect next.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Coverage {
-    /// counts[ring][quadrant], in RINGS × QUADRANTS order.
+    /// `counts[ring][quadrant]`, in [`RINGS`] × [`QUADRANTS`] order.
     pub counts: [[usize; 4]; 3],
     /// What to collect next, as a sentence.
     pub advice: String,

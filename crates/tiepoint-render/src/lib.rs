@@ -13,7 +13,7 @@
 //! - [`gpu`]: the wgpu pipelines for points and lines.
 //! - [`overlay`]: lines and labels drawn over the points (zone rings, pairs, residuals).
 //! - [`offscreen`]: rendering to a texture without a window.
-//! - [`pick`], [`snap`], [`spatial`]: the point under the cursor and snapping to features.
+//! - [`pick`](mod@pick), [`snap`](mod@snap), [`spatial`]: the point under the cursor and snapping to features.
 
 #![warn(missing_docs)]
 

@@ -1,7 +1,7 @@
 //! CSV and XYZ text clouds: VeloView's export (`Points:0,Points:1,Points:2,intensity,
 //! laser_id,azimuth,…` or `Points_m_XYZ:0…`), tiepoint's own extract
 //! (`x,y,z,intensity,ring,azimuth_deg,time_us,return`), plain `x,y,z[,intensity]`, and
-//! header-less XYZ (x y z [intensity] per line, separated by spaces, tabs, commas or `;`).
+//! header-less XYZ (`x y z [intensity]` per line, separated by spaces, tabs, commas or `;`).
 
 use std::io::{BufRead, Write};
 

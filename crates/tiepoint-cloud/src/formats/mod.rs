@@ -1,5 +1,5 @@
 //! Point-cloud files other than captures: PCD, LAS/LAZ, PLY, CSV/XYZ; readers build a
-//! [`PointCloud`](crate::PointCloud), writers take one.
+//! [`PointCloud`], writers take one.
 //!
 //! Every reader bounds what it allocates by the file's real size, so a header that lies
 //! about its point count gives an error, not an out-of-memory abort. Every reader streams
