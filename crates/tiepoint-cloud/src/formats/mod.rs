@@ -1,5 +1,5 @@
 //! Point-cloud files other than captures: PCD, LAS/LAZ, PLY, CSV/XYZ; readers build a
-//! [`PointCloud`](crate::PointCloud), writers take one.
+//! [`PointCloud`], writers take one.
 //!
 //! Every reader bounds what it allocates by the file's real size, so a header that lies
 //! about its point count gives an error, not an out-of-memory abort. Every reader streams
@@ -35,15 +35,22 @@ pub(crate) fn read_all_chunks(
 /// An error in a point-cloud file, with where it happened.
 #[derive(Debug, thiserror::Error)]
 pub struct FormatError {
+    /// The format's name, e.g. "PCD".
     pub format: &'static str,
+    /// Where in the file.
     pub location: Location,
+    /// What is wrong, as a sentence.
     pub message: String,
 }
 
+/// Where in a file an error is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Location {
+    /// Not a place (the header as a whole, or the file's size).
     None,
+    /// A line, 1-based (text formats and headers).
     Line(usize),
+    /// A byte offset from the start of the file.
     Byte(u64),
 }
 
