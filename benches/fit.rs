@@ -7,41 +7,13 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use nalgebra::Vector3;
 use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
 use tiepoint_core::fit::{self, Model, Observation, SolveOptions};
-use tiepoint_core::geodesy::{Geodetic, LocalFrame};
-use tiepoint_core::pairs::{Pair, Role, Source};
-use tiepoint_core::pose::rotation_from_roll_pitch_yaw;
+use tiepoint_core::geodesy::Geodetic;
 
-fn pairs(n: usize) -> Vec<Pair> {
-    let frame = LocalFrame::new(Geodetic::lat_lon_h(39.544_56, -119.809, 1370.0));
-    let r = rotation_from_roll_pitch_yaw(0.015, -0.028, 3.72);
-    let t = Vector3::new(11.6, 11.9, 2.74);
-    (0..n)
-        .map(|i| {
-            let a = i as f64 * 2.399_963; // golden angle: scattered in all directions
-            let d = 6.0 + 60.0 * ((i as f64 + 0.5) / n as f64).sqrt();
-            let lidar = Vector3::new(d * a.cos(), d * a.sin(), -2.7 + 0.4 * ((i % 5) as f64));
-            // ±1 cm deterministic scatter so the fits are not exact.
-            let wobble = Vector3::new((a * 7.0).sin(), (a * 11.0).cos(), (a * 13.0).sin()) * 0.01;
-            let g = frame.reverse(&(r * lidar + t + wobble));
-            Pair {
-                id: format!("P{i}"),
-                label: String::new(),
-                point_in_lidar: Some(lidar.into()),
-                lat_deg: g.lat_deg,
-                lon_deg: g.lon_deg,
-                h_m: Some(g.h_m),
-                source: Source::Gnss,
-                sigma_h_m: None,
-                sigma_v_m: None,
-                enabled: true,
-                role: Role::Fit,
-            }
-        })
-        .collect()
-}
+#[path = "common/synthetic.rs"]
+mod synthetic;
+use synthetic::pairs;
 
 fn median_time(mut f: impl FnMut()) -> Duration {
     // Warm up, then take the median of batches of at least ~20 ms.

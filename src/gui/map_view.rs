@@ -20,7 +20,10 @@ use tiepoint_tiles::{
 const MAX_TEXTURES: usize = 320;
 /// Points of the cloud drawn on the map at most (every k-th point beyond).
 const MAX_MAP_POINTS: usize = 80_000;
-const ZONE_RADII_M: [f64; 2] = [12.5, 25.0];
+const ZONE_RADII_M: [f64; 2] = [
+    tiepoint_core::quality::NEAR_ZONE_M,
+    tiepoint_core::quality::FAR_ZONE_M,
+];
 
 /// A reference drawn on the map.
 pub struct MapMarker {

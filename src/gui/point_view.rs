@@ -38,7 +38,10 @@ pub enum Picked {
 /// How far from the cursor a point may be to be picked, logical pixels.
 const PICK_RADIUS_PX: f64 = 6.0;
 /// Zone ring radii of the dissertation's sensitivity study, metres.
-const ZONE_RADII: [f32; 2] = [12.5, 25.0];
+const ZONE_RADII: [f32; 2] = [
+    tiepoint_core::quality::NEAR_ZONE_M as f32,
+    tiepoint_core::quality::FAR_ZONE_M as f32,
+];
 const SNAP_MODES: [SnapMode; 5] = [
     SnapMode::Pole { at_ground: true },
     SnapMode::Pole { at_ground: false },
