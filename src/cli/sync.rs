@@ -43,7 +43,7 @@ fn parse_offset_us(s: &str) -> Result<f64, String> {
 }
 
 /// B's clock minus A's from their traffic, both sensors put in A's ENU frame by their
-/// calibration documents.
+/// calibration documents (read through the core's validating reader).
 fn motion_offset(
     a: &std::path::Path,
     b: &std::path::Path,
@@ -51,18 +51,11 @@ fn motion_offset(
     cal_b: &std::path::Path,
 ) -> anyhow::Result<(f64, usize)> {
     use tiepoint_core::calibration::CalibrationDocument;
-    use tiepoint_core::geodesy::LocalFrame;
     let (da, db) = (
         CalibrationDocument::load(cal_a)?,
         CalibrationDocument::load(cal_b)?,
     );
-    let enu_from_ecef = LocalFrame::new(da.origin).enu_from_ecef_matrix();
-    tiepoint_workflow::clock_offset::offset_from_motion(
-        (a, &(enu_from_ecef * da.ecef_from_lidar_matrix())),
-        (b, &(enu_from_ecef * db.ecef_from_lidar_matrix())),
-        50,
-        150_000.0,
-    )
+    tiepoint_workflow::clock_offset::motion_offset_from_documents(a, b, &da, &db)
 }
 
 pub fn run(args: &SyncArgs) -> anyhow::Result<()> {

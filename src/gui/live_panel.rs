@@ -5,8 +5,8 @@ use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
+use tiepoint_workflow::jobs::Job;
 
 use eframe::egui::{self, Color32};
 use nalgebra::Matrix4;
@@ -81,7 +81,7 @@ pub struct LivePanel {
     changed: bool,
     /// The points being built from the newest frames on a worker (packing, placing the other
     /// sensors and the picking grid take tens of ms at a million points: not on the UI thread).
-    building: Option<Receiver<(Arc<PackedPoints>, f32)>>,
+    building: Option<Job<(Arc<PackedPoints>, f32)>>,
     pub rover_open: bool,
     pub rover_addr: String,
     /// The serial port's speed; None keeps what the port is set to.
@@ -174,17 +174,20 @@ impl App {
                 s.recent.pop_front();
             }
         }
-        if let Some(rx) = &self.live.building {
-            match rx.try_recv() {
-                Ok((points, ground)) => {
+        if let Some(job) = &mut self.live.building {
+            match job.poll() {
+                Some(Ok((points, ground))) => {
                     self.live.building = None;
                     // Built before a pause: the frame on screen stays the one paused on.
                     if !paused {
                         self.view.set_points(points, ground);
                     }
                 }
-                Err(TryRecvError::Empty) => return,
-                Err(TryRecvError::Disconnected) => self.live.building = None,
+                None => return,
+                Some(Err(e)) => {
+                    self.live.building = None;
+                    self.status = Some(Err(e));
+                }
             }
         }
         if paused || !std::mem::take(&mut self.live.changed) {
@@ -210,17 +213,9 @@ impl App {
         if frames.is_empty() {
             return;
         }
-        let (tx, rx) = std::sync::mpsc::channel();
-        let ctx = ctx.clone();
-        let spawned = std::thread::Builder::new()
-            .name("live points".into())
-            .spawn(move || {
-                let _ = tx.send(build_points(&frames));
-                ctx.request_repaint();
-            });
-        if spawned.is_ok() {
-            self.live.building = Some(rx);
-        }
+        self.live.building = Some(Job::spawn("the live view", super::waker(ctx), move |_| {
+            Ok(build_points(&frames))
+        }));
     }
 
     /// After the last live stream stops: the capture's frames (or their merge) again.

@@ -4,20 +4,18 @@
 //! packed with its own sensor number so both views can colour or hide sensors.
 
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, channel};
 
 use eframe::egui;
 use nalgebra::{Matrix4, Point3};
+use tiepoint_cloud::PointCloud;
 use tiepoint_cloud::velodyne::nearest_frame;
-use tiepoint_cloud::{OpenOptions, PointCloud, open_path};
 use tiepoint_render::{ColourMode, Layer, PackedPoints};
 
 use super::App;
 use super::frames::{FrameLoader, FrameRequest, ground_height};
+use tiepoint_workflow::clock_offset::{OffsetEstimate, estimate_offset};
+use tiepoint_workflow::jobs::Job;
 use tiepoint_workflow::project::Refinement;
-
-/// B's clock minus A's in µs and how it was found, or why there is none.
-type OffsetEstimate = Result<(f64, String), String>;
 
 #[derive(Default)]
 pub struct Merge {
@@ -26,26 +24,11 @@ pub struct Merge {
     pub others: Vec<(usize, FrameLoader)>,
     /// What the shown merge was made of: (sensor, first frame, count) per part.
     pub shown: Vec<(usize, usize, usize)>,
-    /// A clock-offset estimate running on a worker: (sensor, (offset µs, how) or why not).
-    estimating: Option<(usize, Receiver<OffsetEstimate>)>,
-    /// An ICP refinement running on a worker: (sensor, result).
-    refining: Option<(usize, Receiver<Result<Refinement, String>>)>,
+    /// A clock-offset estimate running on a worker, for sensor `.0`.
+    estimating: Option<(usize, Job<OffsetEstimate>)>,
+    /// An ICP refinement running on a worker, for sensor `.0`.
+    refining: Option<(usize, Job<Refinement>)>,
     pub status: Option<Result<String, String>>,
-}
-
-/// B's clock minus A's from the host clock both captures were recorded with.
-fn host_clock_offset(a: &std::path::Path, b: &std::path::Path) -> Result<f64, String> {
-    let index = |p: &std::path::Path| match open_path(p, &OpenOptions::default(), &mut |_| {
-        std::ops::ControlFlow::Continue(())
-    }) {
-        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => Ok(capture.index),
-        Ok(_) => Err(format!("{} is not a capture", p.display())),
-        Err(e) => Err(e.to_string()),
-    };
-    let (ia, ib) = (index(a)?, index(b)?);
-    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
-        .map(|(o, _)| o)
-        .map_err(|e| e.to_string())
 }
 
 /// `q = t · p` for every point, in f64, onto origin 0.
@@ -229,30 +212,12 @@ impl App {
             }
             _ => None,
         };
-        let (tx, rx) = channel();
-        let ctx = self.ctx.clone();
-        let _ = std::thread::Builder::new()
-            .name("clock offset".into())
-            .spawn(move || {
-                let r = match motion {
-                    Some((ma, mb)) => tiepoint_workflow::clock_offset::offset_from_motion(
-                        (&a, &ma),
-                        (&b, &mb),
-                        22,
-                        150_000.0,
-                    )
-                    .map(|(o, n)| (o, format!("from {n} moving objects both sensors saw")))
-                    .map_err(|e| format!("{e:#}")),
-                    None => Err("no fit for both sensors".to_string()),
-                }
-                .or_else(|why| {
-                    host_clock_offset(&a, &b)
-                        .map(|o| (o, format!("from the recording host's clock ({why})")))
-                });
-                let _ = tx.send(r);
-                ctx.request_repaint();
-            });
-        self.merge.estimating = Some((k, rx));
+        let job = Job::spawn(
+            "the clock offset estimate",
+            super::waker(&self.ctx),
+            move |_| estimate_offset(&a, &b, motion),
+        );
+        self.merge.estimating = Some((k, job));
     }
 
     /// Refines sensor `k`'s calibration by point-to-plane ICP against the shown sensor, on
@@ -287,40 +252,34 @@ impl App {
             generator,
         );
         let against = t_sensor.name.clone();
-        let (tx, rx) = channel();
-        let ctx = self.ctx.clone();
-        let _ = std::thread::Builder::new()
-            .name("icp".into())
-            .spawn(move || {
-                let r = tiepoint_workflow::refine::refine(&target, &tc, &source, &sc, 5)
-                    .map(|r| Refinement {
-                        ecef_from_lidar: {
-                            let m = r.document.ecef_from_lidar_matrix();
-                            std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-                        },
-                        against,
-                        method:
-                            "point-to-plane ICP (Huber kernel) on the static background of 5 frames"
-                                .into(),
-                        rms_before_m: r.report.rms_before_m,
-                        rms_after_m: r.report.rms_after_m,
-                        inlier_fraction: r.report.inlier_fraction,
-                        iterations: r.report.iterations,
-                        converged: r.report.converged,
-                    })
-                    .map_err(|e| format!("{e:#}"));
-                let _ = tx.send(r);
-                ctx.request_repaint();
-            });
-        self.merge.refining = Some((k, rx));
+        let job = Job::spawn("the ICP refinement", super::waker(&self.ctx), move |_| {
+            tiepoint_workflow::refine::refine(&target, &tc, &source, &sc, 5)
+                .map(|r| Refinement {
+                    ecef_from_lidar: {
+                        let m = r.document.ecef_from_lidar_matrix();
+                        std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
+                    },
+                    against,
+                    method:
+                        "point-to-plane ICP (Huber kernel) on the static background of 5 frames"
+                            .into(),
+                    rms_before_m: r.report.rms_before_m,
+                    rms_after_m: r.report.rms_after_m,
+                    inlier_fraction: r.report.inlier_fraction,
+                    iterations: r.report.iterations,
+                    converged: r.report.converged,
+                })
+                .map_err(|e| format!("{e:#}"))
+        });
+        self.merge.refining = Some((k, job));
     }
 
     pub(super) fn poll_refinement(&mut self) {
-        let Some((k, rx)) = &self.merge.refining else {
+        let Some((k, job)) = &mut self.merge.refining else {
             return;
         };
         let k = *k;
-        let Ok(r) = rx.try_recv() else { return };
+        let Some(r) = job.poll() else { return };
         self.merge.refining = None;
         let name = self.session.project().sensors[k].name.clone();
         match r {
@@ -351,14 +310,17 @@ impl App {
     }
 
     pub(super) fn poll_offset_estimate(&mut self) {
-        let Some((k, rx)) = &self.merge.estimating else {
+        let Some((k, job)) = &mut self.merge.estimating else {
             return;
         };
         let k = *k;
-        let Ok(r) = rx.try_recv() else { return };
+        let Some(r) = job.poll() else { return };
         self.merge.estimating = None;
         match r {
-            Ok((offset, how)) => {
+            Ok(OffsetEstimate {
+                offset_us: offset,
+                source: how,
+            }) => {
                 let own = self.session.project().sensors[self.session.active()].clock_offset_us;
                 self.edit("clock offset", |p| {
                     p.sensors[k].clock_offset_us = own + offset

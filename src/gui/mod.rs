@@ -36,7 +36,7 @@ use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
 use tiepoint_workflow::fitting::{FitFn, default_fit};
-use tiepoint_workflow::jobs::Waker;
+use tiepoint_workflow::jobs::{Job, Waker};
 use tiepoint_workflow::project::{self, Project};
 use tiepoint_workflow::session::Session;
 
@@ -184,7 +184,7 @@ pub struct App {
     /// The map's share of the width beside the 3-D view (the divider between them drags it).
     map_share: f32,
     /// A native file dialog open on its own thread (it blocks the thread it runs on).
-    asking: Option<(Ask, std::sync::mpsc::Receiver<Option<PathBuf>>)>,
+    asking: Option<(Ask, Job<Option<PathBuf>>)>,
     /// The close button was pressed with unsaved changes.
     closing: bool,
     allow_close: bool,
@@ -201,7 +201,7 @@ pub struct App {
 }
 
 /// Wakes the window when a worker has something to show.
-fn waker(ctx: &egui::Context) -> Waker {
+pub(super) fn waker(ctx: &egui::Context) -> Waker {
     let ctx = ctx.clone();
     std::sync::Arc::new(move || ctx.request_repaint())
 }
@@ -563,46 +563,41 @@ impl App {
         if self.asking.is_some() {
             return;
         }
-        let (tx, rx) = std::sync::mpsc::channel();
-        let ctx = ctx.clone();
-        let spawned = std::thread::Builder::new()
-            .name("tiepoint-file-dialog".into())
-            .spawn(move || {
-                let d = rfd::FileDialog::new();
-                let picked = match what {
-                    Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
-                    Ask::OpenCapture => d
-                        .add_filter(
-                            "captures and point clouds",
-                            &[
-                                "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
-                            ],
-                        )
-                        .pick_file(),
-                    Ask::SaveAs => d
-                        .add_filter("tiepoint project", &["json"])
-                        .set_file_name("project.json")
-                        .save_file(),
-                    Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
-                };
-                let _ = tx.send(picked);
-                ctx.request_repaint();
-            });
-        match spawned {
-            Ok(_) => self.asking = Some((what, rx)),
-            Err(e) => self.status = Some(Err(format!("Cannot open a file dialog: {e}."))),
-        }
+        let job = Job::spawn("the file dialog", waker(ctx), move |_| {
+            let d = rfd::FileDialog::new();
+            Ok(match what {
+                Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
+                Ask::OpenCapture => d
+                    .add_filter(
+                        "captures and point clouds",
+                        &[
+                            "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                        ],
+                    )
+                    .pick_file(),
+                Ask::SaveAs => d
+                    .add_filter("tiepoint project", &["json"])
+                    .set_file_name("project.json")
+                    .save_file(),
+                Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
+            })
+        });
+        self.asking = Some((what, job));
     }
 
     fn poll_dialog(&mut self, ctx: &egui::Context) {
-        let Some((what, rx)) = &self.asking else {
+        let Some((what, job)) = &mut self.asking else {
             return;
         };
         let what = *what;
-        let answer = match rx.try_recv() {
-            Ok(a) => a,
-            Err(std::sync::mpsc::TryRecvError::Empty) => return,
-            Err(std::sync::mpsc::TryRecvError::Disconnected) => None,
+        let answer = match job.poll() {
+            None => return,
+            Some(Ok(a)) => a,
+            Some(Err(e)) => {
+                self.asking = None;
+                self.status = Some(Err(e));
+                return;
+            }
         };
         self.asking = None;
         let Some(path) = answer else {

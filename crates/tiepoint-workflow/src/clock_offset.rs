@@ -115,6 +115,110 @@ fn objects(
     Ok(out)
 }
 
+/// Frames of each capture the motion estimate reads (from the first; fewer when the capture
+/// has fewer): the CLI and the app use the same.
+pub const MOTION_FRAMES: usize = 50;
+
+/// The candidate offsets tried, ± µs (0.2 ms steps).
+pub const MOTION_RANGE_US: f64 = 150_000.0;
+
+/// How a clock offset was found.
+#[derive(Clone, Debug, PartialEq)]
+pub enum OffsetSource {
+    /// From the traffic both sensors saw.
+    Motion {
+        /// Moving objects compared.
+        objects: usize,
+    },
+    /// From the recording host's clock, and why motion was not used.
+    HostClock {
+        /// Why the motion estimate was not possible (a sentence fragment).
+        why_not_motion: String,
+    },
+}
+
+impl std::fmt::Display for OffsetSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Motion { objects } => write!(f, "from {objects} moving objects both sensors saw"),
+            Self::HostClock { why_not_motion } => {
+                write!(f, "from the recording host's clock ({why_not_motion})")
+            }
+        }
+    }
+}
+
+/// B's clock minus A's, µs, and how it was found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OffsetEstimate {
+    /// B's clock minus A's, µs.
+    pub offset_us: f64,
+    /// How it was found.
+    pub source: OffsetSource,
+}
+
+/// B's clock minus A's: from the moving objects both sensors see when both are placed in
+/// one ENU frame (`enu_from_lidar` of A and of B), else — or when that fails — from the
+/// recording host's clock (one computer recorded both). The error says why neither worked.
+pub fn estimate_offset(
+    a: &Path,
+    b: &Path,
+    enu_from_lidar: Option<(Matrix4<f64>, Matrix4<f64>)>,
+) -> Result<OffsetEstimate, String> {
+    let motion = match enu_from_lidar {
+        Some((ma, mb)) => offset_from_motion((a, &ma), (b, &mb), MOTION_FRAMES, MOTION_RANGE_US)
+            .map(|(offset_us, objects)| OffsetEstimate {
+                offset_us,
+                source: OffsetSource::Motion { objects },
+            })
+            .map_err(|e| format!("{e:#}")),
+        None => Err("no fit for both sensors".to_string()),
+    };
+    motion.or_else(|why_not_motion| {
+        host_clock_offset(a, b)
+            .map(|offset_us| OffsetEstimate {
+                offset_us,
+                source: OffsetSource::HostClock {
+                    why_not_motion: why_not_motion.clone(),
+                },
+            })
+            .map_err(|e| format!("{why_not_motion}; and the host clock says nothing: {e}"))
+    })
+}
+
+/// B's clock minus A's from the motion both see, the sensors placed by their calibration
+/// documents (in A's ENU frame). Returns (offset µs, objects compared).
+pub fn motion_offset_from_documents(
+    a: &Path,
+    b: &Path,
+    doc_a: &tiepoint_core::calibration::CalibrationDocument,
+    doc_b: &tiepoint_core::calibration::CalibrationDocument,
+) -> anyhow::Result<(f64, usize)> {
+    let enu_from_ecef =
+        tiepoint_core::geodesy::LocalFrame::new(doc_a.origin).enu_from_ecef_matrix();
+    offset_from_motion(
+        (a, &(enu_from_ecef * doc_a.ecef_from_lidar_matrix())),
+        (b, &(enu_from_ecef * doc_b.ecef_from_lidar_matrix())),
+        MOTION_FRAMES,
+        MOTION_RANGE_US,
+    )
+}
+
+/// B's clock minus A's from the host clock both captures were recorded with.
+pub fn host_clock_offset(a: &Path, b: &Path) -> Result<f64, String> {
+    let index = |p: &Path| match open_path(p, &OpenOptions::default(), &mut |_| {
+        ControlFlow::Continue(())
+    }) {
+        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => Ok(capture.index),
+        Ok(_) => Err(format!("{} is not a capture", p.display())),
+        Err(e) => Err(e.to_string()),
+    };
+    let (ia, ib) = (index(a)?, index(b)?);
+    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
+        .map(|(o, _)| o)
+        .map_err(|e| e.to_string())
+}
+
 /// B's clock minus A's, µs, searched within ±`range_us`; with how many of B's objects took part.
 pub fn offset_from_motion(
     a: (&Path, &Matrix4<f64>),
