@@ -415,7 +415,13 @@ fn affine_reproduces_dissertation_equation_13() {
     assert!(t[(3, 3)] - 1.0 < 1e-9 && t[(0, 3)].abs() < 1e-9);
     // And on near-coplanar roadside points the affine fit warns about its conditioning.
     assert!(
-        cal.warnings.iter().any(|w| w.contains("coplanar")),
+        cal.warnings.iter().any(|w| matches!(
+            w,
+            tiepoint_core::calibrate::FitWarning::PoorGeometry {
+                model: Model::Affine,
+                ..
+            }
+        ) && w.to_string().contains("coplanar")),
         "{:?}",
         cal.warnings
     );

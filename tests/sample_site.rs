@@ -44,7 +44,10 @@ fn both_sensors_recover_their_poses_once_the_mis_click_is_disabled() {
             .map(|r| pairs[r.index].id.as_str())
             .collect();
         assert_eq!(flagged, vec![bad], "{name}");
-        assert!(cal.warnings.iter().any(|w| w.contains(bad)));
+        assert!(cal.warnings.iter().any(|w| matches!(
+            w,
+            tiepoint_core::calibrate::FitWarning::PossibleMisclick { ids, .. } if ids == &[bad]
+        ) && w.to_string().contains(bad)));
 
         // Disabled: the pose comes back within the noise (2 cm clicks, 1 cm survey).
         pairs

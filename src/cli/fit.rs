@@ -235,7 +235,12 @@ pub fn report(cal: &Calibration, pairs: &[Pair], args: &FitArgs) -> String {
         );
     }
     for w in &cal.warnings {
-        let _ = writeln!(out, "warning: {w}");
+        // The core's sentence, and how to act on it with this command's flags.
+        let hint = match w {
+            tiepoint_core::calibrate::FitWarning::NoHeightsNoOrigin => " (--origin LAT,LON,H)",
+            _ => "",
+        };
+        let _ = writeln!(out, "warning: {w}{hint}");
     }
     out
 }

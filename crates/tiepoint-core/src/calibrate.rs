@@ -172,7 +172,7 @@ pub struct Calibration {
     /// One result per pair with a LiDAR point, in input order.
     pub pairs: Vec<PairResult>,
     /// Sentences about doubtful results (poor conditioning, outliers, scale), for the user.
-    pub warnings: Vec<String>,
+    pub warnings: Vec<FitWarning>,
 }
 
 /// Why [`calibrate`] could not produce a calibration.
@@ -212,6 +212,105 @@ pub enum CalibrateError {
     /// The progress callback returned `Break`.
     #[error("the calibration was cancelled")]
     Cancelled,
+}
+
+/// What a fit that succeeded is worth knowing about. `Display` gives the sentence a user
+/// reads; callers add how to act in their own terms (the CLI names its flags).
+#[derive(Clone, Debug, PartialEq)]
+pub enum FitWarning {
+    /// No reference has a height and no origin was given: heights are relative to the
+    /// ellipsoid.
+    NoHeightsNoOrigin,
+    /// The pairs are nearly collinear (or, for affine, coplanar).
+    PoorGeometry {
+        /// The model fitted.
+        model: Model,
+        /// The condition number of the pairs' LiDAR spread.
+        condition: f64,
+    },
+    /// The affine fit mirrors the vertical.
+    AffineMirrors {
+        /// The determinant of the linear part.
+        determinant: f64,
+    },
+    /// The horizontal model fitted without any height: the sensor height placed it.
+    HorizontalWithoutHeights {
+        /// The sensor height above the origin used, m.
+        sensor_height_m: f64,
+        /// The origin's ellipsoidal height, m.
+        origin_h_m: f64,
+    },
+    /// Some fit pairs have no leave-one-out residual (the rest cannot be fitted without them).
+    LeaveOneOutFailed {
+        /// Pairs without one.
+        failed: usize,
+        /// Fit pairs.
+        of: usize,
+    },
+    /// Too few pairs to judge outliers.
+    TooFewForOutliers {
+        /// The model fitted.
+        model: Model,
+        /// Fit pairs with leave-one-out residuals it needs for that.
+        needed: usize,
+    },
+    /// Pairs that lie far from where the others put them: likely mis-clicks.
+    PossibleMisclick {
+        /// Their ids.
+        ids: Vec<String>,
+        /// The offset beyond which a pair is flagged, m.
+        threshold_m: f64,
+    },
+}
+
+impl std::fmt::Display for FitWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NoHeightsNoOrigin => f.write_str(
+                "no pair has a height and no origin was given: heights are relative to the ellipsoid (h = 0 m), so mapped heights are off by the site's ellipsoidal height; give the ground's ellipsoidal height as the origin",
+            ),
+            Self::PoorGeometry {
+                model: Model::Affine,
+                condition,
+            } => write!(
+                f,
+                "the pairs are nearly coplanar (condition number {condition:.0}): the affine model's vertical column is poorly determined; add pairs at other heights or use the rigid model"
+            ),
+            Self::PoorGeometry { condition, .. } => write!(
+                f,
+                "the pairs are nearly collinear (condition number {condition:.0}): the rotation about their line is poorly determined; add pairs away from the line"
+            ),
+            Self::AffineMirrors { determinant } => write!(
+                f,
+                "the affine fit mirrors the LiDAR's vertical (determinant {determinant:.3}): points off the pairs' near-plane map wrongly; use the rigid model or add pairs well above or below the others"
+            ),
+            Self::HorizontalWithoutHeights {
+                sensor_height_m,
+                origin_h_m,
+            } => write!(
+                f,
+                "no fit pair has a height: the sensor is placed {sensor_height_m:.2} m above the frame origin's height ({origin_h_m:.2} m)"
+            ),
+            Self::LeaveOneOutFailed { failed, of } => write!(
+                f,
+                "{failed} of {of} fit pairs have no leave-one-out residual: without them the rest cannot be fitted; add pairs"
+            ),
+            Self::TooFewForOutliers { model, needed } => write!(
+                f,
+                "too few pairs to judge outliers: the {model} model needs {needed} fit pairs with leave-one-out residuals for that"
+            ),
+            Self::PossibleMisclick { ids, threshold_m } => {
+                let many = ids.len() > 1;
+                let (it, s) = if many { ("them", "") } else { ("it", "s") };
+                write!(
+                    f,
+                    "possible mis-click: {} {} lie{s} more than {threshold_m:.2} m (3× the typical leave-one-out offset) from where the other pairs put {it}; check {it} or disable {it}",
+                    if many { "pairs" } else { "pair" },
+                    ids.join(", "),
+                )
+            }
+        }
+    }
 }
 
 /// Progress of long work: `(done, total)` steps; `Break` cancels it.
@@ -315,23 +414,23 @@ fn run(
     let transform = fit::solve(model, &fit_obs, &solve_options)
         .map_err(|e| name_breaking_pair(model, &fit_idx, &fit_obs, &solve_options, pairs, e))?;
     if transform.condition_number > model.condition_warning() {
-        warnings.push(condition_warning(model, transform.condition_number));
+        warnings.push(FitWarning::PoorGeometry {
+            model,
+            condition: transform.condition_number,
+        });
     }
     let det = transform
         .enu_from_lidar
         .fixed_view::<3, 3>(0, 0)
         .determinant();
     if model == Model::Affine && det < 0.0 {
-        warnings.push(format!(
-            "the affine fit mirrors the LiDAR's vertical (determinant {det:.3}): points off the pairs' near-plane map wrongly; use the rigid model or add pairs well above or below the others"
-        ));
+        warnings.push(FitWarning::AffineMirrors { determinant: det });
     }
     if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
-        warnings.push(format!(
-            "no fit pair has a height: the sensor is placed {:.2} m above the frame origin's height ({:.2} m)",
-            options.sensor_height_m.unwrap_or_default(),
-            frame.origin().h_m
-        ));
+        warnings.push(FitWarning::HorizontalWithoutHeights {
+            sensor_height_m: options.sensor_height_m.unwrap_or_default(),
+            origin_h_m: frame.origin().h_m,
+        });
     }
 
     let residual_of = |t: &Transform, o: &Observation| -> Residual {
@@ -385,10 +484,10 @@ fn run(
         }
     }
     if loo_failures > 0 {
-        warnings.push(format!(
-            "{loo_failures} of {} fit pairs have no leave-one-out residual: without them the rest cannot be fitted; add pairs",
-            fit_idx.len()
-        ));
+        warnings.push(FitWarning::LeaveOneOutFailed {
+            failed: loo_failures,
+            of: fit_idx.len(),
+        });
     }
 
     if loo.is_some() {
@@ -507,13 +606,11 @@ fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Option<Observati
 /// take the mean height of those with one, else 0 m (the horizontal model then warns).
 fn centroid_origin<'a>(
     pairs: impl Iterator<Item = &'a Pair> + Clone,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<FitWarning>,
 ) -> Geodetic {
     let heights: Vec<f64> = pairs.clone().filter_map(|p| p.h_m).collect();
     let fallback_h = if heights.is_empty() {
-        warnings.push(
-            "no pair has a height and no origin was given: heights are relative to the ellipsoid (h = 0 m), so mapped heights are off by the site's ellipsoidal height; give --origin LAT,LON,H with the ground's ellipsoidal height".to_string(),
-        );
+        warnings.push(FitWarning::NoHeightsNoOrigin);
         0.0
     } else {
         heights.iter().sum::<f64>() / heights.len() as f64
@@ -529,24 +626,13 @@ fn centroid_origin<'a>(
     origin
 }
 
-fn condition_warning(model: Model, condition: f64) -> String {
-    match model {
-        Model::Affine => format!(
-            "the pairs are nearly coplanar (condition number {condition:.0}): the affine model's vertical column is poorly determined; add pairs at other heights or use the rigid model"
-        ),
-        _ => format!(
-            "the pairs are nearly collinear (condition number {condition:.0}): the rotation about their line is poorly determined; add pairs away from the line"
-        ),
-    }
-}
-
 /// Flags pairs whose leave-one-out offset exceeds `OUTLIER_FACTOR` × the median
 /// leave-one-out offset of the fit pairs and `OUTLIER_FLOOR_M`.
 fn flag_outliers(
     pairs: &[Pair],
     results: &mut [PairResult],
     model: Model,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<FitWarning>,
 ) {
     let mut fit_offsets: Vec<f64> = results
         .iter()
@@ -554,10 +640,10 @@ fn flag_outliers(
         .filter_map(|r| r.loo_residual.map(|l| l.offset_m()))
         .collect();
     if fit_offsets.len() < model.min_pairs() + 2 {
-        warnings.push(format!(
-            "too few pairs to judge outliers: the {model} model needs {} fit pairs with leave-one-out residuals for that",
-            model.min_pairs() + 2
-        ));
+        warnings.push(FitWarning::TooFewForOutliers {
+            model,
+            needed: model.min_pairs() + 2,
+        });
         return;
     }
     fit_offsets.sort_by(f64::total_cmp);
@@ -575,19 +661,16 @@ fn flag_outliers(
         let threshold = common.max(OUTLIER_FACTOR * (2.0 * sh * sh + sv * sv).sqrt());
         r.outlier = r.loo_residual.is_some_and(|l| l.offset_m() > threshold);
     }
-    let flagged: Vec<&str> = results
+    let flagged: Vec<String> = results
         .iter()
         .filter(|r| r.outlier && pairs[r.index].enabled)
-        .map(|r| pairs[r.index].id.as_str())
+        .map(|r| pairs[r.index].id.clone())
         .collect();
     if !flagged.is_empty() {
-        let many = flagged.len() > 1;
-        let (it, s) = if many { ("them", "") } else { ("it", "s") };
-        warnings.push(format!(
-            "possible mis-click: {} {} lie{s} more than {common:.2} m (3× the typical leave-one-out offset) from where the other pairs put {it}; check {it} or disable {it}",
-            if many { "pairs" } else { "pair" },
-            flagged.join(", "),
-        ));
+        warnings.push(FitWarning::PossibleMisclick {
+            ids: flagged,
+            threshold_m: common,
+        });
     }
 }
 

@@ -230,7 +230,11 @@ impl CalibrationDocument {
             rmse_m: calibration.rmse,
             loo_rmse_m: calibration.loo_rmse,
             check_m: calibration.check,
-            warnings: calibration.warnings.clone(),
+            warnings: calibration
+                .warnings
+                .iter()
+                .map(ToString::to_string)
+                .collect(),
             pairs,
             refinement: None,
         }
