@@ -25,10 +25,30 @@ const ZONE_RADII_M: [f64; 2] = [
     tiepoint_core::quality::FAR_ZONE_M,
 ];
 
+/// What a marker on the map stands for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MarkerId {
+    /// A pair of the active sensor (its index): selectable and draggable.
+    Pair(usize),
+    /// Where the pending cloud pick lands under the fit.
+    CloudPick,
+    /// A surveyed point not yet paired (its index in the survey).
+    Survey(usize),
+}
+
+impl MarkerId {
+    /// The pair's index, for markers that are pairs.
+    pub fn pair(self) -> Option<usize> {
+        match self {
+            Self::Pair(i) => Some(i),
+            _ => None,
+        }
+    }
+}
+
 /// A reference drawn on the map.
 pub struct MapMarker {
-    /// The pair's index in the document.
-    pub index: usize,
+    pub id: MarkerId,
     pub lat_deg: f64,
     pub lon_deg: f64,
     pub label: String,
@@ -385,11 +405,11 @@ impl MapView {
         if response.drag_started_by(egui::PointerButton::Primary)
             && let Some(p) = response.interact_pointer_pos()
         {
+            // Only pairs' references move: the pick and the survey are not the user's edits.
             self.dragging = markers
                 .iter()
                 .filter(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
-                .map(|m| m.index)
-                .next();
+                .find_map(|m| m.id.pair());
         }
         if response.dragged() {
             match (self.dragging, response.interact_pointer_pos()) {
@@ -453,9 +473,8 @@ impl MapView {
         let on_marker = |p: Pos2| {
             markers
                 .iter()
-                .filter(|m| m.index < usize::MAX / 2) // pairs, not surveyed points or the pick
-                .find(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
-                .map(|m| m.index)
+                .filter(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
+                .find_map(|m| m.id.pair())
         };
         if response.clicked()
             && let Some(p) = response.interact_pointer_pos()

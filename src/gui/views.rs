@@ -455,7 +455,7 @@ impl App {
                     Color32::GRAY
                 };
                 MapMarker {
-                    index: i,
+                    id: map_view::MarkerId::Pair(i),
                     lat_deg: p.lat_deg,
                     lon_deg: p.lon_deg,
                     label: p.id.clone(),
@@ -471,7 +471,7 @@ impl App {
         if let (Some(at), Ok(c)) = (self.session.pairing.cloud(), self.session.fit()) {
             let (lat_deg, lon_deg) = map_view::landing(c, at);
             out.push(MapMarker {
-                index: usize::MAX,
+                id: map_view::MarkerId::CloudPick,
                 lat_deg,
                 lon_deg,
                 label: "cloud pick".into(),
@@ -485,11 +485,11 @@ impl App {
             .project()
             .survey
             .iter()
-            .filter(|s| !picked.contains(&s.id.as_str()))
             .enumerate()
+            .filter(|(_, s)| !picked.contains(&s.id.as_str()))
         {
             out.push(MapMarker {
-                index: self.pairs().len() + j + usize::MAX / 2,
+                id: map_view::MarkerId::Survey(j),
                 lat_deg: s.lat_deg,
                 lon_deg: s.lon_deg,
                 label: s.id.clone(),
