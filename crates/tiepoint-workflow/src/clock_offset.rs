@@ -326,7 +326,7 @@ mod tests {
 
     #[test]
     fn the_sample_sites_planted_clock_offset_comes_back_from_its_traffic() {
-        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/site");
         let truth: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(site.join("truth.json")).unwrap())
                 .unwrap();

@@ -427,7 +427,7 @@ mod tests {
 
     #[test]
     fn the_sample_site_opens_saves_with_relative_paths_and_reopens_the_same() {
-        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/site");
         let p = Project::open(&site.join("project.json")).unwrap();
         assert_eq!(p.sensors.len(), 2);
         assert!(!p.sensors[0].pairs.is_empty());
@@ -451,7 +451,7 @@ mod tests {
 
     #[test]
     fn a_pair_off_the_earth_in_a_project_is_turned_off_and_named() {
-        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/site");
         let p = Project::open(&site.join("project.json")).unwrap();
         assert!(p.load_warnings.is_empty(), "{:?}", p.load_warnings);
         let dir = tempfile::tempdir().unwrap();
