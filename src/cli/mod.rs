@@ -1,4 +1,6 @@
-//! The headless commands. They use only `tiepoint_core`.
+//! The headless commands: argument parsing and terminal output over the libraries
+//! (`tiepoint_core`, `tiepoint_cloud`, `tiepoint_workflow`), where the work itself lives, shared
+//! with the app.
 
 mod analyze;
 mod apply;

@@ -361,35 +361,7 @@ fn run(
     mut loo: Option<ProgressFn<'_>>,
 ) -> Result<Calibration, CalibrateError> {
     let model = options.model;
-    for p in pairs {
-        if !(p.point_in_lidar.iter().flatten().all(|v| v.is_finite())
-            && p.lat_deg.is_finite()
-            && p.lon_deg.is_finite()
-            && p.h_m.is_none_or(f64::is_finite))
-        {
-            return Err(CalibrateError::NotFinite { id: p.id.clone() });
-        }
-    }
-    let fit_idx: Vec<usize> = (0..pairs.len()).filter(|&i| pairs[i].is_fit()).collect();
-    if fit_idx.len() < model.min_pairs() {
-        return Err(FitError::TooFewPairs {
-            model,
-            needed: model.min_pairs(),
-            got: fit_idx.len(),
-        }
-        .into());
-    }
-    if model.needs_heights() {
-        let ids: Vec<String> = fit_idx
-            .iter()
-            .filter(|&&i| pairs[i].h_m.is_none())
-            .map(|&i| pairs[i].id.clone())
-            .collect();
-        if !ids.is_empty() {
-            return Err(CalibrateError::MissingHeights { model, ids });
-        }
-    }
-
+    let fit_idx = fit_pairs(pairs, model)?;
     let mut warnings = Vec::new();
     let frame = LocalFrame::new(
         options
@@ -413,34 +385,7 @@ fn run(
     };
     let transform = fit::solve(model, &fit_obs, &solve_options)
         .map_err(|e| name_breaking_pair(model, &fit_idx, &fit_obs, &solve_options, pairs, e))?;
-    if transform.condition_number > model.condition_warning() {
-        warnings.push(FitWarning::PoorGeometry {
-            model,
-            condition: transform.condition_number,
-        });
-    }
-    let det = transform
-        .enu_from_lidar
-        .fixed_view::<3, 3>(0, 0)
-        .determinant();
-    if model == Model::Affine && det < 0.0 {
-        warnings.push(FitWarning::AffineMirrors { determinant: det });
-    }
-    if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
-        warnings.push(FitWarning::HorizontalWithoutHeights {
-            sensor_height_m: options.sensor_height_m.unwrap_or_default(),
-            origin_h_m: frame.origin().h_m,
-        });
-    }
-
-    let residual_of = |t: &Transform, o: &Observation| -> Residual {
-        let d: Vector3<f64> = t.apply(&o.point_in_lidar) - o.point_in_enu;
-        Residual {
-            e: d.x,
-            n: d.y,
-            u: o.has_height.then_some(d.z),
-        }
-    };
+    warnings.extend(transform_warnings(&transform, options, &frame, &fit_obs));
 
     let mut results: Vec<PairResult> = obs
         .iter()
@@ -459,25 +404,17 @@ fn run(
     for (k, r) in results.iter().enumerate() {
         slot[r.index] = Some(k);
     }
-    let mut loo_failures = 0;
-    let loo_count = if loo.is_some() { fit_idx.len() } else { 0 };
-    for (k, &i) in fit_idx.iter().enumerate().take(loo_count) {
-        if let Some(progress) = loo.as_mut()
-            && progress(k, loo_count).is_break()
-        {
-            return Err(CalibrateError::Cancelled);
-        }
-        let others: Vec<Observation> = fit_obs
-            .iter()
-            .enumerate()
-            .filter(|&(j, _)| j != k)
-            .map(|(_, o)| *o)
-            .collect();
-        match (fit::solve(model, &others, &solve_options), slot[i], obs[i]) {
-            (Ok(t), Some(k), Some(o)) => results[k].loo_residual = Some(residual_of(&t, &o)),
-            _ => loo_failures += 1,
-        }
-    }
+    let loo_failures = match loo.as_mut() {
+        Some(progress) => leave_one_out(
+            model,
+            &solve_options,
+            (&fit_idx, &fit_obs),
+            (&obs, &slot),
+            &mut results,
+            progress,
+        )?,
+        None => 0,
+    };
     for r in results.iter_mut() {
         if !pairs[r.index].is_fit() {
             r.loo_residual = Some(r.residual);
@@ -519,6 +456,112 @@ fn run(
         pairs: results,
         warnings,
     })
+}
+
+/// Transformed LiDAR point minus reference, ENU metres (no vertical without a height).
+fn residual_of(t: &Transform, o: &Observation) -> Residual {
+    let d: Vector3<f64> = t.apply(&o.point_in_lidar) - o.point_in_enu;
+    Residual {
+        e: d.x,
+        n: d.y,
+        u: o.has_height.then_some(d.z),
+    }
+}
+
+/// The fit pairs' indices, after the checks every fit needs: finite numbers, enough fit
+/// pairs for the model, heights where the model needs them.
+fn fit_pairs(pairs: &[Pair], model: Model) -> Result<Vec<usize>, CalibrateError> {
+    for p in pairs {
+        if !(p.point_in_lidar.iter().flatten().all(|v| v.is_finite())
+            && p.lat_deg.is_finite()
+            && p.lon_deg.is_finite()
+            && p.h_m.is_none_or(f64::is_finite))
+        {
+            return Err(CalibrateError::NotFinite { id: p.id.clone() });
+        }
+    }
+    let fit_idx: Vec<usize> = (0..pairs.len()).filter(|&i| pairs[i].is_fit()).collect();
+    if fit_idx.len() < model.min_pairs() {
+        return Err(FitError::TooFewPairs {
+            model,
+            needed: model.min_pairs(),
+            got: fit_idx.len(),
+        }
+        .into());
+    }
+    if model.needs_heights() {
+        let ids: Vec<String> = fit_idx
+            .iter()
+            .filter(|&&i| pairs[i].h_m.is_none())
+            .map(|&i| pairs[i].id.clone())
+            .collect();
+        if !ids.is_empty() {
+            return Err(CalibrateError::MissingHeights { model, ids });
+        }
+    }
+    Ok(fit_idx)
+}
+
+/// What the fitted transform itself warns about: poor geometry, a mirrored affine, a
+/// horizontal fit placed by the sensor height alone.
+fn transform_warnings(
+    transform: &Transform,
+    options: &CalibrateOptions,
+    frame: &LocalFrame,
+    fit_obs: &[Observation],
+) -> Vec<FitWarning> {
+    let model = options.model;
+    let mut warnings = Vec::new();
+    if transform.condition_number > model.condition_warning() {
+        warnings.push(FitWarning::PoorGeometry {
+            model,
+            condition: transform.condition_number,
+        });
+    }
+    let det = transform
+        .enu_from_lidar
+        .fixed_view::<3, 3>(0, 0)
+        .determinant();
+    if model == Model::Affine && det < 0.0 {
+        warnings.push(FitWarning::AffineMirrors { determinant: det });
+    }
+    if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
+        warnings.push(FitWarning::HorizontalWithoutHeights {
+            sensor_height_m: options.sensor_height_m.unwrap_or_default(),
+            origin_h_m: frame.origin().h_m,
+        });
+    }
+    warnings
+}
+
+/// Each fit pair predicted by a fit without it: sets `loo_residual` in `results` (where the
+/// pair's result is `slot[i]`), reporting one step per pair to `progress`. Returns how many
+/// pairs the others could not be fitted without.
+fn leave_one_out(
+    model: Model,
+    solve_options: &SolveOptions,
+    (fit_idx, fit_obs): (&[usize], &[Observation]),
+    (obs, slot): (&[Option<Observation>], &[Option<usize>]),
+    results: &mut [PairResult],
+    progress: ProgressFn<'_>,
+) -> Result<usize, CalibrateError> {
+    let mut failures = 0;
+    for (k, &i) in fit_idx.iter().enumerate() {
+        if progress(k, fit_idx.len()).is_break() {
+            return Err(CalibrateError::Cancelled);
+        }
+        let others: Vec<Observation> = fit_obs
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k)
+            .map(|(_, o)| *o)
+            .collect();
+        match (fit::solve(model, &others, solve_options), slot[i], obs[i]) {
+            (Ok(t), Some(k), Some(o)) => results[k].loo_residual = Some(residual_of(&t, &o)),
+            _ => failures += 1,
+        }
+    }
+    Ok(failures)
 }
 
 /// When the fit itself fails (no convergence, not finite), the pair whose removal lets the
