@@ -11,6 +11,7 @@
 //! `side_panel.rs` draws the fit, the pair table and the guidance; `views.rs` the 3-D view,
 //! the map and pairing between them; `frames.rs` decodes frames on a worker.
 
+mod commands;
 mod export_dialog;
 mod frames;
 mod help;
@@ -18,6 +19,7 @@ mod live_panel;
 mod map_dialog;
 mod map_view;
 mod merge;
+mod pair_table;
 mod point_view;
 mod side_panel;
 #[cfg(test)]
@@ -26,6 +28,7 @@ mod views;
 
 use std::path::{Path, PathBuf};
 
+use commands::Command;
 use eframe::egui;
 use export_dialog::ExportDialog;
 use frames::{FrameLoader, FrameRequest};
@@ -198,6 +201,8 @@ pub struct App {
     shown_title: String,
     /// The session's revision the window last followed (`poll_session`).
     seen_revision: u64,
+    /// What this frame's parts asked for, carried out at its end (`apply_commands`).
+    commands: Vec<Command>,
 }
 
 /// Wakes the window when a worker has something to show.
@@ -234,6 +239,7 @@ impl App {
             merge: merge::Merge::default(),
             shown_title: String::new(),
             seen_revision: 0,
+            commands: Vec::new(),
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -440,57 +446,53 @@ impl App {
         }
     }
 
-    fn menu_ui(&mut self, ui: &mut egui::Ui) {
-        let ctx = ui.ctx().clone();
+    /// The menu bar: reads the app, asks for what was chosen.
+    fn menu_ui(&self, ui: &mut egui::Ui, out: &mut Vec<Command>) {
         egui::MenuBar::new().ui(ui, |ui| {
             ui.menu_button("File", |ui| {
                 if ui.button("Open project…").on_hover_text("Ctrl+O").clicked() {
-                    self.ask(Ask::OpenProject, &ctx);
+                    out.push(Command::Ask(Ask::OpenProject));
                 }
                 if ui.button("Open capture or point cloud…").clicked() {
-                    self.ask(Ask::OpenCapture, &ctx);
+                    out.push(Command::Ask(Ask::OpenCapture));
                 }
                 ui.menu_button("Open recent", |ui| {
                     if self.recent.is_empty() {
                         ui.label("Nothing yet.");
                     }
-                    for p in self.recent.clone() {
+                    for p in &self.recent {
                         if ui.button(p.display().to_string()).clicked() {
-                            if p.extension().is_some_and(|e| e == "json") {
-                                self.open_project(&p, &ctx);
-                            } else {
-                                self.open_capture(&p, &ctx);
-                            }
+                            out.push(Command::Open(p.clone()));
                         }
                     }
                 });
                 ui.separator();
                 if ui.button("Save").on_hover_text("Ctrl+S").clicked() {
-                    self.save_or_ask(&ctx);
+                    out.push(Command::Save);
                 }
                 if ui.button("Save as…").clicked() {
-                    self.ask(Ask::SaveAs, &ctx);
+                    out.push(Command::Ask(Ask::SaveAs));
                 }
                 ui.separator();
                 if ui.button("Import GNSS survey (CSV)…").clicked() {
-                    self.ask(Ask::ImportSurvey, &ctx);
+                    out.push(Command::Ask(Ask::ImportSurvey));
                 }
                 if ui
                     .button("Export calibration…")
                     .on_hover_text("Ctrl+E")
                     .clicked()
                 {
-                    self.export.open = true;
+                    out.push(Command::OpenExport);
                 }
                 if ui
                     .button("Map frames to the Earth…")
                     .on_hover_text("Ctrl+M")
                     .clicked()
                 {
-                    self.map.open = true;
+                    out.push(Command::OpenMapping);
                 }
                 if ui.button("Quality report").clicked() {
-                    self.write_report();
+                    out.push(Command::WriteReport);
                 }
             });
             ui.menu_button("Edit", |ui| {
@@ -503,7 +505,7 @@ impl App {
                     .on_hover_text("Ctrl+Z")
                     .clicked()
                 {
-                    self.undo();
+                    out.push(Command::Undo);
                 }
                 let redo = self.session.can_redo().map(|w| format!("Redo {w}"));
                 if ui
@@ -514,16 +516,16 @@ impl App {
                     .on_hover_text("Ctrl+Shift+Z")
                     .clicked()
                 {
-                    self.redo();
+                    out.push(Command::Redo);
                 }
             });
             ui.menu_button("On site", |ui| {
                 if ui.button("Live sensors (UDP)…").clicked() {
-                    self.live.open = true;
+                    out.push(Command::OpenLive);
                     ui.close();
                 }
                 if ui.button("GNSS rover…").clicked() {
-                    self.live.rover_open = true;
+                    out.push(Command::OpenRover);
                     ui.close();
                 }
             });
@@ -538,18 +540,18 @@ impl App {
                         .on_hover_text(key)
                         .clicked()
                     {
-                        self.layout = layout;
+                        out.push(Command::SetLayout(layout));
                         ui.close();
                     }
                 }
             });
             ui.menu_button("Help", |ui| {
                 if ui.button("Keyboard and mouse (F1)").clicked() {
-                    self.help.shortcuts_open = true;
+                    out.push(Command::ShowShortcuts);
                     ui.close();
                 }
                 if ui.button("About tiepoint").clicked() {
-                    self.help.about_open = true;
+                    out.push(Command::ShowAbout);
                     ui.close();
                 }
             });
@@ -629,63 +631,44 @@ impl App {
         }
     }
 
-    fn shortcuts(&mut self, ctx: &egui::Context) {
+    /// The window's keys, as commands.
+    fn shortcuts(&self, ctx: &egui::Context, out: &mut Vec<Command>) {
         use egui::Key;
         let typing = ctx.egui_wants_keyboard_input();
         let (cmd, shift) = ctx.input(|i| (i.modifiers.command, i.modifiers.shift));
         let pressed = |k: Key| ctx.input(|i| i.key_pressed(k));
         if cmd && pressed(Key::Z) && !typing {
-            if shift { self.redo() } else { self.undo() }
+            out.push(if shift { Command::Redo } else { Command::Undo });
         }
         if cmd && pressed(Key::Y) && !typing {
-            self.redo();
+            out.push(Command::Redo);
         }
-        if cmd && pressed(Key::S) {
-            self.save_or_ask(ctx);
-        }
-        if cmd && pressed(Key::O) {
-            self.ask(Ask::OpenProject, ctx);
-        }
-        if cmd && pressed(Key::E) {
-            self.export.open = true;
-        }
-        if cmd && pressed(Key::M) {
-            self.map.open = true;
-        }
-        if pressed(Key::Escape) {
-            self.export.open = false;
-            self.map.open = false;
-            self.session.pairing.clear();
-        }
-        for (key, layout) in [
-            (Key::Num1, Layout::Both),
-            (Key::Num2, Layout::Cloud),
-            (Key::Num3, Layout::Map),
+        for (key, command) in [
+            (Key::S, Command::Save),
+            (Key::O, Command::Ask(Ask::OpenProject)),
+            (Key::E, Command::OpenExport),
+            (Key::M, Command::OpenMapping),
+            (Key::Num1, Command::SetLayout(Layout::Both)),
+            (Key::Num2, Command::SetLayout(Layout::Cloud)),
+            (Key::Num3, Command::SetLayout(Layout::Map)),
         ] {
             if cmd && pressed(key) {
-                self.layout = layout;
+                out.push(command);
             }
+        }
+        if pressed(Key::Escape) {
+            out.push(Command::Cancel);
         }
         if !typing
             && !cmd
             && let Some(i) = self.session.selected()
         {
             if pressed(Key::Space) {
-                self.toggle_pair(i);
+                out.push(Command::TogglePair(i));
             }
             if pressed(Key::Delete) {
-                self.delete_pair(i);
+                out.push(Command::DeletePair(i));
             }
-        }
-    }
-
-    fn toggle_pair(&mut self, i: usize) {
-        self.session.toggle_pair(i);
-    }
-
-    fn delete_pair(&mut self, i: usize) {
-        if let Some(id) = self.session.delete_pair(i) {
-            self.status = Some(Ok(format!("Deleted {id} (Ctrl+Z brings it back).")));
         }
     }
 
@@ -812,7 +795,9 @@ impl eframe::App for App {
         }
         self.poll_session(&ctx);
         self.dropped_files_ui(&ctx);
-        self.shortcuts(&ctx);
+        let mut keys = Vec::new();
+        self.shortcuts(&ctx, &mut keys);
+        self.commands.extend(keys);
         self.poll_dialog(&ctx);
         self.dialogs_ui(&ctx);
         let doc = self.document();
@@ -841,7 +826,9 @@ impl eframe::App for App {
         self.poll_refinement();
         self.live_ui(&ctx);
         self.help.ui(&ctx);
-        egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui));
+        let mut menu = Vec::new();
+        egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui, &mut menu));
+        self.commands.extend(menu);
         egui::Panel::left("side")
             .resizable(true)
             .default_size(460.0)
@@ -881,6 +868,7 @@ impl eframe::App for App {
                 egui::CentralPanel::default().show(ui, |ui| self.map_panel_ui(ui));
             }
         }
+        self.apply_commands(&ctx);
     }
 }
 

@@ -6,12 +6,10 @@ use eframe::egui::{self, Color32, RichText};
 use nalgebra::Matrix4;
 use tiepoint_core::calibrate::CalibrateOptions;
 use tiepoint_core::fit::Model;
-use tiepoint_core::pairs::{Pair, Role};
+use tiepoint_core::pairs::Pair;
 
+use super::commands::Command;
 use super::{App, status_ui};
-
-/// The pair table's label column, so that the residuals stay in a 420 px panel.
-const LABEL_COLUMN_PX: f32 = 110.0;
 
 fn matrix_ui(ui: &mut egui::Ui, id: &str, m: &Matrix4<f64>) {
     egui::Grid::new(id).striped(true).show(ui, |ui| {
@@ -185,210 +183,13 @@ impl App {
     }
 
     fn pair_table_ui(&mut self, ui: &mut egui::Ui) {
-        let ctx = ui.ctx().clone();
-        let results: Vec<Option<(tiepoint_core::calibrate::Residual, Option<f64>, bool)>> = (0
-            ..self.pairs().len())
-            .map(|i| {
-                self.session
-                    .pair_result(i)
-                    .map(|r| (r.residual, r.loo_residual.map(|l| l.offset_m()), r.outlier))
-            })
-            .collect();
-        ui.horizontal(|ui| {
-            ui.strong(format!("Pairs ({})", self.pairs().len()));
-            let sel = self.session.selected();
-            if ui
-                .add_enabled(sel.is_some(), egui::Button::new("Toggle"))
-                .on_hover_text("Space")
-                .clicked()
-                && let Some(i) = sel
-            {
-                self.toggle_pair(i);
-            }
-            if ui
-                .add_enabled(sel.is_some(), egui::Button::new("Delete"))
-                .on_hover_text("Del")
-                .clicked()
-                && let Some(i) = sel
-            {
-                self.delete_pair(i);
-            }
-            if ui
-                .add_enabled(
-                    sel.is_some() && self.session.pairing.cloud().is_some(),
-                    egui::Button::new("Re-pick"),
-                )
-                .on_hover_text("Give the selected pair the point picked in the 3-D view")
-                .clicked()
-            {
-                self.status = self.session.repick_selected().map(Ok);
-            }
-        });
-        let mut edits: Vec<(usize, Pair)> = Vec::new();
-        let mut select = None;
-        // A solid scroll bar below the table: a floating one lies over the last row and takes
-        // its clicks.
-        ui.spacing_mut().scroll = egui::style::ScrollStyle::solid();
-        egui::ScrollArea::horizontal()
-            .id_salt("pair table")
-            .show(ui, |ui| {
-        egui::Grid::new("pairs").striped(true).min_col_width(20.0).show(ui, |ui| {
-            for h in ["on", "id", "label", "role", "source", "dE m", "dN m", "dU m", "LOO", ""] {
-                ui.strong(h);
-            }
-            ui.end_row();
-            for (i, p) in self.pairs().iter().enumerate() {
-                let mut q = p.clone();
-                let on = ui.checkbox(&mut q.enabled, "");
-                let enabled = q.enabled;
-                on.widget_info(|| {
-                    egui::WidgetInfo::selected(egui::Role::CheckBox, true, enabled, format!("use {}", p.id))
-                });
-                let selected = self.session.selected() == Some(i);
-                if ui.selectable_label(selected, &p.id).clicked() {
-                    select = Some(i);
-                }
-                // Long labels are cut to keep the residual columns in sight; the whole on hover.
-                ui.scope(|ui| {
-                    ui.set_max_width(LABEL_COLUMN_PX);
-                    ui.add(egui::Label::new(&p.label).truncate()).on_hover_text(&p.label);
-                });
-                let role = egui::ComboBox::from_id_salt(("role", i))
-                    .selected_text(q.role.as_str())
-                    .width(56.0)
-                    .show_ui(ui, |ui| {
-                        ui.selectable_value(&mut q.role, Role::Fit, "fit");
-                        ui.selectable_value(&mut q.role, Role::Check, "check");
-                    });
-                super::name_widget(&role.response, egui::Role::ComboBox, &format!("role of {}", p.id));
-                ui.label(p.source.as_str());
-                match results[i] {
-                    Some((r, loo, outlier)) => {
-                        ui.label(format!("{:+.3}", r.e));
-                        ui.label(format!("{:+.3}", r.n));
-                        ui.label(r.u.map_or("—".into(), |u| format!("{u:+.3}")));
-                        ui.label(loo.map_or("—".into(), |l| format!("{l:.3} m")));
-                        if outlier {
-                            ui.colored_label(Color32::LIGHT_RED, "outlier").on_hover_text(
-                                "Its leave-one-out residual is far beyond the others': a mis-click, or the wrong feature",
-                            );
-                        } else if p.role == Role::Check {
-                            ui.colored_label(Color32::from_rgb(90, 170, 255), "check");
-                        } else {
-                            ui.label("");
-                        }
-                    }
-                    None => {
-                        for _ in 0..4 {
-                            ui.label("");
-                        }
-                        ui.label(if p.point_in_lidar.is_none() { "not picked" } else { "" });
-                    }
-                }
-                ui.end_row();
-                if q != *p {
-                    edits.push((i, q));
-                }
-            }
-        });
-        });
-        if let Some(i) = select {
-            self.select_pair(i, &ctx);
-        }
-        if let Some(i) = self.session.selected()
-            && let Some(p) = self.pairs().get(i)
-        {
-            let mut q = p.clone();
-            egui::Frame::group(ui.style()).show(ui, |ui| {
-                ui.horizontal(|ui| {
-                    ui.strong(&p.id);
-                    ui.label("label");
-                    let r = ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(200.0));
-                    super::name_widget(&r, egui::Role::TextInput, &format!("label of {}", p.id));
-                });
-                egui::Grid::new("selected pair").show(ui, |ui| {
-                    ui.label("reference");
-                    ui.add(
-                        egui::DragValue::new(&mut q.lat_deg)
-                            .range(-90.0..=90.0)
-                            .speed(1e-7)
-                            .max_decimals(9)
-                            .suffix("°"),
-                    );
-                    ui.add(
-                        egui::DragValue::new(&mut q.lon_deg)
-                            .range(-180.0..=180.0)
-                            .speed(1e-7)
-                            .max_decimals(9)
-                            .suffix("°"),
-                    );
-                    let mut h = q.h_m.unwrap_or(f64::NAN);
-                    let mut has_h = q.h_m.is_some();
-                    ui.checkbox(&mut has_h, "h");
-                    if has_h {
-                        if h.is_nan() {
-                            h = self.session.fit().as_ref().map_or(0.0, |c| c.sensor.h_m);
-                        }
-                        ui.add(
-                            egui::DragValue::new(&mut h)
-                                .range(tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M)
-                                .speed(0.001)
-                                .max_decimals(4)
-                                .suffix(" m"),
-                        );
-                    }
-                    q.h_m = has_h.then_some(h);
-                    ui.end_row();
-                    ui.label("in the cloud");
-                    match &mut q.point_in_lidar {
-                        Some(xyz) => {
-                            for v in xyz.iter_mut() {
-                                ui.add(
-                                    egui::DragValue::new(v)
-                                        .speed(0.001)
-                                        .max_decimals(4)
-                                        .suffix(" m"),
-                                );
-                            }
-                        }
-                        None => {
-                            ui.label("not picked yet: pick it in the 3-D view and press Re-pick");
-                        }
-                    }
-                    ui.end_row();
-                    ui.label("source");
-                    egui::ComboBox::from_id_salt("selected source")
-                        .selected_text(q.source.as_str())
-                        .show_ui(ui, |ui| {
-                            use tiepoint_core::pairs::Source;
-                            for s in [Source::Gnss, Source::Map, Source::Manual] {
-                                ui.selectable_value(&mut q.source, s, s.as_str());
-                            }
-                        });
-                    ui.end_row();
-                });
-            });
-            if q != *p {
-                let active = self.session.active();
-                let id = q.id.clone();
-                self.edit_merging(&format!("edit {id}"), |d| d.sensors[active].pairs[i] = q);
-            }
-        }
-        for (i, q) in edits {
-            let active = self.session.active();
-            let what = if q.enabled != self.pairs()[i].enabled {
-                "toggle pair"
-            } else if q.role != self.pairs()[i].role {
-                "change role"
-            } else {
-                "edit label"
-            };
-            self.edit(what, |p| p.sensors[active].pairs[i] = q);
-        }
+        let mut out = Vec::new();
+        super::pair_table::PairTable::ui(ui, &self.session, &mut out);
+        self.commands.extend(out);
     }
 
     /// Selects pair `i` and centres both views on it.
-    pub(super) fn select_pair(&mut self, i: usize, _ctx: &egui::Context) {
+    pub(super) fn select_pair(&mut self, i: usize) {
         self.session.select(Some(i));
         if let Some(p) = self.pairs().get(i).cloned() {
             self.map_view.centre_on(p.lat_deg, p.lon_deg);
@@ -526,7 +327,7 @@ impl App {
                 });
             });
         if let Some(id) = paired {
-            self.status = Some(Ok(self.session.pair_survey_point(&id)));
+            self.commands.push(Command::PairSurveyPoint(id));
         }
     }
 

@@ -1132,3 +1132,49 @@ fn a_fit_that_never_ends_leaves_the_window_responsive_and_a_failing_one_says_why
         "the side panel says why"
     );
 }
+
+/// Dragging a pair's reference on the map moves it, refits, and is one step to undo.
+#[test]
+fn dragging_a_marker_on_the_map_is_one_undoable_step() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let before = h.state().pairs()[0].clone();
+    let rmse0 = rmse(h.state());
+    let from = h
+        .state()
+        .map_view
+        .screen_of(before.lat_deg, before.lon_deg)
+        .unwrap();
+    h.hover_at(from);
+    h.step();
+    h.drag_at(from);
+    h.step();
+    // Small steps first: the drag starts once the pointer moved 6 px, still on the marker.
+    for d in [2.0, 4.0, 6.5, 8.0, 12.0, 18.0, 24.0, 30.0] {
+        h.hover_at(from + egui::vec2(0.8 * d, 0.6 * d));
+        h.step();
+    }
+    h.event(egui::Event::PointerButton {
+        pos: from + egui::vec2(24.0, 18.0),
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: egui::Modifiers::NONE,
+    });
+    h.step_settled();
+    let after = h.state().pairs()[0].clone();
+    assert!(
+        after.lat_deg < before.lat_deg && after.lon_deg > before.lon_deg,
+        "moved south-east: {before:?} → {after:?}"
+    );
+    assert_ne!(rmse(h.state()), rmse0, "refitted");
+    assert_eq!(
+        h.state().session.can_undo(),
+        Some(format!("move {} on the map", before.id).as_str())
+    );
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Z);
+    h.step_settled();
+    assert_eq!(h.state().pairs()[0], before, "one undo brings it back");
+    assert_eq!(rmse(h.state()), rmse0);
+}

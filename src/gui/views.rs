@@ -8,6 +8,7 @@ use eframe::egui;
 use eframe::egui_wgpu;
 
 use super::App;
+use super::commands::Command;
 use super::frames::FrameRequest;
 use super::map_view::{self, MapEvent, MapMarker};
 use super::point_view::{Marker, Picked};
@@ -368,7 +369,7 @@ impl App {
                 .on_disabled_hover_text("Click the feature in the 3-D view and on the map first")
                 .clicked()
             {
-                self.pair_from_clicks();
+                self.commands.push(Command::PairFromClicks);
             }
             let loading = self.map_view.tiles_loading();
             if loading > 0 {
@@ -422,16 +423,19 @@ impl App {
         }
         // A pair's own marker selects it; a surveyed point's (not yet a pair) does nothing.
         if let Some(i) = selected.filter(|&i| i < self.pairs().len()) {
-            let ctx = ui.ctx().clone();
-            self.select_pair(i, &ctx);
+            self.commands.push(Command::SelectPair(i));
         }
-        if let Some((i, lat, lon)) = moved {
-            let active = self.session.active();
-            let id = self.pairs()[i].id.clone();
+        if let Some((i, lat, lon)) = moved
+            && let Some(p) = self.pairs().get(i)
+        {
+            let mut q = p.clone();
+            (q.lat_deg, q.lon_deg) = (lat, lon);
             // One drag is one step: successive moves of the same marker merge.
-            self.edit_merging(&format!("move {id} on the map"), |p| {
-                p.sensors[active].pairs[i].lat_deg = lat;
-                p.sensors[active].pairs[i].lon_deg = lon;
+            self.commands.push(Command::SetPair {
+                index: i,
+                what: format!("move {} on the map", q.id),
+                pair: Box::new(q),
+                merging: true,
             });
         }
     }
@@ -499,12 +503,5 @@ impl App {
             });
         }
         out
-    }
-
-    /// A pair from the point picked in the cloud and the place clicked on the map.
-    pub(super) fn pair_from_clicks(&mut self) {
-        if let Some(m) = self.session.pair_from_clicks() {
-            self.status = Some(Ok(m));
-        }
     }
 }

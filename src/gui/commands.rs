@@ -1,0 +1,131 @@
+//! What the window's parts ask for. Menus, shortcuts and panels read the session and push
+//! `Command`s; `App::apply_commands` carries them out once per frame, after everything was
+//! drawn — one place where the document, the dialogs and the layout change (the pattern of
+//! rerun's viewer: panels never reach into each other).
+
+use std::path::PathBuf;
+
+use tiepoint_core::pairs::Pair;
+
+use super::{App, Ask, Layout};
+
+/// One thing to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Command {
+    /// Open a native file dialog for this.
+    Ask(Ask),
+    /// Open a project (`.json`) or start one around a capture or cloud.
+    Open(PathBuf),
+    /// Save where the project lives (or ask where).
+    Save,
+    Undo,
+    Redo,
+    /// Turn pair `i` of the active sensor off or on.
+    TogglePair(usize),
+    /// Delete pair `i` of the active sensor.
+    DeletePair(usize),
+    /// Select pair `i` and centre both views on it.
+    SelectPair(usize),
+    /// Replace pair `index` of the active sensor; `merging` joins the previous step of the
+    /// same name (typing, dragging).
+    SetPair {
+        index: usize,
+        pair: Box<Pair>,
+        what: String,
+        merging: bool,
+    },
+    /// Give the selected pair the pending cloud pick.
+    RepickSelected,
+    /// The *pair* button beside a surveyed point.
+    PairSurveyPoint(String),
+    /// *Add pair from the two clicks*.
+    PairFromClicks,
+    /// Esc: drop the pending clicks and close the dialogs.
+    Cancel,
+    OpenExport,
+    OpenMapping,
+    WriteReport,
+    OpenLive,
+    OpenRover,
+    ShowShortcuts,
+    ShowAbout,
+    SetLayout(Layout),
+}
+
+impl App {
+    /// Carries out what this frame's parts asked for, in order.
+    pub(super) fn apply_commands(&mut self, ctx: &eframe::egui::Context) {
+        for command in std::mem::take(&mut self.commands) {
+            self.apply(command, ctx);
+        }
+    }
+
+    fn apply(&mut self, command: Command, ctx: &eframe::egui::Context) {
+        match command {
+            Command::Ask(what) => self.ask(what, ctx),
+            Command::Open(p) => {
+                if p.extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("json"))
+                {
+                    self.open_project(&p, ctx);
+                } else {
+                    self.open_capture(&p, ctx);
+                }
+            }
+            Command::Save => self.save_or_ask(ctx),
+            Command::Undo => self.undo(),
+            Command::Redo => self.redo(),
+            Command::TogglePair(i) => self.session.toggle_pair(i),
+            Command::DeletePair(i) => {
+                if let Some(id) = self.session.delete_pair(i) {
+                    self.status = Some(Ok(format!("Deleted {id} (Ctrl+Z brings it back).")));
+                }
+            }
+            Command::SelectPair(i) => self.select_pair(i),
+            Command::SetPair {
+                index,
+                pair,
+                what,
+                merging,
+            } => {
+                let active = self.session.active();
+                let set = move |p: &mut tiepoint_workflow::project::Project| {
+                    if let Some(q) = p
+                        .sensors
+                        .get_mut(active)
+                        .and_then(|s| s.pairs.get_mut(index))
+                    {
+                        *q = *pair;
+                    }
+                };
+                if merging {
+                    self.session.edit_merging(&what, set);
+                } else {
+                    self.session.edit(&what, set);
+                }
+            }
+            Command::RepickSelected => self.status = self.session.repick_selected().map(Ok),
+            Command::PairSurveyPoint(id) => {
+                self.status = Some(Ok(self.session.pair_survey_point(&id)));
+            }
+            Command::PairFromClicks => {
+                if let Some(m) = self.session.pair_from_clicks() {
+                    self.status = Some(Ok(m));
+                }
+            }
+            Command::Cancel => {
+                self.export.open = false;
+                self.map.open = false;
+                self.session.pairing.clear();
+            }
+            Command::OpenExport => self.export.open = true,
+            Command::OpenMapping => self.map.open = true,
+            Command::WriteReport => self.write_report(),
+            Command::OpenLive => self.live.open = true,
+            Command::OpenRover => self.live.rover_open = true,
+            Command::ShowShortcuts => self.help.shortcuts_open = true,
+            Command::ShowAbout => self.help.about_open = true,
+            Command::SetLayout(layout) => self.layout = layout,
+        }
+    }
+}
