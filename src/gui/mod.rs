@@ -35,7 +35,6 @@ use frames::{FrameLoader, FrameRequest};
 use map_dialog::MapDialog;
 use map_view::MapView;
 use point_view::PointView;
-use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
 use tiepoint_workflow::fitting::{FitFn, default_fit};
@@ -203,6 +202,8 @@ pub struct App {
     seen_revision: u64,
     /// What this frame's parts asked for, carried out at its end (`apply_commands`).
     commands: Vec<Command>,
+    /// The quality report being written.
+    report: Option<Job<String>>,
 }
 
 /// Wakes the window when a worker has something to show.
@@ -240,6 +241,7 @@ impl App {
             shown_title: String::new(),
             seen_revision: 0,
             commands: Vec::new(),
+            report: None,
         };
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
@@ -422,14 +424,6 @@ impl App {
             let (lat, lon) = (p.lat_deg, p.lon_deg);
             self.map_view.centre_once(lat, lon);
         }
-    }
-
-    fn document(&self) -> Option<CalibrationDocument> {
-        self.session
-            .fit()
-            .as_ref()
-            .ok()
-            .map(|c| CalibrationDocument::new(c, self.pairs(), tiepoint_workflow::GENERATOR))
     }
 
     fn import_survey(&mut self, path: &Path) {
@@ -794,19 +788,22 @@ impl eframe::App for App {
             self.shown_title = title;
         }
         self.poll_session(&ctx);
+        self.poll_report();
         self.dropped_files_ui(&ctx);
         let mut keys = Vec::new();
         self.shortcuts(&ctx, &mut keys);
         self.commands.extend(keys);
         self.poll_dialog(&ctx);
         self.dialogs_ui(&ctx);
-        let doc = self.document();
+        // The session's document (made once per fit): the dialogs borrow it while `self`
+        // changes, so they get a cheap handle.
+        let doc = self.session.document();
         let folder = self.session.folder();
-        self.export.ui(&ctx, doc.as_ref(), folder.as_deref());
+        self.export.ui(&ctx, doc.as_deref(), folder.as_deref());
         let capture = self.loader.as_ref().map(|l| (l.path.clone(), l.frames));
         self.map.ui(
             &ctx,
-            doc.as_ref(),
+            doc.as_deref(),
             capture.as_ref().map(|(p, n)| (p, *n)),
             folder.as_ref(),
         );

@@ -10,6 +10,7 @@ use tiepoint_core::pairs::Pair;
 
 use super::commands::Command;
 use super::{App, status_ui};
+use tiepoint_workflow::jobs::Job;
 
 fn matrix_ui(ui: &mut egui::Ui, id: &str, m: &Matrix4<f64>) {
     egui::Grid::new(id).striped(true).show(ui, |ui| {
@@ -394,6 +395,8 @@ impl App {
     }
 
     /// Writes the quality report of the current pairs into the project's `exports/` folder.
+    /// Writes the quality report of the current pairs into the project's `exports/` folder,
+    /// on a worker (the sensitivity study grows with the pairs); `poll_report` shows the end.
     pub(super) fn write_report(&mut self) {
         let Some(dir) = self.session.folder() else {
             self.status = Some(Err(
@@ -403,32 +406,46 @@ impl App {
         };
         let out = dir.join("exports").join("calibration_report.html");
         let options = CalibrateOptions::new(self.model());
+        let pairs = self.pairs().to_vec();
         let inputs = vec![("pairs (in the app)".to_string(), String::from("—"))];
-        self.status = Some(
-            match tiepoint_core::report::analyze(
-                self.pairs(),
-                &options,
-                10,
-                tiepoint_workflow::GENERATOR,
-                inputs,
-            ) {
-                Err(e) => Err(format!("No report: {e}.")),
-                Ok(a) => std::fs::create_dir_all(out.parent().unwrap_or(&dir))
+        self.status = Some(Ok("Writing the quality report…".into()));
+        self.report = Some(Job::spawn(
+            "the quality report",
+            super::waker(&self.ctx),
+            move |progress| {
+                let a = tiepoint_core::report::analyze_with_progress(
+                    &pairs,
+                    &options,
+                    tiepoint_workflow::fitting::WINDOW_DRAWS,
+                    tiepoint_workflow::GENERATOR,
+                    inputs,
+                    &mut |_, done, total| progress.report(done, total),
+                )
+                .map_err(|e| format!("No report: {e}."))?;
+                std::fs::create_dir_all(out.parent().unwrap_or(&dir))
                     .and_then(|_| {
                         tiepoint_core::io::write_atomically(
                             &out,
                             tiepoint_core::report::to_html(&a).as_bytes(),
                         )
                     })
-                    .map(|_| {
-                        format!(
-                            "Report written to {} (recommended model: {}).",
-                            out.display(),
-                            a.models.recommended
-                        )
-                    })
-                    .map_err(|e| format!("Cannot write {}: {e}.", out.display())),
+                    .map_err(|e| format!("Cannot write {}: {e}.", out.display()))?;
+                Ok(format!(
+                    "Report written to {} (recommended model: {}).",
+                    out.display(),
+                    a.models.recommended
+                ))
             },
-        );
+        ));
+    }
+
+    /// The report's end, once it is written (or why not).
+    pub(super) fn poll_report(&mut self) {
+        if let Some(job) = &mut self.report
+            && let Some(r) = job.poll()
+        {
+            self.report = None;
+            self.status = Some(r);
+        }
     }
 }

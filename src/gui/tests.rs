@@ -1178,3 +1178,21 @@ fn dragging_a_marker_on_the_map_is_one_undoable_step() {
     assert_eq!(h.state().pairs()[0], before, "one undo brings it back");
     assert_eq!(rmse(h.state()), rmse0);
 }
+
+/// File → Quality report writes the HTML report into the project's exports/ folder on a
+/// worker, and says where.
+#[test]
+fn the_quality_report_is_written_from_the_menu() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    click_label(&mut h, "File");
+    click_label(&mut h, "Quality report");
+    wait(&mut h, "the report", |app| app.report.is_none());
+    let status = format!("{:?}", h.state().status);
+    let out = dir.path().join("exports/calibration_report.html");
+    assert!(status.contains("Report written to"), "{status}");
+    let html = std::fs::read_to_string(&out).unwrap();
+    assert!(html.contains("<svg") && html.contains("rigid"), "{out:?}");
+}

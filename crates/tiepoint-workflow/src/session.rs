@@ -10,6 +10,7 @@ use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::time::{Duration, Instant};
 
 use tiepoint_core::calibrate::Calibration;
+use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, Role, Source};
 use tiepoint_core::report::Analysis;
@@ -67,6 +68,9 @@ struct Fits {
     by_pair: Vec<Option<usize>>,
     analysis: Option<Arc<Analysis>>,
     analysis_answered: u64,
+    /// The active sensor's calibration document, made once per arriving fit (the export
+    /// and mapping dialogs read it every frame).
+    document: Option<Arc<CalibrationDocument>>,
     /// When the current request was made (for the bench and the "fitting…" state).
     since: Instant,
 }
@@ -96,6 +100,7 @@ impl Session {
                 by_pair: Vec::new(),
                 analysis: None,
                 analysis_answered: 0,
+                document: None,
                 since: Instant::now(),
             },
             revision: 0,
@@ -464,6 +469,10 @@ impl Session {
                     if sensor == self.active {
                         self.fits.answered = generation;
                         self.index_pair_results();
+                        // The pairs are the fitted ones: no edit came after this request.
+                        self.fits.document = self.fits.per_sensor[sensor].as_ref().ok().map(|c| {
+                            Arc::new(CalibrationDocument::new(c, self.pairs(), crate::GENERATOR))
+                        });
                     }
                 }
                 self.fits.shown += 1;
@@ -518,6 +527,12 @@ impl Session {
     pub fn pair_result(&self, i: usize) -> Option<&tiepoint_core::calibrate::PairResult> {
         let k = (*self.fits.by_pair.get(i)?)?;
         self.fit().as_ref().ok()?.pairs.get(k)
+    }
+
+    /// The active sensor's calibration document (of the fit shown), when it has a fit;
+    /// shared, so holding it while the session changes costs nothing.
+    pub fn document(&self) -> Option<Arc<CalibrationDocument>> {
+        self.fits.document.clone()
     }
 
     /// The active sensor's quality analysis, when its pairs allow one.
