@@ -14,15 +14,21 @@ use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{Pair, read_pairs_csv};
 use tiepoint_tiles::TileSource;
 
+/// The `format` field of a project file.
 pub const FORMAT: &str = "tiepoint-project";
+/// The version this build writes (version 1, with pairs in CSV files, still opens).
 pub const VERSION: u32 = 2;
 
+/// One sensor of the site: its capture, its pairs and how they are fitted.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Sensor {
+    /// Its name in the window and the exports ("NE").
     pub name: String,
     /// The capture or point cloud, relative to the project file when saved.
     pub capture: Option<PathBuf>,
+    /// Its reference pairs (LiDAR point ↔ WGS 84 reference).
     pub pairs: Vec<Pair>,
+    /// The model its pairs are fitted with.
     pub model: Model,
     /// This sensor's clock minus the first sensor's, µs (frame matching across sensors).
     #[serde(default)]
@@ -49,24 +55,35 @@ pub struct Refinement {
 /// Where the views were, so a reopened project looks as it was left.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ViewState {
+    /// The map's centre, (lat, lon) in degrees.
     pub map_centre: Option<(f64, f64)>,
+    /// The map's zoom level.
     pub map_zoom: Option<f64>,
+    /// The first frame shown (0-based).
     pub frame: usize,
+    /// Frames accumulated from it.
     pub accumulate: usize,
     /// The map's share of the width beside the 3-D view.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub map_share: Option<f32>,
 }
 
+/// What an engineer saves and reopens.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Project {
+    /// Always [`FORMAT`].
     pub format: String,
+    /// The file's version ([`VERSION`] when written by this build).
     pub version: u32,
+    /// The site's name.
     pub name: String,
+    /// The site's sensors, in the order the window lists them.
     pub sensors: Vec<Sensor>,
     /// Surveyed points (GNSS) waiting to be paired, or already paired.
     pub survey: Vec<Pair>,
+    /// The basemap chosen for the site.
     pub basemap: Option<TileSource>,
+    /// Where the views were.
     #[serde(default)]
     pub view: ViewState,
     /// What opening it changed or noticed (pairs off the Earth turned off), for the window.
@@ -75,6 +92,7 @@ pub struct Project {
 }
 
 impl Project {
+    /// An empty project called `name`.
     pub fn new(name: &str) -> Self {
         Self {
             format: FORMAT.into(),
@@ -343,6 +361,7 @@ pub struct History<T: Clone> {
 }
 
 impl<T: Clone + PartialEq> History<T> {
+    /// A history keeping at most `limit` steps to undo.
     pub fn new(limit: usize) -> Self {
         Self {
             past: Vec::new(),
@@ -382,6 +401,7 @@ impl<T: Clone + PartialEq> History<T> {
         Some(what)
     }
 
+    /// Redoes the last undone step; returns its name.
     pub fn redo(&mut self, state: &mut T) -> Option<String> {
         let (after, what) = self.future.pop()?;
         self.past
@@ -389,14 +409,17 @@ impl<T: Clone + PartialEq> History<T> {
         Some(what)
     }
 
+    /// The name of the step `undo` would undo.
     pub fn can_undo(&self) -> Option<&str> {
         self.past.last().map(|(_, w)| w.as_str())
     }
 
+    /// The name of the step `redo` would redo.
     pub fn can_redo(&self) -> Option<&str> {
         self.future.last().map(|(_, w)| w.as_str())
     }
 
+    /// Forgets every step (a new document).
     pub fn clear(&mut self) {
         self.past.clear();
         self.future.clear();
