@@ -20,19 +20,7 @@ pub fn pairs(n: usize) -> Vec<Pair> {
             // ±1 cm deterministic scatter so the fits are not exact.
             let wobble = Vector3::new((a * 7.0).sin(), (a * 11.0).cos(), (a * 13.0).sin()) * 0.01;
             let g = frame.reverse(&(r * lidar + t + wobble));
-            Pair {
-                id: format!("P{i}"),
-                label: String::new(),
-                point_in_lidar: Some(lidar.into()),
-                lat_deg: g.lat_deg,
-                lon_deg: g.lon_deg,
-                h_m: Some(g.h_m),
-                source: Source::Gnss,
-                sigma_h_m: None,
-                sigma_v_m: None,
-                enabled: true,
-                role: Role::Fit,
-            }
+            Pair::surveyed(format!("P{i}"), lidar.into(), g)
         })
         .collect()
 }

@@ -8,6 +8,8 @@ pub use csv_io::{PairsCsvError, read_pairs_csv, read_pairs_csv_str, write_pairs_
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::geodesy::Geodetic;
+
 /// Where the reference (Earth) half of a pair came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -100,6 +102,24 @@ pub struct Pair {
 }
 
 impl Pair {
+    /// A GNSS-surveyed fit pair `id`: `point_in_lidar` (m, LiDAR frame) and its reference
+    /// (WGS 84, ellipsoidal height), enabled, no label, no σ.
+    pub fn surveyed(id: impl Into<String>, point_in_lidar: [f64; 3], reference: Geodetic) -> Self {
+        Self {
+            id: id.into(),
+            label: String::new(),
+            point_in_lidar: Some(point_in_lidar),
+            lat_deg: reference.lat_deg,
+            lon_deg: reference.lon_deg,
+            h_m: Some(reference.h_m),
+            source: Source::Gnss,
+            sigma_h_m: None,
+            sigma_v_m: None,
+            enabled: true,
+            role: Role::Fit,
+        }
+    }
+
     /// The LiDAR half as a vector, m; `None` until picked.
     pub fn lidar(&self) -> Option<Vector3<f64>> {
         self.point_in_lidar.map(Vector3::from)

@@ -23,19 +23,7 @@ fn pairs() -> Vec<Pair> {
             let (s, c) = 30f64.to_radians().sin_cos();
             let enu = Vector3::new(c * p.x - s * p.y, s * p.x + c * p.y, p.z + 4.0);
             let g = frame.reverse(&enu);
-            Pair {
-                id: format!("P{i}"),
-                label: String::new(),
-                point_in_lidar: Some(p.into()),
-                lat_deg: g.lat_deg,
-                lon_deg: g.lon_deg,
-                h_m: Some(g.h_m),
-                source: Source::Gnss,
-                sigma_h_m: None,
-                sigma_v_m: None,
-                enabled: true,
-                role: Role::Fit,
-            }
+            Pair::surveyed(format!("P{i}"), p.into(), g)
         })
         .collect()
 }

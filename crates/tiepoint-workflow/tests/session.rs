@@ -31,19 +31,7 @@ fn pairs(n: usize) -> Vec<Pair> {
             let lidar = Vector3::new(d * a.cos(), d * a.sin(), -2.5 + 0.3 * (i % 4) as f64);
             let wobble = Vector3::new((a * 7.0).sin(), (a * 3.0).cos(), 0.0) * 0.01;
             let g = frame.reverse(&(lidar + wobble));
-            Pair {
-                id: format!("P{i}"),
-                label: String::new(),
-                point_in_lidar: Some(lidar.into()),
-                lat_deg: g.lat_deg,
-                lon_deg: g.lon_deg,
-                h_m: Some(g.h_m),
-                source: Source::Gnss,
-                sigma_h_m: None,
-                sigma_v_m: None,
-                enabled: true,
-                role: Role::Fit,
-            }
+            Pair::surveyed(format!("P{i}"), lidar.into(), g)
         })
         .collect()
 }
