@@ -4,7 +4,7 @@
 
 use nalgebra::Vector3;
 use tiepoint_core::geodesy::{Geodetic, LocalFrame};
-use tiepoint_core::pairs::{Pair, Role, Source};
+use tiepoint_core::pairs::Pair;
 use tiepoint_core::pose::rotation_from_roll_pitch_yaw;
 
 /// `n` pairs with heights, all `fit`.

@@ -7,7 +7,7 @@ use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
 use tiepoint_core::calibration::{CalibrationDocument, DocumentError};
 use tiepoint_core::fit::Model;
 use tiepoint_core::geodesy::{Geodetic, LocalFrame};
-use tiepoint_core::pairs::{Pair, Role, Source, read_pairs_csv_str};
+use tiepoint_core::pairs::{Pair, read_pairs_csv_str};
 
 fn pairs() -> Vec<Pair> {
     let frame = LocalFrame::new(Geodetic::lat_lon_h(39.5446, -119.8089, 1370.0));

@@ -12,7 +12,7 @@ use nalgebra::Vector3;
 use tiepoint_core::calibrate::{CalibrateError, calibrate_with_progress};
 use tiepoint_core::fit::Model;
 use tiepoint_core::geodesy::{Geodetic, LocalFrame};
-use tiepoint_core::pairs::{Pair, Role, Source};
+use tiepoint_core::pairs::{Pair, Role};
 use tiepoint_workflow::fitting::FitFn;
 use tiepoint_workflow::jobs::no_waker;
 use tiepoint_workflow::pairing::Pairing;
