@@ -1,6 +1,10 @@
 //! Frames off the UI thread: a worker owns the opened capture, decodes the frames asked for
 //! (one, or N accumulated), marks what moved, packs them for the GPU and builds the picking
 //! grid. A newer request replaces one not started yet, so scrubbing the slider never queues.
+//!
+//! Unlike the one-shot `tiepoint_workflow::jobs::Job`s, this worker lives as long as the
+//! capture is open and serves a stream of requests (the opened file and its index are kept
+//! between frames), like the fit worker in `tiepoint_workflow::fitting`.
 
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};

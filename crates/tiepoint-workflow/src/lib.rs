@@ -8,6 +8,8 @@
 //! the basemap source a project saves). It must not import egui, eframe, wgpu or the
 //! renderer: the app's panels read a `Session` and send it commands; tests drive it directly.
 
+#![warn(missing_docs)]
+
 pub mod clock_offset;
 pub mod fitting;
 pub mod jobs;
