@@ -2,12 +2,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
 use clap::Args;
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::export::{ExportFormat, export};
-
-use super::write_output;
+use tiepoint_workflow::exports::write_export;
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
@@ -44,21 +42,9 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
                 println!("# ---- {} ----\n{}", f.name, f.text);
             }
         }
-        (Some(out), [one]) if one.name.is_empty() => write_output(out, &one.text)?,
-        (Some(dir), many) => {
-            if dir.is_file() {
-                bail!(
-                    "{}: the {} export writes {} files; give a folder",
-                    dir.display(),
-                    args.format.name(),
-                    many.len()
-                );
-            }
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-            for f in many {
-                write_output(&dir.join(f.name), &f.text)?;
-            }
+        // One file, or a folder of files: written as the app's export dialog writes them.
+        (Some(out), files) => {
+            write_export(args.format, files, out)?;
         }
     }
     if let Some(out) = &args.output {

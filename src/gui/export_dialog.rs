@@ -2,18 +2,21 @@
 //! or into the project's `exports/` folder when no dialog is available).
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
 
 use eframe::egui;
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::export::{ExportFile, ExportFormat, export};
+use tiepoint_workflow::exports::write_export;
+use tiepoint_workflow::jobs::Job;
 
 pub struct ExportDialog {
     pub open: bool,
     format: ExportFormat,
     preview: Vec<ExportFile>,
     status: Option<Result<String, String>>,
-    picking: Option<mpsc::Receiver<Option<PathBuf>>>,
+    /// The native file dialog, open on its own thread (it blocks until it closes), with the
+    /// format whose files are to be written where it points.
+    picking: Option<(ExportFormat, Job<Option<PathBuf>>)>,
 }
 
 impl Default for ExportDialog {
@@ -39,30 +42,12 @@ fn default_name(format: ExportFormat) -> String {
     }
 }
 
-/// Writes the export's files at `target` (a file, or a folder for multi-file exports).
-fn write(files: &[ExportFile], target: &Path) -> Result<String, String> {
-    let save = |path: &Path, text: &str| {
-        tiepoint_core::io::write_atomically(path, text.as_bytes())
-            .map_err(|e| format!("Cannot write {}: {e}.", path.display()))
-    };
-    match files {
-        [one] if one.name.is_empty() => {
-            save(target, &one.text)?;
-            Ok(format!("Saved {}.", target.display()))
-        }
-        many => {
-            std::fs::create_dir_all(target)
-                .map_err(|e| format!("Cannot create the folder {}: {e}.", target.display()))?;
-            for f in many {
-                save(&target.join(f.name), &f.text)?;
-            }
-            Ok(format!(
-                "Saved {} files in {}.",
-                many.len(),
-                target.display()
-            ))
-        }
-    }
+/// Writes the export's files at `target` (a file, or a folder for multi-file exports), as
+/// `tiepoint export -o` does; the status line says what was saved, or why not.
+fn write(format: ExportFormat, files: &[ExportFile], target: &Path) -> Result<String, String> {
+    write_export(format, files, target)
+        .map(|w| w.to_string())
+        .map_err(|e| e.to_string())
 }
 
 impl ExportDialog {
@@ -72,19 +57,16 @@ impl ExportDialog {
         doc: Option<&CalibrationDocument>,
         project_dir: Option<&Path>,
     ) {
-        if let Some(rx) = &self.picking {
-            match rx.try_recv() {
-                Ok(Some(path)) => {
-                    self.status = Some(write(&self.preview, &path));
-                    self.picking = None;
-                }
-                Ok(None) => {
-                    self.status = Some(Err("No file was chosen (or no file dialog is available here: use \"Save to the project folder\").".into()));
-                    self.picking = None;
-                }
-                Err(mpsc::TryRecvError::Empty) => {}
-                Err(mpsc::TryRecvError::Disconnected) => self.picking = None,
-            }
+        if let Some((format, job)) = &mut self.picking
+            && let Some(picked) = job.poll()
+        {
+            let format = *format;
+            self.picking = None;
+            self.status = Some(match picked {
+                Ok(Some(path)) => write(format, &self.preview, &path),
+                Ok(None) => Err("No file was chosen (or no file dialog is available here: use \"Save to the project folder\").".into()),
+                Err(e) => Err(e),
+            });
         }
         let mut open = self.open;
         egui::Window::new("Export calibration")
@@ -128,29 +110,21 @@ impl ExportDialog {
                         .add_enabled(!busy, egui::Button::new("Save as…"))
                         .clicked()
                     {
-                        let (tx, rx) = mpsc::channel();
                         let name = default_name(self.format);
                         let folder = self.preview.len() > 1;
                         let ctx = ctx.clone();
+                        let waker: tiepoint_workflow::jobs::Waker =
+                            std::sync::Arc::new(move || ctx.request_repaint());
                         // The native dialog blocks its thread until it closes: not the UI's.
-                        let spawned = std::thread::Builder::new()
-                            .name("tiepoint-file-dialog".into())
-                            .spawn(move || {
-                                let dialog = rfd::FileDialog::new().set_file_name(&name);
-                                let picked = if folder {
-                                    dialog.pick_folder()
-                                } else {
-                                    dialog.save_file()
-                                };
-                                let _ = tx.send(picked);
-                                ctx.request_repaint();
-                            });
-                        match spawned {
-                            Ok(_) => self.picking = Some(rx),
-                            Err(e) => {
-                                self.status = Some(Err(format!("Cannot open a file dialog: {e}.")))
-                            }
-                        }
+                        let job = Job::spawn("the file dialog", waker, move |_| {
+                            let dialog = rfd::FileDialog::new().set_file_name(&name);
+                            Ok(if folder {
+                                dialog.pick_folder()
+                            } else {
+                                dialog.save_file()
+                            })
+                        });
+                        self.picking = Some((self.format, job));
                     }
                     if let Some(dir) = project_dir
                         && ui.button("Save to the project folder").clicked()
@@ -159,7 +133,7 @@ impl ExportDialog {
                         if let Some(parent) = target.parent() {
                             let _ = std::fs::create_dir_all(parent);
                         }
-                        self.status = Some(write(&self.preview, &target));
+                        self.status = Some(write(self.format, &self.preview, &target));
                     }
                     if busy {
                         ui.spinner();

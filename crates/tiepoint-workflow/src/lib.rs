@@ -9,6 +9,7 @@
 //! renderer: the app's panels read a `Session` and send it commands; tests drive it directly.
 
 pub mod clock_offset;
+pub mod exports;
 pub mod fitting;
 pub mod jobs;
 pub mod map_files;
