@@ -50,6 +50,29 @@ impl MapClouds for Mapper {
     }
 }
 
+/// Decimals of mapped longitude and latitude: 1e-9° (0.1 mm on the ground), below what
+/// the PROJ check in `tests/consumers` tolerates (2e-9°).
+pub const DEGREE_DECIMALS: u32 = 9;
+/// Decimals of mapped metres (heights, ENU and UTM coordinates): 0.1 mm.
+pub const METRE_DECIMALS: u32 = 4;
+
+/// Appends one mapped point as CSV fields, `A,B,C` (no separator before or after): in
+/// WGS 84 longitude and latitude to [`DEGREE_DECIMALS`] and the height to
+/// [`METRE_DECIMALS`]; in ENU or UTM all three in metres to [`METRE_DECIMALS`]. The one
+/// format of every mapped CSV, clouds, captures and track tables alike.
+pub fn push_mapped(line: &mut String, mapped: [f64; 3], crs: OutputCrs) {
+    let horizontal = if crs == OutputCrs::Wgs84 {
+        DEGREE_DECIMALS
+    } else {
+        METRE_DECIMALS
+    };
+    push_fixed(line, mapped[0], horizontal);
+    line.push(',');
+    push_fixed(line, mapped[1], horizontal);
+    line.push(',');
+    push_fixed(line, mapped[2], METRE_DECIMALS);
+}
+
 /// The tag of `apply`'s partial files: `.NAME.partial-PID-N-NONCE.EXT` beside the output.
 const PARTIAL: &str = "partial";
 
@@ -335,20 +358,11 @@ impl Sink {
         match self {
             Sink::Csv(w) => {
                 let mut line = String::with_capacity(1 << 16);
-                let decimals = if matches!(self_crs, OutputCrs::Wgs84) {
-                    9
-                } else {
-                    4
-                };
                 for (j, m) in mapped.iter().enumerate() {
                     use std::fmt::Write as _;
                     let i = range.start + j;
                     let p = cloud.position_f64(i);
-                    push_fixed(&mut line, m[0], decimals);
-                    line.push(',');
-                    push_fixed(&mut line, m[1], decimals);
-                    line.push(',');
-                    push_fixed(&mut line, m[2], 4);
+                    push_mapped(&mut line, *m, self_crs);
                     for v in p {
                         line.push(',');
                         push_fixed(&mut line, v, 4);
@@ -502,13 +516,8 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
                 continue;
             }
             let mut out = line;
-            let decimals = if mapper.crs == OutputCrs::Wgs84 { 9 } else { 4 };
             out.push(',');
-            push_fixed(&mut out, m[0], decimals);
-            out.push(',');
-            push_fixed(&mut out, m[1], decimals);
-            out.push(',');
-            push_fixed(&mut out, m[2], 4);
+            push_mapped(&mut out, m, mapper.crs);
             out.push('\n');
             w.write_all(out.as_bytes())?;
             n += 1;
@@ -520,4 +529,23 @@ pub fn map_table(input: &Path, output: &Path, mapper: &Mapper) -> anyhow::Result
             first_skipped_line,
         })
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mapped_points_are_written_to_a_billionth_of_a_degree_and_a_tenth_of_a_millimetre() {
+        let mut line = String::new();
+        push_mapped(
+            &mut line,
+            [-119.123456789012, 34.5, 12.34567],
+            OutputCrs::Wgs84,
+        );
+        assert_eq!(line, "-119.123456789,34.500000000,12.3457");
+        line.clear();
+        push_mapped(&mut line, [512345.678912, 3801234.5, -1.0], OutputCrs::Utm);
+        assert_eq!(line, "512345.6789,3801234.5000,-1.0000");
+    }
 }
