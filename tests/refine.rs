@@ -155,8 +155,12 @@ fn refinement_corrects_the_second_sensor_and_merging_measures_vehicles_better() 
             .unwrap();
     assert!(refined.refinement.is_some(), "provenance recorded");
     assert_eq!(
-        refined.refinement.as_ref().unwrap()["original_ecef_from_lidar"],
-        serde_json::to_value(sw.ecef_from_lidar).unwrap()
+        refined
+            .refinement
+            .as_ref()
+            .unwrap()
+            .original_ecef_from_lidar,
+        sw.ecef_from_lidar
     );
     let (pos1, yaw1) = pose_error(&refined, &truth["sensors"][1]);
     println!(

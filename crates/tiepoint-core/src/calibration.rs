@@ -84,7 +84,43 @@ pub struct CalibrationDocument {
     /// Set when the transform was refined against another sensor (tiepoint refine); the
     /// pairs' residuals are those of the pair fit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub refinement: Option<serde_json::Value>,
+    pub refinement: Option<Refinement>,
+}
+
+/// How a calibration was refined against another sensor, and what it was before: the
+/// document's `refinement`. ICP on the static background records `frames`, `voxel_m` and
+/// the `icp` report; the key-point alignment records `matched_key_points` and its RMS
+/// figures. Fields a method does not record are left out of the JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Refinement {
+    /// The method, in words.
+    pub method: String,
+    /// The program that wrote the target's calibration.
+    pub target_generator: String,
+    /// The origin of the target's ENU frame, where the correction was computed.
+    pub target_origin: Geodetic,
+    /// Frames of each capture accumulated into the static background (ICP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<usize>,
+    /// Voxel size of the static background, m (ICP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voxel_m: Option<f64>,
+    /// The ICP's correction and convergence (ICP).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub icp: Option<crate::icp::IcpReport>,
+    /// Key points matched between the sensors (key-point alignment).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub matched_key_points: Option<usize>,
+    /// RMS distance of the matched key points before the correction, m (key-point alignment).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_before_m: Option<f64>,
+    /// RMS distance of the matched key points after the correction, m (key-point alignment).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rms_after_m: Option<f64>,
+    /// The pair fit's `ecef_from_lidar`, before the correction.
+    pub original_ecef_from_lidar: Matrix4Rows,
+    /// The pair fit's sensor pose, before the correction.
+    pub original_sensor: SensorPose,
 }
 
 /// One pair as the document records it, with the fit's residuals.
@@ -459,4 +495,64 @@ fn check_place(field: &str, g: &Geodetic) -> Result<(), (String, String)> {
 /// JSON has no infinity: a degenerate-looking condition number is written as f64::MAX.
 fn finite_or_max(v: f64) -> f64 {
     if v.is_finite() { v } else { f64::MAX }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The `refinement` objects earlier versions wrote (untyped JSON), one per method.
+    fn written_before() -> [serde_json::Value; 2] {
+        let origin = serde_json::json!({"lat_deg": 34.5, "lon_deg": -119.7, "h_m": 10.0});
+        let sensor = serde_json::json!({
+            "lat_deg": 34.5, "lon_deg": -119.7, "h_m": 15.0,
+            "roll_deg": 0.1, "pitch_deg": -0.2, "yaw_deg": 30.0, "heading_deg": 60.0
+        });
+        let m = serde_json::json!([
+            [1.0, 0.0, 0.0, 1.0],
+            [0.0, 1.0, 0.0, 2.0],
+            [0.0, 0.0, 1.0, 3.0],
+            [0.0, 0.0, 0.0, 1.0]
+        ]);
+        [
+            serde_json::json!({
+                "method": "point-to-plane ICP (Huber kernel) on the static background of accumulated frames",
+                "target_generator": "tiepoint 0.1.0",
+                "target_origin": origin,
+                "frames": 10,
+                "voxel_m": 0.2,
+                "icp": {
+                    "rotation": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                    "translation_m": [0.1, -0.2, 0.0],
+                    "rotation_deg": 0.3,
+                    "rms_before_m": 0.25,
+                    "rms_after_m": 0.04,
+                    "inlier_fraction": 0.9,
+                    "iterations": 12,
+                    "converged": true
+                },
+                "original_ecef_from_lidar": m,
+                "original_sensor": sensor,
+            }),
+            serde_json::json!({
+                "method": "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit",
+                "target_generator": "tiepoint 0.1.0",
+                "target_origin": origin,
+                "matched_key_points": 6,
+                "rms_before_m": 0.3,
+                "rms_after_m": 0.05,
+                "original_ecef_from_lidar": m,
+                "original_sensor": sensor,
+            }),
+        ]
+    }
+
+    #[test]
+    fn refinements_written_before_read_back_and_write_the_same_fields() {
+        for old in written_before() {
+            let r: Refinement = serde_json::from_value(old.clone()).unwrap();
+            assert_eq!(r.original_ecef_from_lidar[1][3], 2.0);
+            assert_eq!(serde_json::to_value(&r).unwrap(), old);
+        }
+    }
 }

@@ -2,7 +2,7 @@
 //! iterative point-to-plane ICP with a robust (Huber) kernel and a convergence report.
 
 use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// A static 3-D KD-tree over points (indices into the caller's slice).
 pub struct KdTree<'a> {
@@ -210,7 +210,7 @@ impl Default for IcpOptions {
 }
 
 /// What [`point_to_plane`] found and how well it converged.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IcpReport {
     /// The correction: p_target ≈ rotation·p_source + translation (ENU).
     pub rotation: [[f64; 3]; 3],

@@ -34,15 +34,23 @@ pub struct Sensor {
 
 /// An ICP refinement of a sensor's calibration, with where it came from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Built by [`crate::refine::refine_sensor`].
 pub struct Refinement {
+    /// The corrected transform, 4×4 row-major: [X Y Z 1]ᵀ (EPSG:4978) = M·[x y z 1]ᵀ.
     pub ecef_from_lidar: [[f64; 4]; 4],
     /// The sensor it was registered against.
     pub against: String,
+    /// The method, in words.
     pub method: String,
+    /// RMS point-to-plane distance before the correction, m.
     pub rms_before_m: f64,
+    /// RMS point-to-plane distance after the correction, m.
     pub rms_after_m: f64,
+    /// Share of the source points with a target neighbour, 0–1.
     pub inlier_fraction: f64,
+    /// ICP iterations run.
     pub iterations: usize,
+    /// Whether the ICP converged.
     pub converged: bool,
 }
 

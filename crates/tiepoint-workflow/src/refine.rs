@@ -6,12 +6,12 @@ use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::path::Path;
 
+use crate::project;
 use anyhow::{Context, bail};
 use nalgebra::{Matrix3, Matrix4, Vector3};
-use serde_json::json;
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{OpenOptions, open_path};
-use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::calibration::{CalibrationDocument, Refinement};
 use tiepoint_core::geodesy::LocalFrame;
 use tiepoint_core::icp::{IcpOptions, IcpReport, KdTree, normals, point_to_plane};
 
@@ -19,6 +19,12 @@ use tiepoint_core::icp::{IcpOptions, IcpReport, KdTree, normals, point_to_plane}
 pub const VOXEL_M: f64 = 0.2;
 /// A voxel is static when this share of the frames hit it (moving things do not).
 pub const STATIC_SHARE: f64 = 0.6;
+/// [`refine`]'s method, as the calibration's `refinement` records it.
+pub const ICP_METHOD: &str =
+    "point-to-plane ICP (Huber kernel) on the static background of accumulated frames";
+/// [`refine_key_points`]'s method, as the calibration's `refinement` records it.
+pub const KEY_POINT_METHOD: &str =
+    "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit";
 
 /// The static background of `frames` full rotations of a capture, in the ENU frame `frame`,
 /// one point (the mean) per voxel. Returns the points and the frames used.
@@ -93,14 +99,36 @@ pub fn static_background(
     Ok((pts, chosen.len()))
 }
 
+/// How `source` was refined against `target` by `method`; the method's own figures are set
+/// by the caller, the original transform and pose here.
+fn provenance(
+    method: &str,
+    target: &CalibrationDocument,
+    source: &CalibrationDocument,
+) -> Refinement {
+    Refinement {
+        method: method.into(),
+        target_generator: target.generator.clone(),
+        target_origin: target.origin,
+        frames: None,
+        voxel_m: None,
+        icp: None,
+        matched_key_points: None,
+        rms_before_m: None,
+        rms_after_m: None,
+        original_ecef_from_lidar: source.ecef_from_lidar,
+        original_sensor: source.sensor,
+    }
+}
+
 /// `source` with the correction p_enu ← R·p_enu + t (in `frame`) applied, and `provenance`
-/// (plus the original transform and pose) recorded as its `refinement`.
+/// recorded as its `refinement`.
 fn corrected(
     frame: &LocalFrame,
     r: &Matrix3<f64>,
     t: &Vector3<f64>,
     source: &CalibrationDocument,
-    mut provenance: serde_json::Value,
+    provenance: Refinement,
 ) -> CalibrationDocument {
     let mut corr = Matrix4::identity();
     corr.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
@@ -110,8 +138,6 @@ fn corrected(
     let mut document = source.with_ecef_from_lidar(
         &(ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix()),
     );
-    provenance["original_ecef_from_lidar"] = json!(source.ecef_from_lidar);
-    provenance["original_sensor"] = json!(source.sensor);
     document.refinement = Some(provenance);
     document
 }
@@ -152,14 +178,12 @@ pub fn refine(
         &r,
         &Vector3::from(report.translation_m),
         source,
-        json!({
-            "method": "point-to-plane ICP (Huber kernel) on the static background of accumulated frames",
-            "target_generator": target.generator,
-            "target_origin": target.origin,
-            "frames": frames,
-            "voxel_m": VOXEL_M,
-            "icp": report,
-        }),
+        Refinement {
+            frames: Some(frames),
+            voxel_m: Some(VOXEL_M),
+            icp: Some(report.clone()),
+            ..provenance(ICP_METHOD, target, source)
+        },
     );
     document.warnings.push(format!(
         "refined by ICP against another sensor ({:.3} m → {:.3} m RMS, {:.0} % inliers); the pair residuals are those of the pair fit",
@@ -172,6 +196,32 @@ pub fn refine(
         report,
         target_points: tp.len(),
         source_points: sp.len(),
+    })
+}
+
+/// The app's ICP: refines `source` (its capture `source_capture`) against `target` (its
+/// capture `target_capture`) on `frames` frames of each, as [`refine`] does, and gives the
+/// result as the project stores it, registered against the sensor named `against`.
+pub fn refine_sensor(
+    target: &CalibrationDocument,
+    target_capture: &Path,
+    source: &CalibrationDocument,
+    source_capture: &Path,
+    frames: usize,
+    against: &str,
+) -> anyhow::Result<project::Refinement> {
+    let r = refine(target, target_capture, source, source_capture, frames)?;
+    Ok(project::Refinement {
+        ecef_from_lidar: r.document.ecef_from_lidar,
+        against: against.to_string(),
+        method: format!(
+            "point-to-plane ICP (Huber kernel) on the static background of {frames} frames"
+        ),
+        rms_before_m: r.report.rms_before_m,
+        rms_after_m: r.report.rms_after_m,
+        inlier_fraction: r.report.inlier_fraction,
+        iterations: r.report.iterations,
+        converged: r.report.converged,
     })
 }
 
@@ -217,14 +267,12 @@ pub fn refine_key_points(
         &r,
         &tr,
         source,
-        json!({
-            "method": "simplified ICP on key points (dissertation 3.5): nearest neighbours, one rigid fit",
-            "target_generator": target.generator,
-            "target_origin": target.origin,
-            "matched_key_points": matched,
-            "rms_before_m": before,
-            "rms_after_m": after,
-        }),
+        Refinement {
+            matched_key_points: Some(matched),
+            rms_before_m: Some(before),
+            rms_after_m: Some(after),
+            ..provenance(KEY_POINT_METHOD, target, source)
+        },
     );
     document.warnings.push(format!("refined on {matched} key points against another sensor ({before:.3} m → {after:.3} m RMS); the pair residuals are those of the pair fit"));
     Ok((document, matched, before, after))
