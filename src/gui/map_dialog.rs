@@ -3,22 +3,15 @@
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, mpsc};
+use std::sync::Arc;
 
 use eframe::egui;
 use tiepoint_cloud::{OpenOptions, open_path};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
+use tiepoint_workflow::jobs::{Job, Waker};
 use tiepoint_workflow::map_files::map_frames_to_file;
-
-struct Job {
-    done: Arc<AtomicUsize>,
-    cancel: Arc<AtomicBool>,
-    total: usize,
-    result: mpsc::Receiver<Result<String, String>>,
-}
 
 pub struct MapDialog {
     pub open: bool,
@@ -26,7 +19,10 @@ pub struct MapDialog {
     to: usize,
     crs: OutputCrs,
     ext: &'static str,
-    job: Option<Job>,
+    /// The mapping on its worker: progress in frames, cancel, its note or error.
+    job: Option<Job<String>>,
+    /// Frames the running job maps.
+    job_frames: usize,
     status: Option<Result<String, String>>,
 }
 
@@ -39,6 +35,7 @@ impl Default for MapDialog {
             crs: OutputCrs::Wgs84,
             ext: "las",
             job: None,
+            job_frames: 0,
             status: None,
         }
     }
@@ -52,8 +49,8 @@ impl MapDialog {
         capture: Option<(&PathBuf, usize)>,
         project_dir: Option<&PathBuf>,
     ) {
-        if let Some(job) = &self.job {
-            if let Ok(r) = job.result.try_recv() {
+        if let Some(job) = &mut self.job {
+            if let Some(r) = job.poll() {
                 self.status = Some(r);
                 self.job = None;
             } else {
@@ -106,13 +103,13 @@ impl MapDialog {
                         }
                     }
                     Some(job) => {
-                        let done = job.done.load(Ordering::Relaxed);
+                        let (done, total) = (job.progress().0, self.job_frames);
                         ui.add(
-                            egui::ProgressBar::new(done as f32 / job.total.max(1) as f32)
-                                .text(format!("{done} of {} frames", job.total)),
+                            egui::ProgressBar::new(done as f32 / total.max(1) as f32)
+                                .text(format!("{done} of {total} frames")),
                         );
                         if ui.button("Cancel").clicked() {
-                            job.cancel.store(true, Ordering::Relaxed);
+                            job.cancel();
                         }
                     }
                 }
@@ -128,60 +125,38 @@ impl MapDialog {
         out: PathBuf,
         ctx: &egui::Context,
     ) {
-        let (tx, rx) = mpsc::channel();
-        let done = Arc::new(AtomicUsize::new(0));
-        let cancel = Arc::new(AtomicBool::new(false));
         let (doc, range, crs) = (doc.clone(), self.from..self.to, self.crs);
-        let (d, c, ctx) = (done.clone(), cancel.clone(), ctx.clone());
-        let total = range.len();
-        let spawned = std::thread::Builder::new()
-            .name("tiepoint-map-frames".into())
-            .spawn(move || {
-                let run = || -> anyhow::Result<String> {
-                    if let Some(parent) = out.parent() {
-                        std::fs::create_dir_all(parent)?;
-                    }
-                    let options = OpenOptions::default();
-                    let mut source =
-                        open_path(&capture, &options, &mut |_| ControlFlow::Continue(()))?;
-                    let mapper = Mapper::new(&doc, crs);
-                    let start = range.start;
-                    let points = map_frames_to_file(
-                        &mut source,
-                        range,
-                        &options.decode,
-                        &mapper,
-                        &doc,
-                        &out,
-                        &mut |k, _| {
-                            d.store(k + 1 - start, Ordering::Relaxed);
-                            ctx.request_repaint();
-                            if c.load(Ordering::Relaxed) {
-                                ControlFlow::Break(())
-                            } else {
-                                ControlFlow::Continue(())
-                            }
-                        },
-                    )?;
-                    let mut note = format!("{points} points written to {}.", out.display());
-                    for w in source.read_warnings() {
-                        note.push_str(&format!(" Warning: {w}."));
-                    }
-                    Ok(note)
-                };
-                let _ = tx.send(run().map_err(|e| format!("{e:#}.")));
-            });
-        match spawned {
-            Ok(_) => {
-                self.status = None;
-                self.job = Some(Job {
-                    done,
-                    cancel,
-                    total,
-                    result: rx,
-                });
-            }
-            Err(e) => self.status = Some(Err(format!("Cannot start the mapping: {e}."))),
-        }
+        let ctx = ctx.clone();
+        let waker: Waker = Arc::new(move || ctx.request_repaint());
+        let job = Job::spawn("the mapping", waker, move |progress| {
+            let run = || -> anyhow::Result<String> {
+                if let Some(parent) = out.parent() {
+                    std::fs::create_dir_all(parent)?;
+                }
+                let options = OpenOptions::default();
+                let mut source = open_path(&capture, &options, &mut |_| ControlFlow::Continue(()))?;
+                let mapper = Mapper::new(&doc, crs);
+                let (start, total) = (range.start, range.len());
+                let points = map_frames_to_file(
+                    &mut source,
+                    range,
+                    &options.decode,
+                    &mapper,
+                    &doc,
+                    &out,
+                    // Break when the dialog cancelled (or dropped) the job.
+                    &mut |k, _| progress.report(k + 1 - start, total),
+                )?;
+                let mut note = format!("{points} points written to {}.", out.display());
+                for w in source.read_warnings() {
+                    note.push_str(&format!(" Warning: {w}."));
+                }
+                Ok(note)
+            };
+            run().map_err(|e| format!("{e:#}."))
+        });
+        self.status = None;
+        self.job_frames = self.to - self.from;
+        self.job = Some(job);
     }
 }
