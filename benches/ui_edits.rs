@@ -45,8 +45,11 @@ fn project(n: usize) -> Project {
     p
 }
 
-/// The `k`-th edit of the cycle drag, drag, drag, toggle, type.
-fn edit_of(k: usize, n: usize) -> (&'static str, bool, Box<dyn FnOnce(&mut Project)>) {
+/// A change of the project, as the window's edits make them.
+type Change = Box<dyn FnOnce(&mut Project)>;
+
+/// The `k`-th edit of the cycle drag, drag, drag, toggle, type: (step name, merging, change).
+fn edit_of(k: usize, n: usize) -> (&'static str, bool, Change) {
     let i = (k * 7) % n;
     match k % 5 {
         0..=2 => (

@@ -253,22 +253,7 @@ impl App {
         );
         let against = t_sensor.name.clone();
         let job = Job::spawn("the ICP refinement", super::waker(&self.ctx), move |_| {
-            tiepoint_workflow::refine::refine(&target, &tc, &source, &sc, 5)
-                .map(|r| Refinement {
-                    ecef_from_lidar: {
-                        let m = r.document.ecef_from_lidar_matrix();
-                        std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
-                    },
-                    against,
-                    method:
-                        "point-to-plane ICP (Huber kernel) on the static background of 5 frames"
-                            .into(),
-                    rms_before_m: r.report.rms_before_m,
-                    rms_after_m: r.report.rms_after_m,
-                    inlier_fraction: r.report.inlier_fraction,
-                    iterations: r.report.iterations,
-                    converged: r.report.converged,
-                })
+            tiepoint_workflow::refine::refine_sensor(&target, &tc, &source, &sc, 5, &against)
                 .map_err(|e| format!("{e:#}"))
         });
         self.merge.refining = Some((k, job));

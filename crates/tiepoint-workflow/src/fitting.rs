@@ -51,6 +51,10 @@ pub struct SensorInput {
     pub model: Model,
 }
 
+/// A sensor's calibration (boxed: it is large beside the other replies), or why there is
+/// none, as a sentence.
+pub type FitResult = Result<Box<Calibration>, String>;
+
 /// What the worker sends back.
 #[derive(Debug)]
 pub enum FitReply {
@@ -60,8 +64,9 @@ pub enum FitReply {
         generation: u64,
         /// Index of the sensor in the project.
         sensor: usize,
-        /// The calibration, or the reason as a sentence.
-        result: Result<Calibration, String>,
+        /// The calibration (boxed: it is large beside the other replies), or the reason as
+        /// a sentence.
+        result: FitResult,
     },
     /// The active sensor's quality analysis (`None`: too few pairs for one).
     Analysis {
@@ -166,7 +171,7 @@ fn worker(
 ) {
     // What each sensor was last fitted from and its result, so an edit of one sensor (or of
     // something else in the project) refits only what changed.
-    let mut fitted: Vec<Option<(SensorInput, Result<Calibration, String>)>> = Vec::new();
+    let mut fitted: Vec<Option<(SensorInput, FitResult)>> = Vec::new();
     let mut analysed: Option<(SensorInput, Option<Arc<Analysis>>)> = None;
     while let Ok(mut request) = requests.recv() {
         // Settle: the newest of a burst wins.
@@ -211,7 +216,7 @@ fn worker(
                         cancelled = true;
                         break;
                     }
-                    let result = result.map_err(|e| e.to_string());
+                    let result = result.map(Box::new).map_err(|e| e.to_string());
                     fitted[i] = Some((input.clone(), result.clone()));
                     result
                 }

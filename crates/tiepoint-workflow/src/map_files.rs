@@ -436,8 +436,11 @@ impl Sink {
 /// finite number within ±1e10 (with the first such line).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TableMapped {
+    /// Rows mapped and written.
     pub rows: u64,
+    /// Rows left out.
     pub skipped: u64,
+    /// The first left-out row's line number (1-based, the header is line 1).
     pub first_skipped_line: Option<usize>,
 }
 

@@ -142,10 +142,15 @@ fn corrected(
     document
 }
 
+/// A refined calibration and how the registration went.
 pub struct Refined {
+    /// The source's calibration with the correction and its `refinement` record.
     pub document: CalibrationDocument,
+    /// The ICP's figures (RMS before and after, inliers, iterations, convergence).
     pub report: IcpReport,
+    /// Static background points of the target used.
     pub target_points: usize,
+    /// Static background points of the source used.
     pub source_points: usize,
 }
 

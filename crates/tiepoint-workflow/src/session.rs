@@ -460,12 +460,13 @@ impl Session {
             } if generation == self.fits.requested => {
                 if sensor == usize::MAX {
                     // The worker is gone: every fit says so.
+                    let result = result.map(|c| *c);
                     for f in &mut self.fits.per_sensor {
                         *f = result.clone();
                     }
                     self.fits.answered = generation;
                 } else if let Some(slot) = self.fits.per_sensor.get_mut(sensor) {
-                    *slot = result;
+                    *slot = result.map(|c| *c);
                     if sensor == self.active {
                         self.fits.answered = generation;
                         self.index_pair_results();
