@@ -113,46 +113,21 @@ fn site_points(
 #[test]
 fn refinement_corrects_the_second_sensor_and_merging_measures_vehicles_better() {
     let truth = truth();
-    let dir = tempfile::tempdir().unwrap();
-    let ne_path = dir.path().join("ne.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
-        .args(["fit", "--pairs"])
-        .arg(site("ne_survey_pairs.csv"))
-        .arg("-o")
-        .arg(&ne_path)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let ne =
-        CalibrationDocument::from_json(&std::fs::read_to_string(&ne_path).unwrap(), "ne").unwrap();
+    // Through the library the CLI and the app share; `tiepoint refine` itself is checked by
+    // the tests below (key points; no overlap refused).
+    let pairs = read_pairs_csv(&site("ne_survey_pairs.csv")).unwrap();
+    let ne_fit = calibrate(&pairs, &CalibrateOptions::new(Model::Rigid)).unwrap();
+    let ne = CalibrationDocument::new(&ne_fit, &pairs, tiepoint_workflow::GENERATOR);
     let sw = sw_calibration(&truth);
-    let sw_path = dir.path().join("sw.json");
-    std::fs::write(&sw_path, sw.to_json()).unwrap();
     let (pos0, yaw0) = pose_error(&sw, &truth["sensors"][1]);
 
-    let refined_path = dir.path().join("sw_refined.json");
-    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
-        .args(["refine", "--target"])
-        .arg(&ne_path)
-        .arg("--target-capture")
-        .arg(site("ne.pcap"))
-        .arg("--source")
-        .arg(&sw_path)
-        .arg("--source-capture")
-        .arg(site("sw.pcap"))
-        .args(["--frames", "10", "-o"])
-        .arg(&refined_path)
-        .output()
+    let r = tiepoint_workflow::refine::refine(&ne, &site("ne.pcap"), &sw, &site("sw.pcap"), 10)
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    println!(
+        "ICP: RMS {:.3} → {:.3} m, {} iterations",
+        r.report.rms_before_m, r.report.rms_after_m, r.report.iterations
     );
-    println!("{}", String::from_utf8_lossy(&out.stdout));
-    let refined =
-        CalibrationDocument::from_json(&std::fs::read_to_string(&refined_path).unwrap(), "refined")
-            .unwrap();
+    let refined = r.document;
     assert!(refined.refinement.is_some(), "provenance recorded");
     assert_eq!(
         refined
