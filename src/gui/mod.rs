@@ -780,6 +780,11 @@ impl App {
 }
 
 impl eframe::App for App {
+    /// The last autosave lands before the process ends.
+    fn on_exit(&mut self) {
+        let _ = self.session.flush_autosave();
+    }
+
     fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
         let title = self.title();

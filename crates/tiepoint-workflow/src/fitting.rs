@@ -93,6 +93,8 @@ pub struct FitRunner {
     to_worker: Option<Sender<Request>>,
     replies: Receiver<FitReply>,
     latest: Arc<AtomicU64>,
+    /// The worker's end was reported (once, not every poll).
+    gone_reported: bool,
 }
 
 impl FitRunner {
@@ -109,6 +111,7 @@ impl FitRunner {
             to_worker: spawned.ok().map(|_| to_worker),
             replies,
             latest,
+            gone_reported: false,
         }
     }
 
@@ -125,14 +128,16 @@ impl FitRunner {
     }
 
     /// The replies that arrived, oldest first; an error reply when the worker is gone.
-    pub fn poll(&self) -> Vec<FitReply> {
+    pub fn poll(&mut self) -> Vec<FitReply> {
         let mut out = Vec::new();
         loop {
             match self.replies.try_recv() {
                 Ok(r) => out.push(r),
                 Err(TryRecvError::Empty) => break,
                 Err(TryRecvError::Disconnected) => {
-                    out.push(worker_gone(self.latest.load(Ordering::Relaxed)));
+                    if !std::mem::replace(&mut self.gone_reported, true) {
+                        out.push(worker_gone(self.latest.load(Ordering::Relaxed)));
+                    }
                     break;
                 }
             }
@@ -149,6 +154,14 @@ impl FitRunner {
                 Some(worker_gone(self.latest.load(Ordering::Relaxed)))
             }
         }
+    }
+}
+
+impl Drop for FitRunner {
+    /// Whatever the worker is fitting is superseded: it stops at its next step (a session
+    /// replaced while a slow fit runs leaves no thread behind).
+    fn drop(&mut self) {
+        self.latest.store(u64::MAX, Ordering::Relaxed);
     }
 }
 
