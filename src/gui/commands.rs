@@ -50,6 +50,10 @@ pub enum Command {
     ShowShortcuts,
     ShowAbout,
     SetLayout(Layout),
+    /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
+    SetActive(usize),
+    /// Fit the active sensor with this model.
+    SetModel(tiepoint_core::fit::Model),
 }
 
 impl App {
@@ -126,6 +130,20 @@ impl App {
             Command::ShowShortcuts => self.help.shortcuts_open = true,
             Command::ShowAbout => self.help.about_open = true,
             Command::SetLayout(layout) => self.layout = layout,
+            Command::SetActive(i) => {
+                self.session.set_active(i);
+                self.load_sensor(ctx);
+                self.fit_arrived();
+            }
+            Command::SetModel(model) => {
+                let active = self.session.active();
+                self.session
+                    .edit(&format!("model {}", model.as_str()), |p| {
+                        if let Some(s) = p.sensors.get_mut(active) {
+                            s.model = model;
+                        }
+                    });
+            }
         }
     }
 }

@@ -19,7 +19,7 @@ mod live_panel;
 mod map_dialog;
 mod map_view;
 mod merge;
-mod pair_table;
+mod panels;
 mod point_view;
 mod side_panel;
 #[cfg(test)]

@@ -6,7 +6,7 @@ use tiepoint_core::calibrate::Residual;
 use tiepoint_core::pairs::{Pair, Role};
 use tiepoint_workflow::session::Session;
 
-use super::commands::Command;
+use crate::gui::commands::Command;
 
 /// Widest the label column gets before labels are cut (the whole label shows on hover).
 const LABEL_COLUMN_PX: f32 = 110.0;
@@ -127,7 +127,7 @@ impl PairTable {
                 ui.selectable_value(&mut q.role, Role::Fit, "fit");
                 ui.selectable_value(&mut q.role, Role::Check, "check");
             });
-        super::name_widget(
+        crate::gui::name_widget(
             &role.response,
             egui::Role::ComboBox,
             &format!("role of {}", p.id),
@@ -184,7 +184,7 @@ impl PairTable {
                 ui.strong(&p.id);
                 ui.label("label");
                 let r = ui.add(egui::TextEdit::singleline(&mut q.label).desired_width(200.0));
-                super::name_widget(&r, egui::Role::TextInput, &format!("label of {}", p.id));
+                crate::gui::name_widget(&r, egui::Role::TextInput, &format!("label of {}", p.id));
             });
             egui::Grid::new("selected pair").show(ui, |ui| {
                 ui.label("reference");
