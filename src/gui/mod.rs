@@ -8,20 +8,28 @@
 //! and "fitting…" meanwhile). This module holds the window's own state (layout, dialogs,
 //! recent files) and the frame loop.
 //!
-//! `side_panel.rs` draws the fit, the pair table and the guidance; `views.rs` the 3-D view,
-//! the map and pairing between them; `frames.rs` decodes frames on a worker.
+//! Menus, keys and panels do not change anything themselves: they push `commands::Command`s,
+//! carried out once per frame after everything was drawn (`App::apply_commands`).
+//!
+//! `menu.rs` the menu bar and keys; `files.rs` file dialogs and recent files; `status.rs` the
+//! status bar and the close/recover prompts; `side_panel.rs` the sensor choice and the
+//! `panels/` of the session (fit, pair table, guidance, survey); `views.rs` the 3-D view, the
+//! map and pairing between them; `frames.rs` decodes frames on a worker.
 
 mod commands;
 mod export_dialog;
+mod files;
 mod frames;
 mod help;
 mod live_panel;
 mod map_dialog;
 mod map_view;
+mod menu;
 mod merge;
 mod panels;
 mod point_view;
 mod side_panel;
+mod status;
 #[cfg(test)]
 mod tests;
 mod views;
@@ -31,6 +39,7 @@ use std::path::{Path, PathBuf};
 use commands::Command;
 use eframe::egui;
 use export_dialog::ExportDialog;
+use files::{load_recent, remember_recent};
 use frames::{FrameLoader, FrameRequest};
 use map_dialog::MapDialog;
 use map_view::MapView;
@@ -114,37 +123,6 @@ fn find_site() -> Option<PathBuf> {
     ]
     .into_iter()
     .find(|p| p.join("project.json").is_file())
-}
-
-/// Recently opened projects and captures, newest first (`~/.config/tiepoint/recent.json`).
-fn recent_path() -> Option<PathBuf> {
-    std::env::var_os("XDG_CONFIG_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".config")))
-        .map(|c| c.join("tiepoint").join("recent.json"))
-}
-
-fn load_recent() -> Vec<PathBuf> {
-    recent_path()
-        .and_then(|p| std::fs::read_to_string(p).ok())
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default()
-}
-
-fn remember_recent(recent: &mut Vec<PathBuf>, path: &Path) {
-    let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
-    recent.retain(|p| *p != path);
-    recent.insert(0, path);
-    recent.truncate(10);
-    if let Some(file) = recent_path() {
-        let _ = file.parent().map(std::fs::create_dir_all);
-        let _ = tiepoint_core::io::write_atomically(
-            &file,
-            serde_json::to_string_pretty(&recent)
-                .unwrap_or_default()
-                .as_bytes(),
-        );
-    }
 }
 
 /// What a native file dialog was opened for.
@@ -437,344 +415,6 @@ impl App {
                 )));
             }
             Err(e) => self.status = Some(Err(format!("{e}."))),
-        }
-    }
-
-    /// The menu bar: reads the app, asks for what was chosen.
-    fn menu_ui(&self, ui: &mut egui::Ui, out: &mut Vec<Command>) {
-        egui::MenuBar::new().ui(ui, |ui| {
-            ui.menu_button("File", |ui| {
-                if ui.button("Open project…").on_hover_text("Ctrl+O").clicked() {
-                    out.push(Command::Ask(Ask::OpenProject));
-                }
-                if ui.button("Open capture or point cloud…").clicked() {
-                    out.push(Command::Ask(Ask::OpenCapture));
-                }
-                ui.menu_button("Open recent", |ui| {
-                    if self.recent.is_empty() {
-                        ui.label("Nothing yet.");
-                    }
-                    for p in &self.recent {
-                        if ui.button(p.display().to_string()).clicked() {
-                            out.push(Command::Open(p.clone()));
-                        }
-                    }
-                });
-                ui.separator();
-                if ui.button("Save").on_hover_text("Ctrl+S").clicked() {
-                    out.push(Command::Save);
-                }
-                if ui.button("Save as…").clicked() {
-                    out.push(Command::Ask(Ask::SaveAs));
-                }
-                ui.separator();
-                if ui.button("Import GNSS survey (CSV)…").clicked() {
-                    out.push(Command::Ask(Ask::ImportSurvey));
-                }
-                if ui
-                    .button("Export calibration…")
-                    .on_hover_text("Ctrl+E")
-                    .clicked()
-                {
-                    out.push(Command::OpenExport);
-                }
-                if ui
-                    .button("Map frames to the Earth…")
-                    .on_hover_text("Ctrl+M")
-                    .clicked()
-                {
-                    out.push(Command::OpenMapping);
-                }
-                if ui.button("Quality report").clicked() {
-                    out.push(Command::WriteReport);
-                }
-            });
-            ui.menu_button("Edit", |ui| {
-                let undo = self.session.can_undo().map(|w| format!("Undo {w}"));
-                if ui
-                    .add_enabled(
-                        undo.is_some(),
-                        egui::Button::new(undo.unwrap_or("Undo".into())),
-                    )
-                    .on_hover_text("Ctrl+Z")
-                    .clicked()
-                {
-                    out.push(Command::Undo);
-                }
-                let redo = self.session.can_redo().map(|w| format!("Redo {w}"));
-                if ui
-                    .add_enabled(
-                        redo.is_some(),
-                        egui::Button::new(redo.unwrap_or("Redo".into())),
-                    )
-                    .on_hover_text("Ctrl+Shift+Z")
-                    .clicked()
-                {
-                    out.push(Command::Redo);
-                }
-            });
-            ui.menu_button("On site", |ui| {
-                if ui.button("Live sensors (UDP)…").clicked() {
-                    out.push(Command::OpenLive);
-                    ui.close();
-                }
-                if ui.button("GNSS rover…").clicked() {
-                    out.push(Command::OpenRover);
-                    ui.close();
-                }
-            });
-            ui.menu_button("View", |ui| {
-                for (name, key, layout) in [
-                    ("Cloud and map", "Ctrl+1", Layout::Both),
-                    ("3-D view only", "Ctrl+2", Layout::Cloud),
-                    ("Map only", "Ctrl+3", Layout::Map),
-                ] {
-                    if ui
-                        .selectable_label(self.layout == layout, name)
-                        .on_hover_text(key)
-                        .clicked()
-                    {
-                        out.push(Command::SetLayout(layout));
-                        ui.close();
-                    }
-                }
-            });
-            ui.menu_button("Help", |ui| {
-                if ui.button("Keyboard and mouse (F1)").clicked() {
-                    out.push(Command::ShowShortcuts);
-                    ui.close();
-                }
-                if ui.button("About tiepoint").clicked() {
-                    out.push(Command::ShowAbout);
-                    ui.close();
-                }
-            });
-            ui.separator();
-            ui.label(self.title());
-        });
-    }
-
-    /// Opens a native file dialog on its own thread; `poll_dialog` acts on the answer.
-    fn ask(&mut self, what: Ask, ctx: &egui::Context) {
-        if self.asking.is_some() {
-            return;
-        }
-        let job = Job::spawn("the file dialog", waker(ctx), move |_| {
-            let d = rfd::FileDialog::new();
-            Ok(match what {
-                Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
-                Ask::OpenCapture => d
-                    .add_filter(
-                        "captures and point clouds",
-                        &[
-                            "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
-                        ],
-                    )
-                    .pick_file(),
-                Ask::SaveAs => d
-                    .add_filter("tiepoint project", &["json"])
-                    .set_file_name("project.json")
-                    .save_file(),
-                Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
-            })
-        });
-        self.asking = Some((what, job));
-    }
-
-    fn poll_dialog(&mut self, ctx: &egui::Context) {
-        let Some((what, job)) = &mut self.asking else {
-            return;
-        };
-        let what = *what;
-        let answer = match job.poll() {
-            None => return,
-            Some(Ok(a)) => a,
-            Some(Err(e)) => {
-                self.asking = None;
-                self.status = Some(Err(e));
-                return;
-            }
-        };
-        self.asking = None;
-        let Some(path) = answer else {
-            self.status = Some(Ok("No file chosen (without a desktop portal or zenity there is no file dialog: open files by drag and drop, or as `tiepoint FILE`).".into()));
-            return;
-        };
-        match what {
-            Ask::OpenProject => self.open_project(&path, ctx),
-            Ask::OpenCapture => self.open_capture(&path, ctx),
-            Ask::SaveAs => self.save(Some(path)),
-            Ask::ImportSurvey => self.import_survey(&path),
-        }
-    }
-
-    /// Ctrl+S: saves where the project lives, or asks where when it never was saved. The
-    /// bundled sample site stays as shipped: work on it is saved as a new project.
-    fn save_or_ask(&mut self, ctx: &egui::Context) {
-        let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
-        let here = self.session.path().and_then(|p| p.canonicalize().ok());
-        if bundled.is_some() && bundled == here {
-            self.status = Some(Ok(
-                "The sample site stays as shipped: choose where to save your project.".into(),
-            ));
-            self.ask(Ask::SaveAs, ctx);
-        } else if self.session.path().is_some() {
-            self.save(None);
-        } else {
-            self.ask(Ask::SaveAs, ctx);
-        }
-    }
-
-    /// The window's keys, as commands.
-    fn shortcuts(&self, ctx: &egui::Context, out: &mut Vec<Command>) {
-        use egui::Key;
-        let typing = ctx.egui_wants_keyboard_input();
-        let (cmd, shift) = ctx.input(|i| (i.modifiers.command, i.modifiers.shift));
-        let pressed = |k: Key| ctx.input(|i| i.key_pressed(k));
-        if cmd && pressed(Key::Z) && !typing {
-            out.push(if shift { Command::Redo } else { Command::Undo });
-        }
-        if cmd && pressed(Key::Y) && !typing {
-            out.push(Command::Redo);
-        }
-        for (key, command) in [
-            (Key::S, Command::Save),
-            (Key::O, Command::Ask(Ask::OpenProject)),
-            (Key::E, Command::OpenExport),
-            (Key::M, Command::OpenMapping),
-            (Key::Num1, Command::SetLayout(Layout::Both)),
-            (Key::Num2, Command::SetLayout(Layout::Cloud)),
-            (Key::Num3, Command::SetLayout(Layout::Map)),
-        ] {
-            if cmd && pressed(key) {
-                out.push(command);
-            }
-        }
-        if pressed(Key::Escape) {
-            out.push(Command::Cancel);
-        }
-        if !typing
-            && !cmd
-            && let Some(i) = self.session.selected()
-        {
-            if pressed(Key::Space) {
-                out.push(Command::TogglePair(i));
-            }
-            if pressed(Key::Delete) {
-                out.push(Command::DeletePair(i));
-            }
-        }
-    }
-
-    /// Cursor positions in both views and the state of the fit.
-    fn status_bar_ui(&self, ui: &mut egui::Ui) {
-        ui.horizontal(|ui| {
-            match self.view.hover_lidar() {
-                Some(p) => ui.label(format!(
-                    "3-D: x {:.3}  y {:.3}  z {:.3} m",
-                    p[0], p[1], p[2]
-                )),
-                None => ui.label("3-D: —"),
-            };
-            ui.separator();
-            match self.map_view.cursor() {
-                Some((lat, lon)) => ui.label(format!("map: {lat:.7}°, {lon:.7}°")),
-                None => ui.label("map: —"),
-            };
-            ui.separator();
-            let n = self.pairs().iter().filter(|p| p.is_fit()).count();
-            if self.session.fit_pending() {
-                ui.spinner();
-                ui.label(tiepoint_workflow::session::FITTING);
-            }
-            match self.session.fit() {
-                Ok(c) => ui.label(format!(
-                    "fit: {} from {n} pairs · RMSE {:.3} m horizontal{}",
-                    self.model().as_str(),
-                    c.rmse.horizontal,
-                    c.rmse
-                        .vertical
-                        .map_or(String::new(), |v| format!(", {v:.3} m vertical"))
-                )),
-                Err(e) => ui.colored_label(egui::Color32::LIGHT_RED, format!("no fit: {e}")),
-            };
-            if let Some(s) = self.live.status() {
-                ui.separator();
-                ui.label(s);
-            }
-            if let Some(id) = self.session.pairing.awaiting() {
-                ui.separator();
-                ui.colored_label(egui::Color32::YELLOW, format!("waiting for a pick of {id}"));
-            }
-        });
-    }
-
-    /// The prompt before closing with unsaved changes, and the recovery offer.
-    fn dialogs_ui(&mut self, ctx: &egui::Context) {
-        if ctx.input(|i| i.viewport().close_requested())
-            && self.session.is_dirty()
-            && !self.allow_close
-        {
-            ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
-            self.closing = true;
-        }
-        if self.closing {
-            egui::Window::new("Unsaved changes")
-                .collapsible(false)
-                .resizable(false)
-                .anchor(egui::Align2::CENTER_CENTER, [0.0, 0.0])
-                .show(ctx, |ui| {
-                    ui.label(format!(
-                        "Save the changes to {} before closing?",
-                        self.project().name
-                    ));
-                    ui.horizontal(|ui| {
-                        if ui.button("Save").clicked() {
-                            self.save(None);
-                            if !self.session.is_dirty() {
-                                self.allow_close = true;
-                                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-                            }
-                        }
-                        if ui.button("Close without saving").clicked() {
-                            self.allow_close = true;
-                            ctx.send_viewport_cmd(egui::ViewportCommand::Close);
-                        }
-                        if ui.button("Cancel").clicked() {
-                            self.closing = false;
-                        }
-                    });
-                });
-        }
-        let mut choice = None;
-        if let Some((path, recovered)) = &self.session.recovery {
-            egui::Window::new("Recover unsaved work")
-                .collapsible(false)
-                .resizable(false)
-                .anchor(egui::Align2::CENTER_CENTER, [0.0, 0.0])
-                .show(ctx, |ui| {
-                    let pairs: usize = recovered.sensors.iter().map(|s| s.pairs.len()).sum();
-                    ui.label(format!(
-                        "tiepoint did not close normally last time. An autosave newer than the project holds {pairs} pairs ({}).",
-                        path.display()
-                    ));
-                    ui.horizontal(|ui| {
-                        if ui.button("Recover").clicked() {
-                            choice = Some(true);
-                        }
-                        if ui.button("Discard the autosave").clicked() {
-                            choice = Some(false);
-                        }
-                    });
-                });
-        }
-        match choice {
-            Some(true) => {
-                self.session.recover();
-                self.status = Some(Ok("Recovered the autosave; save to keep it.".into()));
-            }
-            Some(false) => self.session.discard_recovery(),
-            None => {}
         }
     }
 }

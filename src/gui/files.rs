@@ -1,0 +1,113 @@
+//! Native file dialogs (on their own thread: they block the one they run on) and where Save
+//! goes; recently opened files (`~/.config/tiepoint/recent.json`).
+
+use std::path::{Path, PathBuf};
+
+use eframe::egui;
+use tiepoint_workflow::jobs::Job;
+
+use super::{App, Ask, find_site, waker};
+
+impl App {
+    /// Opens a native file dialog on its own thread; `poll_dialog` acts on the answer.
+    pub(super) fn ask(&mut self, what: Ask, ctx: &egui::Context) {
+        if self.asking.is_some() {
+            return;
+        }
+        let job = Job::spawn("the file dialog", waker(ctx), move |_| {
+            let d = rfd::FileDialog::new();
+            Ok(match what {
+                Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
+                Ask::OpenCapture => d
+                    .add_filter(
+                        "captures and point clouds",
+                        &[
+                            "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                        ],
+                    )
+                    .pick_file(),
+                Ask::SaveAs => d
+                    .add_filter("tiepoint project", &["json"])
+                    .set_file_name("project.json")
+                    .save_file(),
+                Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
+            })
+        });
+        self.asking = Some((what, job));
+    }
+
+    pub(super) fn poll_dialog(&mut self, ctx: &egui::Context) {
+        let Some((what, job)) = &mut self.asking else {
+            return;
+        };
+        let what = *what;
+        let answer = match job.poll() {
+            None => return,
+            Some(Ok(a)) => a,
+            Some(Err(e)) => {
+                self.asking = None;
+                self.status = Some(Err(e));
+                return;
+            }
+        };
+        self.asking = None;
+        let Some(path) = answer else {
+            self.status = Some(Ok("No file chosen (without a desktop portal or zenity there is no file dialog: open files by drag and drop, or as `tiepoint FILE`).".into()));
+            return;
+        };
+        match what {
+            Ask::OpenProject => self.open_project(&path, ctx),
+            Ask::OpenCapture => self.open_capture(&path, ctx),
+            Ask::SaveAs => self.save(Some(path)),
+            Ask::ImportSurvey => self.import_survey(&path),
+        }
+    }
+
+    /// Ctrl+S: saves where the project lives, or asks where when it never was saved. The
+    /// bundled sample site stays as shipped: work on it is saved as a new project.
+    pub(super) fn save_or_ask(&mut self, ctx: &egui::Context) {
+        let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
+        let here = self.session.path().and_then(|p| p.canonicalize().ok());
+        if bundled.is_some() && bundled == here {
+            self.status = Some(Ok(
+                "The sample site stays as shipped: choose where to save your project.".into(),
+            ));
+            self.ask(Ask::SaveAs, ctx);
+        } else if self.session.path().is_some() {
+            self.save(None);
+        } else {
+            self.ask(Ask::SaveAs, ctx);
+        }
+    }
+}
+
+/// Recently opened projects and captures, newest first (`~/.config/tiepoint/recent.json`).
+fn recent_path() -> Option<PathBuf> {
+    std::env::var_os("XDG_CONFIG_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".config")))
+        .map(|c| c.join("tiepoint").join("recent.json"))
+}
+
+pub(super) fn load_recent() -> Vec<PathBuf> {
+    recent_path()
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default()
+}
+
+pub(super) fn remember_recent(recent: &mut Vec<PathBuf>, path: &Path) {
+    let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    recent.retain(|p| *p != path);
+    recent.insert(0, path);
+    recent.truncate(10);
+    if let Some(file) = recent_path() {
+        let _ = file.parent().map(std::fs::create_dir_all);
+        let _ = tiepoint_core::io::write_atomically(
+            &file,
+            serde_json::to_string_pretty(&recent)
+                .unwrap_or_default()
+                .as_bytes(),
+        );
+    }
+}
