@@ -26,9 +26,11 @@ pub enum Command {
     DeletePair(usize),
     /// Select pair `i` and centre both views on it.
     SelectPair(usize),
-    /// Replace pair `index` of the active sensor; `merging` joins the previous step of the
-    /// same name (typing, dragging).
+    /// Replace pair `index` of sensor `sensor` with `pair` (of the same id); `merging` joins
+    /// the previous step of the same name (typing, dragging). Carried out only if that slot
+    /// still holds that pair (a deletion earlier in the same frame moved it).
     SetPair {
+        sensor: usize,
         index: usize,
         pair: Box<Pair>,
         what: String,
@@ -87,17 +89,18 @@ impl App {
             }
             Command::SelectPair(i) => self.select_pair(i),
             Command::SetPair {
+                sensor,
                 index,
                 pair,
                 what,
                 merging,
             } => {
-                let active = self.session.active();
                 let set = move |p: &mut tiepoint_workflow::project::Project| {
                     if let Some(q) = p
                         .sensors
-                        .get_mut(active)
+                        .get_mut(sensor)
                         .and_then(|s| s.pairs.get_mut(index))
+                        .filter(|q| q.id == pair.id)
                     {
                         *q = *pair;
                     }

@@ -429,14 +429,14 @@ impl App {
                 p.fixes, p.sigma_h_m, p.rejected
             );
             // On site the feature is usually picked next (or was just picked): pair it then.
-            let next = if self.session.pairing.cloud().is_some() {
-                self.session.pair_survey_point(&id);
-                "and paired with the point picked in the 3-D view".to_string()
-            } else {
-                self.session.pair_survey_point(&id);
-                format!(
+            let had_pick = self.session.pairing.cloud().is_some();
+            let said = self.session.await_pick(&id);
+            let next = match (had_pick, said.starts_with("Paired")) {
+                (true, true) => "and paired with the point picked in the 3-D view".to_string(),
+                (true, false) => format!("but not paired: {said}"),
+                _ => format!(
                     "now click its feature in the 3-D view to pair it (Esc: keep {id} for later)"
-                )
+                ),
             };
             self.live.rover_status = Some(Ok(format!("{recorded}, {next}.")));
         }

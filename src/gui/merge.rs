@@ -24,6 +24,9 @@ pub struct Merge {
     pub others: Vec<(usize, FrameLoader)>,
     /// What the shown merge was made of: (sensor, first frame, count) per part.
     pub shown: Vec<(usize, usize, usize)>,
+    /// The placements (`transforms_to_active`) the shown merge was made with: a new fit that
+    /// leaves them as they were (another sensor's, a label's edit) redoes nothing.
+    pub placed_with: Vec<(usize, Matrix4<f64>)>,
     /// A clock-offset estimate running on a worker, for sensor `.0`.
     estimating: Option<(usize, Job<OffsetEstimate>)>,
     /// An ICP refinement running on a worker, for sensor `.0`.

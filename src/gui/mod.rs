@@ -391,8 +391,12 @@ impl App {
     /// What follows a new fit: north in the 3-D view, the merge, where the map looks.
     fn fit_arrived(&mut self) {
         self.view.north_deg = self.north_in_lidar_deg();
-        // A merge made with the old fit is redone.
-        self.merge.shown.clear();
+        // A merge made with other placements is redone (on the UI thread: only when they moved).
+        let placed = self.transforms_to_active();
+        if placed != self.merge.placed_with {
+            self.merge.placed_with = placed;
+            self.merge.shown.clear();
+        }
         if let Ok(c) = self.session.fit() {
             let (lat, lon) = (c.sensor.lat_deg, c.sensor.lon_deg);
             self.map_view.centre_once(lat, lon);

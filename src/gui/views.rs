@@ -400,9 +400,12 @@ impl App {
             match e {
                 MapEvent::Selected(i) => selected = Some(i),
                 MapEvent::Clicked { lat_deg, lon_deg } => {
-                    self.session.pairing.map_clicked(lat_deg, lon_deg);
+                    let stopped = self.session.pairing.map_clicked(lat_deg, lon_deg);
                     self.status = Some(Ok(format!(
-                        "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}",
+                        "Map click at {lat_deg:.7}°, {lon_deg:.7}°{}{}",
+                        stopped.map_or(String::new(), |id| format!(
+                            " ({id} no longer waits for its pick: press its \u{201c}pair\u{201d} again)"
+                        )),
                         if self.session.pairing.cloud().is_some() {
                             "; \u{201c}Add pair from the two clicks\u{201d} makes a pair of it and the cloud pick."
                         } else {
@@ -432,6 +435,7 @@ impl App {
             (q.lat_deg, q.lon_deg) = (lat, lon);
             // One drag is one step: successive moves of the same marker merge.
             self.commands.push(Command::SetPair {
+                sensor: self.session.active(),
                 index: i,
                 what: format!("move {} on the map", q.id),
                 pair: Box::new(q),
@@ -484,7 +488,8 @@ impl App {
                 predicted: None,
             });
         }
-        let picked: Vec<&str> = self.pairs().iter().map(|p| p.id.as_str()).collect();
+        let picked: std::collections::HashSet<&str> =
+            self.pairs().iter().map(|p| p.id.as_str()).collect();
         for (j, s) in self
             .project()
             .survey

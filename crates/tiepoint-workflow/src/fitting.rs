@@ -7,6 +7,7 @@
 //! a result from an older generation is dropped by the receiver.
 
 use std::ops::ControlFlow;
+use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, TryRecvError, channel};
@@ -24,6 +25,10 @@ use crate::jobs::Waker;
 /// How long the worker waits for a newer request before it starts fitting: long enough to
 /// coalesce the edits of one drag frame, short against the 100 ms a user notices.
 pub const SETTLE: Duration = Duration::from_millis(8);
+
+/// What a fit whose solver panicked says (the panic itself goes to stderr).
+const INTERNAL_ERROR: &str =
+    "the fit stopped on an internal error (please report it with the project file)";
 
 /// Random subsets per pair count in the window's sensitivity study (the CLI's default is
 /// larger; the window's is redone after every edit).
@@ -116,15 +121,17 @@ impl FitRunner {
     }
 
     /// Asks for the fits of `sensors` (the active one first); supersedes earlier requests.
-    pub fn request(&self, generation: u64, sensors: Vec<SensorInput>, active: usize) {
+    /// `false` when the worker is gone (nothing will answer).
+    pub fn request(&self, generation: u64, sensors: Vec<SensorInput>, active: usize) -> bool {
         self.latest.store(generation, Ordering::Relaxed);
-        if let Some(tx) = &self.to_worker {
-            let _ = tx.send(Request {
+        self.to_worker.as_ref().is_some_and(|tx| {
+            tx.send(Request {
                 generation,
                 sensors,
                 active,
-            });
-        }
+            })
+            .is_ok()
+        })
     }
 
     /// The replies that arrived, oldest first; an error reply when the worker is gone.
@@ -165,7 +172,8 @@ impl Drop for FitRunner {
     }
 }
 
-fn worker_gone(generation: u64) -> FitReply {
+/// The reply that stands for every fit when the worker is gone.
+pub fn worker_gone(generation: u64) -> FitReply {
     FitReply::Fit {
         generation,
         sensor: usize::MAX,
@@ -224,12 +232,18 @@ fn worker(
                             ControlFlow::Continue(())
                         }
                     };
-                    let result = fit(&input.pairs, &options, &mut progress);
-                    if matches!(result, Err(CalibrateError::Cancelled)) || superseded() {
+                    // A solver that panics on some input fails that fit, not the worker.
+                    let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                        fit(&input.pairs, &options, &mut progress)
+                    }));
+                    if matches!(result, Ok(Err(CalibrateError::Cancelled))) || superseded() {
                         cancelled = true;
                         break;
                     }
-                    let result = result.map(Box::new).map_err(|e| e.to_string());
+                    let result = match result {
+                        Ok(r) => r.map(Box::new).map_err(|e| e.to_string()),
+                        Err(_) => Err(INTERNAL_ERROR.to_string()),
+                    };
                     fitted[i] = Some((input.clone(), result.clone()));
                     result
                 }
@@ -250,24 +264,26 @@ fn worker(
             _ if fitted[active].as_ref().is_none_or(|(_, r)| r.is_err()) => None,
             _ => {
                 let options = CalibrateOptions::new(input.model);
-                let a = analyze_with_progress(
-                    &input.pairs,
-                    &options,
-                    WINDOW_DRAWS,
-                    crate::GENERATOR,
-                    Vec::new(),
-                    &mut |_, _, _| {
-                        if superseded() {
-                            ControlFlow::Break(())
-                        } else {
-                            ControlFlow::Continue(())
-                        }
-                    },
-                );
+                let a = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    analyze_with_progress(
+                        &input.pairs,
+                        &options,
+                        WINDOW_DRAWS,
+                        crate::GENERATOR,
+                        Vec::new(),
+                        &mut |_, _, _| {
+                            if superseded() {
+                                ControlFlow::Break(())
+                            } else {
+                                ControlFlow::Continue(())
+                            }
+                        },
+                    )
+                }));
                 if superseded() {
                     continue;
                 }
-                let a = a.ok().map(Arc::new);
+                let a = a.ok().and_then(Result::ok).map(Arc::new);
                 analysed = Some((input.clone(), a.clone()));
                 a
             }

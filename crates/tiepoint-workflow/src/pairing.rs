@@ -101,8 +101,10 @@ impl Pairing {
         }
     }
 
-    /// A place was clicked on the map (a survey point waiting for a pick gives way to it).
-    pub fn map_clicked(&mut self, lat_deg: f64, lon_deg: f64) {
+    /// A place was clicked on the map. A survey point waiting for a pick gives way to it:
+    /// its id is returned so the window can say so.
+    pub fn map_clicked(&mut self, lat_deg: f64, lon_deg: f64) -> Option<String> {
+        let stopped = self.awaiting().map(str::to_string);
         *self = match self.cloud() {
             Some(at) => Self::Both {
                 at,
@@ -111,15 +113,26 @@ impl Pairing {
             },
             None => Self::Map { lat_deg, lon_deg },
         };
+        stopped
     }
 
-    /// Takes the cloud pick (used by a pair), keeping nothing else.
+    /// Takes the cloud pick (used by a pair); a map click waiting beside it stays.
     pub fn take_cloud(&mut self) -> Option<[f64; 3]> {
-        let at = self.cloud();
-        if at.is_some() {
-            *self = Self::Idle;
+        match std::mem::take(self) {
+            Self::Cloud(at) => Some(at),
+            Self::Both {
+                at,
+                lat_deg,
+                lon_deg,
+            } => {
+                *self = Self::Map { lat_deg, lon_deg };
+                Some(at)
+            }
+            other => {
+                *self = other;
+                None
+            }
         }
-        at
     }
 
     /// Esc: drops whatever was pending.
@@ -161,6 +174,15 @@ mod tests {
         let mut p = Pairing::AwaitingPick("R1".into());
         assert_eq!(p.picked([0.0; 3]), AfterPick::CompletesSurvey("R1".into()));
         assert_eq!(p, Pairing::Idle);
+    }
+
+    #[test]
+    fn a_map_click_says_which_survey_point_stopped_waiting_and_a_used_pick_leaves_the_click() {
+        let mut p = Pairing::AwaitingPick("R3".into());
+        assert_eq!(p.map_clicked(1.0, 2.0).as_deref(), Some("R3"));
+        p.picked([1.0; 3]);
+        assert_eq!(p.take_cloud(), Some([1.0; 3]));
+        assert_eq!(p.map(), Some((1.0, 2.0)), "the map click stays");
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! blocks on work that grows with the data (fits run on the [`FitRunner`], autosaves on
 //! their own worker).
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
@@ -64,8 +65,9 @@ struct Fits {
     /// Bumped when a result arrives (views cache what depends on the fit by it).
     shown: u64,
     per_sensor: Vec<Result<Calibration, String>>,
-    /// Where each pair's result is in the active sensor's fit (`pair_result`).
-    by_pair: Vec<Option<usize>>,
+    /// Where each pair's result is in the active sensor's fit, by pair id (`pair_result`):
+    /// by id, not index, so a deletion before the new fit arrives shifts nothing.
+    by_id: HashMap<String, usize>,
     analysis: Option<Arc<Analysis>>,
     analysis_answered: u64,
     /// The active sensor's calibration document, made once per arriving fit (the export
@@ -97,7 +99,7 @@ impl Session {
                 answered: 0,
                 shown: 0,
                 per_sensor: Vec::new(),
-                by_pair: Vec::new(),
+                by_id: HashMap::new(),
                 analysis: None,
                 analysis_answered: 0,
                 document: None,
@@ -171,6 +173,10 @@ impl Session {
             self.active = i;
             self.selected = None;
             self.pairing.clear();
+            // Its fit is there already; its analysis is not: nothing of the other sensor's
+            // stays on show.
+            self.index_pair_results();
+            self.fits.analysis = None;
             self.refit();
         }
     }
@@ -348,6 +354,18 @@ impl Session {
         }
     }
 
+    /// Surveyed point `id` waits for the next pick in the 3-D view (the rover's new point),
+    /// or pairs with the pick already made. Returns the status message.
+    pub fn await_pick(&mut self, id: &str) -> String {
+        if self.pairing.cloud().is_some() {
+            return self
+                .pair_with_survey(id)
+                .unwrap_or_else(|| format!("{id} is not in the survey."));
+        }
+        self.pairing = Pairing::AwaitingPick(id.to_string());
+        format!("Now click {id} in the 3-D view.")
+    }
+
     /// Pairs surveyed point `id` with the pending cloud pick.
     fn pair_with_survey(&mut self, id: &str) -> Option<String> {
         let mut pair = self.project.survey.iter().find(|s| s.id == id).cloned()?;
@@ -437,8 +455,13 @@ impl Session {
         self.fits
             .per_sensor
             .resize_with(self.project.sensors.len(), || Err(FITTING.into()));
-        self.runner
-            .request(self.fits.requested, sensors, self.active);
+        if !self
+            .runner
+            .request(self.fits.requested, sensors, self.active)
+        {
+            let gone = crate::fitting::worker_gone(self.fits.requested);
+            self.take(gone, &mut Polled::default());
+        }
     }
 
     /// Takes what the workers sent; call once per frame.
@@ -459,21 +482,21 @@ impl Session {
                 result,
             } if generation == self.fits.requested => {
                 if sensor == usize::MAX {
-                    // The worker is gone: every fit says so.
+                    // The worker is gone: every fit says so, and nothing stays pending.
                     let result = result.map(|c| *c);
                     for f in &mut self.fits.per_sensor {
                         *f = result.clone();
                     }
                     self.fits.answered = generation;
+                    self.fits.analysis_answered = generation;
+                    self.fits.analysis = None;
+                    self.index_pair_results();
                 } else if let Some(slot) = self.fits.per_sensor.get_mut(sensor) {
                     *slot = result.map(|c| *c);
                     if sensor == self.active {
                         self.fits.answered = generation;
-                        self.index_pair_results();
                         // The pairs are the fitted ones: no edit came after this request.
-                        self.fits.document = self.fits.per_sensor[sensor].as_ref().ok().map(|c| {
-                            Arc::new(CalibrationDocument::new(c, self.pairs(), crate::GENERATOR))
-                        });
+                        self.index_pair_results();
                     }
                 }
                 self.fits.shown += 1;
@@ -497,17 +520,25 @@ impl Session {
         }
     }
 
+    /// After the active sensor's fit arrived or the active sensor changed: the results by
+    /// pair id, and the calibration document (both from the pairs the fit was made of).
     fn index_pair_results(&mut self) {
-        let n = self.pairs().len();
-        let mut by_pair = vec![None; n];
-        if let Some(Ok(c)) = self.fits.per_sensor.get(self.active) {
+        let mut by_id = HashMap::new();
+        let fit = self
+            .fits
+            .per_sensor
+            .get(self.active)
+            .and_then(|r| r.as_ref().ok());
+        if let Some(c) = fit {
             for (k, r) in c.pairs.iter().enumerate() {
-                if let Some(slot) = by_pair.get_mut(r.index) {
-                    *slot = Some(k);
+                if let Some(p) = self.pairs().get(r.index) {
+                    by_id.entry(p.id.clone()).or_insert(k);
                 }
             }
         }
-        self.fits.by_pair = by_pair;
+        self.fits.document =
+            fit.map(|c| Arc::new(CalibrationDocument::new(c, self.pairs(), crate::GENERATOR)));
+        self.fits.by_id = by_id;
     }
 
     /// The active sensor's fit (the last one that arrived), or why there is none.
@@ -526,7 +557,7 @@ impl Session {
 
     /// The fit's result for pair `i` of the active sensor (in O(1)).
     pub fn pair_result(&self, i: usize) -> Option<&tiepoint_core::calibrate::PairResult> {
-        let k = (*self.fits.by_pair.get(i)?)?;
+        let k = *self.fits.by_id.get(&self.pairs().get(i)?.id)?;
         self.fit().as_ref().ok()?.pairs.get(k)
     }
 

@@ -211,3 +211,70 @@ fn autosave_is_written_off_the_callers_thread_and_a_save_replaces_it() {
     assert!(!auto.exists(), "the save replaces the autosave");
     assert!(Project::open(&path).unwrap().sensors[0].pairs[0].label == "pole");
 }
+
+#[test]
+fn results_follow_pair_ids_while_a_deletion_is_being_refitted() {
+    let calls = Arc::new(AtomicUsize::new(0));
+    let hang = Arc::new(AtomicBool::new(false));
+    let (c, h) = (Arc::clone(&calls), Arc::clone(&hang));
+    let fit: FitFn = Arc::new(move |pairs, options, progress| {
+        c.fetch_add(1, Ordering::Relaxed);
+        while h.load(Ordering::Relaxed) {
+            if progress(0, 1).is_break() {
+                return Err(CalibrateError::Cancelled);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        calibrate_with_progress(pairs, options, progress)
+    });
+    let mut s = Session::with_fit(project(&[10]), None, fit, no_waker());
+    assert!(s.wait_for_fit(true, WAIT));
+    let p6 = s.pair_result(6).unwrap().residual;
+    // The refit of the deletion hangs: the old fit is still shown, by id.
+    hang.store(true, Ordering::Relaxed);
+    s.delete_pair(5);
+    s.poll();
+    assert!(s.fit_pending());
+    assert_eq!(s.pairs()[5].id, "P6");
+    assert_eq!(
+        s.pair_result(5).unwrap().residual,
+        p6,
+        "P6's own residual, not P5's"
+    );
+    hang.store(false, Ordering::Relaxed);
+    assert!(s.wait_for_fit(true, WAIT));
+}
+
+#[test]
+fn switching_sensors_shows_nothing_of_the_other_one() {
+    let mut p = project(&[8, 12]);
+    p.sensors[1].pairs.truncate(2); // too few for a fit
+    let mut s = Session::new(p, None, no_waker());
+    assert!(s.wait_for_fit(true, WAIT));
+    assert!(s.document().is_some() && s.analysis().is_some());
+    s.set_active(1);
+    assert!(s.fit().is_err());
+    assert!(s.document().is_none(), "no document of the other sensor");
+    assert!(s.analysis().is_none(), "no analysis of the other sensor");
+    assert!(s.pair_result(0).is_none());
+    assert!(s.wait_for_fit(true, WAIT));
+    s.set_active(0);
+    assert!(s.document().is_some(), "its own fit is there at once");
+}
+
+#[test]
+fn a_solver_that_panics_fails_that_fit_and_the_worker_goes_on() {
+    let fit: FitFn = Arc::new(|pairs, options, progress| {
+        if pairs.len() == 7 {
+            panic!("a solver bug");
+        }
+        calibrate_with_progress(pairs, options, progress)
+    });
+    let mut s = Session::with_fit(project(&[7]), None, fit, no_waker());
+    assert!(s.wait_for_fit(true, WAIT), "nothing stays pending");
+    let e = s.fit().as_ref().err().cloned().unwrap_or_default();
+    assert!(e.contains("internal error"), "{e}");
+    s.edit("add", |p| p.sensors[0].pairs.push(pairs(8).pop().unwrap()));
+    assert!(s.wait_for_fit(true, WAIT));
+    assert!(s.fit().is_ok(), "the worker is still there");
+}

@@ -88,12 +88,14 @@ pub fn residual_plot_ui(ui: &mut egui::Ui, session: &Session) {
     if cal.pairs.is_empty() {
         return;
     }
-    let rows: Vec<(String, f64, Option<f64>, bool)> = cal
-        .pairs
+    // By pair, through the session's id lookup: the fit shown may be older than the pairs
+    // (it runs on a worker), and a deletion must not shift the bars onto other pairs.
+    let rows: Vec<(String, f64, Option<f64>, bool)> = session
+        .pairs()
         .iter()
-        // The fit shown may be a frame older than the pairs (it runs on a worker).
-        .filter_map(|r| {
-            let p = session.pairs().get(r.index)?;
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let r = session.pair_result(i)?;
             Some((
                 p.id.clone(),
                 r.residual.offset_m(),

@@ -167,6 +167,7 @@ impl PairTable {
                 "change role"
             };
             out.push(Command::SetPair {
+                sensor: session.active(),
                 index: i,
                 pair: Box::new(q),
                 what: what.into(),
@@ -250,6 +251,7 @@ impl PairTable {
         });
         if q != *p {
             out.push(Command::SetPair {
+                sensor: session.active(),
                 index: i,
                 what: format!("edit {}", q.id),
                 pair: Box::new(q),

@@ -8,7 +8,8 @@ use tiepoint_workflow::session::Session;
 use crate::gui::commands::Command;
 
 pub fn survey_ui(ui: &mut egui::Ui, session: &Session, out: &mut Vec<Command>) {
-    let picked: Vec<&str> = session.pairs().iter().map(|p| p.id.as_str()).collect();
+    let picked: std::collections::HashSet<&str> =
+        session.pairs().iter().map(|p| p.id.as_str()).collect();
     let waiting: Vec<Pair> = session
         .project()
         .survey
