@@ -2,6 +2,7 @@
 //! or into the project's `exports/` folder when no dialog is available).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use eframe::egui;
 use tiepoint_core::calibration::CalibrationDocument;
@@ -13,6 +14,9 @@ pub struct ExportDialog {
     pub open: bool,
     format: ExportFormat,
     preview: Vec<ExportFile>,
+    /// What `preview` was made from (held, so the document cannot be replaced by another at
+    /// the same address): it is remade only when the fit or the format changes.
+    preview_of: Option<(Arc<CalibrationDocument>, ExportFormat)>,
     status: Option<Result<String, String>>,
     /// The native file dialog, open on its own thread (it blocks until it closes), with the
     /// format whose files are to be written where it points.
@@ -25,6 +29,7 @@ impl Default for ExportDialog {
             open: false,
             format: ExportFormat::Pdal,
             preview: Vec::new(),
+            preview_of: None,
             status: None,
             picking: None,
         }
@@ -54,7 +59,7 @@ impl ExportDialog {
     pub fn ui(
         &mut self,
         ctx: &egui::Context,
-        doc: Option<&CalibrationDocument>,
+        doc: Option<&Arc<CalibrationDocument>>,
         project_dir: Option<&Path>,
     ) {
         if let Some((format, job)) = &mut self.picking
@@ -87,8 +92,15 @@ impl ExportDialog {
                             }
                         });
                 });
-                // The preview is the file itself, rebuilt every frame from the current fit.
-                self.preview = export(doc, self.format);
+                // The preview is the file itself, from the current fit.
+                let current = self
+                    .preview_of
+                    .as_ref()
+                    .is_some_and(|(d, f)| Arc::ptr_eq(d, doc) && *f == self.format);
+                if !current {
+                    self.preview = export(doc, self.format);
+                    self.preview_of = Some((Arc::clone(doc), self.format));
+                }
                 egui::ScrollArea::vertical()
                     .max_height(380.0)
                     .show(ui, |ui| {
