@@ -4,14 +4,17 @@
 //! sensor with 13), then makes 200 edits each — drag a marker (one merged step per frame),
 //! toggle a pair, type a label character — each as the window does: `Session::edit` /
 //! `edit_merging`, then `Session::poll` in the same frame. It prints, per size:
-//! - the time the UI thread spends per edit (median and worst), and
+//! - the time the UI thread spends per edit (median and worst): the edit and its frame's
+//!   poll, and every later frame's poll until the analysis arrived (taking a fit in — its
+//!   results by pair and its calibration document — is UI-thread work too), and
 //! - the time until the refreshed fit (fit + leave-one-out of the active sensor) arrives,
 //!   and until the quality analysis arrives (median and worst), edits spaced a frame apart;
 //! - as the baseline in the same run, the synchronous path the window took before the
 //!   session (history edit, the fits of every sensor, the analysis and the autosave, all on
 //!   the UI thread): the same edits, its median and worst per edit.
 //!
-//! The last lines are `UI_EDIT_WORST_MS <pairs> <ms>` for each size. Timings are reported,
+//! The last lines are `UI_EDIT_WORST_MS <pairs> <ms>` for each size (the worst UI-thread
+//! frame of an edit: its own or the one taking its fit in). Timings are reported,
 //! never asserted.
 
 use std::path::PathBuf;
@@ -89,12 +92,14 @@ fn stats(mut v: Vec<Duration>) -> Stats {
     }
 }
 
-/// The session path: per edit, the UI thread's time, then (frames later) the arrivals.
-fn session_run(n: usize, autosave_dir: &std::path::Path) -> (Stats, Stats, Stats) {
+/// The session path, per edit: the UI thread's time in the edit's frame, its longest later
+/// frame (taking the fit in), and when the fit and the analysis arrived.
+fn session_run(n: usize, autosave_dir: &std::path::Path) -> [Stats; 4] {
     let path = autosave_dir.join(format!("bench-{n}.json"));
     let mut s = Session::new(project(n), Some(path), Arc::new(|| {}));
     s.wait_for_fit(true, Duration::from_secs(600));
-    let (mut ui, mut fit, mut analysis) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut ui, mut taking, mut fit, mut analysis) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..EDITS {
         let (what, merging, f) = edit_of(k, n);
         let t0 = Instant::now();
@@ -107,9 +112,11 @@ fn session_run(n: usize, autosave_dir: &std::path::Path) -> (Stats, Stats, Stats
         ui.push(t0.elapsed());
         // The frames that follow: the fit arrives, then the analysis.
         let mut fit_at = None;
+        let mut longest = Duration::ZERO;
         loop {
             let frame = Instant::now();
             s.poll();
+            longest = longest.max(frame.elapsed());
             if fit_at.is_none() && !s.fit_pending() {
                 fit_at = Some(t0.elapsed());
             }
@@ -124,8 +131,9 @@ fn session_run(n: usize, autosave_dir: &std::path::Path) -> (Stats, Stats, Stats
         }
         fit.push(fit_at.unwrap_or_else(|| t0.elapsed()));
         analysis.push(t0.elapsed());
+        taking.push(longest);
     }
-    (stats(ui), stats(fit), stats(analysis))
+    [stats(ui), stats(taking), stats(fit), stats(analysis)]
 }
 
 /// The path before the session: everything on the UI thread, per edit.
@@ -176,15 +184,18 @@ fn main() {
     };
     let mut worst = Vec::new();
     for &n in &sizes {
-        let (ui, fit, analysis) = session_run(n, &dir);
+        let [ui, taking, fit, analysis] = session_run(n, &dir);
         let before = synchronous_run(n, &dir);
         println!(
             "{n:>4} pairs, {EDITS} edits: UI thread per edit median {:.3} ms, worst {:.3} ms \
+             | taking the fit in median {:.3} ms, worst {:.3} ms \
              | fit + leave-one-out arrives median {:.1} ms, worst {:.1} ms \
              | analysis arrives median {:.1} ms, worst {:.1} ms \
              | before (all on the UI thread) median {:.1} ms, worst {:.1} ms",
             ui.median_ms,
             ui.worst_ms,
+            taking.median_ms,
+            taking.worst_ms,
             fit.median_ms,
             fit.worst_ms,
             analysis.median_ms,
@@ -192,7 +203,7 @@ fn main() {
             before.median_ms,
             before.worst_ms,
         );
-        worst.push((n, ui.worst_ms));
+        worst.push((n, ui.worst_ms.max(taking.worst_ms)));
     }
     let _ = std::fs::remove_dir_all(PathBuf::from(&dir));
     for (n, ms) in worst {
