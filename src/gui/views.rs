@@ -268,13 +268,7 @@ impl App {
             .enumerate()
             .filter_map(|(i, p)| {
                 let at = p.point_in_lidar?;
-                let result = self.session.pair_result(i);
-                let colour = match (p.enabled, p.role, result.is_some_and(|r| r.outlier)) {
-                    (false, _, _) => Color32::GRAY,
-                    (_, _, true) => Color32::from_rgb(255, 80, 80),
-                    (_, tiepoint_core::pairs::Role::Check, _) => Color32::from_rgb(90, 170, 255),
-                    _ => Color32::from_rgb(80, 230, 120),
-                };
+                let colour = self.pair_colour(i, p);
                 let reference = fit.zip(lidar_from_ecef).map(|(c, inv)| {
                     // A reference without a height lands at the height the fit gives the point.
                     let h = p.h_m.unwrap_or_else(|| {
@@ -446,22 +440,28 @@ impl App {
 
     /// The pairs' references (coloured by state, with where their LiDAR points land) and the
     /// surveyed points still to pick (grey).
+    /// A pair's marker colour in both views: off grey, outlier red, check blue, fit green;
+    /// not yet picked grey.
+    fn pair_colour(&self, i: usize, p: &tiepoint_core::pairs::Pair) -> eframe::egui::Color32 {
+        use eframe::egui::Color32;
+        let outlier = self.session.pair_result(i).is_some_and(|r| r.outlier);
+        match (p.is_paired() && p.enabled, p.role, outlier) {
+            (false, _, _) => Color32::GRAY,
+            (_, _, true) => Color32::from_rgb(255, 80, 80),
+            (_, tiepoint_core::pairs::Role::Check, _) => Color32::from_rgb(90, 170, 255),
+            _ => Color32::from_rgb(80, 230, 120),
+        }
+    }
+
     pub(super) fn map_markers(&self) -> Vec<MapMarker> {
         use eframe::egui::Color32;
         let fit = self.session.fit().as_ref().ok();
-        let colours: Vec<Color32> = self.markers().iter().map(|m| m.colour).collect();
-        let mut k = 0;
         let mut out: Vec<MapMarker> = self
             .pairs()
             .iter()
             .enumerate()
             .map(|(i, p)| {
-                let colour = if p.point_in_lidar.is_some() {
-                    k += 1;
-                    colours.get(k - 1).copied().unwrap_or(Color32::GRAY)
-                } else {
-                    Color32::GRAY
-                };
+                let colour = self.pair_colour(i, p);
                 MapMarker {
                     id: map_view::MarkerId::Pair(i),
                     lat_deg: p.lat_deg,
