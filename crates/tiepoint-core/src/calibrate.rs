@@ -550,18 +550,22 @@ fn leave_one_out(
         if progress(k, fit_idx.len()).is_break() {
             return Err(CalibrateError::Cancelled);
         }
-        let others: Vec<Observation> = fit_obs
-            .iter()
-            .enumerate()
-            .filter(|&(j, _)| j != k)
-            .map(|(_, o)| *o)
-            .collect();
+        let others = all_but(fit_obs, k);
         match (fit::solve(model, &others, solve_options), slot[i], obs[i]) {
             (Ok(t), Some(k), Some(o)) => results[k].loo_residual = Some(residual_of(&t, &o)),
             _ => failures += 1,
         }
     }
     Ok(failures)
+}
+
+/// Every observation but the `k`-th (leave-one-out, and naming the pair that breaks a fit).
+fn all_but(obs: &[Observation], k: usize) -> Vec<Observation> {
+    obs.iter()
+        .enumerate()
+        .filter(|&(j, _)| j != k)
+        .map(|(_, o)| *o)
+        .collect()
 }
 
 /// When the fit itself fails (no convergence, not finite), the pair whose removal lets the
@@ -587,12 +591,7 @@ fn name_breaking_pair(
     }
     let mut best: Option<(usize, f64)> = None;
     for k in 0..fit_obs.len() {
-        let others: Vec<Observation> = fit_obs
-            .iter()
-            .enumerate()
-            .filter(|&(j, _)| j != k)
-            .map(|(_, o)| *o)
-            .collect();
+        let others = all_but(fit_obs, k);
         let Ok(t) = fit::solve(model, &others, options) else {
             continue;
         };

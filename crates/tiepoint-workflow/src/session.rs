@@ -340,18 +340,11 @@ impl Session {
     /// The *pair* button beside surveyed point `id`: pairs it with the pending pick, or
     /// waits for the next one (pressed again: stops waiting). Returns the status message.
     pub fn pair_survey_point(&mut self, id: &str) -> String {
-        if self.pairing.cloud().is_some() {
-            return self
-                .pair_with_survey(id)
-                .unwrap_or_else(|| format!("{id} is not in the survey."));
-        }
-        if self.pairing.awaiting() == Some(id) {
+        if self.pairing.cloud().is_none() && self.pairing.awaiting() == Some(id) {
             self.pairing.clear();
-            format!("Stopped waiting for a pick of {id}.")
-        } else {
-            self.pairing = Pairing::AwaitingPick(id.to_string());
-            format!("Now click {id} in the 3-D view.")
+            return format!("Stopped waiting for a pick of {id}.");
         }
+        self.await_pick(id)
     }
 
     /// Surveyed point `id` waits for the next pick in the 3-D view (the rover's new point),
