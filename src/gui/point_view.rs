@@ -780,6 +780,22 @@ struct ViewGpu {
     /// The generation of the points in `points`.
     points_generation: Option<u64>,
     lines: (u64, GpuLines),
+    /// What the targets hold: drawn again only when this changes. A repaint for anything
+    /// else (hover, a spinner, another panel) only composites, which on a software renderer
+    /// is the difference between a few milliseconds and a point pass of some 100 ms.
+    drawn: Option<Drawn>,
+}
+
+/// The inputs of the last point pass into a view's targets.
+#[derive(PartialEq)]
+struct Drawn {
+    points: Option<u64>,
+    lines: u64,
+    camera: Camera,
+    style: PointStyle,
+    pixels_per_point: f32,
+    size_px: [u32; 2],
+    origin_px: [f32; 2],
 }
 
 fn ensure_resources(render_state: &egui_wgpu::RenderState) {
@@ -825,7 +841,20 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
                 res.renderer.upload_lines(device, &self.lines.1),
             );
         }
+        let drawn = Drawn {
+            points: view.points_generation,
+            lines: view.lines.0,
+            camera: self.camera.clone(),
+            style: self.style.clone(),
+            pixels_per_point: self.pixels_per_point,
+            size_px: self.size_px,
+            origin_px: self.origin_px,
+        };
+        if view.drawn.as_ref() == Some(&drawn) {
+            return Vec::new();
+        }
         if let Some(targets) = &view.targets {
+            view.drawn = Some(drawn);
             res.renderer.render(
                 queue,
                 encoder,

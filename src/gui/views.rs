@@ -102,7 +102,14 @@ impl App {
                 self.last_step = now;
                 self.frame = (self.frame + 1) % loader.frames;
             }
-            ctx.request_repaint_after(std::time::Duration::from_secs_f64(period / 2.0));
+            // Woken at the next step (a frame still loading wakes it when it arrives): no
+            // repaint between steps, each of which costs a composite on a software renderer.
+            let due_in = self.last_step + period - now;
+            if due_in > 0.0 {
+                ctx.request_repaint_after(std::time::Duration::from_secs_f64(due_in));
+            } else if !loader.busy() {
+                ctx.request_repaint();
+            }
         }
         let request = FrameRequest {
             first: self.frame,

@@ -1,0 +1,126 @@
+//! The process's memory while one view is drawn again and again offscreen, on a CPU adapter
+//! (issue 24, item 10: the app's RSS grows while a capture plays on lavapipe).
+//!
+//! ```text
+//! cargo run --release -p tiepoint-render --example software_memory
+//! POINTS=50000 DRAWS=1500 ONLY_POINTS=1 cargo run --release -p tiepoint-render --example software_memory
+//! ```
+//!
+//! `POINTS` (100 000), `DRAWS` (400), `SIZE` (point size, px), `NO_EDL=1`, `ONLY_POINTS=1` (the
+//! point pass without the composite). What it showed on Debian 12's Mesa 22.3 (llvmpipe through
+//! lavapipe, 2 cores, 900 × 700 px), none of it levelling off:
+//!
+//! | draws | points | passes | RSS |
+//! |---|---|---|---|
+//! | 300 | 100 000 | point pass and composite | 89 → 537 MB (1.5 MB a draw) |
+//! | 300 | 100 000 | point pass | 89 → 261 MB (0.57 MB a draw) |
+//! | 600 | 50 000 | point pass | 89 → 318 MB (0.38 MB a draw) |
+//!
+//! Points whose vertex shader reads no storage buffer levelled off at 125 MB (50 000 points);
+//! the same points drawn in several passes grew faster; a composite that only copies its input
+//! added nothing. heaptrack puts the growth in one allocation site without a module (code the
+//! driver generates at run time), and an egui window that only repaints does not grow.
+
+use tiepoint_render::offscreen::{AdapterChoice, Offscreen};
+use tiepoint_render::points::pack_attributes;
+use tiepoint_render::{Camera, GpuLines, PackedPoints, PointStyle};
+
+fn rss_mb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .unwrap_or(0)
+        / 1024
+}
+
+fn env<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() {
+    let gpu = match Offscreen::new(AdapterChoice::Cpu) {
+        Ok(gpu) => gpu,
+        Err(e) => {
+            eprintln!("software_memory: {e}");
+            std::process::exit(1);
+        }
+    };
+    let count: u32 = env("POINTS", 100_000);
+    let draws: usize = env("DRAWS", 400);
+    // A ring of walls around the sensor, as a roadside frame looks from above.
+    let points = (0..count)
+        .map(|i| {
+            let a = i as f32 * 0.001;
+            let r = 5.0 + (i % 97) as f32 * 0.3;
+            let attributes = pack_attributes(50.0, Some((i % 32) as u16), 0, 0, false);
+            [
+                r * a.cos(),
+                r * a.sin(),
+                (i % 13) as f32 * 0.2,
+                f32::from_bits(attributes),
+            ]
+        })
+        .collect();
+    let mut packed = PackedPoints::from_points(points);
+    packed.sensors = vec![[0.0; 3]; 4];
+    let uploaded = gpu.renderer.upload_points(&gpu.device, &packed);
+    let size = [900, 700];
+    let targets = gpu.renderer.targets(&gpu.device, size);
+    let image = gpu.image_target(size);
+    let mut style = PointStyle {
+        size: env("SIZE", PointStyle::default().size),
+        ..PointStyle::default()
+    };
+    if std::env::var_os("NO_EDL").is_some() {
+        style.edl_strength = 0.0;
+    }
+    let only_points = std::env::var_os("ONLY_POINTS").is_some();
+    let camera = Camera::default();
+    let lines = GpuLines::default();
+    println!(
+        "{} · {count} points · {}×{} px · {}",
+        gpu.adapter.name,
+        size[0],
+        size[1],
+        if only_points {
+            "point pass only"
+        } else {
+            "point pass and composite"
+        }
+    );
+    let start = std::time::Instant::now();
+    for i in 0..=draws {
+        if i % 100 == 0 {
+            println!(
+                "draw {i:>5}  rss {:>5} MB  {:>6.1} s",
+                rss_mb(),
+                start.elapsed().as_secs_f64()
+            );
+        }
+        if only_points {
+            let mut encoder = gpu.device.create_command_encoder(&Default::default());
+            gpu.renderer.render(
+                &gpu.queue,
+                &mut encoder,
+                &targets,
+                Some(&uploaded),
+                &lines,
+                &camera,
+                &style,
+                1.0,
+                [0.0, 0.0],
+            );
+            gpu.queue.submit([encoder.finish()]);
+            gpu.wait();
+        } else {
+            gpu.draw(&targets, &image, Some(&uploaded), &lines, &camera, &style);
+        }
+    }
+}
