@@ -328,3 +328,36 @@ fn garbage_spliced_into_a_capture_is_skipped_with_its_length() {
         "spliced",
     );
 }
+
+/// A record whose original length is below its captured length (a writer that filled the
+/// header wrongly) is read as captured, and said: before, it was read without a word.
+#[test]
+fn a_record_shorter_originally_than_captured_is_read_and_said() {
+    let recs = records(&std::fs::read(fixture("vlp32c_5_half_scans.pcap")).unwrap());
+    let (bytes, offsets) = classic(&recs);
+    let (_, sound) = index(&bytes);
+    assert!(sound.warnings.is_empty(), "{:?}", sound.warnings);
+    let k = recs.len() / 2;
+    let incl = recs[k].1.len();
+    for damaged_records in [vec![k], vec![k, k + 3]] {
+        let mut damaged = bytes.clone();
+        for &j in &damaged_records {
+            let at = offsets[j];
+            damaged[at + 12..at + 16].copy_from_slice(&5u32.to_le_bytes());
+        }
+        let (_, index) = index(&damaged);
+        assert_eq!(index.data_packets, sound.data_packets, "nothing is lost");
+        let said = index.warnings.join(" | ");
+        let first = format!("byte {}:", offsets[k]);
+        assert!(
+            index.warnings.len() == 1
+                && said.starts_with(&first)
+                && said.contains(&format!("{incl} captured of a 5-byte packet"))
+                && said.contains("read as captured"),
+            "{damaged_records:?}: {said}"
+        );
+        if damaged_records.len() == 2 {
+            assert!(said.contains("2 records"), "{said}");
+        }
+    }
+}

@@ -119,6 +119,10 @@ struct Damage {
     more_bytes: u64,
     /// Bytes skipped since the reader was opened.
     total_bytes: u64,
+    /// Records read as they are although their original length is below their captured
+    /// length: how many, and the first's offset, captured and original lengths.
+    short_orig: u64,
+    first_short_orig: Option<(u64, u32, u32)>,
 }
 
 /// A record may be stamped at most this long before the last good record…
@@ -342,6 +346,15 @@ impl<R: Read + Seek> PcapReader<R> {
         }
         self.damage.more_places = 0;
         self.damage.more_bytes = 0;
+        if let Some((offset, incl, orig)) = self.damage.first_short_orig.take() {
+            let n = std::mem::take(&mut self.damage.short_orig);
+            out.push(format!(
+                "byte {offset}: {} claim{} more captured bytes than the packet's original length ({incl} captured of a {orig}-byte packet{}); read as captured, but the program that wrote the capture filled its record headers wrongly",
+                if n == 1 { "a record".to_string() } else { format!("{n} records, the first here,") },
+                if n == 1 { "s" } else { "" },
+                if n == 1 { "" } else { " there" },
+            ));
+        }
         out
     }
 
@@ -645,6 +658,12 @@ impl<R: Read + Seek> PcapReader<R> {
                     continue;
                 }
                 self.peeked = Some(next);
+            }
+            if h.incl > h.orig {
+                self.damage.short_orig += 1;
+                self.damage
+                    .first_short_orig
+                    .get_or_insert((offset, h.incl, h.orig));
             }
             self.position = end;
             self.prev_ns = Some(t);
