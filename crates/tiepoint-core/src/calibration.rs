@@ -213,6 +213,10 @@ pub enum DocumentError {
 
 /// How far the document's two matrices, its origin and its sensor pose may disagree.
 const CONSISTENCY_M: f64 = 1e-3;
+/// The largest number a document's matrix may hold (m, or a unitless linear part).
+const MAX_ELEMENT: f64 = 1e8;
+/// How far (relative) `scale` may be from the scale of the document's matrices.
+const SCALE_TOLERANCE: f64 = 1e-6;
 
 fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
@@ -375,6 +379,20 @@ impl CalibrationDocument {
             if !m.iter().all(|v| v.is_finite()) {
                 return bad(field, "has a number that is not finite".into());
             }
+            // ECEF coordinates are at most ~6.4e6 m and a linear part near 1: beyond 1e8
+            // nothing is a calibration (and the checks below would overflow to infinity).
+            if let Some(k) = m.iter().position(|v| v.abs() > MAX_ELEMENT) {
+                let (r, c) = (k % 4, k / 4);
+                return bad(
+                    field,
+                    format!(
+                        "has {:e} at row {}, column {}: its numbers are too large to be a calibration (a LiDAR → Earth matrix holds rotations near 1 and metres up to the Earth's radius)",
+                        m[(r, c)],
+                        r + 1,
+                        c + 1
+                    ),
+                );
+            }
             let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
             if last != [0.0, 0.0, 0.0, 1.0] {
                 return bad(
@@ -396,14 +414,16 @@ impl CalibrationDocument {
                 ),
             );
         }
-        if let Err(message) = crate::fit::linear_part_scale(self.model, &linear) {
-            return bad("enu_from_lidar", message);
-        }
+        let matrix_scale = match crate::fit::linear_part_scale(self.model, &linear) {
+            Ok(s) => s,
+            Err(message) => return bad("enu_from_lidar", message),
+        };
         if let Some(scale) = crate::fit::implausible_scale(self.model, &linear) {
             return bad(
                 "enu_from_lidar",
                 format!(
-                    "scales the LiDAR by {scale}: a sensor measuring metres is within a few per cent of 1 (millimetres or feet? a wrong pair?)"
+                    "scales the LiDAR by {scale}: {}",
+                    crate::fit::SCALE_RANGE_SENTENCE
                 ),
             );
         }
@@ -411,6 +431,24 @@ impl CalibrationDocument {
             return bad(
                 "scale",
                 format!("is {}; it must be a positive number", self.scale),
+            );
+        }
+        // `scale` says what the matrices do: 1 for a rigid document, their one scale for
+        // similarity and horizontal, the cube root of the determinant for affine.
+        if (self.scale - matrix_scale).abs() > SCALE_TOLERANCE * matrix_scale {
+            return bad(
+                "scale",
+                if self.model == Model::Rigid {
+                    format!(
+                        "is {:.6}, but the model is rigid: a rigid calibration's scale is 1; fix it or write the document again with tiepoint fit",
+                        self.scale
+                    )
+                } else {
+                    format!(
+                        "is {:.6}, but `enu_from_lidar` scales the LiDAR by {matrix_scale:.6}: one of them was edited; fix it or write the document again with tiepoint fit",
+                        self.scale
+                    )
+                },
             );
         }
         if !(self.condition_number.is_finite() && self.condition_number >= 0.0) {
@@ -432,7 +470,13 @@ impl CalibrationDocument {
                 }
             }
         }
-        if worst.is_nan() || worst > CONSISTENCY_M {
+        if !worst.is_finite() {
+            return bad(
+                "ecef_from_lidar",
+                "cannot be compared with `enu_from_lidar`: its numbers are too large to be a calibration".into(),
+            );
+        }
+        if worst > CONSISTENCY_M {
             return bad(
                 "ecef_from_lidar",
                 format!(

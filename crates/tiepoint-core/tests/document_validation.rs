@@ -280,3 +280,144 @@ fn heightless_fit_pairs_are_refused_or_checked_as_the_options_say() {
     assert_eq!(pairs[2].h_m, held);
     assert_eq!(pairs[2].held_h_m, None);
 }
+
+/// The document for `model` as the typed struct (to re-express its matrices).
+fn typed(model: Model) -> CalibrationDocument {
+    CalibrationDocument::from_json(&document(model).to_string(), "cal.json").unwrap()
+}
+
+fn value_of(doc: &CalibrationDocument) -> serde_json::Value {
+    serde_json::from_str(&doc.to_json()).unwrap()
+}
+
+/// `scale` says what the matrices do: 1 for rigid, their one scale for similarity. Before,
+/// a rigid document with `"scale": 5` and a similarity one whose matrices scale by 1.5
+/// while `scale` said 1 were read without a word.
+#[test]
+fn the_scale_field_must_agree_with_the_model_and_the_matrices() {
+    // Rigid: 1 within 1e-6.
+    let mut rigid = document(Model::Rigid);
+    rigid["scale"] = 5.0.into();
+    let e = refused(&rigid);
+    assert!(
+        e.starts_with("cal.json: `scale` is 5") && e.contains("rigid") && e.contains("is 1"),
+        "{e}"
+    );
+    rigid["scale"] = (1.0 + 1e-5).into();
+    assert!(refused(&rigid).contains("`scale`"));
+    rigid["scale"] = (1.0 + 1e-9).into();
+    CalibrationDocument::from_json(&rigid.to_string(), "cal.json").unwrap();
+
+    // Similarity: matrices scaled by 1.5 (kept consistent with each other and the pose).
+    let sim = typed(Model::Similarity);
+    let frame = LocalFrame::new(sim.origin);
+    let mut enu = sim.enu_from_lidar_matrix();
+    let s0 = sim.scale;
+    for r in 0..3 {
+        for c in 0..3 {
+            enu[(r, c)] *= 1.5;
+        }
+    }
+    let scaled = sim.with_ecef_from_lidar(&(frame.ecef_from_enu_matrix() * enu));
+    assert_eq!(scaled.scale, s0, "the edit keeps the old scale field");
+    let e = refused(&value_of(&scaled));
+    assert!(
+        e.starts_with("cal.json: `scale` is") && e.contains("scales the LiDAR by 1.5"),
+        "{e}"
+    );
+    // With `scale` saying 1.5× (to 1e-6 relative) it reads.
+    let mut v = value_of(&scaled);
+    v["scale"] = (s0 * 1.5 * (1.0 + 1e-8)).into();
+    CalibrationDocument::from_json(&v.to_string(), "cal.json").unwrap();
+    v["scale"] = (s0 * 1.5 * (1.0 + 1e-5)).into();
+    assert!(refused(&v).contains("`scale`"));
+
+    // The other models' documents still read (their `scale` is their matrices').
+    for model in [Model::Affine, Model::Horizontal] {
+        let d = typed(model);
+        let mut v = value_of(&d);
+        v["scale"] = (d.scale * 1.01).into();
+        let e = refused(&v);
+        assert!(e.contains("`scale`"), "{model}: {e}");
+    }
+}
+
+/// The refusal of a wild scale says the range it applies (it said "within a few per cent
+/// of 1" while accepting 0.5 to 2).
+#[test]
+fn a_wild_scale_is_refused_with_the_range_that_is_accepted() {
+    assert_eq!(tiepoint_core::fit::SCALE_RANGE, 0.5..=2.0);
+    for (factor, refused_too) in [(2.1, true), (0.45, true), (1.9, false), (0.55, false)] {
+        let sim = typed(Model::Similarity);
+        let frame = LocalFrame::new(sim.origin);
+        let mut enu = sim.enu_from_lidar_matrix();
+        for r in 0..3 {
+            for c in 0..3 {
+                enu[(r, c)] *= factor;
+            }
+        }
+        let mut d = sim.with_ecef_from_lidar(&(frame.ecef_from_enu_matrix() * enu));
+        d.scale *= factor;
+        let v = value_of(&d);
+        if refused_too {
+            let e = refused(&v);
+            assert!(
+                e.contains("`enu_from_lidar` scales the LiDAR by")
+                    && e.contains("outside 0.5 to 2")
+                    && !e.contains("few per cent"),
+                "{factor}: {e}"
+            );
+        } else {
+            CalibrationDocument::from_json(&v.to_string(), "cal.json")
+                .unwrap_or_else(|e| panic!("{factor}: {e}"));
+        }
+    }
+}
+
+/// 1e308 in `ecef_from_lidar` is said plainly (it was "disagrees … by up to inf m").
+#[test]
+fn huge_matrix_numbers_are_said_plainly() {
+    for (field, row, col) in [
+        ("ecef_from_lidar", 0, 0),
+        ("ecef_from_lidar", 1, 3),
+        ("enu_from_lidar", 2, 1),
+    ] {
+        let mut v = document(Model::Rigid);
+        v[field][row][col] = 1e308.into();
+        let e = refused(&v);
+        assert!(
+            e.contains(&format!(
+                "`{field}` has 1e308 at row {}, column {}",
+                row + 1,
+                col + 1
+            )) && e.contains("too large to be a calibration")
+                && !e.contains("inf"),
+            "{field}[{row}][{col}]: {e}"
+        );
+    }
+}
+
+/// A LiDAR coordinate of 1e308 names its column and prints compactly (not 309 digits).
+#[test]
+fn a_huge_lidar_coordinate_names_its_column_compactly() {
+    let header = "id,label,x,y,z,lat,lon,h,source,enabled\n";
+    for (row, column) in [
+        ("A,,1,2,1e308,39.5,-119.8,1370,gnss,true", "`z`"),
+        ("A,,-3e5,2,3,39.5,-119.8,1370,gnss,true", "`x`"),
+    ] {
+        let e = read_pairs_csv_str(&format!("{header}{row}\n"), "p.csv")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("p.csv, line 2: column ") && e.contains(column) && e.len() < 200,
+            "{row}: {e}"
+        );
+    }
+    let e = read_pairs_csv_str(
+        &format!("{header}A,,1,2,1e308,39.5,-119.8,1370,gnss,true\n"),
+        "p.csv",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("1e308 m"), "{e}");
+}

@@ -34,6 +34,8 @@ pub(crate) const MAX_SOLVER_ITERATIONS: usize = 10_000;
 /// pair?): similarity, horizontal and affine fits beyond it are refused, and so are
 /// documents that carry one.
 pub const SCALE_RANGE: std::ops::RangeInclusive<f64> = 0.5..=2.0;
+/// Why a scale outside [`SCALE_RANGE`] is refused, as the fit and the document reader say it.
+pub const SCALE_RANGE_SENTENCE: &str = "a sensor measuring metres scales by close to 1, and a scale outside 0.5 to 2 is not one (millimetres or feet? a wrong pair?)";
 /// Coordinates beyond this (metres, about 5 Earth diameters) are not a place on Earth nor a
 /// LiDAR point: the solve refuses them rather than trusting float arithmetic on them.
 const MAX_COORDINATE_M: f64 = 1e8;
@@ -218,7 +220,7 @@ pub enum FitError {
     },
     /// The fitted scale is outside [`SCALE_RANGE`]: some coordinate is wrong.
     #[error(
-        "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres is within a few per cent of 1, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
+        "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres scales by close to 1, and a scale outside 0.5 to 2 is not one, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
     )]
     ImplausibleScale {
         /// The model fitted.
