@@ -75,6 +75,12 @@ pub enum PairsCsvError {
 
 /// Reads a pairs CSV (header with at least the required columns; see the README).
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, PairsCsvError> {
+    read_pairs_csv_with_lines(path).map(|(pairs, _)| pairs)
+}
+
+/// [`read_pairs_csv`], with each pair's line in the file (1-based; the header is line 1), so
+/// that a message about a pair can say where to find it.
+pub fn read_pairs_csv_with_lines(path: &Path) -> Result<(Vec<Pair>, Vec<u64>), PairsCsvError> {
     let mut text = String::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_string(&mut text))
@@ -82,11 +88,15 @@ pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, PairsCsvError> {
             path: path.to_path_buf(),
             source,
         })?;
-    read_pairs_csv_str(&text, &path.display().to_string())
+    pairs_and_lines(&text, &path.display().to_string())
 }
 
 /// Parses PAIRS.csv text; `origin` names the file in messages.
 pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCsvError> {
+    pairs_and_lines(text, origin).map(|(pairs, _)| pairs)
+}
+
+fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), PairsCsvError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -123,6 +133,7 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
     }
 
     let mut pairs = Vec::new();
+    let mut lines = Vec::new();
     let mut first_line_of_id: HashMap<String, u64> = HashMap::new();
     for record in reader.records() {
         let record = record.map_err(|e| {
@@ -185,15 +196,16 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
         } else {
             Some([number("x")?, number("y")?, number("z")?])
         };
-        if let Some(v) = point_in_lidar
+        if let Some((column, v)) = point_in_lidar
             .iter()
-            .flatten()
-            .find(|v| v.abs() > MAX_LIDAR_RANGE_M)
+            .flat_map(|xyz| ["x", "y", "z"].into_iter().zip(xyz))
+            .find(|(_, v)| v.abs() > MAX_LIDAR_RANGE_M)
         {
             return Err(line_err(
                 line,
                 format!(
-                    "LiDAR coordinate {v} m is beyond any sensor's range; x, y, z must be metres in the sensor frame (millimetres?)"
+                    "column `{column}`: LiDAR coordinate {} m is beyond any sensor's range; x, y, z must be metres in the sensor frame (millimetres?)",
+                    compact(*v)
                 ),
             ));
         }
@@ -262,8 +274,19 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
             enabled,
             role,
         });
+        lines.push(line);
     }
-    Ok(pairs)
+    Ok((pairs, lines))
+}
+
+/// A number as a person reads it: plain when short, else in `1.5e308` form (never 309 digits).
+fn compact(v: f64) -> String {
+    let plain = format!("{v}");
+    if plain.len() <= 12 {
+        plain
+    } else {
+        format!("{v:e}")
+    }
 }
 
 fn parse_bool(s: &str) -> Option<bool> {
