@@ -238,8 +238,11 @@ mod signals {
         }
     }
 
+    /// `kill -9` leaves the partial file; the next run, right away, removes it (its pid is
+    /// gone). Before, it was removed only once untouched for a minute, so a rerun at once
+    /// left the (tens of MB) file in place.
     #[test]
-    fn a_killed_applys_partial_file_is_removed_by_the_next_run() {
+    fn a_killed_applys_partial_file_is_removed_by_the_next_run_at_once() {
         let dir = tempfile::tempdir().unwrap();
         let d = dir.path();
         let calib = calibration(d);
@@ -247,28 +250,24 @@ mod signals {
         let (o, partial) = apply_and_signal(&calib, &out, libc::SIGKILL);
         assert_eq!(o.status.signal(), Some(libc::SIGKILL));
         assert!(partial.exists(), "kill -9 leaves the partial file");
-        // A minute later (its pid is gone), and one of a live process (this one).
+        // One of a live process (this one), however old, stays.
         let ago = std::time::SystemTime::now() - Duration::from_secs(120);
-        let set_old = |p: &Path| {
-            std::fs::File::options()
-                .write(true)
-                .open(p)
-                .unwrap()
-                .set_modified(ago)
-                .unwrap();
-        };
-        set_old(&partial);
         let live = d.join(format!(
             ".mapped.csv.partial-{}-0-00000000.csv",
             std::process::id()
         ));
         std::fs::write(&live, b"still being written").unwrap();
-        set_old(&live);
+        std::fs::File::options()
+            .write(true)
+            .open(&live)
+            .unwrap()
+            .set_modified(ago)
+            .unwrap();
         // Another output's partial is not this run's business.
         let other = d.join(".other.csv.partial-999999999-0-00000000.csv");
         std::fs::write(&other, b"x").unwrap();
-        set_old(&other);
 
+        // Right away: the killed run's file was written a moment ago.
         let o = run(&apply_args(&calib, "enu", &out));
         let err = text(&o.stderr);
         assert!(o.status.success(), "{err}");

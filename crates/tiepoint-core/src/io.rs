@@ -97,27 +97,37 @@ pub fn temp_owner(file_name: &OsStr, target_name: &str, tag: &str) -> Option<u32
 /// Whether process `pid` is running on this machine. Where that cannot be told, true: a
 /// file of a process that may be running is never removed.
 pub fn process_alive(pid: u32) -> bool {
+    process_running(pid).unwrap_or(true)
+}
+
+/// Whether process `pid` is running on this machine; `None` where that cannot be told
+/// (not Unix, or an answer other than "exists" and "no such process").
+pub fn process_running(pid: u32) -> Option<bool> {
     if pid == std::process::id() {
-        return true;
+        return Some(true);
     }
     #[cfg(unix)]
     {
         let Ok(p) = libc::pid_t::try_from(pid) else {
-            return false;
+            return Some(false);
         };
         if p <= 0 {
-            return false;
+            return Some(false);
         }
         // SAFETY: signal 0 only asks whether the process exists; nothing is sent.
         if unsafe { libc::kill(p, 0) } == 0 {
-            return true;
+            return Some(true);
         }
-        // EPERM: it exists but belongs to someone else.
-        std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+        match std::io::Error::last_os_error().raw_os_error() {
+            Some(libc::ESRCH) => Some(false),
+            // EPERM: it exists but belongs to someone else.
+            Some(libc::EPERM) => Some(true),
+            _ => None,
+        }
     }
     #[cfg(not(unix))]
     {
-        true
+        None
     }
 }
 
@@ -133,9 +143,10 @@ pub struct StaleTemp {
 }
 
 /// Removes the temporary files beside `target` made with `tag` by processes that are no
-/// longer running (killed, crashed) and that nothing has written for `min_age` (the age
-/// guards against a pid from another machine or container on a shared folder). Returns
-/// what it removed; a file it cannot remove is left as it is.
+/// longer running (killed, crashed): at once where this system tells that the pid in the
+/// name is not running (a rerun right after `kill -9` cleans up), and where it cannot be told
+/// (not Unix), once nothing has written the file for `min_age`. A file whose pid is running
+/// is kept. Returns what it removed; a file it cannot remove is left as it is.
 pub fn remove_stale_temps(target: &Path, tag: &str, min_age: Duration) -> Vec<StaleTemp> {
     let Ok(target_name) = file_name_of(target) else {
         return Vec::new();
@@ -157,7 +168,11 @@ pub fn remove_stale_temps(target: &Path, tag: &str, min_age: Duration) -> Vec<St
             .ok()
             .and_then(|m| now.duration_since(m).ok())
             .unwrap_or_default();
-        if !meta.is_file() || idle < min_age || process_alive(pid) {
+        let dead = match process_running(pid) {
+            Some(running) => !running,
+            None => idle >= min_age,
+        };
+        if !meta.is_file() || !dead {
             continue;
         }
         if std::fs::remove_file(entry.path()).is_ok() {
@@ -514,17 +529,28 @@ mod tests {
         if process_alive(dead) {
             assert!(removed.is_empty(), "pid {dead} was reused: nothing goes");
         } else {
+            // A dead process's partial goes at once, however recently it was written (a
+            // rerun right after `kill -9`).
+            let mut removed = removed;
+            removed.sort_by(|a, b| a.path.cmp(&b.path));
             assert_eq!(
                 removed,
-                vec![StaleTemp {
-                    path: stale.clone(),
-                    bytes: 100,
-                    pid: dead
-                }]
+                vec![
+                    StaleTemp {
+                        path: stale.clone(),
+                        bytes: 100,
+                        pid: dead
+                    },
+                    StaleTemp {
+                        path: fresh.clone(),
+                        bytes: 100,
+                        pid: dead
+                    }
+                ]
             );
-            assert!(!stale.exists());
+            assert!(!stale.exists() && !fresh.exists());
         }
-        assert!(fresh.exists() && live.exists() && other.exists());
+        assert!(live.exists() && other.exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -76,7 +76,9 @@ pub fn push_mapped(line: &mut String, mapped: [f64; 3], crs: OutputCrs) {
 /// The tag of `apply`'s partial files: `.NAME.partial-PID-N-NONCE.EXT` beside the output.
 const PARTIAL: &str = "partial";
 
-/// How long a dead process's partial file must have been left alone before it is removed.
+/// How long a partial file must have been left alone before it is removed where the system
+/// cannot tell whether its writer (the pid in its name) still runs, and for the unnamed
+/// partial files older versions left; where it can tell, a dead writer's file goes at once.
 const STALE_PARTIAL: std::time::Duration = std::time::Duration::from_secs(60);
 
 /// Runs `write(partial)` on a partial file beside `output` (a name no other run or call has)
@@ -85,7 +87,7 @@ const STALE_PARTIAL: std::time::Duration = std::time::Duration::from_secs(60);
 /// was. If another process wrote `output` while this one was writing, this run's result is
 /// not published and the error says so: of two runs to one output, the first to finish
 /// wins and the other fails. First removes partial files beside `output` that runs killed
-/// before (dead processes, untouched for a minute), with a note on stderr.
+/// before (their pid no longer running), with a note on stderr.
 pub fn via_partial<T>(
     output: &Path,
     write: impl FnOnce(&Path) -> anyhow::Result<T>,
