@@ -496,3 +496,121 @@ fn record_writes_a_complete_pcap_and_stops_cleanly_at_ctrl_c() {
     let e = text(&out.stderr);
     assert!(e.contains("no data packets arrived on 127.0.0.1:"), "{e}");
 }
+
+/// The sample NE pairs with one pair's reference replaced (`lat`, `lon`), in `dir`.
+fn with_blunder(dir: &Path, id: &str, lat: f64, lon: f64) -> PathBuf {
+    let text = std::fs::read_to_string(sample("ne_pairs.csv")).unwrap();
+    let moved: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if l.starts_with(&format!("{id},")) {
+                let mut cols: Vec<String> = l.split(',').map(str::to_string).collect();
+                cols[5] = lat.to_string();
+                cols[6] = lon.to_string();
+                cols.join(",")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    let path = dir.join(format!("{id}_blunder.csv"));
+    std::fs::write(&path, moved.join("\n") + "\n").unwrap();
+    path
+}
+
+/// One pair ~5,000 km off (NE16 at 64.19° N, 171.01° W): every model's refusal names it with
+/// its line, and `analyze` does too. Before, rigid and horizontal said only "the fitted
+/// calibration is not usable: `sensor` is wrong: ellipsoidal height −61676 m …".
+#[test]
+fn fit_and_analyze_name_a_grossly_wrong_pair_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let pairs = with_blunder(dir.path(), "NE16", 64.19, -171.01);
+    let line = std::fs::read_to_string(&pairs)
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with("NE16,"))
+        .unwrap()
+        + 1;
+    let named = format!("pair `NE16` (line {line}) looks wrong: ");
+    for model in ["rigid", "similarity", "affine", "horizontal"] {
+        let out = tiepoint(&["fit", "--pairs", pairs.to_str().unwrap(), "--model", model]);
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{model}: {err}");
+        assert!(
+            err.contains(&named) && err.contains("without it"),
+            "{model}: {err}"
+        );
+    }
+    let out = tiepoint(&["analyze", "--pairs", pairs.to_str().unwrap()]);
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(&named), "{err}");
+}
+
+/// A pair ~100 km off still gives a rigid fit (flagged): `analyze` says that a leave-one-out
+/// RMSE of tens of km is no calibration's and names the pair, instead of recommending rigid
+/// on it in silence.
+#[test]
+fn analyze_does_not_recommend_an_absurd_fit_without_naming_the_pair() {
+    let dir = tempfile::tempdir().unwrap();
+    let pairs = with_blunder(dir.path(), "NE16", 40.5, -119.8088);
+    let out = tiepoint(&["analyze", "--pairs", pairs.to_str().unwrap()]);
+    let (said, err) = (text(&out.stdout), text(&out.stderr));
+    assert!(out.status.success(), "{err}");
+    let recommended = said
+        .lines()
+        .find(|l| l.starts_with("recommended:"))
+        .unwrap_or_else(|| panic!("{said}"));
+    assert!(
+        recommended.contains("no calibration's") && recommended.contains("pair NE16 looks wrong"),
+        "{recommended}"
+    );
+    assert!(
+        said.lines()
+            .any(|l| l.starts_with("warning: possible mis-click: pair NE16")),
+        "{said}"
+    );
+}
+
+/// Ctrl+C during a long `fit` or `analyze` cancels it and exits 130, as `apply` does (it
+/// exited 1).
+#[cfg(unix)]
+#[test]
+fn a_cancelled_fit_or_analyze_exits_130() {
+    use tiepoint_core::geodesy::{Geodetic, LocalFrame};
+    use tiepoint_core::pairs::{Pair, write_pairs_csv};
+    let dir = tempfile::tempdir().unwrap();
+    let frame = LocalFrame::new(Geodetic::lat_lon_h(39.5446, -119.8089, 1370.0));
+    let make = |n: usize| {
+        let pairs: Vec<Pair> = (0..n)
+            .map(|i| {
+                let a = i as f64 * 0.37;
+                let r = 5.0 + (i % 60) as f64;
+                let p = [r * a.cos(), r * a.sin(), -3.0 + 0.01 * (i % 7) as f64];
+                let g = frame.reverse(&nalgebra::Vector3::new(p[0], p[1], p[2] + 4.0));
+                Pair::surveyed(format!("P{i}"), p, g)
+            })
+            .collect();
+        let path = dir.path().join(format!("pairs{n}.csv"));
+        write_pairs_csv(&path, &pairs).unwrap();
+        path
+    };
+    for (command, pairs) in [("fit", make(4000)), ("analyze", make(1500))] {
+        let child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+            .args([command, "--pairs", pairs.to_str().unwrap()])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(700));
+        // SAFETY: signals our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+        let out = child.wait_with_output().unwrap();
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(130), "{command}: {err}");
+        assert!(
+            err.contains("the calibration was cancelled") && err.contains("Ctrl+C"),
+            "{command}: {err}"
+        );
+    }
+}

@@ -120,6 +120,7 @@ proptest! {
         let mut pairs = good_pairs();
         let n = pairs.len();
         let mut what = Vec::new();
+        let mut ids = Vec::new();
         for (i, log_m, bearing, kind, lidar_off) in blunders {
             let i = i % n;
             let metres = 10f64.powf(log_m);
@@ -139,7 +140,51 @@ proptest! {
                 }
             };
             what.push(format!("{} kind {kind} {metres:.0} m", pairs[i].id));
+            ids.push(pairs[i].id.clone());
         }
-        every_model_returns(pairs, &what.join(", "));
+        let what = what.join(", ");
+        let results = every_model_returns(pairs, &what);
+        // One pair wrong: every model that refuses names it (by id, as the one to fix).
+        ids.sort();
+        ids.dedup();
+        if let [id] = ids.as_slice() {
+            for (model, r) in Model::ALL.into_iter().zip(&results) {
+                if let Err(e) = r {
+                    prop_assert_eq!(
+                        e.suspect_pair(),
+                        Some(id.as_str()),
+                        "{}: {}: the {} fit's refusal does not name {}: {}",
+                        what, model, model, id, e
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The verification's case: NE16 ~5,000 km off (64.19° N, 171.01° W). The rigid and
+/// horizontal fits came out with the sensor 61 km under the ground and were refused
+/// ("`sensor` is wrong: ellipsoidal height −61676 m …") without naming NE16.
+#[test]
+fn a_single_gross_blunder_is_named_by_every_model_that_refuses() {
+    let mut pairs = good_pairs();
+    let ne16 = pairs.iter_mut().find(|p| p.id == "NE16").expect("NE16");
+    ne16.lat_deg = 64.19;
+    ne16.lon_deg = -171.01;
+    let results = every_model_returns(pairs, "NE16 at 64.19, -171.01");
+    for (model, r) in Model::ALL.into_iter().zip(results) {
+        let e = r.expect_err("a pair 5,000 km off cannot give a usable calibration");
+        assert_eq!(e.suspect_pair(), Some("NE16"), "{model}: {e}");
+        let said = e.to_string();
+        assert!(
+            said.contains("NE16") && said.contains("without it"),
+            "{model}: {said}"
+        );
+        if matches!(model, Model::Rigid | Model::Horizontal) {
+            assert!(
+                matches!(e, CalibrateError::PairMakesUnusable { .. }) && said.contains("`sensor`"),
+                "{model}: {said}"
+            );
+        }
     }
 }

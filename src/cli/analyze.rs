@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use tiepoint_core::calibrate::CalibrateOptions;
 use tiepoint_core::fit::Model;
-use tiepoint_core::pairs::read_pairs_csv;
+use tiepoint_core::pairs::read_pairs_csv_with_lines;
 use tiepoint_core::report::sha256_hex;
 use tiepoint_core::report::{Analysis, analyze_with_progress, to_html};
 
@@ -33,7 +33,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
     if !(1..=1000).contains(&args.draws) {
         anyhow::bail!("--draws {} is out of range: give 1 to 1000", args.draws);
     }
-    let pairs = read_pairs_csv(&args.pairs)?;
+    let (pairs, lines) = read_pairs_csv_with_lines(&args.pairs)?;
     let bytes = std::fs::read(&args.pairs)?;
     let inputs = vec![(args.pairs.display().to_string(), sha256_hex(&bytes))];
     let mut progress =
@@ -46,7 +46,7 @@ pub fn run(args: &AnalyzeArgs) -> anyhow::Result<()> {
         inputs,
         &mut |stage, done, total| progress.step(&stage, done, total),
     )
-    .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    .map_err(|e| super::fit::calibrate_error(&args.pairs, &pairs, &lines, e))?;
     drop(progress);
     if let Some(out) = &args.output {
         write_output(out, &to_html(&a))?;
@@ -74,6 +74,9 @@ fn summary(a: &Analysis) -> String {
         d.pairs.len(),
         loo.map_or("—".into(), |v| format!("{v:.3} m"))
     );
+    for w in &d.warnings {
+        let _ = writeln!(o, "warning: {w}");
+    }
     if let Some(c) = &a.check {
         let _ = writeln!(
             o,

@@ -4,12 +4,13 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use clap::Args;
+use tiepoint_core::calibrate::CalibrateError;
 use tiepoint_core::calibrate::{
     CalibrateOptions, Calibration, Residual, Rmse, calibrate_with_progress,
 };
 use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
 use tiepoint_core::fit::Model;
-use tiepoint_core::pairs::{Pair, read_pairs_csv};
+use tiepoint_core::pairs::{Pair, read_pairs_csv_with_lines};
 
 use super::{GENERATOR, parse_origin, write_output};
 
@@ -61,7 +62,7 @@ fn parse_origin_arg(s: &str) -> Result<tiepoint_core::geodesy::Geodetic, String>
 }
 
 pub fn run(args: &FitArgs) -> anyhow::Result<()> {
-    let pairs = read_pairs_csv(&args.pairs)?;
+    let (pairs, lines) = read_pairs_csv_with_lines(&args.pairs)?;
     if let Some(h) = args.sensor_height
         && !(h.is_finite() && (-10.0..=500.0).contains(&h))
     {
@@ -86,7 +87,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     let calibration = calibrate_with_progress(&pairs, &options, &mut |done, total| {
         progress.step(&"leave-one-out fit", done, total)
     })
-    .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+    .map_err(|e| calibrate_error(&args.pairs, &pairs, &lines, e))?;
     drop(progress);
     let frame = match args.lidar_frame {
         LidarFrameArg::Velodyne => LidarFrame::Velodyne,
@@ -112,6 +113,34 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A calibration's failure as the command says it: a pair the fit singles out is named
+/// first with its line in `file` ("pair `NE03` (line 8) looks wrong: …"), and a fit cancelled
+/// by Ctrl+C (or SIGTERM, SIGHUP) carries the signal, so the command exits 128 + its number
+/// as `apply` does.
+pub(super) fn calibrate_error(
+    file: &std::path::Path,
+    pairs: &[Pair],
+    lines: &[u64],
+    e: CalibrateError,
+) -> anyhow::Error {
+    if matches!(e, CalibrateError::Cancelled)
+        && let Err(signal) = tiepoint_cloud::live::interrupt::check()
+    {
+        return anyhow::Error::new(signal).context(format!("{}: {e}", file.display()));
+    }
+    match e.suspect_pair() {
+        Some(id) => {
+            let line = pairs
+                .iter()
+                .position(|p| p.id == id)
+                .and_then(|i| lines.get(i))
+                .map_or(String::new(), |l| format!(" (line {l})"));
+            anyhow::anyhow!("{}: pair `{id}`{line} looks wrong: {e}", file.display())
+        }
+        None => anyhow::anyhow!("{}: {e}", file.display()),
+    }
 }
 
 fn m(v: Option<f64>) -> String {

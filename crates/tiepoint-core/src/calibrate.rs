@@ -239,9 +239,50 @@ pub enum CalibrateError {
         /// Why the fit with the pair failed.
         source: FitError,
     },
+    /// The fit succeeded but its calibration is not one a sensor can have (the validating
+    /// reader, [`crate::calibration::CalibrationDocument::validate`], would refuse it), and
+    /// no single pair's removal makes it usable.
+    #[error(
+        "the {model} fit is not usable: `{field}` {message}; no single pair's removal makes it usable, so several pairs are wrong: check their coordinates"
+    )]
+    Unusable {
+        /// The model asked for.
+        model: Model,
+        /// The calibration document's field at fault.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The fit with this pair is not usable (as [`Self::Unusable`]) and without it it is: the
+    /// pair is almost surely wrong.
+    #[error(
+        "the {model} fit with pair `{id}` in it is not usable (`{field}` {message}); without it the other pairs fit with an RMSE of {rmse_m:.3} m: check its coordinates (a mistyped digit?) or disable it"
+    )]
+    PairMakesUnusable {
+        /// The model asked for.
+        model: Model,
+        /// The id of the pair that makes the fit unusable.
+        id: String,
+        /// RMSE of the fit without the pair, m.
+        rmse_m: f64,
+        /// The calibration document's field at fault with the pair in.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// The progress callback returned `Break`.
     #[error("the calibration was cancelled")]
     Cancelled,
+}
+
+impl CalibrateError {
+    /// The pair the error singles out as wrong, if it names one.
+    pub fn suspect_pair(&self) -> Option<&str> {
+        match self {
+            Self::PairBreaksFit { id, .. } | Self::PairMakesUnusable { id, .. } => Some(id),
+            _ => None,
+        }
+    }
 }
 
 /// What a fit that succeeded is worth knowing about. `Display` gives the sentence a user
@@ -416,26 +457,25 @@ pub fn calibrate_without_loo(
     run(pairs, options, None)
 }
 
-fn run(
-    pairs: &[Pair],
-    options: &CalibrateOptions,
-    mut loo: Option<ProgressFn<'_>>,
-) -> Result<Calibration, CalibrateError> {
+/// The fit before its residuals: the frame, the observations and the transform (or why
+/// the solver refused them).
+struct Solved {
+    frame: LocalFrame,
+    fit_idx: Vec<usize>,
+    obs: Vec<Option<Observation>>,
+    fit_obs: Vec<Observation>,
+    weighted: bool,
+    solve_options: SolveOptions,
+    transform: Result<Transform, FitError>,
+    warnings: Vec<FitWarning>,
+}
+
+/// Frames, observes and solves the (effective) `pairs`; errors in the pairs themselves
+/// (too few, missing heights, not finite) are returned, the solver's own in `transform`.
+fn solve_pairs(pairs: &[Pair], options: &CalibrateOptions) -> Result<Solved, CalibrateError> {
     let model = options.model;
-    let given = pairs;
-    let pairs = &*effective_pairs(given, options);
     let fit_idx = fit_pairs(pairs, model)?;
     let mut warnings = Vec::new();
-    let checked: Vec<String> = (0..pairs.len())
-        .filter(|&i| given[i].is_fit() && !pairs[i].is_fit())
-        .map(|i| pairs[i].id.clone())
-        .collect();
-    if !checked.is_empty() {
-        warnings.push(FitWarning::HeightlessChecked {
-            model,
-            ids: checked,
-        });
-    }
     let frame = LocalFrame::new(
         options
             .origin
@@ -450,14 +490,110 @@ fn run(
         .map(|p| observation(p, &frame, weighted))
         .collect();
     let fit_obs: Vec<Observation> = fit_idx.iter().filter_map(|&i| obs[i]).collect();
-
     // The horizontal model's fallback vertical: the sensor height above the origin (ground).
     let solve_options = SolveOptions {
         horizontal_scale: options.horizontal_scale,
         sensor_up_m: options.sensor_height_m,
     };
-    let transform = fit::solve(model, &fit_obs, &solve_options)
-        .map_err(|e| name_breaking_pair(model, &fit_idx, &fit_obs, &solve_options, pairs, e))?;
+    let transform = fit::solve(model, &fit_obs, &solve_options);
+    Ok(Solved {
+        frame,
+        fit_idx,
+        obs,
+        fit_obs,
+        weighted,
+        solve_options,
+        transform,
+        warnings,
+    })
+}
+
+/// A calibration of `transform` in `frame` with no residuals yet.
+fn bare_calibration(model: Model, frame: LocalFrame, transform: Transform) -> Calibration {
+    let ecef_from_lidar = frame.ecef_from_enu_matrix() * transform.enu_from_lidar;
+    let sensor = SensorPose::from_enu_from_lidar(&frame, &transform.enu_from_lidar);
+    Calibration {
+        model,
+        frame,
+        transform,
+        ecef_from_lidar,
+        sensor,
+        weighted: false,
+        rmse: Rmse::default(),
+        loo_rmse: None,
+        check: None,
+        pairs: Vec::new(),
+        warnings: Vec::new(),
+    }
+}
+
+/// Whether the calibration of `transform` is one the validating document reader accepts
+/// (a sensor on the Earth, a plausible scale, …): the field at fault and a sentence if not.
+fn usability(
+    model: Model,
+    frame: &LocalFrame,
+    transform: &Transform,
+) -> Result<(), (String, String)> {
+    let cal = bare_calibration(model, frame.clone(), *transform);
+    crate::calibration::CalibrationDocument::new(&cal, &[], "").validate()
+}
+
+/// Why the fit of all the pairs could not be used.
+enum Failure {
+    /// The solver refused them.
+    Fit(FitError),
+    /// The solved calibration is not usable: the document field at fault and a sentence.
+    Unusable(String, String),
+}
+
+fn run(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    mut loo: Option<ProgressFn<'_>>,
+) -> Result<Calibration, CalibrateError> {
+    let model = options.model;
+    let given = pairs;
+    let pairs = &*effective_pairs(given, options);
+    let Solved {
+        frame,
+        fit_idx,
+        obs,
+        fit_obs,
+        weighted,
+        solve_options,
+        transform,
+        warnings: frame_warnings,
+    } = solve_pairs(pairs, options)?;
+    let failure = match transform {
+        Ok(t) => match usability(model, &frame, &t) {
+            Ok(()) => Ok(t),
+            Err((field, message)) => Err(Failure::Unusable(field, message)),
+        },
+        Err(e) => Err(Failure::Fit(e)),
+    };
+    let transform = match failure {
+        Ok(t) => t,
+        // The full calibration names the pair that breaks it (one more fit per pair, as
+        // the leave-one-out study); the bare one, fitted many times over, does not.
+        Err(failure) => {
+            return Err(match loo.as_mut() {
+                Some(progress) => name_breaking_pair(pairs, options, failure, progress)?,
+                None => failure.into_error(model),
+            });
+        }
+    };
+    let mut warnings = Vec::new();
+    let checked: Vec<String> = (0..pairs.len())
+        .filter(|&i| given[i].is_fit() && !pairs[i].is_fit())
+        .map(|i| pairs[i].id.clone())
+        .collect();
+    if !checked.is_empty() {
+        warnings.push(FitWarning::HeightlessChecked {
+            model,
+            ids: checked,
+        });
+    }
+    warnings.extend(frame_warnings);
     warnings.extend(transform_warnings(&transform, options, &frame, &fit_obs));
 
     let mut results: Vec<PairResult> = obs
@@ -645,35 +781,67 @@ fn all_but(obs: &[Observation], k: usize) -> Vec<Observation> {
         .collect()
 }
 
-/// When the fit itself fails (no convergence, not finite), the pair whose removal lets the
-/// others fit best is named: a single mistyped coordinate is the usual cause. Otherwise the
-/// fit's own error stands.
-fn name_breaking_pair(
-    model: Model,
-    fit_idx: &[usize],
-    fit_obs: &[Observation],
-    options: &SolveOptions,
-    pairs: &[Pair],
-    error: FitError,
-) -> CalibrateError {
-    if !matches!(
-        error,
-        FitError::NoConvergence { .. }
-            | FitError::NotFinite
-            | FitError::OutOfRange
-            | FitError::ImplausibleScale { .. }
-    ) || fit_obs.len() != fit_idx.len()
-    {
-        return error.into();
+impl Failure {
+    /// The error when no pair is to blame.
+    fn into_error(self, model: Model) -> CalibrateError {
+        match self {
+            Failure::Fit(e) => e.into(),
+            Failure::Unusable(field, message) => CalibrateError::Unusable {
+                model,
+                field,
+                message,
+            },
+        }
     }
+}
+
+/// When the fit of all the (effective) `pairs` fails (no convergence, not finite, a wild
+/// scale) or comes out unusable (a sensor 60 km under the ground), the pair whose removal
+/// lets the others fit usably and best is named: a single mistyped coordinate is the usual
+/// cause. Each trial refits in its own frame (the centroid moves with a blunder), one step
+/// per fit pair to `progress`, which may cancel. Otherwise the failure stands.
+fn name_breaking_pair(
+    pairs: &[Pair],
+    options: &CalibrateOptions,
+    failure: Failure,
+    progress: ProgressFn<'_>,
+) -> Result<CalibrateError, CalibrateError> {
+    let model = options.model;
+    if let Failure::Fit(error) = &failure
+        && !matches!(
+            error,
+            FitError::NoConvergence { .. }
+                | FitError::NotFinite
+                | FitError::OutOfRange
+                | FitError::ImplausibleScale { .. }
+        )
+    {
+        return Ok(failure.into_error(model));
+    }
+    let fit_idx: Vec<usize> = (0..pairs.len()).filter(|&i| pairs[i].is_fit()).collect();
     let mut best: Option<(usize, f64)> = None;
-    for k in 0..fit_obs.len() {
-        let others = all_but(fit_obs, k);
-        let Ok(t) = fit::solve(model, &others, options) else {
+    let mut trial = pairs.to_vec();
+    for (step, &i) in fit_idx.iter().enumerate() {
+        if progress(step, fit_idx.len()).is_break() {
+            return Err(CalibrateError::Cancelled);
+        }
+        trial[i].enabled = false;
+        let solved = solve_pairs(&trial, options);
+        trial[i].enabled = pairs[i].enabled;
+        let Ok(Solved {
+            frame,
+            fit_obs,
+            transform: Ok(t),
+            ..
+        }) = solved
+        else {
             continue;
         };
+        if usability(model, &frame, &t).is_err() {
+            continue;
+        }
         // 3-D where the reference has a height, horizontal otherwise (as the residuals).
-        let sq: f64 = others
+        let sq: f64 = fit_obs
             .iter()
             .map(|o| {
                 let d = t.apply(&o.point_in_lidar) - o.point_in_enu;
@@ -684,20 +852,30 @@ fn name_breaking_pair(
                 }
             })
             .sum();
-        let rmse = (sq / others.len() as f64).sqrt();
-        if best.is_none_or(|(_, b)| rmse < b) {
-            best = Some((k, rmse));
+        let rmse = (sq / fit_obs.len() as f64).sqrt();
+        if rmse.is_finite() && best.is_none_or(|(_, b)| rmse < b) {
+            best = Some((i, rmse));
         }
     }
-    match best {
-        Some((k, rmse_m)) => CalibrateError::PairBreaksFit {
+    let Some((i, rmse_m)) = best else {
+        return Ok(failure.into_error(model));
+    };
+    let id = pairs[i].id.clone();
+    Ok(match failure {
+        Failure::Fit(source) => CalibrateError::PairBreaksFit {
             model,
-            id: pairs[fit_idx[k]].id.clone(),
+            id,
             rmse_m,
-            source: error,
+            source,
         },
-        None => error.into(),
-    }
+        Failure::Unusable(field, message) => CalibrateError::PairMakesUnusable {
+            model,
+            id,
+            rmse_m,
+            field,
+            message,
+        },
+    })
 }
 
 fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Option<Observation> {

@@ -455,6 +455,8 @@ pub fn compare_models_with_progress(
 ) -> Result<ModelComparison, CalibrateError> {
     let models = Model::ALL.len();
     let mut scores: Vec<ModelScore> = Vec::new();
+    // Per model, the pairs its leave-one-out study flags (and the worst one's id).
+    let mut suspects: Vec<Vec<String>> = Vec::new();
     for (m, model) in Model::ALL.into_iter().enumerate() {
         let mut step = |done: usize, total: usize| progress(m * total + done, models * total);
         let result = calibrate_with_progress(
@@ -468,6 +470,10 @@ pub fn compare_models_with_progress(
         if matches!(result, Err(CalibrateError::Cancelled)) {
             return Err(CalibrateError::Cancelled);
         }
+        suspects.push(match &result {
+            Ok(c) => suspect_pairs(pairs, c),
+            Err(e) => e.suspect_pair().map(str::to_string).into_iter().collect(),
+        });
         scores.push(match result {
             Ok(c) => ModelScore {
                 model,
@@ -518,11 +524,70 @@ pub fn compare_models_with_progress(
         ),
         (None, None) => (Model::Rigid, "no model can be fitted yet".into()),
     };
+    // A leave-one-out error no calibration has: whatever is recommended, a pair is wrong.
+    let why = match scores
+        .iter()
+        .position(|s| s.model == recommended)
+        .and_then(|k| score(&scores[k]).map(|v| (v, &suspects[k])))
+    {
+        Some((v, ids)) if v > ABSURD_LOO_M => format!(
+            "{why}; but a leave-one-out RMSE of {} is no calibration's: {}; fix {} before trusting any model",
+            metres_or_km(v),
+            match ids.as_slice() {
+                [] => "some pair is wrong".to_string(),
+                [id] => format!("pair {id} looks wrong"),
+                ids => format!("pairs {} look wrong", ids.join(", ")),
+            },
+            if ids.len() == 1 { "it" } else { "them" }
+        ),
+        _ => why,
+    };
     Ok(ModelComparison {
         scores,
         recommended,
         why,
     })
+}
+
+/// Above this leave-one-out RMSE (m) no model is a calibration: a pair is grossly wrong (a
+/// basemap click is metres off, a survey centimetres).
+pub const ABSURD_LOO_M: f64 = 100.0;
+
+fn metres_or_km(v: f64) -> String {
+    if v >= 10e3 {
+        format!("{:.0} km", v / 1e3)
+    } else {
+        format!("{v:.1} m")
+    }
+}
+
+/// The fit pairs a calibration's leave-one-out study flags as outliers, worst first; with
+/// none flagged, the one with the largest leave-one-out offset when that offset is absurd.
+fn suspect_pairs(pairs: &[Pair], cal: &Calibration) -> Vec<String> {
+    let mut offsets: Vec<(f64, bool, &str)> = cal
+        .pairs
+        .iter()
+        .filter(|r| pairs[r.index].is_fit())
+        .filter_map(|r| {
+            let off = r.loo_residual.map(|l| l.offset_m())?;
+            Some((off, r.outlier, pairs[r.index].id.as_str()))
+        })
+        .collect();
+    offsets.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let flagged: Vec<String> = offsets
+        .iter()
+        .filter(|o| o.1)
+        .map(|o| o.2.to_string())
+        .collect();
+    if !flagged.is_empty() {
+        return flagged;
+    }
+    offsets
+        .first()
+        .filter(|o| o.0 > ABSURD_LOO_M)
+        .map(|o| o.2.to_string())
+        .into_iter()
+        .collect()
 }
 
 /// Counts of pairs per zone (rings × quadrants), and a sentence on what to collect next.
