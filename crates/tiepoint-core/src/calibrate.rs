@@ -534,7 +534,7 @@ fn usability(
     frame: &LocalFrame,
     transform: &Transform,
 ) -> Result<(), (String, String)> {
-    let cal = bare_calibration(model, frame.clone(), *transform);
+    let cal = bare_calibration(model, *frame, *transform);
     crate::calibration::CalibrationDocument::new(&cal, &[], "").validate()
 }
 
