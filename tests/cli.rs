@@ -595,19 +595,34 @@ fn a_cancelled_fit_or_analyze_exits_130() {
         write_pairs_csv(&path, &pairs).unwrap();
         path
     };
-    for (command, pairs) in [("fit", make(4000)), ("analyze", make(1500))] {
-        let child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+    // Big enough to run for seconds on a fast machine; the signal goes once the command
+    // reports progress (after its first second), so the test does not race the work.
+    for (command, pairs) in [("fit", make(20_000)), ("analyze", make(6_000))] {
+        use std::io::BufRead;
+        let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
             .args([command, "--pairs", pairs.to_str().unwrap()])
-            .stdout(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
             .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(700));
+        let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+        let mut err = String::new();
+        for line in lines.by_ref() {
+            let line = line.unwrap();
+            err.push_str(&line);
+            err.push('\n');
+            if line.contains("Ctrl+C cancels") {
+                break;
+            }
+        }
         // SAFETY: signals our own child.
         assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
-        let out = child.wait_with_output().unwrap();
-        let err = text(&out.stderr);
-        assert_eq!(out.status.code(), Some(130), "{command}: {err}");
+        for line in lines {
+            err.push_str(&line.unwrap());
+            err.push('\n');
+        }
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(130), "{command}: {err}");
         assert!(
             err.contains("the calibration was cancelled") && err.contains("Ctrl+C"),
             "{command}: {err}"
