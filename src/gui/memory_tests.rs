@@ -23,9 +23,11 @@
 //! were bounded by count only (a 512 px tile is 1 MiB) — now by `MAX_TILE_BYTES` too, never
 //! evicting what the frame draws; the 3-D view made new GPU buffers for every frame stepped
 //! to — now it writes each frame into the last one's (`Renderer::update_points`). Drawn on
-//! lavapipe, RSS still grows with every frame drawn: heaptrack puts that growth in the
-//! Vulkan software driver's own threads and its memory blocks, with no call site of the app
-//! growing; drawn every 8th round, the same session's RSS is flat once the caches are full.
+//! lavapipe, RSS grew with every frame drawn, in the software driver's own memory: the 3-D
+//! view now draws its points and finishes its image (splats, EDL) only when the view changes,
+//! and a repaint only copies that image, which grows nothing (a hover in a real window: 40 s,
+//! 272 → 526 MB before, 264 → 279 MB after). A frame that does change (a capture playing)
+//! still grows the driver's memory; `tiepoint-render`'s `software_memory` example measures it.
 
 use std::path::Path;
 

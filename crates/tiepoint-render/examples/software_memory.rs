@@ -6,20 +6,25 @@
 //! POINTS=50000 DRAWS=1500 ONLY_POINTS=1 cargo run --release -p tiepoint-render --example software_memory
 //! ```
 //!
-//! `POINTS` (100 000), `DRAWS` (400), `SIZE` (point size, px), `NO_EDL=1`, `ONLY_POINTS=1` (the
-//! point pass without the composite). What it showed on Debian 12's Mesa 22.3 (llvmpipe through
-//! lavapipe, 2 cores, 900 × 700 px), none of it levelling off:
+//! `POINTS` (100 000), `DRAWS` (400), `SIZE` (point size, px), `NO_EDL=1`; `ONLY_POINTS=1`
+//! draws the view (point pass and finish) without copying it out; `ONLY_COPIES=1` draws it
+//! once and then only copies it, as a repaint of an unchanged view does.
 //!
-//! | draws | points | passes | RSS |
+//! What it showed on Debian 12's Mesa 22.3 (llvmpipe through lavapipe, 2 cores, 900 × 700 px):
+//!
+//! | draws | points | what | RSS |
 //! |---|---|---|---|
-//! | 300 | 100 000 | point pass and composite | 89 → 537 MB (1.5 MB a draw) |
-//! | 300 | 100 000 | point pass | 89 → 261 MB (0.57 MB a draw) |
-//! | 600 | 50 000 | point pass | 89 → 318 MB (0.38 MB a draw) |
+//! | 300 | 100 000 | point pass, splats and EDL on every draw (as the app did) | 89 → 537 MB |
+//! | 300 | 100 000 | point pass alone | 89 → 261 MB |
+//! | 600 | 50 000 | point pass alone | 89 → 318 MB |
+//! | 3000 | 100 000 | drawn once, then copied (a repaint now) | 89 → 123 MB, flat after 500 |
 //!
-//! Points whose vertex shader reads no storage buffer levelled off at 125 MB (50 000 points);
-//! the same points drawn in several passes grew faster; a composite that only copies its input
-//! added nothing. heaptrack puts the growth in one allocation site without a module (code the
-//! driver generates at run time), and an egui window that only repaints does not grow.
+//! None of the growing rows levels off. The point pass grows with the points drawn, whether
+//! the vertex shader reads storage buffers or not, in one pass or several (more passes grow
+//! faster). The splat and EDL shader adds about 1 MB a run; simpler shaders with as many
+//! texture loads (in loops, nested, data-dependent) add nothing, and what in it triggers the
+//! growth is not found. heaptrack puts the growth in one allocation site in code the driver
+//! generates at run time; an egui window that only repaints does not grow.
 
 use tiepoint_render::offscreen::{AdapterChoice, Offscreen};
 use tiepoint_render::points::pack_attributes;
@@ -82,6 +87,7 @@ fn main() {
         style.edl_strength = 0.0;
     }
     let only_points = std::env::var_os("ONLY_POINTS").is_some();
+    let only_copies = std::env::var_os("ONLY_COPIES").is_some();
     let camera = Camera::default();
     let lines = GpuLines::default();
     println!(
@@ -90,9 +96,11 @@ fn main() {
         size[0],
         size[1],
         if only_points {
-            "point pass only"
+            "point pass and finish"
+        } else if only_copies {
+            "drawn once, then copied"
         } else {
-            "point pass and composite"
+            "point pass, finish and copy"
         }
     );
     let start = std::time::Instant::now();
@@ -104,7 +112,9 @@ fn main() {
                 start.elapsed().as_secs_f64()
             );
         }
-        if only_points {
+        if only_copies && i > 0 {
+            gpu.copy(&targets, &image);
+        } else if only_points {
             let mut encoder = gpu.device.create_command_encoder(&Default::default());
             gpu.renderer.render(
                 &gpu.queue,

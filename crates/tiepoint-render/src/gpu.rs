@@ -1,6 +1,7 @@
 //! The wgpu side: pipelines, the point and line buffers, the per-view targets. A view renders
-//! into its own colour + Depth32Float target (`render`), then one full-screen triangle puts
-//! it on the destination (`composite`) — egui's own pass has no depth buffer.
+//! into its own colour + Depth32Float target and finishes it there (splats grown, eye-dome
+//! lighting: `render`, when the view changes); one full-screen triangle then copies it onto
+//! the destination (`composite`, on every repaint) — egui's own pass has no depth buffer.
 
 use wgpu::util::DeviceExt;
 
@@ -12,11 +13,20 @@ use crate::points::PackedPoints;
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Depth target of a view (reverse Z: cleared to 0, greater is nearer).
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// A view's finished image (splats grown, eye-dome lighting applied), made when the view
+/// changes and copied to the screen on every repaint. Float, so that the copy writes what
+/// the composite would have written into the destination, sRGB or not.
+///
+/// Why not composite on every repaint: on Mesa's lavapipe (the software Vulkan of machines
+/// without a GPU) each run of the splat and EDL shader grows the process by about 1 MB that
+/// is never given back (`cargo run --release -p tiepoint-render --example software_memory`),
+/// and a repaint for a hover or a spinner need not run it: the copy grows nothing.
+pub const FINISHED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
 /// Points per storage buffer (64 MiB): under every adapter's default binding limit.
 pub const POINTS_PER_CHUNK: usize = 4 << 20;
 
 /// Every shader module, as compiled: (name, WGSL). The naga test validates each.
-pub fn shader_sources() -> [(&'static str, String); 4] {
+pub fn shader_sources() -> [(&'static str, String); 5] {
     let common = include_str!("../shaders/common.wgsl");
     [
         (
@@ -31,6 +41,7 @@ pub fn shader_sources() -> [(&'static str, String); 4] {
             "composite",
             include_str!("../shaders/composite.wgsl").to_string(),
         ),
+        ("blit", include_str!("../shaders/blit.wgsl").to_string()),
         (
             "baseline",
             include_str!("../shaders/baseline.wgsl").to_string(),
@@ -197,6 +208,9 @@ pub struct Targets {
     frame_bind_group: wgpu::BindGroup,
     composite_buffer: wgpu::Buffer,
     composite_bind_group: wgpu::BindGroup,
+    finished_view: wgpu::TextureView,
+    blit_buffer: wgpu::Buffer,
+    blit_bind_group: wgpu::BindGroup,
 }
 
 impl Targets {
@@ -216,10 +230,14 @@ pub struct Renderer {
     frame_layout: wgpu::BindGroupLayout,
     points_layout: wgpu::BindGroupLayout,
     composite_layout: wgpu::BindGroupLayout,
+    blit_layout: wgpu::BindGroupLayout,
     quads: wgpu::RenderPipeline,
     dots: wgpu::RenderPipeline,
     lines: wgpu::RenderPipeline,
-    composite: wgpu::RenderPipeline,
+    /// Splats and eye-dome lighting into the finished image.
+    finish: wgpu::RenderPipeline,
+    /// The finished image onto the destination.
+    blit: wgpu::RenderPipeline,
     /// Bound where a cloud has no colours.
     no_rgb: wgpu::Buffer,
 }
@@ -320,6 +338,22 @@ impl Renderer {
                 uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
             ],
         });
+        let blit_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("tiepoint blit"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                uniform_entry(1, wgpu::ShaderStages::FRAGMENT),
+            ],
+        });
         let points_module = shader_module(device, "points");
         let lines_module = shader_module(device, "lines");
         let composite_module = shader_module(device, "composite");
@@ -403,31 +437,56 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
-        let composite = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("tiepoint composite"),
-            layout: Some(&composite_pl),
-            vertex: wgpu::VertexState {
-                module: &composite_module,
-                entry_point: Some("vs_fullscreen"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: wgpu::PrimitiveState::default(),
-            depth_stencil: None,
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &composite_module,
-                entry_point: Some("fs_composite"),
-                compilation_options: Default::default(),
-                targets: &[Some(wgpu::ColorTargetState {
-                    format: output_format,
-                    blend: None,
-                    write_mask: wgpu::ColorWrites::ALL,
-                })],
-            }),
-            multiview_mask: None,
-            cache: None,
+        let fullscreen = |label: &str,
+                          layout: &wgpu::PipelineLayout,
+                          module: &wgpu::ShaderModule,
+                          fragment: &str,
+                          format: wgpu::TextureFormat| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(layout),
+                vertex: wgpu::VertexState {
+                    module,
+                    entry_point: Some("vs_fullscreen"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: None,
+                multisample: wgpu::MultisampleState::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module,
+                    entry_point: Some(fragment),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let finish = fullscreen(
+            "tiepoint finish",
+            &composite_pl,
+            &composite_module,
+            "fs_composite",
+            FINISHED_FORMAT,
+        );
+        let blit_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("tiepoint blit"),
+            bind_group_layouts: &[Some(&blit_layout)],
+            immediate_size: 0,
         });
+        let blit = fullscreen(
+            "tiepoint blit",
+            &blit_pl,
+            &shader_module(device, "blit"),
+            "fs_blit",
+            output_format,
+        );
         let no_rgb = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("tiepoint no rgb"),
             contents: &[255; 4],
@@ -437,10 +496,12 @@ impl Renderer {
             frame_layout,
             points_layout,
             composite_layout,
+            blit_layout,
             quads,
             dots,
             lines,
-            composite,
+            finish,
+            blit,
             no_rgb,
         }
     }
@@ -667,6 +728,27 @@ impl Renderer {
                 },
             ],
         });
+        let finished_view = texture(FINISHED_FORMAT, "tiepoint finished");
+        let blit_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("tiepoint blit"),
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let blit_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("tiepoint blit"),
+            layout: &self.blit_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&finished_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: blit_buffer.as_entire_binding(),
+                },
+            ],
+        });
         Targets {
             size,
             colour_view,
@@ -675,6 +757,9 @@ impl Renderer {
             frame_bind_group,
             composite_buffer,
             composite_bind_group,
+            finished_view,
+            blit_buffer,
+            blit_bind_group,
         }
     }
 
@@ -736,12 +821,8 @@ impl Renderer {
                 0.0,
                 0.0,
             ],
-            params: [
-                origin_px[0],
-                origin_px[1],
-                style.edl_strength,
-                style.edl_radius_px * ppp,
-            ],
+            // The finished image is the view's own size: no offset into it.
+            params: [0.0, 0.0, style.edl_strength, style.edl_radius_px * ppp],
             background: [
                 style.background[0],
                 style.background[1],
@@ -754,6 +835,8 @@ impl Renderer {
             ],
         };
         queue.write_buffer(&targets.composite_buffer, 0, bytemuck::bytes_of(&composite));
+        let blit: [f32; 4] = [origin_px[0], origin_px[1], 0.0, 0.0];
+        queue.write_buffer(&targets.blit_buffer, 0, bytemuck::cast_slice(&blit));
         let bg = style.background.map(f64::from);
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("tiepoint view"),
@@ -796,12 +879,33 @@ impl Renderer {
             pass.set_vertex_buffer(0, buffer.slice(..));
             pass.draw(0..lines.count, 0..1);
         }
+        drop(pass);
+        let mut finish = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("tiepoint finish"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &targets.finished_view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        finish.set_pipeline(&self.finish);
+        finish.set_bind_group(0, &targets.composite_bind_group, &[]);
+        finish.draw(0..3, 0..1);
     }
 
-    /// Draws the rendered view into the current pass, whose viewport covers the view.
+    /// Copies the view's finished image (made by `render`) into the current pass, whose
+    /// viewport covers the view: cheap, for every repaint.
     pub fn composite(&self, pass: &mut wgpu::RenderPass<'_>, targets: &Targets) {
-        pass.set_pipeline(&self.composite);
-        pass.set_bind_group(0, &targets.composite_bind_group, &[]);
+        pass.set_pipeline(&self.blit);
+        pass.set_bind_group(0, &targets.blit_bind_group, &[]);
         pass.draw(0..3, 0..1);
     }
 }

@@ -165,28 +165,46 @@ impl Offscreen {
             1.0,
             [0.0, 0.0],
         );
-        let view = image.create_view(&wgpu::TextureViewDescriptor::default());
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("tiepoint composite"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: None,
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            self.renderer.composite(&mut pass, targets);
-        }
+        self.composite_pass(&mut encoder, targets, image);
         self.queue.submit([encoder.finish()]);
         self.wait();
+    }
+
+    /// Copies the targets' finished image into `image` again (as a repaint of the window
+    /// does when the view has not changed) and waits for the GPU.
+    pub fn copy(&self, targets: &Targets, image: &wgpu::Texture) {
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor::default());
+        self.composite_pass(&mut encoder, targets, image);
+        self.queue.submit([encoder.finish()]);
+        self.wait();
+    }
+
+    fn composite_pass(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &Targets,
+        image: &wgpu::Texture,
+    ) {
+        let view = image.create_view(&wgpu::TextureViewDescriptor::default());
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("tiepoint composite"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        self.renderer.composite(&mut pass, targets);
     }
 
     /// Blocks until the GPU has finished the submitted work.

@@ -460,3 +460,47 @@ fn frames_are_written_into_the_same_buffers_and_draw_as_their_own() {
     assert!(gp.as_ref().unwrap().allocated_bytes() < 1000 * 16);
     assert_eq!(lit_at(&gp), vec![screen(&cam, a)]);
 }
+
+/// A repaint of an unchanged view only copies its finished image (splats and EDL are made
+/// once, when the view is drawn): the copy is the drawn image, pixel for pixel, and stays it
+/// however often it is made.
+#[test]
+fn a_copy_of_the_finished_view_is_the_drawn_image() {
+    let Some(gpu) = common::cpu() else {
+        return;
+    };
+    let ps: Vec<P> = (0..400)
+        .map(|i| {
+            let a = i as f32 * 0.05;
+            P {
+                intensity: (i % 100) as f32,
+                ..p([3.0 * a.cos(), 3.0 * a.sin(), 0.1 * (i % 7) as f32])
+            }
+        })
+        .collect();
+    let points = gpu.renderer.upload_points(&gpu.device, &packed(&ps));
+    let lines = GpuLines::default();
+    let style = PointStyle {
+        size: 3.0,
+        edl_strength: 1.0,
+        ..PointStyle::default()
+    };
+    let targets = gpu.renderer.targets(&gpu.device, [W, H]);
+    let drawn = gpu.image_target([W, H]);
+    gpu.draw(&targets, &drawn, Some(&points), &lines, &camera(), &style);
+    let drawn = gpu.read(&drawn);
+    let lit = (0..H)
+        .flat_map(|y| (0..W).map(move |x| (x, y)))
+        .filter(|&(x, y)| !close(drawn.pixel(x, y), background(&style), 0))
+        .count();
+    assert!(lit > 400, "only {lit} pixels lit");
+    let copied = gpu.image_target([W, H]);
+    for _ in 0..3 {
+        gpu.copy(&targets, &copied);
+    }
+    let copied = gpu.read(&copied);
+    assert!(
+        copied.rgba == drawn.rgba,
+        "the copy differs from the drawn image"
+    );
+}
