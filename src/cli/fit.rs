@@ -85,7 +85,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     let mut progress =
         super::progress::TerminalProgress::new(format!("fitting {}", args.pairs.display()));
     let calibration = calibrate_with_progress(&pairs, &options, &mut |done, total| {
-        progress.step(&"leave-one-out fit", done, total)
+        progress.step(&"fits leaving one pair out", done, total)
     })
     .map_err(|e| calibrate_error(&args.pairs, &pairs, &lines, e))?;
     drop(progress);

@@ -814,7 +814,7 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
         device: &wgpu::Device,
         queue: &wgpu::Queue,
         _screen: &egui_wgpu::ScreenDescriptor,
-        encoder: &mut wgpu::CommandEncoder,
+        _encoder: &mut wgpu::CommandEncoder,
         resources: &mut egui_wgpu::CallbackResources,
     ) -> Vec<wgpu::CommandBuffer> {
         let Some(res) = resources.get_mut::<ViewResources>() else {
@@ -854,10 +854,15 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
             return Vec::new();
         }
         if let Some(targets) = &view.targets {
-            view.drawn = Some(drawn);
+            // Submitted here, not with egui's encoder: egui drops a frame whose surface is
+            // not ready (a resize, an occluded window) without submitting it, and the
+            // targets would then never hold what `drawn` says they hold.
+            let mut own = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("tiepoint view"),
+            });
             res.renderer.render(
                 queue,
-                encoder,
+                &mut own,
                 targets,
                 view.points.as_ref(),
                 &view.lines.1,
@@ -866,6 +871,8 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
                 self.pixels_per_point,
                 self.origin_px,
             );
+            queue.submit([own.finish()]);
+            view.drawn = Some(drawn);
         }
         Vec::new()
     }

@@ -2,7 +2,7 @@
 // view last changed) on the screen: a copy, drawn on every repaint of the window.
 
 struct Blit {
-    // top-left of the view in the destination, physical pixels; unused
+    // top-left of the view in the destination, physical pixels (xy); zw unused
     origin: vec4<f32>,
 };
 

@@ -13,15 +13,7 @@ use crate::points::PackedPoints;
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Depth target of a view (reverse Z: cleared to 0, greater is nearer).
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
-/// A view's finished image (splats grown, eye-dome lighting applied), made when the view
-/// changes and copied to the screen on every repaint. Float, so that the copy writes what
-/// the composite would have written into the destination, sRGB or not.
-///
-/// Why not composite on every repaint: on Mesa's lavapipe (the software Vulkan of machines
-/// without a GPU) each run of the splat and EDL shader grows the process by about 1 MB that
-/// is never given back (`cargo run --release -p tiepoint-render --example software_memory`),
-/// and a repaint for a hover or a spinner need not run it: the copy grows nothing.
-pub const FINISHED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Float;
+
 /// Points per storage buffer (64 MiB): under every adapter's default binding limit.
 pub const POINTS_PER_CHUNK: usize = 4 << 20;
 
@@ -208,6 +200,14 @@ pub struct Targets {
     frame_bind_group: wgpu::BindGroup,
     composite_buffer: wgpu::Buffer,
     composite_bind_group: wgpu::BindGroup,
+    /// The view's finished image (splats grown, eye-dome lighting applied), in the
+    /// destination's format: made when the view changes, copied out on every repaint (an
+    /// 8-bit value, sRGB or not, reads back as itself, so the copy writes what the finish
+    /// wrote). Why not finish on every repaint: on Mesa's lavapipe (the software Vulkan of
+    /// machines without a GPU) each run of the splat and EDL shader grows the process by
+    /// about 1 MB that is never given back (`cargo run --release -p tiepoint-render
+    /// --example software_memory`); a repaint for a hover or a spinner need not run it, and
+    /// the copy grows nothing.
     finished_view: wgpu::TextureView,
     blit_buffer: wgpu::Buffer,
     blit_bind_group: wgpu::BindGroup,
@@ -240,6 +240,8 @@ pub struct Renderer {
     blit: wgpu::RenderPipeline,
     /// Bound where a cloud has no colours.
     no_rgb: wgpu::Buffer,
+    /// What `composite` draws into, and the format of the finished image.
+    output_format: wgpu::TextureFormat,
 }
 
 fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
@@ -473,7 +475,7 @@ impl Renderer {
             &composite_pl,
             &composite_module,
             "fs_composite",
-            FINISHED_FORMAT,
+            output_format,
         );
         let blit_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("tiepoint blit"),
@@ -503,6 +505,7 @@ impl Renderer {
             finish,
             blit,
             no_rgb,
+            output_format,
         }
     }
 
@@ -728,7 +731,7 @@ impl Renderer {
                 },
             ],
         });
-        let finished_view = texture(FINISHED_FORMAT, "tiepoint finished");
+        let finished_view = texture(self.output_format, "tiepoint finished");
         let blit_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("tiepoint blit"),
             size: 16,
