@@ -322,3 +322,46 @@ fn esc_closes_the_help_and_ctrl_r_writes_the_report() {
     wait(&mut h, "the report", |app| app.report.is_none());
     assert!(dir.path().join("exports/calibration_report.html").is_file());
 }
+
+/// Ctrl shortcuts and Esc work whatever has the keyboard (issue 17, item 7): with a number
+/// field of the pair editor being typed into, Ctrl+3 changes the layout, Ctrl+E opens the
+/// export dialog, and Esc closes it.
+#[test]
+fn window_shortcuts_work_while_a_number_field_is_typed_into() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let id = h.state().session.pairs()[0].id.clone();
+    h.state_mut().session.select(Some(0));
+    h.run_steps_settled(3);
+    // A click (no drag) on a number puts it into text editing.
+    h.get_by_label(&format!("height of {id}")).click();
+    h.run_steps_settled(2);
+    assert!(
+        h.ctx.egui_wants_keyboard_input(),
+        "the height field takes the keys"
+    );
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num3);
+    h.run_steps_settled(2);
+    assert_eq!(
+        h.state().layout,
+        crate::gui::Layout::Map,
+        "Ctrl+3 while typing"
+    );
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Num1);
+    h.run_steps_settled(2);
+    assert_eq!(
+        h.state().layout,
+        crate::gui::Layout::Both,
+        "Ctrl+1 while typing"
+    );
+    h.get_by_label(&format!("height of {id}")).click();
+    h.run_steps_settled(2);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
+    h.run_steps_settled(3);
+    assert!(h.state().export.open, "Ctrl+E while typing");
+    h.key_press(egui::Key::Escape);
+    h.run_steps_settled(2);
+    assert!(!h.state().export.open, "Esc closes the export dialog");
+}
