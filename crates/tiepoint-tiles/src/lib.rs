@@ -8,6 +8,7 @@
 //!
 //! - [`source`]: where tiles come from.
 //! - [`readers`]: reading one tile from a server, a folder or an MBTiles file.
+//! - [`coverage`]: what a source covers, and which of its tiles a view asks for.
 //! - [`cache`]: the persistent disk cache and its trimming.
 //! - [`loader`]: background fetching and decoding.
 //! - [`view`]: the map camera (zoom, centre, scale bar).
@@ -15,12 +16,14 @@
 #![warn(missing_docs)]
 
 pub mod cache;
+pub mod coverage;
 pub mod loader;
 pub mod readers;
 pub mod source;
 pub mod view;
 
 pub use cache::{DiskCache, TrimReport, trim};
+pub use coverage::{Bounds, Coverage, TilePlan, plan, request_budget};
 pub use loader::{LoaderOptions, TileImage, TileLoader, TileState};
 pub use readers::{TileError, TileReader, open_reader, user_agent};
 pub use source::TileSource;

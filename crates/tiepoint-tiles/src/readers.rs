@@ -8,6 +8,7 @@ use std::time::Duration;
 use rusqlite::{Connection, OpenFlags, OptionalExtension};
 use tiepoint_core::geodesy::TileId;
 
+use crate::coverage::{Bounds, Coverage};
 use crate::source::{TileSource, expand_template};
 
 /// Tiles are small; anything bigger is not a tile.
@@ -35,6 +36,11 @@ impl TileError {
 pub trait TileReader: Send + Sync {
     /// The tile's encoded bytes; `Ok(None)` when the source has no such tile.
     fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError>;
+
+    /// What the source says it holds (nothing known by default: a tile server).
+    fn coverage(&self) -> Coverage {
+        Coverage::default()
+    }
 }
 
 /// `tiepoint/<version>`, with where to find the project, as the OSM tile policy asks.
@@ -121,6 +127,7 @@ impl TileReader for HttpReader {
 pub struct FolderReader {
     root: PathBuf,
     tms: bool,
+    coverage: Coverage,
 }
 
 const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "webp"];
@@ -138,7 +145,80 @@ impl FolderReader {
         Ok(Self {
             root: root.to_path_buf(),
             tms,
+            coverage: folder_coverage(root, tms),
         })
+    }
+}
+
+/// Entries read at most while finding what a folder holds (a folder of a whole city's tiles
+/// must not stall opening it).
+const MAX_SCANNED: usize = 20_000;
+
+/// The numeric names in `dir` (zoom levels, columns, rows), at most [`MAX_SCANNED`].
+fn numbered(dir: &Path) -> Vec<u32> {
+    std::fs::read_dir(dir).map_or_else(
+        |_| Vec::new(),
+        |entries| {
+            entries
+                .take(MAX_SCANNED)
+                .filter_map(Result::ok)
+                .filter_map(|e| {
+                    let name = e.file_name();
+                    let name = name.to_str()?;
+                    name.split('.').next()?.parse::<u32>().ok()
+                })
+                .collect()
+        },
+    )
+}
+
+/// The zoom levels a folder holds (its numeric subfolders) and the area of its lowest one.
+fn folder_coverage(root: &Path, tms: bool) -> Coverage {
+    let zooms: Vec<u8> = numbered(root)
+        .into_iter()
+        .filter_map(|z| u8::try_from(z).ok().filter(|z| *z <= 30))
+        .filter(|z| root.join(z.to_string()).is_dir())
+        .collect();
+    let (Some(&lo), Some(&hi)) = (zooms.iter().min(), zooms.iter().max()) else {
+        return Coverage::default();
+    };
+    let dir = root.join(lo.to_string());
+    let n = 1u64 << lo;
+    let columns: Vec<u32> = numbered(&dir)
+        .into_iter()
+        .filter(|x| u64::from(*x) < n)
+        .collect();
+    let mut rows = (u32::MAX, 0u32);
+    for x in columns.iter().take(MAX_SCANNED / 16) {
+        for y in numbered(&dir.join(x.to_string())) {
+            if u64::from(y) < n {
+                let y = if tms {
+                    ((n - 1) - u64::from(y)) as u32
+                } else {
+                    y
+                };
+                rows = (rows.0.min(y), rows.1.max(y));
+            }
+        }
+    }
+    let bounds = match (columns.iter().min(), columns.iter().max()) {
+        (Some(&x0), Some(&x1)) if rows.0 <= rows.1 => Bounds::of_tiles(
+            TileId {
+                z: lo,
+                x: x0,
+                y: rows.0,
+            },
+            TileId {
+                z: lo,
+                x: x1,
+                y: rows.1,
+            },
+        ),
+        _ => None,
+    };
+    Coverage {
+        zooms: Some((lo, hi)),
+        bounds,
     }
 }
 
@@ -162,6 +242,10 @@ impl TileReader for FolderReader {
         }
         Ok(None)
     }
+
+    fn coverage(&self) -> Coverage {
+        self.coverage
+    }
 }
 
 /// What an MBTiles file says of itself (its `metadata` table).
@@ -177,6 +261,8 @@ pub struct MbtilesInfo {
     pub max_zoom: Option<u8>,
     /// Attribution to show with the map.
     pub attribution: Option<String>,
+    /// The area held: the metadata's `bounds`, or else the tiles' own range.
+    pub bounds: Option<Bounds>,
 }
 
 /// Tiles from an MBTiles file (SQLite).
@@ -210,7 +296,8 @@ impl MbtilesReader {
         if !has_tiles {
             return Err(fail("not an MBTiles file: it has no `tiles` table".into()));
         }
-        let info = read_metadata(&connection);
+        let mut info = read_metadata(&connection);
+        fill_from_tiles(&connection, &mut info);
         if info.format.as_deref().is_some_and(|f| f == "pbf") {
             return Err(fail(
                 "holds vector tiles (format pbf); tiepoint draws raster tiles (png, jpg)".into(),
@@ -237,6 +324,52 @@ fn read_metadata(c: &Connection) -> MbtilesInfo {
         min_zoom: get("minzoom").and_then(|v| v.trim().parse().ok()),
         max_zoom: get("maxzoom").and_then(|v| v.trim().parse().ok()),
         attribution: get("attribution"),
+        bounds: get("bounds").and_then(|b| Bounds::parse(&b)),
+    }
+}
+
+/// What the `tiles` table holds, for a file whose metadata does not say: its zoom levels,
+/// and the range of its lowest level (MBTiles rows count from the south).
+fn fill_from_tiles(c: &Connection, info: &mut MbtilesInfo) {
+    if info.min_zoom.is_none() || info.max_zoom.is_none() {
+        if let Ok((Some(lo), Some(hi))) = c.query_row(
+            "SELECT min(zoom_level), max(zoom_level) FROM tiles",
+            [],
+            |r| Ok((r.get::<_, Option<i64>>(0)?, r.get::<_, Option<i64>>(1)?)),
+        ) {
+            info.min_zoom = info.min_zoom.or(u8::try_from(lo).ok());
+            info.max_zoom = info.max_zoom.or(u8::try_from(hi).ok());
+        }
+    }
+    let Some(z) = info.min_zoom.filter(|z| *z <= 30) else {
+        return;
+    };
+    if info.bounds.is_some() {
+        return;
+    }
+    let n = 1i64 << z;
+    let range = c.query_row(
+        "SELECT min(tile_column), max(tile_column), min(tile_row), max(tile_row) FROM tiles WHERE zoom_level = ?1",
+        [i64::from(z)],
+        |r| {
+            Ok((
+                r.get::<_, Option<i64>>(0)?,
+                r.get::<_, Option<i64>>(1)?,
+                r.get::<_, Option<i64>>(2)?,
+                r.get::<_, Option<i64>>(3)?,
+            ))
+        },
+    );
+    if let Ok((Some(x0), Some(x1), Some(r0), Some(r1))) = range
+        && [x0, x1, r0, r1].iter().all(|v| (0..n).contains(v))
+    {
+        // TMS rows: the northern edge is the highest row.
+        let tile = |x: i64, row: i64| TileId {
+            z,
+            x: x as u32,
+            y: (n - 1 - row) as u32,
+        };
+        info.bounds = Bounds::of_tiles(tile(x0, r1), tile(x1, r0));
     }
 }
 
@@ -254,6 +387,13 @@ impl TileReader for MbtilesReader {
         )
         .optional()
         .map_err(|e| TileError::Permanent(format!("{}: {e}", self.path.display())))
+    }
+
+    fn coverage(&self) -> Coverage {
+        Coverage {
+            zooms: self.info.min_zoom.zip(self.info.max_zoom),
+            bounds: self.info.bounds,
+        }
     }
 }
 

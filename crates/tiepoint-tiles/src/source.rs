@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::coverage::{Bounds, Coverage};
 use serde::{Deserialize, Serialize};
 use tiepoint_core::geodesy::TileId;
 
@@ -34,6 +35,10 @@ pub enum TileSource {
         /// Terms of use the user should read before turning the source on.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         terms: Option<String>,
+        /// The area served, `[west, south, east, north]` degrees (a site's own server):
+        /// the map asks for nothing outside it and jumps to it when the source is chosen.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        bounds: Option<[f64; 4]>,
     },
     /// A folder of `{z}/{x}/{y}.png|jpg|jpeg|webp`; `template` may name the layout
     /// (relative paths resolve against the project's folder).
@@ -92,6 +97,7 @@ impl TileSource {
             max_zoom: 19,
             attribution: "© OpenStreetMap contributors".into(),
             terms: Some("https://operations.osmfoundation.org/policies/tiles/".into()),
+            bounds: None,
         }
     }
 
@@ -113,6 +119,7 @@ impl TileSource {
                  check that your use is allowed before turning this on"
                     .into(),
             ),
+            bounds: None,
         }
     }
 
@@ -120,6 +127,30 @@ impl TileSource {
     pub fn name(&self) -> &str {
         match self {
             Self::Xyz { name, .. } | Self::Folder { name, .. } | Self::Mbtiles { name, .. } => name,
+        }
+    }
+
+    /// What the source's own settings say it covers (a tile server's declared zooms and
+    /// area; a folder's stated zooms). What the file or folder itself holds is the reader's
+    /// [`crate::TileReader::coverage`], which comes first.
+    pub fn declared_coverage(&self) -> Coverage {
+        match self {
+            Self::Xyz {
+                min_zoom,
+                max_zoom,
+                bounds,
+                ..
+            } => Coverage {
+                zooms: Some((*min_zoom, *max_zoom)),
+                bounds: bounds.and_then(|[w, s, e, n]| Bounds::new(w, s, e, n)),
+            },
+            Self::Folder {
+                min_zoom, max_zoom, ..
+            } => Coverage {
+                zooms: Some((*min_zoom, *max_zoom)),
+                bounds: None,
+            },
+            Self::Mbtiles { .. } => Coverage::default(),
         }
     }
 

@@ -128,6 +128,7 @@ fn xyz(base: &str) -> TileSource {
         max_zoom: 19,
         attribution: "test".into(),
         terms: None,
+        bounds: None,
     }
 }
 
@@ -559,4 +560,28 @@ fn the_states_of_tiles_panned_past_stay_within_their_budget() {
         "{states:?}"
     );
     assert!(loader.tracked() <= max);
+}
+
+/// The real Autzen orthophoto (PDAL test data, copied under tests/fixtures/autzen): the
+/// MBTiles file states its zooms and bounds; the XYZ folder of the same tiles (z17–18) is
+/// found to hold the same area from its own file names.
+#[test]
+fn a_real_mbtiles_file_and_tile_folder_say_what_they_cover() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/autzen");
+    let mbtiles = MbtilesReader::open(&root.join("autzen_ortho_z14-18.mbtiles")).unwrap();
+    let c = mbtiles.coverage();
+    assert_eq!(c.zooms, Some((14, 18)));
+    let b = c.bounds.unwrap();
+    assert!((b.west + 123.075_39).abs() < 1e-5 && (b.north - 44.062_29).abs() < 1e-5);
+    let folder = FolderReader::new(&root.join("autzen_ortho_xyz"), false).unwrap();
+    let f = folder.coverage();
+    assert_eq!(f.zooms, Some((17, 18)));
+    let fb = f.bounds.unwrap();
+    // The folder's z17 tiles cover the file's bounds (tiles are ~230 m at z17 here).
+    assert!(fb.west <= b.west && fb.east >= b.east && fb.south <= b.south && fb.north >= b.north);
+    assert!(fb.east - fb.west < 0.02, "{fb:?}");
+    // The centre of either is on the stadium.
+    for (lat, lon) in [b.centre(), fb.centre()] {
+        assert!(b.contains(lat, lon), "{lat},{lon}");
+    }
 }
