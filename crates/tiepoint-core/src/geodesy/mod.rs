@@ -9,6 +9,7 @@ mod ecef;
 mod enu;
 mod local_series;
 mod mercator;
+mod parse;
 mod utm;
 
 pub use distance::{
@@ -21,6 +22,7 @@ pub use ecef::{
 pub use enu::LocalFrame;
 pub use local_series::QuadraticSeries;
 pub use mercator::{MAX_MERCATOR_LAT_DEG, TILE_SIZE_PX, TileId, WorldPixel};
+pub use parse::parse_lat_lon;
 pub use utm::UtmZone;
 
 /// WGS 84 semi-major axis a, metres.
