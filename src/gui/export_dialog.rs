@@ -5,17 +5,18 @@
 //! The window has a fixed size and its buttons sit in a bottom panel: they stay where they
 //! are whatever the format, the preview's length or the status line.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use eframe::egui;
+
+use super::file_chooser::{Chooser, Pick, Request};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::export::{
     AutowareParent, ExportFile, ExportFormat, Sensor, export, export_sensors,
 };
 use tiepoint_core::geodesy::Geodetic;
 use tiepoint_workflow::exports::{at_map_origin, map_origin, write_export};
-use tiepoint_workflow::jobs::Job;
 use tiepoint_workflow::session::Session;
 
 /// What the export covers.
@@ -75,9 +76,9 @@ pub struct ExportDialog {
     sensors: Vec<(String, Arc<CalibrationDocument>)>,
     sensors_of: Option<u64>,
     status: Option<Result<String, String>>,
-    /// The native file dialog, open on its own thread (it blocks until it closes), with the
-    /// files to be written where it points.
-    picking: Option<(ExportFormat, Vec<ExportFile>, Job<Option<PathBuf>>)>,
+    /// The file dialog (the desktop's or the built-in one), with the files to be written
+    /// where it points.
+    picking: Option<(ExportFormat, Vec<ExportFile>, Chooser)>,
 }
 
 impl Default for ExportDialog {
@@ -227,15 +228,14 @@ impl ExportDialog {
     }
 
     pub fn ui(&mut self, ctx: &egui::Context, session: &mut Session, project_dir: Option<&Path>) {
-        if let Some((format, files, job)) = &mut self.picking
-            && let Some(picked) = job.poll()
+        if let Some((format, files, chooser)) = &mut self.picking
+            && let Some(picked) = chooser.ui(ctx)
         {
             let (format, files) = (*format, std::mem::take(files));
             self.picking = None;
             self.status = Some(match picked {
-                Ok(Some(path)) => write(format, &files, &path),
-                Ok(None) => Err("No file was chosen (or no file dialog is available here: use \"Save to the project folder\").".into()),
-                Err(e) => Err(e),
+                Some(path) => write(format, &files, &path),
+                None => Err("Nothing was saved: no file was chosen.".into()),
             });
         }
         if !self.open {
@@ -462,19 +462,13 @@ impl ExportDialog {
                 {
                     let name = default_name(self.format, self.scope, files);
                     let folder = !matches!(files.as_slice(), [one] if one.name.is_empty());
-                    let ctx = ctx.clone();
-                    let waker: tiepoint_workflow::jobs::Waker =
-                        std::sync::Arc::new(move || ctx.request_repaint());
-                    // The native dialog blocks its thread until it closes: not the UI's.
-                    let job = Job::spawn("the file dialog", waker, move |_| {
-                        let dialog = rfd::FileDialog::new().set_file_name(&name);
-                        Ok(if folder {
-                            dialog.pick_folder()
-                        } else {
-                            dialog.save_file()
-                        })
-                    });
-                    self.picking = Some((self.format, files.clone(), job));
+                    let request = if folder {
+                        Request::new("Export into a folder", Pick::Folder)
+                    } else {
+                        Request::new("Export the calibration", Pick::SaveFile { name })
+                    };
+                    let chooser = Chooser::open(request, ctx);
+                    self.picking = Some((self.format, files.clone(), chooser));
                 }
                 let save_here = ui
                     .add_enabled(

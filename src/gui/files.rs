@@ -1,58 +1,52 @@
-//! Native file dialogs (on their own thread: they block the one they run on) and where Save
-//! goes; recently opened files (`~/.config/tiepoint/recent.json`).
+//! The file dialogs the menus open and where Save goes; recently opened files (`~/.config/tiepoint/recent.json`).
 
 use std::path::{Path, PathBuf};
 
+use super::file_chooser::{Chooser, Pick, Request};
+use super::{App, Ask, find_site};
 use eframe::egui;
-use tiepoint_workflow::jobs::Job;
-
-use super::{App, Ask, find_site, waker};
 
 impl App {
-    /// Opens a native file dialog on its own thread; `poll_dialog` acts on the answer.
+    /// Opens a file dialog (the desktop's, or the built-in one where there is none);
+    /// `poll_dialog` acts on the answer.
     pub(super) fn ask(&mut self, what: Ask, ctx: &egui::Context) {
         if self.asking.is_some() {
             return;
         }
-        let job = Job::spawn("the file dialog", waker(ctx), move |_| {
-            let d = rfd::FileDialog::new();
-            Ok(match what {
-                Ask::OpenProject => d.add_filter("tiepoint project", &["json"]).pick_file(),
-                Ask::OpenCapture => d
-                    .add_filter(
-                        "captures and point clouds",
-                        &[
-                            "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
-                        ],
-                    )
-                    .pick_file(),
-                Ask::SaveAs => d
-                    .add_filter("tiepoint project", &["json"])
-                    .set_file_name("project.json")
-                    .save_file(),
-                Ask::ImportSurvey => d.add_filter("PAIRS.csv", &["csv"]).pick_file(),
-            })
-        });
-        self.asking = Some((what, job));
+        let request = match what {
+            Ask::OpenProject => Request::new("Open a tiepoint project", Pick::OpenFile)
+                .filter("tiepoint projects", &["json"]),
+            Ask::OpenCapture => Request::new("Open a capture or a point cloud", Pick::OpenFile)
+                .filter(
+                    "captures and point clouds",
+                    &[
+                        "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                    ],
+                ),
+            Ask::SaveAs => Request::new(
+                "Save the project",
+                Pick::SaveFile {
+                    name: "project.json".into(),
+                },
+            )
+            .filter("tiepoint projects", &["json"]),
+            Ask::ImportSurvey => Request::new("Import a GNSS survey", Pick::OpenFile)
+                .filter("survey CSV (PAIRS.csv)", &["csv"]),
+        };
+        self.asking = Some((what, Chooser::open(request, ctx)));
     }
 
     pub(super) fn poll_dialog(&mut self, ctx: &egui::Context) {
-        let Some((what, job)) = &mut self.asking else {
+        let Some((what, chooser)) = &mut self.asking else {
             return;
         };
         let what = *what;
-        let answer = match job.poll() {
-            None => return,
-            Some(Ok(a)) => a,
-            Some(Err(e)) => {
-                self.asking = None;
-                self.status = Some(Err(e));
-                return;
-            }
+        let Some(answer) = chooser.ui(ctx) else {
+            return;
         };
         self.asking = None;
         let Some(path) = answer else {
-            self.status = Some(Ok("No file chosen (without a desktop portal or zenity there is no file dialog: open files by drag and drop, or as `tiepoint FILE`).".into()));
+            self.status = Some(Ok("No file chosen.".into()));
             return;
         };
         match what {
