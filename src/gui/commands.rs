@@ -55,6 +55,15 @@ pub enum Command {
     ShowShortcuts,
     ShowAbout,
     SetLayout(Layout),
+    /// *Go to…* a typed coordinate on the map.
+    OpenGoTo,
+    /// Show the whole of the basemap source's area.
+    ZoomToExtent,
+    /// Show all of the active sensor's pairs on the map.
+    ZoomToPairs,
+    CentreOnSensor,
+    /// The basemap source dialog (a URL, a folder, an .mbtiles file).
+    OpenSourceDialog,
     /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
     SetActive(usize),
     /// Fit the active sensor with this model.
@@ -129,6 +138,8 @@ impl App {
                 self.map.open = false;
                 self.help.shortcuts_open = false;
                 self.help.about_open = false;
+                self.go_to.open = false;
+                self.map_view.source_dialog.open = false;
                 self.session.pairing.clear();
             }
             Command::OpenExport => self.export.open = true,
@@ -139,6 +150,38 @@ impl App {
             Command::ShowShortcuts => self.help.shortcuts_open = true,
             Command::ShowAbout => self.help.about_open = true,
             Command::SetLayout(layout) => self.layout = layout,
+            Command::OpenGoTo => {
+                self.show_map();
+                self.go_to.show();
+            }
+            Command::OpenSourceDialog => {
+                self.show_map();
+                self.map_view.source_dialog.show();
+            }
+            Command::ZoomToExtent => {
+                self.show_map();
+                if !self.map_view.zoom_to_extent() {
+                    self.status = Some(Ok(
+                        "This basemap does not say what area it covers: use Map > Go to…".into(),
+                    ));
+                }
+            }
+            Command::ZoomToPairs => {
+                self.show_map();
+                let places: Vec<(f64, f64)> = self
+                    .pairs()
+                    .iter()
+                    .map(|p| (p.lat_deg, p.lon_deg))
+                    .collect();
+                self.map_view.zoom_to(&places);
+            }
+            Command::CentreOnSensor => {
+                self.show_map();
+                if let Ok(c) = self.session.fit() {
+                    let (lat, lon) = (c.sensor.lat_deg, c.sensor.lon_deg);
+                    self.map_view.centre_on(lat, lon);
+                }
+            }
             Command::SetActive(i) => {
                 self.session.set_active(i);
                 self.load_sensor(ctx);

@@ -36,6 +36,11 @@ pub const SHORTCUTS: &[(&str, &str, &str)] = &[
     ("3-D view", "F", "focus on the point under the cursor"),
     ("3-D view", "T / R or Home", "top-down / reset the camera"),
     (
+        "3-D view",
+        "N",
+        "north up (once a fit knows where north is)",
+    ),
+    (
         "Frames",
         "P · PageDown or . · PageUp or ,",
         "play or pause · next · previous frame",
@@ -46,6 +51,11 @@ pub const SHORTCUTS: &[(&str, &str, &str)] = &[
         "pan (a marker drags the pair's reference)",
     ),
     ("Map", "wheel · + − · double-click", "zoom"),
+    (
+        "Map",
+        "Ctrl+G",
+        "go to a coordinate (decimal or degrees, minutes, seconds)",
+    ),
     (
         "Map",
         "click",

@@ -10,10 +10,12 @@ use std::sync::Arc;
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use nalgebra::{Matrix4, Vector3, Vector4};
 use tiepoint_render::PackedPoints;
+
+use super::map_tools::SourceDialog;
 use tiepoint_render::colour;
 use tiepoint_tiles::{
-    DiskCache, LoaderOptions, MapCamera, TileId, TileLoader, TileSource, TileState, open_reader,
-    scale_bar,
+    Bounds, Coverage, DiskCache, LoaderOptions, MapCamera, TileId, TileLoader, TilePlan,
+    TileSource, TileState, open_reader, plan, scale_bar,
 };
 
 /// Textures kept at most, whatever their size; each 256 × 256 tile is 256 KiB.
@@ -94,6 +96,18 @@ pub enum MapEvent {
 pub enum CloudColour {
     Height,
     Intensity,
+    /// The cloud's own colours (an aerial cloud coloured from imagery).
+    Rgb,
+}
+
+impl CloudColour {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Height => "by height",
+            Self::Intensity => "by intensity",
+            Self::Rgb => "RGB",
+        }
+    }
 }
 
 /// The presets offered besides the project's own source.
@@ -106,6 +120,14 @@ pub fn presets() -> Vec<TileSource> {
 
 /// (points generation, fit generation): what the cached ENU cloud was made from.
 type CloudKey = (u64, u64);
+
+/// A point of the map's overlay: ENU metres, intensity, and its own colour (RGB8).
+#[derive(Clone, Copy)]
+struct MapPoint {
+    enu: [f32; 3],
+    intensity: f32,
+    rgb: [u8; 3],
+}
 
 pub struct MapView {
     pub camera: MapCamera,
@@ -127,13 +149,21 @@ pub struct MapView {
     pub pending: Option<(f64, f64)>,
     /// Remote sources the user accepted the terms of.
     pub accepted_terms: Vec<String>,
-    /// The "other source" field: a URL template, a tile folder or an .mbtiles file.
-    pub custom: String,
+    /// The *Other source…* dialog: a URL template, a tile folder or an .mbtiles file.
+    pub source_dialog: SourceDialog,
     dragging: Option<usize>,
     /// Zoom levels and attribution an MBTiles file states in its metadata.
     mbtiles_info: Option<tiepoint_tiles::readers::MbtilesInfo>,
+    /// What the source holds (zooms, area): the file's or folder's own, else its settings.
+    coverage: Coverage,
+    /// Frame the source's area at the next draw (when the view's size is known).
+    frame_extent: bool,
+    /// The place *Go to…* went to, marked with a ring.
+    place: Option<(f64, f64)>,
     /// The cloud in ENU (decimated), keyed by (points generation, fit generation).
-    cloud: Option<(CloudKey, Arc<Vec<[f32; 4]>>)>,
+    cloud: Option<(CloudKey, Arc<Vec<MapPoint>>)>,
+    /// Whether the colouring was chosen for the cloud shown (by what it has), or by the user.
+    colour_for: Option<u64>,
     cursor: Option<(f64, f64)>,
     centred: bool,
     last_rect: Option<Rect>,
@@ -157,10 +187,14 @@ impl MapView {
             residual_scale: 10.0,
             pending: None,
             accepted_terms: Vec::new(),
-            custom: String::new(),
+            source_dialog: SourceDialog::default(),
             dragging: None,
             mbtiles_info: None,
+            coverage: Coverage::default(),
+            frame_extent: false,
+            place: None,
             cloud: None,
+            colour_for: None,
             cursor: None,
             centred: false,
             last_rect: None,
@@ -187,8 +221,16 @@ impl MapView {
                 }),
             other => open_reader(other),
         };
+        self.coverage = source.declared_coverage();
         match reader {
             Ok(reader) => {
+                self.coverage = reader.coverage().or(self.coverage);
+                // Jump to the new source's area unless the view already looks into it.
+                let (lat, lon) = self.camera.centre_lat_lon();
+                let (lo, _) = self.coverage.zoom_range();
+                self.frame_extent = self.coverage.bounds.is_some_and(|b| {
+                    !b.contains(lat, lon) || self.camera.zoom + 2.0 < f64::from(lo)
+                });
                 let cache = source
                     .is_remote()
                     .then(DiskCache::default_root)
@@ -246,7 +288,9 @@ impl MapView {
         self.loader.as_ref().map_or(0, TileLoader::loading)
     }
 
-    /// Centres on a place the first time there is one (the sensor, or the first reference).
+    /// Centres on a place the first time there is one (the sensor, or the first reference),
+    /// unless the user chose the view already (moved the map, went to a place): the first
+    /// pair of a new site must not move the map the user just clicked on.
     pub fn centre_once(&mut self, lat_deg: f64, lon_deg: f64) {
         if !self.centred {
             self.centred = true;
@@ -254,22 +298,57 @@ impl MapView {
         }
     }
 
+    /// *Go to…*: centres on the place, marked, at street level (or deeper if already).
+    pub fn go_to(&mut self, lat_deg: f64, lon_deg: f64) {
+        let z = self.camera.zoom.max(18.0);
+        self.camera = MapCamera::looking_at(lat_deg, lon_deg, z, self.camera.size);
+        self.centred = true;
+        self.place = Some((lat_deg, lon_deg));
+    }
+
     pub fn centre_on(&mut self, lat_deg: f64, lon_deg: f64) {
         let z = self.camera.zoom;
         self.camera = MapCamera::looking_at(lat_deg, lon_deg, z, self.camera.size);
     }
 
-    fn zoom_range(&self) -> (u8, u8) {
-        match &self.source {
-            Some(TileSource::Xyz {
-                min_zoom, max_zoom, ..
-            })
-            | Some(TileSource::Folder {
-                min_zoom, max_zoom, ..
-            }) => (*min_zoom, *max_zoom),
-            _ => self.mbtiles_info.as_ref().map_or((0, 22), |i| {
-                (i.min_zoom.unwrap_or(0), i.max_zoom.unwrap_or(22))
-            }),
+    /// The area the source covers, if it says.
+    pub fn extent(&self) -> Option<Bounds> {
+        self.coverage.bounds
+    }
+
+    /// Shows the whole of the source's area; false when its area is unknown (a tile server
+    /// that declares none).
+    pub fn zoom_to_extent(&mut self) -> bool {
+        match self.coverage.camera(self.camera.size) {
+            Some(c) => {
+                self.camera = c;
+                self.centred = true;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Shows all of `places` (lat, lon) with a margin: one place at zoom 19, several not
+    /// deeper than zoom 20.
+    pub fn zoom_to(&mut self, places: &[(f64, f64)]) {
+        let Some(&(lat0, lon0)) = places.first() else {
+            return;
+        };
+        let (mut south, mut north, mut west, mut east) = (lat0, lat0, lon0, lon0);
+        for &(lat, lon) in places {
+            (south, north) = (south.min(lat), north.max(lat));
+            (west, east) = (west.min(lon), east.max(lon));
+        }
+        let pad = 1e-5; // ~1 m: one place is still an area
+        let area = Coverage {
+            zooms: Some((0, 18)),
+            bounds: Bounds::new(west - pad, south - pad, east + pad, north + pad),
+        };
+        if let Some(mut c) = area.camera(self.camera.size) {
+            c.zoom = c.zoom.min(if places.len() == 1 { 19.0 } else { 20.0 });
+            self.camera = c;
+            self.centred = true;
         }
     }
 
@@ -355,33 +434,35 @@ impl MapView {
                     }
                 }
             }
-            ui.menu_button("Other source…", |ui| {
-                ui.label("A tile URL template (https://…/{z}/{x}/{y}.png), a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
-                let edit = ui.add(egui::TextEdit::singleline(&mut self.custom).desired_width(360.0));
-                if (ui.button("Use").clicked() || (edit.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter))))
-                    && !self.custom.trim().is_empty()
-                {
-                    let s = custom_source(self.custom.trim());
-                    self.set_source(s.clone(), ui.ctx());
-                    picked = Some(s);
-                    ui.close();
-                }
-            });
+            if ui
+                .button("Other source…")
+                .on_hover_text("A tile URL template, a folder of tiles or an .mbtiles file")
+                .clicked()
+            {
+                self.source_dialog.show();
+            }
+            if let Some(text) = self.source_dialog.ui(ui.ctx()) {
+                let s = custom_source(&text);
+                self.set_source(s.clone(), ui.ctx());
+                picked = Some(s);
+            }
             ui.checkbox(&mut self.show_cloud, "cloud");
             let combo = egui::ComboBox::from_id_salt("map cloud colour")
-                .selected_text(match self.cloud_colour {
-                    CloudColour::Height => "by height",
-                    CloudColour::Intensity => "by intensity",
-                })
+                .selected_text(self.cloud_colour.name())
                 .show_ui(ui, |ui| {
-                    ui.selectable_value(&mut self.cloud_colour, CloudColour::Height, "by height");
-                    ui.selectable_value(
-                        &mut self.cloud_colour,
+                    for c in [
+                        CloudColour::Height,
                         CloudColour::Intensity,
-                        "by intensity",
-                    );
+                        CloudColour::Rgb,
+                    ] {
+                        ui.selectable_value(&mut self.cloud_colour, c, c.name());
+                    }
                 });
-            super::name_widget(&combo.response, egui::Role::ComboBox, "cloud colour on the map");
+            super::name_widget(
+                &combo.response,
+                egui::Role::ComboBox,
+                "cloud colour on the map",
+            );
             // One widget (no `.text`, which makes a group that a wrapping row cannot break).
             ui.label("opacity");
             let opacity = ui.add(egui::Slider::new(&mut self.cloud_opacity, 0.0..=1.0));
@@ -411,6 +492,12 @@ impl MapView {
         let size = ui.available_size().max(Vec2::new(64.0, 64.0));
         let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
         self.camera.size = [f64::from(rect.width()), f64::from(rect.height())];
+        if std::mem::take(&mut self.frame_extent)
+            && let Some(c) = self.coverage.camera(self.camera.size)
+        {
+            // Not the user's choice of view: a later fit may still centre on its sensor.
+            self.camera = c;
+        }
         self.last_rect = Some(rect);
         self.frame += 1;
         let painter = ui.painter_at(rect);
@@ -430,6 +517,11 @@ impl MapView {
                 .iter()
                 .filter(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
                 .find_map(|m| m.id.pair());
+        }
+        if response.dragged() || response.hovered() && ui.input(|i| i.smooth_scroll_delta.y != 0.0)
+        {
+            // The user chose the view: nothing moves it for them from now on.
+            self.centred = true;
         }
         if response.dragged() {
             match (self.dragging, response.interact_pointer_pos()) {
@@ -525,6 +617,18 @@ impl MapView {
             self.sensor_ui(&painter, rect, g);
         }
         self.markers_ui(&painter, rect, markers);
+        if let Some((lat, lon)) = self.place {
+            let p = to_screen(&self.camera, lat, lon);
+            let orange = Color32::from_rgb(255, 160, 40);
+            painter.circle_stroke(p, 7.0, Stroke::new(2.0, orange));
+            painter.text(
+                p + Vec2::new(10.0, -10.0),
+                egui::Align2::LEFT_BOTTOM,
+                "Go to",
+                egui::FontId::proportional(11.0),
+                orange,
+            );
+        }
         if let Some((lat, lon)) = self.pending {
             let p = to_screen(&self.camera, lat, lon);
             let s = Stroke::new(2.0, Color32::WHITE);
@@ -536,7 +640,6 @@ impl MapView {
     }
 
     fn tiles_ui(&mut self, ctx: &egui::Context, painter: &egui::Painter, rect: Rect) {
-        let (min_z, max_z) = self.zoom_range();
         let Some(loader) = &mut self.loader else {
             let text = self
                 .error
@@ -563,24 +666,30 @@ impl MapView {
                 self.texture_bytes -= texture_bytes(&old);
             }
         }
-        // Nearest level; beyond the source's maximum its tiles are scaled up (overzoom).
-        let z = (self.camera.zoom.round() as i64).clamp(i64::from(min_z), i64::from(max_z)) as u8;
-        // Zoomed far out of a source that starts at a deep level (a site's orthophoto from
-        // z 17): its tiles would be millions of specks. Say so instead of asking for them.
-        if f64::from(z) > self.camera.zoom + 3.0 {
-            painter.text(
-                rect.center(),
-                egui::Align2::CENTER_CENTER,
-                format!(
-                    "This basemap starts at zoom {min_z}: zoom in (or Centre on sensor) to see it."
-                ),
-                egui::FontId::proportional(13.0),
-                Color32::LIGHT_GRAY,
-            );
-            return;
-        }
+        // The tiles in view and in the source's area, never more than the screen holds (a
+        // world view of a site's orthophoto from z 14 would be 10⁸ specks): beyond that, a
+        // sentence instead of requests.
+        let tiles = match plan(&self.camera, &self.coverage) {
+            TilePlan::Draw { tiles, .. } => tiles,
+            other => {
+                let text = match other {
+                    TilePlan::TooFarOut { min_zoom } => format!(
+                        "This basemap starts at zoom {min_zoom}: zoom in, or use Map > Zoom to the map's area."
+                    ),
+                    _ => "This basemap has no tiles here: Map > Zoom to the map's area shows where it has.".into(),
+                };
+                painter.text(
+                    rect.center(),
+                    egui::Align2::CENTER_CENTER,
+                    text,
+                    egui::FontId::proportional(13.0),
+                    Color32::LIGHT_GRAY,
+                );
+                Vec::new()
+            }
+        };
         let font = egui::FontId::proportional(11.0);
-        for tile in self.camera.visible_tiles(z) {
+        for tile in tiles {
             let r = self.camera.tile_rect(tile);
             let screen = Rect::from_min_max(
                 rect.min + Vec2::new(r[0] as f32, r[1] as f32),
@@ -687,14 +796,24 @@ impl MapView {
         points: &Arc<PackedPoints>,
     ) {
         let key = (generation, g.generation);
+        // A new cloud opens coloured by what it has, as the 3-D view does.
+        if self.colour_for != Some(generation) {
+            self.colour_for = Some(generation);
+            if points.intensity.max <= points.intensity.min {
+                self.cloud_colour = if points.rgb.is_some() {
+                    CloudColour::Rgb
+                } else {
+                    CloudColour::Height
+                };
+            }
+        }
         if self.cloud.as_ref().is_none_or(|(k, _)| *k != key) {
             let stride = points.len().div_ceil(MAX_MAP_POINTS).max(1);
             let o = points.origin;
-            let enu: Vec<[f32; 4]> = points
-                .points
-                .iter()
+            let enu: Vec<MapPoint> = (0..points.len())
                 .step_by(stride)
-                .map(|p| {
+                .map(|i| {
+                    let p = points.points[i];
                     let q = g.enu_from_lidar
                         * Vector4::new(
                             f64::from(p[0]) + o[0],
@@ -702,12 +821,12 @@ impl MapView {
                             f64::from(p[2]) + o[2],
                             1.0,
                         );
-                    [
-                        q.x as f32,
-                        q.y as f32,
-                        q.z as f32,
-                        tiepoint_render::points::intensity_of(p[3].to_bits()),
-                    ]
+                    let rgb = points.rgb.as_ref().map_or([255; 4], |c| c[i].to_le_bytes());
+                    MapPoint {
+                        enu: [q.x as f32, q.y as f32, q.z as f32],
+                        intensity: tiepoint_render::points::intensity_of(p[3].to_bits()),
+                        rgb: [rgb[0], rgb[1], rgb[2]],
+                    }
                 })
                 .collect();
             self.cloud = Some((key, Arc::new(enu)));
@@ -719,22 +838,23 @@ impl MapView {
                 let ground = (g.enu_from_lidar * Vector4::new(0.0, 0.0, 0.0, 1.0)).z as f32 - 6.0;
                 (ground, ground + 8.0)
             }
-            CloudColour::Intensity => (points.intensity.min, points.intensity.max.min(100.0)),
+            CloudColour::Intensity | CloudColour::Rgb => {
+                (points.intensity.min, points.intensity.max.min(100.0))
+            }
         };
         let alpha = (self.cloud_opacity * 255.0) as u8;
         let half = 1.0;
         let mut mesh = egui::Mesh::default();
         for p in enu.iter() {
-            let s = to(f64::from(p[0]), f64::from(p[1]));
+            let s = to(f64::from(p.enu[0]), f64::from(p.enu[1]));
             if !rect.contains(s) {
                 continue;
             }
-            let v = if self.cloud_colour == CloudColour::Height {
-                p[2]
-            } else {
-                p[3]
+            let [r, gg, b] = match self.cloud_colour {
+                CloudColour::Height => colour::to_bytes(colour::ramp(p.enu[2], lo, hi)),
+                CloudColour::Intensity => colour::to_bytes(colour::ramp(p.intensity, lo, hi)),
+                CloudColour::Rgb => p.rgb,
             };
-            let [r, gg, b] = colour::to_bytes(colour::ramp(v, lo, hi));
             let c = Color32::from_rgba_unmultiplied(r, gg, b, alpha);
             mesh.add_colored_rect(Rect::from_center_size(s, Vec2::splat(2.0 * half)), c);
         }
@@ -938,6 +1058,7 @@ pub fn custom_source(text: &str) -> TileSource {
             max_zoom: 19,
             attribution: format!("Tiles: {}", text.split('/').nth(2).unwrap_or(text)),
             terms: None,
+            bounds: None,
         }
     } else if text.to_ascii_lowercase().ends_with(".mbtiles") {
         TileSource::Mbtiles {

@@ -108,6 +108,47 @@ impl App {
                     }
                 }
             });
+            ui.menu_button("Map", |ui| {
+                if ui.add(item("Go to…", &keys::GO_TO)).clicked() {
+                    out.push(Command::OpenGoTo);
+                    ui.close();
+                }
+                let extent = self.map_view.extent().is_some();
+                if ui
+                    .add_enabled(extent, egui::Button::new("Zoom to the map's area"))
+                    .on_disabled_hover_text("This basemap does not say what area it covers")
+                    .clicked()
+                {
+                    out.push(Command::ZoomToExtent);
+                    ui.close();
+                }
+                if ui
+                    .add_enabled(
+                        !self.pairs().is_empty(),
+                        egui::Button::new("Zoom to the pairs"),
+                    )
+                    .clicked()
+                {
+                    out.push(Command::ZoomToPairs);
+                    ui.close();
+                }
+                if ui
+                    .add_enabled(
+                        self.session.fit().is_ok(),
+                        egui::Button::new("Centre on the sensor"),
+                    )
+                    .on_disabled_hover_text("Once a fit places the sensor")
+                    .clicked()
+                {
+                    out.push(Command::CentreOnSensor);
+                    ui.close();
+                }
+                ui.separator();
+                if ui.button("Other basemap source…").clicked() {
+                    out.push(Command::OpenSourceDialog);
+                    ui.close();
+                }
+            });
             ui.menu_button("Help", |ui| {
                 if ui.add(item("Keyboard and mouse", &keys::HELP)).clicked() {
                     out.push(Command::ShowShortcuts);
@@ -146,6 +187,7 @@ impl App {
             (keys::BOTH, Command::SetLayout(Layout::Both)),
             (keys::CLOUD, Command::SetLayout(Layout::Cloud)),
             (keys::MAP, Command::SetLayout(Layout::Map)),
+            (keys::GO_TO, Command::OpenGoTo),
         ] {
             if consume(&key) {
                 out.push(command);
@@ -192,5 +234,6 @@ pub(super) mod keys {
     pub const BOTH: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Num1);
     pub const CLOUD: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Num2);
     pub const MAP: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Num3);
+    pub const GO_TO: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::G);
     pub const HELP: KeyboardShortcut = KeyboardShortcut::new(Modifiers::NONE, Key::F1);
 }

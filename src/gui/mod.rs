@@ -18,11 +18,13 @@
 
 mod commands;
 mod export_dialog;
+mod file_chooser;
 mod files;
 mod frames;
 mod help;
 mod live_panel;
 mod map_dialog;
+mod map_tools;
 mod map_view;
 mod menu;
 mod merge;
@@ -198,8 +200,8 @@ pub struct App {
     layout: Layout,
     /// The map's share of the width beside the 3-D view (the divider between them drags it).
     map_share: f32,
-    /// A native file dialog open on its own thread (it blocks the thread it runs on).
-    asking: Option<(Ask, Job<Option<PathBuf>>)>,
+    /// A file dialog open: the desktop's (on its own thread) or the built-in one.
+    asking: Option<(Ask, file_chooser::Chooser)>,
     /// The close button was pressed with unsaved changes.
     closing: bool,
     allow_close: bool,
@@ -217,6 +219,8 @@ pub struct App {
     commands: Vec<Command>,
     /// The quality report being written.
     report: Option<Job<String>>,
+    /// *Go to…* a coordinate on the map.
+    go_to: map_tools::GoTo,
     /// Which list fills the side panel below the fit.
     side_tab: side_panel::SideTab,
     /// The survey list's filter and order.
@@ -256,6 +260,7 @@ impl App {
             ctx: ctx.clone(),
             live: live_panel::LivePanel::default(),
             help: help::Help::default(),
+            go_to: map_tools::GoTo::default(),
             merge: merge::Merge::default(),
             shown_title: String::new(),
             seen_revision: 0,
@@ -519,6 +524,10 @@ impl eframe::App for App {
         self.poll_refinement();
         self.live_ui(&ctx);
         self.help.ui(&ctx);
+        if let Some((lat, lon)) = self.go_to.ui(&ctx) {
+            self.map_view.go_to(lat, lon);
+            self.status = Some(Ok(format!("The map is centred on {lat:.6}°, {lon:.6}°.")));
+        }
         let mut menu = Vec::new();
         egui::Panel::top("menu").show(ui, |ui| self.menu_ui(ui, &mut menu));
         self.commands.extend(menu);

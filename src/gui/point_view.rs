@@ -122,6 +122,17 @@ impl PointView {
         if !self.framed {
             self.framed = true;
             self.reset_camera();
+            // Open with what the cloud has: its own colours when its intensity says nothing
+            // (an aerial cloud with RGB and no intensity would be one colour).
+            if let Some(p) = &self.points
+                && p.intensity.max <= p.intensity.min
+            {
+                self.style.mode = if p.rgb.is_some() {
+                    ColourMode::Rgb
+                } else {
+                    ColourMode::Height
+                };
+            }
             self.style.range = self.default_range(self.style.mode);
         }
     }
@@ -312,6 +323,14 @@ impl PointView {
             {
                 self.toggle_top_down();
             }
+            if ui
+                .add_enabled(self.north_deg.is_some(), egui::Button::new("North up"))
+                .on_hover_text("N: turn the view so north is up, as on the map")
+                .on_disabled_hover_text("Once a fit knows where north is")
+                .clicked()
+            {
+                self.north_up();
+            }
             if ui.button("Reset").on_hover_text("R or Home").clicked() {
                 self.reset_camera();
             }
@@ -324,6 +343,16 @@ impl PointView {
             self.camera.pitch_deg = 35.0;
         } else {
             self.camera.top_down();
+            // Once a fit knows where north is, top-down looks like the map beside it.
+            self.north_up();
+        }
+    }
+
+    /// Turns the view so north (under the fit) is up on the screen; nothing without a fit.
+    pub fn north_up(&mut self) {
+        if let Some(north) = self.north_deg {
+            // Yaw −90° puts the LiDAR's +y up; a direction at angle a is up at yaw a − 180°.
+            self.camera.yaw_deg = (f64::from(north) - 180.0).rem_euclid(360.0);
         }
     }
 
@@ -457,7 +486,9 @@ impl PointView {
                 let anchor = response
                     .hover_pos()
                     .and_then(|p| self.anchor_at(p - rect.min, viewport));
-                self.camera.zoom((-f64::from(scroll) * 0.002).exp(), anchor);
+                // One wheel notch (50 points) zooms as far as + or − does (×0.8).
+                self.camera
+                    .zoom((-f64::from(scroll) * 0.0045).exp(), anchor);
             }
             if response.double_clicked()
                 && let Some(p) = response
@@ -512,6 +543,9 @@ impl PointView {
         });
         if ui.input(|i| i.key_pressed(Key::T)) {
             self.toggle_top_down();
+        }
+        if ui.input(|i| i.key_pressed(Key::N)) {
+            self.north_up();
         }
         if ui.input(|i| i.key_pressed(Key::R) || i.key_pressed(Key::Home)) {
             self.reset_camera();

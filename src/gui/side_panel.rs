@@ -173,6 +173,13 @@ impl App {
     }
 
     /// Selects pair `i` and centres both views on it.
+    /// Makes the map visible (from the 3-D view alone: both side by side).
+    pub(super) fn show_map(&mut self) {
+        if self.layout == super::Layout::Cloud {
+            self.layout = super::Layout::Both;
+        }
+    }
+
     pub(super) fn select_pair(&mut self, i: usize) {
         self.session.select(Some(i));
         if let Some(p) = self.pairs().get(i).cloned() {

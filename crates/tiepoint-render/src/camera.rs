@@ -237,10 +237,10 @@ impl Camera {
         self.distance_m = new;
     }
 
-    /// Centres on `p`, coming closer when far away.
+    /// Centres on `p` at the same distance.
     pub fn focus(&mut self, p: Vector3<f64>) {
+        // The distance stays: jumping to a close-up loses the user's sense of where it is.
         self.target = p;
-        self.distance_m = self.distance_m.min(20.0);
     }
 
     /// Frames the box (min, max): looking at its centre from the south-west, above.

@@ -39,14 +39,22 @@ pub fn fit_ui(ui: &mut egui::Ui, session: &Session) {
                 "Sensor at {:.8}°, {:.8}°, h {:.3} m (ellipsoidal) · heading {:.2}°",
                 s.lat_deg, s.lon_deg, s.h_m, s.heading_deg
             ));
+            let k = cal.transform.condition_number;
+            let condition = if !k.is_finite() {
+                "condition infinite".to_string()
+            } else if k >= 1e4 {
+                format!("condition {k:.1e}")
+            } else {
+                format!("condition {k:.1}")
+            };
             ui.label(format!(
-                "roll {:.2}°, pitch {:.2}°, yaw {:.2}° · scale {:.6} · condition {:.1}",
-                s.roll_deg,
-                s.pitch_deg,
-                s.yaw_deg,
-                cal.transform.scale,
-                cal.transform.condition_number
-            ));
+                "roll {:.2}°, pitch {:.2}°, yaw {:.2}° · scale {:.6} · {condition}",
+                s.roll_deg, s.pitch_deg, s.yaw_deg, cal.transform.scale,
+            ))
+            .on_hover_text(
+                "Condition: the pairs' largest spread over their smallest, in the directions the \
+                 model needs; near 1 is good, and a poor geometry is warned about below.",
+            );
             ui.label(
                 RichText::new(format!(
                     "RMSE horizontal {}, vertical {}, total {} · leave-one-out {}",

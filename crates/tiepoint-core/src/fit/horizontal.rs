@@ -15,11 +15,9 @@ pub(super) fn solve(obs: &[Observation], options: &SolveOptions) -> Result<Trans
         .collect();
     let spreads = principal_spreads(&flat, |o| o.weight_h)?;
     check_spread(&spreads, 1, |spread_m| FitError::Coincident { spread_m })?;
-    let condition = if spreads[1] > 0.0 {
-        spreads[0] / spreads[1]
-    } else {
-        f64::INFINITY
-    };
+    // Yaw and the shift need spread along one direction only: pairs along one kerb fit
+    // as well as pairs all around, so the 2-D ratio (infinite for two pairs) says nothing.
+    let condition = 1.0;
 
     let total: f64 = obs.iter().map(|o| o.weight_h).sum();
     let mean = |f: &dyn Fn(&Observation) -> (f64, f64)| {

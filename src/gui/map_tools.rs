@@ -1,0 +1,159 @@
+//! Finding the place on the map: *Go to…* a typed or pasted coordinate, and the basemap
+//! source dialog (a URL template, a tile folder or an `.mbtiles` file, typed, pasted or
+//! browsed to). Both are windows that stay open while the user types, unlike a menu.
+
+use eframe::egui;
+use tiepoint_core::geodesy::parse_lat_lon;
+
+use super::file_chooser::{Chooser, Pick, Request};
+use super::name_widget;
+
+/// *Go to…*: a coordinate typed as people copy them from maps or surveys.
+#[derive(Default)]
+pub struct GoTo {
+    pub open: bool,
+    text: String,
+    error: Option<String>,
+    focus: bool,
+}
+
+impl GoTo {
+    pub fn show(&mut self) {
+        self.open = true;
+        self.focus = true;
+        self.error = None;
+    }
+
+    /// Draws the window; `Some((lat, lon))` when the user asked to go there.
+    pub fn ui(&mut self, ctx: &egui::Context) -> Option<(f64, f64)> {
+        if !self.open {
+            return None;
+        }
+        let mut go = false;
+        let mut open = self.open;
+        egui::Window::new("Go to a place")
+            .open(&mut open)
+            .resizable(false)
+            .collapsible(false)
+            .show(ctx, |ui| {
+                ui.label("Latitude, longitude — decimal degrees or degrees, minutes and seconds:");
+                ui.weak("44.0505, -123.0714   ·   44°03'01.8\"N 123°04'17.0\"W   ·   44 03.03 N 123 04.28 W");
+                ui.horizontal(|ui| {
+                    let field = ui.add(
+                        egui::TextEdit::singleline(&mut self.text)
+                            .desired_width(320.0)
+                            .hint_text("44.0505, -123.0714"),
+                    );
+                    name_widget(&field, egui::Role::TextInput, "place to go to");
+                    if std::mem::take(&mut self.focus) {
+                        field.request_focus();
+                    }
+                    if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+                        go = true;
+                    }
+                    if ui.button("Go").clicked() {
+                        go = true;
+                    }
+                });
+                // A fixed row for the sentence, so the window does not jump.
+                ui.allocate_ui(egui::vec2(420.0, 34.0), |ui| {
+                    ui.set_min_height(34.0);
+                    if let Some(e) = &self.error {
+                        ui.colored_label(ui.visuals().warn_fg_color, e);
+                    }
+                });
+            });
+        self.open = open;
+        if !go {
+            return None;
+        }
+        match parse_lat_lon(&self.text) {
+            Ok(place) => {
+                self.error = None;
+                self.open = false;
+                Some(place)
+            }
+            Err(e) => {
+                self.error = Some(e);
+                None
+            }
+        }
+    }
+}
+
+/// The basemap source dialog: type or paste a URL template or a path, or browse to it.
+#[derive(Default)]
+pub struct SourceDialog {
+    pub open: bool,
+    pub text: String,
+    browsing: Option<Chooser>,
+    focus: bool,
+}
+
+impl SourceDialog {
+    pub fn show(&mut self) {
+        self.open = true;
+        self.focus = true;
+    }
+
+    /// Draws the dialog; `Some(text)` when the user chose a source.
+    pub fn ui(&mut self, ctx: &egui::Context) -> Option<String> {
+        if let Some(chooser) = &mut self.browsing
+            && let Some(answer) = chooser.ui(ctx)
+        {
+            self.browsing = None;
+            if let Some(p) = answer {
+                self.text = p.display().to_string();
+                self.open = false;
+                return Some(self.text.clone());
+            }
+        }
+        if !self.open {
+            return None;
+        }
+        let mut chosen = None;
+        let mut open = self.open;
+        egui::Window::new("Basemap source")
+            .open(&mut open)
+            .resizable(false)
+            .collapsible(false)
+            .show(ctx, |ui| {
+                ui.label("A tile URL template, a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
+                ui.weak("https://tiles.example.org/{z}/{x}/{y}.png   ·   /data/site_tiles   ·   /data/site.mbtiles");
+                let field = ui.add(
+                    egui::TextEdit::singleline(&mut self.text)
+                        .desired_width(460.0)
+                        .hint_text("paste a path or a URL (Ctrl+V)"),
+                );
+                name_widget(&field, egui::Role::TextInput, "basemap source");
+                if std::mem::take(&mut self.focus) {
+                    field.request_focus();
+                }
+                let entered = field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
+                ui.horizontal(|ui| {
+                    let text = self.text.trim();
+                    if (ui
+                        .add_enabled(!text.is_empty(), egui::Button::new("Use"))
+                        .clicked()
+                        || entered)
+                        && !text.is_empty()
+                    {
+                        chosen = Some(text.to_string());
+                    }
+                    if ui
+                        .add_enabled(self.browsing.is_none(), egui::Button::new("Browse…"))
+                        .on_hover_text("An .mbtiles file, or a folder of tiles (choose the folder that holds the zoom folders)")
+                        .clicked()
+                    {
+                        self.browsing = Some(Chooser::open(
+                            Request::new("Choose an .mbtiles file or a tile folder", Pick::FileOrFolder)
+                                .filter("MBTiles", &["mbtiles"]),
+                            ctx,
+                        ));
+                    }
+                });
+            });
+        self.open = open && chosen.is_none();
+        chosen
+    }
+}
