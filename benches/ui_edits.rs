@@ -43,6 +43,8 @@ fn project(n: usize) -> Project {
             model: Model::Rigid,
             clock_offset_us: 0.0,
             refined: None,
+            sensor_height_m: None,
+            horizontal_scale: false,
         });
     }
     p

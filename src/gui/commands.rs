@@ -66,6 +66,11 @@ pub enum Command {
     OpenSourceDialog,
     /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
     SetActive(usize),
+    /// The active sensor's horizontal-model settings: height above the ground, scale.
+    SetHorizontal {
+        sensor_height_m: Option<f64>,
+        scale: bool,
+    },
     /// Fit the active sensor with this model.
     SetModel(tiepoint_core::fit::Model),
 }
@@ -186,6 +191,18 @@ impl App {
                 self.session.set_active(i);
                 self.load_sensor(ctx);
                 self.fit_arrived();
+            }
+            Command::SetHorizontal {
+                sensor_height_m,
+                scale,
+            } => {
+                let active = self.session.active();
+                self.session.edit("sensor height", |p| {
+                    if let Some(s) = p.sensors.get_mut(active) {
+                        s.sensor_height_m = sensor_height_m;
+                        s.horizontal_scale = scale;
+                    }
+                });
             }
             Command::SetModel(model) => {
                 let active = self.session.active();

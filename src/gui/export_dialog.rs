@@ -103,8 +103,15 @@ impl Default for ExportDialog {
 }
 
 fn default_name(format: ExportFormat, scope: Scope, files: &[ExportFile]) -> String {
-    let what = format.name().replace('-', "_");
     let folder = !matches!(files, [one] if one.name.is_empty());
+    // The calibration document is the calibration itself: not `calibration_json.json`.
+    if format == ExportFormat::Json && !folder {
+        return match scope {
+            Scope::Active => "calibration.json".into(),
+            Scope::All => "sensors_calibration.json".into(),
+        };
+    }
+    let what = format.name().replace('-', "_");
     match (scope, folder) {
         (Scope::Active, true) => what,
         (Scope::Active, false) => format!("calibration_{what}.{}", format.extension()),
@@ -225,6 +232,18 @@ impl ExportDialog {
                     .map_err(|e| format!("{}.", capitalised(&e.to_string())))
             }
         }
+    }
+
+    /// The status line's sentence (tests).
+    #[cfg(test)]
+    pub fn status_line(&self) -> Option<&Result<String, String>> {
+        self.status.as_ref()
+    }
+
+    /// Whether a file dialog for the export is open (tests).
+    #[cfg(test)]
+    pub fn choosing(&self) -> bool {
+        self.picking.is_some()
     }
 
     pub fn ui(&mut self, ctx: &egui::Context, session: &mut Session, project_dir: Option<&Path>) {

@@ -176,15 +176,6 @@ impl Chooser {
         }
         Some(answer)
     }
-
-    /// The built-in dialog, if that is the one open (tests drive it).
-    #[cfg(test)]
-    pub fn builtin(&mut self) -> Option<&mut Browser> {
-        match self {
-            Self::Builtin(b) => Some(b),
-            Self::Native { .. } => None,
-        }
-    }
 }
 
 fn last_folder() -> Option<PathBuf> {

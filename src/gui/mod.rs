@@ -221,6 +221,8 @@ pub struct App {
     report: Option<Job<String>>,
     /// *Go to…* a coordinate on the map.
     go_to: map_tools::GoTo,
+    /// The sensor height field as typed (the project's value while it is not typed into).
+    sensor_height_text: String,
     /// Which list fills the side panel below the fit.
     side_tab: side_panel::SideTab,
     /// The survey list's filter and order.
@@ -261,6 +263,7 @@ impl App {
             live: live_panel::LivePanel::default(),
             help: help::Help::default(),
             go_to: map_tools::GoTo::default(),
+            sensor_height_text: String::new(),
             merge: merge::Merge::default(),
             shown_title: String::new(),
             seen_revision: 0,

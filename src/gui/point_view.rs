@@ -217,14 +217,34 @@ impl PointView {
         let Some(p) = &self.points else { return };
         let (lo, hi) = p.bounds();
         let s = p.sensors.first().copied().unwrap_or([0.0; 3]);
-        // Roadside captures reach 100 m+; frame the 40 m around the sensor, where pairs are.
-        let clamp = |k: usize| {
-            (
-                f64::from(lo[k].max(s[k] - 40.0)),
-                f64::from(hi[k].min(s[k] + 40.0)),
-            )
+        // Roadside captures reach 100 m+ but most returns are near: frame the 40 m around the
+        // sensor, where pairs are. A cloud whose points mostly lie farther (an aerial survey
+        // moved into a sensor frame) is framed whole instead, its outer 2 % left out.
+        const NEAR_M: f32 = 40.0;
+        let n = p.len().max(1);
+        let step = n.div_ceil(20_000).max(1);
+        let sample: Vec<[f32; 3]> = (0..n).step_by(step).map(|i| p.position(i)).collect();
+        let near = sample
+            .iter()
+            .filter(|q| (q[0] - s[0]).abs() < NEAR_M && (q[1] - s[1]).abs() < NEAR_M)
+            .count();
+        let (x, y) = if near * 10 >= sample.len() {
+            let clamp = |k: usize| {
+                (
+                    f64::from(lo[k].max(s[k] - NEAR_M)),
+                    f64::from(hi[k].min(s[k] + NEAR_M)),
+                )
+            };
+            (clamp(0), clamp(1))
+        } else {
+            let range = |k: usize| {
+                let mut v: Vec<f32> = sample.iter().map(|q| q[k]).collect();
+                v.sort_unstable_by(f32::total_cmp);
+                let at = |f: f64| f64::from(v[((v.len() - 1) as f64 * f) as usize]);
+                (at(0.01), at(0.99))
+            };
+            (range(0), range(1))
         };
-        let (x, y) = (clamp(0), clamp(1));
         let z = (
             f64::from(self.ground_z),
             f64::from(hi[2].min(self.ground_z + 8.0)),
@@ -282,7 +302,9 @@ impl PointView {
                 egui::DragValue::new(&mut self.style.size)
                     .speed(speed)
                     .range(lo..=hi)
-                    .suffix(unit),
+                    .suffix(unit)
+                    // Typing "0.05" must not be clamped at its first "0".
+                    .update_while_editing(false),
             );
             if ui
                 .checkbox(&mut self.style.size_in_metres, "in metres")

@@ -156,23 +156,93 @@ impl App {
                 self.commands.push(Command::SetModel(model));
             }
         });
+        self.horizontal_options_ui(ui);
         if let Some(l) = &self.loader {
             let m = l.meta.first();
-            let model = m
-                .and_then(|m| m.sensor_model)
-                .map_or("?".to_string(), |s| s.name().to_string());
-            ui.label(format!(
-                "{} · {model}, {} frames at {:.1} Hz",
-                l.path
-                    .file_name()
-                    .map_or(String::new(), |f| f.to_string_lossy().to_string()),
-                l.frames,
-                1.0 / l.frame_period_s()
-            ));
+            let file = l
+                .path
+                .file_name()
+                .map_or(String::new(), |f| f.to_string_lossy().to_string());
+            match m.and_then(|m| m.sensor_model) {
+                Some(model) => ui.label(format!(
+                    "{file} · {}, {} frames at {:.1} Hz",
+                    model.name(),
+                    l.frames,
+                    1.0 / l.frame_period_s()
+                )),
+                // A point-cloud file: one frame, no sensor, no rate.
+                None if l.frames == 1 => ui.label(format!("{file} · a point cloud (one frame)")),
+                None => ui.label(format!("{file} · {} frames", l.frames)),
+            };
         }
     }
 
     /// Selects pair `i` and centres both views on it.
+    /// The horizontal model's own settings: the sensor's height above the ground (its
+    /// vertical when the pairs are map clicks, which have no heights) and whether to fit a
+    /// scale. Always shown (greyed for the other models), so the panel below does not move.
+    fn horizontal_options_ui(&mut self, ui: &mut egui::Ui) {
+        let active = self.session.active();
+        let Some(sensor) = self.project().sensors.get(active) else {
+            return;
+        };
+        let (current, scale_now) = (sensor.sensor_height_m, sensor.horizontal_scale);
+        let horizontal = sensor.model == Model::Horizontal;
+        ui.add_enabled_ui(horizontal, |ui| {
+            ui.horizontal(|ui| {
+                ui.label("Height above ground:");
+                let field = ui.add(
+                    egui::TextEdit::singleline(&mut self.sensor_height_text)
+                        .desired_width(56.0)
+                        .hint_text("e.g. 6.0"),
+                );
+                super::name_widget(&field, egui::Role::TextInput, "sensor height above ground");
+                ui.label("m");
+                if field.lost_focus() {
+                    let text = self.sensor_height_text.trim().replace(',', ".");
+                    let typed = if text.is_empty() {
+                        Ok(None)
+                    } else {
+                        text.parse::<f64>()
+                            .map_err(|_| format!("\"{text}\" is not a number"))
+                            .and_then(tiepoint_workflow::project::check_sensor_height)
+                            .map(Some)
+                    };
+                    match typed {
+                        Ok(h) if h != current => self.commands.push(Command::SetHorizontal {
+                            sensor_height_m: h,
+                            scale: scale_now,
+                        }),
+                        Ok(_) => {}
+                        Err(e) => self.status = Some(Err(format!("Sensor height: {e}."))),
+                    }
+                } else if !field.has_focus() {
+                    // Follows the project (an undo, another sensor) while not typed into.
+                    self.sensor_height_text = current.map_or(String::new(), |h| format!("{h}"));
+                }
+                field.on_hover_text(
+                    "The LiDAR's height above the ground under it: the horizontal model's \
+                     vertical when no pair has a height (map clicks)",
+                );
+                let mut scale = scale_now;
+                if ui
+                    .checkbox(&mut scale, "fit a scale")
+                    .on_hover_text("Also fit a scale (a basemap whose scale is off)")
+                    .changed()
+                {
+                    self.commands.push(Command::SetHorizontal {
+                        sensor_height_m: current,
+                        scale,
+                    });
+                }
+            });
+        })
+        .response
+        .on_disabled_hover_text(
+            "For the horizontal model: pairs clicked on a map, without heights",
+        );
+    }
+
     /// Makes the map visible (from the 3-D view alone: both side by side).
     pub(super) fn show_map(&mut self) {
         if self.layout == super::Layout::Cloud {
@@ -201,7 +271,11 @@ impl App {
         };
         let out = dir.join("exports").join("calibration_report.html");
         // As the window fits them, so the report agrees with the panel.
-        let options = tiepoint_workflow::fitting::app_options(self.model());
+        let Some(sensor) = self.session.project().sensors.get(self.session.active()) else {
+            self.status = Some(Err("There is no sensor to write a report for.".into()));
+            return;
+        };
+        let options = tiepoint_workflow::fitting::app_options(sensor);
         let pairs = self.pairs().to_vec();
         let name = self
             .session

@@ -1253,6 +1253,10 @@ fn the_quality_report_is_written_from_the_menu() {
 #[path = "trust_tests.rs"]
 mod trust;
 
+/// The first real job on someone else's data (issue 17): a real cloud and orthophoto.
+#[path = "newcomer_tests.rs"]
+mod newcomer;
+
 /// Memory over a long session (issue 24, item 10): caches within their budgets.
 #[path = "memory_tests.rs"]
 mod memory;

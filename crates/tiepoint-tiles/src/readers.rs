@@ -331,15 +331,15 @@ fn read_metadata(c: &Connection) -> MbtilesInfo {
 /// What the `tiles` table holds, for a file whose metadata does not say: its zoom levels,
 /// and the range of its lowest level (MBTiles rows count from the south).
 fn fill_from_tiles(c: &Connection, info: &mut MbtilesInfo) {
-    if info.min_zoom.is_none() || info.max_zoom.is_none() {
-        if let Ok((Some(lo), Some(hi))) = c.query_row(
+    if (info.min_zoom.is_none() || info.max_zoom.is_none())
+        && let Ok((Some(lo), Some(hi))) = c.query_row(
             "SELECT min(zoom_level), max(zoom_level) FROM tiles",
             [],
             |r| Ok((r.get::<_, Option<i64>>(0)?, r.get::<_, Option<i64>>(1)?)),
-        ) {
-            info.min_zoom = info.min_zoom.or(u8::try_from(lo).ok());
-            info.max_zoom = info.max_zoom.or(u8::try_from(hi).ok());
-        }
+        )
+    {
+        info.min_zoom = info.min_zoom.or(u8::try_from(lo).ok());
+        info.max_zoom = info.max_zoom.or(u8::try_from(hi).ok());
     }
     let Some(z) = info.min_zoom.filter(|z| *z <= 30) else {
         return;

@@ -47,12 +47,10 @@ pub fn fit_project(project: &Project) -> Vec<(String, Result<CalibrationDocument
         .sensors
         .iter()
         .map(|s| {
-            let doc = tiepoint_core::calibrate::calibrate(
-                &s.pairs,
-                &crate::fitting::app_options(s.model),
-            )
-            .map(|c| CalibrationDocument::new(&c, &s.pairs, crate::GENERATOR))
-            .map_err(|e| e.to_string());
+            let doc =
+                tiepoint_core::calibrate::calibrate(&s.pairs, &crate::fitting::app_options(s))
+                    .map(|c| CalibrationDocument::new(&c, &s.pairs, crate::GENERATOR))
+                    .map_err(|e| e.to_string());
             (s.name.clone(), doc)
         })
         .collect()

@@ -16,7 +16,6 @@ use std::time::Duration;
 use tiepoint_core::calibrate::{
     CalibrateError, CalibrateOptions, Calibration, ProgressFn, calibrate_with_progress,
 };
-use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::Pair;
 use tiepoint_core::report::{Analysis, analyze_with_progress};
 
@@ -50,10 +49,12 @@ pub fn default_fit() -> FitFn {
 /// How the app fits: as the CLI, except that a fit pair without a height is checked
 /// horizontally by a model that needs heights (unticking one height must not remove the
 /// whole fit; the fit's warning says so).
-pub fn app_options(model: tiepoint_core::fit::Model) -> CalibrateOptions {
+pub fn app_options(sensor: &crate::project::Sensor) -> CalibrateOptions {
     CalibrateOptions {
         heightless_as_check: true,
-        ..CalibrateOptions::new(model)
+        sensor_height_m: sensor.sensor_height_m,
+        horizontal_scale: sensor.horizontal_scale,
+        ..CalibrateOptions::new(sensor.model)
     }
 }
 
@@ -62,8 +63,18 @@ pub fn app_options(model: tiepoint_core::fit::Model) -> CalibrateOptions {
 pub struct SensorInput {
     /// The sensor's pairs, as in the project.
     pub pairs: Vec<Pair>,
-    /// Its model.
-    pub model: Model,
+    /// How they are fitted ([`app_options`]).
+    pub options: CalibrateOptions,
+}
+
+impl SensorInput {
+    /// What the fit of `sensor` needs.
+    pub fn of(sensor: &crate::project::Sensor) -> Self {
+        Self {
+            pairs: sensor.pairs.clone(),
+            options: app_options(sensor),
+        }
+    }
 }
 
 /// A sensor's calibration (boxed: it is large beside the other replies), or why there is
@@ -234,7 +245,7 @@ fn worker(
             let result = match &fitted[i] {
                 Some((before, result)) if before == input => result.clone(),
                 _ => {
-                    let options = app_options(input.model);
+                    let options = &input.options;
                     let mut progress = |_: usize, _: usize| {
                         if superseded() {
                             ControlFlow::Break(())
@@ -244,7 +255,7 @@ fn worker(
                     };
                     // A solver that panics on some input fails that fit, not the worker.
                     let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
-                        fit(&input.pairs, &options, &mut progress)
+                        fit(&input.pairs, options, &mut progress)
                     }));
                     if matches!(result, Ok(Err(CalibrateError::Cancelled))) || superseded() {
                         cancelled = true;
@@ -273,11 +284,11 @@ fn worker(
             // No fit, no analysis: it would only repeat the fit's failure.
             _ if fitted[active].as_ref().is_none_or(|(_, r)| r.is_err()) => None,
             _ => {
-                let options = app_options(input.model);
+                let options = &input.options;
                 let a = std::panic::catch_unwind(AssertUnwindSafe(|| {
                     analyze_with_progress(
                         &input.pairs,
-                        &options,
+                        options,
                         WINDOW_DRAWS,
                         crate::GENERATOR,
                         Vec::new(),

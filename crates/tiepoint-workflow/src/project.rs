@@ -33,6 +33,13 @@ pub struct Sensor {
     /// This sensor's clock minus the first sensor's, µs (frame matching across sensors).
     #[serde(default)]
     pub clock_offset_us: f64,
+    /// The LiDAR's height above the ground, m: the vertical of a horizontal fit whose pairs
+    /// have no heights (map clicks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_height_m: Option<f64>,
+    /// The horizontal model fits a scale too.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub horizontal_scale: bool,
     /// The pair fit corrected by ICP against another sensor; the pair fit stays the original.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refined: Option<Refinement>,
@@ -136,6 +143,8 @@ impl Project {
             model: Model::Rigid,
             clock_offset_us: 0.0,
             refined: None,
+            sensor_height_m: None,
+            horizontal_scale: false,
         });
         p
     }
@@ -226,6 +235,17 @@ impl Project {
         for p in &mut self.survey {
             check_pair(p, "survey")?;
         }
+        for s in &mut self.sensors {
+            if let Some(h) = s.sensor_height_m
+                && let Err(m) = check_sensor_height(h)
+            {
+                s.sensor_height_m = None;
+                warnings.push(format!(
+                    "sensor `{}`: its height above the ground is refused ({m}); give it again",
+                    s.name
+                ));
+            }
+        }
         // A hand-edited origin off the Earth: the project opens with the default origin.
         if let Some(o) = self.origin
             && let Err(m) =
@@ -296,6 +316,8 @@ fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> 
             model: Model::Rigid,
             clock_offset_us: 0.0,
             refined: None,
+            sensor_height_m: None,
+            horizontal_scale: false,
         });
     }
     if let Some(f) = v["survey"].as_str() {
@@ -465,6 +487,18 @@ impl<T: Clone + PartialEq> History<T> {
     }
 }
 
+/// A LiDAR's height above the ground as a horizontal fit takes it: street furniture, a mast
+/// or a gantry, up to 200 m; below the ground or beyond is a typing error.
+pub fn check_sensor_height(h_m: f64) -> Result<f64, String> {
+    if h_m.is_finite() && (0.0..=200.0).contains(&h_m) {
+        Ok(h_m)
+    } else {
+        Err(format!(
+            "{h_m} m is not a sensor's height above the ground (0 to 200 m)"
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -521,8 +555,18 @@ mod tests {
         let mut bad = p.clone();
         bad.sensors[0].pairs[0].lon_deg = 200.0;
         bad.survey[0].h_m = Some(1e9);
+        bad.sensors[1].sensor_height_m = Some(-6.0);
+        bad.sensors[0].sensor_height_m = Some(6.5);
         std::fs::write(&path, bad.to_json(&path)).unwrap();
         let back = Project::open(&path).unwrap();
+        // A sensor height below the ground is dropped with a sentence; a real one is kept.
+        assert_eq!(back.sensors[1].sensor_height_m, None);
+        assert_eq!(back.sensors[0].sensor_height_m, Some(6.5));
+        assert!(
+            back.load_warnings.iter().any(|w| w.contains("-6 m is not a sensor's height")),
+            "{:?}",
+            back.load_warnings
+        );
         assert!(!back.sensors[0].pairs[0].enabled);
         assert!(!back.survey[0].enabled);
         let said = back.load_warnings.join("\n");

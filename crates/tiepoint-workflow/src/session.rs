@@ -446,15 +446,7 @@ impl Session {
     fn refit(&mut self) {
         self.fits.requested += 1;
         self.fits.since = Instant::now();
-        let sensors = self
-            .project
-            .sensors
-            .iter()
-            .map(|s| SensorInput {
-                pairs: s.pairs.clone(),
-                model: s.model,
-            })
-            .collect();
+        let sensors = self.project.sensors.iter().map(SensorInput::of).collect();
         self.fits
             .per_sensor
             .resize_with(self.project.sensors.len(), || Err(FITTING.into()));

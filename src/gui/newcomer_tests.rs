@@ -1,0 +1,224 @@
+//! The first real job on someone else's data (issue 17), as a newcomer does it: a real
+//! aerial cloud moved into a made-up sensor frame (no position, no survey) and the real
+//! Autzen orthophoto as an MBTiles file, from `tests/fixtures/autzen*` (PDAL's test data;
+//! the scenario and its truth come from `scripts/make_autzen_scenario.py`).
+
+use eframe::egui;
+use egui_kittest::kittest::Queryable;
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::geodesy::{Geodetic, geodesic_distance_m};
+use tiepoint_render::SnapMode;
+use tiepoint_tiles::request_budget;
+
+use super::*;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+/// (lidar xyz, lat, lon) of the scenario's points of `kind` ("pairing_features",
+/// "check_points").
+fn scenario_points(truth: &serde_json::Value, kind: &str) -> Vec<([f64; 3], f64, f64)> {
+    truth[kind]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let l = &p["lidar"];
+            (
+                [0, 1, 2].map(|k| l[k].as_f64().unwrap()),
+                p["lat_deg"].as_f64().unwrap(),
+                p["lon_deg"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Selects all of the focused text field and types `text` over it.
+fn retype(h: &mut Harness<'static, App>, label: &str, text: &str) {
+    h.get_by_label(label).focus();
+    h.step();
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::A);
+    h.step();
+    h.get_by_label(label).type_text(text);
+    h.step();
+}
+
+#[test]
+fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
+    crate::gui::file_chooser::use_builtin_only();
+    let work = tempfile::tempdir().unwrap();
+    let cloud = work.path().join("autzen_sensor.las");
+    std::fs::copy(fixtures().join("autzen_sensor/cloud.las"), &cloud).unwrap();
+    let mbtiles = work.path().join("autzen.mbtiles");
+    std::fs::copy(
+        fixtures().join("autzen/autzen_ortho_z14-18.mbtiles"),
+        &mbtiles,
+    )
+    .unwrap();
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("autzen_sensor/truth.json")).unwrap(),
+    )
+    .unwrap();
+    let Some(mut h) = harness(Start::Capture(cloud)) else {
+        return;
+    };
+    // A cloud without a position: the map shows the world, and the cloud opens in its own
+    // colours (it has RGB and no intensity).
+    assert!(h.state().map_view.camera.zoom < 4.0);
+    assert_eq!(h.state().view.style.mode, tiepoint_render::ColourMode::Rgb);
+
+    // The orthophoto as the basemap, typed into the Other source dialog while the map shows
+    // the world: the view lands on the file's area, and asks for no more tiles than the
+    // screen holds (it used to ask for every zoom-14 tile of the Earth).
+    click_label(&mut h, "Other source…");
+    retype(&mut h, "basemap source", &mbtiles.display().to_string());
+    click_label(&mut h, "Use");
+    let budget = request_budget(h.state().map_view.camera.size);
+    for _ in 0..20 {
+        h.step();
+        let (_, bytes, tracked) = h.state().map_view.tile_counts();
+        assert!(
+            tracked <= budget,
+            "{tracked} tiles asked for, budget {budget}"
+        );
+        assert!(bytes <= crate::gui::map_view::MAX_TILE_BYTES);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let extent = h.state().map_view.extent().expect("the file's bounds");
+    let (lat, lon) = h.state().map_view.camera.centre_lat_lon();
+    assert!(extent.contains(lat, lon), "the map looks at {lat}, {lon}");
+    assert!(h.state().map_view.camera.zoom >= 15.0);
+    wait(&mut h, "the orthophoto's tiles", |app| {
+        app.map_view.tile_counts().0 > 0 && app.map_view.tiles_loading() == 0
+    });
+
+    // Go to the sensor's crossing, typed as a surveyor writes it (Ctrl+G).
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::G);
+    h.step();
+    retype(&mut h, "place to go to", "44°03'23.4\"N 123°04'09.0\"W");
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+    let (lat, lon) = h.state().map_view.camera.centre_lat_lon();
+    assert!(
+        (lat - 44.0565).abs() < 1e-4 && (lon + 123.069_17).abs() < 1e-4,
+        "went to {lat}, {lon}"
+    );
+
+    // Map clicks carry no heights: the horizontal model. Picks snap to the clicked point
+    // (the features are roof tops and tree crowns, not poles).
+    click_first(&mut h, "horizontal");
+    // Without heights the fit asks for the sensor's height above the ground: 6 m on its pole.
+    retype(&mut h, "sensor height above ground", "6");
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+    assert_eq!(h.state().project().sensors[0].sensor_height_m, Some(6.0));
+    h.state_mut().view.snap_mode = SnapMode::Nearest;
+    let features = scenario_points(&truth, "pairing_features");
+    for (k, (lidar, lat, lon)) in features.iter().enumerate() {
+        // In the 3-D view: bring the feature into view and click it.
+        h.state_mut().session.pairing.clear();
+        h.state_mut().view.focus_lidar(*lidar);
+        h.step_settled();
+        let at = h.state().view.screen_of_lidar(*lidar).expect("on screen");
+        click_at(&mut h, at);
+        let picked = h
+            .state()
+            .session
+            .pairing
+            .cloud()
+            .unwrap_or_else(|| panic!("feature {k}: no pick ({:?})", h.state().status));
+        let off = (0..3)
+            .map(|i| (picked[i] - lidar[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(off < 0.01, "feature {k}: picked {off:.3} m from it");
+        // On the map: pan to it (as a drag would) and click it.
+        h.state_mut().map_view.centre_on(*lat, *lon);
+        h.step();
+        let at = h.state().map_view.screen_of(*lat, *lon).unwrap();
+        click_at(&mut h, at);
+        assert!(h.state().session.pairing.is_complete(), "feature {k}");
+        let zoom = h.state().map_view.camera.zoom;
+        click_label(&mut h, "Add pair from the two clicks");
+        assert_eq!(h.state().pairs().len(), k + 1);
+        // Adding a pair does not move the map the user looks at.
+        assert_eq!(
+            h.state().map_view.camera.zoom,
+            zoom,
+            "pair {k} moved the map"
+        );
+    }
+    let cal = h.state().session.fit().clone().expect("a fit");
+    eprintln!(
+        "newcomer: {} pairs, RMSE horizontal {:.3} m, sensor {:.7}, {:.7}, heading {:.2}°",
+        cal.pairs.len(),
+        cal.rmse.horizontal,
+        cal.sensor.lat_deg,
+        cal.sensor.lon_deg,
+        cal.sensor.heading_deg
+    );
+
+    // Zoom to the pairs: all of them in view.
+    click_label(&mut h, "Map");
+    click_label(&mut h, "Zoom to the pairs");
+    for (_, lat, lon) in &features {
+        let p = h.state().map_view.screen_of(*lat, *lon).unwrap();
+        assert!(
+            h.state().map_view.rect().unwrap().contains(p),
+            "{lat}, {lon} out of view"
+        );
+    }
+
+    // Export the calibration (Ctrl+E, Save as…) through the built-in file dialog: no
+    // desktop portal, no zenity, a project never saved.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
+    h.step_settled();
+    wait(&mut h, "the export's preview", |app| app.export.open);
+    click_label(&mut h, "Save as…");
+    assert!(
+        h.state().export.choosing(),
+        "no file dialog: {:?}",
+        h.state().export.status_line()
+    );
+    // The built-in dialog shows once its first folder is listed (a frame or two).
+    for _ in 0..100 {
+        if h.query_by_label("folder").is_some() {
+            break;
+        }
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out_dir = work.path().join("calibrations");
+    std::fs::create_dir(&out_dir).unwrap();
+    retype(&mut h, "folder", &out_dir.display().to_string());
+    h.key_press(egui::Key::Enter);
+    h.run_steps(3);
+    let name = h
+        .get_by_label("file name")
+        .accesskit_node()
+        .value()
+        .unwrap_or_default()
+        .to_string();
+    assert_eq!(name, "calibration.json");
+    click_label(&mut h, "Save");
+    let written = out_dir.join("calibration.json");
+    let doc = CalibrationDocument::load(&written)
+        .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
+
+    // The exported calibration maps the scenario's check points to within 1.5 m of where
+    // they are (the horizontal model takes the sensor as level; it is tilted 1.7°).
+    let m = nalgebra::Matrix4::from_fn(|r, c| doc.ecef_from_lidar[r][c]);
+    let mut worst: f64 = 0.0;
+    for (lidar, lat, lon) in scenario_points(&truth, "check_points") {
+        let e = m.transform_point(&nalgebra::Point3::from(lidar));
+        let g = Geodetic::from_ecef(&e.coords);
+        let d = geodesic_distance_m(g.lat_deg, g.lon_deg, lat, lon);
+        worst = worst.max(d);
+    }
+    eprintln!("newcomer: check points within {worst:.3} m horizontally");
+    assert!(
+        worst < 1.5,
+        "a check point lands {worst:.2} m from its truth"
+    );
+}
