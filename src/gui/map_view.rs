@@ -278,6 +278,12 @@ impl MapView {
         )
     }
 
+    /// Requests waiting for the loader's workers (tests).
+    #[cfg(test)]
+    pub fn tiles_queued(&self) -> usize {
+        self.loader.as_ref().map_or(0, TileLoader::queued)
+    }
+
     /// (lat, lon) under the cursor.
     pub fn cursor(&self) -> Option<(f64, f64)> {
         self.cursor
@@ -689,6 +695,7 @@ impl MapView {
             }
         };
         let font = egui::FontId::proportional(11.0);
+        loader.begin_frame();
         for tile in tiles {
             let r = self.camera.tile_rect(tile);
             let screen = Rect::from_min_max(
@@ -758,6 +765,8 @@ impl MapView {
                 }
             }
         }
+        // Only this frame's tiles stay queued.
+        loader.end_frame();
         // The LRU: drop the longest unused textures, and the loader's memory of them, until
         // both budgets hold (what this frame drew stays).
         let over = |count: usize, bytes: usize| count > MAX_TEXTURES || bytes > MAX_TILE_BYTES;
@@ -1135,4 +1144,67 @@ fn trim_cache_once(root: &std::path::Path) {
                 }
             });
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use egui_kittest::Harness;
+    use tiepoint_tiles::request_budget;
+
+    use super::*;
+
+    /// Whatever the zoom, the place and the source (a site's MBTiles from z14, a tile folder
+    /// from z17, a server that declares no area and does not answer), the map never has more
+    /// tile requests waiting than its screen's tiles plus a margin, nor asks for more in one
+    /// frame; and its textures stay within their budget.
+    #[test]
+    fn the_loader_never_queues_more_than_the_screen_holds() {
+        let fixtures =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/autzen");
+        // A port nobody listens on: every request fails (and is retried later).
+        let dead = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = dead.local_addr().unwrap().port();
+        drop(dead);
+        let sources = [
+            custom_source(
+                &fixtures
+                    .join("autzen_ortho_z14-18.mbtiles")
+                    .display()
+                    .to_string(),
+            ),
+            custom_source(&fixtures.join("autzen_ortho_xyz").display().to_string()),
+            custom_source(&format!("http://127.0.0.1:{port}/{{z}}/{{x}}/{{y}}.png")),
+        ];
+        let places = [(44.0563, -123.0695), (0.0, 0.0), (70.0, 30.0)];
+        for source in sources {
+            let mut h = Harness::builder()
+                .with_size(egui::vec2(1280.0, 800.0))
+                .build_ui_state(
+                    |ui, map: &mut MapView| {
+                        map.map_ui(ui, &[], None, None);
+                    },
+                    MapView::new(),
+                );
+            let ctx = h.ctx.clone();
+            h.state_mut().set_source(source.clone(), &ctx);
+            h.step();
+            let budget = request_budget(h.state().camera.size);
+            for &(lat, lon) in &places {
+                for step in 0..=48 {
+                    let zoom = f64::from(step) * 0.5;
+                    let size = h.state().camera.size;
+                    h.state_mut().camera = MapCamera::looking_at(lat, lon, zoom, size);
+                    h.step();
+                    let queued = h.state().tiles_queued();
+                    assert!(
+                        queued <= budget,
+                        "{}: {queued} queued at zoom {zoom} over {lat}, {lon} (budget {budget})",
+                        source.name()
+                    );
+                    let (textures, bytes, _) = h.state().tile_counts();
+                    assert!(textures <= MAX_TEXTURES && bytes <= MAX_TILE_BYTES);
+                }
+            }
+        }
+    }
 }

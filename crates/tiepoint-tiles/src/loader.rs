@@ -114,6 +114,8 @@ pub struct TileLoader {
     options: LoaderOptions,
     /// Counts `request`s: the entries' clock.
     ticks: u64,
+    /// `ticks` when the view's current frame began asking ([`Self::begin_frame`]).
+    frame_start: u64,
 }
 
 impl TileLoader {
@@ -146,6 +148,7 @@ impl TileLoader {
             entries: HashMap::new(),
             options,
             ticks: 0,
+            frame_start: 0,
         }
     }
 
@@ -260,6 +263,34 @@ impl TileLoader {
     /// Tiles whose state the loader keeps (loading, ready, missing, failed).
     pub fn tracked(&self) -> usize {
         self.entries.len()
+    }
+
+    /// A view's frame of requests begins: what it asks for until [`Self::end_frame`] is all
+    /// that stays queued.
+    pub fn begin_frame(&mut self) {
+        self.frame_start = self.ticks + 1;
+    }
+
+    /// Drops the queued requests this frame did not ask for (tiles zoomed or scrolled past),
+    /// so the queue never holds more than one screen's tiles. They are asked for again if
+    /// they come back into view.
+    pub fn end_frame(&mut self) {
+        let start = self.frame_start;
+        let entries = &mut self.entries;
+        if let Ok(mut q) = self.shared.queue.lock() {
+            q.retain(|t| {
+                let keep = entries.get(t).is_some_and(|e| e.asked >= start);
+                if !keep {
+                    entries.remove(t);
+                }
+                keep
+            });
+        }
+    }
+
+    /// Requests waiting for a worker (not yet taken).
+    pub fn queued(&self) -> usize {
+        self.shared.queue.lock().map_or(0, |q| q.len())
     }
 
     /// Requests waiting or in flight.

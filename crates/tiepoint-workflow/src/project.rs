@@ -563,7 +563,9 @@ mod tests {
         assert_eq!(back.sensors[1].sensor_height_m, None);
         assert_eq!(back.sensors[0].sensor_height_m, Some(6.5));
         assert!(
-            back.load_warnings.iter().any(|w| w.contains("-6 m is not a sensor's height")),
+            back.load_warnings
+                .iter()
+                .any(|w| w.contains("-6 m is not a sensor's height")),
             "{:?}",
             back.load_warnings
         );
