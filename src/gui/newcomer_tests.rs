@@ -44,6 +44,20 @@ fn retype(h: &mut Harness<'static, App>, label: &str, text: &str) {
     h.step();
 }
 
+/// With `TIEPOINT_DOC_SCREENSHOTS=DIR`, saves what the window shows as `DIR/NAME.png`: the
+/// README's walk-through pictures come from this test.
+fn shot(h: &mut Harness<'static, App>, name: &str) {
+    let Some(dir) = std::env::var_os("TIEPOINT_DOC_SCREENSHOTS") else {
+        return;
+    };
+    h.run_steps(2);
+    let image = h.render().expect("a rendered frame");
+    let path = Path::new(&dir).join(format!("{name}.png"));
+    image
+        .save(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
 #[test]
 fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     crate::gui::file_chooser::use_builtin_only();
@@ -67,6 +81,7 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     // colours (it has RGB and no intensity).
     assert!(h.state().map_view.camera.zoom < 4.0);
     assert_eq!(h.state().view.style.mode, tiepoint_render::ColourMode::Rgb);
+    shot(&mut h, "1_cloud_opened");
 
     // The orthophoto as the basemap, typed into the Other source dialog while the map shows
     // the world: the view lands on the file's area, and asks for no more tiles than the
@@ -92,6 +107,7 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     wait(&mut h, "the orthophoto's tiles", |app| {
         app.map_view.tile_counts().0 > 0 && app.map_view.tiles_loading() == 0
     });
+    shot(&mut h, "2_basemap_chosen");
 
     // Go to the sensor's crossing, typed as a surveyor writes it (Ctrl+G).
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::G);
@@ -150,6 +166,8 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
         );
     }
     let cal = h.state().session.fit().clone().expect("a fit");
+    h.state_mut().session.select(Some(0));
+    shot(&mut h, "3_eight_pairs");
     eprintln!(
         "newcomer: {} pairs, RMSE horizontal {:.3} m, sensor {:.7}, {:.7}, heading {:.2}°",
         cal.pairs.len(),
@@ -169,6 +187,7 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
             "{lat}, {lon} out of view"
         );
     }
+    shot(&mut h, "3_eight_pairs");
 
     // Export the calibration (Ctrl+E, Save as…) through the built-in file dialog: no
     // desktop portal, no zenity, a project never saved.
@@ -194,6 +213,7 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     retype(&mut h, "folder", &out_dir.display().to_string());
     h.key_press(egui::Key::Enter);
     h.run_steps(3);
+    shot(&mut h, "4_export_dialog");
     let name = h
         .get_by_label("file name")
         .accesskit_node()

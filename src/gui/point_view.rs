@@ -122,6 +122,14 @@ impl PointView {
         if !self.framed {
             self.framed = true;
             self.reset_camera();
+            // A sparse cloud (an aerial survey, a few thousand points) in 2 px specks looks
+            // empty: its points are drawn larger.
+            if let Some(p) = &self.points
+                && p.len() < 30_000
+                && !self.style.size_in_metres
+            {
+                self.style.size = self.style.size.max(4.0);
+            }
             // Open with what the cloud has: its own colours when its intensity says nothing
             // (an aerial cloud with RGB and no intensity would be one colour).
             if let Some(p) = &self.points
@@ -461,6 +469,7 @@ impl PointView {
         ));
         self.labels_ui(&painter, rect, &viewport, &ov);
         self.hover_ui(&painter, rect, &viewport);
+        self.pending_ui(&painter, rect, &viewport);
         self.legend_ui(&painter, rect);
         if self.points.is_none() {
             painter.text(
@@ -688,6 +697,34 @@ impl PointView {
                 }
             }
         }
+    }
+
+    /// The pending pick as a ring of fixed screen size beside its world-size marker, so it
+    /// is seen from a kilometre away as from 5 m.
+    fn pending_ui(&self, painter: &egui::Painter, rect: Rect, viewport: &Viewport) {
+        let Some(q) = &self.pending else { return };
+        let o = self.origin();
+        let local = Vector3::new(q[0] - o[0], q[1] - o[1], q[2] - o[2]);
+        let Some(s) = self.camera.project(&local, viewport) else {
+            return;
+        };
+        let at = rect.min + Vec2::new(s.x as f32, s.y as f32);
+        if !rect.contains(at) {
+            return;
+        }
+        let stroke = Stroke::new(2.0, Color32::WHITE);
+        painter.circle_stroke(at, 10.0, stroke);
+        for d in [Vec2::X, Vec2::Y] {
+            painter.line_segment([at - d * 16.0, at - d * 6.0], stroke);
+            painter.line_segment([at + d * 6.0, at + d * 16.0], stroke);
+        }
+        painter.text(
+            at + Vec2::new(14.0, -14.0),
+            egui::Align2::LEFT_BOTTOM,
+            "pick",
+            egui::FontId::proportional(12.0),
+            Color32::WHITE,
+        );
     }
 
     fn hover_ui(&self, painter: &egui::Painter, rect: Rect, viewport: &Viewport) {
