@@ -49,6 +49,8 @@ pub struct FitArgs {
 pub enum LidarFrameArg {
     Velodyne,
     Ros,
+    /// A point-cloud file's own axes (ROS exports take them as REP 103).
+    Cloud,
 }
 
 fn parse_model(s: &str) -> Result<Model, String> {
@@ -92,6 +94,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     let frame = match args.lidar_frame {
         LidarFrameArg::Velodyne => LidarFrame::Velodyne,
         LidarFrameArg::Ros => LidarFrame::Ros,
+        LidarFrameArg::Cloud => LidarFrame::Cloud,
     };
     let document = CalibrationDocument::with_frame(&calibration, &pairs, GENERATOR, frame);
     // Never write a document the validating reader would refuse.

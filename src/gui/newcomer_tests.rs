@@ -177,6 +177,17 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
         cal.sensor.heading_deg
     );
 
+    // Selecting a pair moves the 3-D view's target to it, at the same distance (it used to
+    // jump to a close-up).
+    let distance = h.state().view.camera.distance_m;
+    click_first(&mut h, "M3");
+    let target = h.state().view.camera.target;
+    let o = h.state().view.packed().unwrap().origin;
+    let m3 = features[2].0;
+    let off = ((target.x + o[0] - m3[0]).powi(2) + (target.y + o[1] - m3[1]).powi(2)).sqrt();
+    assert!(off < 0.01, "the view's target is {off:.2} m from M3");
+    assert_eq!(h.state().view.camera.distance_m, distance);
+
     // Zoom to the pairs: all of them in view.
     click_label(&mut h, "Map");
     click_label(&mut h, "Zoom to the pairs");
@@ -225,6 +236,12 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     let written = out_dir.join("calibration.json");
     let doc = CalibrationDocument::load(&written)
         .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
+
+    // A LAS file's points are in the file's own axes, not a Velodyne's.
+    assert_eq!(
+        doc.lidar_frame,
+        tiepoint_core::calibration::LidarFrame::Cloud
+    );
 
     // The exported calibration maps the scenario's check points to within 1.5 m of where
     // they are (the horizontal model takes the sensor as level; it is tilted 1.7°).

@@ -27,6 +27,9 @@ pub enum LidarFrame {
     Velodyne,
     /// ROS REP 103: +x forward (azimuth 0), +y left, +z up.
     Ros,
+    /// A point-cloud file's own axes, as read (PCD, LAS, PLY, CSV): no sensor convention is
+    /// known. ROS exports take them as REP 103, which clouds recorded in ROS are.
+    Cloud,
 }
 
 impl LidarFrame {
@@ -37,7 +40,7 @@ impl LidarFrame {
             LidarFrame::Velodyne => {
                 nalgebra::Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
             }
-            LidarFrame::Ros => nalgebra::Matrix3::identity(),
+            LidarFrame::Ros | LidarFrame::Cloud => nalgebra::Matrix3::identity(),
         }
     }
 }

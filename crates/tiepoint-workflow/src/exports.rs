@@ -49,7 +49,14 @@ pub fn fit_project(project: &Project) -> Vec<(String, Result<CalibrationDocument
         .map(|s| {
             let doc =
                 tiepoint_core::calibrate::calibrate(&s.pairs, &crate::fitting::app_options(s))
-                    .map(|c| CalibrationDocument::new(&c, &s.pairs, crate::GENERATOR))
+                    .map(|c| {
+                        CalibrationDocument::with_frame(
+                            &c,
+                            &s.pairs,
+                            crate::GENERATOR,
+                            s.lidar_frame(),
+                        )
+                    })
                     .map_err(|e| e.to_string());
             (s.name.clone(), doc)
         })

@@ -487,6 +487,24 @@ impl<T: Clone + PartialEq> History<T> {
     }
 }
 
+impl Sensor {
+    /// The axes its pairs' LiDAR points are in: a Velodyne capture's convention, or a
+    /// point-cloud file's own axes (a sensor without a capture: Velodyne's, as imported
+    /// pairs are written by default).
+    pub fn lidar_frame(&self) -> tiepoint_core::calibration::LidarFrame {
+        use tiepoint_core::calibration::LidarFrame;
+        let ext = self
+            .capture
+            .as_ref()
+            .and_then(|p| p.extension())
+            .map(|e| e.to_string_lossy().to_ascii_lowercase());
+        match ext.as_deref() {
+            None | Some("pcap" | "pcapng") => LidarFrame::Velodyne,
+            Some(_) => LidarFrame::Cloud,
+        }
+    }
+}
+
 /// A LiDAR's height above the ground as a horizontal fit takes it: street furniture, a mast
 /// or a gantry, up to 200 m; below the ground or beyond is a typing error.
 pub fn check_sensor_height(h_m: f64) -> Result<f64, String> {

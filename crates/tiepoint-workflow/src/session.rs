@@ -543,8 +543,19 @@ impl Session {
                 }
             }
         }
-        self.fits.document =
-            fit.map(|c| Arc::new(CalibrationDocument::new(c, self.pairs(), crate::GENERATOR)));
+        let frame = self
+            .project
+            .sensors
+            .get(self.active)
+            .map_or_else(Default::default, project::Sensor::lidar_frame);
+        self.fits.document = fit.map(|c| {
+            Arc::new(CalibrationDocument::with_frame(
+                c,
+                self.pairs(),
+                crate::GENERATOR,
+                frame,
+            ))
+        });
         self.fits.by_id = by_id;
     }
 
