@@ -485,6 +485,7 @@ impl ExportDialog {
                         Request::new("Export into a folder", Pick::Folder)
                     } else {
                         Request::new("Export the calibration", Pick::SaveFile { name })
+                            .filter(self.format.name(), &[self.format.extension()])
                     };
                     let chooser = Chooser::open(request, ctx);
                     self.picking = Some((self.format, files.clone(), chooser));

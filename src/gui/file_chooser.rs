@@ -24,8 +24,6 @@ pub enum Pick {
     SaveFile { name: String },
     /// A folder (to write several files into, or a folder of tiles).
     Folder,
-    /// An existing file or a folder (a basemap: an `.mbtiles` file or a tile folder).
-    FileOrFolder,
 }
 
 /// One question to the user.
@@ -108,8 +106,8 @@ fn portal_running() -> bool {
 /// A file dialog in progress.
 pub enum Chooser {
     Native {
-        job: Job<Option<PathBuf>>,
-        opened: Instant,
+        /// The answer, and how long the desktop took to give it.
+        job: Job<(Option<PathBuf>, Duration)>,
         request: Request,
     },
     Builtin(Box<Browser>),
@@ -124,6 +122,9 @@ impl Chooser {
         let r = request.clone();
         let start = last_folder();
         let job = Job::spawn("the file dialog", waker(ctx), move |_| {
+            // Timed here, not when the window polls: a slow frame must not make a missing
+            // dialog look like a person's Cancel.
+            let opened = Instant::now();
             let mut d = rfd::FileDialog::new().set_title(&r.title);
             if let Some(dir) = start {
                 d = d.set_directory(dir);
@@ -131,36 +132,36 @@ impl Chooser {
             if let Some((what, ext)) = &r.filter {
                 d = d.add_filter(what, ext);
             }
-            Ok(match &r.pick {
-                Pick::OpenFile | Pick::FileOrFolder => d.pick_file(),
+            let answer = match &r.pick {
+                Pick::OpenFile => d.pick_file(),
                 Pick::SaveFile { name } => d.set_file_name(name).save_file(),
                 Pick::Folder => d.pick_folder(),
-            })
+            };
+            Ok((answer, opened.elapsed()))
         });
-        Self::Native {
-            job,
-            opened: Instant::now(),
-            request,
-        }
+        Self::Native { job, request }
     }
 
     /// Polls the desktop's dialog or draws the built-in one. `Some(answer)` once the user
     /// is done: `Some(None)` when they cancelled.
     pub fn ui(&mut self, ctx: &egui::Context) -> Option<Option<PathBuf>> {
         let answer = match self {
-            Self::Native {
-                job,
-                opened,
-                request,
-            } => match job.poll()? {
-                Ok(Some(path)) => Some(path),
-                Ok(None) | Err(_) if opened.elapsed() < TOO_FAST_TO_BE_A_PERSON => {
+            Self::Native { job, request } => match job.poll()? {
+                Ok((Some(path), _)) => Some(path),
+                Ok((None, took)) if took < TOO_FAST_TO_BE_A_PERSON => {
                     NATIVE_MISSING.store(true, Ordering::Relaxed);
                     let request = request.clone();
                     *self = Self::Builtin(Box::new(Browser::new(request)));
                     return None;
                 }
-                _ => None,
+                // The dialog failed to run at all: the built-in one instead.
+                Err(_) => {
+                    NATIVE_MISSING.store(true, Ordering::Relaxed);
+                    let request = request.clone();
+                    *self = Self::Builtin(Box::new(Browser::new(request)));
+                    return None;
+                }
+                Ok((None, _)) => None,
             },
             Self::Builtin(b) => b.ui(ctx)?,
         };
@@ -176,6 +177,17 @@ impl Chooser {
         }
         Some(answer)
     }
+}
+
+fn open_marker() -> egui::Id {
+    egui::Id::unique("tiepoint built-in file dialog open")
+}
+
+/// Whether the built-in dialog was drawn in this frame or the last: Esc is then its own
+/// (it closes the dialog, not the windows and picks behind it).
+pub fn is_open(ctx: &egui::Context) -> bool {
+    let shown: Option<u64> = ctx.data(|d| d.get_temp(open_marker()));
+    shown.is_some_and(|f| f + 1 >= ctx.cumulative_frame_nr())
 }
 
 fn last_folder() -> Option<PathBuf> {
@@ -298,7 +310,8 @@ impl Browser {
     }
 
     fn folder_entered(&mut self) {
-        let typed = expand_home(self.folder_text.trim());
+        // A relative path is taken from the folder shown, not the program's own.
+        let typed = self.folder.join(expand_home(self.folder_text.trim()));
         if typed.is_dir() {
             self.go(typed);
         } else if typed.is_file() && typed.parent().is_some() {
@@ -336,7 +349,6 @@ impl Browser {
         let chosen = (!name.is_empty()).then(|| self.folder.join(expand_home(name)));
         match &self.request.pick {
             Pick::Folder => Ok(chosen.filter(|p| p.is_dir()).unwrap_or(self.folder.clone())),
-            Pick::FileOrFolder => Ok(chosen.unwrap_or(self.folder.clone())),
             Pick::OpenFile => match chosen {
                 Some(p) if p.is_file() => Ok(p),
                 Some(p) => Err(format!("{}: no such file.", p.display())),
@@ -376,6 +388,9 @@ impl Browser {
 
     /// Draws the dialog; `Some(answer)` once the user is done.
     pub fn ui(&mut self, ctx: &egui::Context) -> Option<Option<PathBuf>> {
+        // Esc is this dialog's while it is open (see `is_open`).
+        let frame = ctx.cumulative_frame_nr();
+        ctx.data_mut(|d| d.insert_temp(open_marker(), frame));
         if let Some(job) = &mut self.listing {
             match job.poll() {
                 Some(Ok((entries, cut))) => {
@@ -395,7 +410,7 @@ impl Browser {
         let accept_label = match self.request.pick {
             Pick::OpenFile => "Open",
             Pick::SaveFile { .. } => "Save",
-            Pick::Folder | Pick::FileOrFolder => "Choose",
+            Pick::Folder => "Choose",
         };
         let modal = egui::Modal::new(egui::Id::unique("built-in file dialog")).show(ctx, |ui| {
             ui.set_width(620.0);
@@ -419,24 +434,24 @@ impl Browser {
                     self.folder_entered();
                 }
             });
+            let shown: Vec<usize> = (0..self.entries.len())
+                .filter(|&i| self.matches(&self.entries[i]))
+                .collect();
+            let row = ui.text_style_height(&egui::TextStyle::Body) + ui.spacing().item_spacing.y;
             egui::ScrollArea::vertical()
                 .max_height(300.0)
                 .min_scrolled_height(300.0)
                 .auto_shrink([false, false])
-                .show(ui, |ui| {
+                // Only the rows in sight are laid out (a folder of thousands of files).
+                .show_rows(ui, row, shown.len().max(1), |ui, rows| {
                     if self.listing.is_some() {
                         ui.spinner();
                     }
-                    let shown: Vec<Entry> = self
-                        .entries
-                        .iter()
-                        .filter(|e| self.matches(e))
-                        .cloned()
-                        .collect();
                     if shown.is_empty() && self.listing.is_none() {
                         ui.weak("(nothing here)");
                     }
-                    for e in shown {
+                    for &i in shown.get(rows).unwrap_or_default() {
+                        let e = self.entries[i].clone();
                         let label = if e.is_dir {
                             format!("{}/", e.name)
                         } else {
@@ -455,12 +470,12 @@ impl Browser {
                             self.confirm_replace = None;
                         }
                     }
-                    if self.cut {
-                        ui.weak(format!(
-                            "Only the first {MAX_ENTRIES} entries are listed: type the name."
-                        ));
-                    }
                 });
+            if self.cut {
+                ui.weak(format!(
+                    "Only the first {MAX_ENTRIES} entries are listed: type the name."
+                ));
+            }
             ui.horizontal(|ui| {
                 let label = match self.request.pick {
                     Pick::SaveFile { .. } => "File name:",
@@ -510,12 +525,26 @@ impl Browser {
         }
         if let Some(p) = go_to {
             self.go(p);
-            self.name.clear();
-            if let Pick::SaveFile { name } = &self.request.pick {
-                self.name = name.clone();
+            // A name typed for saving goes along; a chosen entry belonged to the old folder.
+            if !matches!(self.request.pick, Pick::SaveFile { .. }) {
+                self.name.clear();
             }
         }
-        match done? {
+        let done = done?;
+        // A folder chosen where a file is wanted: go into it.
+        let named = self.folder.join(self.name.trim());
+        if done
+            && !self.name.trim().is_empty()
+            && named.is_dir()
+            && matches!(self.request.pick, Pick::OpenFile | Pick::SaveFile { .. })
+        {
+            self.go(named);
+            if !matches!(self.request.pick, Pick::SaveFile { .. }) {
+                self.name.clear();
+            }
+            return None;
+        }
+        match done {
             false => Some(None),
             true => match self.answer() {
                 Ok(p) => Some(Some(p)),

@@ -138,16 +138,27 @@ impl SourceDialog {
                         || entered)
                         && !text.is_empty()
                     {
-                        chosen = Some(text.to_string());
+                        chosen = Some(cleaned(text));
                     }
+                    let free = self.browsing.is_none();
                     if ui
-                        .add_enabled(self.browsing.is_none(), egui::Button::new("Browse…"))
-                        .on_hover_text("An .mbtiles file, or a folder of tiles (choose the folder that holds the zoom folders)")
+                        .add_enabled(free, egui::Button::new("Browse .mbtiles…"))
+                        .on_hover_text("An MBTiles file (SQLite) of raster tiles")
                         .clicked()
                     {
                         self.browsing = Some(Chooser::open(
-                            Request::new("Choose an .mbtiles file or a tile folder", Pick::FileOrFolder)
+                            Request::new("Choose an .mbtiles file", Pick::OpenFile)
                                 .filter("MBTiles", &["mbtiles"]),
+                            ctx,
+                        ));
+                    }
+                    if ui
+                        .add_enabled(free, egui::Button::new("Browse folder…"))
+                        .on_hover_text("A folder of {z}/{x}/{y} tiles: choose the folder that holds the zoom folders")
+                        .clicked()
+                    {
+                        self.browsing = Some(Chooser::open(
+                            Request::new("Choose a folder of tiles", Pick::Folder),
                             ctx,
                         ));
                     }
@@ -155,5 +166,53 @@ impl SourceDialog {
             });
         self.open = open && chosen.is_none();
         chosen
+    }
+}
+
+/// A path or URL as pasted: surrounding quotes gone, a `file://` URI (what file managers
+/// copy) made a path, `%20` and the like decoded in it.
+pub fn cleaned(text: &str) -> String {
+    let t = text.trim().trim_matches(|c| c == '"' || c == '\'');
+    let Some(rest) = t.strip_prefix("file://") else {
+        return t.to_string();
+    };
+    let bytes = rest.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = |b: u8| (b as char).to_digit(16);
+        if bytes[i] == b'%'
+            && let (Some(h), Some(l)) = (
+                bytes.get(i + 1).copied().and_then(hex),
+                bytes.get(i + 2).copied().and_then(hex),
+            )
+        {
+            out.push((h * 16 + l) as u8);
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cleaned;
+
+    #[test]
+    fn pasted_paths_are_cleaned() {
+        assert_eq!(cleaned("  '/data/site tiles'  "), "/data/site tiles");
+        assert_eq!(cleaned("\"/a/b.mbtiles\""), "/a/b.mbtiles");
+        assert_eq!(
+            cleaned("file:///home/me/My%20Tiles/site.mbtiles"),
+            "/home/me/My Tiles/site.mbtiles"
+        );
+        assert_eq!(cleaned("file:///x/%zz"), "/x/%zz");
+        assert_eq!(
+            cleaned("https://t.example.org/{z}/{x}/{y}.png"),
+            "https://t.example.org/{z}/{x}/{y}.png"
+        );
     }
 }

@@ -12,11 +12,13 @@ use nalgebra::{Matrix4, Vector3, Vector4};
 use tiepoint_render::PackedPoints;
 
 use super::map_tools::SourceDialog;
+use super::waker;
 use tiepoint_render::colour;
 use tiepoint_tiles::{
     Bounds, Coverage, DiskCache, LoaderOptions, MapCamera, TileId, TileLoader, TilePlan,
     TileSource, TileState, open_reader, plan, scale_bar,
 };
+use tiepoint_workflow::jobs::Job;
 
 /// Textures kept at most, whatever their size; each 256 × 256 tile is 256 KiB.
 pub const MAX_TEXTURES: usize = 320;
@@ -156,14 +158,18 @@ pub struct MapView {
     mbtiles_info: Option<tiepoint_tiles::readers::MbtilesInfo>,
     /// What the source holds (zooms, area): the file's or folder's own, else its settings.
     coverage: Coverage,
-    /// Frame the source's area at the next draw (when the view's size is known).
+    /// What the source holds, being found on a worker (a folder is listed, a file queried).
+    coverage_job: Option<Job<Coverage>>,
+    /// Show the source's area once it is known (the user chose the source, or a project
+    /// opened with no view of its own), unless the view already looks into it by then.
     frame_extent: bool,
     /// The place *Go to…* went to, marked with a ring.
     place: Option<(f64, f64)>,
     /// The cloud in ENU (decimated), keyed by (points generation, fit generation).
     cloud: Option<(CloudKey, Arc<Vec<MapPoint>>)>,
-    /// Whether the colouring was chosen for the cloud shown (by what it has), or by the user.
-    colour_for: Option<u64>,
+    /// What the colouring was chosen for, by what the cloud has: (RGB, intensity flat). It is
+    /// chosen again only when that changes (a new kind of cloud), not every frame played.
+    colour_for: Option<(bool, bool)>,
     cursor: Option<(f64, f64)>,
     centred: bool,
     last_rect: Option<Rect>,
@@ -191,6 +197,7 @@ impl MapView {
             dragging: None,
             mbtiles_info: None,
             coverage: Coverage::default(),
+            coverage_job: None,
             frame_extent: false,
             place: None,
             cloud: None,
@@ -205,13 +212,37 @@ impl MapView {
         self.source.as_ref()
     }
 
-    /// Switches to `source` (paths resolved); the old tiles go.
+    /// Switches to `source` (paths resolved); the old tiles go. The view stays (a project
+    /// reopened keeps where it looked); [`Self::choose_source`] also goes to its area.
     pub fn set_source(&mut self, source: TileSource, ctx: &egui::Context) {
+        let cache_root = source.is_remote().then(DiskCache::default_root).flatten();
+        self.open_source(source, ctx, cache_root);
+    }
+
+    /// The user chose `source`: as [`Self::set_source`], and the map goes to the source's
+    /// area as soon as that is known, unless it already looks into it.
+    pub fn choose_source(&mut self, source: TileSource, ctx: &egui::Context) {
+        self.set_source(source, ctx);
+        self.frame_extent = true;
+    }
+
+    /// Goes to the source's area once it is known, unless something else (a fit, the
+    /// user) chooses the view first.
+    pub fn frame_extent_when_known(&mut self) {
+        self.frame_extent = true;
+    }
+
+    fn open_source(
+        &mut self,
+        source: TileSource,
+        ctx: &egui::Context,
+        cache_root: Option<std::path::PathBuf>,
+    ) {
         self.textures.clear();
         self.texture_bytes = 0;
         self.loader = None;
         self.error = None;
-        let ctx = ctx.clone();
+        self.frame_extent = false;
         self.mbtiles_info = None;
         let reader = match &source {
             TileSource::Mbtiles { path, .. } => tiepoint_tiles::readers::MbtilesReader::open(path)
@@ -221,24 +252,21 @@ impl MapView {
                 }),
             other => open_reader(other),
         };
+        // Until the worker says what the source holds, its settings' word stands.
         self.coverage = source.declared_coverage();
+        let of = source.clone();
+        self.coverage_job = Some(Job::spawn(
+            "finding the map's area",
+            waker(ctx),
+            move |_| Ok(tiepoint_tiles::readers::coverage_of(&of)),
+        ));
         match reader {
             Ok(reader) => {
-                self.coverage = reader.coverage().or(self.coverage);
-                // Jump to the new source's area unless the view already looks into it.
-                let (lat, lon) = self.camera.centre_lat_lon();
-                let (lo, _) = self.coverage.zoom_range();
-                self.frame_extent = self.coverage.bounds.is_some_and(|b| {
-                    !b.contains(lat, lon) || self.camera.zoom + 2.0 < f64::from(lo)
+                let cache = cache_root.map(|root| {
+                    trim_cache_once(&root);
+                    DiskCache::new(&root, &source)
                 });
-                let cache = source
-                    .is_remote()
-                    .then(DiskCache::default_root)
-                    .flatten()
-                    .map(|root| {
-                        trim_cache_once(&root);
-                        DiskCache::new(&root, &source)
-                    });
+                let ctx = ctx.clone();
                 self.loader = Some(TileLoader::new(
                     reader,
                     LoaderOptions {
@@ -251,6 +279,37 @@ impl MapView {
             Err(e) => self.error = Some(format!("{e}.")),
         }
         self.source = Some(source);
+    }
+
+    /// Takes the source's coverage when the worker has it, and goes to its area if asked.
+    fn poll_coverage(&mut self) {
+        let Some(job) = &mut self.coverage_job else {
+            return;
+        };
+        let Some(found) = job.poll() else {
+            return;
+        };
+        self.coverage_job = None;
+        if let Ok(c) = found {
+            self.coverage = c;
+        }
+        if std::mem::take(&mut self.frame_extent)
+            && let Some(b) = self.coverage.bounds
+        {
+            let (lat, lon) = self.camera.centre_lat_lon();
+            let (lo, _) = self.coverage.zoom_range();
+            let looks_into = b.contains(lat, lon) && self.camera.zoom + 2.0 >= f64::from(lo);
+            if !looks_into && let Some(c) = self.coverage.camera(self.camera.size) {
+                // Not the user's choice of view: a later fit may still centre on its sensor.
+                self.camera = c;
+            }
+        }
+    }
+
+    /// Whether the worker still looks for what the source holds (tests).
+    #[cfg(test)]
+    pub fn finding_coverage(&self) -> bool {
+        self.coverage_job.is_some()
     }
 
     /// The map's area in the window (as last drawn).
@@ -299,6 +358,7 @@ impl MapView {
     /// pair of a new site must not move the map the user just clicked on.
     pub fn centre_once(&mut self, lat_deg: f64, lon_deg: f64) {
         if !self.centred {
+            self.frame_extent = false;
             self.centred = true;
             self.camera = MapCamera::looking_at(lat_deg, lon_deg, 19.5, self.camera.size);
         }
@@ -308,11 +368,25 @@ impl MapView {
     pub fn go_to(&mut self, lat_deg: f64, lon_deg: f64) {
         let z = self.camera.zoom.max(18.0);
         self.camera = MapCamera::looking_at(lat_deg, lon_deg, z, self.camera.size);
-        self.centred = true;
+        self.user_chose_view();
         self.place = Some((lat_deg, lon_deg));
     }
 
+    /// The view a project was saved with.
+    pub fn restore_view(&mut self, lat_deg: f64, lon_deg: f64, zoom: f64) {
+        self.camera = MapCamera::looking_at(lat_deg, lon_deg, zoom, self.camera.size);
+        self.user_chose_view();
+    }
+
+    /// The user (or a command of theirs) chose what the map shows: nothing moves it for
+    /// them from now on.
+    fn user_chose_view(&mut self) {
+        self.centred = true;
+        self.frame_extent = false;
+    }
+
     pub fn centre_on(&mut self, lat_deg: f64, lon_deg: f64) {
+        self.frame_extent = false;
         let z = self.camera.zoom;
         self.camera = MapCamera::looking_at(lat_deg, lon_deg, z, self.camera.size);
     }
@@ -328,7 +402,7 @@ impl MapView {
         match self.coverage.camera(self.camera.size) {
             Some(c) => {
                 self.camera = c;
-                self.centred = true;
+                self.user_chose_view();
                 true
             }
             None => false,
@@ -349,12 +423,17 @@ impl MapView {
         let pad = 1e-5; // ~1 m: one place is still an area
         let area = Coverage {
             zooms: Some((0, 18)),
-            bounds: Bounds::new(west - pad, south - pad, east + pad, north + pad),
+            bounds: Bounds::new(
+                (west - pad).max(-180.0),
+                (south - pad).max(-90.0),
+                (east + pad).min(180.0),
+                (north + pad).min(90.0),
+            ),
         };
         if let Some(mut c) = area.camera(self.camera.size) {
             c.zoom = c.zoom.min(if places.len() == 1 { 19.0 } else { 20.0 });
             self.camera = c;
-            self.centred = true;
+            self.user_chose_view();
         }
     }
 
@@ -423,7 +502,7 @@ impl MapView {
                 chosen = None;
             }
             if let Some(s) = chosen {
-                self.set_source(s.clone(), ui.ctx());
+                self.choose_source(s.clone(), ui.ctx());
                 picked = Some(s);
             }
             if let Some(TileSource::Xyz { name, .. }) = presets().get(1) {
@@ -449,7 +528,7 @@ impl MapView {
             }
             if let Some(text) = self.source_dialog.ui(ui.ctx()) {
                 let s = custom_source(&text);
-                self.set_source(s.clone(), ui.ctx());
+                self.choose_source(s.clone(), ui.ctx());
                 picked = Some(s);
             }
             ui.checkbox(&mut self.show_cloud, "cloud");
@@ -498,12 +577,8 @@ impl MapView {
         let size = ui.available_size().max(Vec2::new(64.0, 64.0));
         let (rect, response) = ui.allocate_exact_size(size, Sense::click_and_drag());
         self.camera.size = [f64::from(rect.width()), f64::from(rect.height())];
-        if std::mem::take(&mut self.frame_extent)
-            && let Some(c) = self.coverage.camera(self.camera.size)
-        {
-            // Not the user's choice of view: a later fit may still centre on its sensor.
-            self.camera = c;
-        }
+        self.poll_coverage();
+        let before = self.camera;
         self.last_rect = Some(rect);
         self.frame += 1;
         let painter = ui.painter_at(rect);
@@ -523,11 +598,6 @@ impl MapView {
                 .iter()
                 .filter(|m| to_screen(&self.camera, m.lat_deg, m.lon_deg).distance(p) < 9.0)
                 .find_map(|m| m.id.pair());
-        }
-        if response.dragged() || response.hovered() && ui.input(|i| i.smooth_scroll_delta.y != 0.0)
-        {
-            // The user chose the view: nothing moves it for them from now on.
-            self.centred = true;
         }
         if response.dragged() {
             match (self.dragging, response.interact_pointer_pos()) {
@@ -609,6 +679,11 @@ impl MapView {
                 lat_deg: lat,
                 lon_deg: lon,
             });
+        }
+        // Panned, zoomed (wheel, keys, double-click, pinch) or clicked on: the user works
+        // here, and no first fit or late source area moves the map for them.
+        if self.camera != before || events.iter().any(|e| matches!(e, MapEvent::Clicked { .. })) {
+            self.user_chose_view();
         }
         self.cursor = pointer.map(|p| {
             self.camera
@@ -806,9 +881,13 @@ impl MapView {
     ) {
         let key = (generation, g.generation);
         // A new cloud opens coloured by what it has, as the 3-D view does.
-        if self.colour_for != Some(generation) {
-            self.colour_for = Some(generation);
-            if points.intensity.max <= points.intensity.min {
+        let has = (
+            points.rgb.is_some(),
+            points.intensity.max <= points.intensity.min,
+        );
+        if self.colour_for != Some(has) {
+            self.colour_for = Some(has);
+            if has.1 {
                 self.cloud_colour = if points.rgb.is_some() {
                     CloudColour::Rgb
                 } else {
@@ -1075,10 +1154,14 @@ pub fn custom_source(text: &str) -> TileSource {
             path: text.into(),
         }
     } else {
+        // gdal2tiles writes TMS rows and says so in a `tilemapresource.xml` beside them.
+        let tms = std::path::Path::new(text)
+            .join("tilemapresource.xml")
+            .is_file();
         TileSource::Folder {
             name,
             path: text.into(),
-            tms: false,
+            tms,
             min_zoom: 0,
             max_zoom: 22,
             attribution: String::new(),
@@ -1153,6 +1236,77 @@ mod tests {
 
     use super::*;
 
+    fn autzen_mbtiles() -> TileSource {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/autzen/autzen_ortho_z14-18.mbtiles");
+        custom_source(&p.display().to_string())
+    }
+
+    /// A source chosen by the user takes the map to its area once known; a first fit then
+    /// centres on its sensor — unless the user clicked on the map (or moved it) first: the
+    /// first pair of a new site must not move the map the user is pairing on.
+    #[test]
+    fn the_map_goes_to_a_chosen_source_and_stays_where_the_user_works() {
+        let build = || {
+            let mut h = Harness::builder()
+                .with_size(egui::vec2(1000.0, 700.0))
+                .build_ui_state(
+                    |ui, map: &mut MapView| {
+                        map.map_ui(ui, &[], None, None);
+                    },
+                    MapView::new(),
+                );
+            h.step();
+            let ctx = h.ctx.clone();
+            h.state_mut().choose_source(autzen_mbtiles(), &ctx);
+            for _ in 0..200 {
+                h.step();
+                if !h.state().finding_coverage() {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            h.step();
+            h
+        };
+        let mut h = build();
+        let b = h.state().extent().expect("the file's bounds");
+        let (lat, lon) = h.state().camera.centre_lat_lon();
+        assert!(b.contains(lat, lon) && h.state().camera.zoom > 14.0);
+        // No click yet: a first fit centres on its sensor.
+        h.state_mut().centre_once(44.0565, -123.0692);
+        assert_eq!(h.state().camera.zoom, 19.5);
+
+        let mut h = build();
+        let before = h.state().camera;
+        let at = h.state().rect().unwrap().center();
+        h.event(egui::Event::PointerMoved(at));
+        h.event(egui::Event::PointerButton {
+            pos: at,
+            button: egui::PointerButton::Primary,
+            pressed: true,
+            modifiers: egui::Modifiers::NONE,
+        });
+        h.step();
+        h.event(egui::Event::PointerButton {
+            pos: at,
+            button: egui::PointerButton::Primary,
+            pressed: false,
+            modifiers: egui::Modifiers::NONE,
+        });
+        h.step();
+        h.state_mut().centre_once(44.0565, -123.0692);
+        assert_eq!(h.state().camera, before, "the first fit moved the map");
+
+        // A project reopened keeps its saved view even though its source has an area.
+        let mut h = build();
+        h.state_mut().restore_view(44.06, -123.07, 20.0);
+        let ctx = h.ctx.clone();
+        h.state_mut().set_source(autzen_mbtiles(), &ctx);
+        h.run_steps(20);
+        assert_eq!(h.state().camera.zoom, 20.0);
+    }
+
     /// Whatever the zoom, the place and the source (a site's MBTiles from z14, a tile folder
     /// from z17, a server that declares no area and does not answer), the map never has more
     /// tile requests waiting than its screen's tiles plus a margin, nor asks for more in one
@@ -1186,7 +1340,8 @@ mod tests {
                     MapView::new(),
                 );
             let ctx = h.ctx.clone();
-            h.state_mut().set_source(source.clone(), &ctx);
+            // No disk cache: the dead server's failures must not touch the user's.
+            h.state_mut().open_source(source.clone(), &ctx, None);
             h.step();
             let budget = request_budget(h.state().camera.size);
             for &(lat, lon) in &places {

@@ -195,7 +195,8 @@ impl App {
         }
         let pressed = |k: Key| ctx.input(|i| i.key_pressed(k));
         let cmd = ctx.input(|i| i.modifiers.command);
-        if pressed(Key::Escape) {
+        // Esc in the built-in file dialog closes that dialog alone.
+        if pressed(Key::Escape) && !super::file_chooser::is_open(ctx) {
             out.push(Command::Cancel);
         }
         if !typing

@@ -345,10 +345,11 @@ impl App {
             .clone()
             .unwrap_or_else(tiepoint_tiles::TileSource::openstreetmap);
         self.map_view.set_source(source, ctx);
-        if let (Some((lat, lon)), Some(z)) = (v.map_centre, v.map_zoom) {
-            self.map_view.camera =
-                tiepoint_tiles::MapCamera::looking_at(lat, lon, z, self.map_view.camera.size);
-            self.map_view.centre_once(lat, lon);
+        match (v.map_centre, v.map_zoom) {
+            // Where the project looked when saved, as it was.
+            (Some((lat, lon)), Some(z)) => self.map_view.restore_view(lat, lon, z),
+            // No view of its own: its basemap's area, until a fit centres on the sensor.
+            _ => self.map_view.frame_extent_when_known(),
         }
         self.view = PointView::new(0);
         // Caches keyed by the session's counters: a new session counts from 0 again.

@@ -198,7 +198,11 @@ impl App {
                 );
                 super::name_widget(&field, egui::Role::TextInput, "sensor height above ground");
                 ui.label("m");
-                if field.lost_focus() {
+                let escaped = ui.input(|i| i.key_pressed(egui::Key::Escape));
+                if field.lost_focus() && escaped {
+                    // Esc leaves the field as it was.
+                    self.sensor_height_text = current.map_or(String::new(), |h| format!("{h}"));
+                } else if field.lost_focus() {
                     let text = self.sensor_height_text.trim().replace(',', ".");
                     let typed = if text.is_empty() {
                         Ok(None)

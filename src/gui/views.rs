@@ -476,7 +476,7 @@ impl App {
             } else if ext == "mbtiles" || path.is_dir() {
                 let s = map_view::custom_source(&path.to_string_lossy());
                 self.edit("basemap", |p| p.basemap = Some(s.clone()));
-                self.map_view.set_source(s, ctx);
+                self.map_view.choose_source(s, ctx);
             } else if ext == "csv" && tiepoint_core::pairs::read_pairs_csv(&path).is_ok() {
                 self.import_survey(&path);
             } else {

@@ -81,8 +81,10 @@ impl Bounds {
 
     /// The tile range that covers the area at zoom `z`: (x0, y0, x1, y1), inclusive.
     fn tile_range(&self, z: u8) -> (i64, i64, i64, i64) {
+        // An edge on a tile boundary (a folder's bounds are its tiles' edges) belongs to the
+        // tile inside: nudge the south-east corner in by a hair (~1 µm).
         let nw = TileId::containing(self.north, self.west, z);
-        let se = TileId::containing(self.south, self.east, z);
+        let se = TileId::containing(self.south + 1e-11, self.east - 1e-11, z);
         (
             i64::from(nw.x),
             i64::from(nw.y),

@@ -36,11 +36,30 @@ impl TileError {
 pub trait TileReader: Send + Sync {
     /// The tile's encoded bytes; `Ok(None)` when the source has no such tile.
     fn read(&self, tile: TileId) -> Result<Option<Vec<u8>>, TileError>;
+}
 
-    /// What the source says it holds (nothing known by default: a tile server).
-    fn coverage(&self) -> Coverage {
-        Coverage::default()
-    }
+/// What `source` holds: what the file or folder itself says (an MBTiles file's metadata,
+/// else its tiles' range; a folder's zoom folders and tiles), else what its settings declare.
+/// Blocking (a folder is listed, a large file queried): call it on a worker.
+pub fn coverage_of(source: &TileSource) -> Coverage {
+    let own = match source {
+        TileSource::Folder { path, tms, .. } => folder_coverage(path, *tms),
+        TileSource::Mbtiles { path, .. } => MbtilesReader::open(path).map_or_else(
+            |_| Coverage::default(),
+            |r| {
+                let mut info = r.info.clone();
+                if let Ok(c) = r.connection.lock() {
+                    fill_from_tiles(&c, &mut info);
+                }
+                Coverage {
+                    zooms: info.min_zoom.zip(info.max_zoom),
+                    bounds: info.bounds,
+                }
+            },
+        ),
+        TileSource::Xyz { .. } => Coverage::default(),
+    };
+    own.or(source.declared_coverage())
 }
 
 /// `tiepoint/<version>`, with where to find the project, as the OSM tile policy asks.
@@ -127,7 +146,6 @@ impl TileReader for HttpReader {
 pub struct FolderReader {
     root: PathBuf,
     tms: bool,
-    coverage: Coverage,
 }
 
 const IMAGE_EXTENSIONS: [&str; 4] = ["png", "jpg", "jpeg", "webp"];
@@ -145,36 +163,40 @@ impl FolderReader {
         Ok(Self {
             root: root.to_path_buf(),
             tms,
-            coverage: folder_coverage(root, tms),
         })
     }
 }
 
-/// Entries read at most while finding what a folder holds (a folder of a whole city's tiles
-/// must not stall opening it).
-const MAX_SCANNED: usize = 20_000;
+/// Entries read at most, in all, while finding what a folder holds (a folder of a whole
+/// city's tiles must not keep the worker listing for minutes).
+const MAX_SCANNED: usize = 50_000;
 
-/// The numeric names in `dir` (zoom levels, columns, rows), at most [`MAX_SCANNED`].
-fn numbered(dir: &Path) -> Vec<u32> {
-    std::fs::read_dir(dir).map_or_else(
-        |_| Vec::new(),
-        |entries| {
-            entries
-                .take(MAX_SCANNED)
-                .filter_map(Result::ok)
-                .filter_map(|e| {
-                    let name = e.file_name();
-                    let name = name.to_str()?;
-                    name.split('.').next()?.parse::<u32>().ok()
-                })
-                .collect()
-        },
-    )
+/// The numeric names in `dir` (zoom levels, columns, rows), taking entries from `budget`.
+fn numbered(dir: &Path, budget: &mut usize) -> Vec<u32> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for e in entries.filter_map(Result::ok) {
+        if *budget == 0 {
+            break;
+        }
+        *budget -= 1;
+        let name = e.file_name();
+        if let Some(n) = name
+            .to_str()
+            .and_then(|n| n.split('.').next()?.parse::<u32>().ok())
+        {
+            out.push(n);
+        }
+    }
+    out
 }
 
 /// The zoom levels a folder holds (its numeric subfolders) and the area of its lowest one.
 fn folder_coverage(root: &Path, tms: bool) -> Coverage {
-    let zooms: Vec<u8> = numbered(root)
+    let mut budget = MAX_SCANNED;
+    let zooms: Vec<u8> = numbered(root, &mut budget)
         .into_iter()
         .filter_map(|z| u8::try_from(z).ok().filter(|z| *z <= 30))
         .filter(|z| root.join(z.to_string()).is_dir())
@@ -184,13 +206,13 @@ fn folder_coverage(root: &Path, tms: bool) -> Coverage {
     };
     let dir = root.join(lo.to_string());
     let n = 1u64 << lo;
-    let columns: Vec<u32> = numbered(&dir)
+    let columns: Vec<u32> = numbered(&dir, &mut budget)
         .into_iter()
         .filter(|x| u64::from(*x) < n)
         .collect();
     let mut rows = (u32::MAX, 0u32);
-    for x in columns.iter().take(MAX_SCANNED / 16) {
-        for y in numbered(&dir.join(x.to_string())) {
+    for x in &columns {
+        for y in numbered(&dir.join(x.to_string()), &mut budget) {
             if u64::from(y) < n {
                 let y = if tms {
                     ((n - 1) - u64::from(y)) as u32
@@ -242,10 +264,6 @@ impl TileReader for FolderReader {
         }
         Ok(None)
     }
-
-    fn coverage(&self) -> Coverage {
-        self.coverage
-    }
 }
 
 /// What an MBTiles file says of itself (its `metadata` table).
@@ -296,8 +314,7 @@ impl MbtilesReader {
         if !has_tiles {
             return Err(fail("not an MBTiles file: it has no `tiles` table".into()));
         }
-        let mut info = read_metadata(&connection);
-        fill_from_tiles(&connection, &mut info);
+        let info = read_metadata(&connection);
         if info.format.as_deref().is_some_and(|f| f == "pbf") {
             return Err(fail(
                 "holds vector tiles (format pbf); tiepoint draws raster tiles (png, jpg)".into(),
@@ -341,12 +358,20 @@ fn fill_from_tiles(c: &Connection, info: &mut MbtilesInfo) {
         info.min_zoom = info.min_zoom.or(u8::try_from(lo).ok());
         info.max_zoom = info.max_zoom.or(u8::try_from(hi).ok());
     }
-    let Some(z) = info.min_zoom.filter(|z| *z <= 30) else {
-        return;
-    };
     if info.bounds.is_some() {
         return;
     }
+    // The lowest level that holds tiles (a `minzoom` may claim less than the file holds).
+    let lowest = c
+        .query_row("SELECT min(zoom_level) FROM tiles", [], |r| {
+            r.get::<_, Option<i64>>(0)
+        })
+        .ok()
+        .flatten()
+        .and_then(|z| u8::try_from(z).ok());
+    let Some(z) = lowest.or(info.min_zoom).filter(|z| *z <= 30) else {
+        return;
+    };
     let n = 1i64 << z;
     let range = c.query_row(
         "SELECT min(tile_column), max(tile_column), min(tile_row), max(tile_row) FROM tiles WHERE zoom_level = ?1",
@@ -387,13 +412,6 @@ impl TileReader for MbtilesReader {
         )
         .optional()
         .map_err(|e| TileError::Permanent(format!("{}: {e}", self.path.display())))
-    }
-
-    fn coverage(&self) -> Coverage {
-        Coverage {
-            zooms: self.info.min_zoom.zip(self.info.max_zoom),
-            bounds: self.info.bounds,
-        }
     }
 }
 

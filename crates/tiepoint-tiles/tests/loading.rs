@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use tiepoint_tiles::readers::{FolderReader, HttpReader, MbtilesReader};
+use tiepoint_tiles::readers::{FolderReader, HttpReader, MbtilesReader, coverage_of};
 use tiepoint_tiles::{
     DiskCache, LoaderOptions, MapCamera, TileId, TileImage, TileLoader, TileReader, TileSource,
     TileState,
@@ -568,18 +568,34 @@ fn the_states_of_tiles_panned_past_stay_within_their_budget() {
 #[test]
 fn a_real_mbtiles_file_and_tile_folder_say_what_they_cover() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/autzen");
-    let mbtiles = MbtilesReader::open(&root.join("autzen_ortho_z14-18.mbtiles")).unwrap();
-    let c = mbtiles.coverage();
+    let c = coverage_of(&TileSource::Mbtiles {
+        name: "autzen".into(),
+        path: root.join("autzen_ortho_z14-18.mbtiles"),
+    });
     assert_eq!(c.zooms, Some((14, 18)));
     let b = c.bounds.unwrap();
     assert!((b.west + 123.075_39).abs() < 1e-5 && (b.north - 44.062_29).abs() < 1e-5);
-    let folder = FolderReader::new(&root.join("autzen_ortho_xyz"), false).unwrap();
-    let f = folder.coverage();
+    let folder = TileSource::Folder {
+        name: "autzen".into(),
+        path: root.join("autzen_ortho_xyz"),
+        tms: false,
+        min_zoom: 0,
+        max_zoom: 22,
+        attribution: String::new(),
+    };
+    let f = coverage_of(&folder);
     assert_eq!(f.zooms, Some((17, 18)));
     let fb = f.bounds.unwrap();
     // The folder's z17 tiles cover the file's bounds (tiles are ~230 m at z17 here).
     assert!(fb.west <= b.west && fb.east >= b.east && fb.south <= b.south && fb.north >= b.north);
     assert!(fb.east - fb.west < 0.02, "{fb:?}");
+    // The folder's bounds lie on tile edges: a view of them asks for no tile beyond them.
+    let cam = tiepoint_tiles::MapCamera::looking_at(44.056, -123.069, 17.0, [4000.0, 4000.0]);
+    if let tiepoint_tiles::TilePlan::Draw { tiles, .. } = tiepoint_tiles::plan(&cam, &f) {
+        assert_eq!(tiles.len(), 6 * 8, "{tiles:?}");
+    } else {
+        panic!("no plan");
+    }
     // The centre of either is on the stadium.
     for (lat, lon) in [b.centre(), fb.centre()] {
         assert!(b.contains(lat, lon), "{lat},{lon}");

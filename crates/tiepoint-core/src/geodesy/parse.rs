@@ -56,6 +56,13 @@ enum Token {
 fn tokenise(text: &str) -> Vec<Token> {
     let mut out = Vec::new();
     let mut number = String::new();
+    // With a semicolon between the coordinates, a comma is a decimal comma (44,05; -123,07).
+    let decimal_comma = text.contains(';');
+    let chars: Vec<char> = text.chars().collect();
+    let letter = |i: Option<usize>| {
+        i.and_then(|i| chars.get(i))
+            .is_some_and(|c| c.is_alphabetic())
+    };
     let flush = |number: &mut String, out: &mut Vec<Token>| {
         if !number.is_empty() {
             // A lone sign or a dot is not a number: keep it as one that fails below.
@@ -63,14 +70,18 @@ fn tokenise(text: &str) -> Vec<Token> {
             number.clear();
         }
     };
-    for c in text.chars() {
+    for (i, &c) in chars.iter().enumerate() {
         match c {
             '0'..='9' | '.' => number.push(c),
+            ',' if decimal_comma => number.push('.'),
             '-' | '+' | '−' => {
                 flush(&mut number, &mut out);
                 number.push(if c == '+' { '+' } else { '-' });
             }
-            'N' | 'S' | 'E' | 'W' | 'n' | 's' | 'e' | 'w' => {
+            // A hemisphere is a letter on its own, not one inside a word ("Lon", "East").
+            'N' | 'S' | 'E' | 'W' | 'n' | 's' | 'e' | 'w'
+                if !letter(i.checked_sub(1)) && !letter(Some(i + 1)) =>
+            {
                 flush(&mut number, &mut out);
                 out.push(Token::Hemisphere(c.to_ascii_uppercase()));
             }
@@ -218,6 +229,8 @@ mod tests {
         );
         close("51.1, 359.0", 51.1, -1.0);
         close("−33.8568, 151.2153", -33.8568, 151.2153);
+        close("Lat 44.0505 Lon -123.0714", 44.0505, -123.0714);
+        close("44,0505; -123,0714", 44.0505, -123.0714);
     }
 
     #[test]
