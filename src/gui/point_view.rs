@@ -222,7 +222,10 @@ impl PointView {
     }
 
     fn reset_camera(&mut self) {
-        let Some(p) = &self.points else { return };
+        // An empty frame (a live sensor between frames, an empty file) has nothing to frame.
+        let Some(p) = self.points.as_ref().filter(|p| !p.is_empty()) else {
+            return;
+        };
         let (lo, hi) = p.bounds();
         let s = p.sensors.first().copied().unwrap_or([0.0; 3]);
         // Roadside captures reach 100 m+ but most returns are near: frame the 40 m around the
@@ -981,5 +984,20 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
         {
             res.renderer.composite(render_pass, targets);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An empty frame (a live sensor between frames, an empty file) opens and resets
+    /// without a panic.
+    #[test]
+    fn empty_and_sparse_clouds_open() {
+        let mut view = PointView::new(0);
+        view.set_points(Arc::new(PackedPoints::from_points(Vec::new())), 0.0);
+        view.reset_camera();
+        assert!(view.camera.distance_m.is_finite());
     }
 }
