@@ -486,7 +486,8 @@ impl ExportDialog {
                     } else {
                         Request::new("Export the calibration", Pick::SaveFile { name })
                             .filter(self.format.name(), &[self.format.extension()])
-                    };
+                    }
+                    .starting_in(project_dir.map(Path::to_path_buf));
                     let chooser = Chooser::open(request, ctx);
                     self.picking = Some((self.format, files.clone(), chooser));
                 }

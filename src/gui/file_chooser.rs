@@ -34,6 +34,9 @@ pub struct Request {
     pub pick: Pick,
     /// (what they are, their extensions without the dot): which files are listed.
     pub filter: Option<(String, Vec<String>)>,
+    /// The folder to start in (the project's, the typed path's); else where the last choice
+    /// was made.
+    pub start: Option<PathBuf>,
 }
 
 impl Request {
@@ -42,7 +45,13 @@ impl Request {
             title: title.to_string(),
             pick,
             filter: None,
+            start: None,
         }
+    }
+
+    pub fn starting_in(mut self, folder: Option<PathBuf>) -> Self {
+        self.start = folder.filter(|d| d.is_dir());
+        self
     }
 
     pub fn filter(mut self, what: &str, extensions: &[&str]) -> Self {
@@ -120,7 +129,7 @@ impl Chooser {
             return Self::Builtin(Box::new(Browser::new(request)));
         }
         let r = request.clone();
-        let start = last_folder();
+        let start = request.start.clone().or_else(last_folder);
         let job = Job::spawn("the file dialog", waker(ctx), move |_| {
             // Timed here, not when the window polls: a slow frame must not make a missing
             // dialog look like a person's Cancel.
@@ -257,7 +266,10 @@ pub struct Browser {
 
 impl Browser {
     pub fn new(request: Request) -> Self {
-        let folder = last_folder()
+        let folder = request
+            .start
+            .clone()
+            .or_else(last_folder)
             .filter(|d| d.is_dir())
             .or_else(|| std::env::current_dir().ok())
             .or_else(|| std::env::var_os("HOME").map(PathBuf::from))
@@ -539,9 +551,12 @@ impl Browser {
             && matches!(self.request.pick, Pick::OpenFile | Pick::SaveFile { .. })
         {
             self.go(named);
-            if !matches!(self.request.pick, Pick::SaveFile { .. }) {
-                self.name.clear();
-            }
+            // The folder was typed where the name goes: the suggested name comes back.
+            self.name = match &self.request.pick {
+                Pick::SaveFile { name } => name.clone(),
+                _ => String::new(),
+            };
+            self.focus_name = true;
             return None;
         }
         match done {
@@ -550,6 +565,8 @@ impl Browser {
                 Ok(p) => Some(Some(p)),
                 Err(why) => {
                     self.error = Some(why);
+                    // Typing goes on in the field, not into the views behind.
+                    self.focus_name = true;
                     None
                 }
             },

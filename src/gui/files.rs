@@ -33,6 +33,13 @@ impl App {
             Ask::ImportSurvey => Request::new("Import a GNSS survey", Pick::OpenFile)
                 .filter("survey CSV (PAIRS.csv)", &["csv"]),
         };
+        // Start where the work is: the project's folder, else the capture's.
+        let here = self.session.folder().or_else(|| {
+            self.loader
+                .as_ref()
+                .and_then(|l| l.path.parent().map(Path::to_path_buf))
+        });
+        let request = request.starting_in(here);
         self.asking = Some((what, Chooser::open(request, ctx)));
     }
 

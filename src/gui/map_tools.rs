@@ -6,7 +6,9 @@ use eframe::egui;
 use tiepoint_core::geodesy::parse_lat_lon;
 
 use super::file_chooser::{Chooser, Pick, Request};
+use super::map_view::source_from_text;
 use super::name_widget;
+use tiepoint_tiles::TileSource;
 
 /// *Go to…*: a coordinate typed as people copy them from maps or surveys.
 #[derive(Default)]
@@ -29,6 +31,7 @@ impl GoTo {
         if !self.open {
             return None;
         }
+        super::dialog_takes_keys(ctx);
         let mut go = false;
         let mut open = self.open;
         egui::Window::new("Go to a place")
@@ -75,6 +78,8 @@ impl GoTo {
             }
             Err(e) => {
                 self.error = Some(e);
+                // Typing goes on in the field, not into the views' keys.
+                self.focus = true;
                 None
             }
         }
@@ -88,6 +93,8 @@ pub struct SourceDialog {
     pub text: String,
     browsing: Option<Chooser>,
     focus: bool,
+    /// Why the last choice is not a source (the map keeps the one it has).
+    error: Option<String>,
 }
 
 impl SourceDialog {
@@ -96,21 +103,21 @@ impl SourceDialog {
         self.focus = true;
     }
 
-    /// Draws the dialog; `Some(text)` when the user chose a source.
-    pub fn ui(&mut self, ctx: &egui::Context) -> Option<String> {
+    /// Draws the dialog; `Some(source)` when the user chose one that can be.
+    pub fn ui(&mut self, ctx: &egui::Context) -> Option<TileSource> {
         if let Some(chooser) = &mut self.browsing
             && let Some(answer) = chooser.ui(ctx)
         {
             self.browsing = None;
             if let Some(p) = answer {
                 self.text = p.display().to_string();
-                self.open = false;
-                return Some(self.text.clone());
+                return self.take(&self.text.clone());
             }
         }
         if !self.open {
             return None;
         }
+        super::dialog_takes_keys(ctx);
         let mut chosen = None;
         let mut open = self.open;
         egui::Window::new("Basemap source")
@@ -148,7 +155,8 @@ impl SourceDialog {
                     {
                         self.browsing = Some(Chooser::open(
                             Request::new("Choose an .mbtiles file", Pick::OpenFile)
-                                .filter("MBTiles", &["mbtiles"]),
+                                .filter("MBTiles", &["mbtiles"])
+                                .starting_in(self.typed_folder()),
                             ctx,
                         ));
                     }
@@ -158,14 +166,51 @@ impl SourceDialog {
                         .clicked()
                     {
                         self.browsing = Some(Chooser::open(
-                            Request::new("Choose a folder of tiles", Pick::Folder),
+                            Request::new("Choose a folder of tiles", Pick::Folder)
+                                .starting_in(self.typed_folder()),
                             ctx,
                         ));
                     }
                 });
+                // A fixed place for the sentence, so the buttons do not move.
+                ui.allocate_ui(egui::vec2(460.0, 34.0), |ui| {
+                    ui.set_min_height(34.0);
+                    if let Some(e) = &self.error {
+                        ui.colored_label(ui.visuals().warn_fg_color, e);
+                    }
+                });
             });
-        self.open = open && chosen.is_none();
-        chosen
+        self.open = open;
+        chosen.and_then(|text: String| self.take(&text))
+    }
+
+    /// The source `text` names, closing the dialog; or the sentence why not, kept open.
+    fn take(&mut self, text: &str) -> Option<TileSource> {
+        match source_from_text(text) {
+            Ok(s) => {
+                self.error = None;
+                self.open = false;
+                Some(s)
+            }
+            Err(e) => {
+                self.error = Some(e);
+                self.open = true;
+                self.focus = true;
+                None
+            }
+        }
+    }
+
+    /// Where *Browse…* starts: the folder of what is typed, if it is one.
+    fn typed_folder(&self) -> Option<std::path::PathBuf> {
+        let p = std::path::Path::new(self.text.trim());
+        if p.is_dir() {
+            p.parent().map(std::path::Path::to_path_buf)
+        } else {
+            p.parent()
+                .filter(|d| d.is_dir())
+                .map(std::path::Path::to_path_buf)
+        }
     }
 }
 

@@ -420,14 +420,17 @@ impl MapView {
             (south, north) = (south.min(lat), north.max(lat));
             (west, east) = (west.min(lon), east.max(lon));
         }
-        let pad = 1e-5; // ~1 m: one place is still an area
+        // A margin of a sixth of the span each side (~1 m at least: one place is an area),
+        // so no marker sits under the map's corner badges.
+        let pad_lat = ((north - south) / 6.0).max(1e-5);
+        let pad_lon = ((east - west) / 6.0).max(1e-5);
         let area = Coverage {
             zooms: Some((0, 18)),
             bounds: Bounds::new(
-                (west - pad).max(-180.0),
-                (south - pad).max(-90.0),
-                (east + pad).min(180.0),
-                (north + pad).min(90.0),
+                (west - pad_lon).max(-180.0),
+                (south - pad_lat).max(-90.0),
+                (east + pad_lon).min(180.0),
+                (north + pad_lat).min(90.0),
             ),
         };
         if let Some(mut c) = area.camera(self.camera.size) {
@@ -463,8 +466,16 @@ impl MapView {
                 .as_ref()
                 .map_or("none".to_string(), |s| s.name().to_string());
             let mut chosen = None;
+            // A fixed width (the name cut with "…"): a long file name must not push the
+            // toolbar's other controls along.
+            let shown: String = if current.chars().count() > 22 {
+                current.chars().take(21).collect::<String>() + "…"
+            } else {
+                current.clone()
+            };
             let combo = egui::ComboBox::from_id_salt("basemap")
-                .selected_text(format!("Map: {current}"))
+                .width(190.0)
+                .selected_text(format!("Map: {shown}"))
                 .show_ui(ui, |ui| {
                     if let Some(p) = project_source
                         && ui
@@ -526,8 +537,7 @@ impl MapView {
             {
                 self.source_dialog.show();
             }
-            if let Some(text) = self.source_dialog.ui(ui.ctx()) {
-                let s = custom_source(&text);
+            if let Some(s) = self.source_dialog.ui(ui.ctx()) {
                 self.choose_source(s.clone(), ui.ctx());
                 picked = Some(s);
             }
@@ -629,7 +639,11 @@ impl MapView {
                 );
                 self.camera.zoom_by(f64::from(scroll) * 0.004, a);
             }
+            let typing = super::keys_taken(ui.ctx());
             ui.input(|i| {
+                if typing {
+                    return;
+                }
                 let step = 60.0;
                 for (k, dx, dy) in [
                     (egui::Key::ArrowLeft, step, 0.0),
@@ -722,10 +736,10 @@ impl MapView {
 
     fn tiles_ui(&mut self, ctx: &egui::Context, painter: &egui::Painter, rect: Rect) {
         let Some(loader) = &mut self.loader else {
-            let text = self
-                .error
-                .clone()
-                .unwrap_or_else(|| "No map source: choose one above.".into());
+            let text = self.error.as_deref().map_or_else(
+                || "No map source: choose one above.".to_string(),
+                |e| wrap(e, 60),
+            );
             painter.text(
                 rect.center(),
                 egui::Align2::CENTER_CENTER,
@@ -1122,6 +1136,38 @@ trait MapCameraExt {
 fn texture_bytes(t: &egui::TextureHandle) -> usize {
     let [w, h] = t.size();
     w * h * 4
+}
+
+/// The source the user typed, or why it cannot be one (the map keeps its current source):
+/// a URL template needs {z}, {x} and {y}; a file must be an `.mbtiles` file that exists; a
+/// folder must exist.
+pub fn source_from_text(text: &str) -> Result<TileSource, String> {
+    let text = text.trim();
+    if text.starts_with("http://") || text.starts_with("https://") {
+        let has = |k: &str| text.contains(k);
+        if !(has("{z}") && has("{x}") && (has("{y}") || has("{-y}"))) {
+            return Err(format!(
+                "{text}: a tile URL needs {{z}}, {{x}} and {{y}} (or {{-y}}) in it, e.g. https://tiles.example.org/{{z}}/{{x}}/{{y}}.png."
+            ));
+        }
+        return Ok(custom_source(text));
+    }
+    let path = std::path::Path::new(text);
+    if path.is_dir() {
+        return Ok(custom_source(text));
+    }
+    if path.is_file() {
+        return if text.to_ascii_lowercase().ends_with(".mbtiles") {
+            Ok(custom_source(text))
+        } else {
+            Err(format!(
+                "{text} is a file, but not an .mbtiles file: a basemap is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL."
+            ))
+        };
+    }
+    Err(format!(
+        "{text}: no such file or folder (a basemap is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL)."
+    ))
 }
 
 /// A source from what the user typed or dropped: a URL template, an .mbtiles file or a

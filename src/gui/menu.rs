@@ -167,7 +167,7 @@ impl App {
     /// The window's keys, as commands (the same table as the menus show).
     pub(super) fn shortcuts(&self, ctx: &egui::Context, out: &mut Vec<Command>) {
         use egui::Key;
-        let typing = ctx.egui_wants_keyboard_input();
+        let typing = super::keys_taken(ctx);
         let consume = |k: &egui::KeyboardShortcut| ctx.input_mut(|i| i.consume_shortcut(k));
         // Undo and redo in a text field are the field's.
         if !typing {

@@ -148,6 +148,27 @@ fn fixed_combo(
 }
 
 /// Gives a widget without a visible label its name for screen readers (and the UI tests).
+/// Whether the keyboard belongs to something other than the views: a text field being
+/// typed into, a modal dialog (the built-in file dialog), or a dialog that takes typing
+/// (Go to, the basemap source). Then single keys (P, T, Space, arrows, comma…) do nothing.
+pub(super) fn keys_taken(ctx: &egui::Context) -> bool {
+    ctx.egui_wants_keyboard_input()
+        || ctx.memory(|m| m.top_modal_layer().is_some())
+        || ctx
+            .data(|d| d.get_temp::<u64>(typing_dialog_id()))
+            .is_some_and(|f| f + 1 >= ctx.cumulative_frame_nr())
+}
+
+fn typing_dialog_id() -> egui::Id {
+    egui::Id::unique("tiepoint typing dialog open")
+}
+
+/// Called by a dialog that takes typing, each frame it is open (see [`keys_taken`]).
+pub(super) fn dialog_takes_keys(ctx: &egui::Context) {
+    let frame = ctx.cumulative_frame_nr();
+    ctx.data_mut(|d| d.insert_temp(typing_dialog_id(), frame));
+}
+
 fn name_widget(r: &egui::Response, role: egui::Role, name: &str) {
     r.widget_info(|| egui::WidgetInfo::labeled(role, true, name));
 }

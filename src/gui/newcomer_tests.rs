@@ -87,8 +87,22 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     // the world: the view lands on the file's area, and asks for no more tiles than the
     // screen holds (it used to ask for every zoom-14 tile of the Earth).
     click_label(&mut h, "Other source…");
+    // A file that is no basemap (the cloud itself) is refused in the dialog, which stays
+    // open, and the map keeps its source.
+    let before = h.state().map_view.source().cloned();
+    let cloud_path = work.path().join("autzen_sensor.las").display().to_string();
+    retype(&mut h, "basemap source", &cloud_path);
+    click_label(&mut h, "Use");
+    assert_eq!(h.state().map_view.source().cloned(), before);
+    assert!(h.state().map_view.source_dialog.open);
+    assert!(
+        h.query_by_label_contains("is a file, but not an .mbtiles file")
+            .is_some(),
+        "no sentence for a file that is not a basemap"
+    );
     retype(&mut h, "basemap source", &mbtiles.display().to_string());
     click_label(&mut h, "Use");
+    assert!(!h.state().map_view.source_dialog.open);
     let budget = request_budget(h.state().map_view.camera.size);
     for _ in 0..20 {
         h.step();

@@ -544,7 +544,7 @@ impl PointView {
             )
         });
         // Typing in a field (the survey filter, a label) is not driving the camera.
-        if ctrl || ui.ctx().egui_wants_keyboard_input() {
+        if ctrl || super::keys_taken(ui.ctx()) {
             return;
         }
         ui.input(|i| {
@@ -745,9 +745,16 @@ impl PointView {
         painter.circle_stroke(at, 6.0, Stroke::new(2.0, Color32::WHITE));
         let o = p.origin;
         let r = (f64::from(q[0]) + o[0]).hypot(f64::from(q[1]) + o[1]);
+        // Right of the point in the view's left half, left of it in the right half: the
+        // label stays inside the view.
+        let (offset, align) = if at.x < rect.center().x {
+            (Vec2::new(10.0, 10.0), egui::Align2::LEFT_TOP)
+        } else {
+            (Vec2::new(-10.0, 10.0), egui::Align2::RIGHT_TOP)
+        };
         painter.text(
-            at + Vec2::new(10.0, 10.0),
-            egui::Align2::LEFT_TOP,
+            at + offset,
+            align,
             format!(
                 "x {:.2}  y {:.2}  z {:.2} m · range {r:.1} m · intensity {:.0}",
                 f64::from(q[0]) + o[0],

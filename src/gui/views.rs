@@ -193,7 +193,7 @@ impl App {
                 i.key_pressed(egui::Key::PageUp) || i.key_pressed(egui::Key::Comma),
             )
         });
-        let wants_keys = ui.ctx().egui_wants_keyboard_input();
+        let wants_keys = super::keys_taken(ui.ctx());
         ui.horizontal(|ui| {
             if ui.button("|<").on_hover_text("First frame").clicked() {
                 self.frame = 0;
@@ -204,8 +204,10 @@ impl App {
                 self.frame = (self.frame + n - 1) % n;
             }
             let play = if self.playing { "Pause" } else { "Play" };
+            // One width for both words: the slider beside it must not move.
+            let size = egui::vec2(52.0, ui.spacing().interact_size.y);
             if ui
-                .button(play)
+                .add_sized(size, egui::Button::new(play))
                 .on_hover_text(format!(
                     "Play at the capture rate ({:.1} frames/s); P",
                     1.0 / loader.frame_period_s()
@@ -229,7 +231,8 @@ impl App {
             }
             ui.label(format!("of {n}"));
             ui.label("accumulate");
-            ui.add(egui::DragValue::new(&mut self.accumulate).range(1..=n.min(50)).suffix(" frames"))
+            let unit = if self.accumulate == 1 { " frame" } else { " frames" };
+            ui.add(egui::DragValue::new(&mut self.accumulate).range(1..=n.min(50)).suffix(unit))
                 .on_hover_text("Draws several consecutive frames together: the static scene gets denser; moving objects can be hidden");
             if loader.busy() {
                 ui.spinner();
@@ -492,9 +495,6 @@ impl App {
         // A source chosen on the map is the project's from now on (saved with it).
         if let Some(s) = self.map_view.toolbar_ui(ui, project_tiles.as_ref()) {
             self.edit("basemap", |p| p.basemap = Some(s));
-        }
-        if let Some(e) = &self.map_view.error {
-            ui.colored_label(egui::Color32::LIGHT_RED, e);
         }
         ui.horizontal(|ui| {
             let both = self.session.pairing.is_complete();

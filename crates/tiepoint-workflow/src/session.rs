@@ -375,8 +375,8 @@ impl Session {
         pair.enabled = true;
         self.add_pair(&format!("pair {id}"), pair);
         Some(format!(
-            "Paired {id} with the picked point; {} pairs now.",
-            self.pairs().len()
+            "Paired {id} with the picked point; {} now.",
+            pairs_count(self.pairs().len())
         ))
     }
 
@@ -421,7 +421,7 @@ impl Session {
                 self.model().as_str()
             )
         } else {
-            format!("Added {id}; {} pairs now.", self.pairs().len())
+            format!("Added {id}; {} now.", pairs_count(self.pairs().len()))
         })
     }
 
@@ -775,5 +775,14 @@ impl Autosaver {
             }
             Err(TryRecvError::Disconnected) => None,
         }
+    }
+}
+
+/// "1 pair", "3 pairs".
+fn pairs_count(n: usize) -> String {
+    if n == 1 {
+        "1 pair".into()
+    } else {
+        format!("{n} pairs")
     }
 }
