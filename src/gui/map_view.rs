@@ -13,6 +13,7 @@ use tiepoint_render::PackedPoints;
 
 use super::map_tools::SourceDialog;
 use super::waker;
+use tiepoint_render::ColourMode;
 use tiepoint_render::colour;
 use tiepoint_tiles::{
     Bounds, Coverage, DiskCache, LoaderOptions, MapCamera, TileId, TileLoader, TilePlan,
@@ -94,24 +95,6 @@ pub enum MapEvent {
     },
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-pub enum CloudColour {
-    Height,
-    Intensity,
-    /// The cloud's own colours (an aerial cloud coloured from imagery).
-    Rgb,
-}
-
-impl CloudColour {
-    fn name(self) -> &'static str {
-        match self {
-            Self::Height => "by height",
-            Self::Intensity => "by intensity",
-            Self::Rgb => "RGB",
-        }
-    }
-}
-
 /// The presets offered besides the project's own source.
 pub fn presets() -> Vec<TileSource> {
     vec![
@@ -129,6 +112,10 @@ struct MapPoint {
     enu: [f32; 3],
     intensity: f32,
     rgb: [u8; 3],
+    /// The packed attribute word (ring, return, sensor).
+    attributes: u32,
+    /// Distance from its sensor, m.
+    range_m: f32,
 }
 
 pub struct MapView {
@@ -141,7 +128,8 @@ pub struct MapView {
     texture_bytes: usize,
     frame: u64,
     pub show_cloud: bool,
-    pub cloud_colour: CloudColour,
+    /// How the cloud on the map is coloured: the 3-D view's modes.
+    pub cloud_colour: ColourMode,
     pub cloud_opacity: f32,
     pub show_rings: bool,
     pub show_residuals: bool,
@@ -186,7 +174,7 @@ impl MapView {
             texture_bytes: 0,
             frame: 0,
             show_cloud: true,
-            cloud_colour: CloudColour::Height,
+            cloud_colour: ColourMode::Height,
             cloud_opacity: 0.8,
             show_rings: true,
             show_residuals: true,
@@ -543,13 +531,10 @@ impl MapView {
             }
             ui.checkbox(&mut self.show_cloud, "cloud");
             let combo = egui::ComboBox::from_id_salt("map cloud colour")
-                .selected_text(self.cloud_colour.name())
+                .width(110.0)
+                .selected_text(format!("by {}", self.cloud_colour.name()))
                 .show_ui(ui, |ui| {
-                    for c in [
-                        CloudColour::Height,
-                        CloudColour::Intensity,
-                        CloudColour::Rgb,
-                    ] {
+                    for c in ColourMode::ALL {
                         ui.selectable_value(&mut self.cloud_colour, c, c.name());
                     }
                 });
@@ -903,9 +888,9 @@ impl MapView {
             self.colour_for = Some(has);
             if has.1 {
                 self.cloud_colour = if points.rgb.is_some() {
-                    CloudColour::Rgb
+                    ColourMode::Rgb
                 } else {
-                    CloudColour::Height
+                    ColourMode::Height
                 };
             }
         }
@@ -924,10 +909,19 @@ impl MapView {
                             1.0,
                         );
                     let rgb = points.rgb.as_ref().map_or([255; 4], |c| c[i].to_le_bytes());
+                    let attributes = p[3].to_bits();
+                    let s = tiepoint_render::points::sensor_of(attributes);
+                    let sensor = points.sensors.get(s).copied().unwrap_or([0.0; 3]);
+                    let range = ((p[0] - sensor[0]).powi(2)
+                        + (p[1] - sensor[1]).powi(2)
+                        + (p[2] - sensor[2]).powi(2))
+                    .sqrt();
                     MapPoint {
                         enu: [q.x as f32, q.y as f32, q.z as f32],
-                        intensity: tiepoint_render::points::intensity_of(p[3].to_bits()),
+                        intensity: tiepoint_render::points::intensity_of(attributes),
                         rgb: [rgb[0], rgb[1], rgb[2]],
+                        attributes,
+                        range_m: range,
                     }
                 })
                 .collect();
@@ -935,14 +929,14 @@ impl MapView {
         }
         let Some((_, enu)) = &self.cloud else { return };
         let to = self.enu_to_screen(rect, g);
-        let (lo, hi) = match self.cloud_colour {
-            CloudColour::Height => {
+        let mode = self.cloud_colour;
+        let range = match mode {
+            ColourMode::Height => {
                 let ground = (g.enu_from_lidar * Vector4::new(0.0, 0.0, 0.0, 1.0)).z as f32 - 6.0;
                 (ground, ground + 8.0)
             }
-            CloudColour::Intensity | CloudColour::Rgb => {
-                (points.intensity.min, points.intensity.max.min(100.0))
-            }
+            ColourMode::Distance => (0.0, 60.0),
+            _ => (points.intensity.min, points.intensity.max.min(100.0)),
         };
         let alpha = (self.cloud_opacity * 255.0) as u8;
         let half = 1.0;
@@ -952,11 +946,19 @@ impl MapView {
             if !rect.contains(s) {
                 continue;
             }
-            let [r, gg, b] = match self.cloud_colour {
-                CloudColour::Height => colour::to_bytes(colour::ramp(p.enu[2], lo, hi)),
-                CloudColour::Intensity => colour::to_bytes(colour::ramp(p.intensity, lo, hi)),
-                CloudColour::Rgb => p.rgb,
+            let value = match mode {
+                ColourMode::Height => p.enu[2],
+                ColourMode::Distance => p.range_m,
+                _ => p.intensity,
             };
+            let [r, gg, b] = colour::to_bytes(colour::of_point(
+                mode,
+                p.attributes,
+                value,
+                range,
+                p.rgb,
+                [0.9, 0.9, 0.9],
+            ));
             let c = Color32::from_rgba_unmultiplied(r, gg, b, alpha);
             mesh.add_colored_rect(Rect::from_center_size(s, Vec2::splat(2.0 * half)), c);
         }

@@ -309,7 +309,7 @@ impl PointView {
             } else {
                 (0.1, 1.0, 16.0)
             };
-            ui.add(
+            let size = ui.add(
                 egui::DragValue::new(&mut self.style.size)
                     .speed(speed)
                     .range(lo..=hi)
@@ -317,6 +317,7 @@ impl PointView {
                     // Typing "0.05" must not be clamped at its first "0".
                     .update_while_editing(false),
             );
+            super::name_widget(&size, egui::Role::SpinButton, "point size");
             if ui
                 .checkbox(&mut self.style.size_in_metres, "in metres")
                 .on_hover_text("Points keep their size on the ground and shrink with distance")

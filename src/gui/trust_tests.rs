@@ -365,3 +365,29 @@ fn window_shortcuts_work_while_a_number_field_is_typed_into() {
     h.run_steps_settled(2);
     assert!(!h.state().export.open, "Esc closes the export dialog");
 }
+
+/// Typing a point size in metres gives the size typed, not the range's minimum (it gave
+/// 0.005 on the first try: the first "0" was clamped while typing).
+#[test]
+fn a_point_size_typed_in_metres_is_the_size_typed() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    h.get_by_label("in metres").click();
+    h.run_steps_settled(2);
+    assert!(h.state().view.style.size_in_metres);
+    // A click (no drag) puts the number into text editing, all of it selected.
+    h.get_by_label("point size").click();
+    h.run_steps_settled(2);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::A);
+    // One key a frame, as a person types.
+    for c in ["0", ".", "1", "2"] {
+        h.get_by_label("point size").type_text(c);
+        h.run_steps_settled(1);
+    }
+    h.key_press(egui::Key::Enter);
+    h.run_steps_settled(2);
+    let size = h.state().view.style.size;
+    assert!((size - 0.12).abs() < 1e-6, "size {size}");
+}

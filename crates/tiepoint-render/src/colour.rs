@@ -131,6 +131,29 @@ pub fn ramp(value: f32, min: f32, max: f32) -> [f32; 3] {
     })
 }
 
+/// A point's colour on the CPU, as the point shader gives it (the map's overlay of the
+/// cloud): `value` on the ramp over `range` for the ramp modes (intensity, height, distance),
+/// the attribute word's ring, return or sensor as categories, the file's own colour.
+pub fn of_point(
+    mode: ColourMode,
+    attributes: u32,
+    value: f32,
+    range: (f32, f32),
+    rgb: [u8; 3],
+    solid: [f32; 3],
+) -> [f32; 3] {
+    match mode {
+        ColourMode::Intensity | ColourMode::Height | ColourMode::Distance => {
+            ramp(value, range.0, range.1)
+        }
+        ColourMode::Ring => category((attributes >> 16) & 255),
+        ColourMode::Return => category((attributes >> 24) & 7),
+        ColourMode::Sensor => category((attributes >> 27) & 15),
+        ColourMode::Rgb => rgb.map(|c| f32::from(c) / 255.0),
+        ColourMode::Solid => solid,
+    }
+}
+
 /// 0..1 RGB → bytes, rounding as the GPU's unorm8 conversion does.
 pub fn to_bytes(c: [f32; 3]) -> [u8; 3] {
     c.map(|v| (clamp01(v) * 255.0).round() as u8)
@@ -153,6 +176,22 @@ mod tests {
         }
         assert_eq!(turbo(f32::NAN), turbo(0.0));
         assert_eq!(ramp(3.0, 3.0, 3.0), turbo(0.5));
+    }
+
+    /// The CPU colouring (the map's overlay) reads the attribute word as the point shader
+    /// does: ring, return and sensor as categories, ramps over their range, RGB as stored.
+    #[test]
+    fn a_point_is_coloured_on_the_cpu_as_the_shader_colours_it() {
+        let a = crate::points::pack_attributes(40.0, Some(7), 2, 3, false);
+        let solid = [0.1, 0.2, 0.3];
+        let rgb = [10, 128, 255];
+        let of = |m| of_point(m, a, 5.0, (0.0, 10.0), rgb, solid);
+        assert_eq!(of(ColourMode::Ring), category(7));
+        assert_eq!(of(ColourMode::Return), category(2));
+        assert_eq!(of(ColourMode::Sensor), category(3));
+        assert_eq!(of(ColourMode::Height), turbo(0.5));
+        assert_eq!(of(ColourMode::Solid), solid);
+        assert_eq!(to_bytes(of(ColourMode::Rgb)), rgb);
     }
 
     #[test]
