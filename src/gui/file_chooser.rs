@@ -544,7 +544,7 @@ impl Browser {
         }
         let done = done?;
         // A folder chosen where a file is wanted: go into it.
-        let named = self.folder.join(self.name.trim());
+        let named = self.folder.join(expand_home(self.name.trim()));
         if done
             && !self.name.trim().is_empty()
             && named.is_dir()

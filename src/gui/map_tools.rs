@@ -101,6 +101,7 @@ impl SourceDialog {
     pub fn show(&mut self) {
         self.open = true;
         self.focus = true;
+        self.error = None;
     }
 
     /// Draws the dialog; `Some(source)` when the user chose one that can be.

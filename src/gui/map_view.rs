@@ -336,6 +336,12 @@ impl MapView {
         self.cursor
     }
 
+    /// A sentence for the user while tiles do come (a source refused while another shows:
+    /// its terms not accepted). Without tiles the map itself says why, in its middle.
+    pub fn notice(&self) -> Option<&str> {
+        self.loader.as_ref().and(self.error.as_deref())
+    }
+
     /// Tiles still loading.
     pub fn tiles_loading(&self) -> usize {
         self.loader.as_ref().map_or(0, TileLoader::loading)
@@ -496,7 +502,7 @@ impl MapView {
             {
                 // Opt-in: the first choice only shows the terms.
                 self.error = Some(format!(
-                    "{name}: {t}. Tick \u{201c}accept terms\u{201d} and choose it again to use it."
+                    "{name}: {t}. Tick \u{201c}accept imagery terms\u{201d} and choose it again to use it."
                 ));
                 chosen = None;
             }
@@ -910,8 +916,8 @@ impl MapView {
                         );
                     let rgb = points.rgb.as_ref().map_or([255; 4], |c| c[i].to_le_bytes());
                     let attributes = p[3].to_bits();
-                    let s = tiepoint_render::points::sensor_of(attributes);
-                    let sensor = points.sensors.get(s).copied().unwrap_or([0.0; 3]);
+                    // From the first sensor, as the 3-D view's shader measures it.
+                    let sensor = points.sensors.first().copied().unwrap_or([0.0; 3]);
                     let range = ((p[0] - sensor[0]).powi(2)
                         + (p[1] - sensor[1]).powi(2)
                         + (p[2] - sensor[2]).powi(2))
@@ -1145,7 +1151,7 @@ fn texture_bytes(t: &egui::TextureHandle) -> usize {
 /// folder must exist.
 pub fn source_from_text(text: &str) -> Result<TileSource, String> {
     let text = text.trim();
-    if text.starts_with("http://") || text.starts_with("https://") {
+    if is_url(text) {
         let has = |k: &str| text.contains(k);
         if !(has("{z}") && has("{x}") && (has("{y}") || has("{-y}"))) {
             return Err(format!(
@@ -1160,7 +1166,10 @@ pub fn source_from_text(text: &str) -> Result<TileSource, String> {
     }
     if path.is_file() {
         return if text.to_ascii_lowercase().ends_with(".mbtiles") {
-            Ok(custom_source(text))
+            // A renamed or damaged file is refused here, before the map lets go of its source.
+            tiepoint_tiles::readers::MbtilesReader::open(path)
+                .map(|_| custom_source(text))
+                .map_err(|e| format!("{e}."))
         } else {
             Err(format!(
                 "{text} is a file, but not an .mbtiles file: a basemap is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL."
@@ -1172,6 +1181,12 @@ pub fn source_from_text(text: &str) -> Result<TileSource, String> {
     ))
 }
 
+/// Whether `text` is an http(s) URL (any case, as typed).
+fn is_url(text: &str) -> bool {
+    let lower = text.get(..8).unwrap_or(text).to_ascii_lowercase();
+    lower.starts_with("http://") || lower.starts_with("https://")
+}
+
 /// A source from what the user typed or dropped: a URL template, an .mbtiles file or a
 /// folder of tiles.
 pub fn custom_source(text: &str) -> TileSource {
@@ -1180,7 +1195,7 @@ pub fn custom_source(text: &str) -> TileSource {
         .find(|p| !p.is_empty())
         .unwrap_or(text)
         .to_string();
-    if text.starts_with("http://") || text.starts_with("https://") {
+    if is_url(text) {
         TileSource::Xyz {
             name: text.split('/').nth(2).unwrap_or("tile server").to_string(),
             template: text.to_string(),

@@ -147,7 +147,6 @@ fn fixed_combo(
         .response
 }
 
-/// Gives a widget without a visible label its name for screen readers (and the UI tests).
 /// Whether the keyboard belongs to something other than the views: a text field being
 /// typed into, a modal dialog (the built-in file dialog), or a dialog that takes typing
 /// (Go to, the basemap source). Then single keys (P, T, Space, arrows, comma…) do nothing.
@@ -169,6 +168,7 @@ pub(super) fn dialog_takes_keys(ctx: &egui::Context) {
     ctx.data_mut(|d| d.insert_temp(typing_dialog_id(), frame));
 }
 
+/// Gives a widget without a visible label its name for screen readers (and the UI tests).
 fn name_widget(r: &egui::Response, role: egui::Role, name: &str) {
     r.widget_info(|| egui::WidgetInfo::labeled(role, true, name));
 }

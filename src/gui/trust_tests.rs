@@ -391,3 +391,24 @@ fn a_point_size_typed_in_metres_is_the_size_typed() {
     let size = h.state().view.style.size;
     assert!((size - 0.12).abs() < 1e-6, "size {size}");
 }
+
+/// Choosing imagery whose terms are not accepted keeps the map's source and says why,
+/// above the map (the sentence was lost when the map's error line moved into the map).
+#[test]
+fn imagery_with_terms_not_accepted_says_so_and_keeps_the_map() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let before = h.state().map_view.source().cloned();
+    h.get_by_label("map source").click();
+    h.run_steps_settled(2);
+    h.get_by_label("Esri World Imagery (online)").click();
+    h.run_steps_settled(2);
+    assert_eq!(h.state().map_view.source().cloned(), before);
+    assert!(
+        h.query_by_label_contains("Tick \u{201c}accept imagery terms\u{201d}")
+            .is_some(),
+        "no sentence about the terms"
+    );
+}

@@ -496,6 +496,9 @@ impl App {
         if let Some(s) = self.map_view.toolbar_ui(ui, project_tiles.as_ref()) {
             self.edit("basemap", |p| p.basemap = Some(s));
         }
+        if let Some(e) = self.map_view.notice() {
+            ui.colored_label(ui.visuals().warn_fg_color, e);
+        }
         ui.horizontal(|ui| {
             let both = self.session.pairing.is_complete();
             if ui
