@@ -270,7 +270,7 @@ impl PointView {
             return (0.0, 1.0);
         };
         match mode {
-            ColourMode::Intensity => (p.intensity.min, p.intensity.max.min(100.0)),
+            ColourMode::Intensity => (p.intensity.min, intensity_top(p)),
             ColourMode::Height => (self.ground_z - 0.5, self.ground_z + 8.0),
             ColourMode::Distance => (0.0, 60.0),
             ColourMode::Ring => (0.0, p.rings.saturating_sub(1).max(1) as f32),
@@ -753,19 +753,22 @@ impl PointView {
         } else {
             (Vec2::new(-10.0, 10.0), egui::Align2::RIGHT_TOP)
         };
-        painter.text(
-            at + offset,
-            align,
-            format!(
-                "x {:.2}  y {:.2}  z {:.2} m · range {r:.1} m · intensity {:.0}",
-                f64::from(q[0]) + o[0],
-                f64::from(q[1]) + o[1],
-                f64::from(q[2]) + o[2],
-                tiepoint_render::points::intensity_of(p.attributes(h.index)),
-            ),
-            egui::FontId::proportional(12.0),
-            Color32::WHITE,
+        let text = format!(
+            "x {:.2}  y {:.2}  z {:.2} m · range {r:.1} m · intensity {:.0}",
+            f64::from(q[0]) + o[0],
+            f64::from(q[1]) + o[1],
+            f64::from(q[2]) + o[2],
+            tiepoint_render::points::intensity_of(p.attributes(h.index)),
         );
+        let galley = painter.layout_no_wrap(text, egui::FontId::proportional(12.0), Color32::WHITE);
+        // Beside the point, pushed back inside the view where it would leave it.
+        let w = galley.size().x;
+        let mut x = match align.x() {
+            egui::Align::Max => at.x + offset.x - w,
+            _ => at.x + offset.x,
+        };
+        x = x.min(rect.right() - w - 4.0).max(rect.left() + 4.0);
+        painter.galley(egui::pos2(x, at.y + offset.y), galley, Color32::WHITE);
     }
 
     /// The colour legend in the lower left: a ramp with its range and unit, or categories.
@@ -995,6 +998,29 @@ impl egui_wgpu::CallbackTrait for ViewCallback {
     }
 }
 
+/// The top of the intensity ramp: Velodyne's 0–255 returns mostly lie below 100, so 100
+/// (or the largest, if lower) shows them; a cloud whose intensities run higher (LAS files
+/// store up to 65,535) gets its 98th percentile, from a sample of at most 20,000 points.
+fn intensity_top(p: &PackedPoints) -> f32 {
+    let n = p.len();
+    let step = n.div_ceil(20_000).max(1);
+    let mut v: Vec<f32> = (0..n)
+        .step_by(step)
+        .map(|i| tiepoint_render::points::intensity_of(p.attributes(i)))
+        .filter(|v| v.is_finite())
+        .collect();
+    if v.is_empty() {
+        return p.intensity.max.min(100.0);
+    }
+    let k = ((v.len() - 1) as f64 * 0.98) as usize;
+    let (_, p98, _) = v.select_nth_unstable_by(k, f32::total_cmp);
+    if *p98 > 100.0 {
+        *p98
+    } else {
+        p.intensity.max.min(100.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1007,5 +1033,26 @@ mod tests {
         view.set_points(Arc::new(PackedPoints::from_points(Vec::new())), 0.0);
         view.reset_camera();
         assert!(view.camera.distance_m.is_finite());
+    }
+
+    /// A Velodyne's intensities keep the ramp's top at 100 (or their largest); a LAS
+    /// file's, which run into the hundreds, get their 98th percentile.
+    #[test]
+    fn the_intensity_ramp_fits_the_cloud() {
+        let cloud = |top: f32| {
+            let points = (0..1000)
+                .map(|i| {
+                    let v = top * i as f32 / 999.0;
+                    let a = tiepoint_render::points::pack_attributes(v, None, 0, 0, false);
+                    [i as f32, 0.0, 0.0, f32::from_bits(a)]
+                })
+                .collect();
+            PackedPoints::from_points(points)
+        };
+        assert_eq!(intensity_top(&cloud(80.0)), 80.0);
+        let top = intensity_top(&cloud(250.0));
+        assert!((240.0..=250.0).contains(&top), "{top}");
+        let top = intensity_top(&cloud(1000.0));
+        assert!((970.0..=990.0).contains(&top), "{top}");
     }
 }
