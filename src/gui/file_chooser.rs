@@ -514,13 +514,7 @@ impl Browser {
                     ui.checkbox(&mut self.show_all, "all files");
                 }
             });
-            // One fixed row for messages, so the buttons below never move.
-            ui.allocate_ui(egui::vec2(ui.available_width(), 36.0), |ui| {
-                ui.set_min_height(36.0);
-                if let Some(e) = &self.error {
-                    ui.colored_label(ui.visuals().warn_fg_color, e);
-                }
-            });
+            super::sentence_row(ui, self.error.as_deref(), ui.available_width());
             ui.separator();
             ui.horizontal(|ui| {
                 if ui.button(accept_label).clicked() {

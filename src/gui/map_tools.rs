@@ -10,6 +10,22 @@ use super::map_view::source_from_text;
 use super::name_widget;
 use tiepoint_tiles::TileSource;
 
+/// A small fixed-size window that takes typing (single keys leave the views alone while it
+/// is open).
+fn typing_window(
+    ctx: &egui::Context,
+    title: &str,
+    open: &mut bool,
+    contents: impl FnOnce(&mut egui::Ui),
+) {
+    super::dialog_takes_keys(ctx);
+    egui::Window::new(title)
+        .open(open)
+        .resizable(false)
+        .collapsible(false)
+        .show(ctx, contents);
+}
+
 /// *Go to…*: a coordinate typed as people copy them from maps or surveys.
 #[derive(Default)]
 pub struct GoTo {
@@ -31,41 +47,30 @@ impl GoTo {
         if !self.open {
             return None;
         }
-        super::dialog_takes_keys(ctx);
         let mut go = false;
         let mut open = self.open;
-        egui::Window::new("Go to a place")
-            .open(&mut open)
-            .resizable(false)
-            .collapsible(false)
-            .show(ctx, |ui| {
-                ui.label("Latitude, longitude — decimal degrees or degrees, minutes and seconds:");
-                ui.weak("44.0505, -123.0714   ·   44°03'01.8\"N 123°04'17.0\"W   ·   44 03.03 N 123 04.28 W");
-                ui.horizontal(|ui| {
-                    let field = ui.add(
-                        egui::TextEdit::singleline(&mut self.text)
-                            .desired_width(320.0)
-                            .hint_text("44.0505, -123.0714"),
-                    );
-                    name_widget(&field, egui::Role::TextInput, "place to go to");
-                    if std::mem::take(&mut self.focus) {
-                        field.request_focus();
-                    }
-                    if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
-                        go = true;
-                    }
-                    if ui.button("Go").clicked() {
-                        go = true;
-                    }
-                });
-                // A fixed row for the sentence, so the window does not jump.
-                ui.allocate_ui(egui::vec2(420.0, 34.0), |ui| {
-                    ui.set_min_height(34.0);
-                    if let Some(e) = &self.error {
-                        ui.colored_label(ui.visuals().warn_fg_color, e);
-                    }
-                });
+        typing_window(ctx, "Go to a place", &mut open, |ui| {
+            ui.label("Latitude, longitude — decimal degrees or degrees, minutes and seconds:");
+            ui.weak("44.0505, -123.0714   ·   44°03'01.8\"N 123°04'17.0\"W   ·   44 03.03 N 123 04.28 W");
+            ui.horizontal(|ui| {
+                let field = ui.add(
+                    egui::TextEdit::singleline(&mut self.text)
+                        .desired_width(320.0)
+                        .hint_text("44.0505, -123.0714"),
+                );
+                name_widget(&field, egui::Role::TextInput, "place to go to");
+                if std::mem::take(&mut self.focus) {
+                    field.request_focus();
+                }
+                if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+                    go = true;
+                }
+                if ui.button("Go").clicked() {
+                    go = true;
+                }
             });
+            super::sentence_row(ui, self.error.as_deref(), 420.0);
+        });
         self.open = open;
         if !go {
             return None;
@@ -118,27 +123,22 @@ impl SourceDialog {
         if !self.open {
             return None;
         }
-        super::dialog_takes_keys(ctx);
         let mut chosen = None;
         let mut open = self.open;
-        egui::Window::new("Basemap source")
-            .open(&mut open)
-            .resizable(false)
-            .collapsible(false)
-            .show(ctx, |ui| {
-                ui.label("A tile URL template, a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
-                ui.weak("https://tiles.example.org/{z}/{x}/{y}.png   ·   /data/site_tiles   ·   /data/site.mbtiles");
-                let field = ui.add(
-                    egui::TextEdit::singleline(&mut self.text)
-                        .desired_width(460.0)
-                        .hint_text("paste a path or a URL (Ctrl+V)"),
-                );
-                name_widget(&field, egui::Role::TextInput, "basemap source");
-                if std::mem::take(&mut self.focus) {
-                    field.request_focus();
-                }
-                let entered = field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
-                ui.horizontal(|ui| {
+        typing_window(ctx, "Basemap source", &mut open, |ui| {
+            ui.label("A tile URL template, a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
+            ui.weak("https://tiles.example.org/{z}/{x}/{y}.png   ·   /data/site_tiles   ·   /data/site.mbtiles");
+            let field = ui.add(
+                egui::TextEdit::singleline(&mut self.text)
+                    .desired_width(460.0)
+                    .hint_text("paste a path or a URL (Ctrl+V)"),
+            );
+            name_widget(&field, egui::Role::TextInput, "basemap source");
+            if std::mem::take(&mut self.focus) {
+                field.request_focus();
+            }
+            let entered = field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
+            ui.horizontal(|ui| {
                     let text = self.text.trim();
                     if (ui
                         .add_enabled(!text.is_empty(), egui::Button::new("Use"))
@@ -173,14 +173,8 @@ impl SourceDialog {
                         ));
                     }
                 });
-                // A fixed place for the sentence, so the buttons do not move.
-                ui.allocate_ui(egui::vec2(460.0, 34.0), |ui| {
-                    ui.set_min_height(34.0);
-                    if let Some(e) = &self.error {
-                        ui.colored_label(ui.visuals().warn_fg_color, e);
-                    }
-                });
-            });
+            super::sentence_row(ui, self.error.as_deref(), 460.0);
+        });
         self.open = open;
         chosen.and_then(|text: String| self.take(&text))
     }

@@ -162,6 +162,17 @@ fn typing_dialog_id() -> egui::Id {
     egui::Id::unique("tiepoint typing dialog open")
 }
 
+/// A row of fixed height for a dialog's sentence (a refusal, an error), so the window does
+/// not change size and the buttons below it do not move when one appears.
+pub(super) fn sentence_row(ui: &mut egui::Ui, sentence: Option<&str>, width: f32) {
+    ui.allocate_ui(egui::vec2(width, 36.0), |ui| {
+        ui.set_min_height(36.0);
+        if let Some(s) = sentence {
+            ui.colored_label(ui.visuals().warn_fg_color, s);
+        }
+    });
+}
+
 /// Called by a dialog that takes typing, each frame it is open (see [`keys_taken`]).
 pub(super) fn dialog_takes_keys(ctx: &egui::Context) {
     let frame = ctx.cumulative_frame_nr();
