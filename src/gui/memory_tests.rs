@@ -26,8 +26,11 @@
 //! lavapipe, RSS grew with every frame drawn, in the software driver's own memory: the 3-D
 //! view now draws its points and finishes its image (splats, EDL) only when the view changes,
 //! and a repaint only copies that image, which grows nothing (a hover in a real window: 40 s,
-//! 272 → 526 MB before, 264 → 279 MB after). A frame that does change (a capture playing)
-//! still grows the driver's memory; `tiepoint-render`'s `software_memory` example measures it.
+//! 272 → 526 MB before, 264 → 279 MB after). A frame that did change (a capture playing)
+//! still grew Mesa 22.3's memory by ~1 MB a draw: its llvmpipe leaks when a shader holds much
+//! code under a branch, so the point shader colours branch-free and the finish is two passes
+//! (`tiepoint-render`'s `software_memory` example; playing in a real window, 180 s: 286 →
+//! 2075 MB before, 289 → 305 MB after). The short session now draws every round.
 
 use std::path::Path;
 
@@ -339,8 +342,7 @@ fn doing(part: &str) -> bool {
 
 /// Runs `rounds` rounds and samples every `every`; prints each sample. Every
 /// `render_every`-th round is also drawn: the paint callbacks upload the points, and the
-/// queue is submitted (until then texture uploads wait in it). On lavapipe each frame drawn
-/// also grows the driver's own memory, which is not the app's.
+/// queue is submitted (until then texture uploads wait in it).
 fn session(rounds: usize, every: usize, print: bool, render_every: usize) -> Vec<Sample> {
     let every = std::env::var("TIEPOINT_MEMORY_EVERY")
         .ok()
@@ -446,8 +448,8 @@ fn late_growth_mib(samples: &[Sample], what: impl Fn(&Sample) -> u64) -> f64 {
 
 /// RSS may grow this much between the second quarter of the short session (the wide
 /// basemap's tiles at their fullest) and its end, MiB: once the caches are full, what is
-/// left is the allocator's slack and lavapipe's own growth per frame drawn. Measured: 5–36
-/// MiB; generous for a shared CI machine (the growth this guards against was 150 MiB).
+/// left is the allocator's slack. Measured: −16 to 36 MiB; generous for a shared CI machine
+/// (the growth this guards against was 150 MiB).
 const LATE_GROWTH_BOUND_MIB: f64 = 96.0;
 
 /// The same for the bytes allocated and not freed (glibc's count), MiB. Measured: under 8.
@@ -490,10 +492,9 @@ fn bounded_session_alone() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(64);
-    // Drawn every 8th round only: lavapipe's own growth per frame drawn is not the app's
-    // (see the module's note); the buffers drawing uses are checked by tiepoint-render's
-    // `frames_are_written_into_the_same_buffers_and_draw_as_their_own`.
-    let samples = session(rounds, 4, true, 8);
+    // Drawn every round: drawing grows nothing since the shaders stopped tripping lavapipe's
+    // leak (see the module's note; tiepoint-render's `driver_memory` test guards the shaders).
+    let samples = session(rounds, 4, true, 1);
     if samples.is_empty() {
         return;
     }

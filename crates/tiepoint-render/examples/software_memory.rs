@@ -6,25 +6,29 @@
 //! POINTS=50000 DRAWS=1500 ONLY_POINTS=1 cargo run --release -p tiepoint-render --example software_memory
 //! ```
 //!
-//! `POINTS` (100 000), `DRAWS` (400), `SIZE` (point size, px), `NO_EDL=1`; `ONLY_POINTS=1`
+//! `POINTS` (100 000), `DRAWS` (400), `SIZE` (point size, px), `EDL` (strength, 0.6 as in
+//! the app), `NO_EDL=1`; `ONLY_POINTS=1`
 //! draws the view (point pass and finish) without copying it out; `ONLY_COPIES=1` draws it
 //! once and then only copies it, as a repaint of an unchanged view does.
 //!
-//! What it showed on Debian 12's Mesa 22.3 (llvmpipe through lavapipe, 2 cores, 900 × 700 px):
+//! What it showed on Debian 12's Mesa 22.3 (llvmpipe through lavapipe, 2 cores, 900 × 700 px),
+//! before and after the shaders were reshaped (issue 24, item 10):
 //!
-//! | draws | points | what | RSS |
-//! |---|---|---|---|
-//! | 300 | 100 000 | point pass, splats and EDL on every draw (as the app did) | 89 → 537 MB |
-//! | 300 | 100 000 | point pass alone | 89 → 261 MB |
-//! | 600 | 50 000 | point pass alone | 89 → 318 MB |
-//! | 3000 | 100 000 | drawn once, then copied (a repaint now) | 89 → 123 MB, flat after 500 |
+//! | draws | points | what | before | after |
+//! |---|---|---|---|---|
+//! | 300 | 100 000 | point pass, splats and EDL on every draw | 89 → 537 MB | 89 → 121 MB |
+//! | 300 | 100 000 | point pass alone | 89 → 261 MB | flat |
+//! | 300 | 1 000 000 | point pass, splats and EDL | — | 116 → 268 MB by draw 100, then flat |
+//! | 3000 | 100 000 | drawn once, then copied (a repaint) | 89 → 123 MB | (unchanged) |
 //!
-//! None of the growing rows levels off. The point pass grows with the points drawn, whether
-//! the vertex shader reads storage buffers or not, in one pass or several (more passes grow
-//! faster). The splat and EDL shader adds about 1 MB a run; simpler shaders with as many
-//! texture loads (in loops, nested, data-dependent) add nothing, and what in it triggers the
-//! growth is not found. heaptrack puts the growth in one allocation site in code the driver
-//! generates at run time; an egui window that only repaints does not grow.
+//! What grew: the driver leaks a few hundred bytes per shader invocation (heaptrack: one
+//! allocation site in code it generates at run time, ~3,500 calls a draw) when a shader holds
+//! much code under a branch — a colour ramp called from one `switch` case or after an early
+//! return, an n × n splat search inside a loop. Small branches (a `return` of a constant)
+//! are fine. So `points.wgsl` computes its colourings branch-free and picks one with
+//! `select`, and the finish is two passes (`composite.wgsl` grows splats once per pixel,
+//! `edl.wgsl` shades from the grown depth) instead of one shader that searched five times.
+//! Bisected with this example: swap a shader, `DRAWS=200`, watch the RSS.
 
 use tiepoint_render::offscreen::{AdapterChoice, Offscreen};
 use tiepoint_render::points::pack_attributes;
@@ -79,8 +83,10 @@ fn main() {
     let size = [900, 700];
     let targets = gpu.renderer.targets(&gpu.device, size);
     let image = gpu.image_target(size);
+    // The app's look: eye-dome lighting on (0.6).
     let mut style = PointStyle {
         size: env("SIZE", PointStyle::default().size),
+        edl_strength: env("EDL", 0.6),
         ..PointStyle::default()
     };
     if std::env::var_os("NO_EDL").is_some() {

@@ -62,43 +62,31 @@ fn half_to_f32(h: u32) -> f32 {
 
 fn ramp(v: f32) -> vec3<f32> {
     let span = frame.range.y - frame.range.x;
-    if abs(span) < 1e-12 {
-        return turbo(0.5);
+    var x = 0.5;
+    if abs(span) >= 1e-12 {
+        x = (v - frame.range.x) / span;
     }
-    return turbo((v - frame.range.x) / span);
+    return turbo(x);
 }
 
+// Branch-free on purpose: Mesa 22.3's llvmpipe (lavapipe) leaks memory on every draw of a
+// shader that holds much code under a branch (issue 24, item 10), so every colouring is
+// computed and the mode picks one with `select`.
 fn point_colour(p: vec4<f32>, i: u32) -> vec3<f32> {
     let a = bitcast<u32>(p.w);
-    switch frame.mode.x {
-        case 1u: {
-            return ramp(half_to_f32(a & 0xffffu));
-        }
-        case 2u: {
-            return ramp(p.z);
-        }
-        case 3u: {
-            return category((a >> 16u) & 255u);
-        }
-        case 4u: {
-            return category((a >> 24u) & 7u);
-        }
-        case 5u: {
-            if (frame.mode.y & 2u) != 0u {
-                return unpack4x8unorm(rgb[i]).rgb;
-            }
-            return frame.solid.rgb;
-        }
-        case 6u: {
-            return ramp(distance(p.xyz, frame.sensor.xyz));
-        }
-        case 7u: {
-            return category((a >> 27u) & 15u);
-        }
-        default: {
-            return frame.solid.rgb;
-        }
-    }
+    let m = frame.mode.x;
+    var v = half_to_f32(a & 0xffffu);
+    v = select(v, p.z, m == 2u);
+    v = select(v, distance(p.xyz, frame.sensor.xyz), m == 6u);
+    var k = (a >> 16u) & 255u;
+    k = select(k, (a >> 24u) & 7u, m == 4u);
+    k = select(k, (a >> 27u) & 15u, m == 7u);
+    let has_rgb = (frame.mode.y & 2u) != 0u;
+    var c = frame.solid.rgb;
+    c = select(c, ramp(v), m == 1u || m == 2u || m == 6u);
+    c = select(c, category(k), m == 3u || m == 4u || m == 7u);
+    c = select(c, unpack4x8unorm(rgb[i]).rgb, m == 5u && has_rgb);
+    return c;
 }
 
 fn hidden(p: vec4<f32>) -> bool {

@@ -11,6 +11,9 @@ use crate::points::PackedPoints;
 
 /// Colour target of a view. Colours are in display (gamma) space end to end, like egui's.
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+/// The grown (splatted) depth that eye-dome lighting reads: a colour target, since a depth
+/// target cannot be written by a full-screen pass's colour output.
+const GROWN_DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 /// Depth target of a view (reverse Z: cleared to 0, greater is nearer).
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -18,7 +21,7 @@ pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 pub const POINTS_PER_CHUNK: usize = 4 << 20;
 
 /// Every shader module, as compiled: (name, WGSL). The naga test validates each.
-pub fn shader_sources() -> [(&'static str, String); 5] {
+pub fn shader_sources() -> [(&'static str, String); 6] {
     let common = include_str!("../shaders/common.wgsl");
     [
         (
@@ -33,6 +36,7 @@ pub fn shader_sources() -> [(&'static str, String); 5] {
             "composite",
             include_str!("../shaders/composite.wgsl").to_string(),
         ),
+        ("edl", include_str!("../shaders/edl.wgsl").to_string()),
         ("blit", include_str!("../shaders/blit.wgsl").to_string()),
         (
             "baseline",
@@ -200,14 +204,15 @@ pub struct Targets {
     frame_bind_group: wgpu::BindGroup,
     composite_buffer: wgpu::Buffer,
     composite_bind_group: wgpu::BindGroup,
+    /// Points grown to their splat size (colour, and the depth EDL reads), from
+    /// `composite.wgsl`'s first pass.
+    grown_colour_view: wgpu::TextureView,
+    grown_depth_view: wgpu::TextureView,
+    edl_bind_group: wgpu::BindGroup,
     /// The view's finished image (splats grown, eye-dome lighting applied), in the
     /// destination's format: made when the view changes, copied out on every repaint (an
     /// 8-bit value, sRGB or not, reads back as itself, so the copy writes what the finish
-    /// wrote). Why not finish on every repaint: on Mesa's lavapipe (the software Vulkan of
-    /// machines without a GPU) each run of the splat and EDL shader grows the process by
-    /// about 1 MB that is never given back (`cargo run --release -p tiepoint-render
-    /// --example software_memory`); a repaint for a hover or a spinner need not run it, and
-    /// the copy grows nothing.
+    /// wrote). A repaint for a hover or a spinner need not grow and shade the image again.
     finished_view: wgpu::TextureView,
     blit_buffer: wgpu::Buffer,
     blit_bind_group: wgpu::BindGroup,
@@ -230,11 +235,16 @@ pub struct Renderer {
     frame_layout: wgpu::BindGroupLayout,
     points_layout: wgpu::BindGroupLayout,
     composite_layout: wgpu::BindGroupLayout,
+    edl_layout: wgpu::BindGroupLayout,
     blit_layout: wgpu::BindGroupLayout,
     quads: wgpu::RenderPipeline,
     dots: wgpu::RenderPipeline,
     lines: wgpu::RenderPipeline,
-    /// Splats and eye-dome lighting into the finished image.
+    /// Small points grown to their splat size (colour and depth), for eye-dome lighting.
+    splat: wgpu::RenderPipeline,
+    /// The same, straight into the finished image when there is no eye-dome lighting.
+    splat_finished: wgpu::RenderPipeline,
+    /// Eye-dome lighting of the grown image into the finished image.
     finish: wgpu::RenderPipeline,
     /// The finished image onto the destination.
     blit: wgpu::RenderPipeline,
@@ -252,6 +262,19 @@ fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages) -> wgpu::BindGrou
             ty: wgpu::BufferBindingType::Uniform,
             has_dynamic_offset: false,
             min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn texture_entry(binding: u32, sample_type: wgpu::TextureSampleType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type,
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
         },
         count: None,
     }
@@ -314,45 +337,27 @@ impl Renderer {
             label: Some("tiepoint points"),
             entries: &[storage_entry(0), storage_entry(1)],
         });
+        let float_texture = wgpu::TextureSampleType::Float { filterable: false };
         let composite_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("tiepoint composite"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Depth,
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
+                texture_entry(0, float_texture),
+                texture_entry(1, wgpu::TextureSampleType::Depth),
+                uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
+            ],
+        });
+        let edl_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("tiepoint edl"),
+            entries: &[
+                texture_entry(0, float_texture),
+                texture_entry(1, float_texture),
                 uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
             ],
         });
         let blit_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("tiepoint blit"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
+                texture_entry(0, float_texture),
                 uniform_entry(1, wgpu::ShaderStages::FRAGMENT),
             ],
         });
@@ -372,6 +377,11 @@ impl Renderer {
         let composite_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("tiepoint composite"),
             bind_group_layouts: &[Some(&composite_layout)],
+            immediate_size: 0,
+        });
+        let edl_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("tiepoint edl"),
+            bind_group_layouts: &[Some(&edl_layout)],
             immediate_size: 0,
         });
         let colour_target = [Some(wgpu::ColorTargetState {
@@ -439,11 +449,18 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        let target = |format| {
+            Some(wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })
+        };
         let fullscreen = |label: &str,
                           layout: &wgpu::PipelineLayout,
                           module: &wgpu::ShaderModule,
                           fragment: &str,
-                          format: wgpu::TextureFormat| {
+                          targets: &[Option<wgpu::ColorTargetState>]| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(layout),
@@ -460,22 +477,32 @@ impl Renderer {
                     module,
                     entry_point: Some(fragment),
                     compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
+                    targets,
                 }),
                 multiview_mask: None,
                 cache: None,
             })
         };
-        let finish = fullscreen(
-            "tiepoint finish",
+        let splat = fullscreen(
+            "tiepoint splat",
             &composite_pl,
             &composite_module,
-            "fs_composite",
-            output_format,
+            "fs_splat",
+            &[target(COLOUR_FORMAT), target(GROWN_DEPTH_FORMAT)],
+        );
+        let splat_finished = fullscreen(
+            "tiepoint splat (finished)",
+            &composite_pl,
+            &composite_module,
+            "fs_splat",
+            &[target(output_format), target(GROWN_DEPTH_FORMAT)],
+        );
+        let finish = fullscreen(
+            "tiepoint finish",
+            &edl_pl,
+            &shader_module(device, "edl"),
+            "fs_edl",
+            &[target(output_format)],
         );
         let blit_pl = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("tiepoint blit"),
@@ -487,7 +514,7 @@ impl Renderer {
             &blit_pl,
             &shader_module(device, "blit"),
             "fs_blit",
-            output_format,
+            &[target(output_format)],
         );
         let no_rgb = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("tiepoint no rgb"),
@@ -498,10 +525,13 @@ impl Renderer {
             frame_layout,
             points_layout,
             composite_layout,
+            edl_layout,
             blit_layout,
             quads,
             dots,
             lines,
+            splat,
+            splat_finished,
             finish,
             blit,
             no_rgb,
@@ -731,6 +761,26 @@ impl Renderer {
                 },
             ],
         });
+        let grown_colour_view = texture(COLOUR_FORMAT, "tiepoint grown colour");
+        let grown_depth_view = texture(GROWN_DEPTH_FORMAT, "tiepoint grown depth");
+        let edl_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("tiepoint edl"),
+            layout: &self.edl_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&grown_colour_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&grown_depth_view),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: composite_buffer.as_entire_binding(),
+                },
+            ],
+        });
         let finished_view = texture(self.output_format, "tiepoint finished");
         let blit_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("tiepoint blit"),
@@ -760,6 +810,9 @@ impl Renderer {
             frame_bind_group,
             composite_buffer,
             composite_bind_group,
+            grown_colour_view,
+            grown_depth_view,
+            edl_bind_group,
             finished_view,
             blit_buffer,
             blit_bind_group,
@@ -883,24 +936,55 @@ impl Renderer {
             pass.draw(0..lines.count, 0..1);
         }
         drop(pass);
-        let mut finish = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("tiepoint finish"),
-            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                view: &targets.finished_view,
+        let attachment = |view| {
+            Some(wgpu::RenderPassColorAttachment {
+                view,
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
                     load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
                     store: wgpu::StoreOp::Store,
                 },
-            })],
+            })
+        };
+        // Without eye-dome lighting the grown image is the finished one: one pass, not two.
+        let edl = style.edl_strength > 0.0;
+        let mut grow = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("tiepoint splat"),
+            color_attachments: &[
+                attachment(if edl {
+                    &targets.grown_colour_view
+                } else {
+                    &targets.finished_view
+                }),
+                attachment(&targets.grown_depth_view),
+            ],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        grow.set_pipeline(if edl {
+            &self.splat
+        } else {
+            &self.splat_finished
+        });
+        grow.set_bind_group(0, &targets.composite_bind_group, &[]);
+        grow.draw(0..3, 0..1);
+        drop(grow);
+        if !edl {
+            return;
+        }
+        let mut finish = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("tiepoint finish"),
+            color_attachments: &[attachment(&targets.finished_view)],
             depth_stencil_attachment: None,
             timestamp_writes: None,
             occlusion_query_set: None,
             multiview_mask: None,
         });
         finish.set_pipeline(&self.finish);
-        finish.set_bind_group(0, &targets.composite_bind_group, &[]);
+        finish.set_bind_group(0, &targets.edl_bind_group, &[]);
         finish.draw(0..3, 0..1);
     }
 
