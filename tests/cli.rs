@@ -629,3 +629,88 @@ fn a_cancelled_fit_or_analyze_exits_130() {
         );
     }
 }
+
+#[test]
+fn height_converts_through_the_geoid_both_ways() {
+    // PROJ's EGM96 undulation at the Autzen stadium (tests/fixtures/geoid_egm96_proj.csv).
+    let proj_n = -22.392805256423117;
+    let out = tiepoint(&[
+        "height",
+        "44.0565089",
+        "-123.06915",
+        "--orthometric",
+        "120",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    for key in [
+        "lat_deg",
+        "lon_deg",
+        "ellipsoidal_m",
+        "orthometric_m",
+        "undulation_m",
+    ] {
+        assert!(v[key].is_f64(), "{key} in {v}");
+    }
+    assert_eq!(v["geoid"], "egm96");
+    assert!(
+        (v["undulation_m"].as_f64().unwrap() - proj_n).abs() < 1e-9,
+        "{v}"
+    );
+    let h = v["ellipsoidal_m"].as_f64().unwrap();
+    assert!((h - (120.0 + proj_n)).abs() < 1e-9, "{v}");
+    // And back.
+    let back = tiepoint(&[
+        "height",
+        "44.0565089",
+        "-123.06915",
+        "--ellipsoidal",
+        &h.to_string(),
+        "--json",
+    ]);
+    let b: serde_json::Value = serde_json::from_slice(&back.stdout).expect("JSON");
+    assert!(
+        (b["orthometric_m"].as_f64().unwrap() - 120.0).abs() < 1e-9,
+        "{b}"
+    );
+    // The text form names both datums and gives units.
+    let plain =
+        text(&tiepoint(&["height", "44.0565089", "-123.06915", "--orthometric", "120"]).stdout);
+    assert!(
+        plain.contains("ellipsoidal") && plain.contains("EGM96") && plain.contains(" m "),
+        "{plain}"
+    );
+    // Swapped coordinates, no height, an unknown model: each refused with a sentence.
+    for (args, needle) in [
+        (
+            vec!["height", "-123.06915", "44.0565089", "--orthometric", "1"],
+            "swapped",
+        ),
+        (vec!["height", "44", "-123"], "--orthometric"),
+        (
+            vec![
+                "height",
+                "44",
+                "-123",
+                "--orthometric",
+                "1",
+                "--geoid",
+                "egm2008",
+            ],
+            "not bundled",
+        ),
+        (
+            vec!["height", "44", "-123", "--orthometric", "abc"],
+            "not a number",
+        ),
+    ] {
+        let out = tiepoint(&args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            text(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            text(&out.stderr)
+        );
+    }
+}

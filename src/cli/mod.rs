@@ -8,6 +8,7 @@ mod cloud_args;
 mod export;
 mod extract;
 mod fit;
+mod height;
 mod info;
 mod progress;
 mod record;
@@ -57,6 +58,8 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Record a sensor's packets from the network to a pcap, without the window.
     Record(record::RecordArgs),
+    /// Convert a height above sea level (orthometric, EGM96) to WGS 84 ellipsoidal, or back.
+    Height(height::HeightArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
 }
@@ -74,6 +77,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Export(args) => export::run(&args),
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),
+        Command::Height(args) => height::run(&args),
     }
 }
 

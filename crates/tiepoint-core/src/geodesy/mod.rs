@@ -1,12 +1,14 @@
 //! WGS 84 geodesy: geodetic ⇄ ECEF (exact, never the spherical shortcut), local
-//! East-North-Up frames, Web Mercator for XYZ tiles, and distances.
+//! East-North-Up frames, Web Mercator for XYZ tiles, distances, and the geoid (EGM96) that
+//! turns heights above sea level into ellipsoidal ones.
 //!
 //! Conventions: angles in degrees where the name says `_deg`, radians otherwise;
-//! heights are ellipsoidal (WGS 84), in metres.
+//! heights are ellipsoidal (WGS 84), in metres, unless the name says `orthometric`.
 
 mod distance;
 mod ecef;
 mod enu;
+mod geoid;
 mod local_series;
 mod mercator;
 mod parse;
@@ -20,6 +22,7 @@ pub use ecef::{
     Geodetic, PLAUSIBLE_HEIGHT_M, check_lat_lon_h, ecef_from_geodetic, geodetic_from_ecef,
 };
 pub use enu::LocalFrame;
+pub use geoid::GeoidModel;
 pub use local_series::QuadraticSeries;
 pub use mercator::{MAX_MERCATOR_LAT_DEG, TILE_SIZE_PX, TileId, WorldPixel};
 pub use parse::parse_lat_lon;
