@@ -238,6 +238,96 @@ fn horizontal_model_with_origin_and_sensor_height() {
     let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
     assert!((doc.sensor.h_m - 1372.8).abs() < 1e-6, "{}", doc.sensor.h_m);
     assert!(doc.rmse_m.vertical.is_none());
+    assert_eq!(doc.vertical.as_ref().unwrap().source, "origin");
+
+    // The ground's height above sea level instead: through EGM96 at the pairs' centroid.
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &path,
+        "--model",
+        "horizontal",
+        "--ground-orthometric",
+        "1393.5",
+        "--sensor-height",
+        "2.8",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
+    let n = tiepoint_core::geodesy::GeoidModel::Egm96
+        .undulation_m(39.5446, -119.8090)
+        .unwrap();
+    assert!((-25.0..-22.0).contains(&n), "{n}");
+    // The centroid is within 15 m of that point: the geoid is the same there to < 1 mm.
+    assert!(
+        (doc.sensor.h_m - (1393.5 + n + 2.8)).abs() < 0.01,
+        "{}",
+        doc.sensor.h_m
+    );
+    let v = doc.vertical.as_ref().unwrap();
+    assert_eq!(v.source, "ground");
+    assert_eq!(v.ground_orthometric_m, Some(1393.5));
+    assert_eq!(v.geoid.as_deref(), Some("egm96"));
+    assert_eq!(v.sensor_height_m, Some(2.8));
+    assert!(
+        doc.warnings.iter().all(|w| !w.contains("h = 0 m")),
+        "{:?}",
+        doc.warnings
+    );
+    let table = text(
+        &tiepoint(&[
+            "fit",
+            "--pairs",
+            &path,
+            "--model",
+            "horizontal",
+            "--ground-orthometric",
+            "1393.5",
+            "--sensor-height",
+            "2.8",
+        ])
+        .stdout,
+    );
+    assert!(
+        table.contains("heights from:") && table.contains("above sea level (EGM96)"),
+        "{table}"
+    );
+
+    // No vertical information at all: said in the document and loudly on the terminal.
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &path,
+        "--model",
+        "horizontal",
+        "--sensor-height",
+        "2.8",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
+    assert!(doc.vertical.as_ref().unwrap().is_unknown());
+    assert!(
+        text(&out.stderr).contains("above sea level"),
+        "{}",
+        text(&out.stderr)
+    );
+    // A ground height with an origin is one height too many.
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &path,
+        "--model",
+        "horizontal",
+        "--sensor-height",
+        "2.8",
+        "--origin",
+        "39.5446,-119.8090,1370",
+        "--ground-orthometric",
+        "1393",
+    ]);
+    assert!(!out.status.success());
 }
 
 #[test]

@@ -6,10 +6,12 @@ use std::path::PathBuf;
 use clap::Args;
 use tiepoint_core::calibrate::CalibrateError;
 use tiepoint_core::calibrate::{
-    CalibrateOptions, Calibration, Residual, Rmse, calibrate_with_progress,
+    CalibrateOptions, Calibration, GroundHeight, Residual, Rmse, VerticalSource,
+    calibrate_with_progress,
 };
 use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
 use tiepoint_core::fit::Model;
+use tiepoint_core::geodesy::GeoidModel;
 use tiepoint_core::pairs::{Pair, read_pairs_csv_with_lines};
 
 use super::{GENERATOR, parse_origin, write_output};
@@ -30,6 +32,18 @@ pub struct FitArgs {
     /// used when no fit pair has a height.
     #[arg(long, value_name = "M")]
     pub sensor_height: Option<f64>,
+    /// The ground's height above sea level (the EGM96 geoid: a map, a benchmark, an
+    /// elevation model), m: the heights of pairs without one (map clicks) and, with
+    /// --sensor-height, the sensor's.
+    #[arg(long, value_name = "H", conflicts_with_all = ["origin", "ground_ellipsoidal"])]
+    pub ground_orthometric: Option<f64>,
+    /// The ground's height above the WGS 84 ellipsoid (a GNSS receiver's), m; as
+    /// --ground-orthometric.
+    #[arg(long, value_name = "H", conflicts_with = "origin")]
+    pub ground_ellipsoidal: Option<f64>,
+    /// The geoid of --ground-orthometric: egm96 (bundled).
+    #[arg(long, default_value = "egm96", value_parser = GeoidModel::parse)]
+    pub geoid: GeoidModel,
     /// Horizontal model: also fit a scale.
     #[arg(long)]
     pub scale: bool,
@@ -76,9 +90,28 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
             args.model
         );
     }
+    for (flag, h) in [
+        ("--ground-orthometric", args.ground_orthometric),
+        ("--ground-ellipsoidal", args.ground_ellipsoidal),
+    ] {
+        if let Some(h) = h
+            && !(h.is_finite() && (-500.0..=9000.0).contains(&h))
+        {
+            anyhow::bail!("{flag} {h} m is not a height of the ground (−500 to 9000 m)");
+        }
+    }
+    let ground = match (args.ground_orthometric, args.ground_ellipsoidal) {
+        (Some(h_m), _) => Some(GroundHeight::Orthometric {
+            h_m,
+            geoid: args.geoid,
+        }),
+        (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
+        (None, None) => None,
+    };
     let options = CalibrateOptions {
         model: args.model,
         origin: args.origin,
+        ground,
         sensor_height_m: args.sensor_height,
         horizontal_scale: args.scale,
         // A pipeline must not demote fit pairs silently: missing heights stay an error.
@@ -109,6 +142,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     }
     if args.json {
         print!("{}", document.to_json());
+        // The JSON carries the sentence in `warnings`; heights resting on nothing are also
+        // said where a person running a pipeline sees them.
+        if calibration.vertical.source == VerticalSource::Unknown {
+            eprintln!("tiepoint: warning: {}", heights_from(&calibration));
+        }
     } else {
         print!("{}", report(&calibration, &pairs, args));
         if let Some(path) = &args.output {
@@ -249,6 +287,7 @@ pub fn report(cal: &Calibration, pairs: &[Pair], args: &FitArgs) -> String {
         "\nsensor (LiDAR origin):   lat {:.8}°, lon {:.8}°, h {:.3} m (ellipsoidal)",
         s.lat_deg, s.lon_deg, s.h_m
     );
+    let _ = writeln!(out, "heights from:            {}", heights_from(cal));
     let _ = writeln!(
         out,
         "attitude (local ENU):    roll {:.3}°, pitch {:.3}°, yaw {:.3}°; heading {:.3}° (compass bearing of +y)",
@@ -271,10 +310,22 @@ pub fn report(cal: &Calibration, pairs: &[Pair], args: &FitArgs) -> String {
     for w in &cal.warnings {
         // The core's sentence, and how to act on it with this command's flags.
         let hint = match w {
-            tiepoint_core::calibrate::FitWarning::NoHeightsNoOrigin => " (--origin LAT,LON,H)",
+            tiepoint_core::calibrate::FitWarning::NoHeightsNoOrigin => {
+                " (--ground-orthometric H, --ground-ellipsoidal H or --origin LAT,LON,H)"
+            }
             _ => "",
         };
         let _ = writeln!(out, "warning: {w}{hint}");
     }
     out
+}
+
+/// Where the calibration's heights come from, with the flags that give them when nothing did.
+fn heights_from(cal: &Calibration) -> String {
+    let said = cal.heights_sentence();
+    if cal.vertical.source == VerticalSource::Unknown {
+        format!("{said} (--ground-orthometric H or --ground-ellipsoidal H)")
+    } else {
+        said
+    }
 }

@@ -66,9 +66,11 @@ pub enum Command {
     OpenSourceDialog,
     /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
     SetActive(usize),
-    /// The active sensor's horizontal-model settings: height above the ground, scale.
+    /// The active sensor's vertical and horizontal-model settings: its height above the
+    /// ground, the ground's height above sea level, whether to fit a scale.
     SetHorizontal {
         sensor_height_m: Option<f64>,
+        ground_orthometric_m: Option<f64>,
         scale: bool,
     },
     /// Fit the active sensor with this model.
@@ -194,12 +196,14 @@ impl App {
             }
             Command::SetHorizontal {
                 sensor_height_m,
+                ground_orthometric_m,
                 scale,
             } => {
                 let active = self.session.active();
                 self.session.edit("sensor height", |p| {
                     if let Some(s) = p.sensors.get_mut(active) {
                         s.sensor_height_m = sensor_height_m;
+                        s.ground_orthometric_m = ground_orthometric_m;
                         s.horizontal_scale = scale;
                     }
                 });

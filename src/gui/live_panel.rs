@@ -339,12 +339,21 @@ impl App {
                                     .map_or("—".into(), |v| format!("{:.3} m horizontal", v)),
                             ),
                         );
+                        let (h, from_geoid) = rover_height(f.h_m, f.altitude_msl_m, f.lat_deg, f.lon_deg);
                         ui.label(format!(
-                            "{:.9}°, {:.9}°, h {} (ellipsoidal)",
+                            "{:.9}°, {:.9}°, h {} (ellipsoidal{})",
                             f.lat_deg,
                             f.lon_deg,
-                            f.h_m.map_or("—".into(), |h| format!("{h:.3} m"))
+                            h.map_or("—".into(), |h| format!("{h:.3} m")),
+                            if from_geoid {
+                                ": its altitude above sea level + EGM96, as the receiver gives no geoid separation"
+                            } else {
+                                ""
+                            }
                         ));
+                        if f.geoid_separation_m == Some(0.0) {
+                            ui.colored_label(Color32::YELLOW, separation_zero_sentence(f.lat_deg, f.lon_deg));
+                        }
                     }
                     None => {
                         ui.label("No position yet.");
@@ -416,7 +425,7 @@ impl App {
                 point_in_lidar: None,
                 lat_deg: p.lat_deg,
                 lon_deg: p.lon_deg,
-                h_m: p.h_m,
+                h_m: rover_height(p.h_m, p.altitude_msl_m, p.lat_deg, p.lon_deg).0,
                 held_h_m: None,
                 source: Source::Gnss,
                 sigma_h_m: Some(p.sigma_h_m),
@@ -426,8 +435,15 @@ impl App {
             };
             self.edit(&format!("record {id}"), |d| d.survey.push(point));
             let recorded = format!(
-                "{id} recorded from {} fixes (σ {:.3} m, {} rejected)",
-                p.fixes, p.sigma_h_m, p.rejected
+                "{id} recorded from {} fixes (σ {:.3} m, {} rejected){}",
+                p.fixes,
+                p.sigma_h_m,
+                p.rejected,
+                if p.separation_zero {
+                    format!(". {}", separation_zero_sentence(p.lat_deg, p.lon_deg))
+                } else {
+                    String::new()
+                }
             );
             // On site the feature is usually picked next (or was just picked): pair it then.
             let had_pick = self.session.pairing.cloud().is_some();
@@ -574,4 +590,61 @@ fn start_listening(s: &mut LiveStream, bind: &str) -> Result<(), String> {
     };
     s.listener = Some(Listener::start(options).map_err(|e| format!("{e}."))?);
     Ok(())
+}
+
+/// A rover's ellipsoidal height: the receiver's own (altitude + its geoid separation) first;
+/// from its altitude above sea level and EGM96 when it sends no separation (true then).
+fn rover_height(
+    h_m: Option<f64>,
+    altitude_msl_m: Option<f64>,
+    lat: f64,
+    lon: f64,
+) -> (Option<f64>, bool) {
+    match (h_m, altitude_msl_m) {
+        (Some(h), _) => (Some(h), false),
+        (None, Some(a)) => {
+            let h = tiepoint_core::geodesy::GeoidModel::Egm96.ellipsoidal_m(lat, lon, a);
+            (h, h.is_some())
+        }
+        (None, None) => (None, false),
+    }
+}
+
+/// What a geoid separation of exactly 0 m means, with EGM96's at the place.
+fn separation_zero_sentence(lat: f64, lon: f64) -> String {
+    let n = tiepoint_core::geodesy::GeoidModel::Egm96
+        .undulation_m(lat, lon)
+        .map_or(String::new(), |n| {
+            format!(" (EGM96 puts it {n:+.1} m here)")
+        });
+    format!(
+        "The receiver reports a geoid separation of 0 m: its height is either ellipsoidal already or above sea level with the geoid left out{n}; check the receiver's height setting before trusting the heights"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rover_without_a_geoid_separation_gets_egm96s_and_a_zero_one_is_questioned() {
+        let (lat, lon) = (39.5446, -119.8088);
+        let n = tiepoint_core::geodesy::GeoidModel::Egm96
+            .undulation_m(lat, lon)
+            .unwrap();
+        // The receiver's own ellipsoidal height first.
+        assert_eq!(
+            rover_height(Some(1370.0), Some(1392.0), lat, lon),
+            (Some(1370.0), false)
+        );
+        // No separation: its altitude above sea level plus EGM96's.
+        let (h, from_geoid) = rover_height(None, Some(1392.0), lat, lon);
+        assert!(from_geoid && (h.unwrap() - (1392.0 + n)).abs() < 1e-9);
+        assert_eq!(rover_height(None, None, lat, lon), (None, false));
+        let said = separation_zero_sentence(lat, lon);
+        assert!(
+            said.contains("0 m") && said.contains("EGM96") && said.contains("-23."),
+            "{said}"
+        );
+    }
 }

@@ -255,6 +255,8 @@ pub struct App {
     go_to: map_tools::GoTo,
     /// The sensor height field as typed (the project's value while it is not typed into).
     sensor_height_text: String,
+    /// The ground-height field's text while typed into.
+    ground_height_text: String,
     /// Which list fills the side panel below the fit.
     side_tab: side_panel::SideTab,
     /// The survey list's filter and order.
@@ -296,6 +298,7 @@ impl App {
             help: help::Help::default(),
             go_to: map_tools::GoTo::default(),
             sensor_height_text: String::new(),
+            ground_height_text: String::new(),
             merge: merge::Merge::default(),
             shown_title: String::new(),
             seen_revision: 0,

@@ -143,6 +143,28 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     h.key_press(egui::Key::Enter);
     h.step_settled();
     assert_eq!(h.state().project().sensors[0].sensor_height_m, Some(6.0));
+    // And the ground's height above sea level (a map's spot height; here the pole base's
+    // height in the scenario's convention, through EGM96), so heights sit above the ellipsoid.
+    let base = &truth["pole_base"];
+    let (base_lat, base_lon) = (
+        base["lat_deg"].as_f64().unwrap(),
+        base["lon_deg"].as_f64().unwrap(),
+    );
+    let ground_asl = tiepoint_core::geodesy::GeoidModel::Egm96
+        .orthometric_m(base_lat, base_lon, base["h_m"].as_f64().unwrap())
+        .unwrap();
+    retype(
+        &mut h,
+        "ground height above sea level",
+        &format!("{ground_asl:.2}"),
+    );
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+    assert!(
+        h.state().project().sensors[0]
+            .ground_orthometric_m
+            .is_some()
+    );
     h.state_mut().view.snap_mode = SnapMode::Nearest;
     let features = scenario_points(&truth, "pairing_features");
     for (k, (lidar, lat, lon)) in features.iter().enumerate() {
@@ -250,6 +272,26 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     let written = out_dir.join("calibration.json");
     let doc = CalibrationDocument::load(&written)
         .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
+
+    // The sensor's height from the typed ground and mounting height: within 1 m of the truth
+    // (the typed ground is rounded to 1 cm; the rest is the level sensor's assumption).
+    let truth_h = truth["sensor"]["h_m"].as_f64().unwrap();
+    eprintln!(
+        "newcomer: sensor h {:.3} m (truth {truth_h:.3} m), heights from {:?}",
+        doc.sensor.h_m,
+        doc.vertical.as_ref().map(|v| v.source.as_str())
+    );
+    assert!(
+        (doc.sensor.h_m - truth_h).abs() < 1.0,
+        "sensor h {} m",
+        doc.sensor.h_m
+    );
+    assert_eq!(doc.vertical.as_ref().unwrap().source, "ground");
+    assert!(
+        doc.warnings.iter().all(|w| !w.contains("h = 0 m")),
+        "{:?}",
+        doc.warnings
+    );
 
     // A LAS file's points are in the file's own axes, not a Velodyne's.
     assert_eq!(

@@ -178,66 +178,56 @@ impl App {
     }
 
     /// Selects pair `i` and centres both views on it.
-    /// The horizontal model's own settings: the sensor's height above the ground (its
-    /// vertical when the pairs are map clicks, which have no heights) and whether to fit a
-    /// scale. Always shown (greyed for the other models), so the panel below does not move.
+    /// The vertical of pairs without heights (map clicks) and the horizontal model's own
+    /// settings: the sensor's height above the ground (the horizontal model's vertical), the
+    /// ground's height above sea level (EGM96; any model's pairs without heights), and
+    /// whether to fit a scale. Always shown, so the panel below does not move.
     fn horizontal_options_ui(&mut self, ui: &mut egui::Ui) {
         let active = self.session.active();
         let Some(sensor) = self.project().sensors.get(active) else {
             return;
         };
-        let (current, scale_now) = (sensor.sensor_height_m, sensor.horizontal_scale);
+        let (height_now, ground_now, scale_now) = (
+            sensor.sensor_height_m,
+            sensor.ground_orthometric_m,
+            sensor.horizontal_scale,
+        );
         let horizontal = sensor.model == Model::Horizontal;
+        let set = |commands: &mut Vec<Command>, h, g, scale| {
+            commands.push(Command::SetHorizontal {
+                sensor_height_m: h,
+                ground_orthometric_m: g,
+                scale,
+            })
+        };
         ui.add_enabled_ui(horizontal, |ui| {
             ui.horizontal(|ui| {
                 ui.label("Height above ground:");
-                let field = ui.add(
-                    egui::TextEdit::singleline(&mut self.sensor_height_text)
-                        .desired_width(56.0)
-                        .hint_text("e.g. 6.0"),
-                );
-                super::name_widget(&field, egui::Role::TextInput, "sensor height above ground");
-                ui.label("m");
-                let escaped = ui.input(|i| i.key_pressed(egui::Key::Escape));
-                if field.lost_focus() && escaped {
-                    // Esc leaves the field as it was.
-                    self.sensor_height_text = current.map_or(String::new(), |h| format!("{h}"));
-                } else if field.lost_focus() {
-                    let text = self.sensor_height_text.trim().replace(',', ".");
-                    let typed = if text.is_empty() {
-                        Ok(None)
-                    } else {
-                        text.parse::<f64>()
-                            .map_err(|_| format!("\"{text}\" is not a number"))
-                            .and_then(tiepoint_workflow::project::check_sensor_height)
-                            .map(Some)
-                    };
-                    match typed {
-                        Ok(h) if h != current => self.commands.push(Command::SetHorizontal {
-                            sensor_height_m: h,
-                            scale: scale_now,
-                        }),
-                        Ok(_) => {}
-                        Err(e) => self.status = Some(Err(format!("Sensor height: {e}."))),
-                    }
-                } else if !field.has_focus() {
-                    // Follows the project (an undo, another sensor) while not typed into.
-                    self.sensor_height_text = current.map_or(String::new(), |h| format!("{h}"));
-                }
-                field.on_hover_text(
+                let typed = number_field(
+                    ui,
+                    &mut self.sensor_height_text,
+                    height_now,
+                    "e.g. 6.0",
+                    "sensor height above ground",
+                    tiepoint_workflow::project::check_sensor_height,
                     "The LiDAR's height above the ground under it: the horizontal model's \
                      vertical when no pair has a height (map clicks)",
                 );
+                match typed {
+                    Some(Ok(h)) if h != height_now => {
+                        set(&mut self.commands, h, ground_now, scale_now)
+                    }
+                    Some(Err(e)) => self.status = Some(Err(format!("Sensor height: {e}."))),
+                    _ => {}
+                }
+                ui.label("m");
                 let mut scale = scale_now;
                 if ui
                     .checkbox(&mut scale, "fit a scale")
                     .on_hover_text("Also fit a scale (a basemap whose scale is off)")
                     .changed()
                 {
-                    self.commands.push(Command::SetHorizontal {
-                        sensor_height_m: current,
-                        scale,
-                    });
+                    set(&mut self.commands, height_now, ground_now, scale);
                 }
             });
         })
@@ -245,6 +235,27 @@ impl App {
         .on_disabled_hover_text(
             "For the horizontal model: pairs clicked on a map, without heights",
         );
+        ui.horizontal(|ui| {
+            ui.label("Ground:");
+            let typed = number_field(
+                ui,
+                &mut self.ground_height_text,
+                ground_now,
+                "e.g. 120",
+                "ground height above sea level",
+                tiepoint_workflow::project::check_ground_height,
+                "The ground's height above sea level at the site (a map's spot height, a \
+                 benchmark, an elevation model): the height of pairs without one, turned \
+                 into an ellipsoidal height through the EGM96 geoid. Without it, heights \
+                 are relative to 0 m and wrong by the site's height.",
+            );
+            match typed {
+                Some(Ok(g)) if g != ground_now => set(&mut self.commands, height_now, g, scale_now),
+                Some(Err(e)) => self.status = Some(Err(format!("Ground height: {e}."))),
+                _ => {}
+            }
+            ui.label("m above sea level (EGM96)");
+        });
     }
 
     /// Makes the map visible (from the 3-D view alone: both side by side).
@@ -402,4 +413,48 @@ fn message_strip_ui(
     if cut {
         hover.on_hover_text(full);
     }
+}
+
+/// A metres field committed on leaving it: Some(Ok(None)) when emptied, Some(Ok(value))
+/// when a number `check` accepts was typed, Some(Err(sentence)) otherwise; None while typed
+/// into or untouched. Esc puts back the value; while not typed into, it follows `current`
+/// (an undo, another sensor).
+fn number_field(
+    ui: &mut egui::Ui,
+    text: &mut String,
+    current: Option<f64>,
+    hint: &str,
+    name: &str,
+    check: fn(f64) -> Result<f64, String>,
+    help: &str,
+) -> Option<Result<Option<f64>, String>> {
+    let field = ui.add(
+        egui::TextEdit::singleline(text)
+            .desired_width(56.0)
+            .hint_text(hint),
+    );
+    super::name_widget(&field, egui::Role::TextInput, name);
+    let shown = || current.map_or(String::new(), |h| format!("{h}"));
+    let escaped = ui.input(|i| i.key_pressed(egui::Key::Escape));
+    let typed = if field.lost_focus() && escaped {
+        *text = shown();
+        None
+    } else if field.lost_focus() {
+        let t = text.trim().replace(',', ".");
+        Some(if t.is_empty() {
+            Ok(None)
+        } else {
+            t.parse::<f64>()
+                .map_err(|_| format!("\"{t}\" is not a number"))
+                .and_then(check)
+                .map(Some)
+        })
+    } else {
+        if !field.has_focus() {
+            *text = shown();
+        }
+        None
+    };
+    field.on_hover_text(help);
+    typed
 }

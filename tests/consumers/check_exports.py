@@ -7,7 +7,7 @@ Python's XML parser. Called by tests/exports.rs with a folder holding:
   mapped_wgs84.csv     tiepoint apply --crs wgs84 output (lon_deg,lat_deg,h_m,x,y,z,...)
   mapped_utm.csv       tiepoint apply --crs utm output
   mapped.las, mapped.laz   tiepoint apply LAS/LAZ output (EPSG:4979)
-  calib.kml            the KML export
+  calib.kml            the KML export (altitudes above sea level, EGM96)
   utm_epsg.txt         the UTM EPSG code tiepoint chose
 
 Prints one line per check and exits non-zero on the first failure.
@@ -89,7 +89,9 @@ for name in ["mapped.las", "mapped.laz"]:
     if wd > 1.01e-7 or wh > 1.01e-3:
         fail(f"{name}: coordinates differ from the CSV beyond the scales")
 
-# KML: well-formed, the KML 2.2 namespace, coordinates lon,lat,alt with clampToGround.
+# KML: well-formed, the KML 2.2 namespace, coordinates lon,lat,alt; altitudes absolute above
+# mean sea level (EGM96): the LiDAR's altitude is its ellipsoidal height (in its description)
+# minus PROJ's EGM96 undulation near the site (tests/fixtures/geoid_egm96_proj.csv, Reno).
 root = ET.parse(os.path.join(d, "calib.kml")).getroot()
 ns = {"k": "http://www.opengis.net/kml/2.2"}
 if root.tag != "{http://www.opengis.net/kml/2.2}kml":
@@ -102,6 +104,16 @@ for cs in coords:
         if not (-180 <= lon <= 180 and -90 <= lat <= 90) or abs(lat) < abs(lon) * 0.1:
             fail(f"KML coordinate {c} is not lon,lat,alt")
 print(f"KML: {len(coords)} geometries, altitude modes {sorted(modes)}")
-if modes != {"clampToGround"}:
-    fail("KML altitude mode")
+if modes != {"absolute"}:
+    fail("KML altitude mode: every pair of the sample calibration has a height")
+lidar_mark = next(p for p in root.iterfind(".//k:Placemark", ns) if p.find("k:name", ns).text == "LiDAR")
+h_ell = float(lidar_mark.find("k:description", ns).text.split("h ")[1].split(" m")[0])
+alt = float(lidar_mark.find(".//k:coordinates", ns).text.split(",")[2])
+fixture = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures", "geoid_egm96_proj.csv")
+reno = next(r for r in csv.DictReader(open(fixture)) if r["lat_deg"] == "39.529612")
+n_proj = float(reno["undulation_m"])
+print(f"KML: LiDAR at {alt:.3f} m above sea level, {h_ell:.3f} m ellipsoidal; PROJ's EGM96 undulation near the site {n_proj:.3f} m")
+# The sensor is ~2 km from the fixture's Reno point: the geoid differs by centimetres there.
+if abs(alt - (h_ell - n_proj)) > 0.2:
+    fail(f"KML altitude {alt} is not the ellipsoidal height {h_ell} minus the undulation {n_proj}")
 print("OK")

@@ -469,6 +469,9 @@ fn a_rover_over_tcp_averages_fixed_solutions_into_an_ellipsoidal_point() {
         "ellipsoidal h {h} (MSL + N = {})",
         want.2
     );
+    // The receiver's altitude comes along for receivers without a separation; this one has.
+    assert!((point.altitude_msl_m.unwrap() - (want.2 - n)).abs() < 1e-6);
+    assert!(!point.separation_zero);
     assert!(
         point.sigma_h_m >= 0.0078,
         "the receiver's GST σ counts: {}",

@@ -7,6 +7,7 @@ use nalgebra::{Matrix4, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::fit::{self, FitError, Model, Observation, SolveOptions, Transform};
+use crate::geodesy::GeoidModel;
 use crate::geodesy::{Geodetic, LocalFrame};
 use crate::pairs::{Pair, Role, Source};
 use crate::pose::SensorPose;
@@ -30,6 +31,9 @@ pub struct CalibrateOptions {
     /// Height of the LiDAR origin above the ground (the origin's height), metres: the
     /// vertical for the horizontal model when no pair has a height.
     pub sensor_height_m: Option<f64>,
+    /// The ground's height under the pairs, for pairs without heights (map clicks): the
+    /// height of the frame's origin when no pair has one and no origin is given.
+    pub ground: Option<GroundHeight>,
     /// Horizontal model: fit a scale too.
     pub horizontal_scale: bool,
     /// For a model that needs heights: fit pairs without one are checked horizontally
@@ -45,8 +49,93 @@ impl CalibrateOptions {
             model,
             origin: None,
             sensor_height_m: None,
+            ground: None,
             horizontal_scale: false,
             heightless_as_check: false,
+        }
+    }
+}
+
+/// A height of the ground, as the user knows it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GroundHeight {
+    /// Above the WGS 84 ellipsoid, m (a GNSS receiver's height).
+    Ellipsoidal(f64),
+    /// Above the geoid ("above sea level": a map, a benchmark, an elevation model), m.
+    Orthometric {
+        /// The height, m.
+        h_m: f64,
+        /// The geoid that relates it to the ellipsoid.
+        geoid: GeoidModel,
+    },
+}
+
+impl GroundHeight {
+    /// The ellipsoidal height at a place; None where the geoid has no value.
+    pub fn ellipsoidal_at(&self, lat_deg: f64, lon_deg: f64) -> Option<f64> {
+        match *self {
+            GroundHeight::Ellipsoidal(h) => Some(h),
+            GroundHeight::Orthometric { h_m, geoid } => geoid.ellipsoidal_m(lat_deg, lon_deg, h_m),
+        }
+    }
+}
+
+/// Where a calibration's heights come from: the document's `vertical`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VerticalSource {
+    /// Fit pairs with ellipsoidal heights.
+    Pairs,
+    /// The frame origin's height, given by the user.
+    Origin,
+    /// The ground's height, given by the user, plus the sensor's height above it.
+    Ground,
+    /// Nothing: heights are relative to h = 0 m and wrong by the site's height.
+    Unknown,
+}
+
+impl VerticalSource {
+    /// The name in documents.
+    pub fn name(self) -> &'static str {
+        match self {
+            VerticalSource::Pairs => "pairs",
+            VerticalSource::Origin => "origin",
+            VerticalSource::Ground => "ground",
+            VerticalSource::Unknown => "unknown",
+        }
+    }
+
+    /// Reads [`Self::name`].
+    pub fn parse(text: &str) -> Option<Self> {
+        [Self::Pairs, Self::Origin, Self::Ground, Self::Unknown]
+            .into_iter()
+            .find(|v| v.name() == text)
+    }
+}
+
+/// How a calibration got its heights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Vertical {
+    /// Where they come from.
+    pub source: VerticalSource,
+    /// The ground's ellipsoidal height used, m ([`VerticalSource::Ground`]).
+    pub ground_ellipsoidal_m: Option<f64>,
+    /// The ground's orthometric height as given, m, and its geoid.
+    pub ground_orthometric_m: Option<f64>,
+    /// The geoid that related the two.
+    pub geoid: Option<GeoidModel>,
+    /// The sensor's height above the ground, m (the horizontal model without heights).
+    pub sensor_height_m: Option<f64>,
+}
+
+impl Vertical {
+    /// Heights from the fit pairs.
+    pub fn from_pairs() -> Self {
+        Self {
+            source: VerticalSource::Pairs,
+            ground_ellipsoidal_m: None,
+            ground_orthometric_m: None,
+            geoid: None,
+            sensor_height_m: None,
         }
     }
 }
@@ -203,6 +292,35 @@ pub struct Calibration {
     pub pairs: Vec<PairResult>,
     /// Sentences about doubtful results (poor conditioning, outliers, scale), for the user.
     pub warnings: Vec<FitWarning>,
+    /// Where the heights come from.
+    pub vertical: Vertical,
+}
+
+impl Calibration {
+    /// Where the heights come from, as a phrase for the window and the terminal ("the fit
+    /// pairs' ellipsoidal heights", "the ground at 120.000 m above sea level (EGM96) = …").
+    pub fn heights_sentence(&self) -> String {
+        let v = &self.vertical;
+        let above = v
+            .sensor_height_m
+            .map_or(String::new(), |h| format!(", the sensor {h:.2} m above it"));
+        let ground_h = v.ground_ellipsoidal_m.unwrap_or(self.frame.origin().h_m);
+        match v.source {
+            VerticalSource::Pairs => "the fit pairs' ellipsoidal heights".into(),
+            VerticalSource::Origin => format!(
+                "the origin's height as given ({:.3} m ellipsoidal){above}",
+                self.frame.origin().h_m
+            ),
+            VerticalSource::Ground => match (v.ground_orthometric_m, v.geoid) {
+                (Some(h), Some(g)) => format!(
+                    "the ground at {h:.3} m above sea level ({}) = {ground_h:.3} m ellipsoidal{above}",
+                    g.name().to_ascii_uppercase()
+                ),
+                _ => format!("the ground at {ground_h:.3} m ellipsoidal{above}"),
+            },
+            VerticalSource::Unknown => "NOTHING: heights are relative to h = 0 m and off by the site's height; give the ground's height above sea level".into(),
+        }
+    }
 }
 
 /// Why [`calibrate`] could not produce a calibration.
@@ -351,7 +469,7 @@ impl std::fmt::Display for FitWarning {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::NoHeightsNoOrigin => f.write_str(
-                "no pair has a height and no origin was given: heights are relative to the ellipsoid (h = 0 m), so mapped heights are off by the site's ellipsoidal height; give the ground's ellipsoidal height as the origin",
+                "no pair has a height and neither the ground's height nor an origin was given: heights are relative to the ellipsoid (h = 0 m), so every mapped and exported height is off by the site's height (tens to hundreds of metres); give the ground's height above sea level (EGM96) or its ellipsoidal height",
             ),
             Self::PoorGeometry {
                 model: Model::Affine,
@@ -476,11 +594,13 @@ fn solve_pairs(pairs: &[Pair], options: &CalibrateOptions) -> Result<Solved, Cal
     let model = options.model;
     let fit_idx = fit_pairs(pairs, model)?;
     let mut warnings = Vec::new();
-    let frame = LocalFrame::new(
-        options
-            .origin
-            .unwrap_or_else(|| centroid_origin(fit_idx.iter().map(|&i| &pairs[i]), &mut warnings)),
-    );
+    let frame = LocalFrame::new(options.origin.unwrap_or_else(|| {
+        centroid_origin(
+            fit_idx.iter().map(|&i| &pairs[i]),
+            options.ground,
+            &mut warnings,
+        )
+    }));
     let weighted = pairs
         .iter()
         .any(|p| p.sigma_h_m.is_some() || p.sigma_v_m.is_some());
@@ -524,6 +644,7 @@ fn bare_calibration(model: Model, frame: LocalFrame, transform: Transform) -> Ca
         check: None,
         pairs: Vec::new(),
         warnings: Vec::new(),
+        vertical: Vertical::from_pairs(),
     }
 }
 
@@ -564,6 +685,7 @@ fn run(
         transform,
         warnings: frame_warnings,
     } = solve_pairs(pairs, options)?;
+    let vertical = vertical_of(options, &fit_obs, &frame);
     let failure = match transform {
         Ok(t) => match usability(model, &frame, &t) {
             Ok(()) => Ok(t),
@@ -664,6 +786,7 @@ fn run(
         check,
         pairs: results,
         warnings,
+        vertical,
     })
 }
 
@@ -903,14 +1026,23 @@ fn observation(p: &Pair, frame: &LocalFrame, weighted: bool) -> Option<Observati
 /// take the mean height of those with one, else 0 m (the horizontal model then warns).
 fn centroid_origin<'a>(
     pairs: impl Iterator<Item = &'a Pair> + Clone,
+    ground: Option<GroundHeight>,
     warnings: &mut Vec<FitWarning>,
 ) -> Geodetic {
     let heights: Vec<f64> = pairs.clone().filter_map(|p| p.h_m).collect();
-    let fallback_h = if heights.is_empty() {
-        warnings.push(FitWarning::NoHeightsNoOrigin);
-        0.0
-    } else {
-        heights.iter().sum::<f64>() / heights.len() as f64
+    let ground_h = ground.and_then(|g| {
+        let n = pairs.clone().count().max(1) as f64;
+        let lat = pairs.clone().map(|p| p.lat_deg).sum::<f64>() / n;
+        let lon = pairs.clone().map(|p| p.lon_deg).sum::<f64>() / n;
+        g.ellipsoidal_at(lat, lon)
+    });
+    let fallback_h = match (heights.is_empty(), ground_h) {
+        (false, _) => heights.iter().sum::<f64>() / heights.len() as f64,
+        (true, Some(h)) => h,
+        (true, None) => {
+            warnings.push(FitWarning::NoHeightsNoOrigin);
+            0.0
+        }
     };
     let (mut sum, mut n) = (Vector3::zeros(), 0.0);
     for p in pairs {
@@ -921,6 +1053,38 @@ fn centroid_origin<'a>(
     // The chord centroid sits a few millimetres below the surface; keep the mean height.
     origin.h_m = fallback_h;
     origin
+}
+
+/// Where the fit's heights come from (see [`VerticalSource`]).
+fn vertical_of(
+    options: &CalibrateOptions,
+    fit_obs: &[Observation],
+    frame: &LocalFrame,
+) -> Vertical {
+    if fit_obs.iter().any(|o| o.has_height) {
+        return Vertical::from_pairs();
+    }
+    let mut v = Vertical {
+        source: VerticalSource::Unknown,
+        sensor_height_m: options
+            .sensor_height_m
+            .filter(|_| options.model == Model::Horizontal),
+        ..Vertical::from_pairs()
+    };
+    let origin = frame.origin();
+    if options.origin.is_some() {
+        v.source = VerticalSource::Origin;
+    } else if let Some(g) = options.ground
+        && let Some(h) = g.ellipsoidal_at(origin.lat_deg, origin.lon_deg)
+    {
+        v.source = VerticalSource::Ground;
+        v.ground_ellipsoidal_m = Some(h);
+        if let GroundHeight::Orthometric { h_m, geoid } = g {
+            v.ground_orthometric_m = Some(h_m);
+            v.geoid = Some(geoid);
+        }
+    }
+    v
 }
 
 /// Flags pairs whose leave-one-out offset exceeds `OUTLIER_FACTOR` × the median

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::{Calibration, CheckStats, FitWarning, Rmse};
+use crate::calibrate::{Calibration, CheckStats, FitWarning, Rmse, Vertical, VerticalSource};
 use crate::fit::Model;
 use crate::geodesy::Geodetic;
 use crate::pairs::{Pair, Role, Source};
@@ -93,6 +93,80 @@ pub struct CalibrationDocument {
     /// residuals and the fit's RMSE were computed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fit_origin: Option<Geodetic>,
+    /// Where the heights come from (written by every new document; absent in older ones).
+    /// `"unknown"`: no height was given at all, and every height the document gives is off by
+    /// the site's height.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vertical: Option<VerticalRecord>,
+}
+
+/// The document's `vertical`: where its heights come from, and the vertical datum of any
+/// height the user gave.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VerticalRecord {
+    /// `pairs` (their ellipsoidal heights), `origin` (the origin's, as given), `ground` (the
+    /// ground's height as given plus the sensor's height above it) or `unknown`.
+    pub source: String,
+    /// The ground's ellipsoidal (WGS 84) height used, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_ellipsoidal_m: Option<f64>,
+    /// The ground's height above the geoid as given, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_orthometric_m: Option<f64>,
+    /// The geoid model of `ground_orthometric_m` (`egm96`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geoid: Option<String>,
+    /// The sensor's height above the ground, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_height_m: Option<f64>,
+}
+
+impl VerticalRecord {
+    /// The record of a fit's [`Vertical`].
+    pub fn of(v: &Vertical) -> Self {
+        Self {
+            source: v.source.name().to_string(),
+            ground_ellipsoidal_m: v.ground_ellipsoidal_m,
+            ground_orthometric_m: v.ground_orthometric_m,
+            geoid: v.geoid.map(|g| g.name().to_string()),
+            sensor_height_m: v.sensor_height_m,
+        }
+    }
+
+    /// True when the document's heights rest on nothing (`"unknown"`).
+    pub fn is_unknown(&self) -> bool {
+        self.source == VerticalSource::Unknown.name()
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let bad = |field: &str, message: String| Err((format!("vertical.{field}"), message));
+        if VerticalSource::parse(&self.source).is_none() {
+            return bad(
+                "source",
+                format!(
+                    "is `{}`; it must be pairs, origin, ground or unknown",
+                    self.source
+                ),
+            );
+        }
+        for (field, v) in [
+            ("ground_ellipsoidal_m", self.ground_ellipsoidal_m),
+            ("ground_orthometric_m", self.ground_orthometric_m),
+            ("sensor_height_m", self.sensor_height_m),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v.abs() < 20_000.0)
+            {
+                return bad(field, format!("is {v}; it must be a height in metres"));
+            }
+        }
+        if let Some(g) = &self.geoid
+            && let Err(message) = crate::geodesy::GeoidModel::parse(g)
+        {
+            return bad("geoid", message);
+        }
+        Ok(())
+    }
 }
 
 /// How a calibration was refined against another sensor, and what it was before: the
@@ -300,6 +374,7 @@ impl CalibrationDocument {
             pairs,
             refinement: None,
             fit_origin: None,
+            vertical: Some(VerticalRecord::of(&calibration.vertical)),
         }
     }
 
@@ -376,6 +451,9 @@ impl CalibrationDocument {
             );
         }
         check_place("origin", &self.origin)?;
+        if let Some(v) = &self.vertical {
+            v.validate()?;
+        }
         let enu = self.enu_from_lidar_matrix();
         let ecef = self.ecef_from_lidar_matrix();
         for (field, m) in [("enu_from_lidar", &enu), ("ecef_from_lidar", &ecef)] {

@@ -687,36 +687,70 @@ fn xml_escape(s: &str) -> String {
 }
 
 /// KML for Google Earth (the dissertation's viewer). KML altitudes are above mean sea level,
-/// not the ellipsoid, so everything is clamped to the ground and the ellipsoidal heights are
-/// given in the descriptions.
+/// so the placemarks are `absolute` at their EGM96 heights (what Google Earth's terrain is
+/// referred to): the sensor hangs at its height, the references and the residual lines sit
+/// where the LiDAR says. A pair without a height, and everything of a document whose heights
+/// rest on nothing (`vertical` unknown), is clamped to the ground instead. The ellipsoidal
+/// heights are in the descriptions.
 fn kml(doc: &CalibrationDocument) -> String {
     let s = &doc.sensor;
-    let c = |g: &Geodetic| format!("{:.9},{:.9},0", g.lon_deg, g.lat_deg);
+    let heights_known = !doc.vertical.as_ref().is_some_and(|v| v.is_unknown());
+    let geoid = crate::geodesy::GeoidModel::Egm96;
+    // (altitude mode, "lon,lat,alt") of a place; `has_height` false clamps it.
+    let at = |g: &Geodetic, has_height: bool| -> (&'static str, String) {
+        match geoid
+            .orthometric_m(g.lat_deg, g.lon_deg, g.h_m)
+            .filter(|_| has_height && heights_known)
+        {
+            Some(h) => (
+                "absolute",
+                format!("{:.9},{:.9},{h:.3}", g.lon_deg, g.lat_deg),
+            ),
+            None => (
+                "clampToGround",
+                format!("{:.9},{:.9},0", g.lon_deg, g.lat_deg),
+            ),
+        }
+    };
+    let line = |a: &Geodetic, b: &Geodetic, has_height: bool| {
+        let ((mode, from), (_, to)) = (at(a, has_height), at(b, has_height));
+        format!(
+            "<LineString><altitudeMode>{mode}</altitudeMode><coordinates>{from} {to}</coordinates></LineString>"
+        )
+    };
+    let point = |g: &Geodetic, has_height: bool| {
+        let (mode, c) = at(g, has_height);
+        format!("<Point><altitudeMode>{mode}</altitudeMode><coordinates>{c}</coordinates></Point>")
+    };
     let mut o = String::new();
     let _ = write!(
         o,
         "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<kml xmlns=\"http://www.opengis.net/kml/2.2\">\n<Document>\n\
          <name>tiepoint calibration</name>\n\
-         <description>{gen}, {model} model. Heights: WGS 84 ellipsoidal, in the descriptions; KML altitudes are relative to mean sea level, so the placemarks are clamped to the ground.</description>\n\
+         <description>{gen}, {model} model. {heights}</description>\n\
          <Style id=\"sensor\"><IconStyle><color>ff00ffff</color><scale>1.3</scale></IconStyle></Style>\n\
          <Style id=\"reference\"><IconStyle><color>ff00ff00</color></IconStyle></Style>\n\
          <Style id=\"outlier\"><IconStyle><color>ff0000ff</color></IconStyle></Style>\n\
          <Style id=\"residual\"><LineStyle><color>ff0080ff</color><width>2</width></LineStyle></Style>\n",
         gen = xml_escape(&doc.generator),
-        model = doc.model.as_str()
+        model = doc.model.as_str(),
+        heights = if heights_known {
+            "Altitudes: above mean sea level (EGM96), as Google Earth takes them; WGS 84 ellipsoidal heights in the descriptions. References without a height are clamped to the ground."
+        } else {
+            "The calibration's heights rest on nothing (no height was given), so every placemark is clamped to the ground."
+        }
     );
+    let sensor = s.position();
     let _ = write!(
         o,
-        "<Placemark><name>LiDAR</name><styleUrl>#sensor</styleUrl><description>h {:.3} m (ellipsoidal), heading {:.2} deg, roll {:.2} deg, pitch {:.2} deg</description>\
-         <Point><altitudeMode>clampToGround</altitudeMode><coordinates>{}</coordinates></Point></Placemark>\n\
-         <Placemark><name>heading</name><styleUrl>#residual</styleUrl><LineString><altitudeMode>clampToGround</altitudeMode><coordinates>{} {}</coordinates></LineString></Placemark>\n",
+        "<Placemark><name>LiDAR</name><styleUrl>#sensor</styleUrl><description>h {:.3} m (ellipsoidal), heading {:.2} deg, roll {:.2} deg, pitch {:.2} deg</description>{}</Placemark>\n\
+         <Placemark><name>heading</name><styleUrl>#residual</styleUrl>{}</Placemark>\n",
         s.h_m,
         s.heading_deg,
         s.roll_deg,
         s.pitch_deg,
-        c(&s.position()),
-        c(&s.position()),
-        c(&heading_tip(doc))
+        point(&sensor, true),
+        line(&sensor, &heading_tip(doc), true),
     );
     for p in &doc.pairs {
         let reference = Geodetic::lat_lon_h(p.lat_deg, p.lon_deg, p.h_m.unwrap_or(0.0));
@@ -731,21 +765,20 @@ fn kml(doc: &CalibrationDocument) -> String {
         });
         let _ = writeln!(
             o,
-            "<Placemark><name>{}</name><styleUrl>#{style}</styleUrl><description>{} ({}, {}); h {}; {res}</description><Point><altitudeMode>clampToGround</altitudeMode><coordinates>{}</coordinates></Point></Placemark>",
+            "<Placemark><name>{}</name><styleUrl>#{style}</styleUrl><description>{} ({}, {}); h {}; {res}</description>{}</Placemark>",
             xml_escape(&p.id),
             xml_escape(&p.label),
             p.source.as_str(),
             p.role.as_str(),
             p.h_m.map_or("-".into(), |h| format!("{h:.3} m")),
-            c(&reference)
+            point(&reference, p.h_m.is_some())
         );
         if let Some(l) = &p.lidar_m {
             let _ = writeln!(
                 o,
-                "<Placemark><name>{} residual</name><styleUrl>#residual</styleUrl><LineString><altitudeMode>clampToGround</altitudeMode><coordinates>{} {}</coordinates></LineString></Placemark>",
+                "<Placemark><name>{} residual</name><styleUrl>#residual</styleUrl>{}</Placemark>",
                 xml_escape(&p.id),
-                c(&reference),
-                c(&mapped(doc, l))
+                line(&reference, &mapped(doc, l), p.h_m.is_some())
             );
         }
     }

@@ -421,3 +421,24 @@ fn a_huge_lidar_coordinate_names_its_column_compactly() {
     .to_string();
     assert!(e.contains("1e308 m"), "{e}");
 }
+
+#[test]
+fn the_vertical_record_says_where_heights_come_from_and_is_checked() {
+    let v = document(Model::Rigid);
+    assert_eq!(v["vertical"]["source"], "pairs");
+    // A document of an older tiepoint has none and still reads.
+    let mut old = v.clone();
+    old.as_object_mut().unwrap().remove("vertical");
+    let doc = CalibrationDocument::from_json(&old.to_string(), "old.json").unwrap();
+    assert!(doc.vertical.is_none());
+    let mut bad = v.clone();
+    bad["vertical"]["source"] = "navd88".into();
+    let said = refused(&bad);
+    assert!(said.contains("vertical.source"), "{said}");
+    let mut bad = v.clone();
+    bad["vertical"]["geoid"] = "egm2008".into();
+    assert!(refused(&bad).contains("vertical.geoid"));
+    let mut bad = v;
+    bad["vertical"]["ground_orthometric_m"] = 1e9.into();
+    assert!(refused(&bad).contains("vertical.ground_orthometric_m"));
+}

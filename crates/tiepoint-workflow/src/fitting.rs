@@ -53,6 +53,12 @@ pub fn app_options(sensor: &crate::project::Sensor) -> CalibrateOptions {
     CalibrateOptions {
         heightless_as_check: true,
         sensor_height_m: sensor.sensor_height_m,
+        ground: sensor.ground_orthometric_m.map(|h_m| {
+            tiepoint_core::calibrate::GroundHeight::Orthometric {
+                h_m,
+                geoid: tiepoint_core::geodesy::GeoidModel::Egm96,
+            }
+        }),
         horizontal_scale: sensor.horizontal_scale,
         ..CalibrateOptions::new(sensor.model)
     }

@@ -37,6 +37,10 @@ pub struct Sensor {
     /// have no heights (map clicks).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor_height_m: Option<f64>,
+    /// The ground's height above sea level (EGM96) at the site, m: the height of pairs
+    /// without one (map clicks), so that the sensor's comes out above the ellipsoid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_orthometric_m: Option<f64>,
     /// The horizontal model fits a scale too.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub horizontal_scale: bool,
@@ -144,6 +148,7 @@ impl Project {
             clock_offset_us: 0.0,
             refined: None,
             sensor_height_m: None,
+            ground_orthometric_m: None,
             horizontal_scale: false,
         });
         p
@@ -245,6 +250,15 @@ impl Project {
                     s.name
                 ));
             }
+            if let Some(h) = s.ground_orthometric_m
+                && let Err(m) = check_ground_height(h)
+            {
+                s.ground_orthometric_m = None;
+                warnings.push(format!(
+                    "sensor `{}`: its ground height is refused ({m}); give it again",
+                    s.name
+                ));
+            }
         }
         // A hand-edited origin off the Earth: the project opens with the default origin.
         if let Some(o) = self.origin
@@ -317,6 +331,7 @@ fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> 
             clock_offset_us: 0.0,
             refined: None,
             sensor_height_m: None,
+            ground_orthometric_m: None,
             horizontal_scale: false,
         });
     }
@@ -502,6 +517,18 @@ impl Sensor {
             None | Some("pcap" | "pcapng") => LidarFrame::Velodyne,
             Some(_) => LidarFrame::Cloud,
         }
+    }
+}
+
+/// The ground's height above sea level as a fit takes it: the Dead Sea shore to the highest
+/// roads; beyond is a typing error (or feet).
+pub fn check_ground_height(h_m: f64) -> Result<f64, String> {
+    if h_m.is_finite() && (-500.0..=9000.0).contains(&h_m) {
+        Ok(h_m)
+    } else {
+        Err(format!(
+            "{h_m} m is not a height of the ground above sea level (−500 to 9000 m)"
+        ))
     }
 }
 

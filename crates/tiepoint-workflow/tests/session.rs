@@ -47,6 +47,7 @@ fn project(counts: &[usize]) -> Project {
             clock_offset_us: 0.0,
             refined: None,
             sensor_height_m: None,
+            ground_orthometric_m: None,
             horizontal_scale: false,
         });
     }

@@ -39,6 +39,20 @@ pub fn fit_ui(ui: &mut egui::Ui, session: &Session) {
                 "Sensor at {:.8}°, {:.8}°, h {:.3} m (ellipsoidal) · heading {:.2}°",
                 s.lat_deg, s.lon_deg, s.h_m, s.heading_deg
             ));
+            let above_sea = tiepoint_core::geodesy::GeoidModel::Egm96
+                .orthometric_m(s.lat_deg, s.lon_deg, s.h_m)
+                .map_or(String::new(), |h| {
+                    format!(" · sensor {h:.2} m above sea level (EGM96)")
+                });
+            ui.label(format!(
+                "Heights from {}{above_sea}",
+                cal.heights_sentence()
+            ))
+            .on_hover_text(
+                "Where the fit's heights come from. Map clicks have none: give the ground's \
+                     height above sea level (and, for the horizontal model, the sensor's height \
+                     above the ground) so that the sensor and every exported height sit right.",
+            );
             let k = cal.transform.condition_number;
             let condition = if !k.is_finite() {
                 "condition infinite".to_string()

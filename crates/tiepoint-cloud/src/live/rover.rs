@@ -32,6 +32,11 @@ pub struct RoverFix {
     pub lon_deg: f64,
     /// Ellipsoidal height (altitude above the geoid + geoid separation), when both are given.
     pub h_m: Option<f64>,
+    /// The altitude above the geoid ("mean sea level") as the receiver sent it, m.
+    pub altitude_msl_m: Option<f64>,
+    /// The receiver's geoid separation, m. Exactly 0 from receivers that have no geoid: their
+    /// altitude is then either ellipsoidal already or above sea level with nothing to add.
+    pub geoid_separation_m: Option<f64>,
     /// GGA fix quality (see [`quality_name`]).
     pub quality: u8,
     /// Satellites in use.
@@ -85,6 +90,11 @@ pub struct SurveyPoint {
     pub lon_deg: f64,
     /// Averaged ellipsoidal height, m; `None` without heights.
     pub h_m: Option<f64>,
+    /// Averaged altitude above the geoid as the receiver sent it, m (for a receiver that gives
+    /// no geoid separation: the app adds its own geoid's).
+    pub altitude_msl_m: Option<f64>,
+    /// Some fix reported a geoid separation of exactly 0 m (see [`RoverFix`]).
+    pub separation_zero: bool,
     /// Fixes averaged.
     pub fixes: usize,
     /// Spread of the averaged fixes (1 σ), or the receiver's σ when larger, metres.
@@ -314,6 +324,8 @@ fn read_loop(
                         .altitude_msl_m
                         .zip(g.geoid_separation_m)
                         .map(|(a, n)| a + n),
+                    altitude_msl_m: g.altitude_msl_m,
+                    geoid_separation_m: g.geoid_separation_m,
                     quality: g.quality,
                     satellites: g.satellites,
                     hdop: g.hdop,
@@ -362,6 +374,8 @@ fn average(
     let lon = mean(&|f| f.lon_deg);
     let heights: Vec<f64> = a.fixes.iter().filter_map(|f| f.h_m).collect();
     let h = (heights.len() == n).then(|| heights.iter().sum::<f64>() / n as f64);
+    let altitudes: Vec<f64> = a.fixes.iter().filter_map(|f| f.altitude_msl_m).collect();
+    let altitude = (altitudes.len() == n).then(|| altitudes.iter().sum::<f64>() / n as f64);
     let m_per_deg_lat = R_M * std::f64::consts::PI / 180.0;
     let m_per_deg_lon = m_per_deg_lat * lat.to_radians().cos();
     let spread_h = (a
@@ -381,6 +395,8 @@ fn average(
         lat_deg: lat,
         lon_deg: lon,
         h_m: h,
+        altitude_msl_m: altitude,
+        separation_zero: a.fixes.iter().any(|f| f.geoid_separation_m == Some(0.0)),
         fixes: n,
         sigma_h_m: spread_h.max(receiver_sigma.0.unwrap_or(0.0)),
         sigma_v_m: match (spread_v, receiver_sigma.1) {

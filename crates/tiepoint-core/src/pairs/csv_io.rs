@@ -1,6 +1,9 @@
 //! PAIRS.csv: header `id,label,x,y,z,lat,lon,h,source,enabled`, optional
-//! `sigma_h,sigma_v,role`; columns in any order, `#` starts a comment line. `x,y,z` empty:
-//! a surveyed point whose LiDAR half is not picked yet (it is listed, not fitted).
+//! `sigma_h,sigma_v,role,height_ref`; columns in any order, `#` starts a comment line. `x,y,z`
+//! empty: a surveyed point whose LiDAR half is not picked yet (it is listed, not fitted).
+//! `height_ref` says what `h` is above: `ellipsoidal` (WGS 84, the default) or `egm96` (above
+//! sea level, as many surveys deliver it); egm96 heights are read as ellipsoidal ones through
+//! the bundled geoid, and written back ellipsoidal.
 
 use std::collections::HashMap;
 use std::io::{Read, Write};
@@ -222,6 +225,20 @@ fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), Pa
             };
             line_err(line, format!("column `{column}`: {message}"))
         })?;
+        let h_m = match field("height_ref").trim().to_ascii_lowercase().as_str() {
+            "" | "ellipsoidal" | "wgs84" | "ellipsoid" => h_m,
+            reference => {
+                let geoid = crate::geodesy::GeoidModel::parse(reference).map_err(|message| {
+                    line_err(
+                        line,
+                        format!(
+                            "column `height_ref` must be ellipsoidal or egm96, found `{reference}` ({message})"
+                        ),
+                    )
+                })?;
+                h_m.and_then(|h| geoid.ellipsoidal_m(lat_deg, lon_deg, h))
+            }
+        };
         let sigma = |name: &str| -> Result<Option<f64>, PairsCsvError> {
             match optional_number(name)? {
                 Some(s) if s <= 0.0 => Err(line_err(
@@ -377,6 +394,29 @@ mod tests {
 
     fn err(text: &str) -> String {
         read_pairs_csv_str(text, "p.csv").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn heights_above_sea_level_are_read_through_the_geoid() {
+        let text = "id,label,x,y,z,lat,lon,h,source,enabled,height_ref\n\
+            A,pole,1,2,3,39.5296,-119.8138,1393.9,gnss,true,egm96\n\
+            B,pole,1,2,3,39.5296,-119.8138,1370.2,gnss,true,ellipsoidal\n\
+            C,pole,1,2,3,39.5296,-119.8138,1370.2,gnss,true,\n\
+            D,corner,1,2,3,39.5296,-119.8138,,map,true,EGM96\n";
+        let pairs = read_pairs_csv_str(text, "survey.csv").unwrap();
+        let n = crate::geodesy::GeoidModel::Egm96
+            .undulation_m(39.5296, -119.8138)
+            .unwrap();
+        assert!((pairs[0].h_m.unwrap() - (1393.9 + n)).abs() < 1e-9);
+        assert_eq!(pairs[1].h_m, Some(1370.2));
+        assert_eq!(pairs[2].h_m, Some(1370.2));
+        assert_eq!(pairs[3].h_m, None);
+        let bad = err("id,label,x,y,z,lat,lon,h,source,enabled,height_ref\n\
+            A,pole,1,2,3,39.5,-119.8,1393.9,gnss,true,navd88\n");
+        assert!(
+            bad.contains("line 2") && bad.contains("height_ref"),
+            "{bad}"
+        );
     }
 
     #[test]
