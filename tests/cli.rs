@@ -294,6 +294,27 @@ fn horizontal_model_with_origin_and_sensor_height() {
         "{table}"
     );
 
+    // A coast where the ground is below the ellipsoid: a negative height is a number.
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &path,
+        "--model",
+        "horizontal",
+        "--sensor-height",
+        "2.8",
+        "--ground-ellipsoidal",
+        "-28.5",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
+    assert!(
+        (doc.sensor.h_m - (-28.5 + 2.8)).abs() < 1e-6,
+        "{}",
+        doc.sensor.h_m
+    );
+
     // No vertical information at all: said in the document and loudly on the terminal.
     let out = tiepoint(&[
         "fit",
@@ -803,4 +824,110 @@ fn height_converts_through_the_geoid_both_ways() {
             text(&out.stderr)
         );
     }
+}
+
+/// Issue 18's map-only job on real data: Autzen's orthophoto pairs (no heights), a 6 m pole,
+/// and an elevation layer made from the cloud's real LiDAR ground
+/// (scripts/make_autzen_elevation.py): the sensor's height comes out within 1 m of the truth.
+#[test]
+fn a_map_only_fit_takes_the_ground_under_the_sensor_from_an_elevation_layer() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures.join("autzen_sensor/truth.json")).unwrap(),
+    )
+    .unwrap();
+    let mut body = String::from("id,label,x,y,z,lat,lon,h,source,enabled\n");
+    for (k, f) in truth["pairing_features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let l = &f["lidar"];
+        body += &format!(
+            "F{k},feature,{},{},{},{},{},,map,true\n",
+            l[0], l[1], l[2], f["lat_deg"], f["lon_deg"]
+        );
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let pairs = write(dir.path(), "map_pairs.csv", &body);
+    let layer = fixtures.join("autzen_elevation");
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &pairs,
+        "--model",
+        "horizontal",
+        "--sensor-height",
+        "6",
+        "--elevation",
+        layer.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("the ground under the sensor"),
+        "{}",
+        text(&out.stderr)
+    );
+    let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
+    let truth_h = truth["sensor"]["h_m"].as_f64().unwrap();
+    println!(
+        "elevation layer: sensor h {:.3} m, truth {truth_h:.3} m",
+        doc.sensor.h_m
+    );
+    assert!(
+        (doc.sensor.h_m - truth_h).abs() < 1.0,
+        "sensor h {} m, truth {truth_h} m",
+        doc.sensor.h_m
+    );
+    let v = doc.vertical.as_ref().unwrap();
+    assert_eq!(
+        (v.source.as_str(), v.geoid.as_deref()),
+        ("ground", Some("egm96"))
+    );
+    // `height` reads the same layer at a place; outside it, a sentence.
+    let base = &truth["pole_base"];
+    let lat = base["lat_deg"].as_f64().unwrap().to_string();
+    let lon = base["lon_deg"].as_f64().unwrap().to_string();
+    let out = tiepoint(&[
+        "height",
+        &lat,
+        &lon,
+        "--elevation",
+        layer.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let h = v["ellipsoidal_m"].as_f64().unwrap();
+    assert!((h - base["h_m"].as_f64().unwrap()).abs() < 0.05, "{v}");
+    let out = tiepoint(&[
+        "height",
+        "45",
+        "-123",
+        "--elevation",
+        layer.to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success() && text(&out.stderr).contains("does not cover"),
+        "{}",
+        text(&out.stderr)
+    );
+    // A fit whose sensor stands outside the layer says so instead of guessing.
+    let out = tiepoint(&[
+        "fit",
+        "--pairs",
+        &pairs,
+        "--model",
+        "horizontal",
+        "--sensor-height",
+        "6",
+        "--elevation",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success(),
+        "an empty folder is no elevation layer"
+    );
 }

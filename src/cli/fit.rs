@@ -17,6 +17,7 @@ use tiepoint_core::pairs::{Pair, read_pairs_csv_with_lines};
 use super::{GENERATOR, parse_origin, write_output};
 
 #[derive(Args, Debug)]
+#[command(allow_negative_numbers = true)]
 pub struct FitArgs {
     /// Reference pairs: CSV with header id,label,x,y,z,lat,lon,h,source,enabled
     /// [,sigma_h,sigma_v,role].
@@ -33,14 +34,23 @@ pub struct FitArgs {
     #[arg(long, value_name = "M")]
     pub sensor_height: Option<f64>,
     /// The ground's height above sea level (the EGM96 geoid: a map, a benchmark, an
-    /// elevation model), m: the heights of pairs without one (map clicks) and, with
-    /// --sensor-height, the sensor's.
+    /// elevation model), m, when no fit pair has a height (map clicks): the frame's height
+    /// and, with --sensor-height, the sensor's. Pairs with heights take precedence.
     #[arg(long, value_name = "H", conflicts_with_all = ["origin", "ground_ellipsoidal"])]
     pub ground_orthometric: Option<f64>,
-    /// The ground's height above the WGS 84 ellipsoid (a GNSS receiver's), m; as
-    /// --ground-orthometric.
+    /// The ground's height above the WGS 84 ellipsoid (a GNSS receiver's), m, when no fit
+    /// pair has a height; as --ground-orthometric.
     #[arg(long, value_name = "H", conflicts_with = "origin")]
     pub ground_ellipsoidal: Option<f64>,
+    /// Horizontal model: read the ground under the sensor from an elevation layer (a folder
+    /// of z/x/y PNG tiles, an .mbtiles file or a URL template) instead of typing it: the
+    /// pairs place the sensor in plan, the layer gives the ground there, --sensor-height the
+    /// rest.
+    #[arg(long, value_name = "TILES", conflicts_with_all = ["origin", "ground_orthometric", "ground_ellipsoidal"], requires = "sensor_height")]
+    pub elevation: Option<String>,
+    /// How the elevation tiles hold heights: terrarium or terrain-rgb.
+    #[arg(long, default_value = "terrarium", value_parser = tiepoint_tiles::ElevationEncoding::parse)]
+    pub elevation_encoding: tiepoint_tiles::ElevationEncoding,
     /// The geoid of --ground-orthometric: egm96 (bundled).
     #[arg(long, default_value = "egm96", value_parser = GeoidModel::parse)]
     pub geoid: GeoidModel,
@@ -108,7 +118,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
         (None, None) => None,
     };
-    let options = CalibrateOptions {
+    let mut options = CalibrateOptions {
         model: args.model,
         origin: args.origin,
         ground,
@@ -117,6 +127,27 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         // A pipeline must not demote fit pairs silently: missing heights stay an error.
         heightless_as_check: false,
     };
+    if let Some(text) = &args.elevation {
+        let layer = tiepoint_tiles::ElevationSource {
+            source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
+                .map_err(anyhow::Error::msg)?,
+            encoding: args.elevation_encoding,
+            sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
+        };
+        let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
+            .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
+        let found =
+            tiepoint_workflow::elevation::ground_under_sensor(&pairs, &options, &sampler, text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+        eprintln!(
+            "tiepoint: the ground under the sensor ({:.6}°, {:.6}°) is {:.2} m above sea level in {text} (zoom {})",
+            found.lat_deg,
+            found.lon_deg,
+            found.orthometric_m,
+            sampler.zoom()
+        );
+        options.ground = Some(found.ground());
+    }
     let mut progress =
         super::progress::TerminalProgress::new(format!("fitting {}", args.pairs.display()));
     let calibration = calibrate_with_progress(&pairs, &options, &mut |done, total| {
@@ -124,6 +155,11 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     })
     .map_err(|e| calibrate_error(&args.pairs, &pairs, &lines, e))?;
     drop(progress);
+    if options.ground.is_some() && calibration.vertical.source == VerticalSource::Pairs {
+        eprintln!(
+            "tiepoint: note: the fit pairs have heights, so the ground's height given is not used (it applies when no fit pair has one)"
+        );
+    }
     let frame = match args.lidar_frame {
         LidarFrameArg::Velodyne => LidarFrame::Velodyne,
         LidarFrameArg::Ros => LidarFrame::Ros,

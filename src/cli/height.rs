@@ -7,7 +7,7 @@ use tiepoint_core::geodesy::{GeoidModel, check_lat_lon_h};
 
 #[derive(Args, Debug)]
 #[command(allow_negative_numbers = true)]
-#[command(group(clap::ArgGroup::new("given").required(true).args(["orthometric", "ellipsoidal"])))]
+#[command(group(clap::ArgGroup::new("given").required(true).args(["orthometric", "ellipsoidal", "elevation"])))]
 pub struct HeightArgs {
     /// Latitude, decimal degrees (north positive).
     #[arg(value_parser = parse_number)]
@@ -21,6 +21,13 @@ pub struct HeightArgs {
     /// The height above the WGS 84 ellipsoid (what GNSS receivers compute), m.
     #[arg(long, value_parser = parse_number, value_name = "H")]
     pub ellipsoidal: Option<f64>,
+    /// The ground's height from an elevation layer (a folder of z/x/y PNG tiles, an .mbtiles
+    /// file or a URL template) instead of a typed one.
+    #[arg(long, value_name = "TILES")]
+    pub elevation: Option<String>,
+    /// How the elevation tiles hold heights: terrarium or terrain-rgb.
+    #[arg(long, default_value = "terrarium", value_parser = tiepoint_tiles::ElevationEncoding::parse)]
+    pub elevation_encoding: tiepoint_tiles::ElevationEncoding,
     /// The geoid model: egm96 (bundled).
     #[arg(long, default_value = "egm96", value_parser = GeoidModel::parse)]
     pub geoid: GeoidModel,
@@ -52,8 +59,12 @@ struct Heights {
 }
 
 pub fn run(args: &HeightArgs) -> anyhow::Result<()> {
-    let given = args.orthometric.or(args.ellipsoidal).unwrap_or(0.0);
-    if let Err(message) = check_lat_lon_h(args.lat, args.lon, Some(given)) {
+    if let Some(h) = args.orthometric.or(args.ellipsoidal)
+        && !(-1000.0..=10_000.0).contains(&h)
+    {
+        bail!("{h} m is not a height on the Earth (−1000 to 10000 m)");
+    }
+    if let Err(message) = check_lat_lon_h(args.lat, args.lon, None) {
         let order = if message.contains("swapped") {
             ""
         } else {
@@ -61,6 +72,10 @@ pub fn run(args: &HeightArgs) -> anyhow::Result<()> {
         };
         bail!("{message}{order}");
     }
+    let from_layer = match &args.elevation {
+        Some(text) => Some(ground_from_layer(text, args)?),
+        None => None,
+    };
     let Some(n) = args.geoid.undulation_m(args.lat, args.lon) else {
         bail!(
             "no geoid height at {}, {}: the latitude must be within ±90°",
@@ -68,10 +83,10 @@ pub fn run(args: &HeightArgs) -> anyhow::Result<()> {
             args.lon
         );
     };
-    let (ellipsoidal_m, orthometric_m) = match (args.orthometric, args.ellipsoidal) {
+    let (ellipsoidal_m, orthometric_m) = match (args.orthometric.or(from_layer), args.ellipsoidal) {
         (Some(h), _) => (h + n, h),
         (None, Some(h)) => (h, h - n),
-        (None, None) => bail!("give --orthometric H or --ellipsoidal H"),
+        (None, None) => bail!("give --orthometric H, --ellipsoidal H or --elevation TILES"),
     };
     let r = Heights {
         lat_deg: args.lat,
@@ -100,4 +115,26 @@ pub fn run(args: &HeightArgs) -> anyhow::Result<()> {
         r.undulation_m
     );
     Ok(())
+}
+
+/// The layer's height above sea level at the place (its most detailed zoom).
+fn ground_from_layer(text: &str, args: &HeightArgs) -> anyhow::Result<f64> {
+    let layer = tiepoint_tiles::ElevationSource {
+        source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
+            .map_err(anyhow::Error::msg)?,
+        encoding: args.elevation_encoding,
+        sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
+    };
+    let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
+        .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
+    match sampler.height_at(args.lat, args.lon) {
+        Ok(Some(h)) => Ok(h),
+        Ok(None) => bail!(
+            "{text} has no height at {}, {} (zoom {}): the layer does not cover that place",
+            args.lat,
+            args.lon,
+            sampler.zoom()
+        ),
+        Err(e) => bail!("{text}: {e}"),
+    }
 }

@@ -9,6 +9,17 @@ use tiepoint_core::pairs::Pair;
 
 use super::{App, Ask, Layout};
 
+/// A change to one of a sensor's vertical settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum VerticalEdit {
+    /// The LiDAR's height above the ground, m (the horizontal model's vertical).
+    SensorHeight(Option<f64>),
+    /// The ground's height above sea level (EGM96), m.
+    Ground(Option<f64>),
+    /// The horizontal model fits a scale.
+    Scale(bool),
+}
+
 /// One thing to do.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Command {
@@ -66,13 +77,9 @@ pub enum Command {
     OpenSourceDialog,
     /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
     SetActive(usize),
-    /// The active sensor's vertical and horizontal-model settings: its height above the
-    /// ground, the ground's height above sea level, whether to fit a scale.
-    SetHorizontal {
-        sensor_height_m: Option<f64>,
-        ground_orthometric_m: Option<f64>,
-        scale: bool,
-    },
+    /// One of the active sensor's vertical and horizontal-model settings (one each, so two
+    /// edits in one frame do not undo each other).
+    SetVertical(VerticalEdit),
     /// Fit the active sensor with this model.
     SetModel(tiepoint_core::fit::Model),
 }
@@ -194,17 +201,20 @@ impl App {
                 self.load_sensor(ctx);
                 self.fit_arrived();
             }
-            Command::SetHorizontal {
-                sensor_height_m,
-                ground_orthometric_m,
-                scale,
-            } => {
+            Command::SetVertical(change) => {
                 let active = self.session.active();
-                self.session.edit("sensor height", |p| {
+                let what = match change {
+                    VerticalEdit::SensorHeight(_) => "sensor height",
+                    VerticalEdit::Ground(_) => "ground height",
+                    VerticalEdit::Scale(_) => "fit a scale",
+                };
+                self.session.edit(what, |p| {
                     if let Some(s) = p.sensors.get_mut(active) {
-                        s.sensor_height_m = sensor_height_m;
-                        s.ground_orthometric_m = ground_orthometric_m;
-                        s.horizontal_scale = scale;
+                        match change {
+                            VerticalEdit::SensorHeight(h) => s.sensor_height_m = h,
+                            VerticalEdit::Ground(g) => s.ground_orthometric_m = g,
+                            VerticalEdit::Scale(on) => s.horizontal_scale = on,
+                        }
                     }
                 });
             }

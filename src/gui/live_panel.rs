@@ -419,13 +419,14 @@ impl App {
                 .map(|k| format!("R{k}"))
                 .find(|id| !self.session.project().survey.iter().any(|s| &s.id == id))
                 .unwrap_or_default();
+            let (rover_h, from_geoid) = rover_height(p.h_m, p.altitude_msl_m, p.lat_deg, p.lon_deg);
             let point = Pair {
                 id: id.clone(),
                 label: "rover point".into(),
                 point_in_lidar: None,
                 lat_deg: p.lat_deg,
                 lon_deg: p.lon_deg,
-                h_m: rover_height(p.h_m, p.altitude_msl_m, p.lat_deg, p.lon_deg).0,
+                h_m: rover_h,
                 held_h_m: None,
                 source: Source::Gnss,
                 sigma_h_m: Some(p.sigma_h_m),
@@ -435,10 +436,15 @@ impl App {
             };
             self.edit(&format!("record {id}"), |d| d.survey.push(point));
             let recorded = format!(
-                "{id} recorded from {} fixes (σ {:.3} m, {} rejected){}",
+                "{id} recorded from {} fixes (σ {:.3} m, {} rejected){}{}",
                 p.fixes,
                 p.sigma_h_m,
                 p.rejected,
+                if from_geoid {
+                    "; its height is the receiver's altitude above sea level + EGM96, as it gives no geoid separation"
+                } else {
+                    ""
+                },
                 if p.separation_zero {
                     format!(". {}", separation_zero_sentence(p.lat_deg, p.lon_deg))
                 } else {

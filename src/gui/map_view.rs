@@ -1146,90 +1146,14 @@ fn texture_bytes(t: &egui::TextureHandle) -> usize {
     w * h * 4
 }
 
-/// The source the user typed, or why it cannot be one (the map keeps its current source):
-/// a URL template needs {z}, {x} and {y}; a file must be an `.mbtiles` file that exists; a
-/// folder must exist.
+/// The source the user typed, or why it cannot be one (the map keeps its current source).
 pub fn source_from_text(text: &str) -> Result<TileSource, String> {
-    let text = text.trim();
-    if is_url(text) {
-        let has = |k: &str| text.contains(k);
-        if !(has("{z}") && has("{x}") && (has("{y}") || has("{-y}"))) {
-            return Err(format!(
-                "{text}: a tile URL needs {{z}}, {{x}} and {{y}} (or {{-y}}) in it, e.g. https://tiles.example.org/{{z}}/{{x}}/{{y}}.png."
-            ));
-        }
-        return Ok(custom_source(text));
-    }
-    let path = std::path::Path::new(text);
-    if path.is_dir() {
-        return Ok(custom_source(text));
-    }
-    if path.is_file() {
-        return if text.to_ascii_lowercase().ends_with(".mbtiles") {
-            // A renamed or damaged file is refused here, before the map lets go of its source.
-            tiepoint_tiles::readers::MbtilesReader::open(path)
-                .map(|_| custom_source(text))
-                .map_err(|e| format!("{e}."))
-        } else {
-            Err(format!(
-                "{text} is a file, but not an .mbtiles file: a basemap is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL."
-            ))
-        };
-    }
-    Err(format!(
-        "{text}: no such file or folder (a basemap is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL)."
-    ))
+    TileSource::from_text(text, "a basemap")
 }
 
-/// Whether `text` is an http(s) URL (any case, as typed).
-fn is_url(text: &str) -> bool {
-    let lower = text.get(..8).unwrap_or(text).to_ascii_lowercase();
-    lower.starts_with("http://") || lower.starts_with("https://")
-}
-
-/// A source from what the user typed or dropped: a URL template, an .mbtiles file or a
-/// folder of tiles.
+/// A source from what the user typed or dropped (see [`TileSource::custom`]).
 pub fn custom_source(text: &str) -> TileSource {
-    let name = text
-        .rsplit(['/', '\\'])
-        .find(|p| !p.is_empty())
-        .unwrap_or(text)
-        .to_string();
-    if is_url(text) {
-        TileSource::Xyz {
-            name: text.split('/').nth(2).unwrap_or("tile server").to_string(),
-            template: text.to_string(),
-            subdomains: if text.contains("{s}") {
-                vec!["a".into(), "b".into(), "c".into()]
-            } else {
-                Vec::new()
-            },
-            tms: false,
-            min_zoom: 0,
-            max_zoom: 19,
-            attribution: format!("Tiles: {}", text.split('/').nth(2).unwrap_or(text)),
-            terms: None,
-            bounds: None,
-        }
-    } else if text.to_ascii_lowercase().ends_with(".mbtiles") {
-        TileSource::Mbtiles {
-            name,
-            path: text.into(),
-        }
-    } else {
-        // gdal2tiles writes TMS rows and says so in a `tilemapresource.xml` beside them.
-        let tms = std::path::Path::new(text)
-            .join("tilemapresource.xml")
-            .is_file();
-        TileSource::Folder {
-            name,
-            path: text.into(),
-            tms,
-            min_zoom: 0,
-            max_zoom: 22,
-            attribution: String::new(),
-        }
-    }
+    TileSource::custom(text)
 }
 
 /// Breaks a long sentence into lines of about `width` characters.

@@ -6,7 +6,7 @@
 use eframe::egui::{self, Color32};
 use tiepoint_core::fit::Model;
 
-use super::commands::Command;
+use super::commands::{Command, VerticalEdit};
 use super::{App, panels};
 use tiepoint_workflow::jobs::Job;
 
@@ -178,10 +178,10 @@ impl App {
     }
 
     /// Selects pair `i` and centres both views on it.
-    /// The vertical of pairs without heights (map clicks) and the horizontal model's own
-    /// settings: the sensor's height above the ground (the horizontal model's vertical), the
-    /// ground's height above sea level (EGM96; any model's pairs without heights), and
-    /// whether to fit a scale. Always shown, so the panel below does not move.
+    /// The vertical of a fit whose pairs have no heights (map clicks) and the horizontal
+    /// model's own settings: the sensor's height above the ground (the horizontal model's
+    /// vertical), the ground's height above sea level (EGM96; used when no fit pair has a
+    /// height), and whether to fit a scale. Always shown, so the panel below does not move.
     fn horizontal_options_ui(&mut self, ui: &mut egui::Ui) {
         let active = self.session.active();
         let Some(sensor) = self.project().sensors.get(active) else {
@@ -193,13 +193,6 @@ impl App {
             sensor.horizontal_scale,
         );
         let horizontal = sensor.model == Model::Horizontal;
-        let set = |commands: &mut Vec<Command>, h, g, scale| {
-            commands.push(Command::SetHorizontal {
-                sensor_height_m: h,
-                ground_orthometric_m: g,
-                scale,
-            })
-        };
         ui.add_enabled_ui(horizontal, |ui| {
             ui.horizontal(|ui| {
                 ui.label("Height above ground:");
@@ -214,9 +207,9 @@ impl App {
                      vertical when no pair has a height (map clicks)",
                 );
                 match typed {
-                    Some(Ok(h)) if h != height_now => {
-                        set(&mut self.commands, h, ground_now, scale_now)
-                    }
+                    Some(Ok(h)) if h != height_now => self
+                        .commands
+                        .push(Command::SetVertical(VerticalEdit::SensorHeight(h))),
                     Some(Err(e)) => self.status = Some(Err(format!("Sensor height: {e}."))),
                     _ => {}
                 }
@@ -227,7 +220,8 @@ impl App {
                     .on_hover_text("Also fit a scale (a basemap whose scale is off)")
                     .changed()
                 {
-                    set(&mut self.commands, height_now, ground_now, scale);
+                    self.commands
+                        .push(Command::SetVertical(VerticalEdit::Scale(scale)));
                 }
             });
         })
@@ -245,12 +239,15 @@ impl App {
                 "ground height above sea level",
                 tiepoint_workflow::project::check_ground_height,
                 "The ground's height above sea level at the site (a map's spot height, a \
-                 benchmark, an elevation model): the height of pairs without one, turned \
-                 into an ellipsoidal height through the EGM96 geoid. Without it, heights \
-                 are relative to 0 m and wrong by the site's height.",
+                 benchmark, an elevation model), turned into an ellipsoidal height through \
+                 the EGM96 geoid: the fit's height when no fit pair has one (map clicks). \
+                 Without it such a fit's heights are relative to 0 m and wrong by the site's \
+                 height. Pairs with heights take precedence.",
             );
             match typed {
-                Some(Ok(g)) if g != ground_now => set(&mut self.commands, height_now, g, scale_now),
+                Some(Ok(g)) if g != ground_now => self
+                    .commands
+                    .push(Command::SetVertical(VerticalEdit::Ground(g))),
                 Some(Err(e)) => self.status = Some(Err(format!("Ground height: {e}."))),
                 _ => {}
             }

@@ -1030,19 +1030,10 @@ fn centroid_origin<'a>(
     warnings: &mut Vec<FitWarning>,
 ) -> Geodetic {
     let heights: Vec<f64> = pairs.clone().filter_map(|p| p.h_m).collect();
-    let ground_h = ground.and_then(|g| {
-        let n = pairs.clone().count().max(1) as f64;
-        let lat = pairs.clone().map(|p| p.lat_deg).sum::<f64>() / n;
-        let lon = pairs.clone().map(|p| p.lon_deg).sum::<f64>() / n;
-        g.ellipsoidal_at(lat, lon)
-    });
-    let fallback_h = match (heights.is_empty(), ground_h) {
-        (false, _) => heights.iter().sum::<f64>() / heights.len() as f64,
-        (true, Some(h)) => h,
-        (true, None) => {
-            warnings.push(FitWarning::NoHeightsNoOrigin);
-            0.0
-        }
+    let fallback_h = if heights.is_empty() {
+        0.0
+    } else {
+        heights.iter().sum::<f64>() / heights.len() as f64
     };
     let (mut sum, mut n) = (Vector3::zeros(), 0.0);
     for p in pairs {
@@ -1052,6 +1043,13 @@ fn centroid_origin<'a>(
     let mut origin = Geodetic::from_ecef(&(sum / n));
     // The chord centroid sits a few millimetres below the surface; keep the mean height.
     origin.h_m = fallback_h;
+    if heights.is_empty() {
+        // No pair has a height: the ground's, read at the origin itself (the geoid there).
+        match ground.and_then(|g| g.ellipsoidal_at(origin.lat_deg, origin.lon_deg)) {
+            Some(h) => origin.h_m = h,
+            None => warnings.push(FitWarning::NoHeightsNoOrigin),
+        }
+    }
     origin
 }
 

@@ -121,6 +121,18 @@ pub struct VerticalRecord {
     pub sensor_height_m: Option<f64>,
 }
 
+impl CalibrationDocument {
+    /// Whether the document's heights rest on something: its `vertical` says so; a document
+    /// of an older tiepoint (none) only when some pair has a height (a fit without any, and
+    /// without an origin, put the site at h = 0 m).
+    pub fn heights_known(&self) -> bool {
+        match &self.vertical {
+            Some(v) => !v.is_unknown(),
+            None => self.pairs.iter().any(|p| p.h_m.is_some()),
+        }
+    }
+}
+
 impl VerticalRecord {
     /// The record of a fit's [`Vertical`].
     pub fn of(v: &Vertical) -> Self {

@@ -694,7 +694,7 @@ fn xml_escape(s: &str) -> String {
 /// heights are in the descriptions.
 fn kml(doc: &CalibrationDocument) -> String {
     let s = &doc.sensor;
-    let heights_known = !doc.vertical.as_ref().is_some_and(|v| v.is_unknown());
+    let heights_known = doc.heights_known();
     let geoid = crate::geodesy::GeoidModel::Egm96;
     // (altitude mode, "lon,lat,alt") of a place; `has_height` false clamps it.
     let at = |g: &Geodetic, has_height: bool| -> (&'static str, String) {

@@ -9,6 +9,7 @@
 //! - [`source`]: where tiles come from.
 //! - [`readers`]: reading one tile from a server, a folder or an MBTiles file.
 //! - [`coverage`]: what a source covers, and which of its tiles a view asks for.
+//! - [`elevation`]: elevation tiles (Terrarium, Terrain-RGB): the ground's height at a place.
 //! - [`cache`]: the persistent disk cache and its trimming.
 //! - [`loader`]: background fetching and decoding.
 //! - [`view`]: the map camera (zoom, centre, scale bar).
@@ -17,6 +18,7 @@
 
 pub mod cache;
 pub mod coverage;
+pub mod elevation;
 pub mod loader;
 pub mod readers;
 pub mod source;
@@ -24,6 +26,7 @@ pub mod view;
 
 pub use cache::{DiskCache, TrimReport, trim};
 pub use coverage::{Bounds, Coverage, TilePlan, plan, request_budget};
+pub use elevation::{ElevationEncoding, ElevationSampler, ElevationSource};
 pub use loader::{LoaderOptions, TileImage, TileLoader, TileState};
 pub use readers::{TileError, TileReader, open_reader, user_agent};
 pub use source::TileSource;

@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod clock_offset;
+pub mod elevation;
 pub mod exports;
 pub mod fitting;
 pub mod jobs;

@@ -129,6 +129,7 @@ fn corrected(
     t: &Vector3<f64>,
     source: &CalibrationDocument,
     provenance: Refinement,
+    target_vertical: &Option<tiepoint_core::calibration::VerticalRecord>,
 ) -> CalibrationDocument {
     let mut corr = Matrix4::identity();
     corr.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
@@ -139,6 +140,8 @@ fn corrected(
         &(ecef_from_enu * corr * enu_from_ecef * source.ecef_from_lidar_matrix()),
     );
     document.refinement = Some(provenance);
+    // ICP puts the sensor where the target's cloud is: its heights are now the target's.
+    document.vertical = target_vertical.clone();
     document
 }
 
@@ -189,6 +192,7 @@ pub fn refine(
             icp: Some(report.clone()),
             ..provenance(ICP_METHOD, target, source)
         },
+        &target.vertical,
     );
     document.warnings.push(format!(
         "refined by ICP against another sensor ({:.3} m → {:.3} m RMS, {:.0} % inliers); the pair residuals are those of the pair fit",
@@ -278,6 +282,7 @@ pub fn refine_key_points(
             rms_after_m: Some(after),
             ..provenance(KEY_POINT_METHOD, target, source)
         },
+        &target.vertical,
     );
     document.warnings.push(format!("refined on {matched} key points against another sensor ({before:.3} m → {after:.3} m RMS); the pair residuals are those of the pair fit"));
     Ok((document, matched, before, after))

@@ -39,8 +39,10 @@ pub fn fit_ui(ui: &mut egui::Ui, session: &Session) {
                 "Sensor at {:.8}°, {:.8}°, h {:.3} m (ellipsoidal) · heading {:.2}°",
                 s.lat_deg, s.lon_deg, s.h_m, s.heading_deg
             ));
+            let known = cal.vertical.source != tiepoint_core::calibrate::VerticalSource::Unknown;
             let above_sea = tiepoint_core::geodesy::GeoidModel::Egm96
                 .orthometric_m(s.lat_deg, s.lon_deg, s.h_m)
+                .filter(|_| known)
                 .map_or(String::new(), |h| {
                     format!(" · sensor {h:.2} m above sea level (EGM96)")
                 });

@@ -215,16 +215,8 @@ fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), Pa
         let lat_deg = number("lat")?;
         let lon_deg = number("lon")?;
         let h_m = optional_number("h")?;
-        crate::geodesy::check_lat_lon_h(lat_deg, lon_deg, h_m).map_err(|message| {
-            let column = if !(-90.0..=90.0).contains(&lat_deg) {
-                "lat"
-            } else if !(-180.0..=180.0).contains(&lon_deg) {
-                "lon"
-            } else {
-                "h"
-            };
-            line_err(line, format!("column `{column}`: {message}"))
-        })?;
+        // Above sea level: as ellipsoidal, before the range checks (a latitude off the Earth
+        // has no geoid and is refused below).
         let h_m = match field("height_ref").trim().to_ascii_lowercase().as_str() {
             "" | "ellipsoidal" | "wgs84" | "ellipsoid" => h_m,
             reference => {
@@ -236,9 +228,19 @@ fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), Pa
                         ),
                     )
                 })?;
-                h_m.and_then(|h| geoid.ellipsoidal_m(lat_deg, lon_deg, h))
+                h_m.map(|h| geoid.ellipsoidal_m(lat_deg, lon_deg, h).unwrap_or(h))
             }
         };
+        crate::geodesy::check_lat_lon_h(lat_deg, lon_deg, h_m).map_err(|message| {
+            let column = if !(-90.0..=90.0).contains(&lat_deg) {
+                "lat"
+            } else if !(-180.0..=180.0).contains(&lon_deg) {
+                "lon"
+            } else {
+                "h"
+            };
+            line_err(line, format!("column `{column}`: {message}"))
+        })?;
         let sigma = |name: &str| -> Result<Option<f64>, PairsCsvError> {
             match optional_number(name)? {
                 Some(s) if s <= 0.0 => Err(line_err(
