@@ -153,3 +153,53 @@ pub fn write_tiles(
     }
     Ok(names)
 }
+
+/// The site's elevation layer: `dir/{z}/{x}/{y}.png`, Terrarium-encoded (R·256 + G + B/256 −
+/// 32768 m) heights above sea level (EGM96) of the bare ground (roads, kerbs, sidewalks,
+/// grass; no buildings or furniture), one zoom, each pixel the ground's height at its centre
+/// — as a digital terrain model serves it. Returns the relative paths, in order.
+pub fn write_elevation(
+    frame: &LocalFrame,
+    half_extent_m: f64,
+    zoom: u8,
+    dir: &Path,
+) -> std::io::Result<Vec<String>> {
+    let geoid = tiepoint_core::geodesy::GeoidModel::Egm96;
+    let mut written = Vec::new();
+    for t in tiles_for(frame, half_extent_m, zoom) {
+        let mut img = image::RgbImage::new(TILE_SIZE_PX as u32, TILE_SIZE_PX as u32);
+        for (px, py, pixel) in img.enumerate_pixels_mut() {
+            let (lat, lon) = WorldPixel {
+                x: f64::from(t.x) * TILE_SIZE_PX + f64::from(px) + 0.5,
+                y: f64::from(t.y) * TILE_SIZE_PX + f64::from(py) + 0.5,
+                zoom: f64::from(zoom),
+            }
+            .to_lat_lon();
+            let enu = frame.forward(&Geodetic::lat_lon_h(lat, lon, frame.origin().h_m));
+            let (_, up) = crate::scene::ground_at(enu.x, enu.y);
+            let g = frame.reverse(&Vector3::new(enu.x, enu.y, up));
+            let h = geoid
+                .orthometric_m(g.lat_deg, g.lon_deg, g.h_m)
+                .unwrap_or(g.h_m);
+            let v = ((h + 32768.0) * 256.0).round().clamp(0.0, 16_777_215.0) as u32;
+            *pixel = image::Rgb([(v >> 16) as u8, (v >> 8) as u8, v as u8]);
+        }
+        let rel = format!("{}/{}/{}.png", t.z, t.x, t.y);
+        let path = dir.join(&rel);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        let mut bytes = Vec::new();
+        image::ImageEncoder::write_image(
+            image::codecs::png::PngEncoder::new(&mut bytes),
+            img.as_raw(),
+            img.width(),
+            img.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(std::io::Error::other)?;
+        tiepoint_core::io::write_atomically(&path, &bytes)?;
+        written.push(rel);
+    }
+    Ok(written)
+}

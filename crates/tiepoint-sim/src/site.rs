@@ -290,6 +290,16 @@ pub fn simulate(o: &SimulateOptions, progress: &mut dyn FnMut(&str)) -> Result<S
         })?;
     let n_tiles = tiles.len();
     files.extend(tiles.into_iter().map(|t| format!("tiles/{t}")));
+    // The bare ground's heights above sea level, as a terrain server gives them (issue 18).
+    progress("writing the elevation layer (Terrarium tiles, z18)");
+    let elevation_dir = dir.join("elevation");
+    mkdir(&elevation_dir)?;
+    let elevation = crate::ortho::write_elevation(&frame, ortho.half_extent_m, 18, &elevation_dir)
+        .map_err(|source| SimError::Write {
+            path: elevation_dir.clone(),
+            source,
+        })?;
+    files.extend(elevation.into_iter().map(|t| format!("elevation/{t}")));
 
     // The GNSS survey: every feature, with survey noise; LiDAR columns empty (not clicked).
     progress("writing the survey, the starter pairs and the truth");
