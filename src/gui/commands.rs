@@ -77,6 +77,12 @@ pub enum Command {
     OpenSourceDialog,
     /// Calibrate sensor `i` (its capture loads, its fit and analysis show).
     SetActive(usize),
+    /// The site's elevation layer dialog.
+    OpenElevationDialog,
+    /// The site's elevation layer (None: no layer).
+    SetElevation(Option<tiepoint_tiles::ElevationSource>),
+    /// Read the ground under the active sensor from the elevation layer (on a worker).
+    GroundFromElevation,
     /// One of the active sensor's vertical and horizontal-model settings (one each, so two
     /// edits in one frame do not undo each other).
     SetVertical(VerticalEdit),
@@ -154,6 +160,7 @@ impl App {
                 self.help.about_open = false;
                 self.go_to.open = false;
                 self.map_view.source_dialog.open = false;
+                self.map_view.elevation_dialog.open = false;
                 self.session.pairing.clear();
             }
             Command::OpenExport => self.export.open = true,
@@ -172,6 +179,23 @@ impl App {
                 self.show_map();
                 self.map_view.source_dialog.show();
             }
+            Command::OpenElevationDialog => {
+                self.show_map();
+                self.map_view.elevation_dialog.show();
+            }
+            Command::SetElevation(layer) => {
+                self.status = Some(Ok(match &layer {
+                    Some(l) => format!(
+                        "Elevation layer: {} ({}). The ground under a map-click fit's sensor can now be read from it (Ground: from the layer).",
+                        l.source.name(),
+                        l.encoding.name()
+                    ),
+                    None => "No elevation layer.".into(),
+                }));
+                self.session
+                    .edit("elevation layer", |p| p.elevation = layer);
+            }
+            Command::GroundFromElevation => self.ground_from_elevation(ctx),
             Command::ZoomToExtent => {
                 self.show_map();
                 if !self.map_view.zoom_to_extent() {

@@ -1,14 +1,14 @@
-//! Finding the place on the map: *Go to…* a typed or pasted coordinate, and the basemap
-//! source dialog (a URL template, a tile folder or an `.mbtiles` file, typed, pasted or
-//! browsed to). Both are windows that stay open while the user types, unlike a menu.
+//! Finding the place on the map: *Go to…* a typed or pasted coordinate, and the source
+//! dialog of the basemap or the elevation layer (a URL template, a tile folder or an
+//! `.mbtiles` file, typed, pasted or browsed to). Windows that stay open while the user
+//! types, unlike a menu.
 
 use eframe::egui;
 use tiepoint_core::geodesy::parse_lat_lon;
 
 use super::file_chooser::{Chooser, Pick, Request};
-use super::map_view::source_from_text;
 use super::name_widget;
-use tiepoint_tiles::TileSource;
+use tiepoint_tiles::{ElevationEncoding, TileSource};
 
 /// A small fixed-size window that takes typing (single keys leave the views alone while it
 /// is open).
@@ -92,17 +92,51 @@ impl GoTo {
 }
 
 /// The basemap source dialog: type or paste a URL template or a path, or browse to it.
-#[derive(Default)]
 pub struct SourceDialog {
     pub open: bool,
     pub text: String,
+    /// The elevation layer's dialog (terrain tiles and their encoding), not the basemap's.
+    pub elevation: bool,
+    /// How the elevation tiles hold heights.
+    pub encoding: ElevationEncoding,
     browsing: Option<Chooser>,
     focus: bool,
     /// Why the last choice is not a source (the map keeps the one it has).
     error: Option<String>,
 }
 
+impl Default for SourceDialog {
+    fn default() -> Self {
+        Self {
+            open: false,
+            text: String::new(),
+            elevation: false,
+            encoding: ElevationEncoding::Terrarium,
+            browsing: None,
+            focus: false,
+            error: None,
+        }
+    }
+}
+
 impl SourceDialog {
+    /// The elevation layer's dialog.
+    pub fn for_elevation() -> Self {
+        Self {
+            elevation: true,
+            ..Self::default()
+        }
+    }
+
+    /// "a basemap" or "an elevation layer", for sentences.
+    fn what(&self) -> &'static str {
+        if self.elevation {
+            "an elevation layer"
+        } else {
+            "a basemap"
+        }
+    }
+
     pub fn show(&mut self) {
         self.open = true;
         self.focus = true;
@@ -125,15 +159,34 @@ impl SourceDialog {
         }
         let mut chosen = None;
         let mut open = self.open;
-        typing_window(ctx, "Basemap source", &mut open, |ui| {
-            ui.label("A tile URL template, a folder of {z}/{x}/{y} tiles, or an .mbtiles file:");
+        let (title, name) = if self.elevation {
+            ("Elevation layer", "elevation source")
+        } else {
+            ("Basemap source", "basemap source")
+        };
+        typing_window(ctx, title, &mut open, |ui| {
+            if self.elevation {
+                ui.label("Terrain tiles whose pixels are heights above sea level: a tile URL template, a folder of {z}/{x}/{y}.png tiles, or an .mbtiles file:");
+            } else {
+                ui.label(
+                    "A tile URL template, a folder of {z}/{x}/{y} tiles, or an .mbtiles file:",
+                );
+            }
             ui.weak("https://tiles.example.org/{z}/{x}/{y}.png   ·   /data/site_tiles   ·   /data/site.mbtiles");
             let field = ui.add(
                 egui::TextEdit::singleline(&mut self.text)
                     .desired_width(460.0)
                     .hint_text("paste a path or a URL (Ctrl+V)"),
             );
-            name_widget(&field, egui::Role::TextInput, "basemap source");
+            name_widget(&field, egui::Role::TextInput, name);
+            if self.elevation {
+                ui.horizontal(|ui| {
+                    ui.label("Encoding:");
+                    for e in [ElevationEncoding::Terrarium, ElevationEncoding::TerrainRgb] {
+                        ui.radio_value(&mut self.encoding, e, e.name());
+                    }
+                });
+            }
             if std::mem::take(&mut self.focus) {
                 field.request_focus();
             }
@@ -181,7 +234,7 @@ impl SourceDialog {
 
     /// The source `text` names, closing the dialog; or the sentence why not, kept open.
     fn take(&mut self, text: &str) -> Option<TileSource> {
-        match source_from_text(text) {
+        match TileSource::from_text(text, self.what()) {
             Ok(s) => {
                 self.error = None;
                 self.open = false;

@@ -141,6 +141,9 @@ pub struct MapView {
     pub accepted_terms: Vec<String>,
     /// The *Other source…* dialog: a URL template, a tile folder or an .mbtiles file.
     pub source_dialog: SourceDialog,
+    /// The elevation layer's dialog, and the layer chosen in it (taken by the window).
+    pub elevation_dialog: SourceDialog,
+    pub elevation_chosen: Option<tiepoint_tiles::ElevationSource>,
     dragging: Option<usize>,
     /// Zoom levels and attribution an MBTiles file states in its metadata.
     mbtiles_info: Option<tiepoint_tiles::readers::MbtilesInfo>,
@@ -182,6 +185,8 @@ impl MapView {
             pending: None,
             accepted_terms: Vec::new(),
             source_dialog: SourceDialog::default(),
+            elevation_dialog: SourceDialog::for_elevation(),
+            elevation_chosen: None,
             dragging: None,
             mbtiles_info: None,
             coverage: Coverage::default(),
@@ -534,6 +539,13 @@ impl MapView {
             if let Some(s) = self.source_dialog.ui(ui.ctx()) {
                 self.choose_source(s.clone(), ui.ctx());
                 picked = Some(s);
+            }
+            if let Some(source) = self.elevation_dialog.ui(ui.ctx()) {
+                self.elevation_chosen = Some(tiepoint_tiles::ElevationSource {
+                    source,
+                    encoding: self.elevation_dialog.encoding,
+                    sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
+                });
             }
             ui.checkbox(&mut self.show_cloud, "cloud");
             let combo = egui::ComboBox::from_id_salt("map cloud colour")
@@ -1144,11 +1156,6 @@ trait MapCameraExt {
 fn texture_bytes(t: &egui::TextureHandle) -> usize {
     let [w, h] = t.size();
     w * h * 4
-}
-
-/// The source the user typed, or why it cannot be one (the map keeps its current source).
-pub fn source_from_text(text: &str) -> Result<TileSource, String> {
-    TileSource::from_text(text, "a basemap")
 }
 
 /// A source from what the user typed or dropped (see [`TileSource::custom`]).

@@ -144,6 +144,10 @@ impl App {
                     ui.close();
                 }
                 ui.separator();
+                if ui.button("Elevation layer…").clicked() {
+                    out.push(Command::OpenElevationDialog);
+                    ui.close();
+                }
                 if ui.button("Other basemap source…").clicked() {
                     out.push(Command::OpenSourceDialog);
                     ui.close();

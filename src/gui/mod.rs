@@ -251,6 +251,8 @@ pub struct App {
     commands: Vec<Command>,
     /// The quality report being written.
     report: Option<Job<String>>,
+    /// The ground under the sensor being read from the elevation layer.
+    ground_job: Option<Job<tiepoint_workflow::elevation::GroundUnderSensor>>,
     /// *Go to…* a coordinate on the map.
     go_to: map_tools::GoTo,
     /// The sensor height field as typed (the project's value while it is not typed into).
@@ -304,6 +306,7 @@ impl App {
             seen_revision: 0,
             commands: Vec::new(),
             report: None,
+            ground_job: None,
             side_tab: side_panel::SideTab::default(),
             survey_list: Default::default(),
             zone_supply: None,
@@ -529,6 +532,10 @@ impl eframe::App for App {
         }
         self.poll_session(&ctx);
         self.poll_report();
+        self.poll_ground();
+        if let Some(layer) = self.map_view.elevation_chosen.take() {
+            self.commands.push(Command::SetElevation(Some(layer)));
+        }
         self.dropped_files_ui(&ctx);
         let mut keys = Vec::new();
         self.shortcuts(&ctx, &mut keys);

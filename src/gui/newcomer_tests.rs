@@ -143,27 +143,14 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     h.key_press(egui::Key::Enter);
     h.step_settled();
     assert_eq!(h.state().project().sensors[0].sensor_height_m, Some(6.0));
-    // And the ground's height above sea level (a map's spot height; here the pole base's
-    // height in the scenario's convention, through EGM96), so heights sit above the ellipsoid.
-    let base = &truth["pole_base"];
-    let (base_lat, base_lon) = (
-        base["lat_deg"].as_f64().unwrap(),
-        base["lon_deg"].as_f64().unwrap(),
-    );
-    let ground_asl = tiepoint_core::geodesy::GeoidModel::Egm96
-        .orthometric_m(base_lat, base_lon, base["h_m"].as_f64().unwrap())
-        .unwrap();
-    retype(
-        &mut h,
-        "ground height above sea level",
-        &format!("{ground_asl:.2}"),
-    );
+    // And the ground's height above sea level, first as a rough spot height off a map (the
+    // elevation layer replaces it once the pairs place the sensor).
+    retype(&mut h, "ground height above sea level", "150");
     h.key_press(egui::Key::Enter);
     h.step_settled();
-    assert!(
-        h.state().project().sensors[0]
-            .ground_orthometric_m
-            .is_some()
+    assert_eq!(
+        h.state().project().sensors[0].ground_orthometric_m,
+        Some(150.0)
     );
     h.state_mut().view.snap_mode = SnapMode::Nearest;
     let features = scenario_points(&truth, "pairing_features");
@@ -235,6 +222,45 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
         );
     }
     shot(&mut h, "3_eight_pairs");
+
+    // The ground under the sensor from an elevation layer made from the cloud's real LiDAR
+    // ground (Terrarium tiles): Map > Elevation layer…, then Ground: from layer (a worker).
+    click_label(&mut h, "Map");
+    click_label(&mut h, "Elevation layer…");
+    assert!(h.state().map_view.elevation_dialog.open);
+    let layer = fixtures().join("autzen_elevation");
+    // Opened by a menu command at the end of a frame: its first frame is egui's sizing pass.
+    h.step_settled();
+    retype(&mut h, "elevation source", &layer.display().to_string());
+    click_label(&mut h, "Use");
+    assert!(!h.state().map_view.elevation_dialog.open);
+    assert!(
+        h.state().project().elevation.is_some(),
+        "{:?}",
+        h.state().status
+    );
+    click_label(&mut h, "from layer");
+    wait(&mut h, "the ground from the layer", |app| {
+        app.ground_job.is_none()
+    });
+    h.step_settled();
+    let base = &truth["pole_base"];
+    let ground_asl = tiepoint_core::geodesy::GeoidModel::Egm96
+        .orthometric_m(
+            base["lat_deg"].as_f64().unwrap(),
+            base["lon_deg"].as_f64().unwrap(),
+            base["h_m"].as_f64().unwrap(),
+        )
+        .unwrap();
+    let ground = h.state().project().sensors[0].ground_orthometric_m.unwrap();
+    eprintln!(
+        "newcomer: ground from the elevation layer {ground:.2} m (pole base {ground_asl:.2} m above sea level)"
+    );
+    assert!(
+        (ground - ground_asl).abs() < 0.5,
+        "{ground} m, status {:?}",
+        h.state().status
+    );
 
     // Export the calibration (Ctrl+E, Save as…) through the built-in file dialog: no
     // desktop portal, no zenity, a project never saved.

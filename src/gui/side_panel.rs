@@ -252,6 +252,22 @@ impl App {
                 _ => {}
             }
             ui.label("m above sea level (EGM96)");
+            let has_layer = self.project().elevation.is_some();
+            if self.ground_job.is_some() {
+                ui.spinner();
+            } else if ui
+                .add_enabled(has_layer && horizontal, egui::Button::new("from layer"))
+                .on_hover_text(
+                    "Read the ground under the sensor from the site's elevation layer \
+                     (the pairs place the sensor in plan)",
+                )
+                .on_disabled_hover_text(
+                    "Needs an elevation layer (Map > Elevation layer…) and the horizontal model",
+                )
+                .clicked()
+            {
+                self.commands.push(Command::GroundFromElevation);
+            }
         });
     }
 
@@ -344,6 +360,55 @@ impl App {
                 ))
             },
         ));
+    }
+
+    /// Reads the ground under the active sensor from the site's elevation layer on a worker
+    /// (tiles are read from disk or a server): a fit without it places the sensor in plan.
+    pub(super) fn ground_from_elevation(&mut self, ctx: &egui::Context) {
+        let Some(layer) = self.project().elevation.clone() else {
+            self.status = Some(Err(
+                "There is no elevation layer: choose one with Map > Elevation layer….".into(),
+            ));
+            return;
+        };
+        let Some(sensor) = self.project().sensors.get(self.session.active()) else {
+            return;
+        };
+        let options = tiepoint_workflow::fitting::app_options(sensor);
+        let pairs = self.pairs().to_vec();
+        self.ground_job = Some(Job::spawn(
+            "reading the ground from the elevation layer",
+            super::waker(ctx),
+            move |_| {
+                let name = layer.source.name().to_string();
+                let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
+                    .map_err(|e| format!("The elevation layer {name}: {e}."))?;
+                tiepoint_workflow::elevation::ground_under_sensor(&pairs, &options, &sampler, &name)
+                    .map_err(|e| format!("The ground cannot be read: {e}."))
+            },
+        ));
+    }
+
+    /// The ground from the layer, once read: it becomes the sensor's ground height.
+    pub(super) fn poll_ground(&mut self) {
+        if let Some(job) = &mut self.ground_job
+            && let Some(r) = job.poll()
+        {
+            self.ground_job = None;
+            match r {
+                Ok(g) => {
+                    // Centimetres: what the field shows and a layer can tell.
+                    let h = (g.orthometric_m * 100.0).round() / 100.0;
+                    self.commands
+                        .push(Command::SetVertical(VerticalEdit::Ground(Some(h))));
+                    self.status = Some(Ok(format!(
+                        "Ground under the sensor ({:.6}°, {:.6}°): {h:.2} m above sea level, from the elevation layer.",
+                        g.lat_deg, g.lon_deg
+                    )));
+                }
+                Err(e) => self.status = Some(Err(e)),
+            }
+        }
     }
 
     /// The report's end, once it is written (or why not).

@@ -861,7 +861,12 @@ fn transform_warnings(
     if model == Model::Affine && heightless > 0 {
         warnings.push(FitWarning::AffineHeightless { pairs: heightless });
     }
-    if model == Model::Horizontal && !fit_obs.iter().any(|o| o.has_height) {
+    // With the ground's height given, where the sensor's comes from is no doubt: the
+    // calibration's `vertical` says it.
+    if model == Model::Horizontal
+        && !fit_obs.iter().any(|o| o.has_height)
+        && options.ground.is_none()
+    {
         warnings.push(FitWarning::HorizontalWithoutHeights {
             sensor_height_m: options.sensor_height_m.unwrap_or_default(),
             origin_h_m: frame.origin().h_m,

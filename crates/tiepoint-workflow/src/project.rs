@@ -102,6 +102,9 @@ pub struct Project {
     pub survey: Vec<Pair>,
     /// The basemap chosen for the site.
     pub basemap: Option<TileSource>,
+    /// The site's elevation layer (terrain tiles): the ground under a map-click fit's sensor.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elevation: Option<tiepoint_tiles::ElevationSource>,
     /// Where the views were.
     #[serde(default)]
     pub view: ViewState,
@@ -125,6 +128,7 @@ impl Project {
             sensors: Vec::new(),
             survey: Vec::new(),
             basemap: None,
+            elevation: None,
             view: ViewState {
                 accumulate: 3,
                 ..ViewState::default()
@@ -285,6 +289,9 @@ impl Project {
         if let Some(b) = &self.basemap {
             self.basemap = Some(b.resolved(dir));
         }
+        if let Some(e) = &mut self.elevation {
+            e.source = e.source.resolved(dir);
+        }
     }
 
     /// The JSON to write at `path`: data paths relative to its folder where they can be.
@@ -298,11 +305,16 @@ impl Project {
                 *c = relative_to(c, dir);
             }
         }
-        match &mut p.basemap {
-            Some(TileSource::Folder { path, .. }) | Some(TileSource::Mbtiles { path, .. }) => {
+        for source in [
+            p.basemap.as_mut(),
+            p.elevation.as_mut().map(|e| &mut e.source),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            if let TileSource::Folder { path, .. } | TileSource::Mbtiles { path, .. } = source {
                 *path = relative_to(path, dir);
             }
-            _ => {}
         }
         serde_json::to_string_pretty(&p).unwrap_or_default()
     }
