@@ -877,7 +877,8 @@ fn a_map_only_fit_takes_the_ground_under_the_sensor_from_an_elevation_layer() {
         doc.sensor.h_m
     );
     assert!(
-        (doc.sensor.h_m - truth_h).abs() < 1.0,
+        // The bar is 1 m; under the sensor the layer is the pole base's own return.
+        (doc.sensor.h_m - truth_h).abs() < 0.05,
         "sensor h {} m, truth {truth_h} m",
         doc.sensor.h_m
     );
@@ -914,7 +915,22 @@ fn a_map_only_fit_takes_the_ground_under_the_sensor_from_an_elevation_layer() {
         "{}",
         text(&out.stderr)
     );
-    // A fit whose sensor stands outside the layer says so instead of guessing.
+    // The wrong encoding reads kilometres: refused, with the likely cause.
+    let out = tiepoint(&[
+        "height",
+        &lat,
+        &lon,
+        "--elevation",
+        layer.to_str().unwrap(),
+        "--elevation-encoding",
+        "terrain-rgb",
+    ]);
+    assert!(
+        !out.status.success() && text(&out.stderr).contains("encoding"),
+        "{}",
+        text(&out.stderr)
+    );
+    // An empty folder is no elevation layer, and says so.
     let out = tiepoint(&[
         "fit",
         "--pairs",
@@ -927,7 +943,8 @@ fn a_map_only_fit_takes_the_ground_under_the_sensor_from_an_elevation_layer() {
         dir.path().to_str().unwrap(),
     ]);
     assert!(
-        !out.status.success(),
-        "an empty folder is no elevation layer"
+        !out.status.success() && text(&out.stderr).contains("holds no tiles"),
+        "{}",
+        text(&out.stderr)
     );
 }

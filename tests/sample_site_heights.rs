@@ -56,7 +56,6 @@ fn map_clicks_and_the_elevation_layer_put_the_sensor_at_its_height() {
     let layer = ElevationSampler::open(&ElevationSource {
         source: TileSource::custom(&site.join("elevation").display().to_string()),
         encoding: ElevationEncoding::Terrarium,
-        sigma_v_m: 0.1,
     })
     .unwrap();
     // NE stands on the sidewalk, 2.74 m up its pole.

@@ -132,13 +132,12 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
             source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
                 .map_err(anyhow::Error::msg)?,
             encoding: args.elevation_encoding,
-            sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
         };
         let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
             .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
         let found =
             tiepoint_workflow::elevation::ground_under_sensor(&pairs, &options, &sampler, text)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", args.pairs.display()))?;
+                .map_err(anyhow::Error::msg)?;
         eprintln!(
             "tiepoint: the ground under the sensor ({:.6}°, {:.6}°) is {:.2} m above sea level in {text} (zoom {})",
             found.lat_deg,

@@ -123,12 +123,13 @@ fn ground_from_layer(text: &str, args: &HeightArgs) -> anyhow::Result<f64> {
         source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
             .map_err(anyhow::Error::msg)?,
         encoding: args.elevation_encoding,
-        sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
     };
     let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
         .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
     match sampler.height_at(args.lat, args.lon) {
-        Ok(Some(h)) => Ok(h),
+        Ok(Some(h)) => {
+            tiepoint_workflow::elevation::checked_ground(h, text).map_err(anyhow::Error::msg)
+        }
         Ok(None) => bail!(
             "{text} has no height at {}, {} (zoom {}): the layer does not cover that place",
             args.lat,

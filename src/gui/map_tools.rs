@@ -99,6 +99,8 @@ pub struct SourceDialog {
     pub elevation: bool,
     /// How the elevation tiles hold heights.
     pub encoding: ElevationEncoding,
+    /// *No layer* was pressed (the elevation dialog): taken by the map view.
+    pub removed: bool,
     browsing: Option<Chooser>,
     focus: bool,
     /// Why the last choice is not a source (the map keeps the one it has).
@@ -112,6 +114,7 @@ impl Default for SourceDialog {
             text: String::new(),
             elevation: false,
             encoding: ElevationEncoding::Terrarium,
+            removed: false,
             browsing: None,
             focus: false,
             error: None,
@@ -214,6 +217,14 @@ impl SourceDialog {
                             ctx,
                         ));
                     }
+                    if self.elevation
+                        && ui
+                            .button("No layer")
+                            .on_hover_text("Stop using an elevation layer for this site")
+                            .clicked()
+                    {
+                        self.removed = true;
+                    }
                     if ui
                         .add_enabled(free, egui::Button::new("Browse folder…"))
                         .on_hover_text("A folder of {z}/{x}/{y} tiles: choose the folder that holds the zoom folders")
@@ -228,13 +239,20 @@ impl SourceDialog {
                 });
             super::sentence_row(ui, self.error.as_deref(), 460.0);
         });
-        self.open = open;
+        self.open = open && !self.removed;
         chosen.and_then(|text: String| self.take(&text))
     }
 
     /// The source `text` names, closing the dialog; or the sentence why not, kept open.
     fn take(&mut self, text: &str) -> Option<TileSource> {
-        match TileSource::from_text(text, self.what()) {
+        // A relative path is the working folder's: made whole now, so that the project
+        // (saved elsewhere, or autosaved) finds the same tiles again.
+        let whole = if TileSource::is_url(text) {
+            text.to_string()
+        } else {
+            std::path::absolute(text).map_or(text.to_string(), |p| p.display().to_string())
+        };
+        match TileSource::from_text(&whole, self.what()) {
             Ok(s) => {
                 self.error = None;
                 self.open = false;

@@ -143,7 +143,8 @@ pub struct MapView {
     pub source_dialog: SourceDialog,
     /// The elevation layer's dialog, and the layer chosen in it (taken by the window).
     pub elevation_dialog: SourceDialog,
-    pub elevation_chosen: Option<tiepoint_tiles::ElevationSource>,
+    /// `Some(None)`: the layer was removed.
+    pub elevation_chosen: Option<Option<tiepoint_tiles::ElevationSource>>,
     dragging: Option<usize>,
     /// Zoom levels and attribution an MBTiles file states in its metadata.
     mbtiles_info: Option<tiepoint_tiles::readers::MbtilesInfo>,
@@ -541,11 +542,13 @@ impl MapView {
                 picked = Some(s);
             }
             if let Some(source) = self.elevation_dialog.ui(ui.ctx()) {
-                self.elevation_chosen = Some(tiepoint_tiles::ElevationSource {
+                self.elevation_chosen = Some(Some(tiepoint_tiles::ElevationSource {
                     source,
                     encoding: self.elevation_dialog.encoding,
-                    sigma_v_m: tiepoint_tiles::elevation::DEFAULT_ELEVATION_SIGMA_V_M,
-                });
+                }));
+            }
+            if std::mem::take(&mut self.elevation_dialog.removed) {
+                self.elevation_chosen = Some(None);
             }
             ui.checkbox(&mut self.show_cloud, "cloud");
             let combo = egui::ComboBox::from_id_salt("map cloud colour")

@@ -251,8 +251,8 @@ pub struct App {
     commands: Vec<Command>,
     /// The quality report being written.
     report: Option<Job<String>>,
-    /// The ground under the sensor being read from the elevation layer.
-    ground_job: Option<Job<tiepoint_workflow::elevation::GroundUnderSensor>>,
+    /// The ground under a sensor (its index) being read from the elevation layer.
+    ground_job: Option<(usize, Job<tiepoint_workflow::elevation::GroundUnderSensor>)>,
     /// *Go to…* a coordinate on the map.
     go_to: map_tools::GoTo,
     /// The sensor height field as typed (the project's value while it is not typed into).
@@ -371,6 +371,8 @@ impl App {
 
     /// After the document was replaced: views, frames, basemap and fit follow it.
     fn show_project(&mut self, ctx: &egui::Context) {
+        // A ground being read belongs to the project that asked for it.
+        self.ground_job = None;
         let v = self.project().view.clone();
         self.frame = v.frame;
         self.accumulate = v.accumulate.max(1);
@@ -534,7 +536,7 @@ impl eframe::App for App {
         self.poll_report();
         self.poll_ground();
         if let Some(layer) = self.map_view.elevation_chosen.take() {
-            self.commands.push(Command::SetElevation(Some(layer)));
+            self.commands.push(Command::SetElevation(layer));
         }
         self.dropped_files_ui(&ctx);
         let mut keys = Vec::new();

@@ -376,26 +376,39 @@ impl App {
         };
         let options = tiepoint_workflow::fitting::app_options(sensor);
         let pairs = self.pairs().to_vec();
-        self.ground_job = Some(Job::spawn(
-            "reading the ground from the elevation layer",
-            super::waker(ctx),
-            move |_| {
-                let name = layer.source.name().to_string();
-                let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
-                    .map_err(|e| format!("The elevation layer {name}: {e}."))?;
-                tiepoint_workflow::elevation::ground_under_sensor(&pairs, &options, &sampler, &name)
+        let sensor = self.session.active();
+        self.ground_job = Some((
+            sensor,
+            Job::spawn(
+                "reading the ground from the elevation layer",
+                super::waker(ctx),
+                move |_| {
+                    let name = layer.source.name().to_string();
+                    let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
+                        .map_err(|e| format!("The elevation layer {name}: {e}."))?;
+                    tiepoint_workflow::elevation::ground_under_sensor(
+                        &pairs, &options, &sampler, &name,
+                    )
                     .map_err(|e| format!("The ground cannot be read: {e}."))
-            },
+                },
+            ),
         ));
     }
 
     /// The ground from the layer, once read: it becomes the sensor's ground height.
     pub(super) fn poll_ground(&mut self) {
-        if let Some(job) = &mut self.ground_job
+        if let Some((sensor, job)) = &mut self.ground_job
             && let Some(r) = job.poll()
         {
+            let sensor = *sensor;
             self.ground_job = None;
             match r {
+                // Another sensor is shown now: its ground is not this one's.
+                Ok(_) if sensor != self.session.active() => {
+                    self.status = Some(Err(
+                        "The ground read from the elevation layer was for another sensor: read it again for this one.".into(),
+                    ));
+                }
                 Ok(g) => {
                     // Centimetres: what the field shows and a layer can tell.
                     let h = (g.orthometric_m * 100.0).round() / 100.0;

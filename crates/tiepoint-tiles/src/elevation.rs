@@ -11,9 +11,9 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
-use tiepoint_core::geodesy::{TileId, WorldPixel};
+use tiepoint_core::geodesy::{MAX_MERCATOR_LAT_DEG, TileId, WorldPixel};
 
-use crate::readers::{TileError, TileReader, coverage_of, open_reader};
+use crate::readers::{TileError, TileReader, open_reader, own_coverage};
 use crate::source::TileSource;
 
 /// How an elevation tile's RGB holds a height.
@@ -73,17 +73,6 @@ pub struct ElevationSource {
     pub source: TileSource,
     /// How their pixels hold heights.
     pub encoding: ElevationEncoding,
-    /// The heights' vertical 1-σ, m: the weight a pair's height from this layer gets.
-    #[serde(default = "default_sigma_v")]
-    pub sigma_v_m: f64,
-}
-
-/// The vertical σ of an elevation layer unless said otherwise, m: SRTM-class global models
-/// are good to a few metres; a LiDAR-derived one is far better (say so with `sigma_v_m`).
-pub const DEFAULT_ELEVATION_SIGMA_V_M: f64 = 3.0;
-
-fn default_sigma_v() -> f64 {
-    DEFAULT_ELEVATION_SIGMA_V_M
 }
 
 /// A decoded elevation tile: its size in pixels and its heights, row-major from the
@@ -98,6 +87,9 @@ pub struct ElevationSampler {
     reader: Box<dyn TileReader>,
     encoding: ElevationEncoding,
     zoom: u8,
+    /// The coarsest zoom tried where the most detailed one has no tile (a server that stops
+    /// before the zoom it was given, a pyramid whose deepest level covers less).
+    lowest: u8,
     /// Decoded tiles (None: the source has no such tile), with their size in pixels.
     tiles: Mutex<HashMap<TileId, Option<Heights>>>,
 }
@@ -106,28 +98,45 @@ impl ElevationSampler {
     /// Opens the layer and finds its most detailed zoom (blocking: the source is listed or
     /// queried).
     pub fn open(layer: &ElevationSource) -> Result<Self, TileError> {
-        let coverage = coverage_of(&layer.source);
-        let (_, zoom) = coverage.zoom_range();
+        let own = own_coverage(&layer.source);
+        if own.zooms.is_none() && !layer.source.is_remote() {
+            return Err(TileError::Permanent(format!(
+                "{} holds no tiles: an elevation layer is a folder of {{z}}/{{x}}/{{y}}.png terrain tiles or an .mbtiles file of them",
+                layer.source.name()
+            )));
+        }
+        let (lowest, zoom) = own.or(layer.source.declared_coverage()).zoom_range();
         Ok(Self {
             reader: open_reader(&layer.source)?,
             encoding: layer.encoding,
             zoom: zoom.min(22),
+            lowest: lowest.min(zoom),
             tiles: Mutex::new(HashMap::new()),
         })
     }
 
-    /// The zoom heights are read at.
+    /// The most detailed zoom heights are read at.
     pub fn zoom(&self) -> u8 {
         self.zoom
     }
 
-    /// The ground's height above sea level at a place, m; `Ok(None)` where the layer has no
-    /// tile. Errors: a tile that cannot be read or decoded.
+    /// The ground's height above sea level at a place, m, from the most detailed zoom that
+    /// has it (at most 6 levels coarser); `Ok(None)` where the layer has no tile. Errors: a
+    /// tile that cannot be read or decoded.
     pub fn height_at(&self, lat_deg: f64, lon_deg: f64) -> Result<Option<f64>, TileError> {
-        if !(lat_deg.is_finite() && lon_deg.is_finite()) {
+        if !(lat_deg.is_finite() && lon_deg.is_finite()) || lat_deg.abs() > MAX_MERCATOR_LAT_DEG {
             return Ok(None);
         }
-        let z = self.zoom;
+        let lowest = self.lowest.max(self.zoom.saturating_sub(6));
+        for z in (lowest..=self.zoom).rev() {
+            if let Some(h) = self.height_at_zoom(lat_deg, lon_deg, z)? {
+                return Ok(Some(h));
+            }
+        }
+        Ok(None)
+    }
+
+    fn height_at_zoom(&self, lat_deg: f64, lon_deg: f64, z: u8) -> Result<Option<f64>, TileError> {
         let n = 1u64 << z;
         // Tile size: from the tile under the point (256 or 512 px).
         let p = WorldPixel::from_lat_lon(lat_deg, lon_deg, f64::from(z));
@@ -151,7 +160,7 @@ impl ElevationSampler {
                 // Wrap east-west, clamp north-south.
                 let px = (x0 as i64 + i as i64).rem_euclid(world);
                 let py = (y0 as i64 + j as i64).clamp(0, world - 1);
-                let Some(h) = self.pixel(px, py, t.0)? else {
+                let Some(h) = self.pixel(z, px, py, t.0)? else {
                     return Ok(None);
                 };
                 *cell = h;
@@ -162,10 +171,10 @@ impl ElevationSampler {
         Ok(Some(top * (1.0 - fy) + bottom * fy))
     }
 
-    fn pixel(&self, px: i64, py: i64, size: usize) -> Result<Option<f64>, TileError> {
+    fn pixel(&self, z: u8, px: i64, py: i64, size: usize) -> Result<Option<f64>, TileError> {
         let s = size as i64;
         let tile = TileId {
-            z: self.zoom,
+            z,
             x: (px / s) as u32,
             y: (py / s) as u32,
         };
@@ -174,8 +183,8 @@ impl ElevationSampler {
         };
         if t.0 != size {
             return Err(TileError::Permanent(format!(
-                "elevation tiles of different sizes ({size} and {} px) at zoom {}",
-                t.0, self.zoom
+                "elevation tiles of different sizes ({size} and {} px) at zoom {z}",
+                t.0
             )));
         }
         let (i, j) = ((px % s) as usize, (py % s) as usize);
@@ -215,6 +224,17 @@ fn decode_tile(
 ) -> Result<(usize, Vec<f32>), TileError> {
     let what =
         |e: String| TileError::Permanent(format!("elevation tile {}/{}/{}: {e}", id.z, id.x, id.y));
+    // Heights are in the exact bytes: a lossy JPEG or WebP (a basemap's tiles, chosen by
+    // mistake) would read as nonsense, 256 m for one step of red.
+    match image::guess_format(bytes) {
+        Ok(image::ImageFormat::Png) => {}
+        Ok(other) => {
+            return Err(what(format!(
+                "is a {other:?} image; elevation tiles are PNG (lossless): is this a basemap's tiles?"
+            )));
+        }
+        Err(_) => return Err(what("is not an image (an elevation tile is a PNG)".into())),
+    }
     let image = image::load_from_memory(bytes)
         .map_err(|e| what(format!("{e} (an elevation tile is a PNG)")))?
         .to_rgb8();
@@ -283,7 +303,6 @@ mod tests {
             let layer = ElevationSource {
                 source: TileSource::custom(&root.display().to_string()),
                 encoding: e,
-                sigma_v_m: 3.0,
             };
             let sampler = ElevationSampler::open(&layer).unwrap();
             assert_eq!(sampler.zoom(), z);
@@ -319,6 +338,66 @@ mod tests {
             .to_lat_lon();
             assert_eq!(sampler.height_at(lat, lon).unwrap(), None);
         }
+        // Where the deepest zoom has no tile, a coarser one answers: z16 everywhere, z17 only
+        // under the centre.
+        let pyramid = dir.path().join("pyramid");
+        let write = |z: u8, x: u32, y: u32| {
+            let mut img = image::RgbImage::new(256, 256);
+            for p in img.pixels_mut() {
+                *p = image::Rgb(ElevationEncoding::Terrarium.encode(f64::from(z) * 100.0));
+            }
+            let folder = pyramid.join(format!("{z}/{x}"));
+            std::fs::create_dir_all(&folder).unwrap();
+            img.save(folder.join(format!("{y}.png"))).unwrap();
+        };
+        for (x, y) in [(tx, ty), (tx + 1, ty), (tx, ty + 1), (tx + 1, ty + 1)] {
+            write(16, x, y);
+        }
+        for (x, y) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            write(17, 2 * tx + x, 2 * ty + y);
+        }
+        let sampler = ElevationSampler::open(&ElevationSource {
+            source: TileSource::custom(&pyramid.display().to_string()),
+            encoding: ElevationEncoding::Terrarium,
+        })
+        .unwrap();
+        assert_eq!(sampler.zoom(), 17);
+        let middle_of = |x: u32, y: u32, zoom: f64| {
+            WorldPixel {
+                x: f64::from(x * 256) + 128.0,
+                y: f64::from(y * 256) + 128.0,
+                zoom,
+            }
+            .to_lat_lon()
+        };
+        let at = |(lat, lon): (f64, f64)| sampler.height_at(lat, lon).unwrap();
+        assert_eq!(at(middle_of(2 * tx, 2 * ty, 17.0)), Some(1700.0));
+        assert_eq!(at(middle_of(tx + 1, ty + 1, 16.0)), Some(1600.0));
+
+        // A basemap's JPEG tiles are no elevation layer; nor is an empty folder.
+        let jpeg = dir.path().join("jpeg");
+        std::fs::create_dir_all(jpeg.join(format!("{z}/{tx}"))).unwrap();
+        image::RgbImage::new(256, 256)
+            .save(jpeg.join(format!("{z}/{tx}/{ty}.jpg")))
+            .unwrap();
+        let sampler = ElevationSampler::open(&ElevationSource {
+            source: TileSource::custom(&jpeg.display().to_string()),
+            encoding: ElevationEncoding::Terrarium,
+        })
+        .unwrap();
+        let (lat, lon) = centre.to_lat_lon();
+        let err = sampler.height_at(lat, lon).unwrap_err().to_string();
+        assert!(err.contains("PNG") && err.contains("basemap"), "{err}");
+        let empty = dir.path().join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        let Err(err) = ElevationSampler::open(&ElevationSource {
+            source: TileSource::custom(&empty.display().to_string()),
+            encoding: ElevationEncoding::Terrarium,
+        }) else {
+            panic!("an empty folder opened as an elevation layer");
+        };
+        assert!(err.to_string().contains("holds no tiles"), "{err}");
+
         // A tile that is not an image is an error that names it.
         let bad = dir.path().join("bad");
         std::fs::create_dir_all(bad.join(format!("{z}/{tx}"))).unwrap();
@@ -326,7 +405,6 @@ mod tests {
         let sampler = ElevationSampler::open(&ElevationSource {
             source: TileSource::custom(&bad.display().to_string()),
             encoding: ElevationEncoding::Terrarium,
-            sigma_v_m: 3.0,
         })
         .unwrap();
         let (lat, lon) = centre.to_lat_lon();

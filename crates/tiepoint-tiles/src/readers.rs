@@ -42,7 +42,12 @@ pub trait TileReader: Send + Sync {
 /// else its tiles' range; a folder's zoom folders and tiles), else what its settings declare.
 /// Blocking (a folder is listed, a large file queried): call it on a worker.
 pub fn coverage_of(source: &TileSource) -> Coverage {
-    let own = match source {
+    own_coverage(source).or(source.declared_coverage())
+}
+
+/// What a folder or MBTiles file itself holds (nothing known for a URL). Blocking.
+pub fn own_coverage(source: &TileSource) -> Coverage {
+    match source {
         TileSource::Folder { path, tms, .. } => folder_coverage(path, *tms),
         TileSource::Mbtiles { path, .. } => MbtilesReader::open(path).map_or_else(
             |_| Coverage::default(),
@@ -58,8 +63,7 @@ pub fn coverage_of(source: &TileSource) -> Coverage {
             },
         ),
         TileSource::Xyz { .. } => Coverage::default(),
-    };
-    own.or(source.declared_coverage())
+    }
 }
 
 /// `tiepoint/<version>`, with where to find the project, as the OSM tile policy asks.

@@ -36,14 +36,16 @@ pub fn ground_under_sensor(
     layer: &ElevationSampler,
     layer_name: &str,
 ) -> Result<GroundUnderSensor, String> {
+    // Where the sensor stands in plan needs no height: any mounting height will do.
     let plan = CalibrateOptions {
         ground: None,
+        sensor_height_m: options.sensor_height_m.or(Some(0.0)),
         ..options.clone()
     };
     let cal = calibrate(pairs, &plan).map_err(|e| e.to_string())?;
     let (lat, lon) = (cal.sensor.lat_deg, cal.sensor.lon_deg);
     match layer.height_at(lat, lon) {
-        Ok(Some(h)) => Ok(GroundUnderSensor {
+        Ok(Some(h)) => checked_ground(h, layer_name).map(|h| GroundUnderSensor {
             lat_deg: lat,
             lon_deg: lon,
             orthometric_m: h,
@@ -54,4 +56,14 @@ pub fn ground_under_sensor(
         )),
         Err(e) => Err(format!("the elevation layer {layer_name}: {e}")),
     }
+}
+
+/// A height read from a layer, if it can be the ground's: a wrong encoding reads as tens of
+/// kilometres (Terrain-RGB read as Terrarium, Terrarium's no-data pixel at −32768 m).
+pub fn checked_ground(h_m: f64, layer_name: &str) -> Result<f64, String> {
+    crate::project::check_ground_height(h_m).map_err(|_| {
+        format!(
+            "the elevation layer {layer_name} gives {h_m:.1} m here, which is no ground's height: is its encoding the other one (terrarium / terrain-rgb), or is it no data there?"
+        )
+    })
 }
