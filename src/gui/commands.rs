@@ -83,6 +83,9 @@ pub enum Command {
     SetElevation(Option<tiepoint_tiles::ElevationSource>),
     /// Read the ground under the active sensor from the elevation layer (on a worker).
     GroundFromElevation,
+    /// Give pair `index` of the active sensor the ground's height at its reference from the
+    /// elevation layer (on a worker): a 3-D pair weighted by the layer's σ.
+    PairHeightFromElevation(usize),
     /// One of the active sensor's vertical and horizontal-model settings (one each, so two
     /// edits in one frame do not undo each other).
     SetVertical(VerticalEdit),
@@ -196,6 +199,7 @@ impl App {
                     .edit("elevation layer", |p| p.elevation = layer);
             }
             Command::GroundFromElevation => self.ground_from_elevation(ctx),
+            Command::PairHeightFromElevation(index) => self.pair_height_from_elevation(index, ctx),
             Command::ZoomToExtent => {
                 self.show_map();
                 if !self.map_view.zoom_to_extent() {

@@ -253,6 +253,9 @@ pub struct App {
     report: Option<Job<String>>,
     /// The ground under a sensor (its index) being read from the elevation layer.
     ground_job: Option<(usize, Job<tiepoint_workflow::elevation::GroundUnderSensor>)>,
+    /// A pair's ground height being read from the elevation layer: sensor, pair index, the
+    /// pair as it was asked for (an edit meanwhile drops the answer), its ellipsoidal height.
+    pair_height_job: Option<(usize, usize, tiepoint_core::pairs::Pair, Job<f64>)>,
     /// *Go to…* a coordinate on the map.
     go_to: map_tools::GoTo,
     /// The sensor height field as typed (the project's value while it is not typed into).
@@ -307,6 +310,7 @@ impl App {
             commands: Vec::new(),
             report: None,
             ground_job: None,
+            pair_height_job: None,
             side_tab: side_panel::SideTab::default(),
             survey_list: Default::default(),
             zone_supply: None,
@@ -373,6 +377,7 @@ impl App {
     fn show_project(&mut self, ctx: &egui::Context) {
         // A ground being read belongs to the project that asked for it.
         self.ground_job = None;
+        self.pair_height_job = None;
         let v = self.project().view.clone();
         self.frame = v.frame;
         self.accumulate = v.accumulate.max(1);
@@ -535,6 +540,7 @@ impl eframe::App for App {
         self.poll_session(&ctx);
         self.poll_report();
         self.poll_ground();
+        self.poll_pair_height();
         if let Some(layer) = self.map_view.elevation_chosen.take() {
             self.commands.push(Command::SetElevation(layer));
         }

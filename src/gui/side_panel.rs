@@ -10,6 +10,10 @@ use super::commands::{Command, VerticalEdit};
 use super::{App, panels};
 use tiepoint_workflow::jobs::Job;
 
+/// The vertical σ a pair's height from an elevation layer gets, m: global terrain models
+/// (SRTM, Copernicus) are good to a few metres.
+const ELEVATION_SIGMA_V_M: f64 = 3.0;
+
 /// Height of the message strip at the top, in text rows: a longer message is cut (whole on
 /// hover), so what lies below never moves when a message comes or goes.
 const MESSAGE_ROWS: f32 = 2.0;
@@ -421,6 +425,83 @@ impl App {
                 }
                 Err(e) => self.status = Some(Err(e)),
             }
+        }
+    }
+
+    /// Reads the ground's height at pair `index`'s reference from the elevation layer (a
+    /// worker): for a feature on the ground (a kerb corner, a pole's foot, a marking).
+    pub(super) fn pair_height_from_elevation(&mut self, index: usize, ctx: &egui::Context) {
+        let Some(layer) = self.project().elevation.clone() else {
+            return;
+        };
+        let sensor = self.session.active();
+        let Some(pair) = self.pairs().get(index).cloned() else {
+            return;
+        };
+        let (lat, lon) = (pair.lat_deg, pair.lon_deg);
+        self.pair_height_job = Some((
+            sensor,
+            index,
+            pair,
+            Job::spawn(
+                "reading a height from the elevation layer",
+                super::waker(ctx),
+                move |_| {
+                    let name = layer.source.name().to_string();
+                    let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
+                        .map_err(|e| format!("The elevation layer {name}: {e}."))?;
+                    let h = match sampler.height_at(lat, lon) {
+                        Ok(Some(h)) => tiepoint_workflow::elevation::checked_ground(h, &name)?,
+                        Ok(None) => {
+                            return Err(format!(
+                                "The elevation layer {name} has no height at {lat:.6}°, {lon:.6}°."
+                            ));
+                        }
+                        Err(e) => return Err(format!("The elevation layer {name}: {e}.")),
+                    };
+                    tiepoint_core::geodesy::GeoidModel::Egm96
+                        .ellipsoidal_m(lat, lon, h)
+                        .ok_or_else(|| "No geoid height there.".to_string())
+                },
+            ),
+        ));
+    }
+
+    /// A pair's height from the layer, once read: the pair becomes a 3-D pair weighted by
+    /// the layer's σ (unless it was edited, or another sensor is shown, meanwhile).
+    pub(super) fn poll_pair_height(&mut self) {
+        let Some((sensor, index, asked, job)) = &mut self.pair_height_job else {
+            return;
+        };
+        let Some(r) = job.poll() else {
+            return;
+        };
+        let (sensor, index, asked) = (*sensor, *index, asked.clone());
+        self.pair_height_job = None;
+        match r {
+            Ok(h) if sensor == self.session.active() && self.pairs().get(index) == Some(&asked) => {
+                let mut pair = asked;
+                pair.h_m = Some(h);
+                pair.held_h_m = None;
+                pair.sigma_v_m = Some(ELEVATION_SIGMA_V_M);
+                self.status = Some(Ok(format!(
+                    "{}: h {h:.3} m (ellipsoidal) from the elevation layer, σ {ELEVATION_SIGMA_V_M} m vertically.",
+                    pair.id
+                )));
+                self.commands.push(Command::SetPair {
+                    sensor,
+                    index,
+                    pair: Box::new(pair),
+                    what: "height from the elevation layer".into(),
+                    merging: false,
+                });
+            }
+            Ok(_) => {
+                self.status = Some(Err(
+                    "The height from the elevation layer arrived after the pair changed: read it again.".into(),
+                ));
+            }
+            Err(e) => self.status = Some(Err(e)),
         }
     }
 

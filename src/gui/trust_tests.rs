@@ -412,3 +412,100 @@ fn imagery_with_terms_not_accepted_says_so_and_keeps_the_map() {
         "no sentence about the terms"
     );
 }
+
+/// A height typed above sea level in the pair editor (issue 18): *a.s.l.* shows the pair's
+/// height above the EGM96 geoid, and a height typed there is kept as the ellipsoidal one it
+/// is (typed + N).
+#[test]
+fn a_pair_height_is_shown_and_typed_above_sea_level() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let p = h.state().session.pairs()[0].clone();
+    let n = tiepoint_core::geodesy::GeoidModel::Egm96
+        .undulation_m(p.lat_deg, p.lon_deg)
+        .unwrap();
+    h.state_mut().session.select(Some(0));
+    h.run_steps_settled(3);
+    h.get_by_label("a.s.l.").click();
+    h.run_steps_settled(2);
+    let field = format!("height of {}", p.id);
+    let shown = h
+        .get_by_label(&field)
+        .accesskit_node()
+        .value()
+        .unwrap_or_default()
+        .to_string();
+    let shown: f64 = shown
+        .trim_end_matches(" m a.s.l.")
+        .trim()
+        .parse()
+        .unwrap_or(f64::NAN);
+    assert!(
+        (shown - (p.h_m.unwrap() - n)).abs() < 1e-3,
+        "shown {shown}, h {:?}, N {n}",
+        p.h_m
+    );
+    // Type 1400 m above sea level.
+    h.get_by_label(&field).click();
+    h.run_steps_settled(2);
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::A);
+    for c in ["1", "4", "0", "0"] {
+        h.get_by_label(&field).type_text(c);
+        h.run_steps_settled(1);
+    }
+    h.key_press(egui::Key::Enter);
+    h.run_steps_settled(3);
+    let now = h.state().session.pairs()[0].h_m.unwrap();
+    assert!(
+        (now - (1400.0 + n)).abs() < 1e-9,
+        "kept {now} m, want {} m",
+        1400.0 + n
+    );
+}
+
+/// A pair's height from the site's elevation layer (issue 18): the ground at its reference,
+/// ellipsoidal through EGM96, weighted by the layer's σ. On the sample site the layer is the
+/// simulator's own ground, so a sign post's foot gets its surveyed height back.
+#[test]
+fn a_pair_takes_the_grounds_height_from_the_elevation_layer() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let layer = tiepoint_tiles::ElevationSource {
+        source: tiepoint_tiles::TileSource::custom(
+            &dir.path().join("elevation").display().to_string(),
+        ),
+        encoding: tiepoint_tiles::ElevationEncoding::Terrarium,
+    };
+    h.state_mut()
+        .commands
+        .push(crate::gui::commands::Command::SetElevation(Some(layer)));
+    h.run_steps_settled(2);
+    let i = h
+        .state()
+        .session
+        .pairs()
+        .iter()
+        .position(|p| p.label.starts_with("sign post"))
+        .expect("a sign post among the starter pairs");
+    let surveyed = h.state().session.pairs()[i].h_m.unwrap();
+    h.state_mut().session.select(Some(i));
+    h.run_steps_settled(3);
+    h.get_by_label("height from the elevation layer").click();
+    h.run_steps_settled(1);
+    wait(&mut h, "the height from the layer", |app| {
+        app.pair_height_job.is_none()
+    });
+    h.run_steps_settled(2);
+    let p = &h.state().session.pairs()[i];
+    let got = p.h_m.unwrap();
+    assert!(
+        (got - surveyed).abs() < 0.05,
+        "layer {got} m, surveyed {surveyed} m: {:?}",
+        h.state().status
+    );
+    assert_eq!(p.sigma_v_m, Some(3.0));
+}

@@ -211,16 +211,53 @@ impl PairTable {
         if toggled {
             q.use_height(has_h, predicted);
         }
+        // Shown and typed above sea level (EGM96) when the user asks: surveys and maps give
+        // heights that way; the pair keeps its ellipsoidal height either way.
+        let asl_id = egui::Id::unique("pair heights above sea level");
+        let mut asl = ui.data(|d| d.get_temp::<bool>(asl_id)).unwrap_or(false);
+        let n = tiepoint_core::geodesy::GeoidModel::Egm96.undulation_m(q.lat_deg, q.lon_deg);
         match (&mut q.h_m, q.held_h_m) {
             (Some(h), _) => {
-                let r = ui.add(
-                    egui::DragValue::new(h)
-                        .range(tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M)
-                        .speed(0.001)
-                        .max_decimals(4)
-                        .suffix(" m"),
-                );
-                crate::gui::name_widget(&r, egui::Role::SpinButton, &format!("height of {}", q.id));
+                let name = format!("height of {}", q.id);
+                match n.filter(|_| asl) {
+                    Some(n) => {
+                        let mut above_sea = *h - n;
+                        let r = ui.add(
+                            egui::DragValue::new(&mut above_sea)
+                                .speed(0.001)
+                                .max_decimals(4)
+                                .suffix(" m a.s.l."),
+                        );
+                        crate::gui::name_widget(&r, egui::Role::SpinButton, &name);
+                        if r.changed() {
+                            *h = (above_sea + n).clamp(
+                                *tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M.start(),
+                                *tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M.end(),
+                            );
+                        }
+                    }
+                    None => {
+                        let r = ui.add(
+                            egui::DragValue::new(h)
+                                .range(tiepoint_core::geodesy::PLAUSIBLE_HEIGHT_M)
+                                .speed(0.001)
+                                .max_decimals(4)
+                                .suffix(" m"),
+                        );
+                        crate::gui::name_widget(&r, egui::Role::SpinButton, &name);
+                    }
+                }
+                if ui
+                    .selectable_label(asl, "a.s.l.")
+                    .on_hover_text(
+                        "Show and type the height above sea level (EGM96) instead of above the \
+                         WGS 84 ellipsoid; the pair keeps its ellipsoidal height",
+                    )
+                    .clicked()
+                {
+                    asl = !asl;
+                    ui.data_mut(|d| d.insert_temp(asl_id, asl));
+                }
             }
             (None, Some(held)) => {
                 ui.add_enabled(false, egui::Label::new(format!("{held:.4} m (not used)")))
@@ -280,6 +317,21 @@ impl PairTable {
                     }
                 }
                 ui.end_row();
+                if session.project().elevation.is_some() {
+                    ui.label("");
+                    if ui
+                        .button("height from the elevation layer")
+                        .on_hover_text(
+                            "The ground's height at the reference from the site's elevation \
+                             layer (σ 3 m): for a feature on the ground — a kerb corner, a \
+                             pole's foot, a marking — not a roof or a tree",
+                        )
+                        .clicked()
+                    {
+                        out.push(Command::PairHeightFromElevation(i));
+                    }
+                    ui.end_row();
+                }
                 ui.label("source");
                 egui::ComboBox::from_id_salt("selected source")
                     .selected_text(q.source.as_str())
