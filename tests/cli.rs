@@ -329,6 +329,22 @@ fn horizontal_model_with_origin_and_sensor_height() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let doc = CalibrationDocument::from_json(&text(&out.stdout), "stdout").unwrap();
     assert!(doc.vertical.as_ref().unwrap().is_unknown());
+    // Its exports say so too (a PDAL pipeline writes heights).
+    let unknown = dir.path().join("unknown.json");
+    std::fs::write(&unknown, text(&out.stdout)).unwrap();
+    let exported = tiepoint(&[
+        "export",
+        "--calib",
+        unknown.to_str().unwrap(),
+        "--format",
+        "pdal",
+    ]);
+    assert!(exported.status.success(), "{}", text(&exported.stderr));
+    assert!(
+        text(&exported.stderr).contains("no height information"),
+        "{}",
+        text(&exported.stderr)
+    );
     assert!(
         text(&out.stderr).contains("above sea level"),
         "{}",

@@ -99,6 +99,19 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
         bail!("--parent-frame is for the autoware format");
     }
     let (docs, project_origin) = sensors(args)?;
+    // Heights that rest on nothing go into every export that carries one: said loudly.
+    for (name, doc) in &docs {
+        if !doc.heights_known() && args.format != ExportFormat::Kml {
+            let who = if name.is_empty() {
+                "the calibration".to_string()
+            } else {
+                format!("sensor {name}")
+            };
+            eprintln!(
+                "tiepoint: warning: {who} has no height information (fitted without any height, ground or origin): every height this export gives is relative to 0 m and off by the site's height; fit again with the ground's height (--ground-orthometric H or --elevation TILES)"
+            );
+        }
+    }
     let files = match docs.as_slice() {
         // One calibration in its own frame: exactly what it always wrote.
         [(_, doc)]
