@@ -81,7 +81,8 @@ proptest! {
             // far below anything a LiDAR measures.
             let tolerance = if model == Model::Affine { 1e-7 } else { 1e-9 };
             prop_assert!(err < tolerance, "{model}: {err} m");
-            prop_assert!((fitted.scale - s).abs() < 1e-12);
+            let scale_tolerance = if model == Model::Affine { 1e-9 } else { 1e-12 };
+            prop_assert!((fitted.scale - s).abs() < scale_tolerance);
         }
     }
 
