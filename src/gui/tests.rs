@@ -447,7 +447,9 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     h.key_press(egui::Key::Delete);
     h.step_settled();
     let edited = h.state().session.project().clone();
-    assert!(dir.path().join("project.autosave.json").is_file());
+    // The autosave is written on its own thread: on a loaded machine, a few frames later.
+    let autosave = dir.path().join("project.autosave.json");
+    wait(&mut h, "the autosave", |_| autosave.is_file());
     drop(h);
     // ...and the next start offers it back; recovering loses nothing.
     let mut h = harness(Start::Project(project)).unwrap();
