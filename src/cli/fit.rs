@@ -128,13 +128,7 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         heightless_as_check: false,
     };
     if let Some(text) = &args.elevation {
-        let layer = tiepoint_tiles::ElevationSource {
-            source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
-                .map_err(anyhow::Error::msg)?,
-            encoding: args.elevation_encoding,
-        };
-        let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
-            .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
+        let sampler = super::open_elevation(text, args.elevation_encoding)?;
         let found =
             tiepoint_workflow::elevation::ground_under_sensor(&pairs, &options, &sampler, text)
                 .map_err(anyhow::Error::msg)?;

@@ -119,13 +119,7 @@ pub fn run(args: &HeightArgs) -> anyhow::Result<()> {
 
 /// The layer's height above sea level at the place (its most detailed zoom).
 fn ground_from_layer(text: &str, args: &HeightArgs) -> anyhow::Result<f64> {
-    let layer = tiepoint_tiles::ElevationSource {
-        source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
-            .map_err(anyhow::Error::msg)?,
-        encoding: args.elevation_encoding,
-    };
-    let sampler = tiepoint_tiles::ElevationSampler::open(&layer)
-        .map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
+    let sampler = super::open_elevation(text, args.elevation_encoding)?;
     match sampler.height_at(args.lat, args.lon) {
         Ok(Some(h)) => {
             tiepoint_workflow::elevation::checked_ground(h, text).map_err(anyhow::Error::msg)

@@ -103,6 +103,20 @@ pub fn parse_origin(s: &str) -> anyhow::Result<Geodetic> {
     Ok(Geodetic::lat_lon_h(lat, lon, h))
 }
 
+/// The elevation layer named on the command line (`--elevation TILES`), opened; the error
+/// names it.
+pub fn open_elevation(
+    text: &str,
+    encoding: tiepoint_tiles::ElevationEncoding,
+) -> anyhow::Result<tiepoint_tiles::ElevationSampler> {
+    let layer = tiepoint_tiles::ElevationSource {
+        source: tiepoint_tiles::TileSource::from_text(text, "an elevation layer")
+            .map_err(anyhow::Error::msg)?,
+        encoding,
+    };
+    tiepoint_tiles::ElevationSampler::open(&layer).map_err(|e| anyhow::anyhow!("{text}: {e}"))
+}
+
 /// Writes a file atomically, naming it in any error.
 pub fn write_output(path: &Path, text: &str) -> anyhow::Result<()> {
     write_output_bytes(path, text.as_bytes())
