@@ -312,7 +312,13 @@ fn main() {
     let mut lines = Vec::new();
     for (kind, t) in &tallies {
         let refused = t.refused as f64 / t.clicks.max(1) as f64;
-        let covered = t.covered as f64 / (t.clicks - t.refused).max(1) as f64;
+        // Over no snaps (every click refused) coverage is not 0 but undefined.
+        let snapped = t.clicks - t.refused;
+        let covered = if snapped == 0 {
+            f64::NAN
+        } else {
+            t.covered as f64 / snapped as f64
+        };
         println!(
             "{:<18} {:>4} {:>6} {:>6} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>8.3} {:>8.3}",
             kind,

@@ -333,7 +333,11 @@ fn pole(
     };
     // The pole's own lean, weighed with the ground's (which every pole shares).
     let own_lean = fit.axis.var_a < UNKNOWN_LEAN.powi(2) / 2.0 * 0.99;
-    let ((ax, ay), var_a) = combine_lean((fit.axis.ax, fit.axis.ay), fit.axis.var_a, ground_lean);
+    // An upright fit's zero lean is no measurement: the ground's alone then.
+    let ((ax, ay), var_a) = match ground_lean {
+        Some(g) if !own_lean => (g, GROUND_LEAN_SIGMA.powi(2)),
+        _ => combine_lean((fit.axis.ax, fit.axis.ay), fit.axis.var_a, ground_lean),
+    };
     fit.axis.ax = ax;
     fit.axis.ay = ay;
     fit.axis.var_a = var_a;
@@ -501,7 +505,26 @@ fn pole_in_band(
             .filter(|q| ((q.x - c.cx).hypot(q.y - c.cy) - c.r).abs() < 0.06)
             .collect();
         let z_low = q.iter().map(|q| q.z).fold(f64::INFINITY, f64::min);
-        let axis = leaning_axis(&q, &c).unwrap_or_else(|| upright(&q, &c));
+        let mut axis = leaning_axis(&q, &c).unwrap_or_else(|| upright(&q, &c));
+        let mut c = c;
+        if let Some(s) = sensor {
+            // Levelled with the ground's lean where it is known (a short pole's own lean is
+            // mostly noise), else the pole's own.
+            let tilt = if lean != (0.0, 0.0) {
+                lean
+            } else {
+                (axis.ax, axis.ay)
+            };
+            let sensor_index = sensor_of(points.attributes(used[0]));
+            let passing = passing_rays(points, sensor_index, s, &axis, tilt, &q, visible);
+            if let Some(r) = range_refine(&q, &passing, s, &axis, tilt, c.r) {
+                axis.cx = r.cx;
+                axis.cy = r.cy;
+                axis.var_c = r.var_c;
+                axis.cov_ca = 0.0;
+                c.r = r.r;
+            }
+        }
         // Beam spacing across the pole: few rays per ring bias a circle on a far pole.
         let spacing = range * AZIMUTH_STEP_RAD;
         // The centre lies one radius behind the face: a radius the face's width across the
@@ -572,6 +595,231 @@ fn upright(q: &[Vector3<f64>], c: &Circle) -> Axis {
         var_a: UNKNOWN_LEAN.powi(2) / 2.0,
         cov_ca: 0.0,
     }
+}
+
+/// Rays of the same sensor that went past the pole at the heights it was seen at (their
+/// returns lie well behind it): its edges lie inside them. Horizontal unit directions from
+/// the sensor, levelled like the pole's returns.
+fn passing_rays(
+    points: &PackedPoints,
+    sensor_index: usize,
+    s: Vector3<f64>,
+    axis: &Axis,
+    (ax, ay): (f64, f64),
+    q: &[Vector3<f64>],
+    visible: &dyn Fn(u32) -> bool,
+) -> Vec<nalgebra::Vector2<f64>> {
+    use nalgebra::Vector2;
+    let c = Vector2::new(axis.cx, axis.cy) - s.xy();
+    let range = c.norm();
+    let Some(los) = c.try_normalize(1e-9) else {
+        return Vec::new();
+    };
+    // The pole's returns: (across the line of sight, as the rays' directions give it, height).
+    let hits: Vec<(f64, f64)> = q
+        .iter()
+        .filter_map(|p| {
+            let u = (p.xy() - s.xy()).try_normalize(1e-9)?;
+            Some((u.x * los.y - u.y * los.x, p.z))
+        })
+        .collect();
+    // Within 0.6 m across the line of sight at the pole's distance.
+    let window = 0.6 / range;
+    points
+        .points
+        .iter()
+        .filter(|p| visible(p[3].to_bits()) && sensor_of(p[3].to_bits()) == sensor_index)
+        .filter_map(|p| {
+            let d = Vector2::new(f64::from(p[0]) - s.x, f64::from(p[1]) - s.y);
+            let rho = d.norm();
+            if rho < range + 0.5 {
+                return None;
+            }
+            let u = d / rho;
+            if u.dot(&los) < 0.0 || (u.x * los.y - u.y * los.x).abs() > window {
+                return None;
+            }
+            // The ray's height where it crosses the pole's distance; it bounds an edge only
+            // beyond the pole's returns at that height (its own ring): a ring that grazes the
+            // top passes over the middle and hits the sides.
+            let slope = (f64::from(p[2]) - s.z) / rho;
+            let z = s.z + slope * range;
+            let lat = u.x * los.y - u.y * los.x;
+            let tolerance = 0.03 + slope.abs() * 0.2;
+            let ring = hits.iter().filter(|h| (h.1 - z).abs() < tolerance);
+            let (lo, hi) = ring.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), h| {
+                (a.min(h.0), b.max(h.0))
+            });
+            if !(lo <= hi && (lat > hi || lat < lo)) {
+                return None;
+            }
+            (u * range - Vector2::new(ax, ay) * (z - axis.zm)).try_normalize(1e-9)
+        })
+        .collect()
+}
+
+/// A cylinder's centre and radius refined with the sensor's own noise model.
+struct RangeFit {
+    cx: f64,
+    cy: f64,
+    r: f64,
+    /// Variance of the centre per axis, m².
+    var_c: f64,
+}
+
+/// Refines a pole's centre (at the axis' mid-height `zm`) and radius the way the sensor
+/// measures: a return's direction is exact and its range noisy (2 cm), so on a thin pole the
+/// few returns at its edges say most about the radius, and a distance-to-circle fit, which
+/// treats every error as across the surface, lets a short arc shrink (0.08 for 0.1 m) and
+/// pulls the centre towards the sensor by as much. Over a grid of (offset across the line
+/// of sight, radius), the depth along it is solved for; the result is the posterior mean
+/// under flat priors, with no return allowed outside the cylinder, and its covariance.
+/// None when the grid cannot hold the answer (the circle fit stays).
+fn range_refine(
+    q: &[Vector3<f64>],
+    passing: &[nalgebra::Vector2<f64>],
+    s: Vector3<f64>,
+    axis: &Axis,
+    (ax, ay): (f64, f64),
+    r0: f64,
+) -> Option<RangeFit> {
+    use nalgebra::Vector2;
+    // At most 100 returns: the grid costs their number.
+    let step = q.len().div_ceil(100).max(1);
+    let rays: Vec<(Vector2<f64>, f64)> = q
+        .iter()
+        .step_by(step)
+        .filter_map(|p| {
+            let lev = Vector2::new(p.x - ax * (p.z - axis.zm), p.y - ay * (p.z - axis.zm));
+            let d = lev - s.xy();
+            let rho = d.norm();
+            (rho > 0.3).then(|| (d / rho, rho))
+        })
+        .collect();
+    let n = rays.len();
+    if n < 5 {
+        return None;
+    }
+    let c0 = Vector2::new(axis.cx, axis.cy) - s.xy();
+    let los = c0.try_normalize(1e-9)?;
+    let perp = Vector2::new(-los.y, los.x);
+    let cross = |a: &Vector2<f64>, b: &Vector2<f64>| a.x * b.y - a.y * b.x;
+    // Depth along the line of sight for a lateral offset and radius, and the misfit: range
+    // residuals, plus returns outside the cylinder (allowed 3 mm).
+    let solve = |cl: f64, r: f64, sigma: f64| -> (f64, f64, f64) {
+        let mut cd = 0.0;
+        let mut ss = 0.0;
+        let mut outside = 0.0;
+        for _ in 0..2 {
+            let c = c0 + perp * cl + los * cd;
+            let (mut sum, mut w) = (0.0, 0.0);
+            ss = 0.0;
+            outside = 0.0;
+            for (u, rho) in &rays {
+                let l = cross(&c, u);
+                let behind = (r * r - l * l).max(0.0).sqrt();
+                let along = c.dot(u);
+                let res = rho - (along - behind);
+                let k = los.dot(u);
+                sum += res * k;
+                w += k * k;
+                ss += res * res;
+                let e = (l.abs() - r).max(0.0);
+                outside += e * e;
+            }
+            for u in passing {
+                let e = (r - cross(&c, u).abs()).max(0.0);
+                outside += e * e;
+            }
+            cd += sum / w;
+        }
+        (cd, ss, ss / (sigma * sigma) + outside / 0.003_f64.powi(2))
+    };
+    // Cells (offset, radius, depth, squared residuals, misfit), 41 × 41 about a centre.
+    type Cell = (f64, f64, f64, f64, f64);
+    const CELLS: usize = 41;
+    let grid = |centre: (f64, f64), cell: f64, sigma: f64| -> Vec<Cell> {
+        let half = cell * (CELLS / 2) as f64;
+        let mut out = Vec::with_capacity(CELLS * CELLS);
+        for i in 0..CELLS {
+            let cl = centre.0 - half + i as f64 * cell;
+            for j in 0..CELLS {
+                let r = centre.1 - half + j as f64 * cell;
+                if (0.01..=MAX_POLE_RADIUS_M).contains(&r) {
+                    let (cd, ss, chi2) = solve(cl, r, sigma);
+                    out.push((cl, r, cd, ss, chi2));
+                }
+            }
+        }
+        out
+    };
+    let best = |g: &[Cell]| g.iter().copied().min_by(|a, b| a.4.total_cmp(&b.4));
+    let on_edge = |c: &Cell, centre: (f64, f64), cell: f64| {
+        let half = cell * (CELLS / 2) as f64 - cell / 2.0;
+        (c.0 - centre.0).abs() > half || (c.1 - centre.1).abs() > half
+    };
+    // The answer on a coarse grid (2.5 mm, ±5 cm) with the nominal noise, moved once if it
+    // lies on the grid's edge; then the posterior with the noise its residuals show, on a
+    // 1 mm grid about it, or the coarse one where that would cut the posterior off.
+    const COARSE: f64 = 0.0025;
+    let mut centre = (0.0, r0);
+    let mut m = best(&grid(centre, COARSE, RANGE_NOISE_M))?;
+    if on_edge(&m, centre, COARSE) {
+        centre = (m.0, m.1);
+        m = best(&grid(centre, COARSE, RANGE_NOISE_M))?;
+        if on_edge(&m, centre, COARSE) {
+            return None;
+        }
+    }
+    let sigma = (m.3 / (n as f64 - 3.0).max(1.0)).sqrt().clamp(0.005, 0.05);
+    let posterior = |cell: f64| -> Option<(Vec<(f64, f64, f64, f64)>, f64)> {
+        let g = grid((m.0, m.1), cell, sigma);
+        let chi_min = best(&g)?.4;
+        let weighted: Vec<(f64, f64, f64, f64)> = g
+            .iter()
+            .map(|&(cl, r, cd, _, chi2)| ((-(chi2 - chi_min) / 2.0).exp(), cl, cd, r))
+            .collect();
+        let total: f64 = weighted.iter().map(|w| w.0).sum();
+        let edge: f64 = g
+            .iter()
+            .zip(&weighted)
+            .filter(|(c, _)| on_edge(c, (m.0, m.1), cell))
+            .map(|(_, w)| w.0)
+            .sum();
+        Some((weighted, edge / total))
+    };
+    let (mut weighted, cut) = posterior(0.001)?;
+    let mut cell = 0.001;
+    if !(cut < 1e-3) {
+        (weighted, _) = posterior(COARSE)?;
+        cell = COARSE;
+    }
+    let (mut w_sum, mut ml, mut md, mut mr) = (0.0, 0.0, 0.0, 0.0);
+    for &(w, cl, cd, r) in &weighted {
+        w_sum += w;
+        ml += w * cl;
+        md += w * cd;
+        mr += w * r;
+    }
+    if !(w_sum > 0.0) {
+        return None;
+    }
+    let (ml, md, mr) = (ml / w_sum, md / w_sum, mr / w_sum);
+    let (mut vl, mut vd) = (0.0, 0.0);
+    for &(w, cl, cd, _) in &weighted {
+        vl += w * (cl - ml).powi(2);
+        vd += w * (cd - md).powi(2);
+    }
+    // The depth's own spread for a given offset and radius: the ranges' noise averaged.
+    let vd = vd / w_sum + sigma * sigma / n as f64;
+    let vl = vl / w_sum + cell * cell / 12.0;
+    let c = s.xy() + c0 + perp * ml + los * md;
+    (c.x.is_finite() && c.y.is_finite() && mr.is_finite()).then_some(RangeFit {
+        cx: c.x,
+        cy: c.y,
+        r: mr,
+        var_c: (vl + vd) / 2.0,
+    })
 }
 
 /// Fits a leaning cylinder of one radius to the pole's points (Gauss-Newton on the centre at
@@ -725,10 +973,14 @@ fn ground_at(
             (0.02..3.0).contains(&along) && across < 0.3 && (0.05..0.3).contains(&(b.2 - a.2))
         })
     };
-    let mut ground: Vec<(f64, f64)> = low
+    let low_kept: Vec<(f64, f64, f64)> = low
         .iter()
         .filter(|a| a.0.hypot(a.1) > 3.0 || !before_step(a))
-        .map(|&&(dx, dy, z)| (dx.hypot(dy), z))
+        .map(|&&a| a)
+        .collect();
+    let mut ground: Vec<(f64, f64)> = low_kept
+        .iter()
+        .map(|&(dx, dy, z)| (dx.hypot(dy), z))
         .collect();
     ground.sort_by(|a, b| a.0.total_cmp(&b.0));
     if ground.len() < 6 {
@@ -777,8 +1029,17 @@ fn ground_at(
         return None;
     }
     let zs: Vec<f64> = nearest.iter().map(|a| a.1).collect();
-    let z = percentile(zs.clone(), 0.5)?;
+    let mut z = percentile(zs.clone(), 0.5)?;
     let distance = nearest.iter().map(|a| a.0).sum::<f64>() / nearest.len() as f64;
+    // Far rings only (a short post at range): the level's returns on both sides of the foot
+    // give it by a plane between them, where the nearest ring alone carries the slope and
+    // the tilt's error over its distance.
+    let between = (distance > 1.0)
+        .then(|| level_between(&low_kept, z, distance + 1.5))
+        .flatten();
+    if let Some((zp, _)) = between {
+        z = zp;
+    }
     let mad = percentile(zs.iter().map(|v| (v - z).abs()).collect(), 0.5).unwrap_or(0.0);
     // Range noise on the ground returns and their scatter; the surface in between (a slope
     // or the tilt's own sigma, a few cm per metre), and beyond a metre the nearest ground
@@ -795,11 +1056,62 @@ fn ground_at(
     } else {
         0.0
     };
-    let sigma = (RANGE_NOISE_M / 2.0)
-        .hypot(1.4826 * mad / (nearest.len() as f64).sqrt())
-        .hypot(tilt * distance)
-        .hypot(kerb);
+    let sigma = match between {
+        // The plane's own sigma, and a surface that bends between the rings (1 cm a metre).
+        Some((_, sigma_plane)) => (RANGE_NOISE_M / 4.0)
+            .hypot(sigma_plane)
+            .hypot(0.01 * distance)
+            .hypot(kerb / 2.0),
+        None => (RANGE_NOISE_M / 2.0)
+            .hypot(1.4826 * mad / (nearest.len() as f64).sqrt())
+            .hypot(tilt * distance)
+            .hypot(kerb),
+    };
     Some(Foot { z, sigma, distance })
+}
+
+/// The height at the axis (0, 0) of a plane through the returns of one level (within 7 cm
+/// of `z0`, `reach` m around) when they lie on both sides of it, with its sigma: an
+/// interpolation, not a reach outward. None when they lie to one side or are too few.
+fn level_between(around: &[(f64, f64, f64)], z0: f64, reach: f64) -> Option<(f64, f64)> {
+    let on: Vec<&(f64, f64, f64)> = around
+        .iter()
+        .filter(|a| (a.2 - z0).abs() < 0.07 && a.0.hypot(a.1) < reach)
+        .collect();
+    if on.len() < 8 {
+        return None;
+    }
+    // On both sides: the axis inside their spread along the direction to their mean and
+    // across it.
+    let n = on.len() as f64;
+    let (mx, my) = (
+        on.iter().map(|a| a.0).sum::<f64>() / n,
+        on.iter().map(|a| a.1).sum::<f64>() / n,
+    );
+    let dir = nalgebra::Vector2::new(mx, my).try_normalize(1e-6)?;
+    let behind = on
+        .iter()
+        .filter(|a| a.0 * dir.x + a.1 * dir.y < -0.5)
+        .count();
+    if behind < 3 {
+        return None;
+    }
+    let mut ata = Matrix3::zeros();
+    let mut atb = Vector3::zeros();
+    for a in &on {
+        let row = Vector3::new(1.0, a.0, a.1);
+        ata += row * row.transpose();
+        atb += row * a.2;
+    }
+    let k = ata.lu().solve(&atb)?;
+    let ss: f64 = on
+        .iter()
+        .map(|a| (a.2 - k.x - k.y * a.0 - k.z * a.1).powi(2))
+        .sum();
+    let s2 = ss / (n - 3.0).max(1.0);
+    let var0 = ata.try_inverse()?[(0, 0)] * s2;
+    // A plane that tilts more than a ramp's 10% is two surfaces, not one.
+    (k.y.hypot(k.z) < 0.1 && k.x.is_finite()).then(|| (k.x, var0.max(0.0).sqrt()))
 }
 
 /// One-sigma of the lean taken from the ground plane (roads slope by a percent or two), m/m.
@@ -1876,11 +2188,22 @@ mod tests {
         ground: &dyn Fn(f64, f64) -> f64,
         sector: (f64, f64),
     ) -> PackedPoints {
+        scan_with(solids, ground, sector, 0.2, 0.02)
+    }
+
+    /// `scan` with an azimuth step (degrees) and a range noise (uniform, this wide, m).
+    fn scan_with(
+        solids: &[Solid],
+        ground: &dyn Fn(f64, f64) -> f64,
+        sector: (f64, f64),
+        step_deg: f64,
+        noise_m: f64,
+    ) -> PackedPoints {
         let mut rng = 0x1234_5678_9abc_def1u64;
         let mut pts = Vec::new();
-        let steps = ((sector.1 - sector.0) / 0.2) as usize;
+        let steps = ((sector.1 - sector.0) / step_deg) as usize;
         for k in 0..=steps {
-            let az = (sector.0 + k as f64 * 0.2).to_radians();
+            let az = (sector.0 + k as f64 * step_deg).to_radians();
             for ring in 0..32u16 {
                 let el = (-25.0 + 40.0 * f64::from(ring) / 31.0).to_radians();
                 let d = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
@@ -1923,7 +2246,7 @@ mod tests {
                 }
                 if best.is_finite() {
                     let u = (next(&mut rng) >> 11) as f64 / (1u64 << 53) as f64;
-                    let q = d * (best + 0.02 * (u - 0.5));
+                    let q = d * (best + noise_m * (u - 0.5));
                     let a = crate::points::pack_attributes(10.0, Some(ring), 0, 0, false);
                     pts.push([q.x as f32, q.y as f32, q.z as f32, f32::from_bits(a)]);
                 }
@@ -2013,6 +2336,70 @@ mod tests {
         })
         .unwrap_err();
         assert!(matches!(e, SnapError::TooFewPoints { .. }), "{e}");
+    }
+
+    #[test]
+    fn a_bollard_at_range_keeps_its_radius_and_its_foot_on_a_tilted_sensor() {
+        // A 0.1 m bollard 14–20 m away: a few returns a ring with 2 cm of range noise, where
+        // a circle through them shrank to 0.075–0.088 m and came nearer by as much. On a
+        // sidewalk (a 0.15 m kerb just before it, the road seen nearest) its foot is
+        // levelled with the ground's lean, which its own upright fit does not know: a 2°
+        // tilt put it 1.1–1.3 cm off.
+        let flat_ground = flat(-2.7);
+        let kerb = |x: f64, _: f64| -2.7 + if x > 19.7 { 0.15 } else { 0.0 };
+        let cases: [(f64, f64, &dyn Fn(f64, f64) -> f64, f64, _); 5] = [
+            (14.0, 0.1, &flat_ground, -2.7, Vector3::x_axis()),
+            (16.0, 0.1, &flat_ground, -2.7, Vector3::x_axis()),
+            (20.0, 0.09, &flat_ground, -2.7, Vector3::x_axis()),
+            (20.0, 0.09, &kerb, -2.55, Vector3::y_axis()),
+            (20.0, 0.09, &kerb, -2.55, -Vector3::y_axis()),
+        ];
+        for (x, step_deg, ground, base, axis) in cases {
+            let c = [x, 1.5];
+            let level = scan_with(
+                &[Solid::Cylinder(c, 0.1, base, -1.7)],
+                ground,
+                (-15.0, 25.0),
+                step_deg,
+                0.07,
+            );
+            let tilt = nalgebra::Rotation3::from_axis_angle(&axis, 2f64.to_radians());
+            let tilted = |v: Vector3<f64>| tilt * v;
+            let pts: Vec<[f32; 4]> = level
+                .points
+                .iter()
+                .map(|p| {
+                    let q = tilted(Vector3::new(
+                        f64::from(p[0]),
+                        f64::from(p[1]),
+                        f64::from(p[2]),
+                    ));
+                    [q.x as f32, q.y as f32, q.z as f32, p[3]]
+                })
+                .collect();
+            let mut s = PackedPoints::from_points(pts);
+            s.sensors = vec![[0.0; 3]];
+            let foot = tilted(Vector3::new(c[0], c[1], base));
+            let picked = nearest(&s, tilted(Vector3::new(c[0] - 0.1, c[1], -2.3)).into());
+            let got = snap(&s, picked, SnapMode::Pole { at_ground: true }, &|_| true).unwrap();
+            let e = Vector3::from(got.position) - foot;
+            let (eh, ev) = (e.xy().norm(), e.z.abs());
+            let r = got.radius_m.unwrap();
+            let case = format!("bollard at {x} m: {}", got.how);
+            assert!((r - 0.1).abs() < 0.012, "radius {r:.3} m, {case}");
+            assert!(eh < 0.02, "{eh:.3} m off across, {case}");
+            assert!(ev < 0.008, "{:+.3} m off in height, {case}", e.z);
+            assert!(
+                eh <= 2.0 * got.spread_m,
+                "{eh:.3} m off, spread {:.3}",
+                got.spread_m
+            );
+            assert!(
+                ev <= 2.0 * got.sigma_v_m,
+                "{ev:.3} m off, σ {:.3}",
+                got.sigma_v_m
+            );
+        }
     }
 
     #[test]

@@ -10,6 +10,7 @@ use tiepoint_render::{
 
 const GROUND_Z: f64 = -2.7;
 
+#[derive(Clone, Copy)]
 enum Shape {
     /// Vertical cylinder: centre x, y, radius, top z.
     Cylinder([f64; 2], f64, f64),
@@ -227,6 +228,8 @@ fn thin_sign_posts_and_poles_carrying_signs() {
     );
 
     // A pole with a sign plate beside it, within the searched band: the plate is rejected.
+    // Over 20 noise draws (one frame, five returns across the pole per ring): each within
+    // 2.5 cm, half within 1 cm.
     let c = [-19.0, 6.0];
     let n = [-c[1] / 20.0, c[0] / 20.0];
     let plate = Shape::Wall(
@@ -235,21 +238,24 @@ fn thin_sign_posts_and_poles_carrying_signs() {
         GROUND_Z + 2.0,
         GROUND_Z + 2.8,
     );
-    let s = scan(&[Shape::Cylinder(c, 0.15, 6.0), plate], c, 4.0, 0.02, 9);
-    let picked = click_on(&s, 0, GROUND_Z + 1.5);
-    let got = snap(
-        &s.points,
-        picked,
-        SnapMode::Pole { at_ground: true },
-        &|_| true,
-    )
-    .unwrap();
-    assert!(
-        horizontal_error(got.position, c) < 0.02,
-        "{:.4} {}",
-        horizontal_error(got.position, c),
-        got.how
-    );
+    let mut errors: Vec<f64> = (1..=20)
+        .map(|seed| {
+            let s = scan(&[Shape::Cylinder(c, 0.15, 6.0), plate], c, 4.0, 0.02, seed);
+            let picked = click_on(&s, 0, GROUND_Z + 1.5);
+            let got = snap(
+                &s.points,
+                picked,
+                SnapMode::Pole { at_ground: true },
+                &|_| true,
+            )
+            .unwrap();
+            let e = horizontal_error(got.position, c);
+            assert!(e < 0.025, "seed {seed}: {e:.4} {}", got.how);
+            e
+        })
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    assert!(errors[10] < 0.01, "median {:.4} m", errors[10]);
 }
 
 #[test]
