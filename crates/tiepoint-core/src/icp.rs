@@ -5,141 +5,288 @@ use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// A static 3-D KD-tree over points (indices into the caller's slice).
+///
+/// Flat and cache-friendly: the points are copied in tree order (an implicit balanced tree,
+/// the median of each range at its middle), ranges of up to [`LEAF`] points are scanned
+/// without further splitting, and the searches walk it with a small stack instead of
+/// recursing through the caller's slice.
 pub struct KdTree<'a> {
     points: &'a [Vector3<f64>],
-    nodes: Vec<usize>,
+    /// Positions in tree order, and the split axis where the position is a range's median.
+    xyz: Vec<[f64; 4]>,
+    /// The caller's index of each position in tree order.
+    index: Vec<u32>,
+}
+
+/// Ranges this short are leaves, scanned point by point.
+const LEAF: usize = 8;
+
+/// A range of the tree's arrays to visit: the query's offset from its cell along each axis
+/// (0 inside), and their squares' sum, below which none of its points can lie.
+#[derive(Clone, Copy)]
+struct Visit {
+    lo: u32,
+    hi: u32,
+    off: [f64; 3],
+    bound: f64,
 }
 
 impl<'a> KdTree<'a> {
-    /// Builds the tree over `points` (O(n log n)); the points are borrowed, not copied.
+    /// Builds the tree over `points` (O(n log n)). At most 2³² − 1 points.
     pub fn new(points: &'a [Vector3<f64>]) -> Self {
-        let mut nodes: Vec<usize> = (0..points.len()).collect();
-        fn build(points: &[Vector3<f64>], idx: &mut [usize], depth: usize) {
-            if idx.len() <= 1 {
+        let mut order: Vec<u32> = (0..points.len().min(u32::MAX as usize) as u32).collect();
+        let mut axes = vec![0u8; order.len()];
+        // Each range splits across its widest extent: on a street most points lie on the
+        // ground within a few cm of one height, and a split across that height would send
+        // every search down both sides.
+        fn build(points: &[Vector3<f64>], idx: &mut [u32], axes: &mut [u8]) {
+            if idx.len() <= LEAF {
                 return;
             }
-            let axis = depth % 3;
+            let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+            for &i in idx.iter() {
+                let p = &points[i as usize];
+                for k in 0..3 {
+                    lo[k] = lo[k].min(p[k]);
+                    hi[k] = hi[k].max(p[k]);
+                }
+            }
+            let axis = (0..3)
+                .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
+                .unwrap_or(0);
             let mid = idx.len() / 2;
-            idx.select_nth_unstable_by(mid, |&a, &b| points[a][axis].total_cmp(&points[b][axis]));
+            idx.select_nth_unstable_by(mid, |&a, &b| {
+                points[a as usize][axis].total_cmp(&points[b as usize][axis])
+            });
+            axes[mid] = axis as u8;
             let (left, right) = idx.split_at_mut(mid);
-            build(points, left, depth + 1);
-            build(points, &mut right[1..], depth + 1);
+            let (axes_left, axes_right) = axes.split_at_mut(mid);
+            build(points, left, axes_left);
+            build(points, &mut right[1..], &mut axes_right[1..]);
         }
-        build(points, &mut nodes, 0);
-        Self { points, nodes }
+        build(points, &mut order, &mut axes);
+        let xyz = order
+            .iter()
+            .zip(&axes)
+            .map(|(&i, &axis)| {
+                let p = &points[i as usize];
+                [p.x, p.y, p.z, f64::from(axis)]
+            })
+            .collect();
+        Self {
+            points,
+            xyz,
+            index: order,
+        }
+    }
+
+    /// The points the tree was built over.
+    pub fn points(&self) -> &'a [Vector3<f64>] {
+        self.points
+    }
+
+    fn d2(&self, k: usize, q: &[f64; 3]) -> f64 {
+        let p = &self.xyz[k];
+        let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+        dx * dx + dy * dy + dz * dz
+    }
+
+    /// Walks the tree nearest-first, calling `visit(k, d2)` for every point that may lie
+    /// within `limit()` (squared), which the visitor may shrink as it goes.
+    fn walk(&self, q: &[f64; 3], limit: &mut f64, visit: &mut impl FnMut(usize, f64, &mut f64)) {
+        let mut stack: [Visit; 64] = [Visit {
+            lo: 0,
+            hi: 0,
+            off: [0.0; 3],
+            bound: 0.0,
+        }; 64];
+        let mut top = 1;
+        stack[0] = Visit {
+            lo: 0,
+            hi: self.xyz.len() as u32,
+            off: [0.0; 3],
+            bound: 0.0,
+        };
+        while top > 0 {
+            top -= 1;
+            let v = stack[top];
+            if v.bound >= *limit {
+                continue;
+            }
+            let (lo, hi) = (v.lo as usize, v.hi as usize);
+            if hi - lo <= LEAF {
+                for k in lo..hi {
+                    let d2 = self.d2(k, q);
+                    if d2 < *limit {
+                        visit(k, d2, limit);
+                    }
+                }
+                continue;
+            }
+            let mid = lo + (hi - lo) / 2;
+            let d2 = self.d2(mid, q);
+            if d2 < *limit {
+                visit(mid, d2, limit);
+            }
+            let axis = self.xyz[mid][3] as usize;
+            let diff = q[axis] - self.xyz[mid][axis];
+            let (near, far) = if diff < 0.0 {
+                ((lo, mid), (mid + 1, hi))
+            } else {
+                ((mid + 1, hi), (lo, mid))
+            };
+            // Far side first on the stack, so the near side is searched first.
+            if far.0 < far.1 {
+                // Across the split the offset along its axis is at least the query's distance
+                // to the split (nanoflann's incremental distance).
+                let mut off = v.off;
+                off[axis] = diff;
+                stack[top] = Visit {
+                    lo: far.0 as u32,
+                    hi: far.1 as u32,
+                    off,
+                    bound: v.bound - v.off[axis] * v.off[axis] + diff * diff,
+                };
+                top += 1;
+            }
+            if near.0 < near.1 {
+                stack[top] = Visit {
+                    lo: near.0 as u32,
+                    hi: near.1 as u32,
+                    off: v.off,
+                    bound: v.bound,
+                };
+                top += 1;
+            }
+        }
     }
 
     /// The nearest point within `max_dist`: (index, distance²).
     pub fn nearest(&self, q: &Vector3<f64>, max_dist: f64) -> Option<(usize, f64)> {
-        let mut best = (usize::MAX, max_dist * max_dist);
-        self.search(
-            q,
-            0,
-            self.nodes.len(),
-            0,
-            &mut |i, d2, best_d2: &mut f64| {
-                let _ = i;
-                *best_d2 = d2;
-            },
-            &mut best,
-        );
-        (best.0 != usize::MAX).then_some(best)
+        self.nearest_within(q, max_dist * max_dist)
     }
 
-    fn search(
-        &self,
-        q: &Vector3<f64>,
-        lo: usize,
-        hi: usize,
-        depth: usize,
-        f: &mut dyn FnMut(usize, f64, &mut f64),
-        best: &mut (usize, f64),
-    ) {
-        if lo >= hi {
-            return;
-        }
-        let mid = lo + (hi - lo) / 2;
-        let i = self.nodes[mid];
-        let p = &self.points[i];
-        let d2 = (p - q).norm_squared();
-        if d2 < best.1 {
-            best.0 = i;
-            f(i, d2, &mut best.1);
-        }
-        let axis = depth % 3;
-        let diff = q[axis] - p[axis];
-        let (near, far) = if diff < 0.0 {
-            ((lo, mid), (mid + 1, hi))
-        } else {
-            ((mid + 1, hi), (lo, mid))
-        };
-        self.search(q, near.0, near.1, depth + 1, f, best);
-        if diff * diff < best.1 {
-            self.search(q, far.0, far.1, depth + 1, f, best);
-        }
+    /// The nearest point with distance² below `limit`: (index, distance²).
+    fn nearest_within(&self, q: &Vector3<f64>, limit: f64) -> Option<(usize, f64)> {
+        let q = [q.x, q.y, q.z];
+        let mut best = (usize::MAX, limit);
+        let mut limit = limit;
+        self.walk(&q, &mut limit, &mut |k, d2, limit| {
+            best = (k, d2);
+            *limit = d2;
+        });
+        (best.0 != usize::MAX).then(|| (self.index[best.0] as usize, best.1))
     }
 
-    /// The `k` nearest points within `max_dist` (unsorted).
-    pub fn k_nearest(&self, q: &Vector3<f64>, k: usize, max_dist: f64) -> Vec<usize> {
-        let mut found: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
-        self.knn(
-            q,
-            0,
-            self.nodes.len(),
-            0,
-            k,
-            max_dist * max_dist,
-            &mut found,
-        );
-        found.into_iter().map(|(_, i)| i).collect()
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn knn(
-        &self,
-        q: &Vector3<f64>,
-        lo: usize,
-        hi: usize,
-        depth: usize,
-        k: usize,
-        max_d2: f64,
-        found: &mut Vec<(f64, usize)>,
-    ) {
-        if lo >= hi {
-            return;
-        }
-        let mid = lo + (hi - lo) / 2;
-        let i = self.nodes[mid];
-        let p = &self.points[i];
-        let d2 = (p - q).norm_squared();
-        let worst = |f: &Vec<(f64, usize)>| {
-            if f.len() < k {
-                max_d2
+    /// The nearest point with distance² below `limit` (index, distance²), and the
+    /// distance² of the second nearest (`limit` when there is none below it).
+    fn nearest_two_within(&self, q: &Vector3<f64>, limit: f64) -> (Option<(usize, f64)>, f64) {
+        let q = [q.x, q.y, q.z];
+        let (mut first, mut second) = ((usize::MAX, limit), limit);
+        let mut bound = limit;
+        self.walk(&q, &mut bound, &mut |k, d2, bound| {
+            if d2 < first.1 {
+                second = first.1;
+                first = (k, d2);
             } else {
-                f.iter().map(|x| x.0).fold(0.0, f64::max)
+                second = d2;
             }
-        };
-        if d2 < worst(found) {
-            found.push((d2, i));
-            if found.len() > k {
-                let (w, _) = found
-                    .iter()
-                    .enumerate()
-                    .max_by(|a, b| a.1.0.total_cmp(&b.1.0))
-                    .unwrap_or((0, &(0.0, 0)));
-                found.swap_remove(w);
-            }
+            *bound = second;
+        });
+        (
+            (first.0 != usize::MAX).then(|| (self.index[first.0] as usize, first.1)),
+            second,
+        )
+    }
+
+    /// The `k` nearest points within `max_dist` (nearest first).
+    pub fn k_nearest(&self, q: &Vector3<f64>, k: usize, max_dist: f64) -> Vec<usize> {
+        if k == 0 {
+            return Vec::new();
         }
-        let axis = depth % 3;
-        let diff = q[axis] - p[axis];
-        let (near, far) = if diff < 0.0 {
-            ((lo, mid), (mid + 1, hi))
+        let qa = [q.x, q.y, q.z];
+        let mut limit = max_dist * max_dist;
+        // Up to 16 on the stack (normals ask for 12), sorted by insertion: the worst last.
+        let mut small = [(0.0f64, 0u32); 16];
+        let mut heap: Vec<(f64, u32)> = Vec::new();
+        let mut len = 0usize;
+        let found: &mut [(f64, u32)] = if k <= small.len() {
+            &mut small[..k]
         } else {
-            ((mid + 1, hi), (lo, mid))
+            heap.resize(k, (0.0, 0));
+            &mut heap[..]
         };
-        self.knn(q, near.0, near.1, depth + 1, k, max_d2, found);
-        if diff * diff < worst(found) {
-            self.knn(q, far.0, far.1, depth + 1, k, max_d2, found);
+        self.walk(&qa, &mut limit, &mut |i, d2, limit| {
+            let mut at = len.min(k - 1);
+            if len < k {
+                len += 1;
+            }
+            // Shift the worse ones up by one (the last falls off when full).
+            while at > 0 && found[at - 1].0 > d2 {
+                found[at] = found[at - 1];
+                at -= 1;
+            }
+            found[at] = (d2, self.index[i]);
+            if len == k {
+                *limit = found[k - 1].0;
+            }
+        });
+        found[..len].iter().map(|&(_, i)| i as usize).collect()
+    }
+}
+
+/// The target's normals for [`point_to_plane`]: computed beforehand, or on demand, each
+/// the first time a source point pairs with it (ICP pairs with a part of the target only:
+/// the overlap, and of that the points nearest the source's).
+pub struct TargetNormals<'t, 'a> {
+    tree: &'t KdTree<'a>,
+    k: usize,
+    radius: f64,
+    given: Option<&'t [Option<Vector3<f64>>]>,
+    lazy: Vec<std::sync::OnceLock<Option<Vector3<f64>>>>,
+}
+
+impl<'t, 'a> TargetNormals<'t, 'a> {
+    /// Normals already computed for the tree's points (as [`normals`] gives them).
+    pub fn given(tree: &'t KdTree<'a>, normals: &'t [Option<Vector3<f64>>]) -> Self {
+        Self {
+            tree,
+            k: 0,
+            radius: 0.0,
+            given: Some(normals),
+            lazy: Vec::new(),
+        }
+    }
+
+    /// Normals of the tree's points from their `k` nearest within `radius`, when asked.
+    pub fn on_demand(tree: &'t KdTree<'a>, k: usize, radius: f64) -> Self {
+        Self {
+            tree,
+            k,
+            radius,
+            given: None,
+            lazy: (0..tree.points.len())
+                .map(|_| std::sync::OnceLock::new())
+                .collect(),
+        }
+    }
+
+    /// The normal of target point `j`, if it has one.
+    pub fn get(&self, j: usize) -> Option<Vector3<f64>> {
+        match self.given {
+            Some(n) => n.get(j).copied().flatten(),
+            None => *self.lazy.get(j)?.get_or_init(|| {
+                let points = self.tree.points;
+                normal_at(points, self.tree, &points[j], self.k, self.radius)
+            }),
+        }
+    }
+
+    /// How many normals were computed on demand (all of them when given).
+    pub fn computed(&self) -> usize {
+        match self.given {
+            Some(n) => n.len(),
+            None => self.lazy.iter().filter(|c| c.get().is_some()).count(),
         }
     }
 }
@@ -152,37 +299,95 @@ pub fn normals(
     k: usize,
     radius: f64,
 ) -> Vec<Option<Vector3<f64>>> {
-    points
+    use rayon::prelude::*;
+    let mut out = vec![None; points.len()];
+    if std::ptr::eq(tree.points, points) {
+        // The tree's own points, taken in its (spatial) order, which keeps its branches in
+        // cache from one search to the next.
+        let found: Vec<Option<Vector3<f64>>> = tree
+            .index
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&i| normal_at(points, tree, &points[i as usize], k, radius))
+            .collect();
+        for (&i, n) in tree.index.iter().zip(found) {
+            out[i as usize] = n;
+        }
+    } else {
+        out = points
+            .par_iter()
+            .with_min_len(4096)
+            .map(|p| normal_at(points, tree, p, k, radius))
+            .collect();
+    }
+    out
+}
+
+/// The unit normal at `p` from its `k` nearest neighbours, or None.
+fn normal_at(
+    points: &[Vector3<f64>],
+    tree: &KdTree<'_>,
+    p: &Vector3<f64>,
+    k: usize,
+    radius: f64,
+) -> Option<Vector3<f64>> {
+    let nb = tree.k_nearest(p, k, radius);
+    if nb.len() < 5 {
+        return None;
+    }
+    let c = nb.iter().map(|&i| points[i]).sum::<Vector3<f64>>() / nb.len() as f64;
+    let mut cov = Matrix3::zeros();
+    for &i in &nb {
+        let d = points[i] - c;
+        cov += d * d.transpose();
+    }
+    plane_normal(&cov)
+}
+
+/// The unit normal of a plane from the covariance of its points: the eigenvector of the
+/// smallest eigenvalue, when that is well below the middle one (a plane, not a line or a
+/// blob); None otherwise. Closed form (the eigenvalues from the characteristic cubic, the
+/// vector from a cross product of two rows of A − λI), an iterative solver only where two
+/// eigenvalues meet.
+fn plane_normal(a: &Matrix3<f64>) -> Option<Vector3<f64>> {
+    if !a.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let p1 = a[(0, 1)].powi(2) + a[(0, 2)].powi(2) + a[(1, 2)].powi(2);
+    let q = a.trace() / 3.0;
+    let p2 = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2) + 2.0 * p1;
+    let p = (p2 / 6.0).sqrt();
+    if !(p > 1e-300) {
+        return None; // all three equal: no plane
+    }
+    let b = (a - Matrix3::identity() * q) / p;
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let largest = q + 2.0 * p * phi.cos();
+    let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
+    let middle = 3.0 * q - largest - smallest;
+    if !(smallest < 0.2 * middle) {
+        return None;
+    }
+    let m = a - Matrix3::identity() * smallest;
+    let (r0, r1, r2) = (
+        m.row(0).transpose(),
+        m.row(1).transpose(),
+        m.row(2).transpose(),
+    );
+    let candidates = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+    let best = candidates
         .iter()
-        .map(|p| {
-            let nb = tree.k_nearest(p, k, radius);
-            if nb.len() < 5 {
-                return None;
-            }
-            let c = nb.iter().map(|&i| points[i]).sum::<Vector3<f64>>() / nb.len() as f64;
-            let mut cov = Matrix3::zeros();
-            for &i in &nb {
-                let d = points[i] - c;
-                cov += d * d.transpose();
-            }
-            // Bounded: a NaN that slipped into a cloud must not spin the eigen solver.
-            let e = cov.try_symmetric_eigen(f64::EPSILON, crate::fit::MAX_SOLVER_ITERATIONS)?;
-            let (mut lo, mut mid) = (0, 1);
-            for j in 0..3 {
-                if e.eigenvalues[j] < e.eigenvalues[lo] {
-                    lo = j;
-                }
-            }
-            for j in 0..3 {
-                if j != lo && (mid == lo || e.eigenvalues[j] < e.eigenvalues[mid]) {
-                    mid = j;
-                }
-            }
-            // A plane: the smallest spread well below the middle one.
-            (e.eigenvalues[lo] < 0.2 * e.eigenvalues[mid])
-                .then(|| e.eigenvectors.column(lo).into_owned().normalize())
-        })
-        .collect()
+        .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
+    let scale = m.norm_squared();
+    if best.norm_squared() > 1e-12 * scale * scale {
+        return Some(best.normalize());
+    }
+    // The middle and smallest eigenvalues nearly meet (ruled out above) or the rows are
+    // degenerate: the iterative solver, bounded (a NaN must not spin it).
+    let e = a.try_symmetric_eigen(f64::EPSILON, crate::fit::MAX_SOLVER_ITERATIONS)?;
+    let lo = (0..3).min_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]))?;
+    Some(e.eigenvectors.column(lo).into_owned().normalize())
 }
 
 /// Tuning of [`point_to_plane`]; the defaults suit two roadside sensors calibrated to within ~1 m.
@@ -245,89 +450,161 @@ pub enum IcpError {
     Diverged(f64, f64),
 }
 
+/// Each iteration the correspondence gate shrinks by this factor until it reaches the final
+/// gate (1 m → 0.25 m in 4 iterations), where ICP runs on to convergence.
+const GATE_SHRINK: f64 = 0.7;
+
+/// The Gauss-Newton sums of one pass over the correspondences.
+#[derive(Clone, Copy)]
+struct Sums {
+    h: Matrix6<f64>,
+    g: Vector6<f64>,
+    /// Sum of the squared plane distances, m², and how many correspondences.
+    ss: f64,
+    n: usize,
+}
+
+impl Sums {
+    fn zero() -> Self {
+        Self {
+            h: Matrix6::zeros(),
+            g: Vector6::zeros(),
+            ss: 0.0,
+            n: 0,
+        }
+    }
+
+    fn add(mut self, o: Self) -> Self {
+        self.h += o.h;
+        self.g += o.g;
+        self.ss += o.ss;
+        self.n += o.n;
+        self
+    }
+
+    fn rms(&self) -> f64 {
+        (self.ss / self.n.max(1) as f64).sqrt()
+    }
+}
+
 /// Point-to-plane ICP of `source` onto `target` (with the target's normals), Gauss-Newton on
 /// the Huber-weighted plane distances, the correspondence gate shrinking from
 /// `max_distance_m` to `final_distance_m`.
 pub fn point_to_plane(
     source: &[Vector3<f64>],
     target: &[Vector3<f64>],
-    target_normals: &[Option<Vector3<f64>>],
+    target_normals: &TargetNormals<'_, '_>,
     tree: &KdTree<'_>,
     o: &IcpOptions,
 ) -> Result<IcpReport, IcpError> {
+    use rayon::prelude::*;
     let mut rot = Matrix3::identity();
     let mut t = Vector3::zeros();
-    // Correspondences on every core: (moved source point, target normal, plane distance).
-    let residuals = |rot: &Matrix3<f64>,
-                     t: &Vector3<f64>,
-                     gate: f64|
-     -> Vec<(Vector3<f64>, Vector3<f64>, f64)> {
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .clamp(1, 8);
-        let chunk = source.len().div_ceil(threads).max(1024);
-        std::thread::scope(|sc| {
-            let handles: Vec<_> = source
-                .chunks(chunk)
-                .map(|part| {
-                    sc.spawn(move || {
-                        part.iter()
-                            .filter_map(|s| {
-                                let p = rot * s + t;
-                                let (j, _) = tree.nearest(&p, gate)?;
-                                let n = target_normals[j]?;
-                                Some((p, n, n.dot(&(p - target[j]))))
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .flat_map(|h| h.join().unwrap_or_default())
-                .collect()
-        })
+    // The source in a spatial order (its own tree's): consecutive searches walk the same
+    // branches of the target's tree, which then stay in cache.
+    let order = KdTree::new(source).index;
+    // Each source point's last target neighbour, where the point was then, and half the gap
+    // to the second nearest: until the point has moved that far, no other target point can
+    // have come nearer, and the search is skipped (the same answer, without the search).
+    // ICP's last iterations move the points by far less than the spacing of the target.
+    #[derive(Clone, Copy)]
+    struct Last {
+        at: [f64; 3],
+        index: u32,
+        margin: f64,
+    }
+    let mut previous: Vec<Last> = vec![
+        Last {
+            at: [f64::NAN; 3],
+            index: u32::MAX,
+            margin: 0.0,
+        };
+        source.len()
+    ];
+    // `stride`: every so many source points only (a uniform subsample, the order being
+    // spatial), for the coarse first steps while the gate shrinks.
+    let pass = |rot: &Matrix3<f64>,
+                t: &Vector3<f64>,
+                gate: f64,
+                stride: usize,
+                previous: &mut [Last]|
+     -> Sums {
+        const CHUNK: usize = 4096;
+        previous
+            .par_chunks_mut(CHUNK)
+            .zip(order.par_chunks(CHUNK))
+            .map(|(prev, which)| {
+                let mut sums = Sums::zero();
+                let each = prev.iter_mut().zip(which).step_by(stride);
+                for (last, &i) in each {
+                    let p = rot * source[i as usize] + t;
+                    let moved = (p - Vector3::from(last.at)).norm();
+                    let j = if last.index != u32::MAX && moved < last.margin {
+                        last.index as usize
+                    } else {
+                        let (found, second) = tree.nearest_two_within(&p, gate * gate);
+                        let Some((j, d2)) = found else {
+                            last.index = u32::MAX;
+                            continue;
+                        };
+                        *last = Last {
+                            at: p.into(),
+                            index: j as u32,
+                            margin: (second.sqrt() - d2.sqrt()) / 2.0,
+                        };
+                        j
+                    };
+                    if (p - target[j]).norm_squared() >= gate * gate {
+                        continue;
+                    }
+                    let Some(n) = target_normals.get(j) else {
+                        continue;
+                    };
+                    let d = n.dot(&(p - target[j]));
+                    let w = if d.abs() <= o.huber_m {
+                        1.0
+                    } else {
+                        o.huber_m / d.abs()
+                    };
+                    let c = p.cross(&n);
+                    let jac = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
+                    sums.h += w * jac * jac.transpose();
+                    sums.g += w * jac * d;
+                    sums.ss += d * d;
+                    sums.n += 1;
+                }
+                sums
+            })
+            .reduce(Sums::zero, Sums::add)
     };
-    let rms = |r: &[(Vector3<f64>, Vector3<f64>, f64)]| {
-        (r.iter().map(|x| x.2 * x.2).sum::<f64>() / r.len().max(1) as f64).sqrt()
-    };
-    let first = residuals(&rot, &t, o.final_distance_m);
-    let rms_before = rms(&first);
+    // A quarter of a large source is plenty to steer the coarse steps (and to tell the RMS
+    // before, within a per cent); the steps at the final gate, and convergence, use all.
+    let coarse = if source.len() >= 20_000 { 4 } else { 1 };
+    let rms_before = pass(&rot, &t, o.final_distance_m, coarse, &mut previous).rms();
     let mut converged = false;
     let mut iterations = 0;
+    let mut gate = o.max_distance_m.max(o.final_distance_m);
     for it in 0..o.max_iterations {
         iterations = it + 1;
-        let frac = (it as f64 / (o.max_iterations as f64 * 0.5)).min(1.0);
-        let gate = o.max_distance_m * (o.final_distance_m / o.max_distance_m).powf(frac);
-        let r = residuals(&rot, &t, gate);
-        if r.len() < 10 {
+        let stride = if gate > o.final_distance_m { coarse } else { 1 };
+        let sums = pass(&rot, &t, gate, stride, &mut previous);
+        if sums.n < 10 {
             break;
         }
-        let (mut h, mut g) = (Matrix6::zeros(), Vector6::zeros());
-        for (p, n, d) in &r {
-            let w = if d.abs() <= o.huber_m {
-                1.0
-            } else {
-                o.huber_m / d.abs()
-            };
-            let c = p.cross(n);
-            let j = Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z);
-            h += w * j * j.transpose();
-            g += w * j * *d;
-        }
-        let Some(step) = h.try_inverse().map(|hi| -(hi * g)) else {
+        let Some(step) = sums.h.try_inverse().map(|hi| -(hi * sums.g)) else {
             break;
         };
         let dr = Rotation3::new(Vector3::new(step[0], step[1], step[2])).into_inner();
         rot = dr * rot;
         t = dr * t + Vector3::new(step[3], step[4], step[5]);
-        if step.norm() < 1e-7 && frac >= 1.0 {
+        if step.norm() < 1e-7 && gate <= o.final_distance_m {
             converged = true;
             break;
         }
+        gate = (gate * GATE_SHRINK).max(o.final_distance_m);
     }
-    let last = residuals(&rot, &t, o.final_distance_m);
-    let inlier_fraction = last.len() as f64 / source.len().max(1) as f64;
+    let last = pass(&rot, &t, o.final_distance_m, 1, &mut previous);
+    let inlier_fraction = last.n as f64 / source.len().max(1) as f64;
     if inlier_fraction < 0.05 {
         return Err(IcpError::NoOverlap(
             100.0 * inlier_fraction,
@@ -343,7 +620,7 @@ pub fn point_to_plane(
         translation_m: t.into(),
         rotation_deg: angle,
         rms_before_m: rms_before,
-        rms_after_m: rms(&last),
+        rms_after_m: last.rms(),
         inlier_fraction,
         iterations,
         converged,
@@ -353,6 +630,40 @@ pub fn point_to_plane(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn closed_form_plane_normal_matches_the_iterative_solver() {
+        let mut s = 7u64;
+        let mut u = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let (mut planes, mut checked) = (0, 0);
+        for k in 0..2000 {
+            // Spreads from a plane's (1 : 1 : 0.001) to a line's and a blob's.
+            let spread = Vector3::new(1.0, 0.3 + u(), [0.001, 0.05, 0.3, 1.0][k % 4]);
+            let r = Rotation3::new(Vector3::new(u(), u(), u()) * 6.0);
+            let a = r.matrix() * Matrix3::from_diagonal(&spread) * r.matrix().transpose();
+            let e = a.symmetric_eigen();
+            let mut ev: Vec<(f64, Vector3<f64>)> = (0..3)
+                .map(|j| (e.eigenvalues[j], e.eigenvectors.column(j).into_owned()))
+                .collect();
+            ev.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let expected = (ev[0].0 < 0.2 * ev[1].0).then_some(ev[0].1);
+            let got = plane_normal(&a);
+            assert_eq!(got.is_some(), expected.is_some(), "{a}");
+            if let (Some(g), Some(x)) = (got, expected) {
+                assert!(g.dot(&x).abs() > 1.0 - 1e-10, "{g} vs {x}");
+                planes += 1;
+            }
+            checked += 1;
+        }
+        assert!(planes > 500 && checked == 2000);
+        assert_eq!(plane_normal(&Matrix3::identity()), None);
+        assert_eq!(plane_normal(&Matrix3::from_element(f64::NAN)), None);
+    }
 
     #[test]
     fn kd_tree_matches_brute_force() {

@@ -13,7 +13,7 @@ use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{OpenOptions, open_path};
 use tiepoint_core::calibration::{CalibrationDocument, Refinement};
 use tiepoint_core::geodesy::LocalFrame;
-use tiepoint_core::icp::{IcpOptions, IcpReport, KdTree, normals, point_to_plane};
+use tiepoint_core::icp::{IcpOptions, IcpReport, KdTree, TargetNormals, point_to_plane};
 
 /// Voxel size of the static background, metres.
 pub const VOXEL_M: f64 = 0.2;
@@ -178,7 +178,7 @@ pub fn refine(
         );
     }
     let tree = KdTree::new(&tp);
-    let tn = normals(&tp, &tree, 12, 1.0);
+    let tn = TargetNormals::on_demand(&tree, 12, 1.0);
     let report = point_to_plane(&sp, &tp, &tn, &tree, &IcpOptions::default())?;
     let r = Matrix3::from_fn(|i, j| report.rotation[i][j]);
     let mut document = corrected(
