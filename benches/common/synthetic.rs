@@ -24,3 +24,17 @@ pub fn pairs(n: usize) -> Vec<Pair> {
         })
         .collect()
 }
+
+/// [`pairs`] as a GNSS survey gives them: each with its own sigmas (8.5 mm horizontal, 12 mm
+/// vertical), so the fits weigh the axes apart.
+#[allow(dead_code)]
+pub fn surveyed_pairs(n: usize) -> Vec<Pair> {
+    pairs(n)
+        .into_iter()
+        .map(|p| Pair {
+            sigma_h_m: Some(0.0085),
+            sigma_v_m: Some(0.012),
+            ..p
+        })
+        .collect()
+}

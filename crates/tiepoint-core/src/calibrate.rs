@@ -738,7 +738,7 @@ fn run(
     let loo_failures = match loo.as_mut() {
         Some(progress) => leave_one_out(
             model,
-            &solve_options,
+            (&solve_options, &transform),
             (&fit_idx, &fit_obs),
             (&obs, &slot),
             &mut results,
@@ -878,18 +878,36 @@ fn transform_warnings(
 /// Each fit pair predicted by a fit without it: sets `loo_residual` in `results` (where the
 /// pair's result is `slot[i]`), reporting one step per pair to `progress`. Returns how many
 /// pairs the others could not be fitted without.
+///
+/// From [`FAST_LOO_MIN_PAIRS`] fit pairs on, the models with a closed form take each pair's
+/// leave-one-out residual from the full fit (`fit::leave_one_out_residuals`: O(n), where n
+/// refits are O(n²) — 1,000 pairs in milliseconds, not a second); a pair it cannot take is
+/// refitted as before.
 fn leave_one_out(
     model: Model,
-    solve_options: &SolveOptions,
+    (solve_options, transform): (&SolveOptions, &Transform),
     (fit_idx, fit_obs): (&[usize], &[Observation]),
     (obs, slot): (&[Option<Observation>], &[Option<usize>]),
     results: &mut [PairResult],
     progress: ProgressFn<'_>,
 ) -> Result<usize, CalibrateError> {
+    let closed_form = (fit_obs.len() >= FAST_LOO_MIN_PAIRS)
+        .then(|| fit::leave_one_out_residuals(model, fit_obs, transform))
+        .flatten();
     let mut failures = 0;
     for (k, &i) in fit_idx.iter().enumerate() {
         if progress(k, fit_idx.len()).is_break() {
             return Err(CalibrateError::Cancelled);
+        }
+        if let (Some(Some(d)), Some(at), Some(o)) =
+            (closed_form.as_ref().map(|c| c[k]), slot[i], obs[i])
+        {
+            results[at].loo_residual = Some(Residual {
+                e: d.x,
+                n: d.y,
+                u: o.has_height.then_some(d.z),
+            });
+            continue;
         }
         let others = all_but(fit_obs, k);
         match (fit::solve(model, &others, solve_options), slot[i], obs[i]) {
@@ -899,6 +917,10 @@ fn leave_one_out(
     }
     Ok(failures)
 }
+
+/// Fit pairs from which leave-one-out takes the closed form: with fewer, one pair moves the
+/// fit too much for a single step, and n refits are cheap anyway.
+const FAST_LOO_MIN_PAIRS: usize = 30;
 
 /// Every observation but the `k`-th (leave-one-out, and naming the pair that breaks a fit).
 fn all_but(obs: &[Observation], k: usize) -> Vec<Observation> {

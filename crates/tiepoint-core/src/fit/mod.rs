@@ -14,7 +14,10 @@
 
 mod affine;
 mod horizontal;
+mod loo;
 mod rotation;
+
+pub use loo::leave_one_out_residuals;
 
 use std::fmt;
 

@@ -86,27 +86,34 @@ fn refine(
     };
     let mut current = cost(rotation, *scale, &t_c);
     for _ in 0..MAX_ITERATIONS {
-        let mut jac = DMatrix::zeros(3 * obs.len(), n_params);
-        let mut rhs = DVector::zeros(3 * obs.len());
-        for (i, o) in obs.iter().enumerate() {
+        // The normal equations JᵀWJ δ = −JᵀWr, accumulated pair by pair (O(n), no 3n × 7
+        // matrix), solved by a bounded SVD of the 7 × 7 (or 6 × 6) system.
+        let mut jtj = DMatrix::<f64>::zeros(n_params, n_params);
+        let mut jtr = DVector::<f64>::zeros(n_params);
+        for o in obs {
             let srx = *scale * *rotation * (o.point_in_lidar - mu_lidar);
             let r = srx + t_c - o.point_in_enu;
-            let w = [o.weight_h.sqrt(), o.weight_h.sqrt(), o.weight_v.sqrt()];
+            let w = [o.weight_h, o.weight_h, o.weight_v];
             // ∂r/∂δθ = −[s·R·x]×
             let skew = -srx.cross_matrix();
             for k in 0..3 {
-                let row = 3 * i + k;
+                let mut row = [0.0; 7];
                 for c in 0..3 {
-                    jac[(row, c)] = w[k] * skew[(k, c)];
+                    row[c] = skew[(k, c)];
                 }
-                jac[(row, 3 + k)] = w[k];
+                row[3 + k] = 1.0;
                 if with_scale {
-                    jac[(row, 6)] = w[k] * srx[k];
+                    row[6] = srx[k];
                 }
-                rhs[row] = -w[k] * r[k];
+                for a in 0..n_params {
+                    jtr[a] -= w[k] * row[a] * r[k];
+                    for b in 0..n_params {
+                        jtj[(a, b)] += w[k] * row[a] * row[b];
+                    }
+                }
             }
         }
-        let step = least_squares(jac, &rhs, 1e-15, "weighted rotation fit")?;
+        let step = least_squares(jtj, &jtr, 1e-15, "weighted rotation fit")?;
         // Damped: a step that does not lower the weighted cost is halved, so one wild
         // pair cannot make the iteration run away (to an infinite scale, then NaN).
         let mut accepted = None;
