@@ -723,11 +723,16 @@ fn a_cancelled_fit_or_analyze_exits_130() {
         path
     };
     // Big enough to run for seconds on a fast machine; the signal goes once the command
-    // reports progress (after its first second), so the test does not race the work.
-    for (command, pairs) in [("fit", make(20_000)), ("analyze", make(6_000))] {
+    // reports progress (after its first second), so the test does not race the work. The
+    // horizontal model refits per pair for its leave-one-out (the others take it in closed
+    // form, 20,000 pairs in well under a second).
+    for (command, pairs, model) in [
+        ("fit", make(20_000), "horizontal"),
+        ("analyze", make(6_000), "rigid"),
+    ] {
         use std::io::BufRead;
         let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
-            .args([command, "--pairs", pairs.to_str().unwrap()])
+            .args([command, "--pairs", pairs.to_str().unwrap(), "--model", model])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
