@@ -4,7 +4,9 @@
 //! ≥ 1 GiB (VLP-32C) under target/bench-data by repeating the real test captures with
 //! advancing timestamps, then prints, measured in this run:
 //! - our index + decode of every frame (points/s, MB/s) beside velodyne-decoder 3.1 (PyPI,
-//!   C++ core) on the same file, and the ratio (needs `pip install velodyne-decoder==3.1.0`);
+//!   C++ core) on the same file, and the ratio (needs `pip install velodyne-decoder==3.1.0`),
+//!   each the median of 3 runs; last, `RATIO decode-vlp32c velodyne-decoder <peer s / our s>`
+//!   and the same for the HDL-32E;
 //! - the frame index of the 1 GiB capture: time, MB/s and peak resident memory (measured in
 //!   a child process, from /proc/self/status VmHWM).
 
@@ -19,6 +21,8 @@ use tiepoint_cloud::velodyne::{DATA_PACKET_BYTES, DecodeOptions, POSITION_PACKET
 use tiepoint_cloud::{OpenOptions, open_path};
 
 const HOUR_US: u64 = 3_600_000_000;
+/// Runs of each decoder; the median is reported.
+const RUNS: usize = 3;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
@@ -156,24 +160,37 @@ fn main() {
             "HDL-32E.yml",
         ),
     ];
-    println!("decode every frame (index + decode), single thread:");
+    println!("decode every frame (index + decode), single thread, median of {RUNS} runs:");
+    let mut ratios = Vec::new();
     for (src, name, model, cal) in cases {
         let path = data.join(name);
         make_capture(src, &path, 200 << 20).expect("make capture");
         let mb = path.metadata().map(|m| m.len()).unwrap_or(0) as f64 / 1e6;
-        let (secs, index_s, points, frames) = ours(&path);
+        let mut runs: Vec<(f64, f64, u64, usize)> = (0..RUNS).map(|_| ours(&path)).collect();
+        runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (secs, index_s, points, frames) = runs[RUNS / 2];
         println!(
             "  {name}: {mb:.0} MB, {frames} frames, {points} points: tiepoint {secs:.2} s ({:.1} M points/s, {:.0} MB/s; index {index_s:.2} s)",
             points as f64 / secs / 1e6,
             mb / secs
         );
-        if let Some((psecs, ppoints)) = peer(&path, model, cal) {
+        let mut peers: Vec<(f64, u64)> =
+            (0..RUNS).filter_map(|_| peer(&path, model, cal)).collect();
+        peers.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some(&(psecs, ppoints)) = peers.get(peers.len() / 2).filter(|_| peers.len() == RUNS)
+        {
             println!(
                 "  {name}: velodyne-decoder {psecs:.2} s ({:.1} M points/s, {:.0} MB/s, {ppoints} points) → tiepoint is {:.2}× its speed",
                 ppoints as f64 / psecs / 1e6,
                 mb / psecs,
                 psecs / secs
             );
+            let job = if model == "VLP32C" {
+                "decode-vlp32c"
+            } else {
+                "decode-hdl32e"
+            };
+            ratios.push(format!("RATIO {job} velodyne-decoder {:.2}", psecs / secs));
         }
     }
     let big = data.join("vlp32c_1GiB.pcap");
@@ -204,5 +221,8 @@ fn main() {
             "index child failed: {line} {}",
             String::from_utf8_lossy(&out.stderr)
         );
+    }
+    for r in ratios {
+        println!("{r}");
     }
 }

@@ -357,7 +357,7 @@ fn plane_normal(a: &Matrix3<f64>) -> Option<Vector3<f64>> {
     let q = a.trace() / 3.0;
     let p2 = (a[(0, 0)] - q).powi(2) + (a[(1, 1)] - q).powi(2) + (a[(2, 2)] - q).powi(2) + 2.0 * p1;
     let p = (p2 / 6.0).sqrt();
-    if !(p > 1e-300) {
+    if p.is_nan() || p <= 1e-300 {
         return None; // all three equal: no plane
     }
     let b = (a - Matrix3::identity() * q) / p;
@@ -366,7 +366,10 @@ fn plane_normal(a: &Matrix3<f64>) -> Option<Vector3<f64>> {
     let largest = q + 2.0 * p * phi.cos();
     let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
     let middle = 3.0 * q - largest - smallest;
-    if !(smallest < 0.2 * middle) {
+    if !matches!(
+        smallest.partial_cmp(&(0.2 * middle)),
+        Some(std::cmp::Ordering::Less)
+    ) {
         return None;
     }
     let m = a - Matrix3::identity() * smallest;

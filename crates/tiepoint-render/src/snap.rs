@@ -772,7 +772,9 @@ fn range_refine(
         }
     }
     let sigma = (m.3 / (n as f64 - 3.0).max(1.0)).sqrt().clamp(0.005, 0.05);
-    let posterior = |cell: f64| -> Option<(Vec<(f64, f64, f64, f64)>, f64)> {
+    // (weight, offset, depth, radius) per cell, and the share of the weight on the edge.
+    type Weighted = (Vec<(f64, f64, f64, f64)>, f64);
+    let posterior = |cell: f64| -> Option<Weighted> {
         let g = grid((m.0, m.1), cell, sigma);
         let chi_min = best(&g)?.4;
         let weighted: Vec<(f64, f64, f64, f64)> = g
@@ -790,7 +792,7 @@ fn range_refine(
     };
     let (mut weighted, cut) = posterior(0.001)?;
     let mut cell = 0.001;
-    if !(cut < 1e-3) {
+    if cut.is_nan() || cut >= 1e-3 {
         (weighted, _) = posterior(COARSE)?;
         cell = COARSE;
     }
@@ -801,7 +803,7 @@ fn range_refine(
         md += w * cd;
         mr += w * r;
     }
-    if !(w_sum > 0.0) {
+    if w_sum.is_nan() || w_sum <= 0.0 {
         return None;
     }
     let (ml, md, mr) = (ml / w_sum, md / w_sum, mr / w_sum);
@@ -2347,7 +2349,9 @@ mod tests {
         // tilt put it 1.1–1.3 cm off.
         let flat_ground = flat(-2.7);
         let kerb = |x: f64, _: f64| -2.7 + if x > 19.7 { 0.15 } else { 0.0 };
-        let cases: [(f64, f64, &dyn Fn(f64, f64) -> f64, f64, _); 5] = [
+        // (distance, azimuth step, ground, the bollard's base, the tilt's axis)
+        type Ground<'a> = &'a dyn Fn(f64, f64) -> f64;
+        let cases: [(f64, f64, Ground<'_>, f64, _); 5] = [
             (14.0, 0.1, &flat_ground, -2.7, Vector3::x_axis()),
             (16.0, 0.1, &flat_ground, -2.7, Vector3::x_axis()),
             (20.0, 0.09, &flat_ground, -2.7, Vector3::x_axis()),

@@ -161,7 +161,7 @@ impl FrameDecoder {
             return;
         }
         let alpha_deg = azimuth_cdeg * 0.01 - l.azimuth_offset_deg;
-        let (sin_a, cos_a) = alpha_deg.to_radians().sin_cos();
+        let (sin_a, cos_a) = sin_cos_deg(alpha_deg);
         let xy = d * l.cos_vert - l.vertical_offset_m * l.sin_vert;
         let xv = xy * sin_a - l.horizontal_offset_m * cos_a;
         let yv = xy * cos_a + l.horizontal_offset_m * sin_a;
@@ -178,13 +178,31 @@ impl FrameDecoder {
             }
         };
         push(&mut c.intensity, f32::from(reflectivity));
-        push(&mut c.azimuth_deg, alpha_deg.rem_euclid(360.0) as f32);
+        push(&mut c.azimuth_deg, wrap_degrees(alpha_deg) as f32);
         push(&mut c.time_offset_us, time_us);
         if let Some(r) = &mut c.ring {
             r.push(self.table.rings[laser]);
         }
         if let Some(r) = &mut c.return_type {
             r.push(kind);
+        }
+    }
+
+    /// Room for `points` more points in the frame being built.
+    pub fn reserve(&mut self, points: usize) {
+        let c = &mut self.cloud;
+        c.positions.reserve(points);
+        for v in [&mut c.intensity, &mut c.azimuth_deg, &mut c.time_offset_us]
+            .into_iter()
+            .flatten()
+        {
+            v.reserve(points);
+        }
+        if let Some(r) = &mut c.ring {
+            r.reserve(points);
+        }
+        if let Some(r) = &mut c.return_type {
+            r.reserve(points);
         }
     }
 
@@ -200,6 +218,54 @@ impl FrameDecoder {
         cloud.meta = meta;
         cloud
     }
+}
+
+/// An azimuth in degrees within [0, 360): a firing's azimuth less a laser's offset lies
+/// within a turn of that range, so a step or two does what `rem_euclid` (a library fmod)
+/// does.
+#[inline]
+fn wrap_degrees(mut deg: f64) -> f64 {
+    if deg.is_nan() || deg.abs() >= 3600.0 {
+        return deg.rem_euclid(360.0);
+    }
+    while deg < 0.0 {
+        deg += 360.0;
+    }
+    while deg >= 360.0 {
+        deg -= 360.0;
+    }
+    deg
+}
+
+/// sin and cos of whole hundredths of a degree, the azimuth unit of the packets.
+fn hundredths() -> &'static [(f64, f64)] {
+    static TABLE: std::sync::OnceLock<Vec<(f64, f64)>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..36_000)
+            .map(|k| (f64::from(k) * 0.01).to_radians().sin_cos())
+            .collect()
+    })
+}
+
+/// sin and cos of an angle in degrees: the table's hundredth below it, turned by the rest
+/// (under 0.01°, 1.75e-4 rad) by the angle-addition formulas with the rest's Taylor series
+/// to the fourth order (error under 1e-20): what `sin_cos` gives, several times faster.
+#[inline]
+fn sin_cos_deg(deg: f64) -> (f64, f64) {
+    let cdeg = deg * 100.0;
+    if cdeg.is_nan() || cdeg.abs() >= 1e15 {
+        return deg.to_radians().sin_cos();
+    }
+    // floor by a truncating cast (one instruction; `floor` is a library call without SSE4.1).
+    let mut whole = cdeg as i64;
+    if whole as f64 > cdeg {
+        whole -= 1;
+    }
+    let rest = (cdeg - whole as f64) * (0.01 * std::f64::consts::PI / 180.0);
+    let (s0, c0) = hundredths()[whole.rem_euclid(36_000) as usize];
+    let r2 = rest * rest;
+    let (sr, cr) = (rest * (1.0 - r2 / 6.0), 1.0 - r2 / 2.0 * (1.0 - r2 / 12.0));
+    (s0 * cr + c0 * sr, c0 * cr - s0 * sr)
 }
 
 fn empty_cloud() -> PointCloud {
@@ -229,6 +295,8 @@ pub fn decode_frame<R: Read + Seek>(
         .get(k + 1)
         .map(|n| (n.start_offset, n.start_firing));
     let mut decoder = FrameDecoder::new(index.model, index.return_mode, options);
+    // The index counted the frame's returns: room for them at once, not grown by doubling.
+    decoder.reserve(entry.points as usize);
     let firings = decoder.firings();
     reader.seek_to(entry.start_offset)?;
     let mut first = true;
@@ -269,4 +337,28 @@ pub fn decode_frame<R: Read + Seek>(
         }
     }
     Ok(decoder.finish(index.frame_meta(k)))
+}
+
+#[cfg(test)]
+mod trig_tests {
+    use super::sin_cos_deg;
+
+    #[test]
+    fn the_table_sin_cos_matches_the_library_s() {
+        let mut worst: f64 = 0.0;
+        for k in -400_000..400_000 {
+            let deg = f64::from(k) * 0.001_234_5 + 0.000_37;
+            let (s, c) = sin_cos_deg(deg);
+            let (rs, rc) = deg.to_radians().sin_cos();
+            worst = worst.max((s - rs).abs()).max((c - rc).abs());
+        }
+        assert!(worst < 1e-14, "{worst:e}");
+        for deg in [-359.99, -0.001, 0.0, 12.5, 359.999, 360.0, 719.9] {
+            let w = super::wrap_degrees(deg);
+            assert!(
+                (w - f64::rem_euclid(deg, 360.0)).abs() < 1e-12,
+                "{deg}: {w}"
+            );
+        }
+    }
 }

@@ -77,7 +77,12 @@ fn rotation_updates<const N: usize>(
             let chol = without.cholesky()?;
             // Nearly singular without this pair (the others on a line): refit instead.
             let pivots = chol.l_dirty().diagonal();
-            if pivots.iter().any(|p| !(p * p > 1e-12 * scale)) {
+            if pivots.iter().any(|p| {
+                !matches!(
+                    (p * p).partial_cmp(&(1e-12 * scale)),
+                    Some(std::cmp::Ordering::Greater)
+                )
+            }) {
                 return None;
             }
             let step: SVector<f64, N> = chol.solve(&(j.transpose() * w * r));
@@ -115,7 +120,10 @@ fn affine_updates(obs: &[Observation], t: &Transform) -> Vec<Option<Vector3<f64>
                 let inv = inverses[axis]?;
                 let leverage = weight(o, axis) * (d.transpose() * inv * d)[(0, 0)];
                 // A pair the fit rests on alone (leverage 1): refit instead.
-                if !(1.0 - leverage > 1e-9) {
+                if !matches!(
+                    (1.0 - leverage).partial_cmp(&1e-9),
+                    Some(std::cmp::Ordering::Greater)
+                ) {
                     return None;
                 }
                 loo[axis] = r[axis] / (1.0 - leverage);
