@@ -32,7 +32,8 @@ struct Visit {
 }
 
 impl<'a> KdTree<'a> {
-    /// Builds the tree over `points` (O(n log n)). At most 2³² − 1 points.
+    /// Builds the tree over `points` (O(n log n)); at most 2³² − 1 of them (any beyond are
+    /// left out: 100 GB of points, more than a machine holds).
     pub fn new(points: &'a [Vector3<f64>]) -> Self {
         let mut order: Vec<u32> = (0..points.len().min(u32::MAX as usize) as u32).collect();
         let mut axes = vec![0u8; order.len()];
@@ -275,10 +276,10 @@ impl<'t, 'a> TargetNormals<'t, 'a> {
     pub fn get(&self, j: usize) -> Option<Vector3<f64>> {
         match self.given {
             Some(n) => n.get(j).copied().flatten(),
-            None => *self.lazy.get(j)?.get_or_init(|| {
-                let points = self.tree.points;
-                normal_at(points, self.tree, &points[j], self.k, self.radius)
-            }),
+            None => *self
+                .lazy
+                .get(j)?
+                .get_or_init(|| normal_at(self.tree, &self.tree.points[j], self.k, self.radius)),
         }
     }
 
@@ -308,7 +309,7 @@ pub fn normals(
             .index
             .par_iter()
             .with_min_len(4096)
-            .map(|&i| normal_at(points, tree, &points[i as usize], k, radius))
+            .map(|&i| normal_at(tree, &points[i as usize], k, radius))
             .collect();
         for (&i, n) in tree.index.iter().zip(found) {
             out[i as usize] = n;
@@ -317,20 +318,15 @@ pub fn normals(
         out = points
             .par_iter()
             .with_min_len(4096)
-            .map(|p| normal_at(points, tree, p, k, radius))
+            .map(|p| normal_at(tree, p, k, radius))
             .collect();
     }
     out
 }
 
-/// The unit normal at `p` from its `k` nearest neighbours, or None.
-fn normal_at(
-    points: &[Vector3<f64>],
-    tree: &KdTree<'_>,
-    p: &Vector3<f64>,
-    k: usize,
-    radius: f64,
-) -> Option<Vector3<f64>> {
+/// The unit normal at `p` from its `k` nearest neighbours among the tree's points, or None.
+fn normal_at(tree: &KdTree<'_>, p: &Vector3<f64>, k: usize, radius: f64) -> Option<Vector3<f64>> {
+    let points = tree.points;
     let nb = tree.k_nearest(p, k, radius);
     if nb.len() < 5 {
         return None;
@@ -426,7 +422,8 @@ pub struct IcpReport {
     pub translation_m: [f64; 3],
     /// The correction's rotation angle, degrees.
     pub rotation_deg: f64,
-    /// RMS point-to-plane distance before the correction (final gate), m.
+    /// RMS point-to-plane distance before the correction (final gate), m; from every 4th
+    /// source point when there are 20,000 or more.
     pub rms_before_m: f64,
     /// RMS point-to-plane distance after the correction (final gate), m.
     pub rms_after_m: f64,
@@ -578,7 +575,11 @@ pub fn point_to_plane(
                 }
                 sums
             })
-            .reduce(Sums::zero, Sums::add)
+            // In chunk order, so a run adds the same numbers in the same order whatever the
+            // threads did: the same correction to the last bit, run after run.
+            .collect::<Vec<Sums>>()
+            .into_iter()
+            .fold(Sums::zero(), Sums::add)
     };
     // A quarter of a large source is plenty to steer the coarse steps (and to tell the RMS
     // before, within a per cent); the steps at the final gate, and convergence, use all.

@@ -710,7 +710,8 @@ fn range_refine(
         let mut cd = 0.0;
         let mut ss = 0.0;
         let mut outside = 0.0;
-        for _ in 0..2 {
+        // Two updates of the depth, the misfit taken at the last one.
+        for pass in 0..3 {
             let c = c0 + perp * cl + los * cd;
             let (mut sum, mut w) = (0.0, 0.0);
             ss = 0.0;
@@ -731,7 +732,9 @@ fn range_refine(
                 let e = (r - cross(&c, u).abs()).max(0.0);
                 outside += e * e;
             }
-            cd += sum / w;
+            if pass < 2 {
+                cd += sum / w;
+            }
         }
         (cd, ss, ss / (sigma * sigma) + outside / 0.003_f64.powi(2))
     };
@@ -1083,8 +1086,7 @@ fn level_between(around: &[(f64, f64, f64)], z0: f64, reach: f64) -> Option<(f64
     if on.len() < 8 {
         return None;
     }
-    // On both sides: the axis inside their spread along the direction to their mean and
-    // across it.
+    // On both sides: some of them lie well behind the axis, seen from their mean.
     let n = on.len() as f64;
     let (mx, my) = (
         on.iter().map(|a| a.0).sum::<f64>() / n,

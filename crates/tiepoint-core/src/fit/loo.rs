@@ -11,7 +11,7 @@
 
 use nalgebra::{Matrix3, Matrix4, SMatrix, SVector, Vector3};
 
-use super::{Model, Observation, Transform};
+use super::{FitError, Model, Observation, SCALE_RANGE, Transform, check_spread};
 
 /// Each observation's leave-one-out residual (transformed LiDAR point minus reference, ENU
 /// m), or `None` where the step cannot be taken; `None` altogether for models without a
@@ -33,6 +33,56 @@ fn residual(t: &Transform, o: &Observation) -> Vector3<f64> {
     t.apply(&o.point_in_lidar) - o.point_in_enu
 }
 
+/// Whether the LiDAR points without pair `i` still pass the solver's own spread check
+/// (`dims` principal directions, weights `weight`): the others on a line (or, for affine, in
+/// a plane) make the refit fail, and the closed form must not answer for it.
+struct Spreads {
+    centre: Vector3<f64>,
+    s0: f64,
+    s1: Vector3<f64>,
+    s2: Matrix3<f64>,
+    dims: usize,
+}
+
+impl Spreads {
+    fn new(obs: &[Observation], weight: impl Fn(&Observation) -> f64, dims: usize) -> Self {
+        let centre = centroid(obs);
+        let (mut s0, mut s1, mut s2) = (0.0, Vector3::zeros(), Matrix3::zeros());
+        for o in obs {
+            let (w, x) = (weight(o), o.point_in_lidar - centre);
+            s0 += w;
+            s1 += w * x;
+            s2 += w * x * x.transpose();
+        }
+        Self {
+            centre,
+            s0,
+            s1,
+            s2,
+            dims,
+        }
+    }
+
+    fn usable_without(&self, o: &Observation, w: f64) -> bool {
+        let x = o.point_in_lidar - self.centre;
+        let s0 = self.s0 - w;
+        if s0.is_nan() || s0 <= 0.0 {
+            return false;
+        }
+        let mean = (self.s1 - w * x) / s0;
+        let cov = (self.s2 - w * x * x.transpose()) / s0 - mean * mean.transpose();
+        let Some(e) = cov.try_symmetric_eigen(f64::EPSILON, super::MAX_SOLVER_ITERATIONS) else {
+            return false;
+        };
+        let mut s: Vec<f64> = e.eigenvalues.iter().map(|v| v.max(0.0).sqrt()).collect();
+        s.sort_by(|a, b| b.total_cmp(a));
+        check_spread(&Vector3::new(s[0], s[1], s[2]), self.dims, |spread_m| {
+            FitError::Collinear { spread_m }
+        })
+        .is_ok()
+    }
+}
+
 fn centroid(obs: &[Observation]) -> Vector3<f64> {
     obs.iter().map(|o| o.point_in_lidar).sum::<Vector3<f64>>() / obs.len().max(1) as f64
 }
@@ -43,6 +93,9 @@ fn rotation_updates<const N: usize>(
     obs: &[Observation],
     t: &Transform,
 ) -> Vec<Option<Vector3<f64>>> {
+    // The closed form's weights are the solver's: Umeyama's mean of the axis weights for its
+    // spread check, the axis weights themselves for the step.
+    let iso = |o: &Observation| (2.0 * o.weight_h + o.weight_v) / 3.0;
     let linear: Matrix3<f64> = t.enu_from_lidar.fixed_view::<3, 3>(0, 0).into_owned();
     let mu = centroid(obs);
     let jacobian = |o: &Observation| -> SMatrix<f64, 3, N> {
@@ -68,8 +121,12 @@ fn rotation_updates<const N: usize>(
         h += j.transpose() * weight(o) * j;
     }
     let scale = h.diagonal().max();
+    let spreads = Spreads::new(obs, iso, 2);
     obs.iter()
         .map(|o| {
+            if !spreads.usable_without(o, iso(o)) {
+                return None;
+            }
             let j = jacobian(o);
             let w = weight(o);
             let r = residual(t, o);
@@ -86,6 +143,11 @@ fn rotation_updates<const N: usize>(
                 return None;
             }
             let step: SVector<f64, N> = chol.solve(&(j.transpose() * w * r));
+            // A similarity whose scale leaves the plausible range without this pair: the
+            // refit says so.
+            if N == 7 && !SCALE_RANGE.contains(&(t.scale * step[N - 1].exp())) {
+                return None;
+            }
             let loo = r + j * step;
             loo.iter().all(|v| v.is_finite()).then_some(loo)
         })
@@ -101,6 +163,7 @@ fn affine_updates(obs: &[Observation], t: &Transform) -> Vec<Option<Vector3<f64>
         nalgebra::Vector4::new(x.x, x.y, x.z, 1.0)
     };
     let weight = |o: &Observation, axis: usize| if axis < 2 { o.weight_h } else { o.weight_v };
+    let spreads = Spreads::new(obs, |_| 1.0, 3);
     let inverses: Vec<Option<Matrix4<f64>>> = (0..3)
         .map(|axis| {
             let mut m = Matrix4::zeros();
@@ -113,6 +176,9 @@ fn affine_updates(obs: &[Observation], t: &Transform) -> Vec<Option<Vector3<f64>
         .collect();
     obs.iter()
         .map(|o| {
+            if !spreads.usable_without(o, 1.0) {
+                return None;
+            }
             let r = residual(t, o);
             let d = row(o);
             let mut loo = Vector3::zeros();
@@ -197,8 +263,10 @@ mod tests {
     fn a_pair_the_others_cannot_do_without_is_left_to_a_refit() {
         // All but one on a line: without it the rotation about the line is unknown.
         let mut obs = observations(40, 1.0, 1.0);
+        // 1 mm across the line: under the solver's 5 mm spread, so its refit fails.
         for (i, o) in obs.iter_mut().enumerate().skip(1) {
-            o.point_in_lidar = Vector3::new(5.0 + i as f64, 0.0, -2.0);
+            let across = 0.001 * (i as f64 * 1.7).sin();
+            o.point_in_lidar = Vector3::new(5.0 + i as f64, across, -2.0 + across);
             o.point_in_enu = o.point_in_lidar;
         }
         obs[0].point_in_lidar = Vector3::new(10.0, 8.0, 1.0);
