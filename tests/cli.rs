@@ -732,7 +732,13 @@ fn a_cancelled_fit_or_analyze_exits_130() {
     ] {
         use std::io::BufRead;
         let mut child = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
-            .args([command, "--pairs", pairs.to_str().unwrap(), "--model", model])
+            .args([
+                command,
+                "--pairs",
+                pairs.to_str().unwrap(),
+                "--model",
+                model,
+            ])
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
