@@ -506,6 +506,10 @@ fn pole_in_band(
             .collect();
         let z_low = q.iter().map(|q| q.z).fold(f64::INFINITY, f64::min);
         let mut axis = leaning_axis(&q, &c).unwrap_or_else(|| upright(&q, &c));
+        // How far the sensor-model centre lies from the circle's: on a real sensor a beam's
+        // footprint (mixed returns at a pole's edges) or a shape that is no cylinder can
+        // pull either, and the sigma must then cover the gap.
+        let mut disagreement = 0.0;
         let mut c = c;
         if let Some(s) = sensor {
             // Levelled with the ground's lean where it is known (a short pole's own lean is
@@ -518,6 +522,7 @@ fn pole_in_band(
             let sensor_index = sensor_of(points.attributes(used[0]));
             let passing = passing_rays(points, sensor_index, s, &axis, tilt, &q, visible);
             if let Some(r) = range_refine(&q, &passing, s, &axis, tilt, c.r) {
+                disagreement = (r.cx - axis.cx).hypot(r.cy - axis.cy);
                 axis.cx = r.cx;
                 axis.cy = r.cy;
                 axis.var_c = r.var_c;
@@ -545,15 +550,25 @@ fn pole_in_band(
             sigma_sys: 0.004_f64
                 .hypot(0.1 * spacing)
                 .hypot(0.05 * c.r)
-                .hypot(width_term),
+                .hypot(width_term)
+                .hypot(disagreement / 2.0),
             radius: c.r,
             used: n,
             z_low,
             lean_known: false,
             sensor,
             how: format!(
-                "pole axis from a circle fit to {n} points: radius {:.3} m, RMS {:.3} m",
-                c.r, c.rms
+                "pole axis from a circle fit to {n} points: radius {:.3} m, RMS {:.3} m{}",
+                c.r,
+                c.rms,
+                if disagreement > 0.03 {
+                    format!(
+                        "; the circle and the sensor's noise model put the axis {:.0} cm apart (not a clean cylinder?)",
+                        disagreement * 100.0
+                    )
+                } else {
+                    String::new()
+                }
             ),
         });
     }
