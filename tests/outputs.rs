@@ -83,6 +83,13 @@ fn apply_args(calib: &Path, crs: &str, out: &Path) -> Vec<String> {
     args.map(str::to_string).to_vec()
 }
 
+/// `tiepoint apply` of `input` (any cloud or capture) into `out`.
+fn apply_input(calib: &Path, input: &Path, crs: &str, out: &Path) -> Vec<String> {
+    let mut args = apply_args(calib, crs, out);
+    args[3] = input.to_str().unwrap().to_string();
+    args
+}
+
 fn spawn_apply(calib: &Path, crs: &str, out: &Path) -> Child {
     bin()
         .args(apply_args(calib, crs, out))
@@ -160,6 +167,74 @@ fn two_applies_to_one_output_publish_exactly_one_complete_result() {
             assert!(files_with(d, "partial").is_empty(), "{what}");
         }
     }
+}
+
+/// A big cloud goes through apply's three stages (reading, mapping on every core, writing)
+/// in many chunks: every output holds every point in order, and a cloud cut short fails
+/// with the file named and leaves no output and no partial file.
+#[test]
+fn a_big_cloud_is_mapped_in_order_and_a_cut_one_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let calib = calibration(dir.path());
+    // 600,000 points (three chunks), x = i mod 1000 cm, y = i / 1000 cm: order is checkable.
+    let n = 600_000usize;
+    let header = format!(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+    );
+    let mut bytes = header.into_bytes();
+    for i in 0..n {
+        for v in [(i % 1000) as f32 * 0.01, (i / 1000) as f32 * 0.01, -3.0f32] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let pcd = dir.path().join("big.pcd");
+    std::fs::write(&pcd, &bytes).unwrap();
+    for ext in ["csv", "las"] {
+        let out = dir.path().join(format!("big.{ext}"));
+        ok(&apply_input(&calib, &pcd, "enu", &out));
+        assert!(out.exists(), "{}", out.display());
+    }
+    let csv = std::fs::read_to_string(dir.path().join("big.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), n);
+    for (i, row) in rows.iter().enumerate().step_by(997) {
+        let f: Vec<&str> = row.split(',').collect();
+        let x: f64 = f[3].parse().unwrap();
+        let y: f64 = f[4].parse().unwrap();
+        assert!(
+            (x - (i % 1000) as f64 * 0.01).abs() < 1e-4,
+            "row {i}: {row}"
+        );
+        assert!(
+            (y - (i / 1000) as f64 * 0.01).abs() < 1e-4,
+            "row {i}: {row}"
+        );
+    }
+    let las = std::fs::read(dir.path().join("big.las")).unwrap();
+    let count = u64::from_le_bytes(las[247..255].try_into().unwrap());
+    assert_eq!(count, n as u64);
+
+    // An ascii cloud whose data ends in the second chunk: found out while mapping.
+    let mut ascii = format!(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA ascii\n"
+    );
+    for i in 0..400_000 {
+        ascii.push_str(&format!("{} {} -3\n", i % 1000, i / 1000));
+    }
+    let cut = dir.path().join("cut.pcd");
+    std::fs::write(&cut, ascii).unwrap();
+    for ext in ["csv", "las", "laz"] {
+        let out = dir.path().join(format!("cut.{ext}"));
+        let o = run(&apply_input(&calib, &cut, "wgs84", &out));
+        let err = text(&o.stderr);
+        assert!(!o.status.success(), "{ext}: {err}");
+        assert!(
+            err.contains("cut.pcd") && err.contains("400000") && err.contains("was not written"),
+            "{ext}: {err}"
+        );
+        assert!(!out.exists());
+    }
+    assert!(files_with(dir.path(), "partial").is_empty());
 }
 
 #[cfg(unix)]

@@ -1,11 +1,13 @@
 //! The decoder against independent references: nebula's decoded scans of the same packets
 //! (tier4/nebula decoder ground truth), and the GPRMC fixes of a real HDL-32E capture.
 
-use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use tiepoint_cloud::velodyne::{Convention, DecodeOptions, NmeaSentence, ReturnMode, SensorModel};
+mod common;
+
+use common::{nn_distances, stats};
 use tiepoint_cloud::{CloudSource, OpenOptions, PointCloud, formats::pcd::read_pcd, open_path};
 
 fn fixture(name: &str) -> PathBuf {
@@ -19,55 +21,6 @@ fn open(name: &str) -> CloudSource {
         ControlFlow::Continue(())
     })
     .unwrap()
-}
-
-/// Nearest-neighbour distances from every reference point to the decoded cloud (grid hash).
-fn nn_distances(reference: &PointCloud, ours: &PointCloud) -> Vec<f64> {
-    let cell = 0.25;
-    let key = |p: [f64; 3]| {
-        [
-            (p[0] / cell).floor() as i64,
-            (p[1] / cell).floor() as i64,
-            (p[2] / cell).floor() as i64,
-        ]
-    };
-    let mut grid: HashMap<[i64; 3], Vec<[f64; 3]>> = HashMap::new();
-    for i in 0..ours.len() {
-        let p = ours.position_f64(i);
-        grid.entry(key(p)).or_default().push(p);
-    }
-    (0..reference.len())
-        .map(|i| {
-            let p = reference.position_f64(i);
-            let k = key(p);
-            let mut best = f64::INFINITY;
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        if let Some(v) = grid.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
-                            for q in v {
-                                let d = ((p[0] - q[0]).powi(2)
-                                    + (p[1] - q[1]).powi(2)
-                                    + (p[2] - q[2]).powi(2))
-                                .sqrt();
-                                best = best.min(d);
-                            }
-                        }
-                    }
-                }
-            }
-            best
-        })
-        .collect()
-}
-
-fn stats(mut d: Vec<f64>) -> (f64, f64, f64) {
-    d.sort_by(f64::total_cmp);
-    (
-        d[d.len() / 2],
-        d[(d.len() as f64 * 0.99) as usize],
-        d[d.len() - 1],
-    )
 }
 
 /// The decoded frame that matches the reference scan best (lowest median nearest-neighbour

@@ -6,7 +6,6 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 use clap::{Args, ValueEnum};
-use tiepoint_cloud::CloudSource;
 use tiepoint_cloud::live::interrupt;
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
@@ -141,7 +140,7 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     for w in source.read_warnings() {
         let _ = writeln!(stderr(), "warning: {}: {w}", source.path().display());
     }
-    let what = if matches!(source, CloudSource::Capture { .. }) {
+    let what = if source.is_capture() {
         format!("{} frames, ", range.len())
     } else {
         String::new()

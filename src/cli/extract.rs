@@ -36,10 +36,8 @@ pub fn run(args: &ExtractArgs) -> anyhow::Result<()> {
     }
     let (mut source, options) = args.input.open()?;
     // What indexing found (damage skipped, a cut end, a second sensor) is said here too.
-    if let tiepoint_cloud::CloudSource::Capture { capture, .. } = &source {
-        for w in &capture.index.warnings {
-            eprintln!("warning: {}: {w}", args.input.file.display());
-        }
+    for w in source.index_warnings() {
+        eprintln!("warning: {}: {w}", args.input.file.display());
     }
     // Chunk by chunk from the reader to the writer: memory is bounded by a chunk, not by
     // the cloud.

@@ -43,8 +43,8 @@ pub fn cloud_stats(
     decode: &DecodeOptions,
 ) -> anyhow::Result<Option<CloudStats>> {
     Ok(match source {
-        CloudSource::Capture { .. } => None,
         CloudSource::Cloud { .. } => Some(source.stats(0, decode)?),
+        _ => None,
     })
 }
 
@@ -74,9 +74,16 @@ pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json
                 .enumerate()
                 .map(|(k, f)| json!({"index": k, "points": f.points, "packets": f.packets, "start_time_us": f.start_time_us, "end_time_us": f.end_time_us}))
                 .collect();
+            let bag = capture.bag.as_ref();
             json!({
                 "format": format.name(),
+                "bag_topic": bag.map(|b| &b.topic.name),
+                "bag_message_type": bag.map(|b| &b.topic.type_name),
+                "bag_packets": bag.map(|b| b.packets),
+                "sensor_vendor": "Velodyne",
                 "sensor_model": i.model.name(),
+                "firmware": null,
+                "profile": null,
                 "product_byte": i.product_byte,
                 "return_mode": i.return_mode.name(),
                 "packet_period_us": i.packet_period_us,
@@ -90,6 +97,96 @@ pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json
                 "frames": frames,
                 "gps_fixes": i.gps,
                 "warnings": i.warnings,
+            })
+        }
+        CloudSource::Ouster {
+            format, capture, ..
+        } => {
+            let i = &capture.index;
+            let m = &i.metadata;
+            let frames: Vec<_> = i
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(k, f)| json!({"index": k, "frame_id": f.frame_id, "points": f.points, "packets": f.packets, "columns": f.columns, "start_time_us": f.start_time_us, "end_time_us": f.end_time_us}))
+                .collect();
+            let bag = capture.bag.as_ref();
+            json!({
+                "format": format.name(),
+                "bag_topic": bag.map(|b| &b.topic.name),
+                "bag_message_type": bag.map(|b| &b.topic.type_name),
+                "bag_packets": bag.map(|b| b.packets),
+                "sensor_vendor": "Ouster",
+                "sensor_model": m.model_name(),
+                "serial_number": m.prod_sn,
+                "firmware": m.firmware,
+                "profile": m.profile.name(),
+                "lidar_mode": m.lidar_mode,
+                "beams": m.pixels_per_column,
+                "columns_per_frame": m.columns_per_frame,
+                "return_mode": if m.profile.returns() == 2 { "dual" } else { "single" },
+                "metadata": capture.metadata_path.display().to_string(),
+                "time_reference": i.clock.reference,
+                "lidar_packets": i.lidar_packets,
+                "imu_packets": i.imu_packets,
+                "other_packets": i.other_packets,
+                "missing_columns": i.missing_columns,
+                "frame_count": i.frames.len(),
+                "frames": frames,
+                "warnings": i.warnings,
+            })
+        }
+        CloudSource::Hesai {
+            format, capture, ..
+        } => {
+            let i = &capture.index;
+            let bag = capture.bag.as_ref();
+            let frames: Vec<_> = i
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(k, f)| json!({"index": k, "points": f.points, "packets": f.packets, "start_time_us": f.start_time_us, "end_time_us": f.end_time_us}))
+                .collect();
+            json!({
+                "format": format.name(),
+                "bag_topic": bag.map(|b| &b.topic.name),
+                "bag_message_type": bag.map(|b| &b.topic.type_name),
+                "bag_packets": bag.map(|b| b.packets),
+                "sensor_vendor": "Hesai",
+                "sensor_model": i.model.name(),
+                "firmware": null,
+                "profile": null,
+                "return_mode": i.return_mode_name(),
+                "return_mode_byte": i.return_mode,
+                "angle_table": capture.table,
+                "time_reference": i.time_reference,
+                "data_packets": i.data_packets,
+                "other_packets": i.other_packets,
+                "frame_count": i.frames.len(),
+                "frames": frames,
+                "warnings": i.warnings,
+            })
+        }
+        CloudSource::BagClouds { clouds, .. } => {
+            let frames: Vec<_> = clouds
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(k, f)| json!({"index": k, "points": f.points, "start_time_us": f.stamp_ns.div_euclid(1000), "end_time_us": f.stamp_ns.div_euclid(1000)}))
+                .collect();
+            json!({
+                "format": "ros2-bag",
+                "bag_topic": clouds.bag.topic.name,
+                "bag_message_type": clouds.bag.topic.type_name,
+                "fields": clouds.fields,
+                "sensor_vendor": null,
+                "sensor_model": null,
+                "firmware": null,
+                "profile": null,
+                "return_mode": null,
+                "frame_count": clouds.frames.len(),
+                "frames": frames,
+                "warnings": clouds.bag.notes,
             })
         }
         CloudSource::Cloud {
@@ -106,7 +203,10 @@ pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json
             let c = stats.unwrap_or(&empty);
             let mut v = cloud_summary(c);
             v["format"] = json!(format.name());
+            v["sensor_vendor"] = json!(null);
             v["sensor_model"] = json!(null);
+            v["firmware"] = json!(null);
+            v["profile"] = json!(null);
             v["return_mode"] = json!(null);
             v["frame_count"] = json!(1);
             v["frames"] = json!([{"index": 0, "points": c.points, "start_time_us": c.start_time_us, "end_time_us": c.end_time_us}]);
@@ -114,6 +214,24 @@ pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json
             v
         }
     }
+}
+
+/// "frames: N (points per frame: min, median, max; total)" for a capture.
+fn frames_line(o: &mut String, source: &CloudSource) {
+    let mut pts = source.frame_points().unwrap_or_default();
+    if pts.is_empty() {
+        return;
+    }
+    pts.sort_unstable();
+    let _ = writeln!(
+        o,
+        "frames:   {} (points per frame: min {}, median {}, max {}; {} in all)",
+        pts.len(),
+        pts[0],
+        pts[pts.len() / 2],
+        pts[pts.len() - 1],
+        pts.iter().map(|&p| u64::from(p)).sum::<u64>()
+    );
 }
 
 pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
@@ -127,6 +245,13 @@ pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
     match source {
         CloudSource::Capture { capture, .. } => {
             let i = &capture.index;
+            if let Some(b) = &capture.bag {
+                let _ = writeln!(
+                    o,
+                    "topic:    {} ({}, {} packets)",
+                    b.topic.name, b.topic.type_name, b.packets
+                );
+            }
             let _ = writeln!(
                 o,
                 "sensor:   {} (product byte {:#04x}), {} return, {:.1} µs between packets",
@@ -135,17 +260,7 @@ pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
                 i.return_mode.name(),
                 i.packet_period_us
             );
-            let mut pts: Vec<u32> = i.frames.iter().map(|f| f.points).collect();
-            pts.sort_unstable();
-            let _ = writeln!(
-                o,
-                "frames:   {} (points per frame: min {}, median {}, max {}; {} in all)",
-                i.frames.len(),
-                pts[0],
-                pts[pts.len() / 2],
-                pts[pts.len() - 1],
-                i.total_points()
-            );
+            frames_line(&mut o, source);
             if let (Some(first), Some(last)) = (i.frames.first(), i.frames.last()) {
                 let _ = writeln!(
                     o,
@@ -186,6 +301,121 @@ pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
             }
             for w in &i.warnings {
                 let _ = writeln!(o, "warning:  {w}");
+            }
+        }
+        CloudSource::Ouster { capture, .. } => {
+            let i = &capture.index;
+            let m = &i.metadata;
+            let _ = writeln!(
+                o,
+                "sensor:   Ouster {} (serial {}, firmware {}), {}, {} beams × {} columns ({})",
+                m.model_name(),
+                if m.prod_sn.is_empty() {
+                    "unknown"
+                } else {
+                    &m.prod_sn
+                },
+                if m.firmware.is_empty() {
+                    "unknown"
+                } else {
+                    &m.firmware
+                },
+                m.profile.name(),
+                m.pixels_per_column,
+                m.columns_per_frame,
+                m.lidar_mode
+            );
+            let _ = writeln!(o, "metadata: {}", capture.metadata_path.display());
+            frames_line(&mut o, source);
+            if let (Some(first), Some(last)) = (i.frames.first(), i.frames.last()) {
+                let _ = writeln!(
+                    o,
+                    "time:     {} → {} ({:.3} s; {})",
+                    utc(first.start_time_us),
+                    utc(last.end_time_us),
+                    (last.end_time_us - first.start_time_us) as f64 / 1e6,
+                    if i.clock.reference == "sensor" {
+                        "the sensor's synchronised clock"
+                    } else {
+                        "the sensor counts from power-up: the date is the capture's host clock"
+                    }
+                );
+            }
+            let _ = writeln!(
+                o,
+                "packets:  {} lidar, {} IMU, {} other; {} columns missing",
+                i.lidar_packets, i.imu_packets, i.other_packets, i.missing_columns
+            );
+            for w in &i.warnings {
+                let _ = writeln!(o, "warning:  {w}");
+            }
+        }
+        CloudSource::Hesai { capture, .. } => {
+            let i = &capture.index;
+            if let Some(b) = &capture.bag {
+                let _ = writeln!(
+                    o,
+                    "topic:    {} ({}, {} packets)",
+                    b.topic.name, b.topic.type_name, b.packets
+                );
+            }
+            let _ = writeln!(
+                o,
+                "sensor:   Hesai {}, {} return (byte {:#04x}); angle table {}",
+                i.model.name(),
+                i.return_mode_name(),
+                i.return_mode,
+                capture.table
+            );
+            frames_line(&mut o, source);
+            if let (Some(first), Some(last)) = (i.frames.first(), i.frames.last()) {
+                let _ = writeln!(
+                    o,
+                    "time:     {} → {} ({:.3} s; from the {})",
+                    utc(first.start_time_us),
+                    utc(last.end_time_us),
+                    (last.end_time_us - first.start_time_us) as f64 / 1e6,
+                    if i.time_reference == "sensor" {
+                        "packets' UTC date"
+                    } else {
+                        "capture's clock"
+                    }
+                );
+            }
+            let _ = writeln!(
+                o,
+                "packets:  {} data, {} other",
+                i.data_packets, i.other_packets
+            );
+            for w in &i.warnings {
+                let _ = writeln!(o, "warning:  {w}");
+            }
+        }
+        CloudSource::BagClouds { clouds, .. } => {
+            let _ = writeln!(
+                o,
+                "topic:    {} ({}; fields {})",
+                clouds.bag.topic.name,
+                clouds.bag.topic.type_name,
+                clouds.fields.join(", ")
+            );
+            let pts: Vec<u64> = clouds.frames.iter().map(|f| f.points).collect();
+            let _ = writeln!(
+                o,
+                "frames:   {} ({} points in all)",
+                pts.len(),
+                pts.iter().sum::<u64>()
+            );
+            if let (Some(first), Some(last)) = (clouds.frames.first(), clouds.frames.last()) {
+                let _ = writeln!(
+                    o,
+                    "time:     {} → {} (message stamps)",
+                    utc(first.stamp_ns.div_euclid(1000)),
+                    utc(last.stamp_ns.div_euclid(1000))
+                );
+            }
+            for w in &clouds.bag.notes {
+                let _ = writeln!(o, "note:     {w}");
             }
         }
         CloudSource::Cloud { .. } => {

@@ -63,6 +63,10 @@ pub fn run(args: &SyncArgs) -> anyhow::Result<()> {
     let open = |p: &PathBuf| -> anyhow::Result<_> {
         match open_with_progress(p, &options)? {
             CloudSource::Capture { capture, .. } => Ok(capture.index),
+            CloudSource::Ouster { .. } => bail!(
+                "{}: an Ouster capture; time synchronisation reads Velodyne captures (GPS and packet clocks) so far",
+                p.display()
+            ),
             _ => bail!(
                 "{}: not a capture; time synchronisation needs packet timestamps",
                 p.display()

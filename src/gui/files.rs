@@ -20,7 +20,8 @@ impl App {
                 .filter(
                     "captures and point clouds",
                     &[
-                        "pcap", "pcapng", "pcd", "las", "laz", "ply", "csv", "xyz", "txt",
+                        "pcap", "pcapng", "db3", "mcap", "yaml", "pcd", "las", "laz", "ply", "csv",
+                        "xyz", "txt",
                     ],
                 ),
             Ask::SaveAs => Request::new(

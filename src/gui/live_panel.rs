@@ -38,6 +38,8 @@ pub struct LiveStream {
     pub position_port: u16,
     pub listener: Option<Listener>,
     pub record_path: String,
+    /// An Ouster sensor's metadata JSON (its lidar packets need it); empty: none.
+    pub ouster_metadata: String,
     /// The latest frames received, newest last: as many as the 3-D view accumulates (kept
     /// while paused, and for the merge with the others).
     pub recent: VecDeque<Arc<PointCloud>>,
@@ -62,6 +64,7 @@ impl LiveStream {
             } else {
                 format!("live-{}.pcap", k + 1)
             },
+            ouster_metadata: String::new(),
             recent: VecDeque::new(),
             message: None,
         }
@@ -244,7 +247,7 @@ impl App {
         let active = self.session.active();
         egui::Window::new("Live sensors").open(&mut open).show(ctx, |ui| {
             let live = &mut self.live;
-            ui.label("Listen for Velodynes on this computer's network: each project sensor on its own port (set the sensor to send there).");
+            ui.label("Listen for Velodyne, Hesai and Ouster sensors on this computer's network: each project sensor on its own port (set the sensor to send there; Ouster: 7502).");
             ui.horizontal(|ui| {
                 ui.label("address");
                 let r = ui.add(egui::TextEdit::singleline(&mut live.bind).desired_width(110.0));
@@ -532,6 +535,20 @@ fn stream_ui(ui: &mut egui::Ui, s: &mut LiveStream, name: &str, bind: &str) {
         }
     });
     ui.horizontal(|ui| {
+        ui.label("Ouster metadata");
+        let r = ui.add_enabled(
+            s.listener.is_none(),
+            egui::TextEdit::singleline(&mut s.ouster_metadata)
+                .hint_text("Ouster only: its metadata .json")
+                .desired_width(260.0),
+        );
+        super::name_widget(
+            &r,
+            egui::Role::TextInput,
+            &format!("{name} Ouster metadata"),
+        );
+    });
+    ui.horizontal(|ui| {
         ui.label("record to");
         let r = ui.add(egui::TextEdit::singleline(&mut s.record_path).desired_width(220.0));
         super::name_widget(&r, egui::Role::TextInput, &format!("{name} recording file"));
@@ -587,11 +604,19 @@ fn start_listening(s: &mut LiveStream, bind: &str) -> Result<(), String> {
                 )
             })
     };
+    let ouster_metadata = match s.ouster_metadata.trim() {
+        "" => None,
+        path => Some(
+            tiepoint_cloud::ouster::OusterMetadata::load(std::path::Path::new(path))
+                .map_err(|e| format!("{e}."))?,
+        ),
+    };
     let options = ListenOptions {
         data: parse(s.data_port)?,
         position: (s.position_port != 0)
             .then(|| parse(s.position_port))
             .transpose()?,
+        ouster_metadata,
         ..ListenOptions::on_port(s.data_port)
     };
     s.listener = Some(Listener::start(options).map_err(|e| format!("{e}."))?);

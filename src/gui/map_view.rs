@@ -1166,8 +1166,9 @@ pub fn custom_source(text: &str) -> TileSource {
     TileSource::custom(text)
 }
 
-/// Breaks a long sentence into lines of about `width` characters.
-fn wrap(text: &str, width: usize) -> String {
+/// Breaks a long sentence into lines of about `width` characters, at spaces (for painter
+/// text, which does not wrap by itself). Shared by the map and the 3-D view.
+pub(crate) fn wrap(text: &str, width: usize) -> String {
     let mut out = String::new();
     let mut line = 0;
     for word in text.split(' ') {

@@ -446,7 +446,7 @@ impl PointView {
             self.lines_generation += 1;
         }
         let ppp = ui.ctx().pixels_per_point();
-        ensure_resources(render_state);
+        let missing = ensure_resources(render_state);
         let size_px = [
             ((rect.width() * ppp).round() as u32).max(1),
             ((rect.height() * ppp).round() as u32).max(1),
@@ -458,24 +458,42 @@ impl PointView {
             .as_ref()
             .and_then(|p| p.sensors.first().copied())
             .unwrap_or([0.0; 3]);
-        painter.add(egui_wgpu::Callback::new_paint_callback(
-            rect,
-            ViewCallback {
-                id: self.id,
-                points: self.points.clone().map(|p| (self.points_generation, p)),
-                lines: (self.lines_generation, self.lines.clone()),
-                camera: self.camera.clone(),
-                style,
-                pixels_per_point: ppp,
-                size_px,
-                origin_px: [(rect.min.x * ppp).round(), (rect.min.y * ppp).round()],
-            },
-        ));
+        if missing.is_some() {
+            // No cloud drawn (the reason is shown on top, below); picking, snapping and the
+            // markers work as before.
+            painter.rect_filled(rect, 0.0, ui.visuals().extreme_bg_color);
+        } else {
+            painter.add(egui_wgpu::Callback::new_paint_callback(
+                rect,
+                ViewCallback {
+                    id: self.id,
+                    points: self.points.clone().map(|p| (self.points_generation, p)),
+                    lines: (self.lines_generation, self.lines.clone()),
+                    camera: self.camera.clone(),
+                    style,
+                    pixels_per_point: ppp,
+                    size_px,
+                    origin_px: [(rect.min.x * ppp).round(), (rect.min.y * ppp).round()],
+                },
+            ));
+        }
         self.labels_ui(&painter, rect, &viewport, &ov);
         self.hover_ui(&painter, rect, &viewport);
         self.pending_ui(&painter, rect, &viewport);
         self.legend_ui(&painter, rect);
-        if self.points.is_none() {
+        if let Some(why) = &missing {
+            let colour = ui.visuals().warn_fg_color;
+            let galley = painter.layout(
+                super::map_view::wrap(why, 60),
+                egui::FontId::proportional(14.0),
+                colour,
+                f32::INFINITY,
+            );
+            let pad = egui::vec2(12.0, 8.0);
+            let boxed = Rect::from_center_size(rect.center(), galley.size() + 2.0 * pad);
+            painter.rect_filled(boxed, 6.0, ui.visuals().window_fill);
+            painter.galley(boxed.min + pad, galley, colour);
+        } else if self.points.is_none() {
             painter.text(
                 rect.center(),
                 egui::Align2::CENTER_CENTER,
@@ -905,14 +923,37 @@ struct Drawn {
     origin_px: [f32; 2],
 }
 
-fn ensure_resources(render_state: &egui_wgpu::RenderState) {
+/// Why the 3-D view cannot draw on this adapter (kept so that it is tried once).
+struct RendererMissing(String);
+
+/// Builds the renderer on first use; the sentence saying why it cannot be built, if so.
+fn ensure_resources(render_state: &egui_wgpu::RenderState) -> Option<String> {
     let mut renderer = render_state.renderer.write();
-    if renderer.callback_resources.get::<ViewResources>().is_none() {
-        renderer.callback_resources.insert(ViewResources {
-            renderer: Renderer::new(&render_state.device, render_state.target_format),
-            views: HashMap::new(),
-        });
+    let resources = &mut renderer.callback_resources;
+    if let Some(RendererMissing(why)) = resources.get::<RendererMissing>() {
+        return Some(why.clone());
     }
+    if resources.get::<ViewResources>().is_none() {
+        match Renderer::new(
+            &render_state.adapter,
+            &render_state.device,
+            render_state.target_format,
+        ) {
+            Ok(r) => {
+                resources.insert(ViewResources {
+                    renderer: r,
+                    views: HashMap::new(),
+                });
+            }
+            Err(e) => {
+                let why = e.to_string();
+                eprintln!("tiepoint: {why}");
+                resources.insert(RendererMissing(why.clone()));
+                return Some(why);
+            }
+        }
+    }
+    None
 }
 
 impl egui_wgpu::CallbackTrait for ViewCallback {

@@ -167,10 +167,10 @@ impl App {
                 .path
                 .file_name()
                 .map_or(String::new(), |f| f.to_string_lossy().to_string());
-            match m.and_then(|m| m.sensor_model) {
+            match m.and_then(|m| m.sensor()) {
                 Some(model) => ui.label(format!(
                     "{file} · {}, {} frames at {:.1} Hz",
-                    model.name(),
+                    model,
                     l.frames,
                     1.0 / l.frame_period_s()
                 )),

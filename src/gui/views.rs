@@ -474,9 +474,11 @@ impl App {
                 .extension()
                 .map(|e| e.to_string_lossy().to_ascii_lowercase())
                 .unwrap_or_default();
+            // A ROS 2 bag is a folder with its metadata.yaml: a capture, not a tile folder.
+            let bag = path.is_dir() && path.join("metadata.yaml").is_file();
             if ext == "json" {
                 self.open_project(&path, ctx);
-            } else if ext == "mbtiles" || path.is_dir() {
+            } else if ext == "mbtiles" || (path.is_dir() && !bag) {
                 let s = map_view::custom_source(&path.to_string_lossy());
                 self.edit("basemap", |p| p.basemap = Some(s.clone()));
                 self.map_view.choose_source(s, ctx);

@@ -47,6 +47,8 @@ pub struct FrameMeta {
     pub index: usize,
     /// The sensor model, when a capture tells it.
     pub sensor_model: Option<SensorModel>,
+    /// The sensor of a capture from another maker, as its metadata names it ("OS-1-32-G").
+    pub sensor_name: Option<String>,
     /// The return mode, when a capture tells it.
     pub return_mode: Option<ReturnMode>,
     /// Time of the first and last point, µs since the Unix epoch (UTC) when the capture
@@ -56,6 +58,31 @@ pub struct FrameMeta {
     pub end_time_us: Option<i64>,
     /// Whether the times are UTC (the capture told the hour) or µs past the hour.
     pub time_is_utc: bool,
+}
+
+impl PointCloud {
+    /// An empty cloud with room for `capacity` points and the attributes a sensor's
+    /// decoder fills: intensity, ring, azimuth, time and return type.
+    pub fn with_sensor_attributes(capacity: usize) -> Self {
+        Self {
+            positions: Vec::with_capacity(capacity),
+            intensity: Some(Vec::with_capacity(capacity)),
+            ring: Some(Vec::with_capacity(capacity)),
+            azimuth_deg: Some(Vec::with_capacity(capacity)),
+            time_offset_us: Some(Vec::with_capacity(capacity)),
+            return_type: Some(Vec::with_capacity(capacity)),
+            ..Default::default()
+        }
+    }
+}
+
+impl FrameMeta {
+    /// The sensor's name ("VLP-32C", "OS-1-32-G"), when a capture tells it.
+    pub fn sensor(&self) -> Option<&str> {
+        self.sensor_model
+            .map(|m| m.name())
+            .or(self.sensor_name.as_deref())
+    }
 }
 
 /// A point cloud in the sensor's LiDAR frame (m): f32 positions relative to an f64 origin,

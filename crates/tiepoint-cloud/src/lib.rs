@@ -10,7 +10,11 @@
 //! - [`pcap`]: classic pcap and pcapng captures, Ethernet/VLAN/IPv4/UDP, and a pcap writer.
 //! - [`velodyne`]: VLP-16, VLP-32C and HDL-32E packets, laser tables, NMEA, a frame index
 //!   for captures of many gigabytes, and frame decoding.
+//! - [`ouster`]: Ouster lidar packets (legacy and profiles), metadata JSON, frame index and
+//!   decoding.
+//! - [`hesai`]: Hesai Pandar packets, angle tables, frame index and decoding.
 //! - [`formats`]: PCD, LAS/LAZ, PLY, CSV/XYZ readers and writers, and format detection.
+//! - [`bag`]: ROS 2 bags (SQLite): topics, CDR packet scans and point clouds.
 //! - [`open`]: one entry point that opens any supported file by content.
 //! - [`live`]: a sensor's packets received live, a capture replayed, a GNSS rover's NMEA.
 //! - [`background`]: static background against moving objects over several frames.
@@ -19,10 +23,13 @@
 #![warn(missing_docs)]
 
 pub mod background;
+pub mod bag;
 pub mod cloud;
 pub mod formats;
+pub mod hesai;
 pub mod live;
 pub mod open;
+pub mod ouster;
 pub mod pcap;
 pub mod time;
 pub mod velodyne;
@@ -30,5 +37,5 @@ pub mod velodyne;
 pub use cloud::{FrameMeta, PointCloud, ReturnType};
 pub use open::{
     ChunkReader, CloudSource, CloudStats, DEFAULT_CHUNK, Decimation, Format, FrameChunks,
-    OpenError, OpenOptions, open_path,
+    OpenError, OpenOptions, OusterCapture, open_path,
 };

@@ -9,9 +9,15 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::bag::{BagClouds, BagError, BagTopic, PacketMessage, Ros2Bag, Spool, TopicKind};
 use crate::cloud::{FrameMeta, PointCloud};
 use crate::formats::chunk::append;
 use crate::formats::{Attributes, CloudHeader, FormatError, csv, las, pcd, ply};
+use crate::hesai::{
+    HesaiAngles, HesaiCalibration, HesaiIndex, HesaiModel, build_hesai_index, decode_hesai_frame,
+    sniff_hesai,
+};
+use crate::ouster::{OusterIndex, OusterMetadata, XyzLut, build_ouster_index, decode_ouster_frame};
 use crate::pcap::{CaptureFormat, PcapReader};
 use crate::velodyne::{
     DecodeOptions, FrameIndex, IndexError, IndexOptions, Progress, build_index, decode_frame,
@@ -35,6 +41,9 @@ pub enum Format {
     Ply,
     /// CSV or XYZ text.
     Csv,
+    /// A ROS 2 bag (rosbag2's SQLite storage: a `.db3` file, its folder or `metadata.yaml`).
+    #[serde(rename = "ros2-bag")]
+    Ros2Bag,
 }
 
 impl Format {
@@ -48,6 +57,7 @@ impl Format {
             Format::Laz => "laz",
             Format::Ply => "ply",
             Format::Csv => "csv",
+            Format::Ros2Bag => "ros2-bag",
         }
     }
 }
@@ -72,6 +82,9 @@ pub enum OpenErrorKind {
     /// The file has no bytes.
     #[error("the file is empty")]
     Empty,
+    /// A ROS 2 bag could not be read.
+    #[error("{0}")]
+    Bag(#[from] BagError),
 }
 
 /// An error opening or reading a file, naming it.
@@ -91,6 +104,13 @@ pub struct OpenOptions {
     pub index: IndexOptions,
     /// How to decode frames: convention, laser table, minimum range.
     pub decode: DecodeOptions,
+    /// An Ouster capture's sensor metadata JSON; `None`: the `.json` beside the capture
+    /// with the same stem, when there is one and it is Ouster metadata.
+    pub ouster_metadata: Option<PathBuf>,
+    /// The topic to read from a ROS 2 bag; `None`: the only one tiepoint can read.
+    pub topic: Option<String>,
+    /// A Hesai sensor's own angle-correction CSV; `None`: the table built in for its model.
+    pub hesai_calibration: Option<PathBuf>,
 }
 
 /// An open capture: the reader and its frame index.
@@ -99,6 +119,48 @@ pub struct Capture {
     pub reader: PcapReader<BufReader<File>>,
     /// Where every frame lies in it.
     pub index: FrameIndex,
+    /// The bag topic the packets came from, when they came from a ROS 2 bag.
+    pub bag: Option<BagOrigin>,
+}
+
+/// Where a capture's packets came from when it is a ROS 2 bag's packet topic.
+pub struct BagOrigin {
+    /// The topic.
+    pub topic: BagTopic,
+    /// Packets spooled from it.
+    pub packets: u64,
+    /// What choosing the topic noticed.
+    pub notes: Vec<String>,
+    /// The spooled pcap (dropped after the reader).
+    _spool: Spool,
+}
+
+/// An open Ouster capture: the reader, its frame index and the sensor's XYZ table.
+pub struct OusterCapture {
+    /// The capture, seekable to any frame.
+    pub reader: PcapReader<BufReader<File>>,
+    /// Where every frame lies in it, and the metadata it was read with.
+    pub index: OusterIndex,
+    /// The metadata used: its file, or the bag and topic it came from.
+    pub metadata_path: PathBuf,
+    /// Direction and offset of every pixel.
+    pub lut: XyzLut,
+    /// The bag topic the packets came from, when they came from a ROS 2 bag.
+    pub bag: Option<BagOrigin>,
+}
+
+/// An open Hesai capture: the reader, its frame index and the angle table.
+pub struct HesaiCapture {
+    /// The capture (or a bag's packets spooled to one), seekable to any frame.
+    pub reader: PcapReader<BufReader<File>>,
+    /// Where every frame lies in it.
+    pub index: HesaiIndex,
+    /// The angle table's source: a file, or "built in (nebula's PandarXT32.csv)".
+    pub table: String,
+    /// The table's angles.
+    pub angles: HesaiAngles,
+    /// The bag topic the packets came from, when they came from a ROS 2 bag.
+    pub bag: Option<BagOrigin>,
 }
 
 /// An opened file, ready to give clouds.
@@ -111,6 +173,31 @@ pub enum CloudSource {
         format: Format,
         /// The reader and its index.
         capture: Box<Capture>,
+    },
+    /// An Ouster capture of many frames.
+    Ouster {
+        /// The file.
+        path: PathBuf,
+        /// Pcap or pcapng.
+        format: Format,
+        /// The reader, its index and the sensor's metadata.
+        capture: Box<OusterCapture>,
+    },
+    /// A Hesai capture (pcap, or a bag's `PandarScan` topic).
+    Hesai {
+        /// The file.
+        path: PathBuf,
+        /// Pcap, pcapng or a ROS 2 bag.
+        format: Format,
+        /// The reader, its index and the angle table.
+        capture: Box<HesaiCapture>,
+    },
+    /// A ROS 2 bag's `PointCloud2` topic: one frame per message.
+    BagClouds {
+        /// The bag as given (file, folder or metadata.yaml).
+        path: PathBuf,
+        /// The bag, its topic and its messages.
+        clouds: Box<BagClouds>,
     },
     /// A cloud file: only its header is read on opening; the points are streamed from the
     /// file each time they are asked for.
@@ -161,14 +248,22 @@ impl CloudSource {
     /// The file's format.
     pub fn format(&self) -> Format {
         match self {
-            CloudSource::Capture { format, .. } | CloudSource::Cloud { format, .. } => *format,
+            CloudSource::Capture { format, .. }
+            | CloudSource::Ouster { format, .. }
+            | CloudSource::Hesai { format, .. }
+            | CloudSource::Cloud { format, .. } => *format,
+            CloudSource::BagClouds { .. } => Format::Ros2Bag,
         }
     }
 
     /// The file opened.
     pub fn path(&self) -> &Path {
         match self {
-            CloudSource::Capture { path, .. } | CloudSource::Cloud { path, .. } => path,
+            CloudSource::Capture { path, .. }
+            | CloudSource::Ouster { path, .. }
+            | CloudSource::Hesai { path, .. }
+            | CloudSource::BagClouds { path, .. }
+            | CloudSource::Cloud { path, .. } => path,
         }
     }
 
@@ -176,6 +271,9 @@ impl CloudSource {
     pub fn frame_count(&self) -> usize {
         match self {
             CloudSource::Capture { capture, .. } => capture.index.frames.len(),
+            CloudSource::Ouster { capture, .. } => capture.index.frames.len(),
+            CloudSource::BagClouds { clouds, .. } => clouds.frames.len(),
+            CloudSource::Hesai { capture, .. } => capture.index.frames.len(),
             CloudSource::Cloud { .. } => 1,
         }
     }
@@ -184,8 +282,48 @@ impl CloudSource {
     /// data the header does not account for. Empty for captures (their index has its own).
     pub fn read_warnings(&self) -> &[String] {
         match self {
-            CloudSource::Capture { .. } => &[],
             CloudSource::Cloud { warnings, .. } => warnings,
+            _ => &[],
+        }
+    }
+
+    /// Whether this is a sensor capture (many frames with times), not a cloud file.
+    pub fn is_capture(&self) -> bool {
+        !matches!(self, CloudSource::Cloud { .. })
+    }
+
+    /// What indexing a capture read past (damage, a cut end, a second sensor); empty for a
+    /// cloud file.
+    pub fn index_warnings(&self) -> &[String] {
+        match self {
+            CloudSource::Capture { capture, .. } => &capture.index.warnings,
+            CloudSource::Ouster { capture, .. } => &capture.index.warnings,
+            CloudSource::BagClouds { clouds, .. } => &clouds.bag.notes,
+            CloudSource::Hesai { capture, .. } => &capture.index.warnings,
+            CloudSource::Cloud { .. } => &[],
+        }
+    }
+
+    /// A capture's points per frame, as its index counted them; `None` for a cloud file.
+    pub fn frame_points(&self) -> Option<Vec<u32>> {
+        match self {
+            CloudSource::Capture { capture, .. } => {
+                Some(capture.index.frames.iter().map(|f| f.points).collect())
+            }
+            CloudSource::Ouster { capture, .. } => {
+                Some(capture.index.frames.iter().map(|f| f.points).collect())
+            }
+            CloudSource::BagClouds { clouds, .. } => Some(
+                clouds
+                    .frames
+                    .iter()
+                    .map(|f| f.points.min(u64::from(u32::MAX)) as u32)
+                    .collect(),
+            ),
+            CloudSource::Hesai { capture, .. } => {
+                Some(capture.index.frames.iter().map(|f| f.points).collect())
+            }
+            CloudSource::Cloud { .. } => None,
         }
     }
 
@@ -225,11 +363,53 @@ impl CloudSource {
         }
         match self {
             CloudSource::Capture { path, capture, .. } => {
-                let Capture { reader, index } = capture.as_mut();
+                let Capture { reader, index, .. } = capture.as_mut();
                 let frame = decode_frame(reader, index, k, options).map_err(|e| OpenError {
                     path: path.clone(),
                     kind: e.into(),
                 })?;
+                Ok(FrameChunks {
+                    inner: Chunks::One(Some(Box::new(frame))),
+                    max_points,
+                })
+            }
+            CloudSource::Hesai { path, capture, .. } => {
+                let HesaiCapture {
+                    reader,
+                    index,
+                    angles,
+                    ..
+                } = capture.as_mut();
+                let frame = decode_hesai_frame(reader, index, angles, k, options).map_err(|e| {
+                    OpenError {
+                        path: path.clone(),
+                        kind: e.into(),
+                    }
+                })?;
+                Ok(FrameChunks {
+                    inner: Chunks::One(Some(Box::new(frame))),
+                    max_points,
+                })
+            }
+            CloudSource::BagClouds { path, clouds } => {
+                let frame = clouds.frame(k).map_err(|e| OpenError {
+                    path: path.clone(),
+                    kind: e.into(),
+                })?;
+                Ok(FrameChunks {
+                    inner: Chunks::One(Some(Box::new(frame))),
+                    max_points,
+                })
+            }
+            CloudSource::Ouster { path, capture, .. } => {
+                let OusterCapture {
+                    reader, index, lut, ..
+                } = capture.as_mut();
+                let frame =
+                    decode_ouster_frame(reader, index, lut, k, options).map_err(|e| OpenError {
+                        path: path.clone(),
+                        kind: e.into(),
+                    })?;
                 Ok(FrameChunks {
                     inner: Chunks::One(Some(Box::new(frame))),
                     max_points,
@@ -264,7 +444,7 @@ impl CloudSource {
         let budget = budget.max(1);
         let declared = match self {
             CloudSource::Cloud { header, .. } => header.points,
-            CloudSource::Capture { .. } => None,
+            _ => None,
         };
         let mut every = 1u64;
         while declared.is_some_and(|n| n.div_ceil(every) > budget as u64) {
@@ -356,6 +536,15 @@ impl CloudSource {
             CloudSource::Capture { capture, .. } => {
                 (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
             }
+            CloudSource::Ouster { capture, .. } => {
+                (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
+            }
+            CloudSource::BagClouds { clouds, .. } => {
+                (k < clouds.frames.len()).then(|| clouds.frame_meta(k))
+            }
+            CloudSource::Hesai { capture, .. } => {
+                (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
+            }
             CloudSource::Cloud { .. } => (k == 0).then(FrameMeta::default),
         }
     }
@@ -434,7 +623,7 @@ impl ChunkReader {
                 let (r, _) = buffered()?;
                 Reader::Csv(csv::CsvReader::new(r).map_err(|e| fail(e.into()))?)
             }
-            Format::Pcap | Format::Pcapng => {
+            Format::Pcap | Format::Pcapng | Format::Ros2Bag => {
                 return Err(fail(OpenErrorKind::Unknown));
             }
         };
@@ -485,6 +674,12 @@ pub fn detect(head: &[u8], path: &Path) -> Option<Format> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
+    if head.starts_with(b"SQLite format 3\0")
+        || head.starts_with(crate::bag::MCAP_MAGIC)
+        || head.starts_with(b"rosbag2_bagfile_information")
+    {
+        return Some(Format::Ros2Bag);
+    }
     let magic = head.get(..4)?;
     match magic {
         [0xd4, 0xc3, 0xb2, 0xa1]
@@ -543,6 +738,9 @@ pub fn open_path(
         path: path.to_path_buf(),
         kind,
     };
+    if path.is_dir() {
+        return open_bag(path, options, progress);
+    }
     let mut file = File::open(path).map_err(|e| fail(e.into()))?;
     let mut head = vec![0u8; 512];
     let n = read_up_to(&mut file, &mut head).map_err(|e| fail(e.into()))?;
@@ -561,14 +759,48 @@ pub fn open_path(
                 CaptureFormat::Pcap { .. } => Format::Pcap,
                 CaptureFormat::Pcapng { .. } => Format::Pcapng,
             };
-            let index =
-                build_index(&mut reader, &options.index, progress).map_err(|e| fail(e.into()))?;
+            if let Some((metadata_path, metadata)) = ouster_metadata(path, options)? {
+                let index =
+                    build_ouster_index(&mut reader, metadata, options.index.source, progress)
+                        .map_err(|e| fail(e.into()))?;
+                let lut = XyzLut::new(&index.metadata);
+                return Ok(CloudSource::Ouster {
+                    path: path_buf,
+                    format,
+                    capture: Box::new(OusterCapture {
+                        reader,
+                        index,
+                        metadata_path,
+                        lut,
+                        bag: None,
+                    }),
+                });
+            }
+            if let Some(model) = sniff_hesai(&mut reader).map_err(|e| fail(e.into()))? {
+                return open_hesai(path, format, reader, model, options, None, progress);
+            }
+            let index = build_index(&mut reader, &options.index, progress).map_err(|e| {
+                fail(match e {
+                    // An Ouster capture without its metadata reads as no Velodyne data.
+                    IndexError::NoData(what) => IndexError::NoData(format!(
+                        "{what}. If it is an Ouster capture, give its sensor metadata with --metadata or put it beside the capture as {}",
+                        sibling_json(path).display()
+                    ))
+                    .into(),
+                    e => e.into(),
+                })
+            })?;
             Ok(CloudSource::Capture {
                 path: path_buf,
                 format,
-                capture: Box::new(Capture { reader, index }),
+                capture: Box::new(Capture {
+                    reader,
+                    index,
+                    bag: None,
+                }),
             })
         }
+        Format::Ros2Bag => open_bag(path, options, progress),
         Format::Las | Format::Laz | Format::Pcd | Format::Ply | Format::Csv => {
             let reader = ChunkReader::open(path, format)?;
             Ok(CloudSource::Cloud {
@@ -579,6 +811,215 @@ pub fn open_path(
             })
         }
     }
+}
+
+/// Opens a ROS 2 bag: a packet topic as a capture (its packets spooled to a pcap and
+/// indexed as one), a point-cloud topic as frames.
+fn open_bag(
+    path: &Path,
+    options: &OpenOptions,
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<CloudSource, OpenError> {
+    let fail = |kind: OpenErrorKind| OpenError {
+        path: path.to_path_buf(),
+        kind,
+    };
+    let bag = Ros2Bag::open(path, options.topic.as_deref()).map_err(|e| fail(e.into()))?;
+    match bag.kind {
+        TopicKind::PointCloud2 => {
+            let clouds = BagClouds::index(bag, progress).map_err(|e| fail(e.into()))?;
+            Ok(CloudSource::BagClouds {
+                path: path.to_path_buf(),
+                clouds: Box::new(clouds),
+            })
+        }
+        TopicKind::Packets(kind) => {
+            let (file, spool, packets) = bag.spool_packets(progress).map_err(|e| fail(e.into()))?;
+            let mut reader = PcapReader::new(BufReader::with_capacity(1 << 16, file))
+                .map_err(|e| fail(IndexError::from(e).into()))?;
+            let origin = BagOrigin {
+                topic: bag.topic.clone(),
+                packets,
+                notes: bag.notes.clone(),
+                _spool: spool,
+            };
+            match kind {
+                PacketMessage::Velodyne => {
+                    let mut index = build_index(&mut reader, &options.index, progress)
+                        .map_err(|e| fail(e.into()))?;
+                    index.warnings.splice(0..0, origin.notes.iter().cloned());
+                    Ok(CloudSource::Capture {
+                        path: path.to_path_buf(),
+                        format: Format::Ros2Bag,
+                        capture: Box::new(Capture {
+                            reader,
+                            index,
+                            bag: Some(origin),
+                        }),
+                    })
+                }
+                PacketMessage::Ouster => {
+                    let (metadata_path, metadata) = match &options.ouster_metadata {
+                        Some(given) => (
+                            given.clone(),
+                            OusterMetadata::load(given)
+                                .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?,
+                        ),
+                        None => {
+                            let Some((text, topic)) =
+                                bag.ouster_metadata_text().map_err(|e| fail(e.into()))?
+                            else {
+                                return Err(fail(
+                                    IndexError::Ouster(format!(
+                                        "topic {} holds Ouster packets, and the bag has no metadata topic: give the sensor's metadata JSON with --metadata",
+                                        origin.topic.name
+                                    ))
+                                    .into(),
+                                ));
+                            };
+                            let name = format!("{} (topic {topic})", path.display());
+                            (
+                                PathBuf::from(&name),
+                                OusterMetadata::parse(&text, &name)
+                                    .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?,
+                            )
+                        }
+                    };
+                    // The spool sends every packet to Ouster's default port, whatever the
+                    // sensor was set to.
+                    let spooled = crate::velodyne::DataSource {
+                        src_ip: None,
+                        port: Some(7502),
+                    };
+                    let mut index = build_ouster_index(&mut reader, metadata, spooled, progress)
+                        .map_err(|e| fail(e.into()))?;
+                    index.warnings.splice(0..0, origin.notes.iter().cloned());
+                    let lut = XyzLut::new(&index.metadata);
+                    Ok(CloudSource::Ouster {
+                        path: path.to_path_buf(),
+                        format: Format::Ros2Bag,
+                        capture: Box::new(OusterCapture {
+                            reader,
+                            index,
+                            metadata_path,
+                            lut,
+                            bag: Some(origin),
+                        }),
+                    })
+                }
+                PacketMessage::Pandar => {
+                    let Some(model) = sniff_hesai(&mut reader).map_err(|e| fail(e.into()))? else {
+                        return Err(fail(
+                            IndexError::NoData(format!(
+                                "topic {} holds no packets of a Hesai model tiepoint decodes (Pandar40P, Pandar64, PandarXT32, PandarXT16, PandarQT64, PandarQT128)",
+                                origin.topic.name
+                            ))
+                            .into(),
+                        ));
+                    };
+                    open_hesai(
+                        path,
+                        Format::Ros2Bag,
+                        reader,
+                        model,
+                        options,
+                        Some(origin),
+                        progress,
+                    )
+                }
+            }
+        }
+    }
+}
+
+/// Indexes a Hesai capture and loads its angle table (the one given, else the model's).
+fn open_hesai(
+    path: &Path,
+    format: Format,
+    mut reader: PcapReader<BufReader<File>>,
+    model: HesaiModel,
+    options: &OpenOptions,
+    bag: Option<BagOrigin>,
+    progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
+) -> Result<CloudSource, OpenError> {
+    let fail = |kind: OpenErrorKind| OpenError {
+        path: path.to_path_buf(),
+        kind,
+    };
+    let (table, name) = match &options.hesai_calibration {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                fail(
+                    IndexError::Ouster(format!(
+                        "cannot read the Hesai angle table {}: {e}",
+                        p.display()
+                    ))
+                    .into(),
+                )
+            })?;
+            let t = HesaiCalibration::parse(&text, &p.display().to_string())
+                .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?;
+            (t, p.display().to_string())
+        }
+        None => (
+            HesaiCalibration::builtin(model),
+            format!("built in (nebula's {}.csv)", model.name()),
+        ),
+    };
+    let angles = HesaiAngles::new(model, &table).map_err(|e| fail(e.into()))?;
+    let mut index = build_hesai_index(
+        &mut reader,
+        model,
+        options.index.source,
+        options.decode.min_range_m,
+        progress,
+    )
+    .map_err(|e| fail(e.into()))?;
+    if let Some(b) = &bag {
+        index.warnings.splice(0..0, b.notes.iter().cloned());
+    }
+    Ok(CloudSource::Hesai {
+        path: path.to_path_buf(),
+        format,
+        capture: Box::new(HesaiCapture {
+            reader,
+            index,
+            table: name,
+            angles,
+            bag,
+        }),
+    })
+}
+
+/// The `.json` beside a capture with the capture's stem (how ouster-sdk saves a recording).
+pub fn sibling_json(capture: &Path) -> PathBuf {
+    capture.with_extension("json")
+}
+
+/// The Ouster metadata to read a capture with: the one given (errors are errors), else the
+/// sibling `.json` if it is Ouster metadata; `None` for a capture of another sensor.
+fn ouster_metadata(
+    capture: &Path,
+    options: &OpenOptions,
+) -> Result<Option<(PathBuf, OusterMetadata)>, OpenError> {
+    let fail = |e: String| OpenError {
+        path: capture.to_path_buf(),
+        kind: IndexError::Ouster(e).into(),
+    };
+    if let Some(given) = &options.ouster_metadata {
+        let m = OusterMetadata::load(given).map_err(|e| fail(e.to_string()))?;
+        return Ok(Some((given.clone(), m)));
+    }
+    let sibling = sibling_json(capture);
+    let Ok(text) = std::fs::read_to_string(&sibling) else {
+        return Ok(None);
+    };
+    if !OusterMetadata::looks_like(&text) {
+        return Ok(None);
+    }
+    let m = OusterMetadata::parse(&text, &sibling.display().to_string())
+        .map_err(|e| fail(e.to_string()))?;
+    Ok(Some((sibling, m)))
 }
 
 fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {

@@ -574,3 +574,85 @@ fn a_rover_on_a_serial_port_gets_its_speed_and_survives_quiet_spells_and_garbage
     assert_eq!(s.other_errors, 2, "both garbage lines counted");
     assert!(s.connected && s.error.is_none(), "{:?}", s.error);
 }
+
+/// A listener that also decodes Ouster packets with `metadata`.
+fn listener_with(ouster: Option<&str>) -> Listener {
+    Listener::start(ListenOptions {
+        data: "127.0.0.1:0".parse().unwrap(),
+        position: None,
+        ouster_metadata: ouster
+            .map(|m| tiepoint_cloud::ouster::OusterMetadata::load(&fixture(m)).unwrap()),
+        ..ListenOptions::on_port(0)
+    })
+    .unwrap()
+}
+
+#[test]
+fn ouster_and_hesai_packets_arrive_as_the_frames_the_file_decodes_to() {
+    // Ouster: a one-frame capture twice over (frame ids advanced), so that one frame completes.
+    let dir = tempfile::tempdir().unwrap();
+    let src = fixture("tests/fixtures/ouster/OS-2-128-U1_v2.3.0_1024x10.pcap");
+    let mut reader =
+        tiepoint_cloud::pcap::PcapReader::new(std::fs::File::open(&src).unwrap()).unwrap();
+    let mut recs = Vec::new();
+    while let Ok(Some(r)) = reader.next_record() {
+        recs.push((r.timestamp_ns, r.data.to_vec()));
+    }
+    let twice = dir.path().join("os2.pcap");
+    std::fs::copy(
+        fixture("tests/fixtures/ouster/OS-2-128-U1_v2.3.0_1024x10.json"),
+        dir.path().join("os2.json"),
+    )
+    .unwrap();
+    let mut w = tiepoint_cloud::pcap::PcapWriter::new(std::fs::File::create(&twice).unwrap(), true)
+        .unwrap();
+    for round in 0..2u16 {
+        for (t, f) in &recs {
+            let mut f = f.clone();
+            if f.len() > 42 + 32
+                && udp_datagram(tiepoint_cloud::pcap::LinkType::ETHERNET, &f)
+                    .is_some_and(|u| u.dst_port == 7502)
+            {
+                let id = u16::from_le_bytes([f[44], f[45]]).wrapping_add(round);
+                f[44..46].copy_from_slice(&id.to_le_bytes());
+            }
+            w.write_frame(t + i64::from(round) * 100_000_000, &f)
+                .unwrap();
+        }
+    }
+    drop(w);
+    let l = listener_with(Some(
+        "tests/fixtures/ouster/OS-2-128-U1_v2.3.0_1024x10.json",
+    ));
+    let live = replay_into(&twice, &l, 4.0);
+    let file = decoded(&twice);
+    assert_eq!(file.len(), 2);
+    assert_same_frames(&live, &file, "OS-2-128");
+    assert_eq!(l.health().sensor.as_deref(), Some("OS-2-128"));
+
+    // Hesai: the XT32 bag's packets as a pcap.
+    let mut bag = open_path(
+        &fixture("tests/fixtures/hesai/xt32"),
+        &OpenOptions::default(),
+        &mut |_| ControlFlow::Continue(()),
+    )
+    .unwrap();
+    let CloudSource::Hesai { capture, .. } = &mut bag else {
+        panic!()
+    };
+    capture.reader.seek_to(24).unwrap();
+    let xt32 = dir.path().join("xt32.pcap");
+    let mut w =
+        tiepoint_cloud::pcap::PcapWriter::new(std::fs::File::create(&xt32).unwrap(), true).unwrap();
+    while let Ok(Some(r)) = capture.reader.next_record() {
+        w.write_frame(r.timestamp_ns, r.data).unwrap();
+    }
+    drop(w);
+    let l = listener_with(None);
+    let live = replay_into(&xt32, &l, 2.0);
+    let file = decoded(&xt32);
+    assert_same_frames(&live, &file, "PandarXT32");
+    let h = l.health();
+    assert_eq!(h.sensor.as_deref(), Some("PandarXT32"));
+    assert_eq!(h.wrong_size, 0, "{h:?}");
+}

@@ -1,7 +1,7 @@
 //! Data mapping: LiDAR coordinates to WGS 84 (EPSG:4979), the local ENU frame or UTM,
 //! through a calibration document.
 
-use nalgebra::{Matrix4, Point3, Vector3};
+use nalgebra::{Matrix4, Vector3};
 
 use crate::calibration::CalibrationDocument;
 use crate::geodesy::{LocalFrame, QuadraticSeries, UtmZone};
@@ -20,13 +20,20 @@ pub enum OutputCrs {
 /// OGC WKT 2 of EPSG:4979 (as PROJ writes it), for the LAS CRS record.
 const EPSG_4979_WKT: &str = r#"GEOGCRS["WGS 84",DATUM["World Geodetic System 1984",ELLIPSOID["WGS 84",6378137,298.257223563,LENGTHUNIT["metre",1]]],PRIMEM["Greenwich",0,ANGLEUNIT["degree",0.0174532925199433]],CS[ellipsoidal,3],AXIS["geodetic latitude (Lat)",north,ORDER[1],ANGLEUNIT["degree",0.0174532925199433]],AXIS["geodetic longitude (Lon)",east,ORDER[2],ANGLEUNIT["degree",0.0174532925199433]],AXIS["ellipsoidal height (h)",up,ORDER[3],LENGTHUNIT["metre",1]],ID["EPSG",4979]]"#;
 
+/// The top three rows of an affine 4×4 matrix.
+fn affine_rows(m: &Matrix4<f64>) -> [[f64; 4]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
 /// Maps LiDAR coordinates to the chosen output coordinates: LiDAR → ENU by the calibration,
 /// then ENU → output by a second-order series near the origin (sub-micrometre, see
 /// `QuadraticSeries`) or the exact conversion farther out.
 pub struct Mapper {
     /// What [`Mapper::map`] returns.
     pub crs: OutputCrs,
-    enu_from_lidar: Matrix4<f64>,
+    /// LiDAR → ENU: the calibration's rigid (or similarity) transform, rows of [R | t]
+    /// (its last row is 0 0 0 1: no projective division per point).
+    enu_from_lidar: [[f64; 4]; 3],
     frame: LocalFrame,
     utm: UtmZone,
     series: Option<QuadraticSeries>,
@@ -48,7 +55,7 @@ impl Mapper {
         };
         Self {
             crs,
-            enu_from_lidar: doc.enu_from_lidar_matrix(),
+            enu_from_lidar: affine_rows(&doc.enu_from_lidar_matrix()),
             frame,
             utm,
             series,
@@ -71,11 +78,11 @@ impl Mapper {
     }
 
     /// A LiDAR point (m) in the output coordinates, in [`Self::columns`] order.
+    #[inline(always)]
     pub fn map(&self, p: [f64; 3]) -> [f64; 3] {
-        let enu = self
-            .enu_from_lidar
-            .transform_point(&Point3::new(p[0], p[1], p[2]))
-            .coords;
+        let m = &self.enu_from_lidar;
+        let row = |r: &[f64; 4]| r[0] * p[0] + r[1] * p[1] + r[2] * p[2] + r[3];
+        let enu = Vector3::new(row(&m[0]), row(&m[1]), row(&m[2]));
         match self.crs {
             OutputCrs::Enu => enu.into(),
             OutputCrs::Wgs84 => match self.series.as_ref().and_then(|s| s.eval(&enu)) {

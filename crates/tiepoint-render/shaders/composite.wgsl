@@ -20,7 +20,9 @@ struct Composite {
 };
 
 @group(0) @binding(0) var colour_tex: texture_2d<f32>;
-@group(0) @binding(1) var depth_tex: texture_depth_2d;
+// The depth target read as an unfilterable float texture (WebGPU allows it for depth32float),
+// not as texture_depth_2d: OpenGL's shading language cannot textureLoad a depth texture.
+@group(0) @binding(1) var depth_tex: texture_2d<f32>;
 @group(0) @binding(2) var<uniform> composite: Composite;
 
 @vertex
@@ -51,7 +53,7 @@ fn fs_splat(@builtin(position) frag: vec4<f32>) -> Grown {
             let q = p + vec2<i32>(dx, dy);
             let o = vec2<f32>(f32(-dx), f32(-dy)) - vec2<f32>(centre);
             let inside = all(q >= vec2<i32>(0)) && all(q < size) && (!round || dot(o, o) <= r2);
-            let d = textureLoad(depth_tex, clamp(q, vec2<i32>(0), size - vec2<i32>(1)), 0);
+            let d = textureLoad(depth_tex, clamp(q, vec2<i32>(0), size - vec2<i32>(1)), 0).r;
             let nearer = inside && d > depth;
             depth = select(depth, d, nearer);
             at = select(at, q, nearer);

@@ -12,8 +12,23 @@ use crate::points::PackedPoints;
 /// Colour target of a view. Colours are in display (gamma) space end to end, like egui's.
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// The grown (splatted) depth that eye-dome lighting reads: a colour target, since a depth
-/// target cannot be written by a full-screen pass's colour output.
-const GROWN_DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
+/// target cannot be written by a full-screen pass's colour output. R32Float where the adapter
+/// can render to it, else R16Float (OpenGL ES drivers such as llvmpipe's GL without
+/// `EXT_color_buffer_float`: there R32Float is no render target, and the window used to
+/// abort on the first frame).
+fn grown_depth_format(adapter: &wgpu::Adapter) -> wgpu::TextureFormat {
+    let renderable = |f: wgpu::TextureFormat| {
+        adapter
+            .get_texture_format_features(f)
+            .allowed_usages
+            .contains(wgpu::TextureUsages::RENDER_ATTACHMENT)
+    };
+    [wgpu::TextureFormat::R32Float, wgpu::TextureFormat::R16Float]
+        .into_iter()
+        .find(|&f| renderable(f))
+        // Neither: the pipelines fail inside Renderer::new's error scope and say why.
+        .unwrap_or(wgpu::TextureFormat::R32Float)
+}
 /// Depth target of a view (reverse Z: cleared to 0, greater is nearer).
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -252,6 +267,8 @@ pub struct Renderer {
     no_rgb: wgpu::Buffer,
     /// What `composite` draws into, and the format of the finished image.
     output_format: wgpu::TextureFormat,
+    /// See [`grown_depth_format`].
+    grown_depth_format: wgpu::TextureFormat,
 }
 
 fn uniform_entry(binding: u32, visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
@@ -323,9 +340,75 @@ pub fn shader_module(device: &wgpu::Device, name: &str) -> wgpu::ShaderModule {
     })
 }
 
+/// The graphics adapter cannot run the 3-D view's pipelines.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "The 3-D view cannot draw on this graphics adapter, {adapter}: {cause}. Everything else works; to see the cloud, install a Vulkan driver (Debian and Ubuntu: mesa-vulkan-drivers) or the GPU maker's current driver."
+)]
+pub struct RendererUnsupported {
+    /// The adapter's name and backend.
+    pub adapter: String,
+    /// wgpu's reason.
+    pub cause: String,
+}
+
 impl Renderer {
-    /// `output_format` is what `composite` draws into (egui's target, or an image).
-    pub fn new(device: &wgpu::Device, output_format: wgpu::TextureFormat) -> Self {
+    /// `output_format` is what `composite` draws into (egui's target, or an image); the
+    /// adapter says which formats the device can render to. An adapter that cannot run the
+    /// view's pipelines (OpenGL drivers without storage buffers in vertex shaders, which the
+    /// points are read from) is an error that says so, not a validation abort.
+    pub fn new(
+        adapter: &wgpu::Adapter,
+        device: &wgpu::Device,
+        output_format: wgpu::TextureFormat,
+    ) -> Result<Self, RendererUnsupported> {
+        // Validation (a missing limit or format), internal (a shader the backend cannot
+        // translate or link) and out-of-memory errors: any of them would abort otherwise.
+        let scopes = [
+            wgpu::ErrorFilter::Validation,
+            wgpu::ErrorFilter::Internal,
+            wgpu::ErrorFilter::OutOfMemory,
+        ]
+        .map(|f| device.push_error_scope(f));
+        let renderer = Self::build(adapter, device, output_format);
+        // All popped, innermost first (scopes must be popped in that order); each holds only
+        // its kind of error, and the first found is reported.
+        let errors: Vec<Option<wgpu::Error>> = scopes
+            .into_iter()
+            .rev()
+            .map(|scope| pollster::block_on(scope.pop()))
+            .collect();
+        let error = errors.into_iter().flatten().next();
+        match error {
+            None => Ok(renderer),
+            Some(e) => {
+                let info = adapter.get_info();
+                let text = e.to_string();
+                // wgpu's message ends with the cause (the lines before it name the call),
+                // whose first sentence says what is missing; the rest is advice to
+                // programmers.
+                let last = text.lines().map(str::trim).rfind(|l| !l.is_empty());
+                let cause = last
+                    .unwrap_or("")
+                    .split(". ")
+                    .next()
+                    .unwrap_or("")
+                    .trim_end_matches('.')
+                    .to_string();
+                Err(RendererUnsupported {
+                    adapter: format!("{} ({:?})", info.name, info.backend),
+                    cause,
+                })
+            }
+        }
+    }
+
+    fn build(
+        adapter: &wgpu::Adapter,
+        device: &wgpu::Device,
+        output_format: wgpu::TextureFormat,
+    ) -> Self {
+        let grown_depth_format = grown_depth_format(adapter);
         let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("tiepoint frame"),
             entries: &[uniform_entry(
@@ -342,7 +425,8 @@ impl Renderer {
             label: Some("tiepoint composite"),
             entries: &[
                 texture_entry(0, float_texture),
-                texture_entry(1, wgpu::TextureSampleType::Depth),
+                // Depth read as unfilterable float: see composite.wgsl.
+                texture_entry(1, float_texture),
                 uniform_entry(2, wgpu::ShaderStages::FRAGMENT),
             ],
         });
@@ -488,14 +572,14 @@ impl Renderer {
             &composite_pl,
             &composite_module,
             "fs_splat",
-            &[target(COLOUR_FORMAT), target(GROWN_DEPTH_FORMAT)],
+            &[target(COLOUR_FORMAT), target(grown_depth_format)],
         );
         let splat_finished = fullscreen(
             "tiepoint splat (finished)",
             &composite_pl,
             &composite_module,
             "fs_splat",
-            &[target(output_format), target(GROWN_DEPTH_FORMAT)],
+            &[target(output_format), target(grown_depth_format)],
         );
         let finish = fullscreen(
             "tiepoint finish",
@@ -536,6 +620,7 @@ impl Renderer {
             blit,
             no_rgb,
             output_format,
+            grown_depth_format,
         }
     }
 
@@ -762,7 +847,7 @@ impl Renderer {
             ],
         });
         let grown_colour_view = texture(COLOUR_FORMAT, "tiepoint grown colour");
-        let grown_depth_view = texture(GROWN_DEPTH_FORMAT, "tiepoint grown depth");
+        let grown_depth_view = texture(self.grown_depth_format, "tiepoint grown depth");
         let edl_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("tiepoint edl"),
             layout: &self.edl_layout,

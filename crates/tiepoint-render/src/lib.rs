@@ -29,7 +29,9 @@ pub mod spatial;
 
 pub use camera::{Camera, Projection, Viewport};
 pub use colour::ColourMode;
-pub use gpu::{GpuLines, GpuPoints, LineVertex, PointStyle, Renderer, Targets};
+pub use gpu::{
+    GpuLines, GpuPoints, LineVertex, PointStyle, Renderer, RendererUnsupported, Targets,
+};
 pub use offscreen::{AdapterChoice, AdapterError, Offscreen};
 pub use overlay::Overlay;
 pub use pick::{Pick, pick};

@@ -21,6 +21,9 @@ pub enum AdapterError {
         /// Only a CPU adapter was acceptable.
         cpu_only: bool,
     },
+    /// The adapter cannot run the view's pipelines.
+    #[error(transparent)]
+    Unsupported(#[from] crate::gpu::RendererUnsupported),
     /// The adapter would not give a device.
     #[error("the adapter {adapter} refused a device: {message}")]
     Device {
@@ -114,7 +117,7 @@ impl Offscreen {
             adapter: info.name.clone(),
             message: e.to_string(),
         })?;
-        let renderer = Renderer::new(&device, IMAGE_FORMAT);
+        let renderer = Renderer::new(&adapter, &device, IMAGE_FORMAT)?;
         Ok(Self {
             device,
             queue,

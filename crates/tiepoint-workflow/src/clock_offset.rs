@@ -210,6 +210,10 @@ pub fn host_clock_offset(a: &Path, b: &Path) -> Result<f64, String> {
         ControlFlow::Continue(())
     }) {
         Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => Ok(capture.index),
+        Ok(tiepoint_cloud::CloudSource::Ouster { .. }) => Err(format!(
+            "{} is an Ouster capture; clock offsets are read from Velodyne captures so far",
+            p.display()
+        )),
         Ok(_) => Err(format!("{} is not a capture", p.display())),
         Err(e) => Err(e.to_string()),
     };

@@ -6,7 +6,7 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use tiepoint_cloud::formats::las_writer::{LasPoint, LasVlr, LasWriter};
+use tiepoint_cloud::formats::las_writer::{LasEncoder, LasPoint, LasRecords, LasVlr, LasWriter};
 use tiepoint_cloud::formats::push_fixed;
 use tiepoint_cloud::live::interrupt;
 use tiepoint_cloud::velodyne::DecodeOptions;
@@ -18,37 +18,11 @@ use tiepoint_core::mapping::{Mapper, OutputCrs};
 /// Points mapped and written per step.
 const CHUNK: usize = 1 << 18;
 
-/// Maps chunks of clouds on every core.
-trait MapClouds {
-    fn map_range(&self, cloud: &PointCloud, range: std::ops::Range<usize>, out: &mut Vec<[f64; 3]>);
-}
+/// Bytes written between syncs of a big output, made while writing goes on.
+const SYNC_EVERY_BYTES: usize = 16 << 20;
 
-impl MapClouds for Mapper {
-    /// Maps points `range` of a cloud into `out`, on every core.
-    fn map_range(
-        &self,
-        cloud: &PointCloud,
-        range: std::ops::Range<usize>,
-        out: &mut Vec<[f64; 3]>,
-    ) {
-        let n = range.len();
-        out.resize(n, [0.0; 3]);
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |t| t.get())
-            .clamp(1, 8);
-        let chunk = n.div_ceil(threads).max(4096);
-        std::thread::scope(|s| {
-            for (k, part) in out.chunks_mut(chunk).enumerate() {
-                let start = range.start + k * chunk;
-                s.spawn(move || {
-                    for (i, o) in part.iter_mut().enumerate() {
-                        *o = self.map(cloud.position_f64(start + i));
-                    }
-                });
-            }
-        });
-    }
-}
+/// Points a worker maps and encodes at a time (a chunk is split into these).
+const PART: usize = 1 << 14;
 
 /// Decimals of mapped longitude and latitude: 1e-9° (0.1 mm on the ground), below what
 /// the PROJ check in `tests/consumers` tolerates (2e-9°).
@@ -161,6 +135,7 @@ pub fn output_extension(output: &Path) -> anyhow::Result<String> {
 
 /// Point `i` of a cloud as a LAS record: mapped coordinates, intensity, ring in user data,
 /// frame in point source id, UTC time in seconds as GPS time.
+#[inline(always)]
 fn las_point(
     cloud: &PointCloud,
     i: usize,
@@ -186,6 +161,10 @@ fn las_point(
 /// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
 /// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
 /// points so far)` is called after each chunk and each frame; `Break` cancels.
+///
+/// Three stages overlap: a thread reads (and decodes) chunks, the calling thread maps and
+/// encodes each chunk on every core, a thread writes the encoded bytes in order. Memory
+/// stays bounded by a few chunks.
 pub fn map_frames_to_file(
     source: &mut CloudSource,
     range: std::ops::Range<usize>,
@@ -197,36 +176,250 @@ pub fn map_frames_to_file(
 ) -> anyhow::Result<u64> {
     let ext = output_extension(output)?;
     via_partial(output, |tmp| {
-        let mut sink = Sink::create(tmp, &ext, mapper, doc)?;
-        let mut total = 0u64;
-        let mut mapped = Vec::new();
-        for k in range.clone() {
-            // A cloud file is streamed from its reader chunk by chunk (a capture's frame is
-            // one chunk); each chunk is mapped in parts into a reused buffer.
-            let mut chunks = source.chunks(k, decode, CHUNK)?;
-            while let Some(cloud) = chunks.next_chunk()? {
-                for part in (0..cloud.len())
-                    .step_by(CHUNK)
-                    .map(|a| a..(a + CHUNK).min(cloud.len()))
-                {
-                    interrupt::check()?;
-                    mapper.map_range(&cloud, part.clone(), &mut mapped);
-                    sink.write(&cloud, part, &mapped, k, mapper.crs)?;
+        let sink = Sink::create(tmp, &ext, mapper, doc)?;
+        let encoder = sink.encoder(mapper.crs);
+        std::thread::scope(|s| {
+            let (chunk_tx, chunks) = std::sync::mpsc::sync_channel::<Read>(1);
+            let (encoded_tx, encoded) = std::sync::mpsc::sync_channel::<Vec<Encoded>>(2);
+            let reader = s.spawn(move || read_chunks(source, range, decode, &chunk_tx));
+            // The disk writes while the rest is mapped: another thread syncs what has been
+            // written every SYNC_EVERY_BYTES, so the final sync has little left to wait for.
+            let (sync_tx, sync_rx) = std::sync::mpsc::sync_channel::<()>(1);
+            let handle = sink.file_handle()?;
+            let syncer = s.spawn(move || -> std::io::Result<()> {
+                if let Some(file) = handle {
+                    for () in sync_rx {
+                        file.sync_data()?;
+                    }
                 }
-                total += cloud.len() as u64;
-                // Per chunk too: a single big cloud is one frame, and the window's Cancel
-                // and progress must not wait for all of it.
-                if progress(k, total).is_break() {
-                    bail!("the mapping was cancelled");
+                Ok(())
+            });
+            let writer = s.spawn(move || -> anyhow::Result<Sink> {
+                let mut sink = sink;
+                let mut unsynced = 0;
+                for parts in encoded {
+                    for part in parts {
+                        unsynced += sink.append(part)?;
+                    }
+                    if unsynced >= SYNC_EVERY_BYTES {
+                        sink.flush()?;
+                        // A sync still running takes these bytes too: no need to queue one.
+                        let _ = sync_tx.try_send(());
+                        unsynced = 0;
+                    }
                 }
+                Ok(sink)
+            });
+            let mapped = map_chunks(&chunks, &encoded_tx, &encoder, mapper, progress);
+            // Hung up on, the reader stops at its next chunk and the writer after the last.
+            drop(chunks);
+            drop(encoded_tx);
+            let sink = writer
+                .join()
+                .unwrap_or_else(|_| Err(anyhow::anyhow!("the writing thread failed")));
+            // The writer is done, so the syncer's channel is closed and it ends.
+            syncer
+                .join()
+                .unwrap_or_else(|_| Err(std::io::Error::other("the syncing thread failed")))
+                .context("cannot write the output to the disk")?;
+            // A reader that panicked closed its channel as if it were done: not a result.
+            let read = reader.join();
+            // A write error is the cause when mapping stopped because the writer hung up;
+            // a failed or cancelled run is not finished (no header, no fsync) but removed.
+            let sink = sink?;
+            let total = mapped?;
+            if read.is_err() {
+                bail!("reading the input failed unexpectedly (an internal error)");
             }
-            if progress(k, total).is_break() {
-                bail!("the mapping was cancelled");
+            sink.finish()?;
+            Ok(total)
+        })
+    })
+}
+
+/// What the reading thread hands on: a chunk of frame `k`, the end of frame `k`, or why
+/// reading stopped.
+enum Read {
+    Chunk(usize, Box<PointCloud>),
+    FrameEnd(usize),
+    Failed(anyhow::Error),
+}
+
+/// Reads frames `range` chunk by chunk into `out` until done, failed or hung up on.
+fn read_chunks(
+    source: &mut CloudSource,
+    range: std::ops::Range<usize>,
+    decode: &DecodeOptions,
+    out: &std::sync::mpsc::SyncSender<Read>,
+) {
+    for k in range {
+        // A cloud file is streamed from its reader chunk by chunk (a capture's frame is
+        // one chunk).
+        let mut chunks = match source.chunks(k, decode, CHUNK) {
+            Ok(c) => c,
+            Err(e) => {
+                let _ = out.send(Read::Failed(e.into()));
+                return;
+            }
+        };
+        loop {
+            let item = match chunks.next_chunk() {
+                Ok(Some(cloud)) => Read::Chunk(k, Box::new(cloud)),
+                Ok(None) => break,
+                Err(e) => Read::Failed(e.into()),
+            };
+            let failed = matches!(item, Read::Failed(_));
+            if out.send(item).is_err() || failed {
+                return;
             }
         }
-        sink.finish()?;
-        Ok(total)
-    })
+        if out.send(Read::FrameEnd(k)).is_err() {
+            return;
+        }
+    }
+}
+
+/// Maps and encodes the chunks read, in parts on every core, handing them to the writer in
+/// order; the points mapped.
+fn map_chunks(
+    chunks: &std::sync::mpsc::Receiver<Read>,
+    out: &std::sync::mpsc::SyncSender<Vec<Encoded>>,
+    encoder: &Encoder,
+    mapper: &Mapper,
+    progress: &mut dyn FnMut(usize, u64) -> ControlFlow<()>,
+) -> anyhow::Result<u64> {
+    use rayon::prelude::*;
+    let mut total = 0u64;
+    for item in chunks {
+        let k = match item {
+            Read::Chunk(k, cloud) => {
+                interrupt::check()?;
+                let parts: Vec<std::ops::Range<usize>> = (0..cloud.len())
+                    .step_by(PART)
+                    .map(|a| a..(a + PART).min(cloud.len()))
+                    .collect();
+                let encoded: Vec<Encoded> = parts
+                    .into_par_iter()
+                    .map(|part| encoder.encode(&cloud, part, mapper, k))
+                    .collect();
+                if out.send(encoded).is_err() {
+                    bail!("the writing thread stopped");
+                }
+                total += cloud.len() as u64;
+                k
+            }
+            Read::FrameEnd(k) => k,
+            Read::Failed(e) => return Err(e),
+        };
+        // Per chunk too: a single big cloud is one frame, and the window's Cancel and
+        // progress must not wait for all of it.
+        if progress(k, total).is_break() {
+            bail!("the mapping was cancelled");
+        }
+    }
+    Ok(total)
+}
+
+/// How a worker turns mapped points into what the output holds.
+enum Encoder {
+    Csv(OutputCrs),
+    Las(LasEncoder),
+    Laz,
+}
+
+/// One part of a chunk, ready for the writer.
+enum Encoded {
+    Bytes(Vec<u8>),
+    Las(LasRecords),
+    Laz(Vec<las::Point>),
+}
+
+impl Encoder {
+    /// Maps points `range` of frame `frame`'s chunk `cloud` and encodes them.
+    fn encode(
+        &self,
+        cloud: &PointCloud,
+        range: std::ops::Range<usize>,
+        mapper: &Mapper,
+        frame: usize,
+    ) -> Encoded {
+        let start = cloud.meta.start_time_us.unwrap_or(0) as f64;
+        let map = |i: usize| mapper.map(cloud.position_f64(i));
+        match self {
+            Encoder::Csv(crs) => {
+                let mut line = String::with_capacity(range.len() * 96);
+                for i in range {
+                    push_csv_row(&mut line, cloud, i, map(i), *crs, start, frame);
+                }
+                Encoded::Bytes(line.into_bytes())
+            }
+            Encoder::Las(e) => {
+                let mut records = LasRecords::with_capacity(range.len());
+                for i in range {
+                    e.encode(&las_point(cloud, i, map(i), frame, start), &mut records);
+                }
+                Encoded::Las(records)
+            }
+            Encoder::Laz => Encoded::Laz(
+                range
+                    .map(|i| {
+                        let p = las_point(cloud, i, map(i), frame, start);
+                        las::Point {
+                            x: p.xyz[0],
+                            y: p.xyz[1],
+                            z: p.xyz[2],
+                            intensity: p.intensity,
+                            user_data: p.user_data,
+                            point_source_id: p.point_source_id,
+                            gps_time: Some(p.gps_time),
+                            return_number: 1,
+                            number_of_returns: 1,
+                            ..Default::default()
+                        }
+                    })
+                    .collect(),
+            ),
+        }
+    }
+}
+
+/// One CSV row of a mapped point: the mapped three, the LiDAR x, y, z and the attributes.
+fn push_csv_row(
+    line: &mut String,
+    cloud: &PointCloud,
+    i: usize,
+    mapped: [f64; 3],
+    crs: OutputCrs,
+    start_us: f64,
+    frame: usize,
+) {
+    use std::fmt::Write as _;
+    push_mapped(line, mapped, crs);
+    for v in cloud.position_f64(i) {
+        line.push(',');
+        push_fixed(line, v, 4);
+    }
+    line.push(',');
+    if let Some(v) = &cloud.intensity {
+        let _ = write!(line, "{}", v[i]);
+    }
+    line.push(',');
+    if let Some(v) = &cloud.ring {
+        let _ = write!(line, "{}", v[i]);
+    }
+    line.push(',');
+    if let Some(v) = &cloud.azimuth_deg {
+        push_fixed(line, f64::from(v[i]), 3);
+    }
+    line.push(',');
+    if let Some(v) = &cloud.time_offset_us {
+        push_fixed(line, start_us + f64::from(v[i]), 1);
+    }
+    line.push(',');
+    if let Some(v) = &cloud.return_type {
+        let _ = write!(line, "{}", v[i].code());
+    }
+    let _ = writeln!(line, ",{frame}");
 }
 
 /// The one partial file name earlier versions used for every run.
@@ -245,7 +438,7 @@ fn legacy_partial_path(out: &Path) -> PathBuf {
 
 enum Sink {
     Csv(BufWriter<std::fs::File>),
-    Las(LasWriter),
+    Las(Box<LasWriter>),
     Laz(Box<las::Writer<BufWriter<std::fs::File>>>),
 }
 
@@ -304,7 +497,7 @@ impl Sink {
             });
             let w = LasWriter::create(path, scale, offset, vlrs, wkt.is_some(), "tiepoint apply")
                 .with_context(fail)?;
-            return Ok(Self::Las(w));
+            return Ok(Self::Las(Box::new(w)));
         }
         let mut b = las::Builder::from((1, 4));
         b.point_format = las::point::Format::new(6)?;
@@ -347,81 +540,55 @@ impl Sink {
         Ok(Self::Laz(Box::new(w)))
     }
 
-    /// Writes points `range` of `cloud`, whose mapped coordinates are `mapped`.
-    fn write(
-        &mut self,
-        cloud: &PointCloud,
-        range: std::ops::Range<usize>,
-        mapped: &[[f64; 3]],
-        frame: usize,
-        self_crs: OutputCrs,
-    ) -> anyhow::Result<()> {
-        let start = cloud.meta.start_time_us.unwrap_or(0) as f64;
+    /// The encoder for this output's parts.
+    fn encoder(&self, crs: OutputCrs) -> Encoder {
         match self {
-            Sink::Csv(w) => {
-                let mut line = String::with_capacity(1 << 16);
-                for (j, m) in mapped.iter().enumerate() {
-                    use std::fmt::Write as _;
-                    let i = range.start + j;
-                    let p = cloud.position_f64(i);
-                    push_mapped(&mut line, *m, self_crs);
-                    for v in p {
-                        line.push(',');
-                        push_fixed(&mut line, v, 4);
-                    }
-                    line.push(',');
-                    if let Some(v) = &cloud.intensity {
-                        let _ = write!(line, "{}", v[i]);
-                    }
-                    line.push(',');
-                    if let Some(v) = &cloud.ring {
-                        let _ = write!(line, "{}", v[i]);
-                    }
-                    line.push(',');
-                    if let Some(v) = &cloud.azimuth_deg {
-                        push_fixed(&mut line, f64::from(v[i]), 3);
-                    }
-                    line.push(',');
-                    if let Some(v) = &cloud.time_offset_us {
-                        push_fixed(&mut line, start + f64::from(v[i]), 1);
-                    }
-                    line.push(',');
-                    if let Some(v) = &cloud.return_type {
-                        let _ = write!(line, "{}", v[i].code());
-                    }
-                    let _ = writeln!(line, ",{frame}");
-                    if line.len() > (1 << 16) - 256 {
-                        w.write_all(line.as_bytes())?;
-                        line.clear();
-                    }
-                }
-                w.write_all(line.as_bytes())?;
+            Sink::Csv(_) => Encoder::Csv(crs),
+            Sink::Las(w) => Encoder::Las(w.encoder()),
+            Sink::Laz(_) => Encoder::Laz,
+        }
+    }
+
+    /// Writes an encoded part (made by [`Self::encoder`]'s encoder); the bytes written that
+    /// [`Self::file_handle`] can sync (none for LAZ).
+    fn append(&mut self, part: Encoded) -> anyhow::Result<usize> {
+        Ok(match (self, part) {
+            (Sink::Csv(w), Encoded::Bytes(b)) => {
+                w.write_all(&b)?;
+                b.len()
             }
-            Sink::Las(w) => {
-                for (j, m) in mapped.iter().enumerate() {
-                    w.write(&las_point(cloud, range.start + j, *m, frame, start))?;
-                }
+            (Sink::Las(w), Encoded::Las(r)) => {
+                w.append(&r)?;
+                r.byte_len()
             }
-            Sink::Laz(w) => {
-                for (j, m) in mapped.iter().enumerate() {
-                    let p = las_point(cloud, range.start + j, *m, frame, start);
-                    let point = las::Point {
-                        x: p.xyz[0],
-                        y: p.xyz[1],
-                        z: p.xyz[2],
-                        intensity: p.intensity,
-                        user_data: p.user_data,
-                        point_source_id: p.point_source_id,
-                        gps_time: Some(p.gps_time),
-                        return_number: 1,
-                        number_of_returns: 1,
-                        ..Default::default()
-                    };
-                    w.write_point(point)?;
+            (Sink::Laz(w), Encoded::Laz(points)) => {
+                for p in points {
+                    w.write_point(p)?;
                 }
+                0
             }
+            _ => bail!("an encoded part does not fit the output's format"),
+        })
+    }
+
+    /// Hands what has been appended to the system (see [`LasWriter::flush`]).
+    fn flush(&mut self) -> anyhow::Result<()> {
+        match self {
+            Sink::Csv(w) => w.flush()?,
+            Sink::Las(w) => w.flush()?,
+            Sink::Laz(_) => {}
         }
         Ok(())
+    }
+
+    /// Another handle to the output file, to sync it while writing goes on; `None` for LAZ,
+    /// whose writer the `las` crate owns (nothing is appended there as bytes anyway).
+    fn file_handle(&self) -> anyhow::Result<Option<std::fs::File>> {
+        Ok(match self {
+            Sink::Csv(w) => Some(w.get_ref().try_clone()?),
+            Sink::Las(w) => Some(w.file_handle()?),
+            Sink::Laz(_) => None,
+        })
     }
 
     fn finish(self) -> anyhow::Result<()> {

@@ -39,14 +39,11 @@ pub fn static_background(
         ControlFlow::Continue(())
     })?;
     let n = source.frame_count();
-    let metas: Vec<u32> = match &source {
-        tiepoint_cloud::CloudSource::Capture { capture, .. } => {
-            capture.index.frames.iter().map(|f| f.points).collect()
-        }
-        _ => bail!(
+    let Some(metas) = source.frame_points() else {
+        bail!(
             "{}: not a capture; refinement accumulates frames",
             capture.display()
-        ),
+        );
     };
     let mut sorted = metas.clone();
     sorted.sort_unstable();

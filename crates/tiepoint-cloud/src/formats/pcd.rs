@@ -557,6 +557,27 @@ impl<R: BufRead> PcdReader<R> {
             .map_err(|e| io_err(F, Location::Byte(self.byte_pos), e))?;
         self.byte_pos += bytes as u64;
         let (buf, fields, rec) = (&self.buf, &self.fields, self.record);
+        let xyz_f32 = self
+            .xyz
+            .iter()
+            .all(|&k| fields[k].kind == b'F' && fields[k].size == 4);
+        let attributes = self.i_int.is_some()
+            || self.i_ring.is_some()
+            || self.i_rgb.is_some()
+            || self.i_rgb3.is_some();
+        if xyz_f32 && !attributes {
+            // The common x y z float32 cloud: no per-field dispatch.
+            let at = self.xyz.map(|k| fields[k].offset);
+            let f = |r: &[u8], o: usize| {
+                f64::from(f32::from_le_bytes(
+                    r[o..o + 4].try_into().unwrap_or_default(),
+                ))
+            };
+            for r in buf.chunks_exact(rec) {
+                b.accept([f(r, at[0]), f(r, at[1]), f(r, at[2])]);
+            }
+            return Ok(());
+        }
         for p in 0..take {
             let at = |k: usize| &buf[p * rec + fields[k].offset..];
             let v = |k: usize| fields[k].read(at(k));

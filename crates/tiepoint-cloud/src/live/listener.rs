@@ -21,6 +21,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use super::splitter::FrameSplitter;
 use crate::cloud::PointCloud;
+use crate::hesai::{HesaiCalibration, HesaiModel, HesaiSplitter};
+use crate::ouster::{OusterMetadata, OusterSplitter};
 use crate::pcap::{MAX_RECORD_BYTES, PcapWriter, ethernet_udp_frame};
 use crate::velodyne::packet::DataPacket;
 use crate::velodyne::{
@@ -50,6 +52,10 @@ pub struct ListenOptions {
     /// The receive buffer asked of the kernel for the data socket, bytes (it grants at most
     /// its limit: `net.core.rmem_max` on Linux).
     pub receive_buffer: usize,
+    /// An Ouster sensor's metadata: its lidar packets (port 7502) are decoded with it.
+    pub ouster_metadata: Option<OusterMetadata>,
+    /// A Hesai sensor's own angle table (else the one built in for its model).
+    pub hesai_calibration: Option<HesaiCalibration>,
 }
 
 impl ListenOptions {
@@ -62,6 +68,8 @@ impl ListenOptions {
             record: None,
             rotate_bytes: 1 << 30,
             receive_buffer: WANTED_RECEIVE_BUFFER,
+            ouster_metadata: None,
+            hesai_calibration: None,
         }
     }
 }
@@ -69,8 +77,10 @@ impl ListenOptions {
 /// What the listener has received and lost so far.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StreamHealth {
-    /// Velodyne data packets received.
+    /// Data packets received (Velodyne, Hesai or Ouster lidar packets).
     pub data_packets: u64,
+    /// The sensor the packets are from, once one was recognised ("VLP-32C", "PandarXT32").
+    pub sensor: Option<String>,
     /// Position (GPS) packets received.
     pub position_packets: u64,
     /// Datagrams of neither size (another device on the port?).
@@ -592,10 +602,17 @@ impl Listener {
         }
         let s = shared.clone();
         let port = data_addr.port();
-        let decode = options.decode.clone();
+        let vendors = Vendors {
+            decode: options.decode.clone(),
+            ouster: options
+                .ouster_metadata
+                .map(|m| OusterSplitter::new(m, options.decode.clone())),
+            hesai_table: options.hesai_calibration.clone(),
+            hesai: None,
+        };
         let _ = std::thread::Builder::new().name("live-data".into()).spawn({
             let recorder = recorder.clone();
-            move || data_loop(&data, port, decode, &s, &recorder)
+            move || data_loop(&data, port, vendors, &s, &recorder)
         });
         Ok(Self {
             shared,
@@ -665,14 +682,50 @@ impl Drop for Listener {
     }
 }
 
+/// The decoders of the sensors other than Velodyne that packets on the port may come from.
+struct Vendors {
+    decode: DecodeOptions,
+    ouster: Option<OusterSplitter>,
+    hesai_table: Option<HesaiCalibration>,
+    hesai: Option<HesaiSplitter>,
+}
+
+impl Vendors {
+    /// Frames completed by a packet that is not Velodyne's; `None` when no decoder takes it.
+    fn push(&mut self, payload: &[u8], h: &mut StreamHealth) -> Option<Vec<PointCloud>> {
+        let now_ns = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i64);
+        if let Some(o) = self.ouster.as_mut()
+            && o.accepts(payload)
+        {
+            return o.push(payload, now_ns);
+        }
+        let model = HesaiModel::detect(payload)?;
+        if self.hesai.as_ref().is_none_or(|s| s.model() != model) {
+            match HesaiSplitter::new(model, self.hesai_table.as_ref(), self.decode.clone()) {
+                Ok(s) => {
+                    h.sensor = Some(model.name().to_string());
+                    self.hesai = Some(s);
+                }
+                Err(e) => {
+                    h.error = Some(e.to_string());
+                    return None;
+                }
+            }
+        }
+        self.hesai.as_mut()?.push(payload, now_ns)
+    }
+}
+
 fn data_loop(
     socket: &UdpSocket,
     port: u16,
-    decode: DecodeOptions,
+    mut vendors: Vendors,
     shared: &Shared,
     recorder: &Mutex<Option<Recorder>>,
 ) {
-    let mut splitter = FrameSplitter::new(decode, 0);
+    let mut splitter = FrameSplitter::new(vendors.decode.clone(), 0);
     let mut buf = vec![0u8; DATAGRAM_BYTES];
     let mut window: VecDeque<Instant> = VecDeque::new();
     let mut prev_ts: Option<u32> = None;
@@ -707,8 +760,45 @@ fn data_loop(
         if let Some(reading) = got.drops {
             shared.count_drops(&mut h, reading);
         }
-        if got.truncated || got.len != DATA_PACKET_BYTES {
+        if got.truncated {
             h.wrong_size += 1;
+            continue;
+        }
+        if got.len != DATA_PACKET_BYTES {
+            // Not Velodyne's size: an Ouster or Hesai sensor's, or a stray.
+            let Some(done) = vendors.push(payload, &mut h) else {
+                h.wrong_size += 1;
+                continue;
+            };
+            if h.sensor.is_none()
+                && let Some(o) = &vendors.ouster
+            {
+                h.sensor = Some(o.model_name().to_string());
+            }
+            h.data_packets += 1;
+            window.push_back(now);
+            while window
+                .front()
+                .is_some_and(|t| now - *t > Duration::from_secs(1))
+            {
+                window.pop_front();
+            }
+            h.rate_per_s = window.len() as f64;
+            drop(h);
+            if !done.is_empty() {
+                let (Ok(mut frames), Ok(mut h)) = (shared.frames.lock(), shared.health.lock())
+                else {
+                    return;
+                };
+                for f in done {
+                    h.frames += 1;
+                    frames.push_back(f);
+                    if frames.len() > KEEP_FRAMES {
+                        frames.pop_front();
+                        h.frames_dropped += 1;
+                    }
+                }
+            }
             continue;
         }
         let Some(p) = DataPacket::parse(payload).filter(DataPacket::is_well_formed) else {

@@ -63,6 +63,9 @@ pub enum ReplayError {
     },
 }
 
+/// The port Ouster sensors send lidar packets to unless configured otherwise.
+const OUSTER_LIDAR_PORT: u16 = 7502;
+
 /// Replays `path` until it ends (or `stop` is set; with `looping`, until `stop`).
 pub fn replay(
     path: &Path,
@@ -101,9 +104,16 @@ pub fn replay(
                 stats.skipped += 1;
                 continue;
             };
+            // Velodyne data and position packets by size, Hesai data packets by layout,
+            // Ouster lidar packets by their port (7502; its IMU packets on 7503 stay here).
             let to = match udp.payload.len() {
                 DATA_PACKET_BYTES => options.to,
                 POSITION_PACKET_BYTES => position_to,
+                _ if udp.dst_port == OUSTER_LIDAR_PORT
+                    || crate::hesai::HesaiModel::detect(udp.payload).is_some() =>
+                {
+                    options.to
+                }
                 _ => {
                     stats.skipped += 1;
                     continue;

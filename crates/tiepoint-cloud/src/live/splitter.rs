@@ -87,7 +87,13 @@ impl FrameSplitter {
         deltas.sort_by(f64::total_cmp);
         let period = deltas.get(deltas.len() / 2).copied();
         match SensorModel::detect(first.product_byte(), period, mode) {
-            Some(m) => self.model = Some((m, mode)),
+            Some(m) => match FrameDecoder::new(m, mode, &self.options) {
+                Ok(decoder) => {
+                    self.decoder = Some(decoder);
+                    self.model = Some((m, mode));
+                }
+                Err(e) => self.error = Some(e.to_string()),
+            },
             None => {
                 self.error = Some(format!(
                     "unknown sensor (product byte 0x{:02x}); tiepoint decodes VLP-16, VLP-32C and HDL-32E",
@@ -98,14 +104,15 @@ impl FrameSplitter {
     }
 
     fn split(&mut self, payload: &[u8]) -> Vec<PointCloud> {
-        let (Some((model, mode)), Some(p)) = (self.model, DataPacket::parse(payload)) else {
+        let (Some((model, mode)), Some(decoder), Some(p)) = (
+            self.model,
+            self.decoder.as_mut(),
+            DataPacket::parse(payload),
+        ) else {
             return Vec::new();
         };
         let dual = mode == ReturnMode::Dual;
         let firings = if dual { BLOCKS / 2 } else { BLOCKS };
-        let decoder = self
-            .decoder
-            .get_or_insert_with(|| FrameDecoder::new(model, mode, &self.options));
         let mut done = Vec::new();
         let mut from = 0;
         let ts = p.timestamp_us();
@@ -126,15 +133,15 @@ impl FrameSplitter {
                 let meta = FrameMeta {
                     index: self.frames,
                     sensor_model: Some(model),
+                    sensor_name: None,
                     return_mode: Some(mode),
                     start_time_us: self.frame_start_us.map(i64::from),
                     end_time_us: self.last_firing_us.map(i64::from),
                     time_is_utc: false,
                 };
+                // `finish` starts the next frame afresh, as the file decoder starts each
+                // frame: the same packets then give the same points, bit for bit.
                 done.push(decoder.finish(meta));
-                // A fresh decoder per frame, as the file decoder starts each frame: the
-                // same packets then give the same points, bit for bit.
-                *decoder = FrameDecoder::new(model, mode, &self.options);
                 self.frames += 1;
                 self.frame_start_us = Some(firing_us);
             }

@@ -29,37 +29,191 @@ pub struct DecodeOptions {
     pub min_range_m: f64,
 }
 
+/// A laser table that does not fit the capture's sensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the laser table has {table_lasers} lasers, but the capture is from a {}, which has {}: give this sensor's own table (or none, for the built-in one)",
+    model.name(),
+    model.lasers()
+)]
+pub struct TableMismatch {
+    /// Lasers in the table given.
+    pub table_lasers: usize,
+    /// The capture's sensor.
+    pub model: SensorModel,
+}
+
+/// What a data slot's returns share: its laser's calibration and its firing time.
+#[derive(Clone, Copy, Debug, Default)]
+struct Slot {
+    cos_vert: f64,
+    sin_vert: f64,
+    vertical_offset_m: f64,
+    horizontal_offset_m: f64,
+    distance_offset_m: f64,
+    azimuth_offset_deg: f64,
+    /// Firing time after the block's, µs, and as a fraction of the block period.
+    offset_us: f64,
+    offset_fraction: f64,
+    ring: u16,
+}
+
+/// Per slot, the turn from the firing's azimuth to the point's: the rotation over the
+/// slot's delay less the laser's azimuth offset (degrees, and its sine and cosine). The
+/// rotation per firing (`delta`, whole hundredths of a degree) takes few values, so a few
+/// of these are kept, keyed by it.
+#[derive(Clone, Debug)]
+struct SlotTurns {
+    delta_cdeg: f64,
+    deg: [f64; SLOTS],
+    sin: [f64; SLOTS],
+    cos: [f64; SLOTS],
+}
+
+/// A slot's (sin, cos) of its azimuth, the azimuth in degrees and its time in µs.
+type Angles = (f64, f64, f32, f32);
+
+/// Direct-mapped by `delta % TURN_CACHE`: neighbouring deltas (a motor's jitter) coexist.
+const TURN_CACHE: usize = 8;
+
+/// The frame's columns, written without a branch per return: every slot is written at the
+/// end and counted only if it is a point. Sized ahead, truncated when the frame ends.
+#[derive(Default)]
+struct Columns {
+    n: usize,
+    positions: Vec<[f32; 3]>,
+    intensity: Vec<f32>,
+    azimuth_deg: Vec<f32>,
+    time_offset_us: Vec<f32>,
+    ring: Vec<u16>,
+    return_type: Vec<ReturnType>,
+}
+
+impl Columns {
+    /// Room for `more` points past the ones kept.
+    fn room(&mut self, more: usize) {
+        let need = self.n + more;
+        if self.positions.len() >= need {
+            return;
+        }
+        let len = need.max(self.positions.len() * 2);
+        self.positions.resize(len, [0.0; 3]);
+        self.intensity.resize(len, 0.0);
+        self.azimuth_deg.resize(len, 0.0);
+        self.time_offset_us.resize(len, 0.0);
+        self.ring.resize(len, 0);
+        self.return_type.resize(len, ReturnType::Single);
+    }
+
+    /// Writes a return at the end; it stays only if `keep`. Needs room for one.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn put(
+        &mut self,
+        keep: bool,
+        xyz: [f32; 3],
+        intensity: f32,
+        azimuth_deg: f32,
+        time_us: f32,
+        ring: u16,
+        kind: ReturnType,
+    ) {
+        let n = self.n;
+        self.positions[n] = xyz;
+        self.intensity[n] = intensity;
+        self.azimuth_deg[n] = azimuth_deg;
+        self.time_offset_us[n] = time_us;
+        self.ring[n] = ring;
+        self.return_type[n] = kind;
+        self.n += usize::from(keep);
+    }
+
+    fn into_cloud(mut self) -> PointCloud {
+        let n = self.n;
+        self.positions.truncate(n);
+        self.intensity.truncate(n);
+        self.azimuth_deg.truncate(n);
+        self.time_offset_us.truncate(n);
+        self.ring.truncate(n);
+        self.return_type.truncate(n);
+        PointCloud {
+            positions: self.positions,
+            intensity: Some(self.intensity),
+            ring: Some(self.ring),
+            azimuth_deg: Some(self.azimuth_deg),
+            time_offset_us: Some(self.time_offset_us),
+            return_type: Some(self.return_type),
+            ..Default::default()
+        }
+    }
+}
+
 /// Decodes blocks of data packets into a cloud; one per frame being built.
 pub struct FrameDecoder {
     model: SensorModel,
     mode: ReturnMode,
-    table: LaserTable,
+    slots: [Slot; SLOTS],
+    distance_resolution_m: f64,
     convention: Convention,
     min_range_m: f64,
     /// Device time (µs past the hour) of the frame's first firing.
     frame_start_us: Option<f64>,
-    cloud: PointCloud,
+    columns: Columns,
+    turns: [Option<Box<SlotTurns>>; TURN_CACHE],
     last_delta_cdeg: f64,
 }
 
 impl FrameDecoder {
-    /// A decoder for `model`'s packets in return mode `mode`.
-    pub fn new(model: SensorModel, mode: ReturnMode, options: &DecodeOptions) -> Self {
-        let table = options
-            .table
-            .clone()
-            .unwrap_or_else(|| LaserTable::built_in(model));
-        let cloud = empty_cloud();
-        Self {
+    /// A decoder for `model`'s packets in return mode `mode`; an error if the options'
+    /// laser table is not one for this model.
+    pub fn new(
+        model: SensorModel,
+        mode: ReturnMode,
+        options: &DecodeOptions,
+    ) -> Result<Self, TableMismatch> {
+        let built_in;
+        let table = match &options.table {
+            Some(t) => t,
+            None => {
+                built_in = LaserTable::built_in(model);
+                &built_in
+            }
+        };
+        if table.lasers.len() != model.lasers() || table.rings.len() != model.lasers() {
+            return Err(TableMismatch {
+                table_lasers: table.lasers.len(),
+                model,
+            });
+        }
+        let period = model.block_period_us();
+        let slots = std::array::from_fn(|j| {
+            let laser = model.laser_of_slot(j);
+            let l = &table.lasers[laser];
+            let offset_us = model.slot_offset_us(j);
+            Slot {
+                cos_vert: l.cos_vert,
+                sin_vert: l.sin_vert,
+                vertical_offset_m: l.vertical_offset_m,
+                horizontal_offset_m: l.horizontal_offset_m,
+                distance_offset_m: l.distance_offset_m,
+                azimuth_offset_deg: l.azimuth_offset_deg,
+                offset_us,
+                offset_fraction: offset_us / period,
+                ring: table.rings[laser],
+            }
+        });
+        Ok(Self {
             model,
             mode,
-            table,
+            slots,
+            distance_resolution_m: table.distance_resolution_m,
             convention: options.convention,
             min_range_m: options.min_range_m,
             frame_start_us: None,
-            cloud,
+            columns: Columns::default(),
+            turns: Default::default(),
             last_delta_cdeg: 0.0,
-        }
+        })
     }
 
     /// Firings per packet: 12 blocks, or 6 block pairs in dual mode.
@@ -71,21 +225,47 @@ impl FrameDecoder {
         }
     }
 
+    /// Which cache entry holds the slots' turns for a firing that rotates by `delta_cdeg`
+    /// (a whole number of hundredths within 0..=500); computed on first use.
+    fn turns_for(&mut self, delta_cdeg: f64) -> usize {
+        let key = (delta_cdeg as usize) % TURN_CACHE;
+        let slots = &self.slots;
+        let entry = &mut self.turns[key];
+        if entry.as_ref().is_none_or(|t| t.delta_cdeg != delta_cdeg) {
+            let deg: [f64; SLOTS] = std::array::from_fn(|j| {
+                delta_cdeg * 0.01 * slots[j].offset_fraction - slots[j].azimuth_offset_deg
+            });
+            let sin_cos = deg.map(|d| d.to_radians().sin_cos());
+            *entry = Some(Box::new(SlotTurns {
+                delta_cdeg,
+                deg,
+                sin: sin_cos.map(|v| v.0),
+                cos: sin_cos.map(|v| v.1),
+            }));
+        }
+        key
+    }
+
     /// Decodes firings `from..to` of a packet (firing = block, or block pair in dual mode).
     pub fn push(&mut self, p: &DataPacket<'_>, from: usize, to: usize) {
         let dual = self.mode == ReturnMode::Dual;
         let step = if dual { 2 } else { 1 };
         let period = self.model.block_period_us();
         let ts = f64::from(p.timestamp_us());
+        let single_kind = match self.mode {
+            ReturnMode::Last => ReturnType::Last,
+            _ => ReturnType::Strongest,
+        };
         for f in from..to.min(self.firings()) {
             let i = f * step;
             if !p.block_valid(i) || (dual && !p.block_valid(i + 1)) {
                 continue;
             }
-            let az = f64::from(p.azimuth_cdeg(i));
-            if az >= 36000.0 {
+            let az_cdeg = p.azimuth_cdeg(i);
+            if az_cdeg >= 36000 {
                 continue;
             }
+            let az = f64::from(az_cdeg);
             // Rotation over this firing: to the next firing's azimuth, else the last known.
             let next = i + step;
             let mut delta = if next < BLOCKS && p.block_valid(next) {
@@ -104,64 +284,61 @@ impl FrameDecoder {
             if rel_start < -1.8e9 {
                 rel_start += 3.6e9; // the hour wrapped inside the frame
             }
+            // Each slot's azimuth: the firing's (exact from the table), turned by the slot's.
+            let (s0, c0) = hundredths()[usize::from(az_cdeg)];
+            let az_deg = az * 0.01;
+            let key = self.turns_for(delta);
+            let turns = self.turns[key].as_deref().expect("filled by turns_for");
+            let mut sin_a = [0.0; SLOTS];
+            let mut cos_a = [0.0; SLOTS];
+            let mut azimuth = [0.0f32; SLOTS];
+            let mut time = [0.0f32; SLOTS];
             for j in 0..SLOTS {
-                let offset = self.model.slot_offset_us(j);
-                let azimuth_cdeg = az + delta * offset / period;
-                let laser = self.model.laser_of_slot(j);
-                let time = (rel_start + offset) as f32;
-                if dual {
-                    let (d_last, r_last) = p.channel(i, j);
-                    let (d_other, r_other) = p.channel(i + 1, j);
-                    if d_last == d_other && r_last == r_other {
-                        self.point(
-                            d_last,
-                            r_last,
-                            laser,
-                            azimuth_cdeg,
-                            time,
-                            ReturnType::StrongestAndLast,
-                        );
-                    } else {
-                        self.point(d_last, r_last, laser, azimuth_cdeg, time, ReturnType::Last);
-                        let kind = if r_last > r_other {
-                            ReturnType::SecondStrongest
-                        } else {
-                            ReturnType::Strongest
-                        };
-                        self.point(d_other, r_other, laser, azimuth_cdeg, time, kind);
-                    }
+                let (st, ct) = (turns.sin[j], turns.cos[j]);
+                sin_a[j] = s0 * ct + c0 * st;
+                cos_a[j] = c0 * ct - s0 * st;
+                azimuth[j] = wrap_degrees(az_deg + turns.deg[j]) as f32;
+                time[j] = (rel_start + self.slots[j].offset_us) as f32;
+            }
+            self.columns.room(if dual { 2 * SLOTS } else { SLOTS });
+            let first = p.channels(i);
+            if !dual {
+                for j in 0..SLOTS {
+                    let (d, r) = channel(first, j);
+                    let a = (sin_a[j], cos_a[j], azimuth[j], time[j]);
+                    self.point(j, d, r, a, single_kind);
+                }
+                continue;
+            }
+            let second = p.channels(i + 1);
+            for j in 0..SLOTS {
+                let a = (sin_a[j], cos_a[j], azimuth[j], time[j]);
+                let (d, r) = channel(first, j);
+                let (d_other, r_other) = channel(second, j);
+                if d == d_other && r == r_other {
+                    self.point(j, d, r, a, ReturnType::StrongestAndLast);
                 } else {
-                    let (d, r) = p.channel(i, j);
-                    let kind = match self.mode {
-                        ReturnMode::Last => ReturnType::Last,
-                        _ => ReturnType::Strongest,
+                    self.point(j, d, r, a, ReturnType::Last);
+                    let kind = if r > r_other {
+                        ReturnType::SecondStrongest
+                    } else {
+                        ReturnType::Strongest
                     };
-                    self.point(d, r, laser, azimuth_cdeg, time, kind);
+                    self.point(j, d_other, r_other, a, kind);
                 }
             }
         }
     }
 
-    #[inline]
-    fn point(
-        &mut self,
-        raw: u16,
-        reflectivity: u8,
-        laser: usize,
-        azimuth_cdeg: f64,
-        time_us: f32,
-        kind: ReturnType,
-    ) {
-        if raw == 0 {
-            return;
-        }
-        let l = &self.table.lasers[laser];
-        let d = f64::from(raw) * self.table.distance_resolution_m + l.distance_offset_m;
-        if d < self.min_range_m {
-            return;
-        }
-        let alpha_deg = azimuth_cdeg * 0.01 - l.azimuth_offset_deg;
-        let (sin_a, cos_a) = sin_cos_deg(alpha_deg);
+    /// One return of slot `j` at the point's azimuth (its sine and cosine); a zero distance
+    /// (no return) or one closer than the minimum range is written but not kept.
+    /// `at` is the slot's (sin, cos) of the azimuth, the azimuth in degrees and the time.
+    #[inline(always)]
+    fn point(&mut self, j: usize, raw: u16, reflectivity: u8, at: Angles, kind: ReturnType) {
+        let (sin_a, cos_a, azimuth_deg, time_us) = at;
+        let l = &self.slots[j];
+        let d = f64::from(raw) * self.distance_resolution_m + l.distance_offset_m;
+        let keep = (raw != 0) & (d >= self.min_range_m);
         let xy = d * l.cos_vert - l.vertical_offset_m * l.sin_vert;
         let xv = xy * sin_a - l.horizontal_offset_m * cos_a;
         let yv = xy * cos_a + l.horizontal_offset_m * sin_a;
@@ -170,40 +347,22 @@ impl FrameDecoder {
             Convention::Velodyne => (xv, yv),
             Convention::Ros => (yv, -xv),
         };
-        let c = &mut self.cloud;
-        c.positions.push([x as f32, y as f32, z as f32]);
-        let push = |v: &mut Option<Vec<f32>>, x: f32| {
-            if let Some(v) = v {
-                v.push(x);
-            }
-        };
-        push(&mut c.intensity, f32::from(reflectivity));
-        push(&mut c.azimuth_deg, wrap_degrees(alpha_deg) as f32);
-        push(&mut c.time_offset_us, time_us);
-        if let Some(r) = &mut c.ring {
-            r.push(self.table.rings[laser]);
-        }
-        if let Some(r) = &mut c.return_type {
-            r.push(kind);
-        }
+        let ring = l.ring;
+        self.columns.put(
+            keep,
+            [x as f32, y as f32, z as f32],
+            f32::from(reflectivity),
+            azimuth_deg,
+            time_us,
+            ring,
+            kind,
+        );
     }
 
-    /// Room for `points` more points in the frame being built.
+    /// Room for `points` more points in the frame being built (and a firing's worth more:
+    /// each firing asks for room for all its slots, kept or not).
     pub fn reserve(&mut self, points: usize) {
-        let c = &mut self.cloud;
-        c.positions.reserve(points);
-        for v in [&mut c.intensity, &mut c.azimuth_deg, &mut c.time_offset_us]
-            .into_iter()
-            .flatten()
-        {
-            v.reserve(points);
-        }
-        if let Some(r) = &mut c.ring {
-            r.reserve(points);
-        }
-        if let Some(r) = &mut c.return_type {
-            r.reserve(points);
-        }
+        self.columns.room(points + 2 * SLOTS);
     }
 
     /// Device time of the first firing, µs past the hour.
@@ -211,13 +370,25 @@ impl FrameDecoder {
         self.frame_start_us
     }
 
-    /// The cloud so far; the decoder starts a new frame.
+    /// The cloud so far; the decoder starts a new frame as a new decoder would (nothing of
+    /// this frame carries over).
     pub fn finish(&mut self, meta: FrameMeta) -> PointCloud {
-        let mut cloud = std::mem::replace(&mut self.cloud, empty_cloud());
+        let mut cloud = std::mem::take(&mut self.columns).into_cloud();
         self.frame_start_us = None;
+        self.last_delta_cdeg = 0.0;
         cloud.meta = meta;
         cloud
     }
+}
+
+/// Distance and reflectivity of slot `j` among a block's channels.
+#[inline(always)]
+fn channel(channels: &[u8; 3 * SLOTS], j: usize) -> (u16, u8) {
+    let b = 3 * j;
+    (
+        u16::from_le_bytes([channels[b], channels[b + 1]]),
+        channels[b + 2],
+    )
 }
 
 /// An azimuth in degrees within [0, 360): a firing's azimuth less a laser's offset lies
@@ -247,38 +418,6 @@ fn hundredths() -> &'static [(f64, f64)] {
     })
 }
 
-/// sin and cos of an angle in degrees: the table's hundredth below it, turned by the rest
-/// (under 0.01°, 1.75e-4 rad) by the angle-addition formulas with the rest's Taylor series
-/// to the fourth order (error under 1e-20): what `sin_cos` gives, several times faster.
-#[inline]
-fn sin_cos_deg(deg: f64) -> (f64, f64) {
-    let cdeg = deg * 100.0;
-    if cdeg.is_nan() || cdeg.abs() >= 1e15 {
-        return deg.to_radians().sin_cos();
-    }
-    // floor by a truncating cast (one instruction; `floor` is a library call without SSE4.1).
-    let mut whole = cdeg as i64;
-    if whole as f64 > cdeg {
-        whole -= 1;
-    }
-    let rest = (cdeg - whole as f64) * (0.01 * std::f64::consts::PI / 180.0);
-    let (s0, c0) = hundredths()[whole.rem_euclid(36_000) as usize];
-    let r2 = rest * rest;
-    let (sr, cr) = (rest * (1.0 - r2 / 6.0), 1.0 - r2 / 2.0 * (1.0 - r2 / 12.0));
-    (s0 * cr + c0 * sr, c0 * cr - s0 * sr)
-}
-
-fn empty_cloud() -> PointCloud {
-    PointCloud {
-        intensity: Some(Vec::new()),
-        ring: Some(Vec::new()),
-        azimuth_deg: Some(Vec::new()),
-        time_offset_us: Some(Vec::new()),
-        return_type: Some(Vec::new()),
-        ..Default::default()
-    }
-}
-
 /// Decodes frame `k` of an indexed capture, reading only that frame's packets.
 pub fn decode_frame<R: Read + Seek>(
     reader: &mut PcapReader<R>,
@@ -294,7 +433,7 @@ pub fn decode_frame<R: Read + Seek>(
         .frames
         .get(k + 1)
         .map(|n| (n.start_offset, n.start_firing));
-    let mut decoder = FrameDecoder::new(index.model, index.return_mode, options);
+    let mut decoder = FrameDecoder::new(index.model, index.return_mode, options)?;
     // The index counted the frame's returns: room for them at once, not grown by doubling.
     decoder.reserve(entry.points as usize);
     let firings = decoder.firings();
@@ -340,25 +479,180 @@ pub fn decode_frame<R: Read + Seek>(
 }
 
 #[cfg(test)]
-mod trig_tests {
-    use super::sin_cos_deg;
+mod tests {
+    use super::*;
+
+    /// A data packet whose block `i` has azimuth `az(i)` and whose slot `j` of block `i`
+    /// has distance `dist(i, j)` and reflectivity `refl(i, j)`.
+    fn packet(
+        az: impl Fn(usize) -> u16,
+        dist: impl Fn(usize, usize) -> u16,
+        refl: impl Fn(usize, usize) -> u8,
+        mode_byte: u8,
+        product: u8,
+    ) -> Vec<u8> {
+        let mut b = vec![0u8; 1206];
+        for i in 0..BLOCKS {
+            let o = i * 100;
+            b[o] = 0xff;
+            b[o + 1] = 0xee;
+            b[o + 2..o + 4].copy_from_slice(&az(i).to_le_bytes());
+            for j in 0..SLOTS {
+                let c = o + 4 + 3 * j;
+                b[c..c + 2].copy_from_slice(&dist(i, j).to_le_bytes());
+                b[c + 2] = refl(i, j);
+            }
+        }
+        b[1200..1204].copy_from_slice(&1_000_000u32.to_le_bytes());
+        b[1204] = mode_byte;
+        b[1205] = product;
+        b
+    }
+
+    /// The manual's formulas, term by term, with the library's trigonometry.
+    fn by_the_book(
+        model: SensorModel,
+        az_cdeg: f64,
+        delta_cdeg: f64,
+        j: usize,
+        raw: u16,
+    ) -> ([f64; 3], f64) {
+        let table = LaserTable::built_in(model);
+        let l = &table.lasers[model.laser_of_slot(j)];
+        let az = az_cdeg + delta_cdeg * model.slot_offset_us(j) / model.block_period_us();
+        let alpha = (az * 0.01 - l.azimuth_offset_deg).to_radians();
+        let d = f64::from(raw) * table.distance_resolution_m + l.distance_offset_m;
+        let w = l.vertical_deg.to_radians();
+        let xy = d * w.cos() - l.vertical_offset_m * w.sin();
+        let x = xy * alpha.sin() - l.horizontal_offset_m * alpha.cos();
+        let y = xy * alpha.cos() + l.horizontal_offset_m * alpha.sin();
+        let z = d * w.sin() + l.vertical_offset_m * w.cos();
+        ([x, y, z], (alpha.to_degrees()).rem_euclid(360.0))
+    }
 
     #[test]
-    fn the_table_sin_cos_matches_the_library_s() {
-        let mut worst: f64 = 0.0;
-        for k in -400_000..400_000 {
-            let deg = f64::from(k) * 0.001_234_5 + 0.000_37;
-            let (s, c) = sin_cos_deg(deg);
-            let (rs, rc) = deg.to_radians().sin_cos();
-            worst = worst.max((s - rs).abs()).max((c - rc).abs());
-        }
-        assert!(worst < 1e-14, "{worst:e}");
-        for deg in [-359.99, -0.001, 0.0, 12.5, 359.999, 360.0, 719.9] {
-            let w = super::wrap_degrees(deg);
-            assert!(
-                (w - f64::rem_euclid(deg, 360.0)).abs() < 1e-12,
-                "{deg}: {w}"
+    fn points_follow_the_manual_s_formulas_across_the_azimuth_wrap() {
+        for (model, product) in [
+            (SensorModel::Vlp32c, 0x28),
+            (SensorModel::Hdl32e, 0x21),
+            (SensorModel::Vlp16, 0x22),
+        ] {
+            // Azimuths step 20 cdeg (an odd 21 once) and wrap past 36000 inside the packet.
+            let az = |i: usize| ((35_900 + 20 * i + usize::from(i > 6)) % 36_000) as u16;
+            // Every fifth slot has no return; the rest 0.5–130 m.
+            let dist = |i: usize, j: usize| {
+                if (i + j).is_multiple_of(5) {
+                    0
+                } else {
+                    (250 + 997 * (i * SLOTS + j) % 64_000) as u16
+                }
+            };
+            let bytes = packet(az, dist, |i, j| (i + j) as u8, 0x37, product);
+            let p = DataPacket::parse(&bytes).expect("a data packet");
+            let mut decoder =
+                FrameDecoder::new(model, ReturnMode::Strongest, &DecodeOptions::default())
+                    .expect("built-in table");
+            decoder.push(&p, 0, BLOCKS);
+            let cloud = decoder.finish(FrameMeta::default());
+            let mut k = 0;
+            let mut last_delta = 0.0;
+            for i in 0..BLOCKS {
+                let a = f64::from(az(i));
+                let delta = if i + 1 < BLOCKS {
+                    (f64::from(az(i + 1)) - a).rem_euclid(36_000.0)
+                } else {
+                    last_delta
+                };
+                last_delta = delta;
+                for j in 0..SLOTS {
+                    let raw = dist(i, j);
+                    if raw == 0 {
+                        continue;
+                    }
+                    let (xyz, azimuth) = by_the_book(model, a, delta, j, raw);
+                    let got = cloud.positions[k];
+                    for c in 0..3 {
+                        let tol = 1e-7 * xyz[c].abs() + 1e-6;
+                        assert!(
+                            (f64::from(got[c]) - xyz[c]).abs() < tol,
+                            "{} block {i} slot {j}: {got:?} vs {xyz:?}",
+                            model.name()
+                        );
+                    }
+                    let got_az = f64::from(cloud.azimuth_deg.as_ref().unwrap()[k]);
+                    let gap = (got_az - azimuth).abs();
+                    assert!(gap.min(360.0 - gap) < 1e-4, "{got_az} vs {azimuth}");
+                    assert!((0.0..360.0).contains(&got_az));
+                    let t = i as f64 * model.block_period_us() + model.slot_offset_us(j);
+                    let got_t = f64::from(cloud.time_offset_us.as_ref().unwrap()[k]);
+                    assert!((got_t - t).abs() < 1e-3, "{got_t} vs {t}");
+                    assert_eq!(cloud.intensity.as_ref().unwrap()[k], ((i + j) as u8) as f32);
+                    k += 1;
+                }
+            }
+            assert_eq!(
+                k,
+                cloud.len(),
+                "{}: zero distances are no points",
+                model.name()
             );
+            assert_eq!(cloud.ring.as_ref().unwrap().len(), k);
+            assert_eq!(cloud.return_type.as_ref().unwrap().len(), k);
+        }
+    }
+
+    #[test]
+    fn dual_returns_are_told_apart_and_near_ones_dropped() {
+        // Block pairs: the last return, then the strongest (or second strongest).
+        let az = |i: usize| (1000 + 20 * (i / 2)) as u16;
+        let dist = |i: usize, j: usize| match j % 3 {
+            0 => 400,                        // both returns the same: one point
+            1 => 400 + 100 * (i % 2) as u16, // two points
+            _ => 100,                        // 0.2 m: below the minimum range
+        };
+        let bytes = packet(az, dist, |_, j| j as u8, 0x39, 0x28);
+        let p = DataPacket::parse(&bytes).unwrap();
+        let options = DecodeOptions {
+            min_range_m: 0.5,
+            ..Default::default()
+        };
+        let mut decoder = FrameDecoder::new(SensorModel::Vlp32c, ReturnMode::Dual, &options)
+            .expect("built-in table");
+        decoder.push(&p, 0, decoder.firings());
+        let cloud = decoder.finish(FrameMeta::default());
+        let kinds = cloud.return_type.unwrap();
+        let same = kinds
+            .iter()
+            .filter(|k| **k == ReturnType::StrongestAndLast)
+            .count();
+        let last = kinds.iter().filter(|k| **k == ReturnType::Last).count();
+        // Per firing: 11 slots with j % 3 == 0 and 11 with j % 3 == 1 of 32; 6 firings.
+        assert_eq!(same, 6 * 11);
+        assert_eq!(last, 6 * 11);
+        assert_eq!(cloud.positions.len(), 6 * 33);
+    }
+
+    #[test]
+    fn a_table_for_another_sensor_is_refused_with_a_sentence() {
+        let options = DecodeOptions {
+            table: Some(LaserTable::built_in(SensorModel::Vlp16)),
+            ..Default::default()
+        };
+        let err = FrameDecoder::new(SensorModel::Vlp32c, ReturnMode::Strongest, &options)
+            .err()
+            .expect("a 16-laser table for a 32-laser sensor");
+        assert_eq!(
+            err.to_string(),
+            "the laser table has 16 lasers, but the capture is from a VLP-32C, which has 32: \
+             give this sensor's own table (or none, for the built-in one)"
+        );
+    }
+
+    #[test]
+    fn azimuths_wrap_into_a_turn() {
+        for deg in [-359.99, -0.001, 0.0, 12.5, 359.999, 360.0, 719.9, 1e6, -1e6] {
+            let w = wrap_degrees(deg);
+            assert!((w - f64::rem_euclid(deg, 360.0)).abs() < 1e-9, "{deg}: {w}");
         }
     }
 }

@@ -54,6 +54,12 @@ pub enum IndexError {
         /// Frames in the capture.
         frames: usize,
     },
+    /// The laser table given does not fit the capture's sensor.
+    #[error(transparent)]
+    Table(#[from] super::decode::TableMismatch),
+    /// An Ouster capture that its metadata does not fit, or metadata that cannot be used.
+    #[error("{0}")]
+    Ouster(String),
     /// The progress callback returned `Break`.
     #[error("indexing was cancelled")]
     Cancelled,
@@ -172,6 +178,7 @@ impl FrameIndex {
         FrameMeta {
             index: k,
             sensor_model: Some(self.model),
+            sensor_name: None,
             return_mode: Some(self.return_mode),
             start_time_us: Some(e.start_time_us),
             end_time_us: Some(e.end_time_us),

@@ -19,7 +19,7 @@ pub(crate) mod packet;
 mod sync;
 mod tables;
 
-pub use decode::{Convention, DecodeOptions, FrameDecoder, decode_frame};
+pub use decode::{Convention, DecodeOptions, FrameDecoder, TableMismatch, decode_frame};
 pub use index::{
     DataSource, FrameEntry, FrameIndex, GpsFix, IndexError, IndexOptions, Progress,
     absolute_time_us, build_index,

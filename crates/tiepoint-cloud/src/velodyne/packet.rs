@@ -52,6 +52,15 @@ impl<'a> DataPacket<'a> {
         )
     }
 
+    /// The 32 channels of block `i` (3 bytes each: distance, little-endian, and
+    /// reflectivity), for reads without a bounds check per slot.
+    pub fn channels(&self, i: usize) -> &'a [u8; 3 * SLOTS] {
+        let b = i * BLOCK_BYTES + 4;
+        self.bytes[b..b + 3 * SLOTS]
+            .try_into()
+            .expect("a block holds 32 channels")
+    }
+
     /// µs past the top of the hour of the first firing.
     pub fn timestamp_us(&self) -> u32 {
         u32::from_le_bytes([

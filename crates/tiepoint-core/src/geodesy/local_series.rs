@@ -79,7 +79,9 @@ impl QuadraticSeries {
     }
 
     /// The series value, or `None` beyond its radius (use the exact function there).
-    #[inline]
+    /// Always inlined: it runs per point of every mapped cloud, and a call through memory
+    /// stalls on the point just computed.
+    #[inline(always)]
     pub fn eval(&self, p: &Vector3<f64>) -> Option<[f64; 3]> {
         if p.norm_squared() > self.radius_m * self.radius_m {
             return None;
