@@ -9,7 +9,7 @@ use clap::{Args, ValueEnum};
 use tiepoint_cloud::live::interrupt;
 use tiepoint_core::mapping::{Mapper, OutputCrs};
 
-use super::cloud_args::open_with_progress;
+use super::cloud_args::InputArgs;
 use super::export::read_calibration;
 use tiepoint_workflow::map_files::{map_frames_to_file, map_table, output_extension};
 
@@ -39,12 +39,14 @@ pub struct ApplyArgs {
     /// The calibration document (`tiepoint fit -o`).
     #[arg(long)]
     pub calib: PathBuf,
-    /// A capture, a cloud, or a CSV table with x, y, z columns (object tracks).
-    pub input: PathBuf,
+    /// A capture, a cloud, or a CSV table with x, y, z columns (object tracks), and how to
+    /// read a capture.
+    #[command(flatten)]
+    pub input: InputArgs,
     /// Frames of a capture, e.g. 10..20 (end excluded), 5.. or ..3; default all.
     #[arg(long)]
     pub frames: Option<String>,
-    /// Output: .csv, .las or .laz.
+    /// Output: .csv, .las, .laz or .parquet (GeoParquet 1.1, a row group per frame).
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
     #[arg(long, value_enum, default_value = "wgs84")]
@@ -74,8 +76,8 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     let doc = read_calibration(&args.calib)?;
     let mapper = Mapper::new(&doc, args.crs.into());
     let ext = output_extension(&args.output)?;
-    let in_ext = args
-        .input
+    let input = &args.input.file;
+    let in_ext = input
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
@@ -85,12 +87,12 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         }
         // A signal or a closed pipe stops the mapping, which removes its partial file.
         interrupt::stop_on_interrupt_or_closed_pipe();
-        let t = map_table(&args.input, &args.output, &mapper)?;
+        let t = map_table(input, &args.output, &mapper)?;
         if let (true, Some(line)) = (t.skipped > 0, t.first_skipped_line) {
             let _ = writeln!(
                 stderr(),
                 "warning: {}: {} rows (the first on line {line}) have an x, y or z that is not a finite number and were left out",
-                args.input.display(),
+                input.display(),
                 t.skipped
             );
         }
@@ -102,8 +104,7 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    let options = tiepoint_cloud::OpenOptions::default();
-    let mut source = open_with_progress(&args.input, &options)?;
+    let (mut source, options) = args.input.open()?;
     let range = match &args.frames {
         Some(r) => parse_range(r, source.frame_count())?,
         None => 0..source.frame_count(),

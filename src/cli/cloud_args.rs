@@ -3,10 +3,9 @@
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
-use tiepoint_cloud::velodyne::{Convention, DecodeOptions, IndexOptions, LaserTable, SensorModel};
-use tiepoint_cloud::{CloudSource, OpenOptions, open_path};
+use tiepoint_cloud::velodyne::SensorModel;
+use tiepoint_cloud::{CloudSource, OpenChoices, OpenOptions, open_path};
 
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
@@ -41,92 +40,30 @@ fn parse_model(s: &str) -> Result<SensorModel, String> {
 }
 
 impl InputArgs {
-    pub fn open_options(&self) -> anyhow::Result<OpenOptions> {
-        let hesai = self
-            .calibration
-            .as_ref()
-            .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")));
-        let table = match self.calibration.as_ref().filter(|_| hesai.is_none()) {
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("cannot read {}", p.display()))?;
-                Some(LaserTable::from_ros_yaml(&text, &p.display().to_string())?)
-            }
-            None => None,
-        };
-        Ok(OpenOptions {
-            index: IndexOptions {
-                model: self.model,
-                source: tiepoint_cloud::velodyne::DataSource {
-                    src_ip: None,
-                    port: self.port,
-                },
-            },
-            decode: DecodeOptions {
-                convention: if self.ros {
-                    Convention::Ros
-                } else {
-                    Convention::Velodyne
-                },
-                table,
-                min_range_m: 0.0,
-            },
-            ouster_metadata: self.metadata.clone(),
+    /// The flags as the choices every front end shares.
+    pub fn choices(&self) -> OpenChoices {
+        OpenChoices {
+            model: self.model,
+            calibration: self.calibration.clone(),
+            port: self.port,
+            ros: self.ros,
+            metadata: self.metadata.clone(),
             topic: self.topic.clone(),
-            hesai_calibration: hesai.cloned(),
-        })
+        }
+    }
+
+    pub fn open_options(&self) -> anyhow::Result<OpenOptions> {
+        Ok(self.choices().to_options()?)
     }
 
     /// Opens the file, showing indexing progress on stderr for big captures.
     pub fn open(&self) -> anyhow::Result<(CloudSource, OpenOptions)> {
         let options = self.open_options()?;
         let source = open_with_progress(&self.file, &options)?;
-        if let Some(w) = self.unused_options(&source) {
+        if let Some(w) = self.choices().unused(&source, |k| format!("--{k}")) {
             eprintln!("warning: {}: {w}", self.file.display());
         }
         Ok((source, options))
-    }
-
-    /// A sentence when an option given is not for this file's sensor (a Hesai table for a
-    /// Velodyne capture, Ouster metadata for a cloud file), so that it is not silently
-    /// ignored.
-    fn unused_options(&self, source: &CloudSource) -> Option<String> {
-        let what = match source {
-            CloudSource::Capture { .. } => "a Velodyne capture",
-            CloudSource::Hesai { .. } => "a Hesai capture",
-            CloudSource::Ouster { .. } => "an Ouster capture",
-            _ => "not a sensor capture",
-        };
-        let is = |m: fn(&CloudSource) -> bool| m(source);
-        let mut unused = Vec::new();
-        if let Some(c) = &self.calibration {
-            let csv = c.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-            let fits = if csv {
-                is(|s| matches!(s, CloudSource::Hesai { .. }))
-            } else {
-                is(|s| matches!(s, CloudSource::Capture { .. }))
-            };
-            if !fits {
-                unused.push(format!(
-                    "--calibration {} ({}) was not used",
-                    c.display(),
-                    if csv {
-                        "a Hesai angle table"
-                    } else {
-                        "a Velodyne laser table"
-                    }
-                ));
-            }
-        }
-        if let Some(m) = &self.metadata
-            && !is(|s| matches!(s, CloudSource::Ouster { .. }))
-        {
-            unused.push(format!("--metadata {} was not used", m.display()));
-        }
-        if self.model.is_some() && !is(|s| matches!(s, CloudSource::Capture { .. })) {
-            unused.push("--model (a Velodyne model) was not used".into());
-        }
-        (!unused.is_empty()).then(|| format!("it is {what}: {}", unused.join("; ")))
     }
 }
 

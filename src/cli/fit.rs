@@ -5,16 +5,16 @@ use std::path::PathBuf;
 
 use clap::Args;
 use tiepoint_core::calibrate::CalibrateError;
-use tiepoint_core::calibrate::{
-    CalibrateOptions, Calibration, GroundHeight, Residual, Rmse, VerticalSource,
-    calibrate_with_progress,
-};
-use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
+use tiepoint_core::calibrate::{Calibration, GroundHeight, Residual, Rmse, VerticalSource};
+use tiepoint_core::calibration::LidarFrame;
 use tiepoint_core::fit::Model;
 use tiepoint_core::geodesy::GeoidModel;
 use tiepoint_core::pairs::{Pair, read_pairs_csv_with_lines};
+use tiepoint_workflow::table_fit::{
+    TableFit, TableFitError, TableFitted, calibrate_error_sentence, fit_table,
+};
 
-use super::{GENERATOR, parse_origin, write_output};
+use super::{parse_origin, write_output};
 
 #[derive(Args, Debug)]
 #[command(allow_negative_numbers = true)]
@@ -89,26 +89,11 @@ fn parse_origin_arg(s: &str) -> Result<tiepoint_core::geodesy::Geodetic, String>
 
 pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     let (pairs, lines) = read_pairs_csv_with_lines(&args.pairs)?;
-    if let Some(h) = args.sensor_height
-        && !(h.is_finite() && (-10.0..=500.0).contains(&h))
-    {
-        anyhow::bail!("--sensor-height {h} m is not a sensor's height above the ground");
-    }
     if args.model != Model::Horizontal && (args.sensor_height.is_some() || args.scale) {
         eprintln!(
             "tiepoint: note: --sensor-height and --scale apply to the horizontal model only; the {} model takes its vertical and scale from the pairs",
             args.model
         );
-    }
-    for (flag, h) in [
-        ("--ground-orthometric", args.ground_orthometric),
-        ("--ground-ellipsoidal", args.ground_ellipsoidal),
-    ] {
-        if let Some(h) = h
-            && !(h.is_finite() && (-500.0..=9000.0).contains(&h))
-        {
-            anyhow::bail!("{flag} {h} m is not a height of the ground (−500 to 9000 m)");
-        }
     }
     let ground = match (args.ground_orthometric, args.ground_ellipsoidal) {
         (Some(h_m), _) => Some(GroundHeight::Orthometric {
@@ -118,15 +103,20 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
         (None, None) => None,
     };
-    let mut options = CalibrateOptions {
+    let frame = match args.lidar_frame {
+        LidarFrameArg::Velodyne => LidarFrame::Velodyne,
+        LidarFrameArg::Ros => LidarFrame::Ros,
+        LidarFrameArg::Cloud => LidarFrame::Cloud,
+    };
+    let table = TableFit {
         model: args.model,
         origin: args.origin,
-        ground,
         sensor_height_m: args.sensor_height,
+        ground,
         horizontal_scale: args.scale,
-        // A pipeline must not demote fit pairs silently: missing heights stay an error.
-        heightless_as_check: false,
+        lidar_frame: frame,
     };
+    let mut options = table.options(|name| format!("--{name}"))?;
     if let Some(text) = &args.elevation {
         let sampler = super::open_elevation(text, args.elevation_encoding)?;
         let found =
@@ -143,27 +133,23 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     }
     let mut progress =
         super::progress::TerminalProgress::new(format!("fitting {}", args.pairs.display()));
-    let calibration = calibrate_with_progress(&pairs, &options, &mut |done, total| {
-        progress.step(&"fits leaving one pair out", done, total)
-    })
-    .map_err(|e| calibrate_error(&args.pairs, &pairs, &lines, e))?;
+    let fitted = fit_table(
+        &args.pairs.display().to_string(),
+        &pairs,
+        &lines,
+        &options,
+        frame,
+        &mut |done, total| progress.step(&"fits leaving one pair out", done, total),
+    )
+    .map_err(with_signal)?;
     drop(progress);
+    let TableFitted {
+        calibration,
+        document,
+    } = fitted;
     if options.ground.is_some() && calibration.vertical.source == VerticalSource::Pairs {
         eprintln!(
             "tiepoint: note: the fit pairs have heights, so the ground's height given is not used (it applies when no fit pair has one)"
-        );
-    }
-    let frame = match args.lidar_frame {
-        LidarFrameArg::Velodyne => LidarFrame::Velodyne,
-        LidarFrameArg::Ros => LidarFrame::Ros,
-        LidarFrameArg::Cloud => LidarFrame::Cloud,
-    };
-    let document = CalibrationDocument::with_frame(&calibration, &pairs, GENERATOR, frame);
-    // Never write a document the validating reader would refuse.
-    if let Err((field, message)) = document.validate() {
-        anyhow::bail!(
-            "{}: the fitted calibration is not usable: `{field}` {message}",
-            args.pairs.display()
         );
     }
     if let Some(path) = &args.output {
@@ -195,22 +181,20 @@ pub(super) fn calibrate_error(
     lines: &[u64],
     e: CalibrateError,
 ) -> anyhow::Error {
-    if matches!(e, CalibrateError::Cancelled)
+    with_signal(TableFitError {
+        sentence: calibrate_error_sentence(&file.display().to_string(), pairs, lines, &e),
+        cancelled: matches!(e, CalibrateError::Cancelled),
+    })
+}
+
+/// A failed fit as an error; one cancelled by a signal carries it (the exit status).
+fn with_signal(e: TableFitError) -> anyhow::Error {
+    if e.cancelled
         && let Err(signal) = tiepoint_cloud::live::interrupt::check()
     {
-        return anyhow::Error::new(signal).context(format!("{}: {e}", file.display()));
+        return anyhow::Error::new(signal).context(e.sentence);
     }
-    match e.suspect_pair() {
-        Some(id) => {
-            let line = pairs
-                .iter()
-                .position(|p| p.id == id)
-                .and_then(|i| lines.get(i))
-                .map_or(String::new(), |l| format!(" (line {l})"));
-            anyhow::anyhow!("{}: pair `{id}`{line} looks wrong: {e}", file.display())
-        }
-        None => anyhow::anyhow!("{}: {e}", file.display()),
-    }
+    anyhow::Error::msg(e.sentence)
 }
 
 fn m(v: Option<f64>) -> String {

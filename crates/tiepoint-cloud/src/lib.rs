@@ -24,6 +24,7 @@
 
 pub mod background;
 pub mod bag;
+pub mod choices;
 pub mod cloud;
 pub mod formats;
 pub mod hesai;
@@ -34,6 +35,7 @@ pub mod pcap;
 pub mod time;
 pub mod velodyne;
 
+pub use choices::{ChoiceError, OpenChoices};
 pub use cloud::{FrameMeta, PointCloud, ReturnType};
 pub use open::{
     ChunkReader, CloudSource, CloudStats, DEFAULT_CHUNK, Decimation, Format, FrameChunks,

@@ -100,6 +100,39 @@ impl Mapper {
         }
     }
 
+    /// PROJJSON of the output CRS (for GeoParquet): EPSG:4979; the UTM zone with ellipsoidal
+    /// heights; or the local ENU frame as an engineering CRS whose name and datum give its
+    /// origin (no registry describes a calibration's own frame).
+    pub fn projjson(&self) -> serde_json::Value {
+        match self.crs {
+            OutputCrs::Wgs84 => crate::geodesy::wgs84_3d_projjson(true),
+            OutputCrs::Utm => self.utm.projjson_3d(),
+            OutputCrs::Enu => {
+                let o = self.frame.origin();
+                let at = format!(
+                    "lat {:.9}°, lon {:.9}°, h {:.4} m (WGS 84 ellipsoidal)",
+                    o.lat_deg, o.lon_deg, o.h_m
+                );
+                let axis = |name: &str, abbreviation: &str, direction: &str| {
+                    serde_json::json!({"name": name, "abbreviation": abbreviation,
+                        "direction": direction, "unit": "metre"})
+                };
+                serde_json::json!({
+                    "$schema": crate::geodesy::PROJJSON_SCHEMA,
+                    "type": "EngineeringCRS",
+                    "name": format!("tiepoint local ENU at {at}"),
+                    "datum": {"type": "EngineeringDatum",
+                        "name": format!("Local tangent plane (East, North, Up) at {at}")},
+                    "coordinate_system": {"subtype": "Cartesian", "axis": [
+                        axis("Easting", "E", "east"),
+                        axis("Northing", "N", "north"),
+                        axis("Up", "U", "up"),
+                    ]}
+                })
+            }
+        }
+    }
+
     /// OGC WKT of the output CRS (for LAS), `None` for the local ENU frame.
     pub fn wkt(&self) -> Option<String> {
         match self.crs {

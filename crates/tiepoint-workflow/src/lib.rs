@@ -14,12 +14,14 @@ pub mod clock_offset;
 pub mod elevation;
 pub mod exports;
 pub mod fitting;
+pub mod geoparquet;
 pub mod jobs;
 pub mod map_files;
 pub mod pairing;
 pub mod project;
 pub mod refine;
 pub mod session;
+pub mod table_fit;
 
 /// Written into every calibration, report and export as the program that made it.
 pub const GENERATOR: &str = concat!("tiepoint ", env!("CARGO_PKG_VERSION"));

@@ -1,5 +1,5 @@
-//! Writing mapped points: chunked, parallel mapping of clouds and captures into CSV, LAS or
-//! LAZ, and row-by-row mapping of track tables. Shared by `tiepoint apply` and the app.
+//! Writing mapped points: chunked, parallel mapping of clouds and captures into CSV, LAS,
+//! LAZ or GeoParquet, and row-by-row mapping of track tables. Shared by `tiepoint apply` and the app.
 
 use std::io::{BufRead, BufWriter, Write};
 use std::ops::ControlFlow;
@@ -14,6 +14,8 @@ use tiepoint_cloud::{CloudSource, PointCloud};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::io::{PendingFile, PublishError, remove_stale_temps};
 use tiepoint_core::mapping::{Mapper, OutputCrs};
+
+use crate::geoparquet::{GeoParquetWriter, ParquetPart};
 
 /// Points mapped and written per step.
 const CHUNK: usize = 1 << 18;
@@ -124,9 +126,9 @@ pub fn output_extension(output: &Path) -> anyhow::Result<String> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    if !matches!(ext.as_str(), "csv" | "las" | "laz") {
+    if !matches!(ext.as_str(), "csv" | "las" | "laz" | "parquet") {
         bail!(
-            "{}: the output extension must be .csv, .las or .laz",
+            "{}: the output extension must be .csv, .las, .laz or .parquet",
             output.display()
         );
     }
@@ -158,7 +160,7 @@ fn las_point(
     }
 }
 
-/// Maps frames `range` of `source` into `output` (.csv, .las or .laz), atomically: a partial
+/// Maps frames `range` of `source` into `output` (.csv, .las, .laz or .parquet), atomically: a partial
 /// file beside it, renamed when complete, removed on error or cancel. `progress(frame,
 /// points so far)` is called after each chunk and each frame; `Break` cancels.
 ///
@@ -325,6 +327,7 @@ enum Encoder {
     Csv(OutputCrs),
     Las(LasEncoder),
     Laz,
+    Parquet,
 }
 
 /// One part of a chunk, ready for the writer.
@@ -332,6 +335,7 @@ enum Encoded {
     Bytes(Vec<u8>),
     Las(LasRecords),
     Laz(Vec<las::Point>),
+    Parquet(ParquetPart),
 }
 
 impl Encoder {
@@ -379,6 +383,7 @@ impl Encoder {
                     })
                     .collect(),
             ),
+            Encoder::Parquet => Encoded::Parquet(ParquetPart::encode(cloud, range, mapper, frame)),
         }
     }
 }
@@ -440,6 +445,7 @@ enum Sink {
     Csv(BufWriter<std::fs::File>),
     Las(Box<LasWriter>),
     Laz(Box<las::Writer<BufWriter<std::fs::File>>>),
+    Parquet(Box<GeoParquetWriter>),
 }
 
 impl Sink {
@@ -459,6 +465,10 @@ impl Sink {
                 c[0], c[1], c[2]
             )?;
             return Ok(Self::Csv(w));
+        }
+        if ext == "parquet" {
+            let w = GeoParquetWriter::create(path, mapper, doc).with_context(fail)?;
+            return Ok(Self::Parquet(Box::new(w)));
         }
         let (sx, sz) = match mapper.crs {
             OutputCrs::Wgs84 => (1e-7, 1e-3),
@@ -546,6 +556,7 @@ impl Sink {
             Sink::Csv(_) => Encoder::Csv(crs),
             Sink::Las(w) => Encoder::Las(w.encoder()),
             Sink::Laz(_) => Encoder::Laz,
+            Sink::Parquet(_) => Encoder::Parquet,
         }
     }
 
@@ -567,6 +578,7 @@ impl Sink {
                 }
                 0
             }
+            (Sink::Parquet(w), Encoded::Parquet(part)) => w.append(part)?,
             _ => bail!("an encoded part does not fit the output's format"),
         })
     }
@@ -577,6 +589,7 @@ impl Sink {
             Sink::Csv(w) => w.flush()?,
             Sink::Las(w) => w.flush()?,
             Sink::Laz(_) => {}
+            Sink::Parquet(w) => w.flush()?,
         }
         Ok(())
     }
@@ -588,6 +601,7 @@ impl Sink {
             Sink::Csv(w) => Some(w.get_ref().try_clone()?),
             Sink::Las(w) => Some(w.file_handle()?),
             Sink::Laz(_) => None,
+            Sink::Parquet(w) => Some(w.file_handle()?),
         })
     }
 
@@ -596,6 +610,9 @@ impl Sink {
             Sink::Csv(mut w) => w.flush()?,
             Sink::Las(w) => w.finish()?,
             Sink::Laz(mut w) => w.close()?,
+            Sink::Parquet(w) => {
+                w.finish()?;
+            }
         }
         Ok(())
     }

@@ -46,6 +46,40 @@ impl UtmZone {
         )
     }
 
+    /// PROJJSON of the zone's projected CRS made 3-D with ellipsoidal heights (what PROJ
+    /// writes for `EPSG:326zz` promoted to 3-D: easting, northing, ellipsoidal height on a
+    /// WGS 84 3-D base, EPSG:4979), for GeoParquet's `crs`.
+    pub fn projjson_3d(&self) -> serde_json::Value {
+        let param = |name: &str, value: f64, unit: &str, code: u32| {
+            serde_json::json!({"name": name, "value": value, "unit": unit,
+                "id": {"authority": "EPSG", "code": code}})
+        };
+        let h = if self.north { "N" } else { "S" };
+        serde_json::json!({
+            "$schema": super::PROJJSON_SCHEMA,
+            "type": "ProjectedCRS",
+            "name": format!("WGS 84 / UTM zone {}{h}", self.zone),
+            "base_crs": super::wgs84_3d_projjson(false),
+            "conversion": {
+                "name": format!("UTM zone {}{h}", self.zone),
+                "method": {"name": "Transverse Mercator",
+                    "id": {"authority": "EPSG", "code": 9807}},
+                "parameters": [
+                    param("Latitude of natural origin", 0.0, "degree", 8801),
+                    param("Longitude of natural origin", self.central_meridian_deg(), "degree", 8802),
+                    param("Scale factor at natural origin", K0, "unity", 8805),
+                    param("False easting", 500_000.0, "metre", 8806),
+                    param("False northing", if self.north { 0.0 } else { 10_000_000.0 }, "metre", 8807),
+                ]
+            },
+            "coordinate_system": {"subtype": "Cartesian", "axis": [
+                {"name": "Easting", "abbreviation": "E", "direction": "east", "unit": "metre"},
+                {"name": "Northing", "abbreviation": "N", "direction": "north", "unit": "metre"},
+                {"name": "Ellipsoidal height", "abbreviation": "h", "direction": "up", "unit": "metre"}
+            ]}
+        })
+    }
+
     /// (easting, northing) in metres of a position, in this zone (also outside it).
     pub fn forward(&self, lat_deg: f64, lon_deg: f64) -> (f64, f64) {
         let n = WGS84_F / (2.0 - WGS84_F);

@@ -1,0 +1,360 @@
+//! GeoParquet 1.1 output of mapped points: the CSV's columns, typed, plus a WKB `Point Z`
+//! geometry, one row group per frame (split past [`ROW_GROUP_ROWS`]), Snappy-compressed,
+//! with the `geo` metadata (the CRS as PROJJSON, the bounding box) that GeoPandas, DuckDB's
+//! spatial extension and GDAL read.
+//!
+//! Workers build [`ParquetPart`]s (mapping and WKB on every core); one thread appends them
+//! to the [`GeoParquetWriter`] in order.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::Context;
+use parquet::basic::{Compression, LogicalType, Repetition, Type as Physical};
+use parquet::data_type::{ByteArray, ByteArrayType, DoubleType, FloatType, Int32Type};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+use parquet::file::writer::SerializedFileWriter;
+use parquet::schema::types::{ColumnPath, Type};
+use tiepoint_cloud::PointCloud;
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_core::mapping::Mapper;
+
+/// Rows past which a frame (or a big cloud, which is one frame) starts another row group:
+/// readers hold a row group in memory, so it stays within tens of megabytes.
+pub const ROW_GROUP_ROWS: usize = 1 << 20;
+
+/// Bytes of one WKB `Point Z`: byte order, type 1001 (ISO), three f64.
+const WKB_POINT_Z: usize = 1 + 4 + 24;
+
+/// The points of one part of a frame, mapped, as columns.
+#[derive(Default)]
+pub struct ParquetPart {
+    frame: usize,
+    mapped: Vec<[f64; 3]>,
+    lidar: Vec<[f64; 3]>,
+    intensity: Option<Vec<f32>>,
+    ring: Option<Vec<u16>>,
+    azimuth_deg: Option<Vec<f32>>,
+    time_us: Option<Vec<f64>>,
+    return_code: Option<Vec<u8>>,
+    /// The WKB geometries, [`WKB_POINT_Z`] bytes each.
+    wkb: Vec<u8>,
+}
+
+impl ParquetPart {
+    /// Maps points `range` of frame `frame`'s chunk `cloud`.
+    pub fn encode(
+        cloud: &PointCloud,
+        range: std::ops::Range<usize>,
+        mapper: &Mapper,
+        frame: usize,
+    ) -> Self {
+        let start_us = cloud.meta.start_time_us.unwrap_or(0) as f64;
+        let lidar: Vec<[f64; 3]> = range.clone().map(|i| cloud.position_f64(i)).collect();
+        let mapped: Vec<[f64; 3]> = lidar.iter().map(|p| mapper.map(*p)).collect();
+        let mut wkb = Vec::with_capacity(mapped.len() * WKB_POINT_Z);
+        for m in &mapped {
+            wkb.push(1); // little-endian
+            wkb.extend_from_slice(&1001u32.to_le_bytes());
+            for v in m {
+                wkb.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        Self {
+            frame,
+            intensity: cloud.intensity.as_ref().map(|v| v[range.clone()].to_vec()),
+            ring: cloud.ring.as_ref().map(|v| v[range.clone()].to_vec()),
+            azimuth_deg: cloud
+                .azimuth_deg
+                .as_ref()
+                .map(|v| v[range.clone()].to_vec()),
+            time_us: cloud.time_offset_us.as_ref().map(|t| {
+                t[range.clone()]
+                    .iter()
+                    .map(|&o| start_us + f64::from(o))
+                    .collect()
+            }),
+            return_code: cloud
+                .return_type
+                .as_ref()
+                .map(|r| r[range.clone()].iter().map(|t| t.code()).collect()),
+            mapped,
+            lidar,
+            wkb,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.mapped.len()
+    }
+}
+
+/// Writes [`ParquetPart`]s to a GeoParquet file.
+pub struct GeoParquetWriter {
+    writer: SerializedFileWriter<BufWriter<File>>,
+    /// Another handle to the file, to sync it.
+    file: File,
+    pending: Vec<ParquetPart>,
+    pending_rows: usize,
+    /// [min x, min y, min z, max x, max y, max z] of every geometry written.
+    bbox: [f64; 6],
+    rows: u64,
+    crs: serde_json::Value,
+}
+
+/// The columns, in order: the three mapped (named as the CSV's), the LiDAR x, y, z, the
+/// attributes, the frame, the geometry.
+fn schema(columns: [&str; 3]) -> anyhow::Result<Type> {
+    let field = |name: &str, physical, required: bool, logical: Option<LogicalType>| {
+        Type::primitive_type_builder(name, physical)
+            .with_repetition(if required {
+                Repetition::REQUIRED
+            } else {
+                Repetition::OPTIONAL
+            })
+            .with_logical_type(logical)
+            .build()
+            .map(Arc::new)
+    };
+    let unsigned = |bits| Some(LogicalType::integer(bits, false));
+    let mut fields = Vec::new();
+    for name in columns.iter().copied().chain(["x", "y", "z"]) {
+        fields.push(field(name, Physical::DOUBLE, true, None)?);
+    }
+    fields.push(field("intensity", Physical::FLOAT, false, None)?);
+    fields.push(field("ring", Physical::INT32, false, unsigned(16))?);
+    fields.push(field("azimuth_deg", Physical::FLOAT, false, None)?);
+    fields.push(field("time_us", Physical::DOUBLE, false, None)?);
+    fields.push(field("return", Physical::INT32, false, unsigned(8))?);
+    fields.push(field("frame", Physical::INT32, true, unsigned(32))?);
+    fields.push(field("geometry", Physical::BYTE_ARRAY, true, None)?);
+    Ok(Type::group_type_builder("tiepoint_points")
+        .with_fields(fields)
+        .build()?)
+}
+
+impl GeoParquetWriter {
+    /// Creates `path` for points mapped by `mapper` through `doc`.
+    pub fn create(path: &Path, mapper: &Mapper, doc: &CalibrationDocument) -> anyhow::Result<Self> {
+        let file =
+            File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+        let handle = file.try_clone()?;
+        // Coordinates and times differ from point to point: plain-encoded; rings, returns
+        // and frames repeat: dictionary-encoded.
+        let mut props = WriterProperties::builder()
+            .set_compression(Compression::SNAPPY)
+            .set_dictionary_enabled(false)
+            .set_created_by(crate::GENERATOR.to_string())
+            .set_max_row_group_row_count(Some(ROW_GROUP_ROWS));
+        for name in ["ring", "return", "frame"] {
+            props = props.set_column_dictionary_enabled(ColumnPath::from(name), true);
+        }
+        let note = serde_json::json!({
+            "calibration": {
+                "model": doc.model.as_str(),
+                "generator": doc.generator,
+                "origin": {"lat_deg": doc.origin.lat_deg, "lon_deg": doc.origin.lon_deg,
+                    "h_m": doc.origin.h_m},
+            },
+            "heights": "ellipsoidal (WGS 84)",
+            "columns": mapper.columns(),
+        });
+        let props = props
+            .set_key_value_metadata(Some(vec![KeyValue::new(
+                "tiepoint".to_string(),
+                note.to_string(),
+            )]))
+            .build();
+        let writer = SerializedFileWriter::new(
+            BufWriter::with_capacity(1 << 20, file),
+            Arc::new(schema(mapper.columns())?),
+            Arc::new(props),
+        )?;
+        Ok(Self {
+            writer,
+            file: handle,
+            pending: Vec::new(),
+            pending_rows: 0,
+            bbox: [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            rows: 0,
+            crs: mapper.projjson(),
+        })
+    }
+
+    /// Another handle to the file, to sync what has been written.
+    pub fn file_handle(&self) -> std::io::Result<File> {
+        self.file.try_clone()
+    }
+
+    /// Adds a part; a new frame, or a row group grown to [`ROW_GROUP_ROWS`], writes the
+    /// row group held. The bytes handed to the file (an estimate, for syncing).
+    pub fn append(&mut self, part: ParquetPart) -> anyhow::Result<usize> {
+        let mut written = 0;
+        let new_frame = self.pending.first().is_some_and(|p| p.frame != part.frame);
+        if new_frame || self.pending_rows + part.len() > ROW_GROUP_ROWS {
+            written = self.write_row_group()?;
+        }
+        for m in &part.mapped {
+            for (k, v) in m.iter().enumerate() {
+                self.bbox[k] = self.bbox[k].min(*v);
+                self.bbox[k + 3] = self.bbox[k + 3].max(*v);
+            }
+        }
+        self.pending_rows += part.len();
+        self.pending.push(part);
+        Ok(written)
+    }
+
+    /// Hands what is written to the system.
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the row group held; the rows times their size on the disk, roughly.
+    fn write_row_group(&mut self) -> anyhow::Result<usize> {
+        if self.pending_rows == 0 {
+            self.pending.clear();
+            return Ok(0);
+        }
+        let mut parts = std::mem::take(&mut self.pending);
+        let rows = std::mem::take(&mut self.pending_rows);
+        let mut group = self.writer.next_row_group()?;
+        let mut column = 0;
+        while let Some(mut w) = group.next_column()? {
+            match column {
+                0..=5 => {
+                    let values: Vec<f64> = parts
+                        .iter()
+                        .flat_map(|p| {
+                            let (src, k) = if column < 3 {
+                                (&p.mapped, column)
+                            } else {
+                                (&p.lidar, column - 3)
+                            };
+                            src.iter().map(move |v| v[k])
+                        })
+                        .collect();
+                    w.typed::<DoubleType>().write_batch(&values, None, None)?;
+                }
+                6 => write_optional::<FloatType, _>(
+                    &mut w,
+                    &parts,
+                    |p| p.intensity.as_deref(),
+                    |v| *v,
+                )?,
+                7 => write_optional::<Int32Type, _>(
+                    &mut w,
+                    &parts,
+                    |p| p.ring.as_deref(),
+                    |v| i32::from(*v),
+                )?,
+                8 => write_optional::<FloatType, _>(
+                    &mut w,
+                    &parts,
+                    |p| p.azimuth_deg.as_deref(),
+                    |v| *v,
+                )?,
+                9 => write_optional::<DoubleType, _>(
+                    &mut w,
+                    &parts,
+                    |p| p.time_us.as_deref(),
+                    |v| *v,
+                )?,
+                10 => write_optional::<Int32Type, _>(
+                    &mut w,
+                    &parts,
+                    |p| p.return_code.as_deref(),
+                    |v| i32::from(*v),
+                )?,
+                11 => {
+                    let values: Vec<i32> = parts
+                        .iter()
+                        .flat_map(|p| {
+                            std::iter::repeat_n(i32::try_from(p.frame).unwrap_or(i32::MAX), p.len())
+                        })
+                        .collect();
+                    w.typed::<Int32Type>().write_batch(&values, None, None)?;
+                }
+                _ => {
+                    // One buffer per part; each value is a slice of it, not a copy.
+                    let values: Vec<ByteArray> = parts
+                        .iter_mut()
+                        .flat_map(|p| {
+                            let bytes = bytes::Bytes::from(std::mem::take(&mut p.wkb));
+                            (0..bytes.len() / WKB_POINT_Z).map(move |i| {
+                                ByteArray::from(bytes.slice(i * WKB_POINT_Z..(i + 1) * WKB_POINT_Z))
+                            })
+                        })
+                        .collect();
+                    w.typed::<ByteArrayType>()
+                        .write_batch(&values, None, None)?;
+                }
+            }
+            w.close()?;
+            column += 1;
+        }
+        group.close()?;
+        self.rows += rows as u64;
+        Ok(rows * 100)
+    }
+
+    /// Writes what is held and the `geo` metadata, closes and syncs the file; the rows.
+    pub fn finish(mut self) -> anyhow::Result<u64> {
+        self.write_row_group()?;
+        let mut column = serde_json::json!({
+            "encoding": "WKB",
+            "geometry_types": ["Point Z"],
+            "crs": self.crs,
+        });
+        if self.rows > 0 {
+            column["bbox"] = serde_json::json!(self.bbox);
+        }
+        let geo = serde_json::json!({
+            "version": "1.1.0",
+            "primary_column": "geometry",
+            "columns": {"geometry": column},
+        });
+        self.writer
+            .append_key_value_metadata(KeyValue::new("geo".to_string(), geo.to_string()));
+        let mut out = self.writer.into_inner()?;
+        std::io::Write::flush(&mut out)?;
+        out.get_ref().sync_all()?;
+        Ok(self.rows)
+    }
+}
+
+/// Writes an optional column: a part without the attribute gives nulls.
+fn write_optional<T, V>(
+    w: &mut parquet::file::writer::SerializedColumnWriter<'_>,
+    parts: &[ParquetPart],
+    get: impl Fn(&ParquetPart) -> Option<&[V]>,
+    convert: impl Fn(&V) -> T::T,
+) -> anyhow::Result<()>
+where
+    T: parquet::data_type::DataType,
+{
+    let mut values = Vec::new();
+    let mut levels = Vec::new();
+    for p in parts {
+        match get(p) {
+            Some(v) => {
+                values.extend(v.iter().map(&convert));
+                levels.extend(std::iter::repeat_n(1i16, v.len()));
+            }
+            None => levels.extend(std::iter::repeat_n(0i16, p.len())),
+        }
+    }
+    w.typed::<T>().write_batch(&values, Some(&levels), None)?;
+    Ok(())
+}
