@@ -4,7 +4,8 @@
 //! `cargo bench --bench apply` writes target/bench-data/apply_10M.pcd (the sample site's
 //! frames repeated) and a calibration, then times both end to end (read, map, write: LAS for
 //! tiepoint, .npy for numpy; median of 5 runs each, alternating) and prints, last,
-//! `RATIO apply-las numpy-pyproj <peer s / our s>`; CSV and LAZ outputs are timed once each.
+//! `RATIO apply-las numpy-pyproj <peer s / our s>`; CSV, LAZ and GeoParquet outputs are timed
+//! once each.
 //! tiepoint's time includes its fsync before the rename (the peer does not sync). The peer
 //! needs `pip install pyproj numpy`.
 
@@ -100,7 +101,7 @@ fn main() {
         "tiepoint apply: {POINTS} points in {ours:.2} s ({:.1} M points/s), PCD → LAS EPSG:4979, median of {RUNS}",
         POINTS as f64 / ours / 1e6
     );
-    for ext in ["csv", "laz"] {
+    for ext in ["csv", "laz", "parquet"] {
         let out = data.join(format!("apply_10M.{ext}"));
         let secs = run_ours(&out);
         let mb = std::fs::metadata(&out).map_or(0.0, |m| m.len() as f64 / 1e6);

@@ -28,7 +28,8 @@ fn main() -> ExitCode {
                 .find_map(|e| e.downcast_ref::<tiepoint_cloud::live::interrupt::Interrupted>());
             // Nobody reads a message on a closed pipe; and stderr may be gone.
             if !interrupted.is_some_and(|i| i.is_closed_pipe()) {
-                let _ = writeln!(std::io::stderr(), "tiepoint: {err:#}");
+                let said = tiepoint_core::errors::sentence(err.as_ref());
+                let _ = writeln!(std::io::stderr(), "tiepoint: {said}");
             }
             match interrupted {
                 Some(i) => ExitCode::from(i.exit_code()),

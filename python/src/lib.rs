@@ -19,7 +19,7 @@ use tiepoint_core::calibration::{CalibrationDocument, LidarFrame};
 use tiepoint_core::fit::Model;
 use tiepoint_core::geodesy::{Geodetic, GeoidModel, UtmZone};
 use tiepoint_core::mapping::{Mapper, OutputCrs};
-use tiepoint_core::pairs::{read_pairs_csv_str, read_pairs_csv_with_lines};
+use tiepoint_core::pairs::{read_pairs_csv_str_with_lines, read_pairs_csv_with_lines};
 use tiepoint_workflow::map_files::{map_frames_to_file, map_table, output_extension};
 use tiepoint_workflow::table_fit::{TableFit, fit_table};
 
@@ -32,7 +32,7 @@ create_exception!(
 
 /// An error of the crates as a Python exception, with the CLI's sentence.
 fn error(e: impl Into<anyhow::Error>) -> PyErr {
-    TiepointError::new_err(format!("{:#}", e.into()))
+    TiepointError::new_err(tiepoint_core::errors::sentence(e.into().as_ref()))
 }
 
 fn crs_of(name: &str) -> PyResult<OutputCrs> {
@@ -102,6 +102,8 @@ struct Source {
     path: PathBuf,
     warnings: Vec<String>,
     frames: usize,
+    format: &'static str,
+    is_capture: bool,
 }
 
 #[pymethods]
@@ -128,23 +130,22 @@ impl Source {
     /// The file's format: pcap, pcapng, ros2-bag, pcd, las, laz, ply, csv or xyz.
     #[getter]
     fn format(&self) -> &'static str {
-        self.lock().map_or("unknown", |s| s.format().name())
+        self.format
     }
 
     /// Whether it is a sensor capture (frames in time) rather than one cloud.
     #[getter]
     fn is_capture(&self) -> bool {
-        self.lock().is_ok_and(|s| s.is_capture())
+        self.is_capture
     }
 
     /// What indexing found (damage skipped, a cut end, a second sensor) and options that were
     /// not for this file, as sentences.
     #[getter]
-    fn warnings(&self) -> Vec<String> {
+    fn warnings(&self, py: Python<'_>) -> Vec<String> {
         let mut all = self.warnings.clone();
-        if let Ok(s) = self.lock() {
-            all.extend(s.read_warnings().iter().cloned());
-        }
+        let read = py.detach(|| self.lock_anyhow().map(|s| s.read_warnings().to_vec()));
+        all.extend(read.unwrap_or_default());
         all
     }
 
@@ -153,11 +154,18 @@ impl Source {
     /// when `time_is_utc`, else past the top of the hour; None when unknown), `time_is_utc`
     /// and `sensor`.
     fn frames<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let source = self.lock()?;
-        let points = source.frame_points();
+        // Another thread may be decoding: wait for the source without holding the GIL.
+        let (points, metas) = py
+            .detach(|| {
+                let source = self.lock_anyhow()?;
+                let metas: Vec<_> = (0..self.frames)
+                    .map(|k| source.frame_meta(k).unwrap_or_default())
+                    .collect();
+                Ok::<_, anyhow::Error>((source.frame_points(), metas))
+            })
+            .map_err(error)?;
         let list = PyList::empty(py);
-        for k in 0..self.frames {
-            let meta = source.frame_meta(k).unwrap_or_default();
+        for (k, meta) in metas.into_iter().enumerate() {
             let d = PyDict::new(py);
             d.set_item("index", k)?;
             d.set_item("points", points.as_ref().and_then(|p| p.get(k).copied()))?;
@@ -229,12 +237,6 @@ impl Source {
 }
 
 impl Source {
-    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, CloudSource>> {
-        self.inner
-            .lock()
-            .map_err(|_| TiepointError::new_err("the source failed in another thread"))
-    }
-
     fn lock_anyhow(&self) -> anyhow::Result<std::sync::MutexGuard<'_, CloudSource>> {
         self.inner
             .lock()
@@ -245,6 +247,8 @@ impl Source {
 /// Opens a capture or a cloud file (see `tiepoint.open`).
 #[pyfunction]
 #[pyo3(signature = (path, *, model=None, laser_table=None, port=None, ros=false, metadata=None, topic=None))]
+// The arguments are Python's keywords.
+#[allow(clippy::too_many_arguments)]
 fn open(
     py: Python<'_>,
     path: PathBuf,
@@ -259,6 +263,8 @@ fn open(
     let (source, options, warnings) = open_source(py, &path, &choices)?;
     Ok(Source {
         frames: source.frame_count(),
+        format: source.format().name(),
+        is_capture: source.is_capture(),
         inner: Mutex::new(source),
         options,
         path,
@@ -286,30 +292,50 @@ impl Calibration {
         }
     }
 
-    /// Maps the rows of an (N, 3) float64 or float32 array on every core, the GIL released;
-    /// the one copy is the output.
+    /// Maps the rows of an (N, 3) array on every core, the GIL released; a C-ordered float64
+    /// or float32 array is read in place (the one copy is the output).
     fn map<'py>(
         &self,
         py: Python<'py>,
         mapper: &Mapper,
         xyz: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        if let Ok(a) = xyz.extract::<PyReadonlyArray2<'py, f64>>() {
+        // C-ordered float64 or float32 rows are read in place; anything else (lists,
+        // integers, strided or unaligned views, Fortran order) is converted by numpy first.
+        let in_place = |a: &Bound<'py, PyAny>| -> PyResult<bool> {
+            a.getattr("flags")?.getattr("aligned")?.is_truthy()
+        };
+        if let Ok(a) = xyz.extract::<PyReadonlyArray2<'py, f64>>()
+            && a.is_c_contiguous()
+            && in_place(xyz)?
+        {
             return map_rows(py, mapper, &a);
         }
-        if let Ok(a) = xyz.extract::<PyReadonlyArray2<'py, f32>>() {
+        if let Ok(a) = xyz.extract::<PyReadonlyArray2<'py, f32>>()
+            && a.is_c_contiguous()
+            && in_place(xyz)?
+        {
             return map_rows(py, mapper, &a);
         }
-        // Lists, integers, other dtypes: as numpy would take them, in float64.
         let bad = || {
             TiepointError::new_err(
                 "xyz must be an (N, 3) array of numbers (LiDAR x, y, z in metres)",
             )
         };
-        let converted = py
+        let converted = match py
             .import("numpy")?
-            .call_method1("asarray", (xyz, "float64"))
-            .map_err(|_| bad())?;
+            .call_method1("ascontiguousarray", (xyz, "float64"))
+        {
+            Ok(c) => c,
+            // numpy's own refusal of the data; an interrupt or lack of memory stays itself.
+            Err(e)
+                if e.is_instance_of::<pyo3::exceptions::PyValueError>(py)
+                    || e.is_instance_of::<pyo3::exceptions::PyTypeError>(py) =>
+            {
+                return Err(bad());
+            }
+            Err(e) => return Err(e),
+        };
         let a = converted
             .extract::<PyReadonlyArray2<'py, f64>>()
             .map_err(|_| bad())?;
@@ -344,28 +370,18 @@ where
         .as_slice_mut()
         .map_err(|_| TiepointError::new_err("the output array is not contiguous"))?;
     let row = |p: [T; 3]| mapper.map([p[0].into(), p[1].into(), p[2].into()]);
-    // `as_slice` also takes a Fortran-ordered array (contiguous, columns first): rows only
-    // from a C-ordered one.
-    match xyz.as_slice().ok().filter(|_| xyz.is_c_contiguous()) {
-        Some(src) => py.detach(|| {
-            dst.par_chunks_mut(3 * MAP_BLOCK)
-                .zip(src.par_chunks(3 * MAP_BLOCK))
-                .for_each(|(d, s)| {
-                    for (d, s) in d.chunks_exact_mut(3).zip(s.chunks_exact(3)) {
-                        d.copy_from_slice(&row([s[0], s[1], s[2]]));
-                    }
-                });
-        }),
-        // A strided or Fortran-ordered view (a column slice, a transposed array): row by row.
-        None => {
-            let view = xyz.as_array();
-            py.detach(|| {
-                for (d, s) in dst.chunks_exact_mut(3).zip(view.rows()) {
+    let src = xyz
+        .as_slice()
+        .map_err(|_| TiepointError::new_err("xyz is not contiguous"))?;
+    py.detach(|| {
+        dst.par_chunks_mut(3 * MAP_BLOCK)
+            .zip(src.par_chunks(3 * MAP_BLOCK))
+            .for_each(|(d, s)| {
+                for (d, s) in d.chunks_exact_mut(3).zip(s.chunks_exact(3)) {
                     d.copy_from_slice(&row([s[0], s[1], s[2]]));
                 }
             });
-        }
-    }
+    });
     drop(rw);
     Ok(out)
 }
@@ -524,6 +540,7 @@ impl Calibration {
 /// Fits pairs (a CSV file's path, or its text) into a calibration (see `tiepoint.fit`).
 #[pyfunction]
 #[pyo3(signature = (*, path=None, text=None, model="rigid", origin=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, scale=false, lidar_frame="velodyne"))]
+// The arguments are Python's keywords.
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -557,6 +574,11 @@ fn fit(
             "give ground_orthometric or ground_ellipsoidal, not both",
         ));
     }
+    if origin.is_some() && (ground_orthometric.is_some() || ground_ellipsoidal.is_some()) {
+        return Err(TiepointError::new_err(
+            "give origin or a ground height, not both: the origin's height is the frame's",
+        ));
+    }
     let ground = match (ground_orthometric, ground_ellipsoidal) {
         (Some(h_m), _) => Some(GroundHeight::Orthometric {
             h_m,
@@ -582,9 +604,8 @@ fn fit(
             (p.display().to_string(), pairs, lines)
         }
         (None, Some(t)) => {
-            let pairs = read_pairs_csv_str(&t, "the pairs table").map_err(error)?;
-            // Line 1 is the header.
-            let lines = (2..pairs.len() as u64 + 2).collect();
+            let (pairs, lines) =
+                read_pairs_csv_str_with_lines(&t, "the pairs table").map_err(error)?;
             ("the pairs table".to_string(), pairs, lines)
         }
         _ => {
@@ -622,6 +643,7 @@ fn fit(
 /// `tiepoint.apply`); the points (or rows) written.
 #[pyfunction]
 #[pyo3(signature = (calibration, input, output, *, start=None, stop=None, crs="wgs84", progress=None, model=None, laser_table=None, port=None, ros=false, metadata=None, topic=None))]
+// The arguments are Python's keywords.
 #[allow(clippy::too_many_arguments)]
 fn apply(
     py: Python<'_>,
@@ -646,18 +668,28 @@ fn apply(
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
+    let choices = choices(model, laser_table, port, ros, metadata, topic)?;
     if in_ext == "csv" || in_ext == "txt" {
         if ext != "csv" {
             return Err(TiepointError::new_err(
                 "a CSV table maps to a CSV table: give an output ending in .csv",
             ));
         }
+        if start.is_some() || stop.is_some() || choices.any() {
+            return Err(TiepointError::new_err(format!(
+                "{} is a table: frames and capture options (model, laser_table, port, ros, \
+                 metadata, topic) are for captures",
+                input.display()
+            )));
+        }
         let t = py
             .detach(|| map_table(&input, &output, &mapper))
             .map_err(error)?;
+        if let Some(w) = t.skipped_sentence(&input) {
+            warn(py, &w)?;
+        }
         return Ok(t.rows);
     }
-    let choices = choices(model, laser_table, port, ros, metadata, topic)?;
     let (mut source, options, warnings) = open_source(py, &input, &choices)?;
     for w in &warnings {
         warn(py, &format!("{}: {w}", input.display()))?;

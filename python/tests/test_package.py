@@ -45,7 +45,7 @@ def test_frames_equal_tiepoint_extract(cli, tmp_path, capture):
     assert frame["ring"].dtype == np.uint16
     meta = source.frames()
     assert len(meta) == len(source)
-    assert meta[k]["points"] in (None, n) or meta[k]["points"] >= n
+    assert meta[k]["points"] == n
     assert source.frame(-1)["x"].shape == source.frame(len(source) - 1)["x"].shape
 
 
@@ -108,6 +108,11 @@ def test_to_geodetic_equals_tiepoint_apply_and_pyproj(cli, tmp_path, calibration
     np.testing.assert_allclose(cal.to_geodetic(p32), cal.to_geodetic(p32.astype(np.float64)), atol=0, rtol=0)
     fortran = np.asfortranarray(pts)
     np.testing.assert_array_equal(cal.to_geodetic(fortran), ours)
+    # A packed record's field: a stride of 25 bytes, unaligned; converted, not misread.
+    rec = np.zeros(len(pts), dtype=[("xyz", "<f8", 3), ("tag", "u1")])
+    rec["xyz"] = pts
+    np.testing.assert_array_equal(cal.to_geodetic(rec["xyz"]), ours)
+    np.testing.assert_array_equal(cal.to_geodetic(pts[::2]), ours[::2])
     np.testing.assert_array_equal(cal.to_geodetic(pts[:10].tolist()), ours[:10])
     assert cal.to_geodetic(np.empty((0, 3))).shape == (0, 3)
 
@@ -149,8 +154,15 @@ def test_bad_input_raises_with_the_clis_sentences(tmp_path, calibrations):
         tiepoint.open(SITE / "ne.pcap", model="VLP-99")
     with pytest.raises(tiepoint.TiepointError):
         tiepoint.Calibration.from_json("{}")
-    with pytest.raises(tiepoint.TiepointError):
+    with pytest.raises(tiepoint.TiepointError) as missing_calibration:
         tiepoint.Calibration.load(tmp_path / "missing.json")
+    # The cause is said once, not once by the error and again by its source.
+    said = str(missing_calibration.value)
+    assert said.count("No such file") == 1, said
+    with pytest.raises(tiepoint.TiepointError, match="origin or a ground height"):
+        tiepoint.fit(ROOT / "sample_data" / "ne_pairs.csv", origin=(39.5, -119.8, 1370), ground_orthometric=1400)
+    with pytest.raises(tiepoint.TiepointError, match="origin="):
+        tiepoint.fit(ROOT / "sample_data" / "ne_pairs.csv", origin=(39.5, -119.8, 1e7))
     cal = tiepoint.Calibration.load(calibrations["ne"])
     with pytest.raises(tiepoint.TiepointError, match=r"\(N, 3\)"):
         cal.to_geodetic(np.zeros((4, 2)))
@@ -162,7 +174,8 @@ def test_bad_input_raises_with_the_clis_sentences(tmp_path, calibrations):
     fields = text[rows[2]].split(",")
     fields[5] = "3950.1"  # a latitude without its decimal point
     text[rows[2]] = ",".join(fields)
-    with pytest.raises(tiepoint.TiepointError, match="line"):
+    # Comments count: the line is the text's own.
+    with pytest.raises(tiepoint.TiepointError, match=f"line {rows[2] + 1}:"):
         tiepoint.fit("\n".join(text) + "\n")
     with pytest.raises(tiepoint.TiepointError, match="model"):
         tiepoint.fit(ROOT / "sample_data" / "ne_pairs.csv", model="projective")
@@ -215,3 +228,9 @@ def test_track_tables_map_row_by_row(tmp_path, calibrations, cli):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         tiepoint.apply(cal, SITE / "ne.pcap", tmp_path / "w.csv", frames=range(0, 1))
+    # Rows that cannot be mapped are left out with the CLI's warning; capture options refused.
+    table.write_text("track,x,y,z\n1,10.5,2.0,-1.5\n2,nan,40.0,0.5\n")
+    with pytest.warns(UserWarning, match="line 3"):
+        assert tiepoint.apply(cal, table, tmp_path / "py2.csv") == 1
+    with pytest.raises(tiepoint.TiepointError, match="is a table"):
+        tiepoint.apply(cal, table, tmp_path / "py3.csv", frames=(0, 1))

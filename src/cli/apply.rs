@@ -85,16 +85,18 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
         if ext != "csv" {
             bail!("a CSV table maps to a CSV table: give -o OUT.csv");
         }
+        if args.input.choices().any() {
+            let _ = writeln!(
+                stderr(),
+                "warning: {}: it is a table, not a capture: the capture options were not used",
+                input.display()
+            );
+        }
         // A signal or a closed pipe stops the mapping, which removes its partial file.
         interrupt::stop_on_interrupt_or_closed_pipe();
         let t = map_table(input, &args.output, &mapper)?;
-        if let (true, Some(line)) = (t.skipped > 0, t.first_skipped_line) {
-            let _ = writeln!(
-                stderr(),
-                "warning: {}: {} rows (the first on line {line}) have an x, y or z that is not a finite number and were left out",
-                input.display(),
-                t.skipped
-            );
+        if let Some(w) = t.skipped_sentence(input) {
+            let _ = writeln!(stderr(), "warning: {w}");
         }
         let _ = writeln!(
             stderr(),

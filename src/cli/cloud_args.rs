@@ -10,7 +10,8 @@ use tiepoint_cloud::{CloudSource, OpenChoices, OpenOptions, open_path};
 #[derive(Args, Debug, Clone)]
 pub struct InputArgs {
     /// A capture (pcap, pcapng; a ROS 2 bag: its .db3, folder or metadata.yaml) or a cloud
-    /// (PCD, LAS, LAZ, PLY, CSV, XYZ).
+    /// (PCD, LAS, LAZ, PLY, CSV, XYZ); for `apply`, also a CSV table with x, y, z columns
+    /// (object tracks).
     pub file: PathBuf,
     /// Sensor model, when the capture cannot tell (VLP-16, VLP-32C, HDL-32E).
     #[arg(long, value_parser = parse_model)]

@@ -89,12 +89,6 @@ fn parse_origin_arg(s: &str) -> Result<tiepoint_core::geodesy::Geodetic, String>
 
 pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     let (pairs, lines) = read_pairs_csv_with_lines(&args.pairs)?;
-    if args.model != Model::Horizontal && (args.sensor_height.is_some() || args.scale) {
-        eprintln!(
-            "tiepoint: note: --sensor-height and --scale apply to the horizontal model only; the {} model takes its vertical and scale from the pairs",
-            args.model
-        );
-    }
     let ground = match (args.ground_orthometric, args.ground_ellipsoidal) {
         (Some(h_m), _) => Some(GroundHeight::Orthometric {
             h_m,
@@ -117,6 +111,12 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         lidar_frame: frame,
     };
     let mut options = table.options(|name| format!("--{name}"))?;
+    if args.model != Model::Horizontal && (args.sensor_height.is_some() || args.scale) {
+        eprintln!(
+            "tiepoint: note: --sensor-height and --scale apply to the horizontal model only; the {} model takes its vertical and scale from the pairs",
+            args.model
+        );
+    }
     if let Some(text) = &args.elevation {
         let sampler = super::open_elevation(text, args.elevation_encoding)?;
         let found =

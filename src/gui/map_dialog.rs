@@ -87,7 +87,7 @@ impl MapDialog {
                 });
                 ui.horizontal(|ui| {
                     ui.label("File:");
-                    for e in ["las", "laz", "csv"] {
+                    for e in ["las", "laz", "csv", "parquet"] {
                         ui.selectable_value(&mut self.ext, e, e);
                     }
                 });

@@ -44,6 +44,16 @@ pub enum ChoiceError {
 }
 
 impl OpenChoices {
+    /// Whether anything was chosen (a table, which is not a capture, takes nothing).
+    pub fn any(&self) -> bool {
+        self.model.is_some()
+            || self.calibration.is_some()
+            || self.port.is_some()
+            || self.ros
+            || self.metadata.is_some()
+            || self.topic.is_some()
+    }
+
     /// The calibration when it is a Hesai angle table (a `.csv`).
     fn hesai_table(&self) -> Option<&PathBuf> {
         self.calibration

@@ -24,11 +24,13 @@
 //!   sensor ([`quality::NEAR_ZONE_M`], [`quality::FAR_ZONE_M`]).
 //! - [`report`]: the calibration report (HTML and JSON).
 //! - [`io`]: atomic file writing.
+//! - [`errors`]: an error and its causes as one sentence.
 
 #![warn(missing_docs)]
 
 pub mod calibrate;
 pub mod calibration;
+pub mod errors;
 pub mod export;
 pub mod fit;
 pub mod geodesy;

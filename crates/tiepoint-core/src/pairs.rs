@@ -4,8 +4,8 @@
 mod csv_io;
 
 pub use csv_io::{
-    PairsCsvError, read_pairs_csv, read_pairs_csv_str, read_pairs_csv_with_lines, write_pairs_csv,
-    write_pairs_csv_to,
+    PairsCsvError, read_pairs_csv, read_pairs_csv_str, read_pairs_csv_str_with_lines,
+    read_pairs_csv_with_lines, write_pairs_csv, write_pairs_csv_to,
 };
 
 use nalgebra::Vector3;

@@ -358,3 +358,156 @@ where
     w.typed::<T>().write_batch(&values, Some(&levels), None)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use tiepoint_core::mapping::OutputCrs;
+
+    fn sample_doc() -> CalibrationDocument {
+        let pairs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/ne_pairs.csv");
+        let (pairs, lines) = tiepoint_core::pairs::read_pairs_csv_with_lines(&pairs).unwrap();
+        let fit = crate::table_fit::TableFit::new(tiepoint_core::fit::Model::Rigid);
+        let options = fit.options(|n| n.to_string()).unwrap();
+        crate::table_fit::fit_table(
+            "ne_pairs.csv",
+            &pairs,
+            &lines,
+            &options,
+            fit.lidar_frame,
+            &mut |_, _| std::ops::ControlFlow::Continue(()),
+        )
+        .unwrap()
+        .document
+    }
+
+    fn cloud(n: usize) -> PointCloud {
+        PointCloud {
+            positions: (0..n).map(|i| [i as f32 * 1e-4, 2.0, -1.5]).collect(),
+            ring: Some((0..n).map(|i| (i % 32) as u16).collect()),
+            ..Default::default()
+        }
+    }
+
+    fn geo(path: &Path) -> (SerializedFileReader<File>, serde_json::Value) {
+        let reader = SerializedFileReader::new(File::open(path).unwrap()).unwrap();
+        let kv = reader
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .unwrap();
+        let geo = kv.iter().find(|k| k.key == "geo").unwrap();
+        let geo = serde_json::from_str(geo.value.as_deref().unwrap()).unwrap();
+        (reader, geo)
+    }
+
+    #[test]
+    fn frames_start_row_groups_and_big_ones_are_split() {
+        let doc = sample_doc();
+        let mapper = Mapper::new(&doc, OutputCrs::Wgs84);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.parquet");
+        let mut w = GeoParquetWriter::create(&path, &mapper, &doc).unwrap();
+        let big = cloud(400_000);
+        for _ in 0..3 {
+            w.append(ParquetPart::encode(&big, 0..big.len(), &mapper, 0))
+                .unwrap();
+        }
+        let small = cloud(10);
+        w.append(ParquetPart::encode(&small, 0..10, &mapper, 1))
+            .unwrap();
+        assert_eq!(w.finish().unwrap(), 1_200_010);
+        let (reader, geo) = geo(&path);
+        let rows: Vec<i64> = reader
+            .metadata()
+            .row_groups()
+            .iter()
+            .map(|g| g.num_rows())
+            .collect();
+        assert_eq!(rows, [800_000, 400_000, 10]);
+        assert_eq!(geo["version"], "1.1.0");
+        // The box is the points' own: the first and last of the line of points span it.
+        let bbox: Vec<f64> = geo["columns"]["geometry"]["bbox"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let all: Vec<[f64; 3]> = (0..big.len())
+            .map(|i| mapper.map(big.position_f64(i)))
+            .collect();
+        for k in 0..3 {
+            let lo = all.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min);
+            let hi = all.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max);
+            assert_eq!([bbox[k], bbox[k + 3]], [lo, hi]);
+        }
+        assert_eq!(geo["columns"]["geometry"]["crs"]["id"]["code"], 4979);
+    }
+
+    #[test]
+    fn rows_hold_the_mapped_point_its_wkb_and_nulls_where_a_part_lacks_an_attribute() {
+        use parquet::record::Field;
+        let doc = sample_doc();
+        let mapper = Mapper::new(&doc, OutputCrs::Utm);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("mixed.parquet");
+        let mut w = GeoParquetWriter::create(&path, &mapper, &doc).unwrap();
+        let with_ring = cloud(3);
+        let mut without = cloud(2);
+        without.ring = None;
+        w.append(ParquetPart::encode(&with_ring, 0..3, &mapper, 4))
+            .unwrap();
+        w.append(ParquetPart::encode(&without, 0..2, &mapper, 4))
+            .unwrap();
+        w.finish().unwrap();
+        let reader = SerializedFileReader::new(File::open(&path).unwrap()).unwrap();
+        let rows: Vec<_> = reader
+            .get_row_iter(None)
+            .unwrap()
+            .map(|r| r.unwrap())
+            .collect();
+        assert_eq!(rows.len(), 5);
+        for (i, row) in rows.iter().enumerate() {
+            let cols: Vec<(&String, &Field)> = row.get_column_iter().collect();
+            let source = if i < 3 { &with_ring } else { &without };
+            let j = if i < 3 { i } else { i - 3 };
+            let m = mapper.map(source.position_f64(j));
+            assert_eq!(cols[0].0, "easting_m");
+            assert_eq!(cols[0].1, &Field::Double(m[0]));
+            assert_eq!(cols[2].1, &Field::Double(m[2]));
+            assert_eq!(cols[7].0, "ring");
+            if i < 3 {
+                assert_eq!(cols[7].1, &Field::UShort(j as u16));
+            } else {
+                assert_eq!(cols[7].1, &Field::Null);
+            }
+            assert_eq!(cols[6].1, &Field::Null, "no intensity in either part");
+            assert_eq!(cols[11].1, &Field::UInt(4));
+            let Field::Bytes(wkb) = cols[12].1 else {
+                panic!("geometry is {:?}", cols[12].1)
+            };
+            let wkb = wkb.data();
+            assert_eq!(wkb.len(), WKB_POINT_Z);
+            assert_eq!(&wkb[..5], &[1, 0xe9, 0x03, 0, 0]);
+            for k in 0..3 {
+                let v = f64::from_le_bytes(wkb[5 + 8 * k..13 + 8 * k].try_into().unwrap());
+                assert_eq!(v, m[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn an_empty_output_is_a_readable_file_without_a_bbox() {
+        let doc = sample_doc();
+        let mapper = Mapper::new(&doc, OutputCrs::Enu);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("empty.parquet");
+        let w = GeoParquetWriter::create(&path, &mapper, &doc).unwrap();
+        assert_eq!(w.finish().unwrap(), 0);
+        let (reader, geo) = geo(&path);
+        assert_eq!(reader.metadata().num_row_groups(), 0);
+        assert!(geo["columns"]["geometry"].get("bbox").is_none());
+        assert_eq!(geo["columns"]["geometry"]["crs"]["type"], "EngineeringCRS");
+    }
+}

@@ -630,6 +630,18 @@ pub struct TableMapped {
     pub first_skipped_line: Option<usize>,
 }
 
+impl TableMapped {
+    /// The warning about rows left out, naming the first; `None` when none was.
+    pub fn skipped_sentence(&self, input: &Path) -> Option<String> {
+        let line = self.first_skipped_line.filter(|_| self.skipped > 0)?;
+        Some(format!(
+            "{}: {} rows (the first on line {line}) have an x, y or z that is not a finite number and were left out",
+            input.display(),
+            self.skipped
+        ))
+    }
+}
+
 /// Tracks and other tables: every row keeps its columns and gains the mapped three; x, y, z
 /// (or VeloView's Points:0..2) are the LiDAR coordinates. Streams row by row. A row whose
 /// x, y or z is not finite (NaN, inf) or absurd is left out and counted: no non-finite

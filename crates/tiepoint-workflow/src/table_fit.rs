@@ -68,14 +68,11 @@ impl TableFit {
             );
         }
         if let Some(o) = &self.origin
-            && !(o.lat_deg.is_finite()
-                && o.lon_deg.is_finite()
-                && o.h_m.is_finite()
-                && o.lat_deg.abs() <= 90.0
-                && o.lon_deg.abs() <= 180.0)
+            && let Err(why) =
+                tiepoint_core::geodesy::check_lat_lon_h(o.lat_deg, o.lon_deg, Some(o.h_m))
         {
             bail!(
-                "{} {}, {}, {} is not a latitude (±90°), longitude (±180°) and height",
+                "{} {}, {}, {}: {why}",
                 spell("origin"),
                 o.lat_deg,
                 o.lon_deg,

@@ -99,6 +99,15 @@ pub fn read_pairs_csv_str(text: &str, origin: &str) -> Result<Vec<Pair>, PairsCs
     pairs_and_lines(text, origin).map(|(pairs, _)| pairs)
 }
 
+/// [`read_pairs_csv_str`], with each pair's line in the text (1-based; the header is line 1;
+/// comments and blank lines count).
+pub fn read_pairs_csv_str_with_lines(
+    text: &str,
+    origin: &str,
+) -> Result<(Vec<Pair>, Vec<u64>), PairsCsvError> {
+    pairs_and_lines(text, origin)
+}
+
 fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), PairsCsvError> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut reader = csv::ReaderBuilder::new()
