@@ -13,10 +13,11 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use parquet::basic::{Compression, LogicalType, Repetition, Type as Physical};
-use parquet::data_type::{ByteArray, ByteArrayType, DoubleType, FloatType, Int32Type};
+use parquet::column::writer::{ColumnCloseResult, ColumnWriter, get_column_writer};
+use parquet::data_type::ByteArray;
 use parquet::file::metadata::KeyValue;
-use parquet::file::properties::WriterProperties;
-use parquet::file::writer::SerializedFileWriter;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::file::writer::{SerializedFileWriter, SerializedPageWriter, TrackedWrite};
 use parquet::schema::types::{ColumnPath, Type};
 use tiepoint_cloud::PointCloud;
 use tiepoint_core::calibration::CalibrationDocument;
@@ -152,6 +153,11 @@ impl GeoParquetWriter {
         for name in ["ring", "return", "frame"] {
             props = props.set_column_dictionary_enabled(ColumnPath::from(name), true);
         }
+        // Min and max per row group let readers skip frames by place or time; per page they
+        // cost more than they save, and a WKB blob's byte order says nothing.
+        props = props
+            .set_statistics_enabled(EnabledStatistics::Chunk)
+            .set_column_statistics_enabled(ColumnPath::from("geometry"), EnabledStatistics::None);
         let note = serde_json::json!({
             "calibration": {
                 "model": doc.model.as_str(),
@@ -221,92 +227,52 @@ impl GeoParquetWriter {
         Ok(())
     }
 
-    /// Writes the row group held; the rows times their size on the disk, roughly.
+    /// Writes the row group held; the bytes written. Its columns are encoded and compressed
+    /// on every core, each into a buffer, then appended in order: Snappy alone would hold
+    /// one core as long as the mapping takes both.
     fn write_row_group(&mut self) -> anyhow::Result<usize> {
+        use rayon::prelude::*;
         if self.pending_rows == 0 {
             self.pending.clear();
             return Ok(0);
         }
         let mut parts = std::mem::take(&mut self.pending);
         let rows = std::mem::take(&mut self.pending_rows);
+        // Moved, not copied: each geometry is a slice of its part's buffer.
+        let wkb: Vec<bytes::Bytes> = parts
+            .iter_mut()
+            .map(|p| bytes::Bytes::from(std::mem::take(&mut p.wkb)))
+            .collect();
+        let schema = self.writer.schema_descr();
+        let props = self.writer.properties().clone();
+        let columns: Vec<_> = (0..schema.num_columns())
+            .map(|i| schema.column(i))
+            .collect();
+        let encoded: Vec<anyhow::Result<(bytes::Bytes, ColumnCloseResult)>> = columns
+            .into_par_iter()
+            .enumerate()
+            .map(|(i, descr)| {
+                let mut buf = TrackedWrite::new(Vec::new());
+                let mut w = get_column_writer(
+                    descr,
+                    props.clone(),
+                    Box::new(SerializedPageWriter::new(&mut buf)),
+                );
+                write_column(&mut w, i, &parts, &wkb)?;
+                let close = w.close()?;
+                Ok((bytes::Bytes::from(buf.into_inner()?), close))
+            })
+            .collect();
         let mut group = self.writer.next_row_group()?;
-        let mut column = 0;
-        while let Some(mut w) = group.next_column()? {
-            match column {
-                0..=5 => {
-                    let values: Vec<f64> = parts
-                        .iter()
-                        .flat_map(|p| {
-                            let (src, k) = if column < 3 {
-                                (&p.mapped, column)
-                            } else {
-                                (&p.lidar, column - 3)
-                            };
-                            src.iter().map(move |v| v[k])
-                        })
-                        .collect();
-                    w.typed::<DoubleType>().write_batch(&values, None, None)?;
-                }
-                6 => write_optional::<FloatType, _>(
-                    &mut w,
-                    &parts,
-                    |p| p.intensity.as_deref(),
-                    |v| *v,
-                )?,
-                7 => write_optional::<Int32Type, _>(
-                    &mut w,
-                    &parts,
-                    |p| p.ring.as_deref(),
-                    |v| i32::from(*v),
-                )?,
-                8 => write_optional::<FloatType, _>(
-                    &mut w,
-                    &parts,
-                    |p| p.azimuth_deg.as_deref(),
-                    |v| *v,
-                )?,
-                9 => write_optional::<DoubleType, _>(
-                    &mut w,
-                    &parts,
-                    |p| p.time_us.as_deref(),
-                    |v| *v,
-                )?,
-                10 => write_optional::<Int32Type, _>(
-                    &mut w,
-                    &parts,
-                    |p| p.return_code.as_deref(),
-                    |v| i32::from(*v),
-                )?,
-                11 => {
-                    let values: Vec<i32> = parts
-                        .iter()
-                        .flat_map(|p| {
-                            std::iter::repeat_n(i32::try_from(p.frame).unwrap_or(i32::MAX), p.len())
-                        })
-                        .collect();
-                    w.typed::<Int32Type>().write_batch(&values, None, None)?;
-                }
-                _ => {
-                    // One buffer per part; each value is a slice of it, not a copy.
-                    let values: Vec<ByteArray> = parts
-                        .iter_mut()
-                        .flat_map(|p| {
-                            let bytes = bytes::Bytes::from(std::mem::take(&mut p.wkb));
-                            (0..bytes.len() / WKB_POINT_Z).map(move |i| {
-                                ByteArray::from(bytes.slice(i * WKB_POINT_Z..(i + 1) * WKB_POINT_Z))
-                            })
-                        })
-                        .collect();
-                    w.typed::<ByteArrayType>()
-                        .write_batch(&values, None, None)?;
-                }
-            }
-            w.close()?;
-            column += 1;
+        let mut written = 0;
+        for column in encoded {
+            let (chunk, close) = column?;
+            written += chunk.len();
+            group.append_column(&chunk, close)?;
         }
         group.close()?;
         self.rows += rows as u64;
-        Ok(rows * 100)
+        Ok(written)
     }
 
     /// Writes what is held and the `geo` metadata, closes and syncs the file; the rows.
@@ -334,16 +300,85 @@ impl GeoParquetWriter {
     }
 }
 
-/// Writes an optional column: a part without the attribute gives nulls.
-fn write_optional<T, V>(
-    w: &mut parquet::file::writer::SerializedColumnWriter<'_>,
+/// Writes column `i` (in [`schema`]'s order) of `parts`; `wkb` holds each part's
+/// geometries.
+fn write_column(
+    w: &mut ColumnWriter<'_>,
+    i: usize,
+    parts: &[ParquetPart],
+    wkb: &[bytes::Bytes],
+) -> anyhow::Result<()> {
+    use ColumnWriter::{
+        ByteArrayColumnWriter, DoubleColumnWriter, FloatColumnWriter, Int32ColumnWriter,
+    };
+    let code = |v: &u8| i32::from(*v);
+    match (i, w) {
+        (0..=5, DoubleColumnWriter(t)) => {
+            let values: Vec<f64> = parts
+                .iter()
+                .flat_map(|p| {
+                    let (src, k) = if i < 3 {
+                        (&p.mapped, i)
+                    } else {
+                        (&p.lidar, i - 3)
+                    };
+                    src.iter().map(move |v| v[k])
+                })
+                .collect();
+            t.write_batch(&values, None, None)?;
+        }
+        (6, FloatColumnWriter(t)) => {
+            let (v, l) = optional(parts, |p| p.intensity.as_deref(), |v| *v);
+            t.write_batch(&v, Some(&l), None)?;
+        }
+        (7, Int32ColumnWriter(t)) => {
+            let (v, l) = optional(parts, |p| p.ring.as_deref(), |v| i32::from(*v));
+            t.write_batch(&v, Some(&l), None)?;
+        }
+        (8, FloatColumnWriter(t)) => {
+            let (v, l) = optional(parts, |p| p.azimuth_deg.as_deref(), |v| *v);
+            t.write_batch(&v, Some(&l), None)?;
+        }
+        (9, DoubleColumnWriter(t)) => {
+            let (v, l) = optional(parts, |p| p.time_us.as_deref(), |v| *v);
+            t.write_batch(&v, Some(&l), None)?;
+        }
+        (10, Int32ColumnWriter(t)) => {
+            let (v, l) = optional(parts, |p| p.return_code.as_deref(), code);
+            t.write_batch(&v, Some(&l), None)?;
+        }
+        (11, Int32ColumnWriter(t)) => {
+            let values: Vec<i32> = parts
+                .iter()
+                .flat_map(|p| {
+                    std::iter::repeat_n(i32::try_from(p.frame).unwrap_or(i32::MAX), p.len())
+                })
+                .collect();
+            t.write_batch(&values, None, None)?;
+        }
+        (12, ByteArrayColumnWriter(t)) => {
+            let values: Vec<ByteArray> = wkb
+                .iter()
+                .flat_map(|bytes| {
+                    (0..bytes.len() / WKB_POINT_Z).map(move |i| {
+                        ByteArray::from(bytes.slice(i * WKB_POINT_Z..(i + 1) * WKB_POINT_Z))
+                    })
+                })
+                .collect();
+            t.write_batch(&values, None, None)?;
+        }
+        (i, _) => anyhow::bail!("GeoParquet column {i} has another type than its values"),
+    }
+    Ok(())
+}
+
+/// An optional column's values and definition levels: a part without the attribute gives
+/// nulls.
+fn optional<V, T>(
     parts: &[ParquetPart],
     get: impl Fn(&ParquetPart) -> Option<&[V]>,
-    convert: impl Fn(&V) -> T::T,
-) -> anyhow::Result<()>
-where
-    T: parquet::data_type::DataType,
-{
+    convert: impl Fn(&V) -> T,
+) -> (Vec<T>, Vec<i16>) {
     let mut values = Vec::new();
     let mut levels = Vec::new();
     for p in parts {
@@ -355,8 +390,7 @@ where
             None => levels.extend(std::iter::repeat_n(0i16, p.len())),
         }
     }
-    w.typed::<T>().write_batch(&values, Some(&levels), None)?;
-    Ok(())
+    (values, levels)
 }
 
 #[cfg(test)]
