@@ -167,7 +167,7 @@ fn a_wrong_topic_or_a_damaged_bag_is_a_sentence() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("no readable metadata.yaml"), "{e}");
+    assert!(e.contains("no metadata.yaml, nor a bag folder"), "{e}");
     let meta = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
     std::fs::write(dir.path().join("metadata.yaml"), meta).unwrap();
     let e = open(dir.path(), &OpenOptions::default())
@@ -241,4 +241,50 @@ fn an_ouster_ros_bag_gives_the_pcaps_frame_with_the_metadata_it_carries() {
         e.contains("no lidar packets that fit its Ouster metadata"),
         "{e}"
     );
+}
+
+/// The layout bags are shared in (`../shared/data/hesai/xt32/<bag>/` beside a reference
+/// scan): the folder above a bag opens its one bag; a folder of several, or of none, is a
+/// sentence that says so.
+#[test]
+fn a_folder_holding_one_bag_opens_it_and_one_of_several_says_which() {
+    let dir = tempfile::tempdir().unwrap();
+    let outer = dir.path().join("xt32");
+    let bag = outer.join("1673400677802009732");
+    std::fs::create_dir_all(&bag).unwrap();
+    let fixture = fixtures().join("hesai/xt32");
+    for entry in std::fs::read_dir(&fixture).unwrap() {
+        let p = entry.unwrap().path();
+        let name = p.file_name().unwrap();
+        if p.extension().is_some_and(|e| e == "pcd") {
+            std::fs::copy(&p, outer.join(name)).unwrap();
+        } else {
+            std::fs::copy(&p, bag.join(name)).unwrap();
+        }
+    }
+    let direct = open(&fixture, &OpenOptions::default()).unwrap();
+    let source = open(&outer, &OpenOptions::default()).unwrap();
+    assert_eq!(source.frame_count(), direct.frame_count());
+    assert_eq!(source.path(), bag.as_path());
+    let several = open(&fixtures().join("hesai"), &OpenOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        several.contains("ROS 2 bags (")
+            && several.contains("xt32")
+            && several.contains("open one"),
+        "{several}"
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let none = open(&empty, &OpenOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        none.contains("no metadata.yaml, nor a bag folder"),
+        "{none}"
+    );
+    assert_eq!(none.matches("empty").count(), 1, "{none}");
 }

@@ -85,6 +85,9 @@ pub enum OpenErrorKind {
     /// A ROS 2 bag could not be read.
     #[error("{0}")]
     Bag(#[from] BagError),
+    /// A folder that is not one ROS 2 bag (none, or several in it).
+    #[error("{0}")]
+    NotOneBag(String),
 }
 
 /// An error opening or reading a file, naming it.
@@ -739,7 +742,7 @@ pub fn open_path(
         kind,
     };
     if path.is_dir() {
-        return open_bag(path, options, progress);
+        return open_bag(&bag_folder(path)?, options, progress);
     }
     let mut file = File::open(path).map_err(|e| fail(e.into()))?;
     let mut head = vec![0u8; 512];
@@ -815,6 +818,41 @@ pub fn open_path(
 
 /// Opens a ROS 2 bag: a packet topic as a capture (its packets spooled to a pcap and
 /// indexed as one), a point-cloud topic as frames.
+/// The bag a folder names: itself when it has a `metadata.yaml`, else its one subfolder
+/// that has (a bag kept in a folder of its own with, say, a reference scan beside it).
+fn bag_folder(path: &Path) -> Result<PathBuf, OpenError> {
+    if path.join("metadata.yaml").exists() {
+        return Ok(path.to_path_buf());
+    }
+    let mut bags: Vec<PathBuf> = std::fs::read_dir(path)
+        .map_err(|e| OpenError {
+            path: path.to_path_buf(),
+            kind: e.into(),
+        })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("metadata.yaml").is_file())
+        .collect();
+    bags.sort();
+    let names: Vec<String> = bags
+        .iter()
+        .filter_map(|b| b.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let why = match bags.len() {
+        1 => return Ok(bags.remove(0)),
+        0 => "a folder opens as a ROS 2 bag, and this one has no metadata.yaml, nor a bag \
+              folder in it"
+            .to_string(),
+        n => format!(
+            "the folder holds {n} ROS 2 bags ({}): open one of them",
+            names.join(", ")
+        ),
+    };
+    Err(OpenError {
+        path: path.to_path_buf(),
+        kind: OpenErrorKind::NotOneBag(why),
+    })
+}
+
 fn open_bag(
     path: &Path,
     options: &OpenOptions,
