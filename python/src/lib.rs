@@ -594,6 +594,7 @@ fn fit(
         ground,
         horizontal_scale: scale,
         lidar_frame,
+        level: None,
     };
     let options = table
         .options(|name| format!("{}=", name.replace('-', "_")))

@@ -53,8 +53,13 @@ pub struct ApplyArgs {
     pub crs: CrsArg,
 }
 
-fn parse_range(s: &str, frames: usize) -> anyhow::Result<std::ops::Range<usize>> {
-    let bad = || anyhow::anyhow!("--frames `{s}`: write A..B (B excluded), A.. or ..B");
+/// A frame range typed as `A..B` (B excluded), `A..` or `..B` for the option `flag`.
+pub(super) fn parse_range(
+    flag: &str,
+    s: &str,
+    frames: usize,
+) -> anyhow::Result<std::ops::Range<usize>> {
+    let bad = || anyhow::anyhow!("{flag} `{s}`: write A..B (B excluded), A.. or ..B");
     let (a, b) = s.split_once("..").ok_or_else(bad)?;
     let a: usize = if a.is_empty() {
         0
@@ -67,7 +72,7 @@ fn parse_range(s: &str, frames: usize) -> anyhow::Result<std::ops::Range<usize>>
         b.trim().parse().map_err(|_| bad())?
     };
     if a >= b || b > frames {
-        bail!("--frames {a}..{b}: the input has frames 0..{frames}");
+        bail!("{flag} {a}..{b}: the input has frames 0..{frames}");
     }
     Ok(a..b)
 }
@@ -108,7 +113,7 @@ pub fn run(args: &ApplyArgs) -> anyhow::Result<()> {
     }
     let (mut source, options) = args.input.open()?;
     let range = match &args.frames {
-        Some(r) => parse_range(r, source.frame_count())?,
+        Some(r) => parse_range("--frames", r, source.frame_count())?,
         None => 0..source.frame_count(),
     };
     let many = range.len() > 1;

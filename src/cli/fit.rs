@@ -57,6 +57,15 @@ pub struct FitArgs {
     /// Horizontal model: also fit a scale.
     #[arg(long)]
     pub scale: bool,
+    /// Horizontal model: level the sensor from the ground in this capture or cloud (roll
+    /// and pitch from a robust ground plane; yaw and position still from the pairs) instead
+    /// of taking it as level. The document records the level.
+    #[arg(long, value_name = "CAPTURE_OR_CLOUD")]
+    pub level_from: Option<PathBuf>,
+    /// Frames of --level-from to take the ground from, e.g. 0..50 (ten are read, spread
+    /// over them); default all.
+    #[arg(long, value_name = "A..B", requires = "level_from")]
+    pub level_frames: Option<String>,
     /// Write the calibration document (JSON) here.
     #[arg(short = 'o', long = "output", value_name = "CALIB.json")]
     pub output: Option<PathBuf>,
@@ -109,6 +118,10 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         ground,
         horizontal_scale: args.scale,
         lidar_frame: frame,
+        level: match &args.level_from {
+            Some(path) => Some(level_from_file(path, args.level_frames.as_deref())?),
+            None => None,
+        },
     };
     let mut options = table.options(|name| format!("--{name}"))?;
     if args.model != Model::Horizontal && (args.sensor_height.is_some() || args.scale) {
@@ -157,6 +170,13 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
     }
     if args.json {
         print!("{}", document.to_json());
+        if let Some(level) = &calibration.level {
+            eprintln!(
+                "tiepoint: levelled from {}: {}",
+                level.from,
+                level.sentence()
+            );
+        }
         // The JSON carries the sentence in `warnings`; heights resting on nothing are also
         // said where a person running a pipeline sees them.
         if calibration.vertical.source == VerticalSource::Unknown {
@@ -169,6 +189,31 @@ pub fn run(args: &FitArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// The sensor's level from the ground in `path` (a capture's frames `frames`, or a cloud),
+/// said on stderr.
+pub(super) fn level_from_file(
+    path: &std::path::Path,
+    frames: Option<&str>,
+) -> anyhow::Result<tiepoint_core::level::Level> {
+    let options = tiepoint_cloud::OpenOptions::default();
+    let mut source = super::cloud_args::open_with_progress(path, &options)?;
+    let range = match frames {
+        Some(r) => super::apply::parse_range("--level-frames", r, source.frame_count())?,
+        None => 0..source.frame_count(),
+    };
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let level = tiepoint_workflow::levelling::level_from_source(
+        &mut source,
+        range,
+        &options.decode,
+        &name,
+    )?;
+    Ok(level)
 }
 
 /// A calibration's failure as the command says it: a pair the fit singles out is named
@@ -233,9 +278,22 @@ pub fn report(cal: &Calibration, pairs: &[Pair], args: &FitArgs) -> String {
     );
     let _ = writeln!(
         out,
-        "ENU frame origin: lat {:.8}°, lon {:.8}°, h {:.3} m\n",
+        "ENU frame origin: lat {:.8}°, lon {:.8}°, h {:.3} m",
         o.lat_deg, o.lon_deg, o.h_m
     );
+    match &cal.level {
+        Some(level) => {
+            let _ = writeln!(out, "levelled from {}: {}", level.from, level.sentence());
+        }
+        None if cal.model == Model::Horizontal => {
+            let _ = writeln!(
+                out,
+                "the sensor is taken as level (--level-from CAPTURE levels it from its ground)"
+            );
+        }
+        None => {}
+    }
+    out.push('\n');
 
     let id_w = pairs
         .iter()

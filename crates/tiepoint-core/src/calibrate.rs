@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::fit::{self, FitError, Model, Observation, SolveOptions, Transform};
 use crate::geodesy::GeoidModel;
 use crate::geodesy::{Geodetic, LocalFrame};
+use crate::level::Level;
 use crate::pairs::{Pair, Role, Source};
 use crate::pose::SensorPose;
 
@@ -40,6 +41,9 @@ pub struct CalibrateOptions {
     /// instead of refusing the fit (the app, where unticking one height must not remove the
     /// fit); off, such pairs are an error ([`CalibrateError::MissingHeights`]).
     pub heightless_as_check: bool,
+    /// Horizontal model: the sensor's level found from its ground ([`crate::level`]); None
+    /// takes the sensor as level. The other models fit their own tilt and ignore it.
+    pub level: Option<Level>,
 }
 
 impl CalibrateOptions {
@@ -52,6 +56,7 @@ impl CalibrateOptions {
             ground: None,
             horizontal_scale: false,
             heightless_as_check: false,
+            level: None,
         }
     }
 }
@@ -294,6 +299,9 @@ pub struct Calibration {
     pub warnings: Vec<FitWarning>,
     /// Where the heights come from.
     pub vertical: Vertical,
+    /// The level the horizontal model was given (roll and pitch from the ground); None when
+    /// the sensor was taken as level or the model fits its own tilt.
+    pub level: Option<Level>,
 }
 
 impl Calibration {
@@ -614,6 +622,11 @@ fn solve_pairs(pairs: &[Pair], options: &CalibrateOptions) -> Result<Solved, Cal
     let solve_options = SolveOptions {
         horizontal_scale: options.horizontal_scale,
         sensor_up_m: options.sensor_height_m,
+        level: options
+            .level
+            .as_ref()
+            .filter(|_| model == Model::Horizontal)
+            .map(|l| l.rotation()),
     };
     let transform = fit::solve(model, &fit_obs, &solve_options);
     Ok(Solved {
@@ -645,6 +658,7 @@ fn bare_calibration(model: Model, frame: LocalFrame, transform: Transform) -> Ca
         pairs: Vec::new(),
         warnings: Vec::new(),
         vertical: Vertical::from_pairs(),
+        level: None,
     }
 }
 
@@ -787,6 +801,7 @@ fn run(
         pairs: results,
         warnings,
         vertical,
+        level: options.level.clone().filter(|_| model == Model::Horizontal),
     })
 }
 

@@ -98,6 +98,10 @@ pub struct CalibrationDocument {
     /// the site's height.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vertical: Option<VerticalRecord>,
+    /// The horizontal model's levelling: the roll and pitch found from the sensor's ground,
+    /// applied before the yaw (absent when the sensor was taken as level).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levelling: Option<crate::level::Level>,
 }
 
 /// The document's `vertical`: where its heights come from, and the vertical datum of any
@@ -387,6 +391,7 @@ impl CalibrationDocument {
             refinement: None,
             fit_origin: None,
             vertical: Some(VerticalRecord::of(&calibration.vertical)),
+            levelling: calibration.level.clone(),
         }
     }
 

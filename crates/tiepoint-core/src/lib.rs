@@ -19,6 +19,7 @@
 //! - [`export`]: the document for PDAL, CloudCompare, ROS 2, URDF, Autoware, GIS, V2X.
 //! - [`mapping`]: LiDAR points to WGS 84, ENU or UTM.
 //! - [`icp`]: point-to-plane ICP between two sensors' clouds.
+//! - [`level`]: the sensor's roll and pitch from the ground it sees.
 //! - [`pose`]: the sensor's position and attitude read off a fit.
 //! - [`quality`]: check-point statistics, the sensitivity study and the zones around the
 //!   sensor ([`quality::NEAR_ZONE_M`], [`quality::FAR_ZONE_M`]).
@@ -36,6 +37,7 @@ pub mod fit;
 pub mod geodesy;
 pub mod icp;
 pub mod io;
+pub mod level;
 pub mod mapping;
 pub mod pairs;
 pub mod pose;

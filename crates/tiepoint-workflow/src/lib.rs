@@ -16,6 +16,7 @@ pub mod exports;
 pub mod fitting;
 pub mod geoparquet;
 pub mod jobs;
+pub mod levelling;
 pub mod map_files;
 pub mod pairing;
 pub mod project;

@@ -28,6 +28,8 @@ pub struct TableFit {
     pub horizontal_scale: bool,
     /// The convention of the pairs' LiDAR coordinates.
     pub lidar_frame: LidarFrame,
+    /// Horizontal model: the sensor's level from its ground (`--level-from`).
+    pub level: Option<tiepoint_core::level::Level>,
 }
 
 impl TableFit {
@@ -40,6 +42,7 @@ impl TableFit {
             ground: None,
             horizontal_scale: false,
             lidar_frame: LidarFrame::Velodyne,
+            level: None,
         }
     }
 
@@ -79,6 +82,13 @@ impl TableFit {
                 o.h_m
             );
         }
+        if self.level.is_some() && self.model != Model::Horizontal {
+            bail!(
+                "{} levels the horizontal model only; the {} model fits the sensor's tilt itself from the pairs' heights",
+                spell("level-from"),
+                self.model
+            );
+        }
         Ok(CalibrateOptions {
             model: self.model,
             origin: self.origin,
@@ -87,6 +97,7 @@ impl TableFit {
             horizontal_scale: self.horizontal_scale,
             // A pipeline must not demote fit pairs silently: missing heights stay an error.
             heightless_as_check: false,
+            level: self.level.clone(),
         })
     }
 }

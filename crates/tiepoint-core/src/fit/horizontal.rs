@@ -1,11 +1,21 @@
-//! The horizontal model for basemap pairs: E, N = s·R(yaw)·(x, y) + t; U = z + t_U. The
-//! sensor is taken as level (its tilt comes from elsewhere, e.g. a ground-plane fit).
+//! The horizontal model for basemap pairs: E, N = s·R(yaw)·(x', y') + t; U = z' + t_U, where
+//! (x', y', z') = L·(x, y, z) is the point levelled by the sensor's roll and pitch found from
+//! its ground ([`crate::level`]), or the point itself when the sensor is taken as level.
 
 use nalgebra::{Matrix3, Vector3};
 
 use super::{FitError, Observation, SolveOptions, Transform, check_spread, principal_spreads};
 
 pub(super) fn solve(obs: &[Observation], options: &SolveOptions) -> Result<Transform, FitError> {
+    let level = options.level.unwrap_or_else(Matrix3::identity);
+    let levelled: Vec<Observation> = obs
+        .iter()
+        .map(|o| Observation {
+            point_in_lidar: level * o.point_in_lidar,
+            ..*o
+        })
+        .collect();
+    let obs = &levelled[..];
     let flat: Vec<Observation> = obs
         .iter()
         .map(|o| Observation {
@@ -70,7 +80,7 @@ pub(super) fn solve(obs: &[Observation], options: &SolveOptions) -> Result<Trans
         0.0,          0.0,         1.0,
     );
     Ok(Transform {
-        enu_from_lidar: Transform::from_parts(linear, Vector3::new(te, tn, tu)),
+        enu_from_lidar: Transform::from_parts(linear * level, Vector3::new(te, tn, tu)),
         scale,
         condition_number: condition,
     })

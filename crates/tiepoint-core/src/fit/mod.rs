@@ -137,6 +137,9 @@ pub struct SolveOptions {
     pub horizontal_scale: bool,
     /// Horizontal model with no heights: the sensor's height above the frame origin, metres.
     pub sensor_up_m: Option<f64>,
+    /// Horizontal model: the rotation that levels the sensor (from its ground,
+    /// [`crate::level`]), applied before yaw; None takes the sensor as level.
+    pub level: Option<Matrix3<f64>>,
 }
 
 /// A solved transform.
