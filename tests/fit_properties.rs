@@ -103,7 +103,7 @@ proptest! {
             .iter()
             .map(|p| Observation { has_height: false, ..obs(*p, apply(&scaled, p)) })
             .collect();
-        let options = SolveOptions { horizontal_scale: true, sensor_up_m: Some(tz) };
+        let options = SolveOptions { horizontal_scale: true, sensor_up_m: Some(tz), level: None };
         let fitted = fit::solve(Model::Horizontal, &o, &options).unwrap();
         prop_assert!(max_disagreement_m(&fitted.enu_from_lidar, &scaled) < 1e-9);
         prop_assert!((fitted.scale - scale).abs() < 1e-12);
@@ -228,6 +228,7 @@ fn pair(id: &str, lidar: Vector3<f64>, at: Geodetic, h: Option<f64>) -> Pair {
         sigma_v_m: None,
         enabled: true,
         role: Role::Fit,
+        confidence: None,
     }
 }
 

@@ -436,6 +436,7 @@ impl App {
                 sigma_v_m: p.sigma_v_m,
                 enabled: true,
                 role: Role::Fit,
+                confidence: None,
             };
             self.edit(&format!("record {id}"), |d| d.survey.push(point));
             let recorded = format!(

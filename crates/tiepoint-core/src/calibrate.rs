@@ -548,7 +548,7 @@ pub type ProgressFn<'a> = &'a mut dyn FnMut(usize, usize) -> ControlFlow<()>;
 /// pairs have one: survey GNSS (Trimble R2 class, with the click), a basemap click, other.
 fn default_sigma(source: Source) -> (f64, f64) {
     match source {
-        Source::Gnss => (0.02, 0.03),
+        Source::Gnss | Source::Auto => (0.02, 0.03),
         Source::Map => (0.5, 1.0),
         Source::Manual => (0.05, 0.05),
     }

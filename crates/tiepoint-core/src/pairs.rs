@@ -23,6 +23,9 @@ pub enum Source {
     Map,
     /// Typed in or taken from another tool.
     Manual,
+    /// A surveyed point whose LiDAR half `tiepoint autopair` found (not clicked): the
+    /// reference is the survey's, with its σ; [`Pair::confidence`] says how sure the find is.
+    Auto,
 }
 
 impl Source {
@@ -32,6 +35,7 @@ impl Source {
             Source::Gnss => "gnss",
             Source::Map => "map",
             Source::Manual => "manual",
+            Source::Auto => "auto",
         }
     }
 
@@ -41,6 +45,7 @@ impl Source {
             "gnss" | "gps" | "rtk" => Some(Source::Gnss),
             "map" | "basemap" => Some(Source::Map),
             "manual" | "" => Some(Source::Manual),
+            "auto" => Some(Source::Auto),
             _ => None,
         }
     }
@@ -106,6 +111,10 @@ pub struct Pair {
     pub enabled: bool,
     /// Fit or check pair.
     pub role: Role,
+    /// How sure the automatic find of the LiDAR half is, 0–1 (`tiepoint autopair`); None
+    /// for a pair picked by hand.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<f64>,
 }
 
 impl Pair {
@@ -125,6 +134,7 @@ impl Pair {
             sigma_v_m: None,
             enabled: true,
             role: Role::Fit,
+            confidence: None,
         }
     }
 

@@ -412,6 +412,7 @@ impl Session {
             } else {
                 Role::Fit
             },
+            confidence: None,
         };
         self.add_pair(&format!("add {id}"), pair);
         self.pairing.clear();
@@ -432,8 +433,13 @@ impl Session {
         let id = self.pairs().get(i)?.id.clone();
         let active = self.active;
         self.edit(&format!("re-pick {id}"), |p| {
+            // A found pair picked by hand is a clicked one: the survey's source again.
+            let surveyed = p.survey.iter().find(|s| s.id == id).map(|s| s.source);
             if let Some(q) = p.sensors.get_mut(active).and_then(|s| s.pairs.get_mut(i)) {
                 q.point_in_lidar = Some(at);
+                if q.confidence.take().is_some() && q.source == Source::Auto {
+                    q.source = surveyed.unwrap_or(Source::Gnss);
+                }
             }
         });
         self.pairing.take_cloud();

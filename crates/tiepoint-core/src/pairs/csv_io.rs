@@ -1,5 +1,5 @@
 //! PAIRS.csv: header `id,label,x,y,z,lat,lon,h,source,enabled`, optional
-//! `sigma_h,sigma_v,role,height_ref`; columns in any order, `#` starts a comment line. `x,y,z`
+//! `sigma_h,sigma_v,role,height_ref,confidence` (`confidence`: 0–1, pairs `autopair` found); columns in any order, `#` starts a comment line. `x,y,z`
 //! empty: a surveyed point whose LiDAR half is not picked yet (it is listed, not fitted).
 //! `height_ref` says what `h` is above: `ellipsoidal` (WGS 84, the default) or `egm96` (above
 //! sea level, as many surveys deliver it); egm96 heights are read as ellipsoidal ones through
@@ -263,7 +263,7 @@ fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), Pa
             line_err(
                 line,
                 format!(
-                    "column `source` must be gnss, map or manual, found `{}`",
+                    "column `source` must be gnss, map, manual or auto, found `{}`",
                     field("source")
                 ),
             )
@@ -301,6 +301,15 @@ fn pairs_and_lines(text: &str, origin: &str) -> Result<(Vec<Pair>, Vec<u64>), Pa
             sigma_v_m: sigma("sigma_v")?,
             enabled,
             role,
+            confidence: match optional_number("confidence")? {
+                Some(c) if !(0.0..=1.0).contains(&c) => {
+                    return Err(line_err(
+                        line,
+                        format!("column `confidence` is between 0 and 1, found {c}"),
+                    ));
+                }
+                c => c,
+            },
         });
         lines.push(line);
     }
@@ -343,14 +352,16 @@ pub fn write_pairs_csv(path: &Path, pairs: &[Pair]) -> Result<(), PairsCsvError>
 pub fn write_pairs_csv_to(out: &mut impl Write, pairs: &[Pair]) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(out);
     let opt = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
-    w.write_record(
-        REQUIRED
-            .iter()
-            .copied()
-            .chain(["sigma_h", "sigma_v", "role"]),
-    )?;
+    // Only a file with found pairs carries their confidence.
+    let found = pairs.iter().any(|p| p.confidence.is_some());
+    let mut header: Vec<&str> = REQUIRED.to_vec();
+    header.extend(["sigma_h", "sigma_v", "role"]);
+    if found {
+        header.push("confidence");
+    }
+    w.write_record(&header)?;
     for p in pairs {
-        w.write_record([
+        let mut row = vec![
             p.id.clone(),
             p.label.clone(),
             opt(p.point_in_lidar.map(|l| l[0])),
@@ -364,7 +375,11 @@ pub fn write_pairs_csv_to(out: &mut impl Write, pairs: &[Pair]) -> std::io::Resu
             opt(p.sigma_h_m),
             opt(p.sigma_v_m),
             p.role.as_str().to_string(),
-        ])?;
+        ];
+        if found {
+            row.push(p.confidence.map(|c| format!("{c:.3}")).unwrap_or_default());
+        }
+        w.write_record(&row)?;
     }
     w.flush()
 }
