@@ -17,6 +17,7 @@
 
 #![warn(missing_docs)]
 
+pub mod autopair;
 pub mod camera;
 pub mod colour;
 pub mod gpu;
