@@ -86,7 +86,7 @@ pub enum LidarFrameArg {
     Cloud,
 }
 
-fn parse_model(s: &str) -> Result<Model, String> {
+pub(super) fn parse_model(s: &str) -> Result<Model, String> {
     Model::parse(s).ok_or_else(|| {
         format!("unknown model `{s}`; choose rigid, similarity, affine or horizontal")
     })

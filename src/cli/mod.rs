@@ -3,6 +3,7 @@
 //! with the app.
 
 mod analyze;
+mod autopair;
 mod apply;
 mod cloud_args;
 mod export;
@@ -40,6 +41,8 @@ pub struct Args {
 pub enum Command {
     /// Fit the LiDAR → Earth transform to reference pairs and report residuals and pose.
     Fit(fit::FitArgs),
+    /// Find the survey's features in a capture from a few pairs, with a confidence for each.
+    Autopair(autopair::AutopairArgs),
     /// Describe a capture or point cloud: format, sensor, return mode, frames, times, GPS.
     Info(info::InfoArgs),
     /// Write one frame of a capture (or a cloud) as CSV, PCD, PLY or LAS.
@@ -68,6 +71,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Fit(args) => fit::run(&args),
         Command::Info(args) => info::run(&args),
+        Command::Autopair(args) => autopair::run(&args),
         Command::Extract(args) => extract::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Sync(args) => sync::run(&args),

@@ -56,6 +56,12 @@ pub enum Command {
     ShowSurveyPoint(String),
     /// *Add pair from the two clicks*.
     PairFromClicks,
+    /// *Find pairs*: search the cloud for the surveyed points not yet paired.
+    FindPairs,
+    /// Accept these found pairs (by surveyed id).
+    AcceptFound(Vec<String>),
+    /// Reject the pair found for this surveyed id.
+    RejectFound(String),
     /// Esc: drop the pending clicks and close the dialogs.
     Cancel,
     OpenExport,
@@ -151,6 +157,9 @@ impl App {
                 self.status = Some(Ok(self.session.pair_survey_point(&id)));
             }
             Command::ShowSurveyPoint(id) => self.show_survey_point(&id),
+            Command::FindPairs => self.find_pairs(ctx, true),
+            Command::AcceptFound(ids) => self.accept_found(&ids),
+            Command::RejectFound(id) => self.reject_found(id),
             Command::PairFromClicks => {
                 if let Some(m) = self.session.pair_from_clicks() {
                     self.status = Some(Ok(m));

@@ -20,6 +20,7 @@ mod commands;
 mod export_dialog;
 mod file_chooser;
 mod files;
+mod found_pairs;
 mod frames;
 mod help;
 mod live_panel;
@@ -266,6 +267,8 @@ pub struct App {
     side_tab: side_panel::SideTab,
     /// The survey list's filter and order.
     survey_list: panels::survey_list::SurveyListState,
+    /// *Find pairs*: the search on a worker and its proposals.
+    found: found_pairs::FoundPairs,
     /// What can still be paired per zone, for the guidance; by (fit, points, project) version.
     zone_supply: Option<((u64, u64, u64), tiepoint_core::quality::ZoneSupply)>,
 }
@@ -310,6 +313,7 @@ impl App {
             commands: Vec::new(),
             report: None,
             ground_job: None,
+            found: Default::default(),
             pair_height_job: None,
             side_tab: side_panel::SideTab::default(),
             survey_list: Default::default(),
@@ -377,6 +381,7 @@ impl App {
     fn show_project(&mut self, ctx: &egui::Context) {
         // A ground being read belongs to the project that asked for it.
         self.ground_job = None;
+        self.found = Default::default();
         self.pair_height_job = None;
         let v = self.project().view.clone();
         self.frame = v.frame;
@@ -540,6 +545,7 @@ impl eframe::App for App {
         self.poll_session(&ctx);
         self.poll_report();
         self.poll_ground();
+        self.poll_found_pairs(&ctx);
         self.poll_pair_height();
         if let Some(layer) = self.map_view.elevation_chosen.take() {
             self.commands.push(Command::SetElevation(layer));

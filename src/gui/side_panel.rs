@@ -107,6 +107,8 @@ impl App {
                     });
             }
             SideTab::Survey => {
+                self.found_pairs_ui(ui);
+                let session = &self.session;
                 panels::survey_list::survey_ui(ui, session, &mut self.survey_list, &mut out);
             }
             SideTab::Guidance => {

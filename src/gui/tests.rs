@@ -1262,3 +1262,98 @@ mod newcomer;
 /// Memory over a long session (issue 24, item 10): caches within their budgets.
 #[path = "memory_tests.rs"]
 mod memory;
+
+/// Issue 22 through the window: NE with its five starter pairs only, *Find pairs*, *Accept
+/// all* at the default confidence, the rounds that follow; the survey's features are paired
+/// (at most one wrong by the truth), the pairs say they were found, and one undo takes a
+/// round back.
+#[test]
+fn find_pairs_from_five_starters_pairs_the_survey() {
+    let (dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    let starters =
+        tiepoint_core::pairs::read_pairs_csv(&dir.path().join("ne_starter_pairs.csv")).unwrap();
+    h.state_mut()
+        .session
+        .edit("starters", move |p| p.sensors[0].pairs = starters);
+    wait(&mut h, "the starter fit", |app| {
+        app.session.fit().is_ok() && app.loader.as_ref().is_some_and(|l| l.current.is_some())
+    });
+    open_tab(&mut h, "Survey");
+    click_label(&mut h, "find pairs");
+    wait(&mut h, "the first round", |app| {
+        !app.found.busy() && app.found.round.is_some()
+    });
+    let mut rounds = 0;
+    while h
+        .state()
+        .found
+        .round
+        .as_ref()
+        .is_some_and(|r| r.proposals.iter().any(|p| p.confidence >= DEFAULT_CONFIDENCE))
+        && rounds < 6
+    {
+        click_label(&mut h, "accept all found pairs");
+        wait(&mut h, "the next round", |app| {
+            !app.found.busy() && app.found.round.is_some()
+        });
+        rounds += 1;
+    }
+    let truth = truth(dir.path());
+    let ne = &truth["sensors"][0];
+    let m: Vec<Vec<f64>> = serde_json::from_value(ne["enu_from_lidar"].clone()).unwrap();
+    let lidar_from_enu = nalgebra::Matrix4::from_fn(|r, c| m[r][c]).try_inverse().unwrap();
+    let pairs = h.state().pairs().to_vec();
+    let found: Vec<_> = pairs
+        .iter()
+        .filter(|p| p.source == tiepoint_core::pairs::Source::Auto)
+        .collect();
+    let wrong: Vec<&str> = found
+        .iter()
+        .filter(|p| {
+            let f = truth["features"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|f| f["id"] == p.id.as_str())
+                .unwrap();
+            let e: Vec<f64> = serde_json::from_value(f["enu_m"].clone()).unwrap();
+            let t = lidar_from_enu.transform_point(&nalgebra::Point3::new(e[0], e[1], e[2]));
+            (nalgebra::Vector3::from(p.point_in_lidar.unwrap()) - t.coords).norm() > 0.2
+        })
+        .map(|p| p.id.as_str())
+        .collect();
+    assert!(
+        found.len() >= 30 && found.iter().all(|p| p.confidence.is_some()),
+        "{} found in {rounds} rounds",
+        found.len()
+    );
+    assert!(wrong.len() <= 1, "wrong: {wrong:?}");
+    // The fit of them all puts NE where it stands.
+    let cal = h.state().session.fit().clone().unwrap();
+    let frame = tiepoint_core::geodesy::LocalFrame::new(Geodetic::lat_lon_h(
+        ne["lat_deg"].as_f64().unwrap(),
+        ne["lon_deg"].as_f64().unwrap(),
+        ne["h_m"].as_f64().unwrap(),
+    ));
+    let off = frame.forward(&cal.sensor.position()).norm();
+    println!(
+        "window: {} found in {rounds} rounds, {} wrong; sensor {off:.3} m from the truth",
+        found.len(),
+        wrong.len()
+    );
+    assert!(off < 0.02, "sensor {off} m off");
+    // Undo takes the last accepted round back, as one step.
+    let before = h.state().pairs().len();
+    let undone = h.state_mut().session.undo();
+    h.step_settled();
+    assert!(
+        undone.as_deref().is_some_and(|w| w.contains("found pairs")),
+        "{undone:?}"
+    );
+    assert!(h.state().pairs().len() < before);
+}
+
+const DEFAULT_CONFIDENCE: f64 = tiepoint_render::autopair::DEFAULT_MIN_CONFIDENCE;

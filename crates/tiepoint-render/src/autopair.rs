@@ -16,6 +16,29 @@ use tiepoint_core::pairs::{Pair, Source};
 use crate::points::{PackedPoints, is_moving};
 use crate::snap::{CornerHeight, SnapMode, Snapped, snap};
 
+/// Frames searched by default: a second of a 10 Hz sensor, enough to tell what moved from
+/// what stands and for thin posts to collect returns.
+pub const SEARCH_FRAMES: usize = 10;
+/// Points read from a cloud file to search (it is thinned to this).
+const CLOUD_BUDGET: usize = 4_000_000;
+
+/// Frames `range` of `source`, packed as the 3-D view packs them (what moved flagged, the
+/// grid built), to search in. The error names the frame.
+pub fn search_points(
+    source: &mut tiepoint_cloud::CloudSource,
+    range: std::ops::Range<usize>,
+    decode: &tiepoint_cloud::velodyne::DecodeOptions,
+) -> Result<PackedPoints, String> {
+    let mut clouds = Vec::with_capacity(range.len());
+    for k in range {
+        let (cloud, _) = source
+            .frame_view(k, decode, CLOUD_BUDGET)
+            .map_err(|e| format!("frame {k}: {e}"))?;
+        clouds.push(cloud);
+    }
+    Ok(PackedPoints::from_frames(&clouds).0)
+}
+
 /// Proposals at or above this confidence are accepted by default.
 pub const DEFAULT_MIN_CONFIDENCE: f64 = 0.5;
 /// Rounds of find, accept, refit.
@@ -203,15 +226,17 @@ pub fn find(
         let c_snap = (-0.5 * (snapped.spread_m / 0.10).powi(2)).exp();
         let c_rival = rival.map_or(1.0, |r| 1.0 - (-0.5 * (r.0 - chi2)).exp());
         let confidence = (c_offset * c_snap * c_rival).clamp(0.0, 1.0);
-        let position = Vector3::from(snapped.position) + origin;
+        // A tenth of a millimetre: what a CSV should carry of a find good to centimetres.
+        let position = (Vector3::from(snapped.position) + origin).map(|v| (v * 1e4).round() / 1e4);
         let mut pair = s.clone();
         pair.point_in_lidar = Some(position.into());
         pair.source = Source::Auto;
         pair.enabled = true;
         // The pair's σ: the survey's and the snap's together (a pole whose foot is hidden
         // has its height from the ground around, to a decimetre).
-        pair.sigma_h_m = Some(survey_h.hypot(snapped.spread_m));
-        pair.sigma_v_m = Some(survey_v.hypot(snapped.sigma_v_m));
+        let tenth_mm = |v: f64| (v * 1e4).round() / 1e4;
+        pair.sigma_h_m = Some(tenth_mm(survey_h.hypot(snapped.spread_m)));
+        pair.sigma_v_m = Some(tenth_mm(survey_v.hypot(snapped.sigma_v_m)));
         pair.confidence = Some((confidence * 1e3).round() / 1e3);
         round.proposals.push(Proposal {
             pair,
