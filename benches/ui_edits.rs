@@ -46,6 +46,7 @@ fn project(n: usize) -> Project {
             sensor_height_m: None,
             ground_orthometric_m: None,
             horizontal_scale: false,
+            level: None,
         });
     }
     p

@@ -975,3 +975,200 @@ fn a_map_only_fit_takes_the_ground_under_the_sensor_from_an_elevation_layer() {
         text(&out.stderr)
     );
 }
+
+/// `tiepoint autopair` on the sample site: from NE's five starter pairs, at least 30 of the
+/// survey's features, written as pairs with source `auto` and a confidence; bad input is a
+/// sentence.
+#[test]
+fn autopair_finds_the_survey_from_five_starter_pairs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("found.csv");
+    let o = tiepoint(&[
+        "autopair",
+        "--pairs",
+        &sample("site/ne_starter_pairs.csv"),
+        "--survey",
+        &sample("site/survey.csv"),
+        &sample("site/ne.pcap"),
+        "-o",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let accepted = report["accepted"].as_array().unwrap();
+    assert!(accepted.len() >= 30, "{}", accepted.len());
+    assert!(
+        accepted
+            .iter()
+            .all(|p| p["confidence"].as_f64().unwrap() >= 0.5)
+    );
+    let pairs = tiepoint_core::pairs::read_pairs_csv(&out).unwrap();
+    let auto: Vec<_> = pairs
+        .iter()
+        .filter(|p| p.source == tiepoint_core::pairs::Source::Auto)
+        .collect();
+    assert_eq!(auto.len(), accepted.len());
+    assert!(auto.iter().all(|p| p.confidence.is_some() && p.is_fit()));
+    assert_eq!(pairs.len(), 5 + auto.len());
+    // The found pairs fit: `tiepoint fit` takes the file as it is.
+    assert!(
+        tiepoint(&["fit", "--pairs", out.to_str().unwrap()])
+            .status
+            .success()
+    );
+
+    let bad = tiepoint(&[
+        "autopair",
+        "--pairs",
+        &sample("site/ne_starter_pairs.csv"),
+        "--survey",
+        &sample("site/survey.csv"),
+        &sample("site/ne.pcap"),
+        "-o",
+        out.to_str().unwrap(),
+        "--min-confidence",
+        "1.5",
+    ]);
+    assert!(!bad.status.success());
+    assert!(text(&bad.stderr).contains("--min-confidence 1.5 is not between 0 and 1"));
+    let two = write(
+        dir.path(),
+        "two.csv",
+        "id,label,x,y,z,lat,lon,h,source,enabled\nA,a,1,2,-2,39.5446,-119.8088,1370,gnss,true\nB,b,5,2,-2,39.5447,-119.8089,1370,gnss,true\n",
+    );
+    let few = tiepoint(&[
+        "autopair",
+        "--pairs",
+        &two,
+        "--survey",
+        &sample("site/survey.csv"),
+        &sample("site/ne.pcap"),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!few.status.success());
+    assert!(
+        text(&few.stderr).contains("cannot be fitted to search from"),
+        "{}",
+        text(&few.stderr)
+    );
+}
+
+/// `tiepoint fit --model horizontal --level-from`: map-only pairs of NE with its mounting
+/// height; levelled, the GNSS check points' heights are right to decimetres, where the level
+/// assumption is off by more than half a metre; the document records the level.
+#[test]
+fn fit_level_from_a_capture_puts_map_only_heights_right() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rows = vec!["id,label,x,y,z,lat,lon,h,source,enabled,sigma_h,sigma_v,role".to_string()];
+    for (k, p) in
+        tiepoint_core::pairs::read_pairs_csv(Path::new(&sample("site/ne_survey_pairs.csv")))
+            .unwrap()
+            .iter()
+            .enumerate()
+    {
+        let [x, y, z] = p.point_in_lidar.unwrap();
+        let (h, source, role) = if k % 2 == 0 {
+            (String::new(), "map", "fit")
+        } else {
+            (p.h_m.unwrap().to_string(), "gnss", "check")
+        };
+        rows.push(format!(
+            "{},{},{x},{y},{z},{},{},{h},{source},true,,,{role}",
+            p.id, p.label, p.lat_deg, p.lon_deg
+        ));
+    }
+    let pairs = write(dir.path(), "map.csv", &(rows.join("\n") + "\n"));
+    let worst_vertical = |level: bool| {
+        let mut args = vec![
+            "fit",
+            "--pairs",
+            &pairs,
+            "--model",
+            "horizontal",
+            "--sensor-height",
+            "2.74",
+            "--ground-ellipsoidal",
+            "1370.15",
+            "--json",
+        ];
+        let capture = sample("site/ne.pcap");
+        if level {
+            args.extend(["--level-from", capture.as_str()]);
+        }
+        let o = tiepoint(&args);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let worst = doc["pairs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| p["role"] == "check")
+            .map(|p| p["residual_enu_m"][2].as_f64().unwrap().abs())
+            .fold(0.0, f64::max);
+        (worst, doc)
+    };
+    let (level_assumed, doc) = worst_vertical(false);
+    assert!(doc.get("levelling").is_none());
+    let (levelled, doc) = worst_vertical(true);
+    println!(
+        "check points' worst vertical: {level_assumed:.3} m taken as level, {levelled:.3} m levelled"
+    );
+    assert!(level_assumed >= 0.5, "{level_assumed}");
+    assert!(levelled < 0.2, "{levelled}");
+    let l = &doc["levelling"];
+    assert!((l["roll_deg"].as_f64().unwrap() - 0.9).abs() < 0.05, "{l}");
+    assert!((l["pitch_deg"].as_f64().unwrap() + 1.6).abs() < 0.05, "{l}");
+    assert!(l["from"].as_str().unwrap().starts_with("ne.pcap"));
+    // Levelling is for the horizontal model; the others fit their own tilt.
+    let rigid = tiepoint(&[
+        "fit",
+        "--pairs",
+        &sample("site/ne_survey_pairs.csv"),
+        "--level-from",
+        &sample("site/ne.pcap"),
+    ]);
+    assert!(!rigid.status.success());
+    assert!(
+        text(&rigid.stderr).contains("levels the horizontal model only"),
+        "{}",
+        text(&rigid.stderr)
+    );
+}
+
+/// Levelling a real cloud without a survey: the Autzen scenario's aerial LiDAR (PDAL's),
+/// moved into a sensor tilted by pitch 1.5°, roll −0.8°: the ground's normal within 0.1°.
+#[test]
+fn levelling_the_autzen_cloud_finds_the_scenarios_tilt() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/autzen_sensor");
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures.join("truth.json")).unwrap())
+            .unwrap();
+    let mut source = tiepoint_cloud::open_path(
+        &fixtures.join("cloud.las"),
+        &tiepoint_cloud::OpenOptions::default(),
+        &mut |_| std::ops::ControlFlow::Continue(()),
+    )
+    .unwrap();
+    let level = tiepoint_workflow::levelling::level_from_source(
+        &mut source,
+        0..1,
+        &Default::default(),
+        "cloud.las",
+    )
+    .unwrap();
+    let (roll, pitch) = (
+        truth["sensor"]["roll_deg"].as_f64().unwrap(),
+        truth["sensor"]["pitch_deg"].as_f64().unwrap(),
+    );
+    let want = tiepoint_core::level::Level {
+        roll_deg: roll,
+        pitch_deg: pitch,
+        ..level.clone()
+    }
+    .normal();
+    let off = level.normal().angle(&want).to_degrees();
+    println!("autzen: {} — {off:.3}° from the truth", level.sentence());
+    assert!(off < 0.1, "{off}° off: {level:?}");
+}

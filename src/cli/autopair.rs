@@ -70,7 +70,12 @@ pub fn run(args: &AutopairArgs) -> anyhow::Result<()> {
         args.min_confidence,
         MAX_ROUNDS,
     )
-    .map_err(|e| anyhow::anyhow!("{}: the pairs cannot be fitted to search from: {e}", args.pairs.display()))?;
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}: the pairs cannot be fitted to search from: {e}",
+            args.pairs.display()
+        )
+    })?;
     write_pairs_csv(&args.output, &out.pairs)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&json(&out))?);
@@ -132,12 +137,7 @@ fn table(out: &Outcome, args: &AutopairArgs) -> String {
         let _ = writeln!(
             s,
             "{:<6} {:<28} {:>5.2} {:>10.3} {:>8.3}  {}{mark}",
-            p.pair.id,
-            label,
-            p.confidence,
-            p.offset_m,
-            p.predicted_sigma_m,
-            p.how
+            p.pair.id, label, p.confidence, p.offset_m, p.predicted_sigma_m, p.how
         );
     };
     for p in &out.accepted {

@@ -3,8 +3,8 @@
 //! with the app.
 
 mod analyze;
-mod autopair;
 mod apply;
+mod autopair;
 mod cloud_args;
 mod export;
 mod extract;

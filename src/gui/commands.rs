@@ -10,7 +10,7 @@ use tiepoint_core::pairs::Pair;
 use super::{App, Ask, Layout};
 
 /// A change to one of a sensor's vertical settings.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum VerticalEdit {
     /// The LiDAR's height above the ground, m (the horizontal model's vertical).
     SensorHeight(Option<f64>),
@@ -18,6 +18,8 @@ pub enum VerticalEdit {
     Ground(Option<f64>),
     /// The horizontal model fits a scale.
     Scale(bool),
+    /// The horizontal model's level from the ground (None: taken as level).
+    Level(Option<Box<tiepoint_core::level::Level>>),
 }
 
 /// One thing to do.
@@ -58,6 +60,8 @@ pub enum Command {
     PairFromClicks,
     /// *Find pairs*: search the cloud for the surveyed points not yet paired.
     FindPairs,
+    /// *Level from the ground*: roll and pitch for the horizontal model from the capture.
+    LevelFromGround,
     /// Accept these found pairs (by surveyed id).
     AcceptFound(Vec<String>),
     /// Reject the pair found for this surveyed id.
@@ -158,6 +162,7 @@ impl App {
             }
             Command::ShowSurveyPoint(id) => self.show_survey_point(&id),
             Command::FindPairs => self.find_pairs(ctx, true),
+            Command::LevelFromGround => self.level_from_ground(ctx),
             Command::AcceptFound(ids) => self.accept_found(&ids),
             Command::RejectFound(id) => self.reject_found(id),
             Command::PairFromClicks => {
@@ -244,6 +249,8 @@ impl App {
                     VerticalEdit::SensorHeight(_) => "sensor height",
                     VerticalEdit::Ground(_) => "ground height",
                     VerticalEdit::Scale(_) => "fit a scale",
+                    VerticalEdit::Level(Some(_)) => "level from the ground",
+                    VerticalEdit::Level(None) => "take the sensor as level",
                 };
                 self.session.edit(what, |p| {
                     if let Some(s) = p.sensors.get_mut(active) {
@@ -251,6 +258,7 @@ impl App {
                             VerticalEdit::SensorHeight(h) => s.sensor_height_m = h,
                             VerticalEdit::Ground(g) => s.ground_orthometric_m = g,
                             VerticalEdit::Scale(on) => s.horizontal_scale = on,
+                            VerticalEdit::Level(l) => s.level = l.map(|l| *l),
                         }
                     }
                 });

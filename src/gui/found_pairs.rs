@@ -8,7 +8,9 @@ use std::ops::ControlFlow;
 
 use eframe::egui;
 use tiepoint_cloud::{OpenOptions, open_path};
-use tiepoint_render::autopair::{DEFAULT_MIN_CONFIDENCE, Proposal, Round, SEARCH_FRAMES, find, search_points};
+use tiepoint_render::autopair::{
+    DEFAULT_MIN_CONFIDENCE, Proposal, Round, SEARCH_FRAMES, find, search_points,
+};
 use tiepoint_workflow::jobs::Job;
 
 use super::App;
@@ -53,9 +55,12 @@ impl FoundPairs {
 
     /// The proposals still to decide on: not rejected, not paired since.
     fn open<'a>(&'a self, paired: &'a HashSet<&str>) -> impl Iterator<Item = &'a Proposal> + 'a {
-        self.round.iter().flat_map(|r| &r.proposals).filter(move |p| {
-            !self.rejected.contains(&p.pair.id) && !paired.contains(p.pair.id.as_str())
-        })
+        self.round
+            .iter()
+            .flat_map(|r| &r.proposals)
+            .filter(move |p| {
+                !self.rejected.contains(&p.pair.id) && !paired.contains(p.pair.id.as_str())
+            })
     }
 }
 
@@ -64,12 +69,15 @@ impl App {
     /// from the shown one, the current pairs and the survey.
     pub(super) fn find_pairs(&mut self, ctx: &egui::Context, first: bool) {
         let Some(loader) = &self.loader else {
-            self.status = Some(Err("Open a capture first: pairs are found in its points.".into()));
+            self.status = Some(Err(
+                "Open a capture first: pairs are found in its points.".into()
+            ));
             return;
         };
         if self.session.fit().is_err() {
             self.status = Some(Err(
-                "Finding pairs needs a fit first: pair at least three surveyed points by hand.".into(),
+                "Finding pairs needs a fit first: pair at least three surveyed points by hand."
+                    .into(),
             ));
             return;
         }
@@ -94,19 +102,23 @@ impl App {
             self.found.accepted = 0;
         }
         self.found.again = false;
-        self.found.job = Some(Job::spawn("finding pairs", super::waker(ctx), move |progress| {
-            let mut source = open_path(&path, &OpenOptions::default(), &mut |_| {
-                if progress.is_cancelled() {
-                    ControlFlow::Break(())
-                } else {
-                    ControlFlow::Continue(())
-                }
-            })
-            .map_err(|e| format!("{e}"))?;
-            let points = search_points(&mut source, range, &OpenOptions::default().decode)
-                .map_err(|e| format!("{}, {e}", path.display()))?;
-            find(&points, &pairs, &survey, &options)
-        }));
+        self.found.job = Some(Job::spawn(
+            "finding pairs",
+            super::waker(ctx),
+            move |progress| {
+                let mut source = open_path(&path, &OpenOptions::default(), &mut |_| {
+                    if progress.is_cancelled() {
+                        ControlFlow::Break(())
+                    } else {
+                        ControlFlow::Continue(())
+                    }
+                })
+                .map_err(|e| format!("{e}"))?;
+                let points = search_points(&mut source, range, &OpenOptions::default().decode)
+                    .map_err(|e| format!("{}, {e}", path.display()))?;
+                find(&points, &pairs, &survey, &options)
+            },
+        ));
     }
 
     /// Takes a finished round; starts the next once accepted pairs are fitted.
@@ -208,7 +220,10 @@ impl App {
                     .fixed_decimals(2),
             );
             super::name_widget(&c, egui::Role::SpinButton, "minimum confidence");
-            let b = ui.add_enabled(above > 0, egui::Button::new(format!("Accept all ({above})")));
+            let b = ui.add_enabled(
+                above > 0,
+                egui::Button::new(format!("Accept all ({above})")),
+            );
             super::name_widget(&b, egui::Role::Button, "accept all found pairs");
             if b.clicked() {
                 let ids = open

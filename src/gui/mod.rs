@@ -23,6 +23,7 @@ mod files;
 mod found_pairs;
 mod frames;
 mod help;
+mod levelling;
 mod live_panel;
 mod map_dialog;
 mod map_tools;
@@ -269,6 +270,8 @@ pub struct App {
     survey_list: panels::survey_list::SurveyListState,
     /// *Find pairs*: the search on a worker and its proposals.
     found: found_pairs::FoundPairs,
+    /// The level of a sensor (its index) being found from its ground.
+    level_job: Option<(usize, Job<tiepoint_core::level::Level>)>,
     /// What can still be paired per zone, for the guidance; by (fit, points, project) version.
     zone_supply: Option<((u64, u64, u64), tiepoint_core::quality::ZoneSupply)>,
 }
@@ -314,6 +317,7 @@ impl App {
             report: None,
             ground_job: None,
             found: Default::default(),
+            level_job: None,
             pair_height_job: None,
             side_tab: side_panel::SideTab::default(),
             survey_list: Default::default(),
@@ -382,6 +386,7 @@ impl App {
         // A ground being read belongs to the project that asked for it.
         self.ground_job = None;
         self.found = Default::default();
+        self.level_job = None;
         self.pair_height_job = None;
         let v = self.project().view.clone();
         self.frame = v.frame;
@@ -546,6 +551,7 @@ impl eframe::App for App {
         self.poll_report();
         self.poll_ground();
         self.poll_found_pairs(&ctx);
+        self.poll_level();
         self.poll_pair_height();
         if let Some(layer) = self.map_view.elevation_chosen.take() {
             self.commands.push(Command::SetElevation(layer));

@@ -199,6 +199,8 @@ impl App {
             sensor.horizontal_scale,
         );
         let horizontal = sensor.model == Model::Horizontal;
+        let level_now = sensor.level.clone();
+        self.level_ui(ui, horizontal, level_now.as_ref());
         ui.add_enabled_ui(horizontal, |ui| {
             ui.horizontal(|ui| {
                 ui.label("Height above ground:");

@@ -1287,13 +1287,11 @@ fn find_pairs_from_five_starters_pairs_the_survey() {
         !app.found.busy() && app.found.round.is_some()
     });
     let mut rounds = 0;
-    while h
-        .state()
-        .found
-        .round
-        .as_ref()
-        .is_some_and(|r| r.proposals.iter().any(|p| p.confidence >= DEFAULT_CONFIDENCE))
-        && rounds < 6
+    while h.state().found.round.as_ref().is_some_and(|r| {
+        r.proposals
+            .iter()
+            .any(|p| p.confidence >= DEFAULT_CONFIDENCE)
+    }) && rounds < 6
     {
         click_label(&mut h, "accept all found pairs");
         wait(&mut h, "the next round", |app| {
@@ -1304,7 +1302,9 @@ fn find_pairs_from_five_starters_pairs_the_survey() {
     let truth = truth(dir.path());
     let ne = &truth["sensors"][0];
     let m: Vec<Vec<f64>> = serde_json::from_value(ne["enu_from_lidar"].clone()).unwrap();
-    let lidar_from_enu = nalgebra::Matrix4::from_fn(|r, c| m[r][c]).try_inverse().unwrap();
+    let lidar_from_enu = nalgebra::Matrix4::from_fn(|r, c| m[r][c])
+        .try_inverse()
+        .unwrap();
     let pairs = h.state().pairs().to_vec();
     let found: Vec<_> = pairs
         .iter()
@@ -1357,3 +1357,38 @@ fn find_pairs_from_five_starters_pairs_the_survey() {
 }
 
 const DEFAULT_CONFIDENCE: f64 = tiepoint_render::autopair::DEFAULT_MIN_CONFIDENCE;
+
+/// *Level from the ground* on NE (horizontal model): the roll and pitch the site planted
+/// (0.9°, −1.6°), within 0.05°, in the project as one undo step.
+#[test]
+fn level_from_the_ground_finds_nes_tilt() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    h.state_mut()
+        .session
+        .edit("horizontal", |p| p.sensors[0].model = Model::Horizontal);
+    wait(&mut h, "the capture", |app| {
+        app.loader.as_ref().is_some_and(|l| l.current.is_some())
+    });
+    open_tab(&mut h, "Sensors");
+    click_label(&mut h, "level from the ground");
+    wait(&mut h, "the level", |app| {
+        app.level_job.is_none() && app.session.project().sensors[0].level.is_some()
+    });
+    let level = h.state().session.project().sensors[0]
+        .level
+        .clone()
+        .unwrap();
+    assert!((level.roll_deg - 0.9).abs() < 0.05, "{level:?}");
+    assert!((level.pitch_deg + 1.6).abs() < 0.05, "{level:?}");
+    assert_eq!(
+        h.state().session.fit().as_ref().unwrap().level.as_ref(),
+        Some(&level)
+    );
+    assert_eq!(
+        h.state_mut().session.undo().as_deref(),
+        Some("level from the ground")
+    );
+}

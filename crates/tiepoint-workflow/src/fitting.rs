@@ -60,6 +60,7 @@ pub fn app_options(sensor: &crate::project::Sensor) -> CalibrateOptions {
             }
         }),
         horizontal_scale: sensor.horizontal_scale,
+        level: sensor.level.clone(),
         ..CalibrateOptions::new(sensor.model)
     }
 }

@@ -47,6 +47,9 @@ pub struct Sensor {
     /// The pair fit corrected by ICP against another sensor; the pair fit stays the original.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub refined: Option<Refinement>,
+    /// The horizontal model's level, found from the sensor's ground; None: taken as level.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub level: Option<tiepoint_core::level::Level>,
 }
 
 /// An ICP refinement of a sensor's calibration, with where it came from.
@@ -154,6 +157,7 @@ impl Project {
             sensor_height_m: None,
             ground_orthometric_m: None,
             horizontal_scale: false,
+            level: None,
         });
         p
     }
@@ -345,6 +349,7 @@ fn from_version_1(v: &serde_json::Value, dir: &Path) -> anyhow::Result<Project> 
             sensor_height_m: None,
             ground_orthometric_m: None,
             horizontal_scale: false,
+            level: None,
         });
     }
     if let Some(f) = v["survey"].as_str() {
