@@ -376,19 +376,23 @@ fn candidates(
 /// Two surveyed points snapped to the same feature: the one that fits it better keeps it;
 /// the other is a miss.
 fn drop_shared_features(round: &mut Round) {
-    let mut keep = vec![true; round.proposals.len()];
-    for i in 0..round.proposals.len() {
-        for j in 0..round.proposals.len() {
-            let (a, b) = (&round.proposals[i], &round.proposals[j]);
-            let (Some(pa), Some(pb)) = (a.pair.point_in_lidar, b.pair.point_in_lidar) else {
-                continue;
-            };
-            let close = (pa[0] - pb[0]).hypot(pa[1] - pb[1]) < SAME_FEATURE_M;
-            if i != j && close && (a.offset_m, i) > (b.offset_m, j) {
-                keep[i] = false;
-            }
-        }
-    }
+    let at: Vec<Option<[f64; 3]>> = round
+        .proposals
+        .iter()
+        .map(|p| p.pair.point_in_lidar)
+        .collect();
+    let keep: Vec<bool> = (0..at.len())
+        .map(|i| {
+            !(0..at.len()).any(|j| {
+                let (Some(pa), Some(pb)) = (at[i], at[j]) else {
+                    return false;
+                };
+                let close = (pa[0] - pb[0]).hypot(pa[1] - pb[1]) < SAME_FEATURE_M;
+                let worse = (round.proposals[i].offset_m, i) > (round.proposals[j].offset_m, j);
+                i != j && close && worse
+            })
+        })
+        .collect();
     let mut k = 0;
     let mut misses = Vec::new();
     round.proposals.retain(|p| {
@@ -422,45 +426,6 @@ fn rank_by_gain(round: &mut Round, pairs: &[Pair], options: &CalibrateOptions) {
         g(b).total_cmp(&g(a))
             .then(b.confidence.total_cmp(&a.confidence))
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_chi2_tail_is_right() {
-        // scipy.stats.chi2.sf
-        assert!((chi2_tail(1.0, 2) - 0.606_530_66).abs() < 1e-6);
-        assert!((chi2_tail(1.0, 3) - 0.801_251_91).abs() < 1e-6);
-        assert!((chi2_tail(7.814_727_9, 3) - 0.05).abs() < 1e-6);
-        assert!((chi2_tail(0.0, 3) - 1.0).abs() < 1e-6);
-    }
-
-    #[test]
-    fn labels_choose_the_snap() {
-        assert_eq!(
-            modes_for("light pole 3"),
-            vec![SnapMode::Pole { at_ground: true }]
-        );
-        assert_eq!(
-            modes_for("Hydrant"),
-            vec![SnapMode::Pole { at_ground: true }]
-        );
-        assert_eq!(
-            modes_for("building NE near corner"),
-            vec![SnapMode::Corner {
-                height: CornerHeight::Ground
-            }]
-        );
-        assert_eq!(
-            modes_for("kerb corner NE"),
-            vec![SnapMode::Corner {
-                height: CornerHeight::Top
-            }]
-        );
-        assert_eq!(modes_for("feature 7").len(), 2);
-    }
 }
 
 /// The fits leaving one fit pair out, for the spread of a prediction.
@@ -509,5 +474,44 @@ impl Jackknife {
             var_h.sqrt().max(bias.xy().norm()),
             var_v.sqrt().max(bias.z.abs()),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_chi2_tail_is_right() {
+        // scipy.stats.chi2.sf
+        assert!((chi2_tail(1.0, 2) - 0.606_530_66).abs() < 1e-6);
+        assert!((chi2_tail(1.0, 3) - 0.801_251_91).abs() < 1e-6);
+        assert!((chi2_tail(7.814_727_9, 3) - 0.05).abs() < 1e-6);
+        assert!((chi2_tail(0.0, 3) - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn labels_choose_the_snap() {
+        assert_eq!(
+            modes_for("light pole 3"),
+            vec![SnapMode::Pole { at_ground: true }]
+        );
+        assert_eq!(
+            modes_for("Hydrant"),
+            vec![SnapMode::Pole { at_ground: true }]
+        );
+        assert_eq!(
+            modes_for("building NE near corner"),
+            vec![SnapMode::Corner {
+                height: CornerHeight::Ground
+            }]
+        );
+        assert_eq!(
+            modes_for("kerb corner NE"),
+            vec![SnapMode::Corner {
+                height: CornerHeight::Top
+            }]
+        );
+        assert_eq!(modes_for("feature 7").len(), 2);
     }
 }

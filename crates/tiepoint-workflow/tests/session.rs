@@ -49,6 +49,7 @@ fn project(counts: &[usize]) -> Project {
             sensor_height_m: None,
             ground_orthometric_m: None,
             horizontal_scale: false,
+            level: None,
         });
     }
     p
