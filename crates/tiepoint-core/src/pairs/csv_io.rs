@@ -464,7 +464,7 @@ mod tests {
         );
         assert!(err("").contains("empty"));
         let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1,2,3,1,2,,satellite,true\n");
-        assert!(e.contains("gnss, map or manual"), "{e}");
+        assert!(e.contains("gnss, map, manual or auto"), "{e}");
         let e = err("id,label,x,y,z,lat,lon,h,source,enabled\n1,a,1500,2,3,1,2,,gnss,true\n");
         assert!(e.contains("millimetres"), "{e}");
     }
