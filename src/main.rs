@@ -5,6 +5,7 @@
 
 mod cli;
 mod gui;
+mod sample_site;
 
 use std::process::ExitCode;
 
@@ -13,7 +14,10 @@ use clap::Parser;
 fn main() -> ExitCode {
     let args = cli::Args::parse();
     let result = match args.command {
-        None => gui::run(args.open),
+        None => {
+            hide_the_console_of_a_double_click();
+            gui::run(args.open)
+        }
         Some(command) => {
             end_quietly_on_closed_pipe();
             cli::run(command)
@@ -49,5 +53,28 @@ fn end_quietly_on_closed_pipe() {
     // SAFETY: restores the default disposition of SIGPIPE before any thread is started.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// On Windows tiepoint is a console program (its commands print), so started from Explorer
+/// it gets a console window of its own that would sit behind the app. That console is let go;
+/// one shared with a terminal the program was started from stays.
+fn hide_the_console_of_a_double_click() {
+    #[cfg(windows)]
+    {
+        #[link(name = "kernel32")]
+        unsafe extern "system" {
+            fn GetConsoleProcessList(ids: *mut u32, count: u32) -> u32;
+            fn FreeConsole() -> i32;
+        }
+        let mut ids = [0u32; 2];
+        // SAFETY: the buffer holds the 2 ids it is said to.
+        let attached = unsafe { GetConsoleProcessList(ids.as_mut_ptr(), ids.len() as u32) };
+        if attached == 1 {
+            // SAFETY: no handle to the console is held here; std reopens its own per write.
+            unsafe {
+                FreeConsole();
+            }
+        }
     }
 }

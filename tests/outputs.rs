@@ -3,7 +3,7 @@
 //! closed pipe ends a command quietly.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 fn bin() -> Command {
@@ -241,6 +241,7 @@ fn a_big_cloud_is_mapped_in_order_and_a_cut_one_leaves_nothing() {
 mod signals {
     use super::*;
     use std::os::unix::process::ExitStatusExt;
+    use std::process::ExitStatus;
 
     /// Starts an apply of a track table fed through a named pipe to `out`, so that the run
     /// is certainly still going (blocked reading its next row) when it gets `signal` — a

@@ -65,6 +65,8 @@ pub enum Command {
     Height(height::HeightArgs),
     /// Write the simulated sample site: two VLP-32C captures, orthophoto tiles, a GNSS survey, the truth.
     Simulate(simulate::SimulateArgs),
+    /// Print the folder of the sample site the app opens (its captures, survey and pairs), or where it was looked for.
+    SampleSite,
 }
 
 pub fn run(command: Command) -> anyhow::Result<()> {
@@ -82,6 +84,13 @@ pub fn run(command: Command) -> anyhow::Result<()> {
         Command::Analyze(args) => analyze::run(&args),
         Command::Apply(args) => apply::run(&args),
         Command::Height(args) => height::run(&args),
+        Command::SampleSite => match crate::sample_site::find() {
+            Some(dir) => {
+                println!("{}", dir.display());
+                Ok(())
+            }
+            None => bail!("{}", crate::sample_site::missing()),
+        },
     }
 }
 

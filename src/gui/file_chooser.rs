@@ -272,7 +272,7 @@ impl Browser {
             .or_else(last_folder)
             .filter(|d| d.is_dir())
             .or_else(|| std::env::current_dir().ok())
-            .or_else(|| std::env::var_os("HOME").map(PathBuf::from))
+            .or_else(tiepoint_core::dirs::home)
             .unwrap_or_else(|| PathBuf::from("/"));
         let name = match &request.pick {
             Pick::SaveFile { name } => name.clone(),
@@ -434,9 +434,9 @@ impl Browser {
                     go_to = Some(p.to_path_buf());
                 }
                 if ui.button("Home").clicked()
-                    && let Some(h) = std::env::var_os("HOME")
+                    && let Some(h) = tiepoint_core::dirs::home()
                 {
-                    go_to = Some(PathBuf::from(h));
+                    go_to = Some(h);
                 }
                 let field = ui.add(
                     egui::TextEdit::singleline(&mut self.folder_text).desired_width(f32::INFINITY),
@@ -570,8 +570,8 @@ impl Browser {
 
 /// `~/x` → `$HOME/x`.
 fn expand_home(text: &str) -> PathBuf {
-    match (text.strip_prefix("~/"), std::env::var_os("HOME")) {
-        (Some(rest), Some(home)) => PathBuf::from(home).join(rest),
+    match (text.strip_prefix("~/"), tiepoint_core::dirs::home()) {
+        (Some(rest), Some(home)) => home.join(rest),
         _ => PathBuf::from(text),
     }
 }

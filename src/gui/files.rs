@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use super::file_chooser::{Chooser, Pick, Request};
-use super::{App, Ask, find_site};
+use super::{App, Ask};
 use eframe::egui;
 
 impl App {
@@ -68,7 +68,8 @@ impl App {
     /// Ctrl+S: saves where the project lives, or asks where when it never was saved. The
     /// bundled sample site stays as shipped: work on it is saved as a new project.
     pub(super) fn save_or_ask(&mut self, ctx: &egui::Context) {
-        let bundled = find_site().and_then(|d| d.join("project.json").canonicalize().ok());
+        let bundled =
+            crate::sample_site::find().and_then(|d| d.join("project.json").canonicalize().ok());
         let here = self.session.path().and_then(|p| p.canonicalize().ok());
         if bundled.is_some() && bundled == here {
             self.status = Some(Ok(
@@ -85,10 +86,7 @@ impl App {
 
 /// Recently opened projects and captures, newest first (`~/.config/tiepoint/recent.json`).
 fn recent_path() -> Option<PathBuf> {
-    std::env::var_os("XDG_CONFIG_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".config")))
-        .map(|c| c.join("tiepoint").join("recent.json"))
+    tiepoint_core::dirs::config_dir().map(|c| c.join("recent.json"))
 }
 
 pub(super) fn load_recent() -> Vec<PathBuf> {

@@ -59,6 +59,8 @@ use tiepoint_workflow::session::Session;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Start {
     Project(PathBuf),
+    /// The sample site's folder: its project opened as a template (the files stay as shipped).
+    Sample(PathBuf),
     Capture(PathBuf),
     Nothing,
 }
@@ -74,7 +76,7 @@ impl Start {
                 Self::Project(p)
             }
             Some(p) => Self::Capture(p),
-            None => find_site().map_or(Self::Nothing, |s| Self::Project(s.join("project.json"))),
+            None => crate::sample_site::find().map_or(Self::Nothing, Self::Sample),
         }
     }
 }
@@ -83,6 +85,9 @@ pub fn run(open: Option<PathBuf>) -> anyhow::Result<()> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("tiepoint")
+            // The desktop entry's name (X11 WM_CLASS, Wayland app id) and its icon.
+            .with_app_id("tiepoint")
+            .with_icon(app_icon())
             .with_inner_size([1600.0, 960.0])
             .with_drag_and_drop(true),
         ..Default::default()
@@ -99,6 +104,12 @@ pub fn run(open: Option<PathBuf>) -> anyhow::Result<()> {
              needs Mesa's software Vulkan (Debian: mesa-vulkan-drivers) and a display (or Xvfb)"
         )
     })
+}
+
+/// The application icon (`assets/icons`, drawn from `tiepoint.svg` by `scripts/make_icons.sh`).
+fn app_icon() -> egui::IconData {
+    eframe::icon_data::from_png_bytes(include_bytes!("../../assets/icons/tiepoint-256.png"))
+        .expect("the bundled icon is a PNG")
 }
 
 /// A result line: green when done, red with the sentence when not.
@@ -184,16 +195,6 @@ pub(super) fn dialog_takes_keys(ctx: &egui::Context) {
 /// Gives a widget without a visible label its name for screen readers (and the UI tests).
 fn name_widget(r: &egui::Response, role: egui::Role, name: &str) {
     r.widget_info(|| egui::WidgetInfo::labeled(role, true, name));
-}
-
-/// The bundled site: beside the working directory (`cargo run`) or the source tree.
-fn find_site() -> Option<PathBuf> {
-    [
-        PathBuf::from("sample_data/site"),
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site"),
-    ]
-    .into_iter()
-    .find(|p| p.join("project.json").is_file())
 }
 
 /// What a native file dialog was opened for.
@@ -326,8 +327,13 @@ impl App {
         match start {
             Start::Project(p) => app.open_project(&p, ctx),
             Start::Capture(p) => app.open_capture(&p, ctx),
+            Start::Sample(dir) => app.open_sample(&dir, ctx),
             Start::Nothing => {
-                app.problems.push("The sample site is missing: run `tiepoint simulate --out sample_data/site` in the source folder, or open a capture (File, Open).".into());
+                let missing = crate::sample_site::missing();
+                let mut chars = missing.chars();
+                let first = chars.next().map(|c| c.to_uppercase().to_string());
+                app.problems
+                    .push(format!("{}{}.", first.unwrap_or_default(), chars.as_str()));
                 app.show_project(ctx);
             }
         }
@@ -369,6 +375,23 @@ impl App {
                 } else {
                     Err(format!("Opened {}, but {warnings}.", path.display()))
                 });
+            }
+            Err(e) => self.status = Some(Err(format!("{e:#}."))),
+        }
+        self.show_project(ctx);
+    }
+
+    /// The sample site as the start of a project: it stays as shipped (it may be installed
+    /// read-only), so work on it is autosaved in the user's folder and saved where asked.
+    fn open_sample(&mut self, dir: &Path, ctx: &egui::Context) {
+        let path = dir.join("project.json");
+        match Session::open_template(&path, self.fit.clone(), waker(ctx)) {
+            Ok(session) => {
+                self.session = session;
+                self.status = Some(Ok(format!(
+                    "The sample site from {}: save your work as a project of your own (Ctrl+S).",
+                    dir.display()
+                )));
             }
             Err(e) => self.status = Some(Err(format!("{e:#}."))),
         }

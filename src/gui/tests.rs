@@ -461,6 +461,57 @@ fn saved_projects_reopen_the_same_and_a_crash_offers_the_autosave() {
     assert!(app.session.is_dirty());
 }
 
+/// With no file named the app opens the sample site, which may be installed read-only
+/// (`/usr/share/tiepoint`): as the start of a new project, its files left as shipped.
+#[test]
+fn the_sample_site_opens_as_a_new_project_and_stays_as_shipped() {
+    let (dir, _project) = site_copy();
+    let Some(mut h) = harness(Start::Sample(dir.path().to_path_buf())) else {
+        return;
+    };
+    let app = h.state();
+    assert!(app.session.path().is_none(), "{:?}", app.session.path());
+    assert!(
+        app.title().starts_with("tiepoint — Sample site") && app.title().ends_with("(not saved)")
+    );
+    assert!(
+        matches!(&app.status, Some(Ok(s)) if s.contains(&dir.path().display().to_string())),
+        "{:?}",
+        app.status
+    );
+    assert!(
+        app.session.fit().is_ok(),
+        "the starter pairs fit: {:?}",
+        app.session.fit()
+    );
+    click_first(&mut h, "F26");
+    h.key_press(egui::Key::Delete);
+    h.step_settled();
+    assert!(h.state().session.is_dirty());
+    assert_eq!(
+        h.state_mut().session.flush_autosave(),
+        None,
+        "the autosave was written"
+    );
+    let autosave = tiepoint_workflow::project::autosave_path(None);
+    assert!(autosave.starts_with(tiepoint_core::dirs::data_dir().unwrap()) && autosave.is_file());
+    assert!(
+        !dir.path().join("project.autosave.json").exists(),
+        "nothing is written beside the sample site"
+    );
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.step();
+    assert!(h.state().asking.is_some(), "Ctrl+S asks where to save");
+}
+
+/// The window's icon decodes (it is set when the window opens).
+#[test]
+fn the_app_icon_is_a_square_png() {
+    let icon = super::app_icon();
+    assert_eq!((icon.width, icon.height), (256, 256));
+    assert_eq!(icon.rgba.len(), 256 * 256 * 4);
+}
+
 #[test]
 fn snapshots_of_the_main_screen_on_the_cpu_adapter() {
     let (_dir, project) = site_copy();

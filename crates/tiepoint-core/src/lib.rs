@@ -31,6 +31,7 @@
 
 pub mod calibrate;
 pub mod calibration;
+pub mod dirs;
 pub mod errors;
 pub mod export;
 pub mod fit;

@@ -58,13 +58,9 @@ impl DiskCache {
         self
     }
 
-    /// `$XDG_CACHE_HOME/tiepoint/tiles`, else `~/.cache/tiepoint/tiles`.
+    /// `tiles` in the user's cache folder ([`tiepoint_core::dirs::cache_dir`]).
     pub fn default_root() -> Option<PathBuf> {
-        std::env::var_os("XDG_CACHE_HOME")
-            .map(PathBuf::from)
-            .filter(|p| p.is_absolute())
-            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-            .map(|c| c.join("tiepoint").join("tiles"))
+        tiepoint_core::dirs::cache_dir().map(|c| c.join("tiles"))
     }
 
     /// This source's cache folder.

@@ -388,11 +388,8 @@ fn relative_to(path: &Path, dir: &Path) -> PathBuf {
 pub fn autosave_path(project: Option<&Path>) -> PathBuf {
     match project {
         Some(p) => p.with_extension("autosave.json"),
-        None => std::env::var_os("XDG_DATA_HOME")
-            .map(PathBuf::from)
-            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")))
-            .unwrap_or_else(std::env::temp_dir)
-            .join("tiepoint")
+        None => tiepoint_core::dirs::data_dir()
+            .unwrap_or_else(|| std::env::temp_dir().join("tiepoint"))
             .join("unsaved.autosave.json"),
     }
 }

@@ -126,6 +126,17 @@ impl Session {
         Ok(s)
     }
 
+    /// The project at `path` as the start of a new one, the file left as it is (the sample
+    /// site, installed read-only): saving asks where, the autosave goes to the user's data
+    /// folder, and one a crash left there for the same project is offered back.
+    pub fn open_template(path: &Path, fit: FitFn, waker: Waker) -> anyhow::Result<Self> {
+        let project = Project::open(path)?;
+        let name = project.name.clone();
+        let mut s = Self::with_fit(project, None, fit, waker);
+        s.recovery = project::recoverable(None).filter(|(_, p)| p.name == name);
+        Ok(s)
+    }
+
     /// A new, unsaved project around a capture or cloud; an autosave left by a crash while
     /// working on the same capture is offered back.
     pub fn for_capture(path: &Path, fit: FitFn, waker: Waker) -> Self {

@@ -12,8 +12,8 @@ pub const BAUD_RATES: [u32; 9] = [
     4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
 ];
 
-/// How long one read waits on a quiet terminal before the reader looks up (tenths of a
-/// second, termios VTIME).
+/// How long one read waits on a quiet port before the reader looks up (tenths of a second,
+/// termios VTIME; the COM port's read timeout on Windows).
 const READ_TIMEOUT_DS: u8 = 5;
 
 /// An opened port: the file and whether it is a terminal (where a read of 0 bytes means
@@ -104,7 +104,25 @@ fn open_file(path: &str) -> std::io::Result<File> {
         .open(path)
 }
 
-#[cfg(not(unix))]
+/// `COM3` → `\\.\COM3`: Windows opens COM10 and above only by the device name, and the
+/// device name works for every port.
+#[cfg(windows)]
+fn open_file(path: &str) -> std::io::Result<File> {
+    let path = path.trim();
+    let port = looks_like_port(path) && !path.starts_with('/');
+    let device = if port && !path.starts_with('\\') {
+        format!("\\\\.\\{path}")
+    } else {
+        path.to_string()
+    };
+    // A COM port is opened for writing too, as its settings calls want; a log file is not.
+    std::fs::OpenOptions::new()
+        .read(true)
+        .write(port)
+        .open(device)
+}
+
+#[cfg(not(any(unix, windows)))]
 fn open_file(path: &str) -> std::io::Result<File> {
     File::open(path)
 }
@@ -147,9 +165,110 @@ fn configure(file: &File, path: &str, baud: Option<u32>) -> Result<bool, SerialE
     Ok(true)
 }
 
-#[cfg(not(unix))]
+/// A COM port: 8-N-1 at `baud` (else the speed Device Manager set), DTR and RTS on (some
+/// receivers send only then), and reads that return what has come within the timeout.
+#[cfg(windows)]
+fn configure(file: &File, path: &str, baud: Option<u32>) -> Result<bool, SerialError> {
+    use std::os::windows::io::AsRawHandle;
+    let handle = file.as_raw_handle();
+    let mut dcb = windows_comm::Dcb {
+        dcb_length: std::mem::size_of::<windows_comm::Dcb>() as u32,
+        ..Default::default()
+    };
+    // SAFETY: `handle` is open for the whole call; the DCB is sized as the call expects.
+    if unsafe { windows_comm::GetCommState(handle, &mut dcb) } == 0 {
+        // Not a COM port (a log file, a named pipe): read as it is.
+        return Ok(false);
+    }
+    let failed = |what: &str| SerialError::Configure {
+        path: path.to_string(),
+        what: what.to_string(),
+        why: std::io::Error::last_os_error().to_string(),
+    };
+    if let Some(b) = baud {
+        dcb.baud_rate = b;
+    }
+    dcb.flags = windows_comm::F_BINARY | windows_comm::DTR_ENABLE | windows_comm::RTS_ENABLE;
+    dcb.byte_size = 8;
+    dcb.parity = 0; // NOPARITY
+    dcb.stop_bits = 0; // ONESTOPBIT
+    // SAFETY: as above.
+    if unsafe { windows_comm::SetCommState(handle, &dcb) } == 0 {
+        return Err(failed(
+            &baud.map_or("8-N-1".into(), |b| format!("{b} baud")),
+        ));
+    }
+    // MAXDWORD, MAXDWORD, T: a read returns at once with what is there, else waits up to T
+    // for the first byte and returns 0 bytes (nothing yet, as VTIME does on a terminal).
+    let timeouts = windows_comm::CommTimeouts {
+        read_interval: u32::MAX,
+        read_total_multiplier: u32::MAX,
+        read_total_constant: u32::from(READ_TIMEOUT_DS) * 100,
+        write_total_multiplier: 0,
+        write_total_constant: 0,
+    };
+    // SAFETY: as above.
+    if unsafe { windows_comm::SetCommTimeouts(handle, &timeouts) } == 0 {
+        return Err(failed("a read timeout"));
+    }
+    Ok(true)
+}
+
+/// The kernel32 serial calls and structures (winbase.h).
+#[cfg(windows)]
+mod windows_comm {
+    use std::ffi::c_void;
+
+    pub const F_BINARY: u32 = 1;
+    /// fDtrControl = DTR_CONTROL_ENABLE (bits 4–5).
+    pub const DTR_ENABLE: u32 = 1 << 4;
+    /// fRtsControl = RTS_CONTROL_ENABLE (bits 12–13).
+    pub const RTS_ENABLE: u32 = 1 << 12;
+
+    /// `DCB`: its bit fields are the one `flags` word.
+    #[repr(C)]
+    #[derive(Default)]
+    pub struct Dcb {
+        pub dcb_length: u32,
+        pub baud_rate: u32,
+        pub flags: u32,
+        pub w_reserved: u16,
+        pub xon_lim: u16,
+        pub xoff_lim: u16,
+        pub byte_size: u8,
+        pub parity: u8,
+        pub stop_bits: u8,
+        pub xon_char: i8,
+        pub xoff_char: i8,
+        pub error_char: i8,
+        pub eof_char: i8,
+        pub evt_char: i8,
+        pub w_reserved1: u16,
+    }
+
+    /// `COMMTIMEOUTS`, milliseconds.
+    #[repr(C)]
+    pub struct CommTimeouts {
+        pub read_interval: u32,
+        pub read_total_multiplier: u32,
+        pub read_total_constant: u32,
+        pub write_total_multiplier: u32,
+        pub write_total_constant: u32,
+    }
+
+    #[link(name = "kernel32")]
+    unsafe extern "system" {
+        pub fn GetCommState(file: *mut c_void, dcb: *mut Dcb) -> i32;
+        pub fn SetCommState(file: *mut c_void, dcb: *const Dcb) -> i32;
+        pub fn SetCommTimeouts(file: *mut c_void, timeouts: *const CommTimeouts) -> i32;
+    }
+
+    // winbase.h's DCB is 28 bytes.
+    const _: () = assert!(std::mem::size_of::<Dcb>() == 28);
+}
+
+#[cfg(not(any(unix, windows)))]
 fn configure(_file: &File, _path: &str, _baud: Option<u32>) -> Result<bool, SerialError> {
-    // Windows COM ports keep the speed set in Device Manager.
     Ok(false)
 }
 

@@ -1,0 +1,117 @@
+//! Where the sample site is, wherever tiepoint was installed. First found wins:
+//!
+//! 1. `$TIEPOINT_SAMPLE_SITE`, when set (and then only there);
+//! 2. `sample_data/site` below the working folder (`cargo run` in the source tree);
+//! 3. beside the program (the Windows zip: `tiepoint.exe` and `sample_data\site`);
+//! 4. the share folder beside the program's (`/usr/bin` → `/usr/share/tiepoint`, the .deb);
+//! 5. `tiepoint/sample_data/site` in `$XDG_DATA_DIRS` (`/usr/local/share`, `/usr/share`);
+//! 6. the source tree it was built from (`cargo install --path .`);
+//! 7. the user's data folder, where `tiepoint simulate` can write it.
+//!
+//! A site is a folder holding `project.json`.
+
+use std::path::{Path, PathBuf};
+
+/// Names the one folder to use, for tests and unusual installs.
+pub const ENV: &str = "TIEPOINT_SAMPLE_SITE";
+
+/// The folders looked in, in order.
+pub fn candidates() -> Vec<PathBuf> {
+    if let Some(dir) = std::env::var_os(ENV).filter(|v| !v.is_empty()) {
+        return vec![PathBuf::from(dir)];
+    }
+    let site = Path::new("sample_data").join("site");
+    let mut dirs = vec![site.clone()];
+    // The program itself, links followed (a /usr/local/bin link to an unpacked folder).
+    if let Some(bin) = std::env::current_exe()
+        .and_then(std::fs::canonicalize)
+        .ok()
+        .and_then(|exe| exe.parent().map(Path::to_path_buf))
+    {
+        dirs.push(bin.join(&site));
+        if let Some(prefix) = bin.parent() {
+            dirs.push(prefix.join("share").join("tiepoint").join(&site));
+        }
+    }
+    if cfg!(unix) {
+        let data_dirs = std::env::var("XDG_DATA_DIRS")
+            .ok()
+            .filter(|v| !v.is_empty())
+            .unwrap_or_else(|| "/usr/local/share:/usr/share".into());
+        dirs.extend(
+            data_dirs
+                .split(':')
+                .filter(|d| Path::new(d).is_absolute())
+                .map(|d| Path::new(d).join("tiepoint").join(&site)),
+        );
+    }
+    dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(&site));
+    dirs.extend(user_copy());
+    dirs
+}
+
+/// Where `tiepoint simulate` writes a site the app then finds (the user's data folder).
+pub fn user_copy() -> Option<PathBuf> {
+    tiepoint_core::dirs::data_dir().map(|d| d.join("sample_data").join("site"))
+}
+
+/// The first folder that holds a sample site, as an absolute path.
+pub fn find() -> Option<PathBuf> {
+    let dir = candidates()
+        .into_iter()
+        .find(|d| d.join("project.json").is_file())?;
+    Some(absolute(&dir))
+}
+
+/// `..` and links resolved where the system allows it without Windows' `\\?\` prefix.
+fn absolute(dir: &Path) -> PathBuf {
+    let resolved = if cfg!(windows) {
+        std::path::absolute(dir)
+    } else {
+        std::fs::canonicalize(dir)
+    };
+    resolved.unwrap_or_else(|_| dir.to_path_buf())
+}
+
+/// The sentence for a program that finds no sample site: where it looked, what to do.
+pub fn missing() -> String {
+    let looked: Vec<String> = candidates()
+        .iter()
+        .map(|d| d.display().to_string())
+        .collect();
+    let target = std::env::var_os(ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(user_copy);
+    let make = target.map_or_else(
+        || "tiepoint simulate --out sample_data/site".to_string(),
+        |d| format!("tiepoint simulate --out \"{}\"", d.display()),
+    );
+    format!(
+        "the sample site is not installed with this copy of tiepoint (looked in {}). Run `{make}` \
+         (a few seconds) and start tiepoint again, or open a capture of your own",
+        looked.join(", ")
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_source_tree_and_the_share_folder_are_looked_in() {
+        let dirs = candidates();
+        if std::env::var_os(ENV).is_some() {
+            return; // a run that names its own site
+        }
+        assert_eq!(dirs[0], Path::new("sample_data/site"));
+        let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+        assert!(dirs.contains(&source), "{dirs:?}");
+        if cfg!(unix) && std::env::var_os("XDG_DATA_DIRS").is_none() {
+            assert!(dirs.contains(&PathBuf::from("/usr/share/tiepoint/sample_data/site")));
+        }
+        // This tree has its site, so it is found, absolute.
+        let found = find().expect("the source tree's sample site");
+        assert!(found.is_absolute() && found.join("project.json").is_file());
+    }
+}
