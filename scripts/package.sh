@@ -44,10 +44,9 @@ deb() {
   if command -v desktop-file-validate >/dev/null; then
     desktop-file-validate assets/tiepoint.desktop
   fi
-  # The tests' release build is the one packaged (nothing rebuilt when it is current);
-  # cargo-deb strips it.
+  # The release build, stripped in the package (the build keeps its line tables).
   cargo build --release --locked --bin tiepoint
-  cargo deb --no-build --locked
+  cargo deb --no-build --locked --strip
   local deb
   deb=$(ls -t target/debian/tiepoint_"$version"-*.deb | head -n 1)
   echo "package: $deb ($(du -h "$deb" | cut -f1))"
@@ -67,6 +66,10 @@ windows() {
   if echo "$dlls" | grep -qiE '^lib|mingw|pthread'; then
     echo "package: $exe needs MinGW's DLLs, which Windows does not have:" >&2
     echo "$dlls" >&2
+    exit 1
+  fi
+  if ! x86_64-w64-mingw32-objdump -h "$exe" | grep -q '\.rsrc'; then
+    echo "package: $exe has no resources: build.rs did not link its icon" >&2
     exit 1
   fi
   local name="tiepoint-$version-windows-x86_64"

@@ -55,6 +55,34 @@ pub fn user_copy() -> Option<PathBuf> {
     tiepoint_core::dirs::data_dir().map(|d| d.join("sample_data").join("site"))
 }
 
+/// Writes the sample site into the user's data folder ([`user_copy`]), where [`find`] then
+/// finds it: for a program installed without it. The simulator writes the bundled files
+/// byte for byte; it writes into a folder beside the target first, so a site cut short is
+/// never found. `step` hears each stage.
+pub fn write_user_copy(step: &mut dyn FnMut(&str)) -> anyhow::Result<PathBuf> {
+    use anyhow::Context;
+    let target = user_copy().context("there is no home folder to write the sample site in")?;
+    let parent = target
+        .parent()
+        .context("the sample site's folder has no parent")?;
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("cannot create {}", parent.display()))?;
+    let partial = parent.join(format!("site.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&partial);
+    tiepoint_sim::simulate(
+        &tiepoint_sim::SimulateOptions::sample_site(partial.clone()),
+        step,
+    )?;
+    // A folder left without its project (a copy cut short before this was atomic) goes.
+    if target.exists() {
+        std::fs::remove_dir_all(&target)
+            .with_context(|| format!("cannot replace {}", target.display()))?;
+    }
+    std::fs::rename(&partial, &target)
+        .with_context(|| format!("cannot move the sample site to {}", target.display()))?;
+    Ok(absolute(&target))
+}
+
 /// The first folder that holds a sample site, as an absolute path.
 pub fn find() -> Option<PathBuf> {
     let dir = candidates()
@@ -88,8 +116,9 @@ pub fn missing() -> String {
         |d| format!("tiepoint simulate --out \"{}\"", d.display()),
     );
     format!(
-        "the sample site is not installed with this copy of tiepoint (looked in {}). Run `{make}` \
-         (a few seconds) and start tiepoint again, or open a capture of your own",
+        "the sample site is not installed with this copy of tiepoint (looked in {}). *Open the \
+         sample site* in the File menu writes it in your data folder (10 MB, a few seconds), as \
+         `{make}` does, or open a capture of your own",
         looked.join(", ")
     )
 }

@@ -1172,3 +1172,54 @@ fn levelling_the_autzen_cloud_finds_the_scenarios_tilt() {
     println!("autzen: {} — {off:.3}° from the truth", level.sentence());
     assert!(off < 0.1, "{off}° off: {level:?}");
 }
+
+/// `tiepoint sample-site` says where the window's sample site is, from any folder; named
+/// elsewhere by `TIEPOINT_SAMPLE_SITE`, it says where it looked and how to write one there.
+#[test]
+fn sample_site_is_found_from_anywhere_and_a_missing_one_is_explained() {
+    let elsewhere = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .arg("sample-site")
+        .current_dir(elsewhere.path())
+        .env_remove("TIEPOINT_SAMPLE_SITE")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let found = PathBuf::from(text(&out.stdout).trim());
+    assert!(
+        found.is_absolute() && found.join("project.json").is_file(),
+        "{found:?}"
+    );
+
+    let missing = elsewhere.path().join("no site here");
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .arg("sample-site")
+        .env("TIEPOINT_SAMPLE_SITE", &missing)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains(&missing.display().to_string())
+            && err.contains("tiepoint simulate --out")
+            && !err.contains("panicked"),
+        "{err}"
+    );
+    // What it says to run writes a site the program then finds.
+    let sim = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(["simulate", "--small", "--frames", "2", "--out"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert!(sim.status.success(), "{}", text(&sim.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .arg("sample-site")
+        .env("TIEPOINT_SAMPLE_SITE", &missing)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        PathBuf::from(text(&out.stdout).trim()),
+        missing.canonicalize().unwrap()
+    );
+}

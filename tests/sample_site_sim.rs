@@ -259,12 +259,7 @@ fn bundled_site_is_byte_identical_to_a_regeneration() {
     let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
     let dir = tempfile::tempdir().unwrap();
     let summary = simulate(
-        &SimulateOptions {
-            out: dir.path().to_path_buf(),
-            seed: 2021,
-            frames: 20,
-            small: false,
-        },
+        &SimulateOptions::sample_site(dir.path().to_path_buf()),
         &mut |_| {},
     )
     .unwrap();

@@ -11,10 +11,10 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Seed for trees, parked and moving traffic, and all noise.
-    #[arg(long, default_value_t = 2021)]
+    #[arg(long, default_value_t = SimulateOptions::sample_site(PathBuf::new()).seed)]
     pub seed: u64,
     /// Complete rotations per capture, at 10 Hz.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = SimulateOptions::sample_site(PathBuf::new()).frames)]
     pub frames: usize,
     /// Fewer tiles (zoom 17–19 instead of 17–21): for tests and quick looks.
     #[arg(long)]

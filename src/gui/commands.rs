@@ -75,6 +75,8 @@ pub enum Command {
     OpenRover,
     ShowShortcuts,
     ShowAbout,
+    /// Open the sample site (written first where it is not installed).
+    OpenSampleSite,
     SetLayout(Layout),
     /// *Go to…* a typed coordinate on the map.
     OpenGoTo,
@@ -187,6 +189,7 @@ impl App {
             Command::OpenRover => self.live.rover_open = true,
             Command::ShowShortcuts => self.help.shortcuts_open = true,
             Command::ShowAbout => self.help.about_open = true,
+            Command::OpenSampleSite => self.open_sample_site(ctx),
             Command::SetLayout(layout) => self.layout = layout,
             Command::OpenGoTo => {
                 self.show_map();

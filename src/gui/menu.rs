@@ -23,6 +23,16 @@ impl App {
                 if ui.button("Open capture or point cloud…").clicked() {
                     out.push(Command::Ask(Ask::OpenCapture));
                 }
+                if ui
+                    .button("Open the sample site")
+                    .on_hover_text(
+                        "The simulated site tiepoint ships with, as a new project (written in \
+                         your data folder first where it is not installed)",
+                    )
+                    .clicked()
+                {
+                    out.push(Command::OpenSampleSite);
+                }
                 ui.menu_button("Open recent", |ui| {
                     if self.recent.is_empty() {
                         ui.label("Nothing yet.");

@@ -99,9 +99,15 @@ pub fn run(open: Option<PathBuf>) -> anyhow::Result<()> {
         Box::new(move |cc| Ok(Box::new(App::new(&cc.egui_ctx, start, default_fit())))),
     )
     .map_err(|e| {
+        let needs = if cfg!(windows) {
+            "Direct3D 12 or Vulkan from the graphics driver (update it, or use a machine with \
+             one); the commands (tiepoint --help) need no graphics"
+        } else {
+            "Vulkan; without a graphics card, Mesa's software Vulkan (Debian: \
+             mesa-vulkan-drivers) and a display (or Xvfb)"
+        };
         anyhow::anyhow!(
-            "cannot open the window: {e}. tiepoint draws with wgpu; without a graphics card it \
-             needs Mesa's software Vulkan (Debian: mesa-vulkan-drivers) and a display (or Xvfb)"
+            "cannot open the window: {e}. tiepoint draws with wgpu, which needs {needs}"
         )
     })
 }
@@ -271,6 +277,8 @@ pub struct App {
     survey_list: panels::survey_list::SurveyListState,
     /// *Find pairs*: the search on a worker and its proposals.
     found: found_pairs::FoundPairs,
+    /// The sample site being written to the user's data folder (File → Open the sample site).
+    sample_job: Option<Job<PathBuf>>,
     /// The level of a sensor (its index) being found from its ground.
     level_job: Option<(usize, Job<tiepoint_core::level::Level>)>,
     /// What can still be paired per zone, for the guidance; by (fit, points, project) version.
@@ -319,6 +327,7 @@ impl App {
             ground_job: None,
             found: Default::default(),
             level_job: None,
+            sample_job: None,
             pair_height_job: None,
             side_tab: side_panel::SideTab::default(),
             survey_list: Default::default(),
@@ -396,6 +405,49 @@ impl App {
             Err(e) => self.status = Some(Err(format!("{e:#}."))),
         }
         self.show_project(ctx);
+    }
+
+    /// File → Open the sample site: where it is installed, else written first (on a worker).
+    fn open_sample_site(&mut self, ctx: &egui::Context) {
+        if let Some(dir) = crate::sample_site::find() {
+            self.open_sample(&dir, ctx);
+            return;
+        }
+        if self.sample_job.is_some() {
+            return;
+        }
+        let to = crate::sample_site::user_copy()
+            .map_or("your data folder".into(), |d| d.display().to_string());
+        self.status = Some(Ok(format!(
+            "Writing the sample site in {to} (a few seconds)…"
+        )));
+        self.sample_job = Some(Job::spawn(
+            "writing the sample site",
+            waker(ctx),
+            |progress| {
+                let mut steps = 0;
+                crate::sample_site::write_user_copy(&mut |_| {
+                    steps += 1;
+                    let _ = progress.report(steps, 0);
+                })
+                .map_err(|e| format!("{e:#}"))
+            },
+        ));
+    }
+
+    fn poll_sample_site(&mut self, ctx: &egui::Context) {
+        if let Some(job) = &mut self.sample_job
+            && let Some(r) = job.poll()
+        {
+            self.sample_job = None;
+            match r {
+                Ok(dir) => {
+                    self.problems.clear();
+                    self.open_sample(&dir, ctx);
+                }
+                Err(e) => self.status = Some(Err(format!("Writing the sample site failed: {e}."))),
+            }
+        }
     }
 
     fn open_capture(&mut self, path: &Path, ctx: &egui::Context) {
@@ -575,6 +627,7 @@ impl eframe::App for App {
         self.poll_ground();
         self.poll_found_pairs(&ctx);
         self.poll_level();
+        self.poll_sample_site(&ctx);
         self.poll_pair_height();
         if let Some(layer) = self.map_view.elevation_chosen.take() {
             self.commands.push(Command::SetElevation(layer));

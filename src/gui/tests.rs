@@ -78,6 +78,23 @@ impl Settled for Harness<'static, App> {
     }
 }
 
+/// Keeps the user's autosaves, recent files and tile cache out of the tests: set once, before
+/// any test thread of this module reads them.
+fn private_home() {
+    static HOME: std::sync::Once = std::sync::Once::new();
+    HOME.call_once(|| {
+        let home = std::env::temp_dir().join(format!("tiepoint-gui-tests-{}", std::process::id()));
+        // SAFETY: runs once, before the harnesses (and their threads) exist.
+        unsafe {
+            std::env::set_var("XDG_CONFIG_HOME", home.join("config"));
+            std::env::set_var("XDG_DATA_HOME", home.join("data"));
+            // A capture without a project shows OpenStreetMap: its (failing, offline) tile
+            // requests must not fill the user's cache either.
+            std::env::set_var("XDG_CACHE_HOME", home.join("cache"));
+        }
+    });
+}
+
 /// A harness whose fits use `fit` (a solver forced to fail or never to end).
 fn harness_with(
     start: Start,
@@ -92,20 +109,7 @@ fn harness_with(
         eprintln!("skipping: no CPU adapter (apt-get install mesa-vulkan-drivers)");
         return None;
     }
-    // Keep the user's autosaves and recent files out of it: once, before any test thread
-    // of this module reads them.
-    static HOME: std::sync::Once = std::sync::Once::new();
-    HOME.call_once(|| {
-        let home = std::env::temp_dir().join(format!("tiepoint-gui-tests-{}", std::process::id()));
-        // SAFETY: runs once, before the harnesses (and their threads) exist.
-        unsafe {
-            std::env::set_var("XDG_CONFIG_HOME", home.join("config"));
-            std::env::set_var("XDG_DATA_HOME", home.join("data"));
-            // A capture without a project shows OpenStreetMap: its (failing, offline) tile
-            // requests must not fill the user's cache either.
-            std::env::set_var("XDG_CACHE_HOME", home.join("cache"));
-        }
-    });
+    private_home();
     let mut h = Harness::builder()
         .with_size(egui::vec2(1600.0, 960.0))
         .wgpu()
@@ -502,6 +506,38 @@ fn the_sample_site_opens_as_a_new_project_and_stays_as_shipped() {
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
     h.step();
     assert!(h.state().asking.is_some(), "Ctrl+S asks where to save");
+}
+
+/// A program installed without its sample site writes it in the user's data folder (File →
+/// Open the sample site): the bundled bytes, moved there whole.
+#[test]
+fn a_missing_sample_site_is_written_byte_for_byte_in_the_data_folder() {
+    private_home();
+    assert!(crate::sample_site::missing().contains("Open the sample site"));
+    let dir = crate::sample_site::write_user_copy(&mut |_| {}).unwrap();
+    let data = tiepoint_core::dirs::data_dir()
+        .unwrap()
+        .canonicalize()
+        .unwrap();
+    assert!(dir.starts_with(&data), "{dir:?} is not in {data:?}");
+    let bundled = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
+    for name in [
+        "project.json",
+        "ne.pcap",
+        "survey.csv",
+        "tiles/21/350635/797386.jpg",
+    ] {
+        assert!(
+            std::fs::read(dir.join(name)).unwrap() == std::fs::read(bundled.join(name)).unwrap(),
+            "{name} differs from the bundled one"
+        );
+    }
+    let left: Vec<_> = std::fs::read_dir(dir.parent().unwrap())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(left.is_empty(), "a partial copy was left: {left:?}");
 }
 
 /// The window's icon decodes (it is set when the window opens).

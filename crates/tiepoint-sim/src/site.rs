@@ -41,6 +41,19 @@ pub struct SimulateOptions {
     pub small: bool,
 }
 
+impl SimulateOptions {
+    /// The options the bundled sample site is written with (`tiepoint simulate`'s defaults):
+    /// the same bytes as `sample_data/site`.
+    pub fn sample_site(out: PathBuf) -> Self {
+        Self {
+            out,
+            seed: 2021,
+            frames: 20,
+            small: false,
+        }
+    }
+}
+
 /// Why the simulation could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
