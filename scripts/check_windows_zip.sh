@@ -47,6 +47,9 @@ echo "check_windows_zip: $version runs under $("$wine" --version)"
 # The sample site is found beside the program.
 site=$(win sample-site)
 case "$site" in
+  '\\?\'*) fail "sample-site says $site: a path with the \\?\ prefix users should not see" ;;
+esac
+case "$site" in
   *'\tiepoint-'*'-windows-x86_64\sample_data\site') ;;
   *) fail "sample-site found $site, not the folder beside tiepoint.exe" ;;
 esac

@@ -36,6 +36,9 @@ stage_site() {
 }
 
 deb() {
+  # dpkg-shlibdeps ($auto in the Depends) comes with dpkg-dev; without it cargo-deb only warns.
+  command -v dpkg-shlibdeps >/dev/null ||
+    { echo "package: dpkg-shlibdeps is missing (Debian: apt-get install dpkg-dev)" >&2; exit 1; }
   stage_site
   if ! cargo deb --version 2>/dev/null | grep -q "$CARGO_DEB_VERSION"; then
     cargo install cargo-deb --version "$CARGO_DEB_VERSION" --locked
@@ -51,6 +54,8 @@ deb() {
   deb=$(ls -t target/debian/tiepoint_"$version"-*.deb | head -n 1)
   echo "package: $deb ($(du -h "$deb" | cut -f1))"
   dpkg-deb --info "$deb" | grep -E '^ (Package|Version|Depends|Installed-Size):'
+  dpkg-deb --field "$deb" Depends | grep -q 'libc6 (>=' ||
+    { echo "package: $deb does not depend on a libc6 version: dpkg-shlibdeps found nothing" >&2; exit 1; }
 }
 
 windows() {

@@ -92,7 +92,7 @@ def main():
         "",
         f"The tiepoint program for {target} is built from its own crates (MIT OR Apache-2.0,",
         "LICENSE-MIT and LICENSE-APACHE) and the crates below, whose licences follow. It also",
-        "carries the EGM96 geoid (NGA/NASA, public domain) as PROJ's egm96_15.gtx grid.",
+        "embeds the EGM96 geoid (NGA/NASA, public domain): the 15' grid PROJ ships as egm96_15.gtx.",
         "The sample site is simulated by tiepoint itself and under tiepoint's licence.",
         "",
         f"{len([p for p in ours if p['source'] is not None])} crates:",

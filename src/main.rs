@@ -15,8 +15,13 @@ fn main() -> ExitCode {
     let args = cli::Args::parse();
     let result = match args.command {
         None => {
-            hide_the_console_of_a_double_click();
-            gui::run(args.open)
+            let console_gone = hide_the_console_of_a_double_click();
+            let shown = gui::run(args.open);
+            if console_gone && let Err(e) = &shown {
+                // Nobody sees stderr now: the reason goes in a message box.
+                error_box(&tiepoint_core::errors::sentence(e.as_ref()));
+            }
+            shown
         }
         Some(command) => {
             end_quietly_on_closed_pipe();
@@ -57,9 +62,9 @@ fn end_quietly_on_closed_pipe() {
 }
 
 /// On Windows tiepoint is a console program (its commands print), so started from Explorer
-/// it gets a console window of its own that would sit behind the app. That console is let go;
-/// one shared with a terminal the program was started from stays.
-fn hide_the_console_of_a_double_click() {
+/// it gets a console window of its own that would sit behind the app. That console is let go
+/// (returns true); one shared with a terminal the program was started from stays.
+fn hide_the_console_of_a_double_click() -> bool {
     #[cfg(windows)]
     {
         #[link(name = "kernel32")]
@@ -70,11 +75,39 @@ fn hide_the_console_of_a_double_click() {
         let mut ids = [0u32; 2];
         // SAFETY: the buffer holds the 2 ids it is said to.
         let attached = unsafe { GetConsoleProcessList(ids.as_mut_ptr(), ids.len() as u32) };
-        if attached == 1 {
-            // SAFETY: no handle to the console is held here; std reopens its own per write.
-            unsafe {
-                FreeConsole();
-            }
+        // SAFETY: no handle to the console is held here; std asks for its handles per write.
+        attached == 1 && unsafe { FreeConsole() } != 0
+    }
+    #[cfg(not(windows))]
+    false
+}
+
+/// A message box with `text` (Windows; elsewhere stderr says it).
+fn error_box(text: &str) {
+    #[cfg(windows)]
+    {
+        #[link(name = "user32")]
+        unsafe extern "system" {
+            fn MessageBoxW(
+                window: *mut std::ffi::c_void,
+                text: *const u16,
+                caption: *const u16,
+                kind: u32,
+            ) -> i32;
+        }
+        let wide = |s: &str| s.encode_utf16().chain([0]).collect::<Vec<u16>>();
+        let (text, caption) = (wide(&format!("tiepoint: {text}.")), wide("tiepoint"));
+        const MB_ICONERROR: u32 = 0x10;
+        // SAFETY: both strings are NUL-terminated UTF-16 that outlive the call.
+        unsafe {
+            MessageBoxW(
+                std::ptr::null_mut(),
+                text.as_ptr(),
+                caption.as_ptr(),
+                MB_ICONERROR,
+            );
         }
     }
+    #[cfg(not(windows))]
+    let _ = text;
 }

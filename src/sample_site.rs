@@ -22,12 +22,15 @@ pub fn candidates() -> Vec<PathBuf> {
     }
     let site = Path::new("sample_data").join("site");
     let mut dirs = vec![site.clone()];
-    // The program itself, links followed (a /usr/local/bin link to an unpacked folder).
-    if let Some(bin) = std::env::current_exe()
-        .and_then(std::fs::canonicalize)
-        .ok()
-        .and_then(|exe| exe.parent().map(Path::to_path_buf))
-    {
+    // The program itself, links followed on Unix (a /usr/local/bin link to an unpacked
+    // folder); on Windows as it is, since canonicalising there gives `\\?\C:\…` paths.
+    let exe = std::env::current_exe();
+    let exe = if cfg!(windows) {
+        exe
+    } else {
+        exe.and_then(std::fs::canonicalize)
+    };
+    if let Some(bin) = exe.ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
         dirs.push(bin.join(&site));
         if let Some(prefix) = bin.parent() {
             dirs.push(prefix.join("share").join("tiepoint").join(&site));
@@ -55,31 +58,45 @@ pub fn user_copy() -> Option<PathBuf> {
     tiepoint_core::dirs::data_dir().map(|d| d.join("sample_data").join("site"))
 }
 
-/// Writes the sample site into the user's data folder ([`user_copy`]), where [`find`] then
+/// Where a sample site written by the program is found: the folder `TIEPOINT_SAMPLE_SITE`
+/// names, else [`user_copy`].
+pub fn write_target() -> Option<PathBuf> {
+    std::env::var_os(ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(user_copy)
+}
+
+/// Writes the sample site to [`write_target`] (the user's data folder), where [`find`] then
 /// finds it: for a program installed without it. The simulator writes the bundled files
 /// byte for byte; it writes into a folder beside the target first, so a site cut short is
 /// never found. `step` hears each stage.
 pub fn write_user_copy(step: &mut dyn FnMut(&str)) -> anyhow::Result<PathBuf> {
     use anyhow::Context;
-    let target = user_copy().context("there is no home folder to write the sample site in")?;
+    let target = write_target().context("there is no home folder to write the sample site in")?;
     let parent = target
         .parent()
-        .context("the sample site's folder has no parent")?;
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent)
         .with_context(|| format!("cannot create {}", parent.display()))?;
-    let partial = parent.join(format!("site.partial-{}", std::process::id()));
+    let partial = parent.join(format!(".tiepoint-site-partial-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&partial);
-    tiepoint_sim::simulate(
-        &tiepoint_sim::SimulateOptions::sample_site(partial.clone()),
-        step,
-    )?;
-    // A folder left without its project (a copy cut short before this was atomic) goes.
-    if target.exists() {
-        std::fs::remove_dir_all(&target)
-            .with_context(|| format!("cannot replace {}", target.display()))?;
+    let options = tiepoint_sim::SimulateOptions::sample_site(partial.clone());
+    if let Err(e) = tiepoint_sim::simulate(&options, step) {
+        let _ = std::fs::remove_dir_all(&partial);
+        return Err(e.into());
     }
-    std::fs::rename(&partial, &target)
-        .with_context(|| format!("cannot move the sample site to {}", target.display()))?;
+    // What was there holds no project (else `find` had found it): a copy cut short by
+    // hand, or an empty folder.
+    if target.exists() && !target.join("project.json").is_file() {
+        let _ = std::fs::remove_dir_all(&target);
+    }
+    if let Err(e) = std::fs::rename(&partial, &target) {
+        let _ = std::fs::remove_dir_all(&partial);
+        return Err(e)
+            .with_context(|| format!("cannot move the sample site to {}", target.display()));
+    }
     Ok(absolute(&target))
 }
 
@@ -91,7 +108,8 @@ pub fn find() -> Option<PathBuf> {
     Some(absolute(&dir))
 }
 
-/// `..` and links resolved where the system allows it without Windows' `\\?\` prefix.
+/// An absolute path to show and save: links and `..` resolved on Unix; on Windows made
+/// absolute only (canonicalising there would add the `\\?\` prefix).
 fn absolute(dir: &Path) -> PathBuf {
     let resolved = if cfg!(windows) {
         std::path::absolute(dir)
@@ -107,11 +125,7 @@ pub fn missing() -> String {
         .iter()
         .map(|d| d.display().to_string())
         .collect();
-    let target = std::env::var_os(ENV)
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from)
-        .or_else(user_copy);
-    let make = target.map_or_else(
+    let make = write_target().map_or_else(
         || "tiepoint simulate --out sample_data/site".to_string(),
         |d| format!("tiepoint simulate --out \"{}\"", d.display()),
     );

@@ -394,7 +394,7 @@ impl App {
     /// read-only), so work on it is autosaved in the user's folder and saved where asked.
     fn open_sample(&mut self, dir: &Path, ctx: &egui::Context) {
         let path = dir.join("project.json");
-        match Session::open_template(&path, self.fit.clone(), waker(ctx)) {
+        match Session::open_template(&path, "sample-site", self.fit.clone(), waker(ctx)) {
             Ok(session) => {
                 self.session = session;
                 self.status = Some(Ok(format!(
@@ -416,7 +416,7 @@ impl App {
         if self.sample_job.is_some() {
             return;
         }
-        let to = crate::sample_site::user_copy()
+        let to = crate::sample_site::write_target()
             .map_or("your data folder".into(), |d| d.display().to_string());
         self.status = Some(Ok(format!(
             "Writing the sample site in {to} (a few seconds)…"

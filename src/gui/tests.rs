@@ -497,11 +497,21 @@ fn the_sample_site_opens_as_a_new_project_and_stays_as_shipped() {
         None,
         "the autosave was written"
     );
-    let autosave = tiepoint_workflow::project::autosave_path(None);
-    assert!(autosave.starts_with(tiepoint_core::dirs::data_dir().unwrap()) && autosave.is_file());
+    // Its own autosave, not the one an unsaved capture's work may be in.
+    let autosave = tiepoint_core::dirs::data_dir()
+        .unwrap()
+        .join("sample-site.autosave.json");
+    assert!(autosave.is_file());
     assert!(
         !dir.path().join("project.autosave.json").exists(),
         "nothing is written beside the sample site"
+    );
+    // A crash, and the next start on the sample site offers the work back.
+    drop(h);
+    let mut h = harness(Start::Sample(dir.path().to_path_buf())).unwrap();
+    assert!(
+        h.state().session.recovery.is_some(),
+        "the work on the sample site is offered back"
     );
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
     h.step();

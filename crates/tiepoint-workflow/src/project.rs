@@ -394,6 +394,13 @@ pub fn autosave_path(project: Option<&Path>) -> PathBuf {
     }
 }
 
+/// Where a template named `name` (the sample site) autosaves until it is saved, given as the
+/// project file it stands for: `NAME.json` in the user's data folder, so its autosave is
+/// `NAME.autosave.json` there.
+pub fn template_slot(name: &str) -> PathBuf {
+    autosave_path(None).with_file_name(format!("{name}.json"))
+}
+
 /// Writes the autosave (atomically: a crash mid-write leaves the previous one).
 pub fn autosave(project: &Project, project_path: Option<&Path>) -> anyhow::Result<PathBuf> {
     let path = autosave_path(project_path);

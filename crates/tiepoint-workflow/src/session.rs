@@ -42,6 +42,9 @@ pub struct Polled {
 pub struct Session {
     project: Project,
     path: Option<PathBuf>,
+    /// Until it is saved, a template's autosave is kept as if the project lived here (its own
+    /// file in the user's data folder, not the one every unsaved capture shares).
+    autosave_as: Option<PathBuf>,
     history: History<Project>,
     dirty: bool,
     active: usize,
@@ -91,6 +94,7 @@ impl Session {
         let mut s = Self {
             project,
             path,
+            autosave_as: None,
             history: History::new(HISTORY_LIMIT),
             dirty: false,
             active: 0,
@@ -127,14 +131,25 @@ impl Session {
     }
 
     /// The project at `path` as the start of a new one, the file left as it is (the sample
-    /// site, installed read-only): saving asks where, the autosave goes to the user's data
-    /// folder, and one a crash left there for the same project is offered back.
-    pub fn open_template(path: &Path, fit: FitFn, waker: Waker) -> anyhow::Result<Self> {
+    /// site, installed read-only): saving asks where, the autosave goes to `NAME.autosave.json`
+    /// in the user's data folder, and one a crash left there is offered back.
+    pub fn open_template(
+        path: &Path,
+        name: &str,
+        fit: FitFn,
+        waker: Waker,
+    ) -> anyhow::Result<Self> {
         let project = Project::open(path)?;
-        let name = project.name.clone();
         let mut s = Self::with_fit(project, None, fit, waker);
-        s.recovery = project::recoverable(None).filter(|(_, p)| p.name == name);
+        s.autosave_as = Some(project::template_slot(name));
+        s.recovery = project::recoverable(s.autosave_key());
         Ok(s)
+    }
+
+    /// Where the autosave is kept as if the project lived there: its file, a template's own
+    /// slot, or `None` for the file unsaved captures share.
+    fn autosave_key(&self) -> Option<&Path> {
+        self.path.as_deref().or(self.autosave_as.as_deref())
     }
 
     /// A new, unsaved project around a capture or cloud; an autosave left by a crash while
@@ -295,7 +310,7 @@ impl Session {
             self.selected = None;
         }
         self.refit();
-        self.autosaver.save(&self.project, self.path.as_deref());
+        self.autosaver.save(&self.project, self.autosave_key());
     }
 
     /// Turns pair `i` of the active sensor off or on.
@@ -665,7 +680,7 @@ impl Session {
             return Err("The project has no file yet: use File, Save as….".into());
         };
         self.project.view = view;
-        let old_autosave = project::autosave_path(self.path.as_deref());
+        let old_autosave = project::autosave_path(self.autosave_key());
         // A pending autosave of the old path must not land after the save removed it.
         self.autosaver.flush();
         match self.project.save(&path) {
@@ -701,7 +716,7 @@ impl Session {
     pub fn discard_autosave(&mut self) {
         // An autosave in flight must not land after the removal.
         self.autosaver.flush();
-        let _ = std::fs::remove_file(project::autosave_path(self.path.as_deref()));
+        let _ = std::fs::remove_file(project::autosave_path(self.autosave_key()));
         let _ = self.autosaver.poll();
     }
 

@@ -115,11 +115,15 @@ fn open_file(path: &str) -> std::io::Result<File> {
     } else {
         path.to_string()
     };
-    // A COM port is opened for writing too, as its settings calls want; a log file is not.
-    std::fs::OpenOptions::new()
-        .read(true)
-        .write(port)
-        .open(device)
+    use std::os::windows::fs::OpenOptionsExt;
+    // A COM port is opened for writing too, as its settings calls want, and not shared
+    // (comm devices must be opened exclusively); a log file is read as any file.
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    if port {
+        options.write(true).share_mode(0);
+    }
+    options.open(device)
 }
 
 #[cfg(not(any(unix, windows)))]
