@@ -144,8 +144,10 @@ mod tests {
     #[test]
     fn the_source_tree_and_the_share_folder_are_looked_in() {
         let dirs = candidates();
-        if std::env::var_os(ENV).is_some() {
-            return; // a run that names its own site
+        if let Some(named) = std::env::var_os(ENV).filter(|v| !v.is_empty()) {
+            // A run that names its own site looks there only.
+            assert_eq!(dirs, [PathBuf::from(named)]);
+            return;
         }
         assert_eq!(dirs[0], Path::new("sample_data/site"));
         let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
