@@ -15,8 +15,10 @@ repo=$(pwd)
 zip=$(ls -t target/package/tiepoint-*-windows-x86_64.zip | head -n 1)
 linux="$repo/target/release/tiepoint"
 wine=$(command -v wine64 || echo /usr/lib/wine/wine64)
+wineserver=$(command -v wineserver || echo /usr/lib/wine/wineserver64)
 work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
+# Wine's server outlives the program: it is stopped before its prefix goes.
+trap 'WINEPREFIX="$work/wineprefix" "$wineserver" -k 2>/dev/null || true; rm -rf "$work"' EXIT
 
 python3 -c 'import sys, zipfile; zipfile.ZipFile(sys.argv[1]).extractall(sys.argv[2])' "$zip" "$work"
 dir=$(ls -d "$work"/tiepoint-*-windows-x86_64)
