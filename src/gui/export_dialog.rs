@@ -13,7 +13,7 @@ use eframe::egui;
 use super::file_chooser::{Chooser, Pick, Request};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::export::{
-    AutowareParent, ExportFile, ExportFormat, Sensor, export, export_sensors,
+    AutowareParent, ExportFile, ExportFormat, Sensor, export, export_sensors, name_part,
 };
 use tiepoint_core::geodesy::Geodetic;
 use tiepoint_workflow::exports::{at_map_origin, map_origin, write_export};
@@ -45,6 +45,8 @@ struct PreviewOf {
     scope: Scope,
     parent: AutowareParent,
     origin: Option<Geodetic>,
+    /// The active sensor: a status line about one sensor's export is not another's.
+    sensor: usize,
 }
 
 impl PreviewOf {
@@ -60,6 +62,7 @@ impl PreviewOf {
             && self.scope == other.scope
             && self.parent == other.parent
             && self.origin == other.origin
+            && self.sensor == other.sensor
     }
 }
 
@@ -77,8 +80,10 @@ pub struct ExportDialog {
     sensors_of: Option<u64>,
     status: Option<Result<String, String>>,
     /// The file dialog (the desktop's or the built-in one), with the files to be written
-    /// where it points.
-    picking: Option<(ExportFormat, Vec<ExportFile>, Chooser)>,
+    /// where it points and whose they are.
+    picking: Option<(ExportFormat, Vec<ExportFile>, String, Chooser)>,
+    /// A save to the project folder that would replace other contents: it waits for Replace.
+    replace: Option<Replace>,
 }
 
 impl Default for ExportDialog {
@@ -98,34 +103,71 @@ impl Default for ExportDialog {
             sensors_of: None,
             status: None,
             picking: None,
+            replace: None,
         }
     }
 }
 
-fn default_name(format: ExportFormat, scope: Scope, files: &[ExportFile]) -> String {
+/// The file (or folder) name an export is offered under. One sensor's carry its name, as
+/// its file in an export of all sensors does (`ne_calibration.json`, `ne_pdal_pipeline.json`),
+/// so that another sensor's export never lands on it.
+fn default_name(format: ExportFormat, scope: Scope, files: &[ExportFile], sensor: &str) -> String {
     let folder = !matches!(files, [one] if one.name.is_empty());
+    let prefix = match scope {
+        Scope::Active => name_part(sensor),
+        Scope::All => "sensors".to_string(),
+    };
     // The calibration document is the calibration itself: not `calibration_json.json`.
-    if format == ExportFormat::Json && !folder {
-        return match scope {
-            Scope::Active => "calibration.json".into(),
-            Scope::All => "sensors_calibration.json".into(),
-        };
+    let what = match format {
+        ExportFormat::Json if !folder => "calibration".to_string(),
+        f => f.name().replace('-', "_"),
+    };
+    let stem = match (prefix.is_empty(), what == "calibration") {
+        (false, _) => format!("{prefix}_{what}"),
+        (true, true) => what,
+        (true, false) => format!("calibration_{what}"),
+    };
+    if folder {
+        stem
+    } else {
+        format!("{stem}.{}", format.extension())
     }
-    let what = format.name().replace('-', "_");
-    match (scope, folder) {
-        (Scope::Active, true) => what,
-        (Scope::Active, false) => format!("calibration_{what}.{}", format.extension()),
-        (Scope::All, true) => format!("sensors_{what}"),
-        (Scope::All, false) => format!("sensors_{what}.{}", format.extension()),
+}
+
+/// A save that waits for the user's word because its target exists.
+struct Replace {
+    format: ExportFormat,
+    files: Vec<ExportFile>,
+    target: std::path::PathBuf,
+    /// Whose export it is ("NE", or "all sensors").
+    of: String,
+}
+
+/// Whether writing `files` at `target` would change something there: an existing file or
+/// folder with other contents.
+fn would_replace(files: &[ExportFile], target: &Path) -> bool {
+    match files {
+        [one] if one.name.is_empty() => {
+            target.exists() && std::fs::read(target).ok().as_deref() != Some(one.text.as_bytes())
+        }
+        many => many.iter().any(|f| {
+            let p = target.join(&f.name);
+            p.exists() && std::fs::read(&p).ok().as_deref() != Some(f.text.as_bytes())
+        }),
     }
 }
 
 /// Writes the export's files at `target` (a file, or a folder for multi-file exports), as
-/// `tiepoint export -o` does; the status line says what was saved, or why not.
-fn write(format: ExportFormat, files: &[ExportFile], target: &Path) -> Result<String, String> {
+/// `tiepoint export -o` does; the status line says whose export was saved, or why not.
+fn write(
+    format: ExportFormat,
+    files: &[ExportFile],
+    target: &Path,
+    of: &str,
+) -> Result<String, String> {
     write_export(format, files, target)
-        .map(|w| w.to_string())
-        .map_err(|e| e.to_string())
+        .map(|w| format!("{of}: {w}"))
+        .map_err(|e| format!("{of}: {e}"))
 }
 
 /// One line, green when done, red when not; the whole sentence on hover.
@@ -154,6 +196,7 @@ impl ExportDialog {
         self.preview = Ok(Vec::new());
         self.preview_of = None;
         self.status = None;
+        self.replace = None;
     }
 
     /// Every sensor's calibration, remade when new fits arrived (and none is on its way:
@@ -176,11 +219,15 @@ impl ExportDialog {
                     active.clone()?
                 } else {
                     let fit = session.sensor_fit(i)?;
-                    Arc::new(CalibrationDocument::new(
-                        fit,
-                        &s.pairs,
-                        tiepoint_workflow::GENERATOR,
-                    ))
+                    Arc::new(
+                        CalibrationDocument::with_frame(
+                            fit,
+                            &s.pairs,
+                            tiepoint_workflow::GENERATOR,
+                            s.lidar_frame(),
+                        )
+                        .named(&s.name),
+                    )
                 };
                 Some((s.name.clone(), doc))
             })
@@ -247,13 +294,13 @@ impl ExportDialog {
     }
 
     pub fn ui(&mut self, ctx: &egui::Context, session: &mut Session, project_dir: Option<&Path>) {
-        if let Some((format, files, chooser)) = &mut self.picking
+        if let Some((format, files, of, chooser)) = &mut self.picking
             && let Some(picked) = chooser.ui(ctx)
         {
-            let (format, files) = (*format, std::mem::take(files));
+            let (format, files, of) = (*format, std::mem::take(files), std::mem::take(of));
             self.picking = None;
             self.status = Some(match picked {
-                Some(path) => write(format, &files, &path),
+                Some(path) => write(format, &files, &path, &of),
                 None => Err("Nothing was saved: no file was chosen.".into()),
             });
         }
@@ -273,6 +320,7 @@ impl ExportDialog {
             scope: self.scope,
             parent: self.parent,
             origin,
+            sensor: session.active(),
         };
         if !self.preview_of.as_ref().is_some_and(|p| p.same(&of)) {
             let choice_changed = self.preview_of.as_ref().is_some_and(|p| {
@@ -280,9 +328,11 @@ impl ExportDialog {
                     || p.scope != of.scope
                     || p.parent != of.parent
                     || p.origin != of.origin
+                    || p.sensor != of.sensor
             });
             if choice_changed {
                 self.status = None;
+                self.replace = None;
             }
             self.preview = self.make_preview(active.as_ref(), origin);
             self.preview_of = Some(of);
@@ -297,7 +347,7 @@ impl ExportDialog {
                 egui::Panel::bottom("export_actions")
                     .exact_size(ACTIONS_HEIGHT)
                     .show_separator_line(true)
-                    .show(ui, |ui| self.actions_ui(ui, ctx, project_dir));
+                    .show(ui, |ui| self.actions_ui(ui, ctx, session, project_dir));
                 egui::CentralPanel::default().show(ui, |ui| {
                     self.choices_ui(ui, session, origin, chosen.is_some());
                     ui.separator();
@@ -467,8 +517,27 @@ impl ExportDialog {
         }
     }
 
-    /// The buttons at the bottom, the status line above them.
-    fn actions_ui(&mut self, ui: &mut egui::Ui, ctx: &egui::Context, project_dir: Option<&Path>) {
+    /// The buttons at the bottom, the status line (or the question whether to replace a
+    /// file) above them.
+    fn actions_ui(
+        &mut self,
+        ui: &mut egui::Ui,
+        ctx: &egui::Context,
+        session: &Session,
+        project_dir: Option<&Path>,
+    ) {
+        let of = match self.scope {
+            Scope::Active => session
+                .project()
+                .sensors
+                .get(session.active())
+                .map_or_else(|| "This sensor".to_string(), |s| s.name.clone()),
+            Scope::All => "All sensors".to_string(),
+        };
+        let sensor = match self.scope {
+            Scope::Active => of.as_str(),
+            Scope::All => "",
+        };
         ui.with_layout(egui::Layout::bottom_up(egui::Align::Min), |ui| {
             ui.add_space(4.0);
             ui.horizontal(|ui| {
@@ -479,7 +548,7 @@ impl ExportDialog {
                     .clicked()
                     && let Some(files) = files
                 {
-                    let name = default_name(self.format, self.scope, files);
+                    let name = default_name(self.format, self.scope, files, sensor);
                     let folder = !matches!(files.as_slice(), [one] if one.name.is_empty());
                     let request = if folder {
                         Request::new("Export into a folder", Pick::Folder)
@@ -489,7 +558,7 @@ impl ExportDialog {
                     }
                     .starting_in(project_dir.map(Path::to_path_buf));
                     let chooser = Chooser::open(request, ctx);
-                    self.picking = Some((self.format, files.clone(), chooser));
+                    self.picking = Some((self.format, files.clone(), of.clone(), chooser));
                 }
                 let save_here = ui
                     .add_enabled(
@@ -502,21 +571,93 @@ impl ExportDialog {
                 if save_here.clicked()
                     && let (Some(dir), Some(files)) = (project_dir, files)
                 {
-                    let target =
-                        dir.join("exports")
-                            .join(default_name(self.format, self.scope, files));
-                    if let Some(parent) = target.parent() {
-                        let _ = std::fs::create_dir_all(parent);
+                    let target = dir.join("exports").join(default_name(
+                        self.format,
+                        self.scope,
+                        files,
+                        sensor,
+                    ));
+                    if would_replace(files, &target) {
+                        // Nothing the user made is replaced without asking.
+                        self.status = None;
+                        self.replace = Some(Replace {
+                            format: self.format,
+                            files: files.clone(),
+                            target,
+                            of: of.clone(),
+                        });
+                    } else {
+                        self.replace = None;
+                        self.status = Some(save_into(self.format, files, &target, &of));
                     }
-                    self.status = Some(write(self.format, files, &target));
                 }
                 if busy {
                     ui.spinner();
                 }
             });
+            self.replace_ui(ui);
             status_line(ui, &self.status);
         });
     }
+
+    /// The question a save into an occupied place asks, in the status line's row.
+    fn replace_ui(&mut self, ui: &mut egui::Ui) {
+        let Some(r) = &self.replace else {
+            return;
+        };
+        let mut answer = None;
+        ui.horizontal(|ui| {
+            if ui.button("Replace").clicked() {
+                answer = Some(true);
+            }
+            if ui.button("Keep it").clicked() {
+                answer = Some(false);
+            }
+            let what = r.target.file_name().map_or_else(
+                || r.target.display().to_string(),
+                |n| n.to_string_lossy().to_string(),
+            );
+            let text = format!(
+                "exports/{what} exists with other contents. Replace it with {}'s export?",
+                r.of
+            );
+            ui.add(
+                egui::Label::new(egui::RichText::new(&text).color(egui::Color32::YELLOW))
+                    .truncate(),
+            )
+            .on_hover_text(r.target.display().to_string());
+        });
+        match answer {
+            Some(true) => {
+                if let Some(r) = self.replace.take() {
+                    self.status = Some(save_into(r.format, &r.files, &r.target, &r.of));
+                }
+            }
+            Some(false) => {
+                self.replace = None;
+                self.status = Some(Err("Nothing was saved: the file there was kept.".into()));
+            }
+            None => {}
+        }
+    }
+}
+
+/// [`write`] into the project's `exports/` folder, made when missing.
+fn save_into(
+    format: ExportFormat,
+    files: &[ExportFile],
+    target: &Path,
+    of: &str,
+) -> Result<String, String> {
+    if let Some(parent) = target.parent()
+        && let Err(e) = std::fs::create_dir_all(parent)
+    {
+        return Err(format!(
+            "{of}: cannot create the folder {}: {e}.",
+            parent.display()
+        ));
+    }
+    write(format, files, target, of)
 }
 
 fn capitalised(s: &str) -> String {
@@ -674,7 +815,7 @@ mod tests {
         choose_format(&mut h, ExportFormat::Urdf);
         h.get_by_label("Save to the project folder").click();
         h.run_steps(3);
-        let file = h.state().dir.path().join("exports/calibration_urdf.urdf");
+        let file = h.state().dir.path().join("exports/ne_urdf.urdf");
         let text = std::fs::read_to_string(&file)
             .unwrap_or_else(|e| panic!("{}: {e}; {:?}", file.display(), h.state().dialog.status));
         assert!(text.starts_with("<?xml") && text.contains("<robot name="));
@@ -690,6 +831,77 @@ mod tests {
             all.contains("velodyne_ne") && all.contains("velodyne_sw"),
             "{all}"
         );
+    }
+
+    fn saved_line(h: &Harness<'static, State>) -> String {
+        match &h.state().dialog.status {
+            Some(Ok(m)) => m.clone(),
+            other => panic!("not saved: {other:?}"),
+        }
+    }
+
+    /// Issue 37, item 1: NE's document was replaced by SW's, both saved to the project folder
+    /// as `exports/calibration.json`.
+    #[test]
+    fn each_sensors_export_keeps_its_own_file_and_nothing_is_replaced_without_asking() {
+        let mut h = harness();
+        let exports = h.state().dir.path().join("exports");
+        h.get_by_label("Save to the project folder").click();
+        h.run_steps(3);
+        assert!(saved_line(&h).starts_with("NE: "), "{}", saved_line(&h));
+        let ne = exports.join("ne_calibration.json");
+        let ne_bytes = std::fs::read(&ne).unwrap();
+        let doc = CalibrationDocument::load(&ne).unwrap();
+        assert_eq!(doc.sensor_name.as_deref(), Some("NE"));
+
+        // SW: the status line spoke of NE's export, so it goes; SW's file is its own.
+        h.state_mut().session.set_active(1);
+        settle(&mut h);
+        assert_eq!(h.state().dialog.status, None, "NE's line shown for SW");
+        h.get_by_label("Save to the project folder").click();
+        h.run_steps(3);
+        assert!(saved_line(&h).starts_with("SW: "), "{}", saved_line(&h));
+        let sw = exports.join("sw_calibration.json");
+        let doc = CalibrationDocument::load(&sw).unwrap();
+        assert_eq!(doc.sensor_name.as_deref(), Some("SW"));
+        assert_eq!(
+            std::fs::read(&ne).unwrap(),
+            ne_bytes,
+            "NE's file was touched"
+        );
+
+        // SW's fit changes: saving again asks before replacing, and Keep keeps.
+        let sw_bytes = std::fs::read(&sw).unwrap();
+        h.state_mut()
+            .session
+            .edit("Disable a pair", |p| p.sensors[1].pairs[0].enabled = false);
+        settle(&mut h);
+        h.get_by_label("Save to the project folder").click();
+        h.run_steps(3);
+        assert_eq!(h.state().dialog.status, None);
+        assert!(
+            h.query_by_label_contains("sw_calibration.json exists")
+                .is_some(),
+            "no question asked"
+        );
+        assert_eq!(
+            std::fs::read(&sw).unwrap(),
+            sw_bytes,
+            "replaced without asking"
+        );
+        h.get_by_label("Keep it").click();
+        h.run_steps(3);
+        assert!(matches!(&h.state().dialog.status, Some(Err(m)) if m.contains("kept")));
+        assert_eq!(std::fs::read(&sw).unwrap(), sw_bytes);
+        // Asked again, and Replace replaces.
+        h.get_by_label("Save to the project folder").click();
+        h.run_steps(3);
+        h.get_by_label("Replace").click();
+        h.run_steps(3);
+        assert!(saved_line(&h).starts_with("SW: "), "{}", saved_line(&h));
+        let doc = CalibrationDocument::load(&sw).unwrap();
+        assert!(!doc.pairs[0].enabled, "the new fit was not written");
+        assert_eq!(std::fs::read(&ne).unwrap(), ne_bytes);
     }
 
     #[test]

@@ -293,9 +293,10 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
         .value()
         .unwrap_or_default()
         .to_string();
-    assert_eq!(name, "calibration.json");
+    // Named after its sensor (the cloud), so another sensor's export never replaces it.
+    assert_eq!(name, "autzen_sensor_calibration.json");
     click_label(&mut h, "Save");
-    let written = out_dir.join("calibration.json");
+    let written = out_dir.join("autzen_sensor_calibration.json");
     let doc = CalibrationDocument::load(&written)
         .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
 

@@ -54,6 +54,11 @@ pub struct CalibrationDocument {
     pub version: u32,
     /// The program that wrote it, e.g. "tiepoint 0.1.0".
     pub generator: String,
+    /// The sensor it calibrates, as the project names it ("NE"); absent when none was named
+    /// (`tiepoint fit` on a pair table). A project's sensors each export their own document,
+    /// so the name is what tells two of them apart once they are files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_name: Option<String>,
     /// The fitted model.
     pub model: Model,
     /// The convention of the LiDAR coordinates: `velodyne` (+y forward, the manual's and
@@ -370,6 +375,7 @@ impl CalibrationDocument {
             format: FORMAT.to_string(),
             version: VERSION,
             generator: generator.to_string(),
+            sensor_name: None,
             model: calibration.model,
             lidar_frame,
             origin: calibration.frame.origin(),
@@ -393,6 +399,12 @@ impl CalibrationDocument {
             vertical: Some(VerticalRecord::of(&calibration.vertical)),
             levelling: calibration.level.clone(),
         }
+    }
+
+    /// The same document naming the sensor it calibrates.
+    pub fn named(mut self, sensor: &str) -> Self {
+        self.sensor_name = (!sensor.trim().is_empty()).then(|| sensor.to_string());
+        self
     }
 
     /// Pretty-printed JSON, numbers in their shortest exact form.

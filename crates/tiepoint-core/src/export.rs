@@ -300,18 +300,7 @@ fn frame_names(sensors: &[Sensor<'_>]) -> Vec<String> {
             out.push(String::new());
             continue;
         }
-        let mut n: String = s
-            .name
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() {
-                    c.to_ascii_lowercase()
-                } else {
-                    '_'
-                }
-            })
-            .collect();
-        n = n.trim_matches('_').to_string();
+        let mut n = name_part(&s.name);
         if n.is_empty() {
             n = format!("sensor{}", i + 1);
         }
@@ -324,6 +313,23 @@ fn frame_names(sensors: &[Sensor<'_>]) -> Vec<String> {
         out.push(n);
     }
     out
+}
+
+/// A sensor's name as a frame- or file-name part: lowercase ASCII letters, digits and `_`,
+/// at most 64 characters ("NE" → `ne`, "SW 2" → `sw_2`); empty when nothing is left.
+pub fn name_part(name: &str) -> String {
+    let n: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .take(64)
+        .collect();
+    n.trim_matches('_').to_string()
 }
 
 /// The sensor's ROS frame: `velodyne` alone, `velodyne_<name>` among several.

@@ -575,18 +575,14 @@ impl Session {
                 }
             }
         }
-        let frame = self
-            .project
-            .sensors
-            .get(self.active)
-            .map_or_else(Default::default, project::Sensor::lidar_frame);
+        let sensor = self.project.sensors.get(self.active);
+        let frame = sensor.map_or_else(Default::default, project::Sensor::lidar_frame);
+        let name = sensor.map_or("", |s| s.name.as_str());
         self.fits.document = fit.map(|c| {
-            Arc::new(CalibrationDocument::with_frame(
-                c,
-                self.pairs(),
-                crate::GENERATOR,
-                frame,
-            ))
+            Arc::new(
+                CalibrationDocument::with_frame(c, self.pairs(), crate::GENERATOR, frame)
+                    .named(name),
+            )
         });
         self.fits.by_id = by_id;
     }
