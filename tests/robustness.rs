@@ -839,3 +839,103 @@ fn no_input_hangs_panics_leaks_non_finite_numbers_or_is_taken_for_sense() {
         .collect();
     assert!(faults.is_empty(), "{} faults:\n{:#?}", faults.len(), faults);
 }
+
+/// Issue 39, item 1: writers on a full file system. `extract -o FULL/e.las` panicked in the
+/// `las` crate's drop, `apply -o FULL/out.laz` in its writing thread. Each run here gets its
+/// own 64 KiB tmpfs (a user and mount namespace: no root needed where user namespaces are
+/// allowed); every output must fail with exit 1 and a sentence naming the file and the
+/// cause, and leave nothing behind.
+#[test]
+fn a_full_disk_is_a_sentence_naming_the_file_never_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    std::fs::create_dir(&full).unwrap();
+    // Can this machine make a small file system? (CI must: it runs as root.)
+    let probe = Command::new("unshare")
+        .args([
+            "-rm",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=64k tmpfs \"$0\"",
+            &s(&full),
+        ])
+        .status();
+    if !probe.is_ok_and(|s| s.success()) {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "unshare/mount of a tmpfs is needed for the full-disk test"
+        );
+        eprintln!("skipped: no user namespace to mount a small tmpfs in");
+        return;
+    }
+    let site = sample("site");
+    let calib = dir.path().join("calib.json");
+    let made = run_setup(&[
+        "fit".into(),
+        "--pairs".into(),
+        s(&site.join("ne_survey_pairs.csv")),
+        "-o".into(),
+        s(&calib),
+    ])
+    .expect("fit returns");
+    assert_eq!(made.0, Some(0), "{}", made.2);
+    let binary = std::env::var_os("TIEPOINT_UNDER_TEST")
+        .unwrap_or_else(|| env!("CARGO_BIN_EXE_tiepoint").into());
+    let ne = s(&site.join("ne.pcap"));
+    let mut cases: Vec<Vec<String>> = Vec::new();
+    for ext in ["las", "pcd", "ply", "csv"] {
+        cases.push(vec![
+            "extract".into(),
+            ne.clone(),
+            "-o".into(),
+            s(&full.join(format!("e.{ext}"))),
+        ]);
+    }
+    for ext in ["las", "laz", "csv", "parquet"] {
+        cases.push(vec![
+            "apply".into(),
+            "--calib".into(),
+            s(&calib),
+            ne.clone(),
+            "-o".into(),
+            s(&full.join(format!("out.{ext}"))),
+        ]);
+    }
+    let mut faults = Vec::new();
+    for args in &cases {
+        let out = args.last().unwrap().clone();
+        let script = "mount -t tmpfs -o size=64k tmpfs \"$0\" && \"$@\"; rc=$?; echo LEFT: $(ls -A \"$0\") >&2; exit $rc";
+        let mut all = vec![
+            "-rm".to_string(),
+            "sh".into(),
+            "-c".into(),
+            script.into(),
+            s(&full),
+        ];
+        all.push(binary.to_string_lossy().into_owned());
+        all.extend(args.iter().cloned());
+        let Some((code, _, stderr)) = run_binary("unshare".as_ref(), &all) else {
+            faults.push(format!("{out}: hung"));
+            continue;
+        };
+        let said = stderr.to_lowercase();
+        if code != Some(1)
+            || said.contains("panicked")
+            || !said.contains("no space left on device")
+            || !stderr.contains(&out)
+        {
+            faults.push(format!("{}: exit {code:?}: {stderr}", args.join(" ")));
+        }
+        // What `ls` listed of the file system after the run: nothing may be left there.
+        let left = stderr.lines().find_map(|l| l.strip_prefix("LEFT:"));
+        if left.is_none_or(|l| !l.trim().is_empty()) {
+            faults.push(format!("{out}: left files behind: {left:?}"));
+        }
+    }
+    eprintln!(
+        "full disk: {} outputs, {} faults",
+        cases.len(),
+        faults.len()
+    );
+    assert!(faults.is_empty(), "{faults:#?}");
+}

@@ -6,6 +6,7 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use tiepoint_cloud::formats::las::{LasFile, close_las_writer, create_las_writer};
 use tiepoint_cloud::formats::las_writer::{LasEncoder, LasPoint, LasRecords, LasVlr, LasWriter};
 use tiepoint_cloud::formats::push_fixed;
 use tiepoint_cloud::live::interrupt;
@@ -444,7 +445,7 @@ fn legacy_partial_path(out: &Path) -> PathBuf {
 enum Sink {
     Csv(BufWriter<std::fs::File>),
     Las(Box<LasWriter>),
-    Laz(Box<las::Writer<BufWriter<std::fs::File>>>),
+    Laz(Box<las::Writer<LasFile>>, std::path::PathBuf),
     Parquet(Box<GeoParquetWriter>),
 }
 
@@ -544,10 +545,9 @@ impl Sink {
             description: "calibration".into(),
             data: note.into_bytes(),
         });
-        let header = b.into_header()?;
-        // from_path: the .laz extension selects LAZ compression.
-        let w = las::Writer::from_path(path, header).with_context(fail)?;
-        Ok(Self::Laz(Box::new(w)))
+        // The .laz extension selects LAZ compression.
+        let w = create_las_writer(path, b)?;
+        Ok(Self::Laz(Box::new(w), path.to_path_buf()))
     }
 
     /// The encoder for this output's parts.
@@ -555,7 +555,7 @@ impl Sink {
         match self {
             Sink::Csv(_) => Encoder::Csv(crs),
             Sink::Las(w) => Encoder::Las(w.encoder()),
-            Sink::Laz(_) => Encoder::Laz,
+            Sink::Laz(..) => Encoder::Laz,
             Sink::Parquet(_) => Encoder::Parquet,
         }
     }
@@ -572,7 +572,7 @@ impl Sink {
                 w.append(&r)?;
                 r.byte_len()
             }
-            (Sink::Laz(w), Encoded::Laz(points)) => {
+            (Sink::Laz(w, _), Encoded::Laz(points)) => {
                 for p in points {
                     w.write_point(p)?;
                 }
@@ -588,7 +588,7 @@ impl Sink {
         match self {
             Sink::Csv(w) => w.flush()?,
             Sink::Las(w) => w.flush()?,
-            Sink::Laz(_) => {}
+            Sink::Laz(..) => {}
             Sink::Parquet(w) => w.flush()?,
         }
         Ok(())
@@ -600,7 +600,7 @@ impl Sink {
         Ok(match self {
             Sink::Csv(w) => Some(w.get_ref().try_clone()?),
             Sink::Las(w) => Some(w.file_handle()?),
-            Sink::Laz(_) => None,
+            Sink::Laz(..) => None,
             Sink::Parquet(w) => Some(w.file_handle()?),
         })
     }
@@ -609,7 +609,7 @@ impl Sink {
         match self {
             Sink::Csv(mut w) => w.flush()?,
             Sink::Las(w) => w.finish()?,
-            Sink::Laz(mut w) => w.close()?,
+            Sink::Laz(w, path) => close_las_writer(*w, &path)?,
             Sink::Parquet(w) => {
                 w.finish()?;
             }

@@ -301,21 +301,112 @@ impl LasReader {
     }
 }
 
+/// The file a `las::Writer` writes into: it keeps the first I/O error and makes every later
+/// operation a no-op. The `las` crate's writer closes itself when dropped and *panics* when
+/// that fails (a full disk); through this file its close cannot fail, and
+/// [`close_las_writer`] reports the kept error instead.
+pub struct LasFile {
+    file: std::io::BufWriter<std::fs::File>,
+    error: Option<std::io::Error>,
+}
+
+impl LasFile {
+    /// Creates (truncates) `path`.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        Ok(Self {
+            file: std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?),
+            error: None,
+        })
+    }
+
+    fn keep<T>(&mut self, r: std::io::Result<T>, instead: T) -> std::io::Result<T> {
+        match r {
+            Ok(v) => Ok(v),
+            Err(e) => {
+                self.error.get_or_insert(e);
+                Ok(instead)
+            }
+        }
+    }
+
+    /// The first error, or the file flushed to the system.
+    fn finish(self) -> std::io::Result<std::fs::File> {
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        self.file
+            .into_inner()
+            .map_err(std::io::IntoInnerError::into_error)
+    }
+}
+
+impl std::io::Write for LasFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.error.is_some() {
+            return Ok(buf.len());
+        }
+        let r = self.file.write(buf);
+        self.keep(r, buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.error.is_some() {
+            return Ok(());
+        }
+        let r = self.file.flush();
+        self.keep(r, ())
+    }
+}
+
+impl std::io::Seek for LasFile {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        if self.error.is_some() {
+            return Ok(0);
+        }
+        let r = self.file.seek(to);
+        self.keep(r, 0)
+    }
+}
+
+/// A `las::Writer` on [`LasFile`]: LAZ when `path` ends in `.laz` (as `from_path` chooses).
+pub fn create_las_writer(
+    path: &Path,
+    mut builder: las::Builder,
+) -> Result<las::Writer<LasFile>, FormatError> {
+    let e = |m: String| FormatError::new("LAS", Location::None, m);
+    builder.point_format.is_compressed = path
+        .extension()
+        .and_then(|x| x.to_str())
+        .is_some_and(|x| x.eq_ignore_ascii_case("laz"));
+    let header = builder.into_header().map_err(|x| e(x.to_string()))?;
+    let file =
+        LasFile::create(path).map_err(|x| e(format!("cannot write {}: {x}", path.display())))?;
+    las::Writer::new(file, header).map_err(|x| e(format!("cannot write {}: {x}", path.display())))
+}
+
+/// Writes the header's counts and bounds, flushes and reports the first I/O error (with the
+/// path: "No space left on device") — never through a drop.
+pub fn close_las_writer(w: las::Writer<LasFile>, path: &Path) -> Result<(), FormatError> {
+    let e = |m: String| FormatError::new("LAS", Location::None, m);
+    let file = w
+        .into_inner()
+        .map_err(|x| e(format!("cannot write {}: {x}", path.display())))?;
+    file.finish()
+        .map(drop)
+        .map_err(|x| e(format!("cannot write {}: {x}", path.display())))
+}
+
 /// Writes LAS 1.2, point format 1 (with GPS time holding the point's absolute time in
 /// seconds when known), 0.1 mm scale, offset at the cloud's origin.
 pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<(), FormatError> {
     let mut w = las_writer(path, cloud.origin)?;
     write_las_points(&mut w, cloud)?;
-    w.close()
-        .map_err(|x| FormatError::new("LAS", Location::None, x.to_string()))
+    close_las_writer(w, path)
 }
 
 /// A writer for [`write_las`]'s format with its offset at `origin`; the `las` crate writes
 /// the counts and bounds into the header on `close`.
-pub fn las_writer(
-    path: &Path,
-    origin: [f64; 3],
-) -> Result<las::Writer<std::io::BufWriter<std::fs::File>>, FormatError> {
+pub fn las_writer(path: &Path, origin: [f64; 3]) -> Result<las::Writer<LasFile>, FormatError> {
     let e = |m: String| FormatError::new("LAS", Location::None, m);
     let mut builder = las::Builder::from((1, 2));
     builder.point_format = las::point::Format::new(1).map_err(|x| e(x.to_string()))?;
@@ -329,13 +420,12 @@ pub fn las_writer(
         z: t(2),
     };
     builder.generating_software = "tiepoint".into();
-    let header = builder.into_header().map_err(|x| e(x.to_string()))?;
-    las::Writer::from_path(path, header).map_err(|x| e(x.to_string()))
+    create_las_writer(path, builder)
 }
 
 /// Writes `cloud`'s points to a [`las_writer`].
 pub fn write_las_points(
-    w: &mut las::Writer<std::io::BufWriter<std::fs::File>>,
+    w: &mut las::Writer<LasFile>,
     cloud: &PointCloud,
 ) -> Result<(), FormatError> {
     let start = cloud.meta.start_time_us.unwrap_or(0) as f64;

@@ -20,7 +20,7 @@ enum Out {
     Csv(BufWriter<File>),
     Pcd(BufWriter<File>, Option<bool>),
     Ply(BufWriter<File>),
-    Las(Option<Box<::las::Writer<BufWriter<File>>>>),
+    Las(Option<Box<::las::Writer<las::LasFile>>>),
 }
 
 /// Writes chunks of one cloud to a file (the extension names the format).
@@ -137,9 +137,7 @@ impl CloudWriter {
                 }
                 w.flush().map_err(|e| io(&path, e))?;
             }
-            Out::Las(Some(mut w)) => w
-                .close()
-                .map_err(|e| FormatError::new("LAS", Location::None, e.to_string()))?,
+            Out::Las(Some(w)) => las::close_las_writer(*w, &path)?,
             Out::Las(None) => {}
         }
         Ok(count)
