@@ -2,6 +2,7 @@
 //! (`tiepoint_core`, `tiepoint_cloud`, `tiepoint_workflow`), where the work itself lives, shared
 //! with the app.
 
+mod align;
 mod analyze;
 mod apply;
 mod autopair;
@@ -41,6 +42,8 @@ pub struct Args {
 pub enum Command {
     /// Fit the LiDAR → Earth transform to reference pairs and report residuals and pose.
     Fit(fit::FitArgs),
+    /// Place a cloud or capture on aerial imagery without pairs: east, north and yaw from the photo, a calibration and image pairs out.
+    Align(align::AlignArgs),
     /// Find the survey's features in a capture from a few pairs, with a confidence for each.
     Autopair(autopair::AutopairArgs),
     /// Describe a capture or point cloud: format, sensor, return mode, frames, times, GPS.
@@ -72,6 +75,7 @@ pub enum Command {
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Fit(args) => fit::run(&args),
+        Command::Align(args) => align::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Autopair(args) => autopair::run(&args),
         Command::Extract(args) => extract::run(&args),

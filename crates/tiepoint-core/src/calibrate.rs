@@ -550,6 +550,7 @@ fn default_sigma(source: Source) -> (f64, f64) {
     match source {
         Source::Gnss | Source::Auto => (0.02, 0.03),
         Source::Map => (0.5, 1.0),
+        Source::Image => (0.3, 1.0),
         Source::Manual => (0.05, 0.05),
     }
 }

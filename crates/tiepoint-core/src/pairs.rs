@@ -26,6 +26,10 @@ pub enum Source {
     /// A surveyed point whose LiDAR half `tiepoint autopair` found (not clicked): the
     /// reference is the survey's, with its σ; [`Pair::confidence`] says how sure the find is.
     Auto,
+    /// Made by aligning the cloud to aerial imagery (`tiepoint align`): a ground return of the
+    /// cloud and where the alignment puts it on the photo, with the alignment's σ there. No
+    /// height (a photo has none).
+    Image,
 }
 
 impl Source {
@@ -36,6 +40,7 @@ impl Source {
             Source::Map => "map",
             Source::Manual => "manual",
             Source::Auto => "auto",
+            Source::Image => "image",
         }
     }
 
@@ -46,6 +51,7 @@ impl Source {
             "map" | "basemap" => Some(Source::Map),
             "manual" | "" => Some(Source::Manual),
             "auto" => Some(Source::Auto),
+            "image" => Some(Source::Image),
             _ => None,
         }
     }

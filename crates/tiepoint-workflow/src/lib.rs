@@ -10,6 +10,7 @@
 
 #![warn(missing_docs)]
 
+pub mod align;
 pub mod clock_offset;
 pub mod elevation;
 pub mod exports;
