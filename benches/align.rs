@@ -21,6 +21,10 @@ use tiepoint_core::calibrate::GroundHeight;
 use tiepoint_workflow::align::{AlignJob, Imagery, align_clouds};
 
 fn run(case: &align_cases::Case, pairs: Vec<tiepoint_core::pairs::Pair>, label: &str) {
+    // `ALIGN_CASES=autzen-trim` runs only the cases whose label holds it.
+    if std::env::var("ALIGN_CASES").is_ok_and(|only| !label.contains(&only)) {
+        return;
+    }
     let started = Instant::now();
     let imagery = Imagery::open(&case.basemap, case.near).unwrap();
     let job = AlignJob {

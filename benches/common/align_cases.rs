@@ -100,13 +100,22 @@ impl Case {
     }
 }
 
-/// The Autzen fixture's points with their true ECEF positions, and its colours.
-fn autzen_points() -> (Vec<Vector3<f64>>, Vec<[u8; 3]>, serde_json::Value) {
-    let dir = root().join("tests/fixtures/autzen_sensor");
+/// A real cloud with its truth: every point's ECEF position, its colours and intensities.
+struct Real {
+    ecef: Vec<Vector3<f64>>,
+    rgb: Option<Vec<[u8; 3]>>,
+    intensity: Option<Vec<f32>>,
+    truth: serde_json::Value,
+}
+
+/// A fixture made from real data (`dir` under tests/fixtures: `file` and `truth.json` with
+/// its `lidar_to_ecef` and `pole_base`).
+fn real(dir: &str, file: &str) -> Real {
+    let dir = root().join("tests/fixtures").join(dir);
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
     let m = rows(&truth["lidar_to_ecef"]);
-    let cloud = tiepoint_cloud::open_path(&dir.join("cloud.las"), &Default::default(), &mut |_| {
+    let cloud = tiepoint_cloud::open_path(&dir.join(file), &Default::default(), &mut |_| {
         std::ops::ControlFlow::Continue(())
     })
     .unwrap()
@@ -118,7 +127,24 @@ fn autzen_points() -> (Vec<Vector3<f64>>, Vec<[u8; 3]>, serde_json::Value) {
             (m * Vector4::new(p[0], p[1], p[2], 1.0)).xyz()
         })
         .collect();
-    (ecef, cloud.rgb.clone().unwrap(), truth)
+    // A cloud whose intensities are all 0 has none.
+    let intensity = cloud
+        .intensity
+        .clone()
+        .filter(|v| v.iter().any(|&x| x != 0.0));
+    Real {
+        ecef,
+        rgb: cloud.rgb.clone(),
+        intensity,
+        truth,
+    }
+}
+
+/// What a case's cloud carries for the photo to be compared with.
+#[derive(Clone, Copy, PartialEq)]
+enum Values {
+    Colour,
+    IntensityOnly,
 }
 
 /// A sensor `mount_m` up from the lowest return within 3 m of `at` (ENU metres from the
@@ -127,7 +153,8 @@ fn autzen_points() -> (Vec<Vector3<f64>>, Vec<[u8; 3]>, serde_json::Value) {
 #[allow(clippy::too_many_arguments)]
 fn autzen_case(
     name: &str,
-    points: &(Vec<Vector3<f64>>, Vec<[u8; 3]>, serde_json::Value),
+    points: &Real,
+    values: Values,
     at: [f64; 2],
     mount_m: f64,
     yaw: f64,
@@ -135,7 +162,7 @@ fn autzen_case(
     roll: f64,
     near_off: [f64; 2],
 ) -> Case {
-    let (ecef, rgb, truth) = points;
+    let (ecef, truth) = (&points.ecef, &points.truth);
     let base0 = &truth["pole_base"];
     let frame0 = LocalFrame::new(Geodetic::lat_lon_h(
         base0["lat_deg"].as_f64().unwrap(),
@@ -169,7 +196,10 @@ fn autzen_case(
         })
         .collect();
     let mut cloud = PointCloud::from_f64_positions(&lidar);
-    cloud.rgb = Some(rgb.clone());
+    match values {
+        Values::Colour => cloud.rgb = points.rgb.clone(),
+        Values::IntensityOnly => cloud.intensity = points.intensity.clone(),
+    }
     let mut m = Matrix4::identity();
     m.fixed_view_mut::<3, 3>(0, 0)
         .copy_from(&(frame.enu_from_ecef_rotation().transpose() * r));
@@ -198,13 +228,16 @@ fn autzen_case(
 }
 
 /// The Autzen cases: the fixture's own pose and two more at other places of the same real
-/// cloud and imagery.
+/// thin cloud, and the denser `autzen_trim` (another part of the area) at its pose and at
+/// another place by intensity alone — all on the real Autzen orthophoto.
 pub fn autzen_cases() -> Vec<Case> {
-    let points = autzen_points();
+    let thin = real("autzen_sensor", "cloud.las");
+    let trim = real("autzen_trim_sensor", "cloud.laz");
     vec![
         autzen_case(
             "autzen-fixture",
-            &points,
+            &thin,
+            Values::Colour,
             [0.0, 0.0],
             6.0,
             37.0,
@@ -214,7 +247,8 @@ pub fn autzen_cases() -> Vec<Case> {
         ),
         autzen_case(
             "autzen-south-east",
-            &points,
+            &thin,
+            Values::Colour,
             [150.0, -300.0],
             1.96,
             150.0,
@@ -224,13 +258,36 @@ pub fn autzen_cases() -> Vec<Case> {
         ),
         autzen_case(
             "autzen-west",
-            &points,
+            &thin,
+            Values::Colour,
             [-300.0, -600.0],
             4.5,
             265.0,
             0.6,
             1.8,
             [20.0, -35.0],
+        ),
+        autzen_case(
+            "autzen-trim",
+            &trim,
+            Values::Colour,
+            [0.0, 0.0],
+            1.96,
+            118.0,
+            -1.2,
+            0.8,
+            [-25.0, 30.0],
+        ),
+        autzen_case(
+            "autzen-trim-intensity",
+            &trim,
+            Values::IntensityOnly,
+            [90.0, 20.0],
+            3.2,
+            305.0,
+            0.9,
+            -1.5,
+            [30.0, 20.0],
         ),
     ]
 }

@@ -471,7 +471,18 @@ pub enum FitWarning {
         /// How many.
         pairs: usize,
     },
+    /// The sensor's height given and the levelling's ground under it disagree.
+    HeightDisagrees {
+        /// The height given, m.
+        given_m: f64,
+        /// The height above the ground the levelling found, m.
+        levelled_m: f64,
+    },
 }
+
+/// A given sensor height and the levelling's disagree beyond this, m: one of them is not the
+/// LiDAR's height above the ground it stands on.
+pub const HEIGHT_DISAGREEMENT_M: f64 = 0.3;
 
 impl std::fmt::Display for FitWarning {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -532,6 +543,13 @@ impl std::fmt::Display for FitWarning {
                     if many { "them" } else { "it" },
                 )
             }
+            Self::HeightDisagrees {
+                given_m,
+                levelled_m,
+            } => write!(
+                f,
+                "the sensor's height was given as {given_m:.2} m, but the levelling finds the ground {levelled_m:.2} m below it: one of them is not the LiDAR's height above the ground it stands on (a kerb, a verge, a slope); {given_m:.2} m is used — check the height typed, or leave it out to take the levelling's"
+            ),
             Self::AffineHeightless { pairs } => write!(
                 f,
                 "{pairs} fit pair{} no height (basemap clicks): the affine model's vertical part rests on the others only",
@@ -876,6 +894,15 @@ fn transform_warnings(
     let heightless = fit_obs.iter().filter(|o| !o.has_height).count();
     if model == Model::Affine && heightless > 0 {
         warnings.push(FitWarning::AffineHeightless { pairs: heightless });
+    }
+    if model == Model::Horizontal
+        && let (Some(given_m), Some(level)) = (options.sensor_height_m, &options.level)
+        && (given_m - level.above_ground_m).abs() > HEIGHT_DISAGREEMENT_M
+    {
+        warnings.push(FitWarning::HeightDisagrees {
+            given_m,
+            levelled_m: level.above_ground_m,
+        });
     }
     // With the ground's height given, where the sensor's comes from is no doubt: the
     // calibration's `vertical` says it.

@@ -25,6 +25,10 @@ const MAX_TILT_DEG: f64 = 20.0;
 const MIN_CELLS: usize = 30;
 /// Sectors of the jackknife.
 const SECTORS: usize = 8;
+/// Beyond this range a ground cell's pull on the plane falls off as 1/r², m.
+const NEAR_M: f64 = 40.0;
+/// The sensor's height above the ground is taken from this many of the nearest ground cells.
+const UNDER_CELLS: usize = 12;
 
 /// Roll and pitch that level the sensor, as found from its ground.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -176,11 +180,30 @@ pub fn level_from_ground(points: &[[f64; 3]]) -> Result<Level, LevelError> {
         roll_deg,
         pitch_deg,
         sigma_deg: jackknife_sigma_deg(&cells, plane),
-        above_ground_m: plane.d.abs(),
+        above_ground_m: height_above(&cells, &weights, &plane),
         cells: used.len(),
         spread_m: spread,
         reach_m,
     })
+}
+
+/// The sensor's height above the ground it stands on: the median height of the nearest
+/// ground cells (the plane's inliers) below it, along the plane's normal. The plane's own
+/// offset is the ground's height averaged over its whole reach, metres off on real terrain.
+fn height_above(cells: &[Vector3<f64>], weights: &[f64], plane: &Plane) -> f64 {
+    let mut near: Vec<(f64, f64)> = cells
+        .iter()
+        .zip(weights)
+        .filter(|(_, w)| **w > 0.0)
+        .map(|(p, _)| (p.x.hypot(p.y), -plane.n.dot(p)))
+        .collect();
+    if near.is_empty() {
+        return plane.d.abs();
+    }
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut heights: Vec<f64> = near.iter().take(UNDER_CELLS).map(|c| c.1).collect();
+    heights.sort_by(f64::total_cmp);
+    heights[heights.len() / 2]
 }
 
 /// A cell about four times the mean spacing of the returns (a dense scan: 0.5–2 m; an aerial
@@ -289,7 +312,15 @@ fn refine(cells: &[Vector3<f64>], start: Plane, iterations: usize) -> (Plane, Ve
                 0.0
             };
         }
-        let Some(next) = weighted_plane(cells, &weights) else {
+        // The ground a roadside sensor stands on is the road around it: a cell's pull on
+        // the plane falls off beyond NEAR_M, so that a river bank or a slope hundreds of
+        // metres away tilts it no more than a few cells at NEAR_M would.
+        let pulls: Vec<f64> = cells
+            .iter()
+            .zip(&weights)
+            .map(|(p, w)| w / (1.0 + (p.x.hypot(p.y) / NEAR_M).powi(2)))
+            .collect();
+        let Some(next) = weighted_plane(cells, &pulls) else {
             break;
         };
         let moved = (next.n - plane.n).norm() + (next.d - plane.d).abs() * 1e-3;

@@ -40,12 +40,18 @@ const LOW_M: f64 = 0.35;
 const GROUND_CELL_M: f64 = 3.0;
 /// Ground samples the coarse search wants within its reach.
 const COARSE_SAMPLES: usize = 4_000;
-/// The peak must stand this far above the best other pose, in the coarse score surface's
-/// robust spread. Measured here: 1.9 (sample site NE), 2.5 (Autzen), 0.3 (a cloud on the
-/// imagery of another place).
-const MIN_SEPARATION: f64 = 1.0;
+/// The peak must take this share of the correlation the best other candidate leaves,
+/// (s − s₂)/(1 − s₂). Measured here: 0.30–0.72 on the sample site and the Autzen cases, 0.18
+/// on the blurrier colours of `autzen_trim`, 0.06 for a cloud on the imagery of another place.
+const MIN_SEPARATION: f64 = 0.12;
+/// The coarse best peak's score must keep this share of itself at the fine scale. Measured
+/// here: 0.72–0.99 on the sample site and the thin Autzen cloud, 0.31 on `autzen_trim`'s
+/// blurrier colours, 0.02 on its intensities alone.
+const HOLD: f64 = 0.5;
 /// The lowest correlation taken as a match at all.
 const MIN_SCORE: f64 = 0.2;
+/// The last stage compares the ground within this range of the sensor, m.
+const FINE_REACH_M: f64 = 400.0;
 /// Points each fine stage samples the photo at (the cloud is thinned to this).
 const FINE_POINTS: usize = 60_000;
 
@@ -101,8 +107,9 @@ pub struct Alignment {
     pub score: f64,
     /// The score of the best pose elsewhere (another place or heading).
     pub runner_up: f64,
-    /// How far the peak stands above the runner-up, in the coarse score surface's spread
-    /// (≥ [`MIN_SEPARATION`] is taken; the search refuses below).
+    /// How far the peak stands above the runner-up: (s − s₂)/(1 − s₂), the share of the
+    /// correlation the runner-up leaves that the peak takes (≥ [`MIN_SEPARATION`] is taken;
+    /// the search refuses below).
     pub separation: f64,
     /// Ground samples compared at the last stage.
     pub samples: usize,
@@ -123,14 +130,14 @@ pub enum AlignError {
     Imagery(String),
     /// No pose stands out: the answer would be a guess.
     #[error(
-        "the cloud does not match the imagery clearly enough to place it: the best pose scores {score:.3}, and another {away} scores {runner_up:.3} (the peak stands {separation:.1} noise levels out; 1 is needed). Check that --near is within {radius_m:.0} m of the sensor and that the basemap shows this place, or give two map pairs"
+        "the cloud does not match the imagery clearly enough to place it: the best pose scores {score:.3}, and another {away} scores {runner_up:.3} (the peak takes {separation:.2} of the correlation the other leaves; 0.12 is needed). Check that --near is within {radius_m:.0} m of the sensor and that the basemap shows this place, or give two map pairs"
     )]
     Ambiguous {
         /// The best pose's score.
         score: f64,
         /// The best other pose's.
         runner_up: f64,
-        /// Their difference in the score surface's spread.
+        /// (score − runner_up)/(1 − runner_up).
         separation: f64,
         /// Where the other pose is, in words.
         away: String,
@@ -532,6 +539,41 @@ fn point_score(samples: &[GroundSample], map: &Raster, pose: Pose) -> Option<f64
     (var > 0.0).then(|| cov / var.sqrt())
 }
 
+/// The samples averaged over square cells of `cell` m: one per occupied cell, at the mean
+/// place of its returns with their mean value — the scale the photo is compared at.
+fn aggregate(samples: &[GroundSample], cell: f64) -> Vec<GroundSample> {
+    let mut cells: HashMap<(i64, i64), ([f64; 3], f64, usize)> = HashMap::new();
+    for s in samples {
+        let key = (
+            (s.xy[0] / cell).floor() as i64,
+            (s.xy[1] / cell).floor() as i64,
+        );
+        let e = cells.entry(key).or_insert(([0.0; 3], 0.0, 0));
+        e.0[0] += s.xy[0];
+        e.0[1] += s.xy[1];
+        e.0[2] += s.z;
+        e.1 += f64::from(s.value);
+        e.2 += 1;
+    }
+    let mut out: Vec<((i64, i64), GroundSample)> = cells
+        .into_iter()
+        .map(|(k, (p, v, n))| {
+            let n = n as f64;
+            (
+                k,
+                GroundSample {
+                    xy: [p[0] / n, p[1] / n],
+                    z: p[2] / n,
+                    value: (v / n) as f32,
+                },
+            )
+        })
+        .collect();
+    // Hash order is arbitrary; a fixed order keeps the result the same run to run.
+    out.sort_unstable_by_key(|(k, _)| *k);
+    out.into_iter().map(|(_, s)| s).collect()
+}
+
 /// Every `k`-th sample so that at most `max` are left (all when fewer).
 fn thinned(samples: &[GroundSample], max: usize) -> Vec<GroundSample> {
     let k = samples.len().div_ceil(max.max(1)).max(1);
@@ -603,43 +645,92 @@ fn fft2(data: &mut [Complex32], n: usize, fft: &Arc<dyn Fft<f32>>, scratch: &mut
     }
 }
 
-/// The coarse search: for each heading in `yaws` (radians), the masked NCC of the cloud's
-/// raster with `map` at every shift, at once by FFT; the best peaks (non-maximum
-/// suppressed), and the robust spread of all scores (the surface's noise).
+/// The spectra of two real `n`×`n` images, packed in one complex FFT (`a + i·b`).
+fn two_spectra(
+    a: &[f32],
+    b: &[f32],
+    n: usize,
+    fft: &Arc<dyn Fft<f32>>,
+    scratch: &mut Vec<Complex32>,
+) -> (Vec<Complex32>, Vec<Complex32>) {
+    let mut z: Vec<Complex32> = a
+        .iter()
+        .zip(b)
+        .map(|(&x, &y)| Complex32::new(x, y))
+        .collect();
+    fft2(&mut z, n, fft, scratch);
+    let mut fa = vec![Complex32::default(); n * n];
+    let mut fb = vec![Complex32::default(); n * n];
+    for j in 0..n {
+        for i in 0..n {
+            let k = j * n + i;
+            let kn = ((n - j) % n) * n + (n - i) % n;
+            let (zk, zn) = (z[k], z[kn].conj());
+            fa[k] = (zk + zn) * 0.5;
+            fb[k] = (zk - zn) * Complex32::new(0.0, -0.5);
+        }
+    }
+    (fa, fb)
+}
+
+/// Two real correlations from their spectra in one inverse transform: `(a, b)`, unscaled.
+fn two_inverse(
+    a: Vec<Complex32>,
+    b: &[Complex32],
+    n: usize,
+    ifft: &Arc<dyn Fft<f32>>,
+    scratch: &mut Vec<Complex32>,
+) -> Vec<Complex32> {
+    let mut d = a;
+    for (x, y) in d.iter_mut().zip(b) {
+        *x += Complex32::new(0.0, 1.0) * y;
+    }
+    fft2(&mut d, n, ifft, scratch);
+    d
+}
+
+/// The coarse search: for each heading in `yaws` (radians), the NCC of the cloud's raster
+/// with `map` at every shift, over the pixels where both have data (a masked NCC: the
+/// cloud's occupied pixels and the photo's covered ones, six correlations by FFT), at least
+/// half the cloud's pixels on the photo; the best peaks (non-maximum suppressed), and the
+/// robust spread of all scores (the surface's noise).
 fn coarse_search(
     samples: &[GroundSample],
     reach: f64,
     map: &Raster,
     yaws: &[f64],
     progress: &(dyn Fn(usize, usize) -> ControlFlow<()> + Sync),
-) -> Result<(Vec<Peak>, f64), AlignError> {
+) -> Result<Vec<Peak>, AlignError> {
     let res = map.res;
     let wt = (2.0 * reach / res).ceil() as usize + 2;
     let n = fast_size(map.w.max(map.h));
     let fft = FftPlanner::<f32>::new().plan_fft_forward(n);
     let ifft = FftPlanner::<f32>::new().plan_fft_inverse(n);
-    // The photo's spectra: F and F².
-    let mut f = vec![Complex32::default(); n * n];
-    let mut f2 = vec![Complex32::default(); n * n];
+    // The photo's spectra: its mask M, M·F and M·F².
+    let mut mf = vec![0f32; n * n];
+    let mut ff = vec![0f32; n * n];
+    let mut ff2 = vec![0f32; n * n];
     for j in 0..map.h {
         for i in 0..map.w {
             let v = map.values[j * map.w + i];
-            let v = if v.is_finite() { v } else { 0.5 };
-            f[j * n + i] = Complex32::new(v, 0.0);
-            f2[j * n + i] = Complex32::new(v * v, 0.0);
+            if v.is_finite() {
+                mf[j * n + i] = 1.0;
+                ff[j * n + i] = v;
+                ff2[j * n + i] = v * v;
+            }
         }
     }
     let mut scratch = Vec::new();
-    fft2(&mut f, n, &fft, &mut scratch);
-    fft2(&mut f2, n, &fft, &mut scratch);
+    let (s_mf, s_ff) = two_spectra(&mf, &ff, n, &fft, &mut scratch);
+    let (s_ff2, _) = two_spectra(&ff2, &vec![0f32; n * n], n, &fft, &mut scratch);
     let shifts = (map.w.saturating_sub(wt) + 1, map.h.saturating_sub(wt) + 1);
     let done = std::sync::atomic::AtomicUsize::new(0);
     let cancelled = std::sync::atomic::AtomicBool::new(false);
-    let per_yaw: Vec<(Vec<Peak>, Vec<f32>)> = yaws
+    let per_yaw: Vec<Vec<Peak>> = yaws
         .par_iter()
         .map_init(Vec::new, |scratch, &yaw| {
             if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
-                return (Vec::new(), Vec::new());
+                return Vec::new();
             }
             let (s, c) = yaw.sin_cos();
             // The template: mean value and mask per pixel, centred on the sensor.
@@ -657,78 +748,51 @@ fn coarse_search(
                     count[k] += 1;
                 }
             }
-            let mut z = vec![Complex32::default(); n * n];
-            let (mut m, mut st, mut stt) = (0f64, 0f64, 0f64);
+            let mut mt = vec![0f32; n * n];
+            let mut tt = vec![0f32; n * n];
+            let mut tt2 = vec![0f32; n * n];
+            let mut m = 0f64;
             for b in 0..wt {
                 for a in 0..wt {
                     let k = b * wt + a;
                     if count[k] > 0 {
                         let t = sum[k] / count[k] as f32;
-                        z[b * n + a] = Complex32::new(t, 1.0);
+                        mt[b * n + a] = 1.0;
+                        tt[b * n + a] = t;
+                        tt2[b * n + a] = t * t;
                         m += 1.0;
-                        st += f64::from(t);
-                        stt += f64::from(t) * f64::from(t);
                     }
                 }
             }
-            fft2(&mut z, n, &fft, scratch);
-            // Split the packed spectra: T = (Z(k) + conj Z(−k))/2, M = (Z(k) − conj Z(−k))/2i.
-            let mut ab = vec![Complex32::default(); n * n];
-            let mut cc = vec![Complex32::default(); n * n];
-            for j in 0..n {
-                for i in 0..n {
-                    let k = j * n + i;
-                    let kn = ((n - j) % n) * n + (n - i) % n;
-                    let zk = z[k];
-                    let zn = z[kn].conj();
-                    let t = (zk + zn) * 0.5;
-                    let mk = (zk - zn) * Complex32::new(0.0, -0.5);
-                    // corr(X, F)(s) = Σ X(p)·F(p + s): spectrum conj(X̂)·F̂.
-                    let a = t.conj() * f[k];
-                    let b = mk.conj() * f[k];
-                    ab[k] = a + Complex32::new(0.0, 1.0) * b;
-                    cc[k] = mk.conj() * f2[k];
-                }
-            }
-            // Two real correlations in one inverse transform: a + i·b.
-            let mut inv = |d: &mut Vec<Complex32>| {
-                let need = ifft.get_inplace_scratch_len();
-                if scratch.len() < need {
-                    scratch.resize(need, Complex32::default());
-                }
-                for row in d.chunks_exact_mut(n) {
-                    ifft.process_with_scratch(row, scratch);
-                }
-                let mut col = vec![Complex32::default(); n];
-                for i in 0..n {
-                    for j in 0..n {
-                        col[j] = d[j * n + i];
-                    }
-                    ifft.process_with_scratch(&mut col, scratch);
-                    for j in 0..n {
-                        d[j * n + i] = col[j];
-                    }
-                }
+            let (s_mt, s_tt) = two_spectra(&mt, &tt, n, &fft, scratch);
+            let (s_tt2, _) = two_spectra(&tt2, &vec![0f32; n * n], n, &fft, scratch);
+            // corr(X, Y)(s) = Σ X(p)·Y(p + s): spectrum conj(X̂)·Ŷ.
+            let prod = |x: &[Complex32], y: &[Complex32]| -> Vec<Complex32> {
+                x.iter().zip(y).map(|(a, b)| a.conj() * b).collect()
             };
-            inv(&mut ab);
-            inv(&mut cc);
+            let n_ab = two_inverse(prod(&s_mt, &s_mf), &prod(&s_tt, &s_mf), n, &ifft, scratch);
+            let tf_ab = two_inverse(prod(&s_tt2, &s_mf), &prod(&s_mt, &s_ff), n, &ifft, scratch);
+            let ff_ab = two_inverse(prod(&s_mt, &s_ff2), &prod(&s_tt, &s_ff), n, &ifft, scratch);
             let norm = 1.0 / (n * n) as f64;
-            let var_t = stt - st * st / m.max(1.0);
             let mut scores = vec![f32::NAN; shifts.0 * shifts.1];
             for dy in 0..shifts.1 {
                 for dx in 0..shifts.0 {
                     let k = dy * n + dx;
-                    let s_tf = f64::from(ab[k].re) * norm;
-                    let s_f = f64::from(ab[k].im) * norm;
-                    let s_ff = f64::from(cc[k].re) * norm;
-                    let var_f = s_ff - s_f * s_f / m;
-                    let cov = s_tf - st * s_f / m;
-                    let r = if m >= 20.0 && var_t > 0.0 && var_f > 1e-9 {
-                        cov / (var_t * var_f).sqrt()
-                    } else {
-                        f64::NAN
-                    };
-                    scores[dy * shifts.0 + dx] = r as f32;
+                    let count = f64::from(n_ab[k].re) * norm;
+                    if count < 0.5 * m || count < 20.0 {
+                        continue;
+                    }
+                    let st = f64::from(n_ab[k].im) * norm;
+                    let stt = f64::from(tf_ab[k].re) * norm;
+                    let sf = f64::from(tf_ab[k].im) * norm;
+                    let sff = f64::from(ff_ab[k].re) * norm;
+                    let stf = f64::from(ff_ab[k].im) * norm;
+                    let var_t = stt - st * st / count;
+                    let var_f = sff - sf * sf / count;
+                    let cov = stf - st * sf / count;
+                    if var_t > 1e-6 * count && var_f > 1e-6 * count {
+                        scores[dy * shifts.0 + dx] = (cov / (var_t * var_f).sqrt()) as f32;
+                    }
                 }
             }
             // Local maxima (3 px apart), the best few.
@@ -766,39 +830,15 @@ fn coarse_search(
             if progress(k, yaws.len()).is_break() {
                 cancelled.store(true, std::sync::atomic::Ordering::Relaxed);
             }
-            // A sparse sample of the scores for the noise estimate.
-            let sample: Vec<f32> = scores
-                .iter()
-                .step_by(7)
-                .copied()
-                .filter(|v| v.is_finite())
-                .collect();
-            (peaks, sample)
+            peaks
         })
         .collect();
     if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
         return Err(AlignError::Cancelled);
     }
-    let mut peaks: Vec<Peak> = per_yaw
-        .iter()
-        .flat_map(|(p, _)| p.iter().copied())
-        .collect();
+    let mut peaks: Vec<Peak> = per_yaw.iter().flat_map(|p| p.iter().copied()).collect();
     peaks.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let mut all: Vec<f32> = per_yaw.into_iter().flat_map(|(_, s)| s).collect();
-    let noise = robust_spread(&mut all);
-    Ok((peaks, noise))
-}
-
-/// 1.4826 × the median absolute deviation.
-fn robust_spread(v: &mut [f32]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_unstable_by(f32::total_cmp);
-    let med = v[v.len() / 2];
-    let mut dev: Vec<f32> = v.iter().map(|x| (x - med).abs()).collect();
-    dev.sort_unstable_by(f32::total_cmp);
-    1.4826 * f64::from(dev[dev.len() / 2])
+    Ok(peaks)
 }
 
 /// Grid search around `centre` (±`k` steps of `dyaw` radians and `dt` m), then a parabola
@@ -918,7 +958,7 @@ pub fn align(
             map0.zoom
         )));
     }
-    let (peaks, noise) = coarse_search(&near_samples, reach, &map0, &yaws, &|d, t| {
+    let peaks = coarse_search(&near_samples, reach, &map0, &yaws, &|d, t| {
         progress(d, 2 * t)
     })?;
     if peaks.is_empty() {
@@ -944,51 +984,65 @@ pub fn align(
     let res1 = (res0 / 2.0).clamp(0.25, 1.0);
     let reach1 = (2.0 * reach).min(reach + 200.0);
     let mid = within(samples, reach1);
-    let mid = thinned(&mid, FINE_POINTS);
-    let all = thinned(samples, FINE_POINTS);
-    let far = all
+    // The last stage reaches FINE_REACH_M: a longer lever arm adds little to the yaw, and the
+    // photo it needs grows with its square.
+    let last = within(samples, FINE_REACH_M);
+    let far = last
         .iter()
         .map(|s| s.xy[0].hypot(s.xy[1]))
         .fold(0.0, f64::max);
-    let mut refined: Vec<(Pose, f64, [f64; 3], Raster)> = Vec::new();
+    // The first stages compare cells of the cloud (a single return's colour or intensity is
+    // noisy), the last every return (thinned) on the finest photo held, no finer than 0.1 m.
+    let fine = imagery_pixel(imagery, &frame, res1).max(0.1);
+    let stage_a = aggregate(&mid, res0 / 2.0);
+    let stage_b = aggregate(&mid, res1);
+    let stage_c = thinned(&last, FINE_POINTS);
+    let mut refined: Vec<(usize, Pose, f64, [f64; 3], Raster)> = Vec::new();
     for (k, c) in candidates.iter().enumerate() {
         if progress(yaws.len() + k, 2 * yaws.len()).is_break() {
             return Err(AlignError::Cancelled);
         }
         let pad = reach1 + 4.0 * res0 + 2.0;
-        let w1 = (2.0 * pad / res1).ceil() as usize;
-        let map1 = imagery.raster(&frame, c.pose.e - pad, c.pose.n + pad, (w1, w1), res1)?;
-        let Some((p1, _, _)) = refine(&mid, &map1, c.pose, 0.35f64.to_radians(), res0 / 2.0, 4)
+        let wa = (2.0 * pad / (res0 / 2.0)).ceil() as usize;
+        let map_a = imagery.raster(&frame, c.pose.e - pad, c.pose.n + pad, (wa, wa), res0 / 2.0)?;
+        let Some((p1, _, _)) = refine(
+            &stage_a,
+            &map_a,
+            c.pose,
+            0.35f64.to_radians(),
+            res0 / 2.0,
+            4,
+        ) else {
+            continue;
+        };
+        let wb = (2.0 * pad / res1).ceil() as usize;
+        let map_b = imagery.raster(&frame, c.pose.e - pad, c.pose.n + pad, (wb, wb), res1)?;
+        let Some((p1, _, _)) = refine(&stage_b, &map_b, p1, 0.1f64.to_radians(), res1 / 2.0, 3)
         else {
             continue;
         };
-        let Some((p1, _, _)) = refine(&mid, &map1, p1, 0.1f64.to_radians(), res1 / 2.0, 3) else {
-            continue;
-        };
-        // The whole cloud on the finest photo held (no finer than 0.1 m).
-        let res2 = (imagery_pixel(imagery, &frame, res1)).clamp(0.1, res1);
+        // The whole cloud at the finest scale it supports.
         let pad2 = far + 2.0;
+        let res2 = fine.max(2.0 * pad2 / 6_000.0);
         let w2 = (2.0 * pad2 / res2).ceil() as usize;
-        let map2 = if w2 <= 6_000 {
-            imagery.raster(&frame, p1.e - pad2, p1.n + pad2, (w2, w2), res2)?
-        } else {
-            let res2 = 2.0 * pad2 / 6_000.0;
-            imagery.raster(&frame, p1.e - pad2, p1.n + pad2, (6_000, 6_000), res2)?
-        };
+        let map2 = imagery.raster(&frame, p1.e - pad2, p1.n + pad2, (w2, w2), res2)?;
         let step_yaw = (0.3 * map2.res / far.max(10.0))
             .atan()
             .max(0.005f64.to_radians());
-        let Some((p2, _, _)) = refine(&all, &map2, p1, 3.0 * step_yaw, map2.res, 3) else {
+        let Some((p2, _, _)) = refine(&stage_c, &map2, p1, 3.0 * step_yaw, map2.res, 3) else {
             continue;
         };
-        let Some((p3, s3, curv)) = refine(&all, &map2, p2, step_yaw, map2.res / 3.0, 2) else {
+        let Some((p3, s3, curv)) = refine(&stage_c, &map2, p2, step_yaw, map2.res / 3.0, 2) else {
             continue;
         };
-        refined.push((p3, s3, curv, map2));
+        refined.push((k, p3, s3, curv, map2));
     }
-    refined.sort_by(|a, b| b.1.total_cmp(&a.1));
+    refined.sort_by(|a, b| b.2.total_cmp(&a.2));
     if std::env::var_os("TIEPOINT_ALIGN_DEBUG").is_some() {
-        eprintln!("coarse: reach {reach:.0} m, res {res0:.2} m, noise {noise:.3}");
+        eprintln!(
+            "coarse: reach {reach:.0} m, res {res0:.2} m; fine {fine:.2} m ({} samples)",
+            stage_c.len()
+        );
         for p in peaks.iter().take(8) {
             eprintln!(
                 "  coarse {:.3} at e {:.1} n {:.1} yaw {:.1}",
@@ -1000,40 +1054,47 @@ pub fn align(
         }
         for r in &refined {
             eprintln!(
-                "  refined {:.4} at e {:.3} n {:.3} yaw {:.3} curv {:?}",
-                r.1,
-                r.0.e,
-                r.0.n,
-                r.0.yaw.to_degrees(),
-                r.2
+                "  refined (candidate {}) {:.4} at e {:.3} n {:.3} yaw {:.3} curv {:?}",
+                r.0,
+                r.2,
+                r.1.e,
+                r.1.n,
+                r.1.yaw.to_degrees(),
+                r.3
             );
         }
     }
+    // The coarse search's best peak must hold at the fine scale: where it collapses, the
+    // coarse surface was shaped by blur, not by the place (colours taken from other imagery,
+    // intensities the photo does not show), and its other peaks cannot be trusted either.
+    let held = refined.iter().find(|r| r.0 == 0).map_or(0.0, |r| r.2);
+    if held < HOLD * candidates[0].score {
+        return Err(AlignError::Input(format!(
+            "the cloud matches the imagery only when blurred: the best coarse match (score {:.2} at {:.1} m cells) falls to {held:.2} at the photo's {fine:.2} m pixels, so the place cannot be told from others — the cloud's colours may come from other imagery, or its intensities may not show what the photo does; give two map pairs",
+            candidates[0].score, res0
+        )));
+    }
     let mut refined = refined.into_iter();
-    let Some((pose, score, curv, map)) = refined.next() else {
+    let Some((from, pose, score, curv, map)) = refined.next() else {
         return Err(AlignError::Input(
             "the cloud's ground does not overlap the imagery at any pose".into(),
         ));
     };
-    // The runner-up: the best other peak, refined as the answer was (a coarse score is no
-    // match for a refined one), else the best coarse peak away from the answer.
-    let runner = refined
-        .find(|r| apart(&r.0, &pose))
-        .map(|r| Peak {
-            pose: r.0,
-            score: r.1,
-        })
-        .or_else(|| peaks.iter().find(|p| apart(&p.pose, &pose)).copied());
-    let runner_up = runner.map_or(-1.0, |p| p.score);
-    // How far the peak stands above the runner-up, in the coarse surface's spread: a place
-    // the photo does not show gives many peaks of about the same score.
-    let separation = (score - runner_up) / noise.max(1e-3);
-    if separation < MIN_SEPARATION || score < MIN_SCORE {
-        let away = runner.map_or_else(String::new, |r| {
-            let dyaw = ((r.pose.yaw - pose.yaw).to_degrees() + 180.0).rem_euclid(360.0) - 180.0;
+    // The peak must stand out among the candidates refined the same way: (s − s₂)/(1 − s₂)
+    // of the remaining correlation, where a place the photo does not show gives several
+    // peaks of about the same score. And it must have been a peak of the coarse search near
+    // its best, not a weak one that refining happened to lift.
+    let runner = refined.next();
+    let runner_up = runner.as_ref().map_or(0.0, |r| r.2.max(0.0));
+    let separation = (score - runner_up) / (1.0 - runner_up).max(1e-6);
+    let coarse_best = candidates[0].score;
+    let coarse_ok = candidates[from].score >= coarse_best - 0.1 * (1.0 - coarse_best).max(0.1);
+    if separation < MIN_SEPARATION || score < MIN_SCORE || !coarse_ok {
+        let away = runner.as_ref().map_or_else(String::new, |r| {
+            let dyaw = ((r.1.yaw - pose.yaw).to_degrees() + 180.0).rem_euclid(360.0) - 180.0;
             format!(
                 "{:.0} m away, turned {dyaw:.0}°,",
-                (r.pose.e - pose.e).hypot(r.pose.n - pose.n)
+                (r.1.e - pose.e).hypot(r.1.n - pose.n)
             )
         });
         return Err(AlignError::Ambiguous {
@@ -1044,6 +1105,7 @@ pub fn align(
             radius_m: options.radius_m,
         });
     }
+    let all = stage_c;
     // σ from the peak: the pose at which the score falls by its own noise level. The score's
     // noise for n samples about r: (1 − r²)/√n_eff, n_eff counting photo pixels, not points.
     let n_eff = (all.len() as f64)
@@ -1057,6 +1119,21 @@ pub fn align(
             f64::INFINITY
         }
     };
+    let (se, sn, sy) = (
+        sigma(curv[1], map.pixel_m / 10.0),
+        sigma(curv[2], map.pixel_m / 10.0),
+        sigma(curv[0], 1e-4).to_degrees(),
+    );
+    if !(se.is_finite() && sn.is_finite() && sy.is_finite()) {
+        return Err(AlignError::Input(format!(
+            "the match with the imagery has no peak along {}: the score is flat there (a featureless place, or not the place the basemap shows); give two map pairs",
+            if !sy.is_finite() {
+                "the heading"
+            } else {
+                "east or north"
+            }
+        )));
+    }
     let g = frame.reverse(&Vector3::new(pose.e, pose.n, 0.0));
     Ok(Alignment {
         lat_deg: g.lat_deg,
@@ -1064,9 +1141,9 @@ pub fn align(
         east_m: pose.e,
         north_m: pose.n,
         yaw_deg: pose.yaw.to_degrees().rem_euclid(360.0),
-        sigma_east_m: sigma(curv[1], map.pixel_m / 10.0),
-        sigma_north_m: sigma(curv[2], map.pixel_m / 10.0),
-        sigma_yaw_deg: sigma(curv[0], 1e-4).to_degrees(),
+        sigma_east_m: se,
+        sigma_north_m: sn,
+        sigma_yaw_deg: sy,
         score,
         runner_up,
         separation,
@@ -1124,7 +1201,7 @@ pub struct AlignResult {
     pub pairs: Vec<tiepoint_core::pairs::Pair>,
     /// The horizontal model's fit of `pairs`.
     pub fitted: crate::table_fit::TableFitted,
-    /// Sentences about doubtful inputs (a typed height the ground contradicts).
+    /// The fit's sentences about doubtful results (a typed height the ground contradicts).
     pub warnings: Vec<String>,
 }
 
@@ -1175,7 +1252,6 @@ pub fn align_clouds(
             "{name} has neither intensity nor colour: aligning it to imagery needs one of them"
         )
     })?;
-    let mut warnings = Vec::new();
     let level = if job.level {
         let mut l = tiepoint_core::level::level_from_ground(&points)
             .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
@@ -1215,18 +1291,10 @@ pub fn align_clouds(
         &options,
         IMAGE_PAIRS,
     ));
-    let sensor_height = match (job.sensor_height_m, &level) {
-        (Some(h), Some(l)) => {
-            if (h - l.above_ground_m).abs() > 0.3 {
-                warnings.push(format!(
-                    "the sensor is {:.2} m above the ground plane the levelling found, but its height was given as {h:.2} m: the plane may not be the ground the sensor stands on, or the height given is not the LiDAR's; {h:.2} m is used",
-                    l.above_ground_m
-                ));
-            }
-            Some(h)
-        }
-        (h, l) => h.or(l.as_ref().map(|l| l.above_ground_m)),
-    };
+    // A typed height the levelling's ground contradicts is said by the fit's warnings.
+    let sensor_height = job
+        .sensor_height_m
+        .or(level.as_ref().map(|l| l.above_ground_m));
     let table = crate::table_fit::TableFit {
         model: Model::Horizontal,
         origin: None,
@@ -1251,8 +1319,8 @@ pub fn align_clouds(
         alignment,
         level,
         pairs,
+        warnings: fitted.document.warnings.clone(),
         fitted,
-        warnings,
     })
 }
 

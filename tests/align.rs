@@ -1,0 +1,160 @@
+//! `tiepoint align` on real data and the sample site (issue 36): the sensor placed on the
+//! imagery with no pair, within the figures the issue asks; a place the imagery does not show
+//! refused with a sentence, never answered.
+
+#[path = "../benches/common/align_cases.rs"]
+mod align_cases;
+
+use std::ops::ControlFlow;
+use std::process::Command;
+
+use tiepoint_core::calibrate::GroundHeight;
+use tiepoint_core::calibration::CalibrationDocument;
+use tiepoint_workflow::align::{AlignJob, Imagery, align_clouds};
+
+fn job(case: &align_cases::Case) -> AlignJob {
+    AlignJob {
+        near: case.near,
+        radius_m: 50.0,
+        pairs: Vec::new(),
+        sensor_height_m: Some(case.sensor_height_m),
+        ground: Some(GroundHeight::Ellipsoidal(case.ground_ellipsoidal_m)),
+        level: true,
+        name: case.name.clone(),
+    }
+}
+
+#[test]
+fn autzen_clouds_at_three_places_land_within_a_metre_with_no_pair() {
+    let cases = align_cases::autzen_cases();
+    let mut placed = 0;
+    for case in &cases {
+        let imagery = Imagery::open(&case.basemap, case.near).unwrap();
+        match align_clouds(&case.clouds, &imagery, &job(case), &|_, _| {
+            ControlFlow::Continue(())
+        }) {
+            Ok(r) => {
+                let s = case.score(&r.fitted.document);
+                eprintln!(
+                    "{}: horizontal median {:.3} m, p95 {:.3} m, vertical median {:.3} m, yaw {:.3}°, tilt {:.3}°",
+                    case.name,
+                    s.horizontal_median_m,
+                    s.horizontal_p95_m,
+                    s.vertical_median_m,
+                    s.yaw_err_deg,
+                    s.tilt_err_deg
+                );
+                assert!(s.horizontal_median_m <= 1.0, "{}", case.name);
+                assert!(s.horizontal_p95_m <= 2.0, "{}", case.name);
+                assert!(s.vertical_median_m <= 0.5, "{}", case.name);
+                assert!(s.tilt_err_deg <= 0.3, "{}", case.name);
+                placed += 1;
+            }
+            // A refusal is allowed (never a confident wrong answer), but only in words.
+            Err(e) => {
+                let said = format!("{e:#}");
+                eprintln!("{}: refused: {said}", case.name);
+                assert!(said.contains("give two map pairs"), "{said}");
+            }
+        }
+    }
+    // The thin cloud at its three places and poses must be placed.
+    assert!(placed >= 3, "only {placed} of {} placed", cases.len());
+}
+
+fn tiepoint(args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_sample_sites_ne_capture_lands_on_its_imagery_within_ten_centimetres() {
+    let case = align_cases::sample_case("NE");
+    let site = align_cases::root().join("sample_data/site");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ne.json");
+    let pairs_out = dir.path().join("ne_image_pairs.csv");
+    let near = format!("{},{}", case.near.0, case.near.1);
+    let ground = case.ground_ellipsoidal_m.to_string();
+    let (code, stdout, stderr) = tiepoint(&[
+        "align",
+        &site.join("ne.pcap").display().to_string(),
+        "--basemap",
+        &site.join("tiles").display().to_string(),
+        "--near",
+        &near,
+        "--level",
+        "--ground-ellipsoidal",
+        &ground,
+        "-o",
+        &out.display().to_string(),
+        "--pairs-out",
+        &pairs_out.display().to_string(),
+    ]);
+    assert_eq!(code, Some(0), "{stdout}{stderr}");
+    let doc = CalibrationDocument::load(&out).unwrap();
+    let s = case.score(&doc);
+    eprintln!(
+        "NE: check points {:.3} m median, {:.3} m p95, yaw {:.3}°",
+        s.horizontal_median_m, s.horizontal_p95_m, s.yaw_err_deg
+    );
+    assert!(s.horizontal_p95_m <= 0.10, "{:.3} m", s.horizontal_p95_m);
+    assert!(s.yaw_err_deg <= 0.2, "{:.3}°", s.yaw_err_deg);
+    // The image pairs: source image, a σ each, no height; fitted as the document says.
+    let pairs = tiepoint_core::pairs::read_pairs_csv(&pairs_out).unwrap();
+    assert_eq!(pairs.len(), 12);
+    assert!(
+        pairs
+            .iter()
+            .all(|p| p.source == tiepoint_core::pairs::Source::Image
+                && p.h_m.is_none()
+                && p.sigma_h_m.is_some_and(|s| s > 0.0 && s < 0.5))
+    );
+    assert!(doc.levelling.is_some());
+}
+
+#[test]
+fn a_place_the_imagery_does_not_show_is_refused_in_words() {
+    let site = align_cases::root().join("sample_data/site");
+    let autzen = align_cases::root().join("tests/fixtures/autzen/autzen_ortho_z14-18.mbtiles");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.json");
+    let ne = site.join("ne.pcap").display().to_string();
+    let tiles = site.join("tiles").display().to_string();
+    let o = out.display().to_string();
+    // --near 2 km north of the site.
+    let (code, _, stderr) = tiepoint(&[
+        "align",
+        &ne,
+        "--basemap",
+        &tiles,
+        "--near",
+        "39.5626,-119.809",
+        "-o",
+        &o,
+    ]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("outside the basemap's area"), "{stderr}");
+    // The site's cloud on the imagery of another place (Autzen, Oregon).
+    let (code, _, stderr) = tiepoint(&[
+        "align",
+        &ne,
+        "--basemap",
+        &autzen.display().to_string(),
+        "--near",
+        "44.0567,-123.0688",
+        "--level",
+        "-o",
+        &o,
+    ]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("give two map pairs"), "{stderr}");
+    assert!(!out.exists(), "a refused alignment wrote a calibration");
+}
