@@ -60,6 +60,12 @@ pub enum Command {
     PairFromClicks,
     /// *Find pairs*: search the cloud for the surveyed points not yet paired.
     FindPairs,
+    /// *Align to the map*: match the active sensor's ground to the photo (on a worker).
+    AlignToMap,
+    /// Add the alignment's image pairs (one undo step).
+    AcceptAlignment,
+    /// Drop the alignment offered.
+    DiscardAlignment,
     /// *Level from the ground*: roll and pitch for the horizontal model from the capture.
     LevelFromGround,
     /// Accept these found pairs (by surveyed id).
@@ -164,6 +170,9 @@ impl App {
             }
             Command::ShowSurveyPoint(id) => self.show_survey_point(&id),
             Command::FindPairs => self.find_pairs(ctx, true),
+            Command::AlignToMap => self.align_to_map(ctx),
+            Command::AcceptAlignment => self.accept_alignment(),
+            Command::DiscardAlignment => self.discard_alignment(),
             Command::LevelFromGround => self.level_from_ground(ctx),
             Command::AcceptFound(ids) => self.accept_found(&ids),
             Command::RejectFound(id) => self.reject_found(id),

@@ -123,6 +123,18 @@ impl App {
                     out.push(Command::OpenGoTo);
                     ui.close();
                 }
+                let can_align = self.loader.is_some() && self.map_view.source().is_some();
+                if ui
+                    .add_enabled(can_align, egui::Button::new("Align to the map"))
+                    .on_hover_text(
+                        "Place the cloud on the photo around the map's centre, no pairs needed",
+                    )
+                    .on_disabled_hover_text("Needs the sensor's capture and an aerial basemap")
+                    .clicked()
+                {
+                    out.push(Command::AlignToMap);
+                    ui.close();
+                }
                 let extent = self.map_view.extent().is_some();
                 if ui
                     .add_enabled(extent, egui::Button::new("Zoom to the map's area"))

@@ -25,6 +25,7 @@ mod frames;
 mod help;
 mod levelling;
 mod live_panel;
+mod map_align;
 mod map_dialog;
 mod map_tools;
 mod map_view;
@@ -277,6 +278,8 @@ pub struct App {
     survey_list: panels::survey_list::SurveyListState,
     /// *Find pairs*: the search on a worker and its proposals.
     found: found_pairs::FoundPairs,
+    /// *Align to the map*: the job, or what it offers.
+    map_align: map_align::MapAlign,
     /// The sample site being written to the user's data folder (File → Open the sample site).
     sample_job: Option<Job<PathBuf>>,
     /// The level of a sensor (its index) being found from its ground.
@@ -326,6 +329,7 @@ impl App {
             report: None,
             ground_job: None,
             found: Default::default(),
+            map_align: Default::default(),
             level_job: None,
             sample_job: None,
             pair_height_job: None,
@@ -461,6 +465,7 @@ impl App {
         // A ground being read belongs to the project that asked for it.
         self.ground_job = None;
         self.found = Default::default();
+        self.map_align = Default::default();
         self.level_job = None;
         self.pair_height_job = None;
         let v = self.project().view.clone();
@@ -627,6 +632,7 @@ impl eframe::App for App {
         self.poll_ground();
         self.poll_found_pairs(&ctx);
         self.poll_level();
+        self.poll_map_align();
         self.poll_sample_site(&ctx);
         self.poll_pair_height();
         if let Some(layer) = self.map_view.elevation_chosen.take() {

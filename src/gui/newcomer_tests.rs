@@ -299,6 +299,7 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     let written = out_dir.join("autzen_sensor_calibration.json");
     let doc = CalibrationDocument::load(&written)
         .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
+    assert_eq!(doc.sensor_name.as_deref(), Some("autzen_sensor"));
 
     // The sensor's height from the typed ground and mounting height: within 1 m of the truth
     // (the typed ground is rounded to 1 cm; the rest is the level sensor's assumption).
@@ -340,5 +341,137 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
     assert!(
         worst < 1.5,
         "a check point lands {worst:.2} m from its truth"
+    );
+}
+
+/// Issue 36: the map-only job done for the user — the cloud and the orthophoto, the place
+/// known to ~35 m (Go to), the ground's height and the mounting height typed, *Align to the
+/// map*, accept, export: the check points (the cloud's real returns within 250 m) within the
+/// issue's figures, with no clicked pair at all.
+#[test]
+fn the_map_only_job_is_aligned_for_the_user_with_go_to_align_and_accept() {
+    #[path = "../../benches/common/align_cases.rs"]
+    #[allow(dead_code)]
+    mod align_cases;
+    crate::gui::file_chooser::use_builtin_only();
+    let work = tempfile::tempdir().unwrap();
+    let cloud = work.path().join("autzen_sensor.las");
+    std::fs::copy(fixtures().join("autzen_sensor/cloud.las"), &cloud).unwrap();
+    let mbtiles = work.path().join("autzen.mbtiles");
+    std::fs::copy(
+        fixtures().join("autzen/autzen_ortho_z14-18.mbtiles"),
+        &mbtiles,
+    )
+    .unwrap();
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("autzen_sensor/truth.json")).unwrap(),
+    )
+    .unwrap();
+    let Some(mut h) = harness(Start::Capture(cloud)) else {
+        return;
+    };
+    click_label(&mut h, "Other source…");
+    retype(&mut h, "basemap source", &mbtiles.display().to_string());
+    click_label(&mut h, "Use");
+    wait(&mut h, "the orthophoto's tiles", |app| {
+        app.map_view.tile_counts().0 > 0 && app.map_view.tiles_loading() == 0
+    });
+    // Go to where the user thinks the sensor is: 35 m from it.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::G);
+    h.step();
+    retype(&mut h, "place to go to", "44.0567, -123.0688");
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+    click_first(&mut h, "horizontal");
+    retype(&mut h, "sensor height above ground", "6");
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+    let base = &truth["pole_base"];
+    let ground_asl = tiepoint_core::geodesy::GeoidModel::Egm96
+        .orthometric_m(
+            base["lat_deg"].as_f64().unwrap(),
+            base["lon_deg"].as_f64().unwrap(),
+            base["h_m"].as_f64().unwrap(),
+        )
+        .unwrap();
+    retype(
+        &mut h,
+        "ground height above sea level",
+        &format!("{ground_asl:.2}"),
+    );
+    h.key_press(egui::Key::Enter);
+    h.step_settled();
+
+    click_label(&mut h, "align to the map");
+    wait(&mut h, "the alignment", |app| {
+        app.map_align.proposal.is_some() || !app.map_align.busy()
+    });
+    assert!(
+        h.state().map_align.proposal.is_some(),
+        "{:?}",
+        h.state().status
+    );
+    shot(&mut h, "5_aligned_to_the_map");
+    click_label(&mut h, "accept the alignment");
+    h.step_settled();
+    assert_eq!(h.state().pairs().len(), 12);
+    assert!(
+        h.state()
+            .pairs()
+            .iter()
+            .all(|p| p.source == tiepoint_core::pairs::Source::Image)
+    );
+    // One undo step takes them all back.
+    assert!(h.state_mut().session.undo().is_some());
+    h.step_settled();
+    assert_eq!(h.state().pairs().len(), 0);
+    assert!(h.state_mut().session.redo().is_some());
+    h.step_settled();
+    let doc = h
+        .state()
+        .session
+        .document()
+        .expect("a fit of the image pairs");
+    let case = align_cases::autzen_cases().remove(0);
+    let s = case.score(&doc);
+    eprintln!(
+        "map-only job in the window: check points {:.3} m median, {:.3} m p95 horizontally, {:.3} m vertically, yaw {:.3}°, tilt {:.3}°",
+        s.horizontal_median_m,
+        s.horizontal_p95_m,
+        s.vertical_median_m,
+        s.yaw_err_deg,
+        s.tilt_err_deg
+    );
+    assert!(s.horizontal_median_m <= 1.0 && s.horizontal_p95_m <= 2.0);
+    assert!(s.vertical_median_m <= 0.5);
+    assert!(s.tilt_err_deg <= 0.3);
+
+    // Export the calibration (Ctrl+E, Save as…, the built-in dialog).
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::E);
+    h.step_settled();
+    wait(&mut h, "the export's preview", |app| app.export.open);
+    click_label(&mut h, "Save as…");
+    for _ in 0..100 {
+        if h.query_by_label("folder").is_some() {
+            break;
+        }
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out_dir = work.path().join("calibrations");
+    std::fs::create_dir(&out_dir).unwrap();
+    retype(&mut h, "folder", &out_dir.display().to_string());
+    h.key_press(egui::Key::Enter);
+    h.run_steps(3);
+    click_label(&mut h, "Save");
+    let written = out_dir.join("autzen_sensor_calibration.json");
+    let exported = CalibrationDocument::load(&written)
+        .unwrap_or_else(|e| panic!("{}: {e}", written.display()));
+    assert_eq!(exported.sensor_name.as_deref(), Some("autzen_sensor"));
+    assert!(
+        exported
+            .pairs
+            .iter()
+            .all(|p| p.source == tiepoint_core::pairs::Source::Image)
     );
 }

@@ -94,6 +94,9 @@ impl App {
         } else {
             None
         };
+        if self.side_tab == SideTab::Pairs {
+            self.map_align_ui(ui);
+        }
         let session = &self.session;
         let mut out = Vec::new();
         match self.side_tab {

@@ -1359,7 +1359,17 @@ impl Imagery {
     pub fn open(text: &str, near: (f64, f64)) -> anyhow::Result<Self> {
         let source =
             tiepoint_tiles::TileSource::from_text(text, "a basemap").map_err(anyhow::Error::msg)?;
-        let coverage = tiepoint_tiles::readers::coverage_of(&source);
+        Self::from_source(&source, text, near)
+    }
+
+    /// As [`Self::open`], for a source already made (paths resolved); `text` names it.
+    /// Blocking (a folder is listed, a file queried): call it on a worker.
+    pub fn from_source(
+        source: &tiepoint_tiles::TileSource,
+        text: &str,
+        near: (f64, f64),
+    ) -> anyhow::Result<Self> {
+        let coverage = tiepoint_tiles::readers::coverage_of(source);
         if let Some(b) = coverage.bounds
             && !b.contains(near.0, near.1)
         {
@@ -1374,7 +1384,7 @@ impl Imagery {
             );
         }
         let reader =
-            tiepoint_tiles::open_reader(&source).map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
+            tiepoint_tiles::open_reader(source).map_err(|e| anyhow::anyhow!("{text}: {e}"))?;
         Ok(Self::new(reader, coverage.zoom_range().1, text))
     }
 
