@@ -86,7 +86,36 @@ fn two_map_pairs() -> Vec<tiepoint_core::pairs::Pair> {
         .collect()
 }
 
+/// The levelling alone on the case's frames: its tilt against the truth's, and the height
+/// it finds against the mounting height.
+fn level(case: &align_cases::Case) {
+    let points = tiepoint_workflow::levelling::static_points(&case.clouds);
+    match tiepoint_core::level::level_from_ground(&points) {
+        Ok(l) => {
+            let n_true = case.lidar_up();
+            let tilt = l
+                .normal()
+                .normalize()
+                .dot(&n_true)
+                .clamp(-1.0, 1.0)
+                .acos()
+                .to_degrees();
+            println!(
+                "LEVEL {} tilt_err_deg {tilt:.3} sigma_deg {:.3} above_ground_m {:.2} mount_m {:.2} reach_m {:.0}",
+                case.name, l.sigma_deg, l.above_ground_m, case.sensor_height_m, l.reach_m
+            );
+        }
+        Err(e) => println!("LEVEL {} refused: {e}", case.name),
+    }
+}
+
 fn main() {
+    for name in ["NE", "SW"] {
+        level(&align_cases::sample_case(name));
+    }
+    for case in align_cases::autzen_cases() {
+        level(&case);
+    }
     for name in ["NE", "SW"] {
         let case = align_cases::sample_case(name);
         run(&case, Vec::new(), &case.name);

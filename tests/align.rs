@@ -158,3 +158,81 @@ fn a_place_the_imagery_does_not_show_is_refused_in_words() {
     assert!(stderr.contains("give two map pairs"), "{stderr}");
     assert!(!out.exists(), "a refused alignment wrote a calibration");
 }
+
+/// Issue 36, item 2: the levelling on the sample site and on real terrain at every place and
+/// pose made from the Autzen data — within 0.3° of the truth where the ground around the
+/// sensor is level (a road, a car park, even with terrain falling away beyond), and with a σ
+/// that covers its error where it is not (a creek bank).
+#[test]
+fn levelling_holds_at_every_place_and_pose_or_its_sigma_says_it_cannot() {
+    let mut cases = vec![
+        align_cases::sample_case("NE"),
+        align_cases::sample_case("SW"),
+    ];
+    cases.extend(align_cases::autzen_cases());
+    for case in &cases {
+        let points = tiepoint_workflow::levelling::static_points(&case.clouds);
+        let level = tiepoint_core::level::level_from_ground(&points).unwrap();
+        let err = level
+            .normal()
+            .normalize()
+            .dot(&case.lidar_up())
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        eprintln!(
+            "{}: tilt {err:.3}° off (σ {:.3}°), {:.2} m above the ground (mounted {:.2} m)",
+            case.name, level.sigma_deg, level.above_ground_m, case.sensor_height_m
+        );
+        if case.name.ends_with("-bank") {
+            assert!(err > 1.0, "{}: the bank is not level ground", case.name);
+            assert!(
+                err <= 2.0 * level.sigma_deg,
+                "{}: σ {:.3}°",
+                case.name,
+                level.sigma_deg
+            );
+        } else {
+            assert!(err <= 0.3, "{}: {err:.3}°", case.name);
+        }
+    }
+}
+
+/// A typed mounting height the levelling's ground contradicts by more than 0.3 m is said.
+#[test]
+fn a_typed_height_the_ground_contradicts_is_said() {
+    // The car park, 1.96 m up, said to be 4 m up; three map pairs fitted with its level.
+    let case = align_cases::autzen_cases().remove(3);
+    let points = tiepoint_workflow::levelling::static_points(&case.clouds);
+    let level = tiepoint_core::level::level_from_ground(&points).unwrap();
+    let mut options =
+        tiepoint_core::calibrate::CalibrateOptions::new(tiepoint_core::fit::Model::Horizontal);
+    options.sensor_height_m = Some(4.0);
+    options.level = Some(level);
+    let pairs: Vec<tiepoint_core::pairs::Pair> =
+        [[10.0, 0.0, -2.0], [0.0, 12.0, -2.0], [-9.0, -8.0, -2.0]]
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let mut q = tiepoint_core::pairs::Pair::surveyed(
+                    format!("M{i}"),
+                    *p,
+                    tiepoint_core::geodesy::Geodetic::lat_lon_h(
+                        44.05 + 1e-4 * i as f64,
+                        -123.07 + 1e-4 * (i % 2) as f64,
+                        0.0,
+                    ),
+                );
+                q.h_m = None;
+                q.source = tiepoint_core::pairs::Source::Map;
+                q
+            })
+            .collect();
+    let cal = tiepoint_core::calibrate::calibrate(&pairs, &options).unwrap();
+    let said: Vec<String> = cal.warnings.iter().map(ToString::to_string).collect();
+    assert!(
+        said.iter()
+            .any(|w| w.contains("given as 4.00 m") && w.contains("levelling finds")),
+        "{said:?}"
+    );
+}

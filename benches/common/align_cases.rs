@@ -67,6 +67,14 @@ fn up_at(g: &Geodetic) -> Vector3<f64> {
 }
 
 impl Case {
+    /// The local up (the ellipsoidal normal at the sensor) in the LiDAR frame: what a level
+    /// ground's normal would be.
+    pub fn lidar_up(&self) -> Vector3<f64> {
+        let r = self.ecef_from_lidar.fixed_view::<3, 3>(0, 0).into_owned();
+        let t = self.ecef_from_lidar.fixed_view::<3, 1>(0, 3).into_owned();
+        (r.transpose() * up_at(&geodetic_from_ecef(&t))).normalize()
+    }
+
     /// Scores `doc` on the check points and the pose.
     pub fn score(&self, doc: &CalibrationDocument) -> Score {
         let est = doc.ecef_from_lidar_matrix();
@@ -228,68 +236,30 @@ fn autzen_case(
 }
 
 /// The Autzen cases: the fixture's own pose and two more at other places of the same real
-/// thin cloud, and the denser `autzen_trim` (another part of the area) at its pose and at
-/// another place by intensity alone — all on the real Autzen orthophoto.
+/// thin cloud, and the denser `autzen_trim` (another part of the area) in a car park — level
+/// within 40 m, the terrain falling 3° within 120 m — by colour and by intensity alone, and
+/// on the trim script's own pole on a creek bank (18° within 10 m, 2.6° out to 300 m), where
+/// no ground plane is level. All on the real Autzen orthophoto.
 pub fn autzen_cases() -> Vec<Case> {
     let thin = real("autzen_sensor", "cloud.las");
     let trim = real("autzen_trim_sensor", "cloud.laz");
-    vec![
-        autzen_case(
-            "autzen-fixture",
-            &thin,
-            Values::Colour,
-            [0.0, 0.0],
-            6.0,
-            37.0,
-            1.5,
-            -0.8,
-            [28.0, 21.0],
-        ),
-        autzen_case(
-            "autzen-south-east",
-            &thin,
-            Values::Colour,
-            [150.0, -300.0],
-            1.96,
-            150.0,
-            -1.2,
-            0.8,
-            [-30.0, 25.0],
-        ),
-        autzen_case(
-            "autzen-west",
-            &thin,
-            Values::Colour,
-            [-300.0, -600.0],
-            4.5,
-            265.0,
-            0.6,
-            1.8,
-            [20.0, -35.0],
-        ),
-        autzen_case(
-            "autzen-trim",
-            &trim,
-            Values::Colour,
-            [0.0, 0.0],
-            1.96,
-            118.0,
-            -1.2,
-            0.8,
-            [-25.0, 30.0],
-        ),
-        autzen_case(
-            "autzen-trim-intensity",
-            &trim,
-            Values::IntensityOnly,
-            [90.0, 20.0],
-            3.2,
-            305.0,
-            0.9,
-            -1.5,
-            [30.0, 20.0],
-        ),
-    ]
+    // (name, cloud, values, place (m E, N of its pole base), mount m, yaw, pitch, roll °,
+    // where --near is from the truth, m E, N)
+    #[rustfmt::skip]
+    let cases: [(&str, &Real, Values, [f64; 2], f64, f64, f64, f64, [f64; 2]); 6] = [
+        ("autzen-fixture", &thin, Values::Colour, [0.0, 0.0], 6.0, 37.0, 1.5, -0.8, [28.0, 21.0]),
+        ("autzen-south-east", &thin, Values::Colour, [150.0, -300.0], 1.96, 150.0, -1.2, 0.8, [-30.0, 25.0]),
+        ("autzen-west", &thin, Values::Colour, [-300.0, -600.0], 4.5, 265.0, 0.6, 1.8, [20.0, -35.0]),
+        ("autzen-trim", &trim, Values::Colour, [130.0, 35.0], 1.96, 118.0, -1.2, 0.8, [-25.0, 30.0]),
+        ("autzen-trim-intensity", &trim, Values::IntensityOnly, [130.0, 35.0], 3.2, 305.0, 0.9, -1.5, [30.0, 20.0]),
+        ("autzen-trim-bank", &trim, Values::Colour, [0.0, 0.0], 1.96, 118.0, -1.2, 0.8, [-25.0, 30.0]),
+    ];
+    cases
+        .into_iter()
+        .map(|(name, cloud, values, at, mount, yaw, pitch, roll, near)| {
+            autzen_case(name, cloud, values, at, mount, yaw, pitch, roll, near)
+        })
+        .collect()
 }
 
 /// The sample site's sensor `name` ("NE"): ten frames of its capture, the truth moved by the

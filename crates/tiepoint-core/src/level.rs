@@ -27,6 +27,8 @@ const MIN_CELLS: usize = 30;
 const SECTORS: usize = 8;
 /// Beyond this range a ground cell's pull on the plane falls off as 1/r², m.
 const NEAR_M: f64 = 40.0;
+/// Cells "the ground around the sensor" holds at least ([`near_reach`]).
+const NEAR_CELLS: usize = 200;
 /// The sensor's height above the ground is taken from this many of the nearest ground cells.
 const UNDER_CELLS: usize = 12;
 
@@ -149,7 +151,15 @@ pub fn level_from_ground(points: &[[f64; 3]]) -> Result<Level, LevelError> {
         if cells.len() < MIN_CELLS {
             return Err(LevelError::TooLittleGround { found: cells.len() });
         }
-        let start = ransac(&cells)?;
+        // The plane is found in the ground around the sensor (what it stands on), then
+        // refined with all of it; terrain that falls away further off is outlying to it.
+        let reach = near_reach(&cells);
+        let near_cells: Vec<Vector3<f64>> = cells
+            .iter()
+            .filter(|c| c.x.hypot(c.y) <= reach)
+            .copied()
+            .collect();
+        let start = ransac(&near_cells)?;
         let (plane, weights, spread) = refine(&cells, start, 40);
         // The cells were in the levelled frame: the normal back in the LiDAR frame.
         let n = (rotation.transpose() * plane.n).normalize();
@@ -179,7 +189,7 @@ pub fn level_from_ground(points: &[[f64; 3]]) -> Result<Level, LevelError> {
         from: String::new(),
         roll_deg,
         pitch_deg,
-        sigma_deg: jackknife_sigma_deg(&cells, plane),
+        sigma_deg: jackknife_sigma_deg(&cells, plane).hypot(bend_deg(&cells, plane)),
         above_ground_m: height_above(&cells, &weights, &plane),
         cells: used.len(),
         spread_m: spread,
@@ -204,6 +214,37 @@ fn height_above(cells: &[Vector3<f64>], weights: &[f64], plane: &Plane) -> f64 {
     let mut heights: Vec<f64> = near.iter().take(UNDER_CELLS).map(|c| c.1).collect();
     heights.sort_by(f64::total_cmp);
     heights[heights.len() / 2]
+}
+
+/// How far the ground around the sensor is from one plane: the angle between the planes of
+/// its inner and outer halves (each fitted robustly from `plane`), degrees. A level road
+/// gives hundredths; a creek bank, degrees — the level cannot be better than that, so it
+/// goes into the σ.
+fn bend_deg(cells: &[Vector3<f64>], plane: Plane) -> f64 {
+    let reach = near_reach(cells);
+    let ring = |lo: f64, hi: f64| -> Vec<Vector3<f64>> {
+        cells
+            .iter()
+            .filter(|c| (lo..hi).contains(&c.x.hypot(c.y)))
+            .copied()
+            .collect()
+    };
+    let (inner, outer) = (ring(0.0, reach / 2.0), ring(reach / 2.0, reach));
+    if inner.len() < MIN_CELLS / 2 || outer.len() < MIN_CELLS / 2 {
+        return 0.0;
+    }
+    let a = refine(&inner, plane, 10).0.n;
+    let b = refine(&outer, plane, 10).0.n;
+    a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// The reach of "the ground around the sensor": [`NEAR_M`], or as far as it takes to hold
+/// [`NEAR_CELLS`] cells (a thin cloud's cells are tens of metres wide).
+fn near_reach(cells: &[Vector3<f64>]) -> f64 {
+    let mut d: Vec<f64> = cells.iter().map(|c| c.x.hypot(c.y)).collect();
+    d.sort_by(f64::total_cmp);
+    let k = NEAR_CELLS.min(d.len()).saturating_sub(1);
+    d.get(k).copied().unwrap_or(NEAR_M).max(NEAR_M)
 }
 
 /// A cell about four times the mean spacing of the returns (a dense scan: 0.5–2 m; an aerial
@@ -298,7 +339,18 @@ fn refine(cells: &[Vector3<f64>], start: Plane, iterations: usize) -> (Plane, Ve
     let mut scale = 0.0;
     for _ in 0..iterations {
         let residuals: Vec<f64> = cells.iter().map(|p| plane.distance(p)).collect();
-        let mut abs: Vec<f64> = residuals.iter().map(|r| r.abs()).collect();
+        // The scale is the near ground's: far terrain that is not on the plane must not
+        // widen the window that lets it pull.
+        let reach = near_reach(cells);
+        let mut abs: Vec<f64> = cells
+            .iter()
+            .zip(&residuals)
+            .filter(|(c, _)| c.x.hypot(c.y) <= reach)
+            .map(|(_, r)| r.abs())
+            .collect();
+        if abs.is_empty() {
+            break;
+        }
         let mid = abs.len() / 2;
         abs.select_nth_unstable_by(mid, f64::total_cmp);
         // A floor of 1 cm: a synthetic flat road must not shrink the window to nothing.
@@ -444,6 +496,61 @@ mod tests {
         // Levelled, the ground's normal is the z axis.
         let n = level.rotation() * level.normal();
         assert!((n.z - 1.0).abs() < 1e-12);
+    }
+
+    /// A sensor tilted (roll 0.8°, pitch −1.2°) 2 m over ground `z(x, y)`, sampled every
+    /// metre out to 200 m: the tilt found's error, degrees, and the level.
+    fn level_over(z: impl Fn(f64, f64) -> f64) -> (f64, Level) {
+        let r = crate::pose::rotation_from_roll_pitch_yaw(
+            0.8f64.to_radians(),
+            -1.2f64.to_radians(),
+            0.0,
+        );
+        let mut pts = Vec::new();
+        for i in -200..200 {
+            for j in -200..200 {
+                let (x, y) = (f64::from(i) + 0.3, f64::from(j) + 0.6);
+                if x.hypot(y) > 200.0 {
+                    continue;
+                }
+                pts.push((r.transpose() * Vector3::new(x, y, z(x, y) - 2.0)).into());
+            }
+        }
+        let level = level_from_ground(&pts).unwrap();
+        let err = level
+            .normal()
+            .dot(&(r.transpose() * Vector3::z()))
+            .clamp(-1.0, 1.0)
+            .acos();
+        (err.to_degrees(), level)
+    }
+
+    #[test]
+    fn a_level_car_park_in_falling_terrain_is_levelled_by_its_near_ground() {
+        // Level within 40 m; beyond, the terrain falls 3° to the east (autzen_trim's car park
+        // was 2.5° off when the plane took the whole reach).
+        let (err, level) = level_over(|x, _| -(x - 40.0).max(0.0) * 3f64.to_radians().tan());
+        assert!(err < 0.1, "{err:.3}° off: {level:?}");
+        assert!((level.above_ground_m - 2.0).abs() < 0.05, "{level:?}");
+    }
+
+    #[test]
+    fn on_a_bank_the_sigma_covers_what_the_ground_cannot_tell() {
+        // On a creek bank: 6° down to the east within 15 m of the sensor, 2° beyond.
+        let (err, level) = level_over(|x, _| {
+            let t = |d: f64| d.to_radians().tan();
+            if x.abs() < 15.0 {
+                -x * t(6.0)
+            } else {
+                -x.signum() * 15.0 * t(6.0) - (x - x.signum() * 15.0) * t(2.0)
+            }
+        });
+        assert!(err > 0.5, "the bank is not level ground: {err:.3}°");
+        assert!(
+            err <= 2.0 * level.sigma_deg,
+            "{err:.3}° off, σ {:.3}°",
+            level.sigma_deg
+        );
     }
 
     #[test]
