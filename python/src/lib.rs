@@ -539,7 +539,7 @@ impl Calibration {
 
 /// Fits pairs (a CSV file's path, or its text) into a calibration (see `tiepoint.fit`).
 #[pyfunction]
-#[pyo3(signature = (*, path=None, text=None, model="rigid", origin=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, scale=false, lidar_frame="velodyne"))]
+#[pyo3(signature = (*, path=None, text=None, model="rigid", origin=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, scale=false, lidar_frame="velodyne", level=None))]
 // The arguments are Python's keywords.
 #[allow(clippy::too_many_arguments)]
 fn fit(
@@ -553,7 +553,12 @@ fn fit(
     ground_ellipsoidal: Option<f64>,
     scale: bool,
     lidar_frame: &str,
+    level: Option<PathBuf>,
 ) -> PyResult<Calibration> {
+    let level = match level {
+        Some(p) => Some(level_from(py, &p)?),
+        None => None,
+    };
     let model = Model::parse(model).ok_or_else(|| {
         TiepointError::new_err(format!(
             "unknown model `{model}`; choose rigid, similarity, affine or horizontal"
@@ -594,7 +599,7 @@ fn fit(
         ground,
         horizontal_scale: scale,
         lidar_frame,
-        level: None,
+        level,
     };
     let options = table
         .options(|name| format!("{}=", name.replace('-', "_")))
@@ -638,6 +643,130 @@ fn fit(
         return Err(e);
     }
     Ok(Calibration::of(fitted.map_err(error)?.document))
+}
+
+/// The sensor's level from the ground in a capture's frames (ten spread over it) or a cloud.
+fn level_from(py: Python<'_>, path: &std::path::Path) -> PyResult<tiepoint_core::level::Level> {
+    let (mut source, options, _) = open_source(py, path, &OpenChoices::default())?;
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let frames = source.frame_count();
+    py.detach(|| {
+        tiepoint_workflow::levelling::level_from_source(
+            &mut source,
+            0..frames,
+            &options.decode,
+            &name,
+        )
+    })
+    .map_err(error)
+}
+
+/// Places a capture or a cloud on aerial imagery without pairs (see `tiepoint.align`): the
+/// calibration, and what the search found as a dict.
+#[pyfunction]
+#[pyo3(signature = (path, *, basemap, near, radius_m=50.0, pairs=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, level=true, start=None, stop=None))]
+// The arguments are Python's keywords.
+#[allow(clippy::too_many_arguments)]
+fn align<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    basemap: String,
+    near: (f64, f64),
+    radius_m: f64,
+    pairs: Option<PathBuf>,
+    sensor_height: Option<f64>,
+    ground_orthometric: Option<f64>,
+    ground_ellipsoidal: Option<f64>,
+    level: bool,
+    start: Option<usize>,
+    stop: Option<usize>,
+) -> PyResult<(Calibration, Bound<'py, PyDict>)> {
+    use tiepoint_workflow::align::{AlignJob, Imagery, align_clouds};
+    if ground_orthometric.is_some() && ground_ellipsoidal.is_some() {
+        return Err(TiepointError::new_err(
+            "give ground_orthometric or ground_ellipsoidal, not both",
+        ));
+    }
+    let ground = match (ground_orthometric, ground_ellipsoidal) {
+        (Some(h_m), _) => Some(GroundHeight::Orthometric {
+            h_m,
+            geoid: GeoidModel::Egm96,
+        }),
+        (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
+        (None, None) => None,
+    };
+    let given = match pairs {
+        Some(p) => py
+            .detach(|| tiepoint_core::pairs::read_pairs_csv(&p))
+            .map_err(error)?,
+        None => Vec::new(),
+    };
+    let (mut source, options, _) = open_source(py, &path, &OpenChoices::default())?;
+    let count = source.frame_count();
+    let range = start.unwrap_or(0).min(count)..stop.unwrap_or(count).min(count);
+    let name = path.display().to_string();
+    let job = AlignJob {
+        near,
+        radius_m,
+        pairs: given,
+        sensor_height_m: sensor_height,
+        ground,
+        level,
+        name: name.clone(),
+    };
+    let result =
+        py.detach(|| -> anyhow::Result<_> {
+            let frames = tiepoint_workflow::levelling::spread_frames(
+                range,
+                tiepoint_workflow::levelling::LEVEL_FRAMES,
+            );
+            if frames.is_empty() {
+                anyhow::bail!("{name} has no frames in the range given");
+            }
+            let mut clouds = Vec::with_capacity(frames.len());
+            for k in frames {
+                let (cloud, _) = source
+                    .frame_view(k, &options.decode, 4_000_000)
+                    .map_err(|e| anyhow::anyhow!("{name}, frame {k}: {e}"))?;
+                clouds.push(cloud);
+            }
+            let imagery = Imagery::open(&basemap, near)?;
+            align_clouds(&clouds, &imagery, &job, &|_, _| match Python::attach(|py| {
+                py.check_signals()
+            }) {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(_) => ControlFlow::Break(()),
+            })
+        });
+    // Ctrl+C stopped the search: KeyboardInterrupt, not a failure.
+    if result.is_err() {
+        py.check_signals()?;
+    }
+    let result = result.map_err(error)?;
+    let a = &result.alignment;
+    let info = PyDict::new(py);
+    info.set_item("lat_deg", a.lat_deg)?;
+    info.set_item("lon_deg", a.lon_deg)?;
+    info.set_item("east_m", a.east_m)?;
+    info.set_item("north_m", a.north_m)?;
+    info.set_item("yaw_deg", a.yaw_deg)?;
+    info.set_item("sigma_east_m", a.sigma_east_m)?;
+    info.set_item("sigma_north_m", a.sigma_north_m)?;
+    info.set_item("sigma_yaw_deg", a.sigma_yaw_deg)?;
+    info.set_item("score", a.score)?;
+    info.set_item("runner_up", a.runner_up)?;
+    info.set_item("separation", a.separation)?;
+    info.set_item("samples", a.samples)?;
+    info.set_item("zoom", a.zoom)?;
+    info.set_item("pixel_m", a.pixel_m)?;
+    info.set_item("warnings", PyList::new(py, &result.warnings)?)?;
+    let mut csv = Vec::new();
+    tiepoint_core::pairs::write_pairs_csv_to(&mut csv, &result.pairs).map_err(error)?;
+    info.set_item("pairs_csv", String::from_utf8_lossy(&csv).into_owned())?;
+    Ok((Calibration::of(result.fitted.document), info))
 }
 
 /// Maps a capture, a cloud or a track table through a calibration into a file (see
@@ -755,6 +884,7 @@ fn _tiepoint(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Calibration>()?;
     m.add_function(wrap_pyfunction!(open, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
+    m.add_function(wrap_pyfunction!(align, m)?)?;
     m.add_function(wrap_pyfunction!(apply, m)?)?;
     Ok(())
 }

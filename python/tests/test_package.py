@@ -234,3 +234,42 @@ def test_track_tables_map_row_by_row(tmp_path, calibrations, cli):
         assert tiepoint.apply(cal, table, tmp_path / "py2.csv") == 1
     with pytest.raises(tiepoint.TiepointError, match="is a table"):
         tiepoint.apply(cal, table, tmp_path / "py3.csv", frames=(0, 1))
+
+
+def test_align_equals_tiepoint_align_and_refuses_in_words(cli, tmp_path):
+    """`tiepoint.align` places the sample site's NE capture on its imagery as the CLI does,
+    and a cloud on the imagery of another place raises the CLI's sentence."""
+    near = (39.54456, -119.809)
+    out = tmp_path / "ne.json"
+    cli(
+        "align", SITE / "ne.pcap", "--basemap", SITE / "tiles", "--near", f"{near[0]},{near[1]}",
+        "--level", "--ground-ellipsoidal", "1370", "-o", out,
+    )
+    theirs = json.loads(out.read_text())
+    cal, info = tiepoint.align(
+        SITE / "ne.pcap", basemap=SITE / "tiles", near=near, ground_ellipsoidal=1370.0
+    )
+    ours = json.loads(cal.to_json())
+    for k in ("lat_deg", "lon_deg", "h_m", "heading_deg"):
+        assert ours["sensor"][k] == pytest.approx(theirs["sensor"][k], abs=1e-9), k
+    assert 0 < info["sigma_east_m"] < 0.1 and 0 < info["sigma_yaw_deg"] < 0.1
+    assert info["pairs_csv"].count("\n") == 13  # the header and 12 image pairs
+    with pytest.raises(tiepoint.TiepointError, match="give two map pairs"):
+        tiepoint.align(
+            SITE / "ne.pcap",
+            basemap=FIXTURES / "autzen" / "autzen_ortho_z14-18.mbtiles",
+            near=(44.0567, -123.0688),
+        )
+
+
+def test_fit_levels_from_a_capture_as_the_cli_does(cli, tmp_path):
+    pairs = SITE / "ne_starter_pairs.csv"
+    out = tmp_path / "levelled.json"
+    cli("fit", "--pairs", pairs, "--model", "horizontal", "--sensor-height", "2.89",
+        "--level-from", SITE / "ne.pcap", "-o", out)
+    theirs = json.loads(out.read_text())
+    ours = json.loads(
+        tiepoint.fit(pairs, "horizontal", sensor_height=2.89, level=SITE / "ne.pcap").to_json()
+    )
+    assert ours["levelling"]["roll_deg"] == pytest.approx(theirs["levelling"]["roll_deg"], abs=1e-12)
+    assert ours["enu_from_lidar"] == theirs["enu_from_lidar"]

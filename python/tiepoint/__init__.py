@@ -19,6 +19,7 @@ import os
 from typing import Any, Callable, Optional, Union
 
 from ._tiepoint import Calibration, Source, TiepointError, __version__
+from ._tiepoint import align as _align
 from ._tiepoint import apply as _apply
 from ._tiepoint import fit as _fit
 from ._tiepoint import open as _open
@@ -27,6 +28,7 @@ __all__ = [
     "Calibration",
     "Source",
     "TiepointError",
+    "align",
     "apply",
     "fit",
     "frame_table",
@@ -99,6 +101,7 @@ def fit(
     ground_ellipsoidal: Optional[float] = None,
     scale: bool = False,
     lidar_frame: str = "velodyne",
+    level: Optional[PathLike] = None,
 ) -> Calibration:
     """Fit reference pairs into a calibration, as ``tiepoint fit`` does.
 
@@ -108,7 +111,9 @@ def fit(
     frame (default: the pairs' centroid). Heights when no fit pair has one:
     ``ground_orthometric`` (above sea level, EGM96) or ``ground_ellipsoidal``, with
     ``sensor_height`` for the horizontal model. Raises ``TiepointError`` naming the pair and
-    line that look wrong. Ctrl+C stops a long fit (KeyboardInterrupt).
+    line that look wrong. Ctrl+C stops a long fit (KeyboardInterrupt). ``level``: a capture
+    or cloud to level the sensor from (roll and pitch from its ground, for the horizontal
+    model), as ``tiepoint fit --level-from``.
     """
     return _fit(
         **_pairs_argument(pairs),
@@ -119,6 +124,47 @@ def fit(
         ground_ellipsoidal=ground_ellipsoidal,
         scale=scale,
         lidar_frame=lidar_frame,
+        level=None if level is None else os.fspath(level),
+    )
+
+
+def align(
+    path: PathLike,
+    *,
+    basemap: str,
+    near: tuple,
+    radius_m: float = 50.0,
+    pairs: Optional[PathLike] = None,
+    sensor_height: Optional[float] = None,
+    ground_orthometric: Optional[float] = None,
+    ground_ellipsoidal: Optional[float] = None,
+    level: bool = True,
+    frames: Any = None,
+) -> tuple:
+    """Place a capture or a cloud on aerial imagery without pairs, as ``tiepoint align``.
+
+    ``basemap``: an .mbtiles file, a folder of z/x/y tiles or a URL template; ``near``:
+    (lat, lon) of roughly where the sensor is, within ``radius_m``. ``pairs``: map pairs so
+    far (a pairs CSV), searched around and fitted too. Heights as in ``fit``; ``level``
+    levels the sensor from its ground. Returns ``(Calibration, info)``: ``info`` holds the
+    pose found with its sigma (``sigma_east_m``, ``sigma_north_m``, ``sigma_yaw_deg``), the
+    score and the best other pose's, the fit's ``warnings`` and the image pairs as
+    ``pairs_csv``. Raises ``TiepointError`` with a sentence when the cloud does not match
+    the imagery clearly (never a confident wrong answer).
+    """
+    start, stop = _frame_range(frames)
+    return _align(
+        os.fspath(path),
+        basemap=os.fspath(basemap),
+        near=tuple(near),
+        radius_m=radius_m,
+        pairs=None if pairs is None else os.fspath(pairs),
+        sensor_height=sensor_height,
+        ground_orthometric=ground_orthometric,
+        ground_ellipsoidal=ground_ellipsoidal,
+        level=level,
+        start=start,
+        stop=stop,
     )
 
 

@@ -82,7 +82,21 @@ def fit(
     ground_ellipsoidal: Optional[float] = None,
     scale: bool = False,
     lidar_frame: str = "velodyne",
+    level: Optional[PathLike] = None,
 ) -> Calibration: ...
+def align(
+    path: PathLike,
+    *,
+    basemap: str,
+    near: Tuple[float, float],
+    radius_m: float = 50.0,
+    pairs: Optional[PathLike] = None,
+    sensor_height: Optional[float] = None,
+    ground_orthometric: Optional[float] = None,
+    ground_ellipsoidal: Optional[float] = None,
+    level: bool = True,
+    frames: Any = None,
+) -> Tuple[Calibration, Dict[str, Any]]: ...
 def apply(
     calibration: Union[Calibration, PathLike],
     input: PathLike,
