@@ -155,6 +155,20 @@ enum Values {
     IntensityOnly,
 }
 
+/// A made-up pose: (name, cloud, values, place (m E, N of its pole base), mount m, yaw,
+/// pitch, roll °, where --near is from the truth, m E, N).
+type Pose<'a> = (
+    &'a str,
+    &'a Real,
+    Values,
+    [f64; 2],
+    f64,
+    f64,
+    f64,
+    f64,
+    [f64; 2],
+);
+
 /// A sensor `mount_m` up from the lowest return within 3 m of `at` (ENU metres from the
 /// fixture's pole base), yaw/pitch/roll in degrees; `near` is given `near_off` m (E, N) from
 /// the truth.
@@ -243,10 +257,8 @@ fn autzen_case(
 pub fn autzen_cases() -> Vec<Case> {
     let thin = real("autzen_sensor", "cloud.las");
     let trim = real("autzen_trim_sensor", "cloud.laz");
-    // (name, cloud, values, place (m E, N of its pole base), mount m, yaw, pitch, roll °,
-    // where --near is from the truth, m E, N)
     #[rustfmt::skip]
-    let cases: [(&str, &Real, Values, [f64; 2], f64, f64, f64, f64, [f64; 2]); 6] = [
+    let cases: [Pose<'_>; 6] = [
         ("autzen-fixture", &thin, Values::Colour, [0.0, 0.0], 6.0, 37.0, 1.5, -0.8, [28.0, 21.0]),
         ("autzen-south-east", &thin, Values::Colour, [150.0, -300.0], 1.96, 150.0, -1.2, 0.8, [-30.0, 25.0]),
         ("autzen-west", &thin, Values::Colour, [-300.0, -600.0], 4.5, 265.0, 0.6, 1.8, [20.0, -35.0]),

@@ -201,11 +201,10 @@ impl App {
             if let Some((_, job)) = &self.map_align.job {
                 ui.spinner();
                 let (done, total) = job.progress();
-                ui.label(if total > 0 {
-                    format!("aligning to the map… {} %", 100 * done / total)
-                } else {
-                    "aligning to the map…".to_string()
-                });
+                ui.label((100 * done).checked_div(total).map_or_else(
+                    || "aligning to the map…".to_string(),
+                    |pc| format!("aligning to the map… {pc} %"),
+                ));
                 let c = ui.small_button("cancel");
                 super::name_widget(&c, egui::Role::Button, "cancel the alignment");
                 if c.clicked() {

@@ -300,7 +300,7 @@ fn frame_names(sensors: &[Sensor<'_>]) -> Vec<String> {
             out.push(String::new());
             continue;
         }
-        let mut n = name_part(&s.name);
+        let mut n = name_part(s.name);
         if n.is_empty() {
             n = format!("sensor{}", i + 1);
         }

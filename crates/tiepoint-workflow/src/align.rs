@@ -613,7 +613,7 @@ fn fast_size(n: usize) -> usize {
     loop {
         let mut k = m;
         for f in [2, 3, 5] {
-            while k % f == 0 {
+            while k.is_multiple_of(f) {
                 k /= f;
             }
         }
