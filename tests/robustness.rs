@@ -939,3 +939,75 @@ fn a_full_disk_is_a_sentence_naming_the_file_never_a_panic() {
     );
     assert!(faults.is_empty(), "{faults:#?}");
 }
+
+/// Issue 39, items 5 and 7: elevation tiles that are a link to `/dev/zero` (read until memory
+/// ran out), a FIFO (blocked `tiepoint height` for ever), or a greyscale PNG (619 m for
+/// 1370 m). Each is refused within the guard, in a sentence naming the tile.
+#[cfg(unix)]
+#[test]
+fn elevation_tiles_that_are_devices_pipes_or_grey_are_refused() {
+    let (lat, lon) = (44.0565, -123.0692);
+    let tile = tiepoint_core::geodesy::TileId::containing(lat, lon, 17);
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/autzen_elevation");
+    let mut faults = Vec::new();
+    for kind in ["dev-zero", "fifo", "grey"] {
+        let dir = tempfile::tempdir().unwrap();
+        let copy = dir.path().join("layer");
+        for e in walk(&source) {
+            let to = copy.join(e.strip_prefix(&source).unwrap());
+            std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+            std::fs::copy(&e, &to).unwrap();
+        }
+        let target = copy.join(format!("17/{}/{}.png", tile.x, tile.y));
+        assert!(
+            target.is_file(),
+            "the fixture has no tile under {lat}, {lon}"
+        );
+        std::fs::remove_file(&target).unwrap();
+        match kind {
+            "dev-zero" => std::os::unix::fs::symlink("/dev/zero", &target).unwrap(),
+            "fifo" => {
+                let made = Command::new("mkfifo").arg(&target).status().unwrap();
+                assert!(made.success());
+            }
+            _ => {
+                let grey = image::GrayImage::from_pixel(256, 256, image::Luma([120]));
+                grey.save(&target).unwrap();
+            }
+        }
+        let args = vec![
+            "height".to_string(),
+            lat.to_string(),
+            lon.to_string(),
+            "--elevation".into(),
+            s(&copy),
+        ];
+        let started = Instant::now();
+        match run_guarded(&args) {
+            None => faults.push(format!("{kind}: hung")),
+            Some((code, _, stderr)) => {
+                let named = stderr.contains(&format!("17/{}/{}", tile.x, tile.y));
+                if code != Some(1) || !named || stderr.contains("panicked") {
+                    faults.push(format!("{kind}: exit {code:?}: {stderr}"));
+                }
+            }
+        }
+        assert!(started.elapsed() < guard());
+    }
+    assert!(faults.is_empty(), "{faults:#?}");
+}
+
+/// Every file below `dir`.
+#[cfg(unix)]
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

@@ -236,8 +236,18 @@ fn decode_tile(
         Err(_) => return Err(what("is not an image (an elevation tile is a PNG)".into())),
     }
     let image = image::load_from_memory(bytes)
-        .map_err(|e| what(format!("{e} (an elevation tile is a PNG)")))?
-        .to_rgb8();
+        .map_err(|e| what(format!("{e} (an elevation tile is a PNG)")))?;
+    // Terrarium and Terrain-RGB spread a height over red, green and blue: a grey or indexed
+    // PNG (a hillshade, a greyscale DEM) would read as nonsense (619 m for 1370 m).
+    use image::ColorType::{Rgb8, Rgb16, Rgba8, Rgba16};
+    if !matches!(image.color(), Rgb8 | Rgba8 | Rgb16 | Rgba16) {
+        return Err(what(format!(
+            "is a {:?} PNG; {} tiles are RGB (the height spread over red, green and blue): is this a hillshade or a greyscale DEM?",
+            image.color(),
+            encoding.name()
+        )));
+    }
+    let image = image.to_rgb8();
     let (w, h) = image.dimensions();
     if w != h || w == 0 {
         return Err(what(format!("is {w} × {h} px; elevation tiles are square")));
@@ -280,6 +290,23 @@ mod tests {
 
     /// Writes 2 × 2 tiles at zoom 16 around the sample site whose pixels hold a height linear
     /// in world pixels, and reads it back anywhere, across tile edges.
+    #[test]
+    fn a_grey_png_is_no_elevation_tile() {
+        // Issue 39, item 5: a greyscale PNG read as Terrarium gave 618.8 m for 1370.2 m.
+        let grey = image::GrayImage::from_pixel(256, 256, image::Luma([128]));
+        let mut bytes = Vec::new();
+        image::DynamicImage::ImageLuma8(grey)
+            .write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )
+            .unwrap();
+        let id = TileId { z: 17, x: 1, y: 2 };
+        let err = decode_tile(&bytes, ElevationEncoding::Terrarium, id).unwrap_err();
+        assert!(err.to_string().contains("RGB"), "{err}");
+        assert!(err.to_string().contains("17/1/2"), "{err}");
+    }
+
     #[test]
     fn heights_are_read_bilinearly_across_tile_edges() {
         let dir = tempfile::tempdir().unwrap();

@@ -258,16 +258,52 @@ impl TileReader for FolderReader {
             .join(y.to_string());
         for ext in IMAGE_EXTENSIONS {
             let path = stem.with_extension(ext);
-            match std::fs::read(&path) {
-                Ok(bytes) => return Ok(Some(bytes)),
+            let meta = match std::fs::metadata(&path) {
+                Ok(m) => m,
                 Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
                 Err(e) => {
                     return Err(TileError::Permanent(format!("{}: {e}", path.display())));
                 }
-            }
+            };
+            return read_tile_file(&path, &meta).map(Some);
         }
         Ok(None)
     }
+}
+
+/// A tile file is at most this big: a 256 px PNG is tens of kilobytes, a 512 px one rarely
+/// more than a megabyte.
+pub const MAX_TILE_FILE_BYTES: u64 = 16 << 20;
+
+/// Reads a tile file `meta` describes (symlinks followed): only a regular file, only up to
+/// [`MAX_TILE_FILE_BYTES`] — a link to `/dev/zero` would be read until memory ran out, and a
+/// pipe would block the reader for ever.
+fn read_tile_file(path: &Path, meta: &std::fs::Metadata) -> Result<Vec<u8>, TileError> {
+    use std::io::Read;
+    let fail = |why: String| TileError::Permanent(format!("{}: {why}", path.display()));
+    if !meta.is_file() {
+        return Err(fail(
+            "not a regular file (a device, a pipe or a folder): a tile is an image file".into(),
+        ));
+    }
+    if meta.len() > MAX_TILE_FILE_BYTES {
+        return Err(fail(format!(
+            "{} bytes is no map tile (at most {} MB)",
+            meta.len(),
+            MAX_TILE_FILE_BYTES >> 20
+        )));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_TILE_FILE_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(|e| fail(e.to_string()))?;
+    if bytes.len() as u64 > MAX_TILE_FILE_BYTES {
+        return Err(fail(format!(
+            "grew past {} MB while read: no map tile",
+            MAX_TILE_FILE_BYTES >> 20
+        )));
+    }
+    Ok(bytes)
 }
 
 /// What an MBTiles file says of itself (its `metadata` table).
