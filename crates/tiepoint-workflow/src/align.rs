@@ -1119,9 +1119,12 @@ pub fn align(
             f64::INFINITY
         }
     };
+    // No better than half the photo's pixel: the photo's own drawing (its resampling, what
+    // leans) is not in the score's noise. Measured errors are 0.5–1 of this σ on the cases
+    // of benches/align.rs.
     let (se, sn, sy) = (
-        sigma(curv[1], map.pixel_m / 10.0),
-        sigma(curv[2], map.pixel_m / 10.0),
+        sigma(curv[1], map.pixel_m / 2.0),
+        sigma(curv[2], map.pixel_m / 2.0),
         sigma(curv[0], 1e-4).to_degrees(),
     );
     if !(se.is_finite() && sn.is_finite() && sy.is_finite()) {
