@@ -53,14 +53,21 @@ impl GoTo {
             ui.label("Latitude, longitude — decimal degrees or degrees, minutes and seconds:");
             ui.weak("44.0505, -123.0714   ·   44°03'01.8\"N 123°04'17.0\"W   ·   44 03.03 N 123 04.28 W");
             ui.horizontal(|ui| {
-                let field = ui.add(
-                    egui::TextEdit::singleline(&mut self.text)
-                        .desired_width(320.0)
-                        .hint_text("44.0505, -123.0714"),
-                );
+                let mut shown = egui::TextEdit::singleline(&mut self.text)
+                    .desired_width(320.0)
+                    .hint_text("44.0505, -123.0714")
+                    .show(ui);
+                let field = shown.response.clone();
                 name_widget(&field, egui::Role::TextInput, "place to go to");
                 if std::mem::take(&mut self.focus) {
                     field.request_focus();
+                    // The last place stays, selected: what is typed (or pasted) replaces it
+                    // rather than being appended to it ("44.0505, -123.071544.0583, …").
+                    shown
+                        .state
+                        .cursor
+                        .set_char_range(Some(egui::text::CCursorRange::select_all_str(&self.text)));
+                    shown.state.store(ui.ctx(), field.id);
                 }
                 if field.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
                     go = true;

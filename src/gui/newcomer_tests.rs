@@ -475,3 +475,31 @@ fn the_map_only_job_is_aligned_for_the_user_with_go_to_align_and_accept() {
             .all(|p| p.source == tiepoint_core::pairs::Source::Image)
     );
 }
+
+/// Issue 37, item 9: Go to… kept the last text with the cursor after it, so the next place
+/// typed was appended ("44.0505, -123.071544.0583, -123.0686": too many commas).
+#[test]
+fn go_to_a_second_place_replaces_the_first_one_typed() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    for (text, lat, lon) in [
+        ("44.0505, -123.0715", 44.0505, -123.0715),
+        ("44.0583, -123.0686", 44.0583, -123.0686),
+    ] {
+        h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::G);
+        h.step();
+        h.step();
+        h.get_by_label("place to go to").type_text(text);
+        h.step();
+        h.key_press(egui::Key::Enter);
+        h.step_settled();
+        assert!(!h.state().go_to.open, "Go to refused {text}");
+        let (at_lat, at_lon) = h.state().map_view.camera.centre_lat_lon();
+        assert!(
+            (at_lat - lat).abs() < 1e-6 && (at_lon - lon).abs() < 1e-6,
+            "typed {text}, went to {at_lat}, {at_lon}"
+        );
+    }
+}
