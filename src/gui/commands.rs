@@ -72,6 +72,9 @@ pub enum Command {
     AcceptFound(Vec<String>),
     /// Reject the pair found for this surveyed id.
     RejectFound(String),
+    /// File → Quit (Ctrl+Q): close the window as its close button does (unsaved changes are
+    /// asked about first).
+    Quit,
     /// Esc: drop the pending clicks and close the dialogs.
     Cancel,
     OpenExport,
@@ -194,6 +197,9 @@ impl App {
             Command::OpenExport => self.export.open = true,
             Command::OpenMapping => self.map.open = true,
             Command::WriteReport => self.write_report(),
+            // Unsaved changes: the prompt the close button shows; else close.
+            Command::Quit if self.session.is_dirty() && !self.allow_close => self.closing = true,
+            Command::Quit => ctx.send_viewport_cmd(eframe::egui::ViewportCommand::Close),
             Command::OpenLive => self.live.open = true,
             Command::OpenRover => self.live.rover_open = true,
             Command::ShowShortcuts => self.help.shortcuts_open = true,

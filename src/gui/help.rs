@@ -25,6 +25,11 @@ pub const SHORTCUTS: &[(&str, &str, &str)] = &[
         "cloud and map / cloud only / map only",
     ),
     ("Window", "F1", "this list"),
+    (
+        "Window",
+        "Ctrl+Q",
+        "quit (unsaved changes are asked about first)",
+    ),
     ("3-D view", "left drag · arrows", "orbit"),
     (
         "3-D view",

@@ -70,6 +70,14 @@ impl App {
                 {
                     out.push(Command::WriteReport);
                 }
+                ui.separator();
+                if ui
+                    .add(item("Quit", &keys::QUIT))
+                    .on_hover_text("Close the window (unsaved changes are asked about first)")
+                    .clicked()
+                {
+                    out.push(Command::Quit);
+                }
             });
             ui.menu_button("Edit", |ui| {
                 let undo = self.session.can_undo().map(|w| format!("Undo {w}"));
@@ -214,6 +222,7 @@ impl App {
             (keys::CLOUD, Command::SetLayout(Layout::Cloud)),
             (keys::MAP, Command::SetLayout(Layout::Map)),
             (keys::GO_TO, Command::OpenGoTo),
+            (keys::QUIT, Command::Quit),
         ] {
             if consume(&key) {
                 out.push(command);
@@ -263,4 +272,5 @@ pub(super) mod keys {
     pub const MAP: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Num3);
     pub const GO_TO: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::G);
     pub const HELP: KeyboardShortcut = KeyboardShortcut::new(Modifiers::NONE, Key::F1);
+    pub const QUIT: KeyboardShortcut = KeyboardShortcut::new(Modifiers::COMMAND, Key::Q);
 }

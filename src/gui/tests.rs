@@ -645,6 +645,15 @@ fn closing_with_unsaved_changes_asks_first() {
     );
     click_label(&mut h, "Cancel");
     assert!(h.query_by_label_contains(prompt).is_none());
+    // Issue 37, item 12: File → Quit (Ctrl+Q) asks the same.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::Q);
+    h.run_steps_settled(2);
+    assert!(
+        h.query_by_label_contains(prompt).is_some(),
+        "Ctrl+Q with unsaved changes did not ask"
+    );
+    click_label(&mut h, "Cancel");
+    assert!(h.query_by_label_contains(prompt).is_none());
     assert!(
         !h.state().session.project().sensors[0].pairs[0].enabled,
         "the work is kept"
