@@ -1011,3 +1011,33 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// Issue 39, item 9: a legal 240-character output name failed with "File name too long"
+/// (the temporary file beside it was longer still).
+#[test]
+fn a_240_character_output_name_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let site = sample("site");
+    for (args, ext) in [
+        (
+            vec![
+                "fit".to_string(),
+                "--pairs".into(),
+                s(&site.join("ne_survey_pairs.csv")),
+            ],
+            "json",
+        ),
+        (vec!["extract".to_string(), s(&site.join("ne.pcap"))], "las"),
+    ] {
+        let out = dir
+            .path()
+            .join(format!("{}.{ext}", "a".repeat(240 - ext.len() - 1)));
+        let mut all = args.clone();
+        all.extend(["-o".to_string(), s(&out)]);
+        let (code, _, stderr) = run_guarded(&all).expect("returns");
+        assert_eq!(code, Some(0), "{}: {stderr}", args[0]);
+        assert!(out.is_file(), "{}: nothing written", args[0]);
+    }
+    // Nothing else is left in the folder (no temporary files).
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+}

@@ -67,16 +67,42 @@ fn nonce(n: u64) -> u32 {
     h.finish() as u32
 }
 
-/// The name of a temporary file for `target_name`: `.NAME.TAG-PID-N-NONCE.EXT`. The
-/// extension stays last (the LAZ writer chooses compression by it).
+/// Target names longer than this (bytes) are shortened in their temporary files' names.
+const STEM_BYTES: usize = 100;
+
+/// The part of a temporary file's name that stands for `target_name`: the name itself, or
+/// for a long one (a legal 255-byte name would make a temporary name too long for the file
+/// system) its first [`STEM_BYTES`] bytes and a hash of the whole.
+fn temp_stem(target_name: &str) -> String {
+    if target_name.len() <= STEM_BYTES {
+        return target_name.to_string();
+    }
+    let mut end = STEM_BYTES;
+    while !target_name.is_char_boundary(end) {
+        end -= 1;
+    }
+    // FNV-1a: the same for the same name in every process (the stale-file sweep of a later
+    // run must recognise it).
+    let hash = target_name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    format!("{}~{:08x}", &target_name[..end], hash as u32)
+}
+
+/// The name of a temporary file for `target_name`: `.NAME.TAG-PID-N-NONCE.EXT`, NAME
+/// shortened where long ([`temp_stem`]). The extension stays last (the LAZ writer chooses
+/// compression by it).
 fn temp_name(target: &Path, target_name: &str, tag: &str) -> String {
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let ext = target
         .extension()
-        .map(|e| format!(".{}", e.to_string_lossy()))
+        .map(|e| e.to_string_lossy())
+        .filter(|e| e.len() <= 16)
+        .map(|e| format!(".{e}"))
         .unwrap_or_default();
     format!(
-        ".{target_name}.{tag}-{}-{n}-{:08x}{ext}",
+        ".{}.{tag}-{}-{n}-{:08x}{ext}",
+        temp_stem(target_name),
         std::process::id(),
         nonce(n)
     )
@@ -86,7 +112,7 @@ fn temp_name(target: &Path, target_name: &str, tag: &str) -> String {
 /// `file_name` is one.
 pub fn temp_owner(file_name: &OsStr, target_name: &str, tag: &str) -> Option<u32> {
     let name = file_name.to_str()?;
-    let rest = name.strip_prefix(&format!(".{target_name}.{tag}-"))?;
+    let rest = name.strip_prefix(&format!(".{}.{tag}-", temp_stem(target_name)))?;
     let pid = rest.split('-').next()?;
     if pid.is_empty() || !pid.bytes().all(|b| b.is_ascii_digit()) {
         return None;
@@ -415,6 +441,29 @@ mod tests {
             !pa.exists() && !pb.exists(),
             "dropped pending files are removed"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_name_of_240_bytes_is_written_and_its_temporary_file_recognised() {
+        // Issue 39, item 9: a legal 240-character name failed with "File name too long"
+        // because of the temporary name beside it.
+        let dir = std::env::temp_dir().join(format!("tiepoint-io-long-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let name = format!("{}.json", "n".repeat(235));
+        let path = dir.join(&name);
+        write_atomically(&path, b"{}").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"{}");
+        let temp = temp_name(&path, &name, "tmp");
+        assert!(temp.len() < 160, "{temp}");
+        assert!(temp.ends_with(".json"));
+        assert_eq!(
+            temp_owner(OsStr::new(&temp), &name, "tmp"),
+            Some(std::process::id())
+        );
+        // Another long name with the same first 100 bytes is another stem.
+        let other = format!("{}x.json", "n".repeat(235));
+        assert_eq!(temp_owner(OsStr::new(&temp), &other, "tmp"), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
