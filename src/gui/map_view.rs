@@ -44,6 +44,8 @@ pub enum MarkerId {
     CloudPick,
     /// A surveyed point not yet paired (its index in the survey).
     Survey(usize),
+    /// An image pair *Align to the map* proposes (its index), not yet accepted.
+    Proposed(usize),
 }
 
 impl MarkerId {

@@ -411,9 +411,21 @@ fn the_map_only_job_is_aligned_for_the_user_with_go_to_align_and_accept() {
         "{:?}",
         h.state().status
     );
+    // Offered, not imposed: the image pairs show in both views (amber, "I1?") before
+    // Accept, and are not pairs yet.
+    let proposed = |app: &App| {
+        app.map_markers()
+            .iter()
+            .filter(|m| matches!(m.id, crate::gui::map_view::MarkerId::Proposed(_)))
+            .count()
+    };
+    assert_eq!(proposed(h.state()), 12);
+    assert!(h.state().markers().iter().any(|m| m.label == "I1?"));
+    assert!(h.state().pairs().is_empty());
     shot(&mut h, "5_aligned_to_the_map");
     click_label(&mut h, "accept the alignment");
     h.step_settled();
+    assert_eq!(proposed(h.state()), 0);
     assert_eq!(h.state().pairs().len(), 12);
     assert!(
         h.state()

@@ -39,6 +39,9 @@ fn format_frame_time(t_us: i64, utc: bool) -> String {
     }
 }
 
+/// The colour of an image pair proposed but not yet accepted (both views).
+const PROPOSED: eframe::egui::Color32 = eframe::egui::Color32::from_rgb(255, 190, 60);
+
 impl App {
     /// The 3-D view: its toolbar, the frame controls, the last pick's result.
     pub(super) fn point_panel_ui(
@@ -305,7 +308,28 @@ impl App {
                 selected: true,
             }))
             .chain(self.predicted_survey_markers())
+            .chain(self.proposed_pairs().map(|(_, p)| Marker {
+                at: p.point_in_lidar.unwrap_or_default(),
+                label: format!("{}?", p.id),
+                colour: PROPOSED,
+                reference: None,
+                selected: false,
+            }))
             .collect()
+    }
+
+    /// The image pairs *Align to the map* offers for the active sensor, until accepted or
+    /// discarded: shown in both views (amber, "I3?") so that they can be checked first.
+    fn proposed_pairs(&self) -> impl Iterator<Item = (usize, &tiepoint_core::pairs::Pair)> {
+        self.map_align
+            .proposal
+            .iter()
+            .filter(|(sensor, _)| *sensor == self.session.active())
+            .flat_map(|(_, r)| r.pairs.iter())
+            .filter(|p| {
+                p.source == tiepoint_core::pairs::Source::Image && p.point_in_lidar.is_some()
+            })
+            .enumerate()
     }
 
     /// The surveyed points not yet paired, where the fit predicts them in the cloud (dim,
@@ -648,6 +672,17 @@ impl App {
                 lon_deg: s.lon_deg,
                 label: s.id.clone(),
                 colour: Color32::from_gray(170),
+                selected: false,
+                predicted: None,
+            });
+        }
+        for (k, p) in self.proposed_pairs() {
+            out.push(MapMarker {
+                id: map_view::MarkerId::Proposed(k),
+                lat_deg: p.lat_deg,
+                lon_deg: p.lon_deg,
+                label: format!("{}?", p.id),
+                colour: PROPOSED,
                 selected: false,
                 predicted: None,
             });
