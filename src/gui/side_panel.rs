@@ -308,29 +308,23 @@ impl App {
             ));
             return;
         };
-        let out = dir.join("exports").join("calibration_report.html");
         // As the window fits them, so the report agrees with the panel.
         let Some(sensor) = self.session.project().sensors.get(self.session.active()) else {
             self.status = Some(Err("There is no sensor to write a report for.".into()));
             return;
         };
+        // One name stem per sensor for the report and its pairs: another sensor's report
+        // never replaces this one.
+        let stem = match tiepoint_core::export::name_part(&sensor.name) {
+            n if n.is_empty() => "sensor".to_string(),
+            n => n,
+        };
+        let out = dir.join("exports").join(format!("{stem}_report.html"));
         let options = tiepoint_workflow::fitting::app_options(sensor);
         let pairs = self.pairs().to_vec();
-        let name = self
-            .session
-            .project()
-            .sensors
-            .get(self.session.active())
-            .map_or("sensor", |s| s.name.as_str());
         // The report's input: the pairs as a pairs CSV beside it, named by its SHA-256, so
         // `tiepoint analyze --pairs` on that file makes the same report.
-        let file_name = format!(
-            "{}_report_pairs.csv",
-            name.to_lowercase()
-                .chars()
-                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                .collect::<String>()
-        );
+        let file_name = format!("{stem}_report_pairs.csv");
         let pairs_out = dir.join("exports").join(&file_name);
         self.status = Some(Ok("Writing the quality report…".into()));
         self.report = Some(Job::spawn(

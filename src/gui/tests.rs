@@ -1351,7 +1351,7 @@ fn the_quality_report_is_written_from_the_menu() {
     h.step_settled();
     wait(&mut h, "the report", |app| app.report.is_none());
     let status = format!("{:?}", h.state().status);
-    let out = dir.path().join("exports/calibration_report.html");
+    let out = dir.path().join("exports/ne_report.html");
     assert!(status.contains("Report written to"), "{status}");
     let html = std::fs::read_to_string(&out).unwrap();
     assert!(html.contains("<svg") && html.contains("rigid"), "{out:?}");

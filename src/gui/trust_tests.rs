@@ -298,7 +298,7 @@ fn esc_closes_the_help_and_ctrl_r_writes_the_report() {
     h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::R);
     h.step();
     wait(&mut h, "the report", |app| app.report.is_none());
-    let html = std::fs::read_to_string(dir.path().join("exports/calibration_report.html")).unwrap();
+    let html = std::fs::read_to_string(dir.path().join("exports/ne_report.html")).unwrap();
     // Its input is written beside it, named by its SHA-256, and reads back as the pairs.
     let csv = dir.path().join("exports/ne_report_pairs.csv");
     let hash = tiepoint_core::report::sha256_hex(&std::fs::read(&csv).unwrap());
@@ -316,11 +316,11 @@ fn esc_closes_the_help_and_ctrl_r_writes_the_report() {
         "no placeholder hash"
     );
     // The same from the Guidance tab.
-    std::fs::remove_file(dir.path().join("exports/calibration_report.html")).unwrap();
+    std::fs::remove_file(dir.path().join("exports/ne_report.html")).unwrap();
     open_tab(&mut h, "Guidance");
     click_label(&mut h, "Write the quality report (Ctrl+R)");
     wait(&mut h, "the report", |app| app.report.is_none());
-    assert!(dir.path().join("exports/calibration_report.html").is_file());
+    assert!(dir.path().join("exports/ne_report.html").is_file());
 }
 
 /// Ctrl shortcuts and Esc work whatever has the keyboard (issue 17, item 7): with a number

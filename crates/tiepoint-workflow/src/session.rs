@@ -421,9 +421,11 @@ impl Session {
             .map(|k| format!("M{k}"))
             .find(|id| !self.pairs().iter().any(|p| &p.id == id))?;
         let needs_heights = self.model().needs_heights();
+        // Numbered as the id is, so that the labels tell the pairs apart in the table.
+        let label = format!("map click {}", &id[1..]);
         let pair = Pair {
             id: id.clone(),
-            label: "map click".into(),
+            label,
             point_in_lidar: Some(at),
             lat_deg,
             lon_deg,

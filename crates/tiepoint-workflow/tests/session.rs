@@ -195,7 +195,13 @@ fn pairing_goes_through_one_state_from_either_side() {
     assert!(m.contains("check pair"), "{m}");
     let added = s.pairs().last().unwrap();
     assert_eq!((added.id.as_str(), added.role), ("M1", Role::Check));
-    assert_eq!(s.pairs().len(), 9);
+    // Issue 37, item 12: labels are numbered as the ids are, not "map click" for all.
+    assert_eq!(added.label, "map click 1");
+    s.pairing.map_clicked(39.5447, -119.8088);
+    s.picked([7.0, 6.0, -2.0]);
+    s.pair_from_clicks().unwrap();
+    assert_eq!(s.pairs().last().unwrap().label, "map click 2");
+    assert_eq!(s.pairs().len(), 10);
     assert!(s.wait_for_fit(true, WAIT));
 }
 
