@@ -143,6 +143,8 @@ pub struct MapView {
     pub accepted_terms: Vec<String>,
     /// The *Other source…* dialog: a URL template, a tile folder or an .mbtiles file.
     pub source_dialog: SourceDialog,
+    /// The one line shown when a remote basemap answers none of the tiles in view.
+    pub offline: Option<String>,
     /// The elevation layer's dialog, and the layer chosen in it (taken by the window).
     pub elevation_dialog: SourceDialog,
     /// `Some(None)`: the layer was removed.
@@ -188,6 +190,7 @@ impl MapView {
             pending: None,
             accepted_terms: Vec::new(),
             source_dialog: SourceDialog::default(),
+            offline: None,
             elevation_dialog: SourceDialog::for_elevation(),
             elevation_chosen: None,
             dragging: None,
@@ -238,6 +241,7 @@ impl MapView {
         self.texture_bytes = 0;
         self.loader = None;
         self.error = None;
+        self.offline = None;
         self.frame_extent = false;
         self.mbtiles_info = None;
         let reader = match &source {
@@ -793,6 +797,10 @@ impl MapView {
         };
         let font = egui::FontId::proportional(11.0);
         loader.begin_frame();
+        // Tiles drawn (or stood in for) and the failures' sentences, drawn after the loop:
+        // a server that answers none of them is one line, not a sentence per tile.
+        let mut any_drawn = false;
+        let mut failures: Vec<(Pos2, String, bool)> = Vec::new();
         for tile in tiles {
             let r = self.camera.tile_rect(tile);
             let screen = Rect::from_min_max(
@@ -802,6 +810,7 @@ impl MapView {
             let state = loader.request(tile);
             if let Some((tex, used)) = self.textures.get_mut(&tile) {
                 *used = self.frame;
+                any_drawn = true;
                 painter.image(
                     tex.id(),
                     screen,
@@ -832,6 +841,7 @@ impl MapView {
                         Rect::from_min_max(Pos2::new(u, v), Pos2::new(u + 1.0 / n, v + 1.0 / n));
                     painter.image(tex.id(), screen, uv, Color32::WHITE);
                     drawn = true;
+                    any_drawn = true;
                     break;
                 }
             }
@@ -842,24 +852,51 @@ impl MapView {
                     Stroke::new(1.0, Color32::from_gray(50)),
                     egui::StrokeKind::Inside,
                 );
-                let text = match state {
-                    TileState::Loading => String::new(),
-                    TileState::Missing => "no tile here".into(),
-                    TileState::Failed { error, retry_in } => match retry_in {
-                        Some(d) => format!("{error}; retrying in {:.0} s", d.as_secs_f64().ceil()),
-                        None => error,
-                    },
-                    TileState::Ready => String::new(),
+                let (text, failed) = match state {
+                    TileState::Loading => (String::new(), false),
+                    TileState::Missing => ("no tile here".into(), false),
+                    TileState::Failed { error, retry_in } => (
+                        match retry_in {
+                            Some(d) => {
+                                format!("{error}; retrying in {:.0} s", d.as_secs_f64().ceil())
+                            }
+                            None => error,
+                        },
+                        true,
+                    ),
+                    TileState::Ready => (String::new(), false),
                 };
                 if !text.is_empty() {
-                    painter.text(
-                        screen.center(),
-                        egui::Align2::CENTER_CENTER,
-                        wrap(&text, 40),
-                        font.clone(),
-                        Color32::from_gray(150),
-                    );
+                    failures.push((screen.center(), text, failed));
                 }
+            }
+        }
+        let remote = self.source.as_ref().is_some_and(TileSource::is_remote);
+        let unreachable =
+            remote && !any_drawn && !failures.is_empty() && failures.iter().all(|f| f.2);
+        self.offline = unreachable.then(|| {
+            format!(
+                "{} cannot be reached (this machine may be offline). Choose a tile folder or an .mbtiles file with Other source…, or wait: tiles are tried again.",
+                self.source.as_ref().map_or("The basemap", TileSource::name)
+            )
+        });
+        if let Some(line) = &self.offline {
+            painter.text(
+                rect.center(),
+                egui::Align2::CENTER_CENTER,
+                wrap(line, 70),
+                egui::FontId::proportional(13.0),
+                Color32::LIGHT_RED,
+            );
+        } else {
+            for (at, text, _) in failures {
+                painter.text(
+                    at,
+                    egui::Align2::CENTER_CENTER,
+                    wrap(&text, 40),
+                    font.clone(),
+                    Color32::from_gray(150),
+                );
             }
         }
         // Only this frame's tiles stay queued.

@@ -515,3 +515,35 @@ fn go_to_a_second_place_replaces_the_first_one_typed() {
         );
     }
 }
+
+/// Issue 37, item 13: a basemap server that cannot be reached (a machine without internet
+/// at start-up on OpenStreetMap) filled the map with a long error per tile; it is one line
+/// that says so and how to choose another.
+#[test]
+fn an_unreachable_basemap_is_one_line_that_says_what_to_do() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    // A port nobody listens on: every tile request is refused at once.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    click_label(&mut h, "Other source…");
+    retype(
+        &mut h,
+        "basemap source",
+        &format!("http://127.0.0.1:{port}/{{z}}/{{x}}/{{y}}.png"),
+    );
+    click_label(&mut h, "Use");
+    wait(&mut h, "the tiles to fail", |app| {
+        app.map_view.offline.is_some()
+    });
+    let line = h.state().map_view.offline.clone().unwrap();
+    assert!(
+        line.contains("cannot be reached") && line.contains("Other source"),
+        "{line}"
+    );
+}
