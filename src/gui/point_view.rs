@@ -305,7 +305,7 @@ impl PointView {
             ui.label("Size");
             let unit = if self.style.size_in_metres { " m" } else { " px" };
             let (speed, lo, hi) = if self.style.size_in_metres {
-                (0.005, 0.005, 1.0)
+                (0.005, 0.005, 5.0)
             } else {
                 (0.1, 1.0, 16.0)
             };
@@ -323,7 +323,25 @@ impl PointView {
                 .on_hover_text("Points keep their size on the ground and shrink with distance")
                 .changed()
             {
-                self.style.size = if self.style.size_in_metres { 0.05 } else { 2.0 };
+                // The same size on screen at the camera's target, in the new unit: 4 px
+                // became 0.05 m, and a sparse cloud seen from a kilometre vanished.
+                let per_px = self.last_rect.map_or(0.0, |r| {
+                    let v = Viewport::new(f64::from(r.width()), f64::from(r.height()));
+                    self.camera.metres_per_pixel(&v)
+                });
+                let size = f64::from(self.style.size);
+                let converted = if per_px > 0.0 {
+                    if self.style.size_in_metres {
+                        (size * per_px).clamp(0.005, 5.0)
+                    } else {
+                        (size / per_px).clamp(1.0, 16.0)
+                    }
+                } else if self.style.size_in_metres {
+                    0.05
+                } else {
+                    2.0
+                };
+                self.style.size = converted as f32;
             }
             ui.checkbox(&mut self.edl, "EDL")
                 .on_hover_text("Eye-dome lighting: shades depth edges so shapes stand out");

@@ -509,3 +509,36 @@ fn a_pair_takes_the_grounds_height_from_the_elevation_layer() {
     );
     assert_eq!(p.sigma_v_m, Some(3.0));
 }
+
+/// Issue 37, item 9: ticking *in metres* turned 4 px into 0.05 m, and a sparse cloud seen
+/// from afar vanished; the size keeps what it is on screen at the camera's target, both ways.
+#[test]
+fn ticking_in_metres_keeps_the_points_size_on_screen() {
+    let (_dir, project) = site_copy();
+    let Some(mut h) = harness(Start::Project(project)) else {
+        return;
+    };
+    h.state_mut().view.style.size = 4.0;
+    h.state_mut().view.camera.distance_m = 400.0;
+    h.run_steps_settled(2);
+    let rect = h.state().view.last_rect().unwrap();
+    let per_px = h
+        .state()
+        .view
+        .camera
+        .metres_per_pixel(&tiepoint_render::Viewport::new(
+            f64::from(rect.width()),
+            f64::from(rect.height()),
+        ));
+    h.get_by_label("in metres").click();
+    h.run_steps_settled(2);
+    let metres = f64::from(h.state().view.style.size);
+    assert!(
+        (metres - 4.0 * per_px).abs() < 1e-3 * metres,
+        "4 px became {metres} m (a pixel is {per_px} m there)"
+    );
+    h.get_by_label("in metres").click();
+    h.run_steps_settled(2);
+    let px = h.state().view.style.size;
+    assert!((px - 4.0).abs() < 0.01, "back to {px} px");
+}
