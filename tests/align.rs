@@ -236,3 +236,31 @@ fn a_typed_height_the_ground_contradicts_is_said() {
         "{said:?}"
     );
 }
+
+/// Aligning again with the last alignment's image pairs among the pairs replaces them: they
+/// are not counted twice, nor searched around (a wrong answer could never be left).
+#[test]
+fn aligning_again_replaces_the_last_alignments_image_pairs() {
+    let case = align_cases::sample_case("SW");
+    let imagery = Imagery::open(&case.basemap, case.near).unwrap();
+    let first = align_clouds(&case.clouds, &imagery, &job(&case), &|_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    let mut again = job(&case);
+    again.pairs = first.pairs.clone();
+    let second = align_clouds(&case.clouds, &imagery, &again, &|_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    assert_eq!(
+        second.pairs.len(),
+        12,
+        "{:?}",
+        second.pairs.iter().map(|p| &p.id).collect::<Vec<_>>()
+    );
+    let ids: std::collections::HashSet<&str> = second.pairs.iter().map(|p| p.id.as_str()).collect();
+    assert_eq!(ids.len(), 12, "duplicate ids");
+    let s = case.score(&second.fitted.document);
+    assert!(s.horizontal_p95_m <= 0.10, "{:.3} m", s.horizontal_p95_m);
+}

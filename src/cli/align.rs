@@ -186,7 +186,7 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
             a.sigma_yaw_deg
         );
         println!(
-            "score {:.3} (the best other pose {:.3}; {:.1} noise levels apart), {} ground returns on zoom {} ({:.2} m pixels), {:.1} s",
+            "score {:.3} (the best other pose {:.3}; the peak takes {:.2} of the correlation it leaves), {} ground returns on zoom {} ({:.2} m pixels), {:.1} s",
             a.score, a.runner_up, a.separation, a.samples, a.zoom, a.pixel_m, seconds
         );
         let cal = &result.fitted.calibration;
@@ -198,7 +198,11 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
         if let Some(out) = &args.pairs_out {
             println!(
                 "{} image pairs written to {} (source image)",
-                result.pairs.len() - job.pairs.len(),
+                result
+                    .pairs
+                    .iter()
+                    .filter(|p| p.source == tiepoint_core::pairs::Source::Image)
+                    .count(),
                 out.display()
             );
         }

@@ -336,6 +336,8 @@ impl ExportDialog {
             }
             self.preview = self.make_preview(active.as_ref(), origin);
             self.preview_of = Some(of);
+            // A question about replacing a file was about the files as they were.
+            self.replace = None;
         }
         let (of_format, of_scope, of_parent) = (self.format, self.scope, self.parent);
         let mut open = self.open;

@@ -125,11 +125,6 @@ impl App {
             let sensor = *sensor;
             self.map_align.job = None;
             match r {
-                Ok(_) if sensor != self.session.active() => {
-                    self.status = Some(Err(
-                        "The alignment found was another sensor's: align this one again.".into(),
-                    ));
-                }
                 Ok(result) => {
                     let a = &result.alignment;
                     self.status = Some(Ok(format!(
@@ -148,22 +143,35 @@ impl App {
     /// Adds the proposal's image pairs (and the level it used, when the sensor has none) to
     /// the active sensor, in one undo step.
     pub(super) fn accept_alignment(&mut self) {
+        // Only the active sensor's offer is shown, so only it can be accepted.
+        if self
+            .map_align
+            .proposal
+            .as_ref()
+            .is_none_or(|(sensor, _)| *sensor != self.session.active())
+        {
+            return;
+        }
         let Some((sensor, result)) = self.map_align.proposal.take() else {
             return;
         };
-        if sensor != self.session.active() {
-            return;
-        }
-        let given = self.pairs().len();
+        // An earlier alignment's image pairs are replaced; ids that do not clash with the
+        // other pairs: I1, I2, …
+        let image = tiepoint_core::pairs::Source::Image;
+        let replaced = self.pairs().iter().filter(|p| p.source == image).count();
+        let given = self.pairs().len() - replaced;
         let mut take: Vec<_> = result
             .pairs
             .iter()
-            .filter(|p| p.source == tiepoint_core::pairs::Source::Image)
+            .filter(|p| p.source == image)
             .cloned()
             .collect();
-        // Ids that do not clash with the pairs there: I1, I2, … after the last image pair.
-        let taken: std::collections::HashSet<String> =
-            self.pairs().iter().map(|p| p.id.clone()).collect();
+        let taken: std::collections::HashSet<String> = self
+            .pairs()
+            .iter()
+            .filter(|p| p.source != image)
+            .map(|p| p.id.clone())
+            .collect();
         let mut k = 1;
         for p in &mut take {
             while taken.contains(&format!("I{k}")) {
@@ -178,6 +186,7 @@ impl App {
             &format!("accept the map alignment ({n} image pairs)"),
             |p| {
                 if let Some(s) = p.sensors.get_mut(sensor) {
+                    s.pairs.retain(|q| q.source != image);
                     s.pairs.extend(take);
                     if s.level.is_none() {
                         s.level = level;
@@ -189,8 +198,13 @@ impl App {
                 }
             },
         );
+        let instead = if replaced > 0 {
+            format!(" (instead of the {replaced} of the last alignment)")
+        } else {
+            String::new()
+        };
         self.status = Some(Ok(format!(
-            "Added {n} image pairs to the {given} there; refine with clicked pairs, or undo (Ctrl+Z)."
+            "Added {n} image pairs{instead} to the {given} there; refine with clicked pairs, or undo (Ctrl+Z)."
         )));
     }
 
@@ -226,7 +240,12 @@ impl App {
                 out.push(Command::AlignToMap);
             }
         });
-        if let Some((_, result)) = &self.map_align.proposal {
+        if let Some((_, result)) = self
+            .map_align
+            .proposal
+            .as_ref()
+            .filter(|(sensor, _)| *sensor == self.session.active())
+        {
             let a = &result.alignment;
             let image = result
                 .pairs

@@ -50,6 +50,8 @@ const MIN_SEPARATION: f64 = 0.12;
 const HOLD: f64 = 0.5;
 /// The lowest correlation taken as a match at all.
 const MIN_SCORE: f64 = 0.2;
+/// The coarse search's photo window is at most this many pixels a side.
+const MAX_COARSE_PX: usize = 1_500;
 /// The last stage compares the ground within this range of the sensor, m.
 const FINE_REACH_M: f64 = 400.0;
 /// Points each fine stage samples the photo at (the cloud is thinned to this).
@@ -249,7 +251,8 @@ impl Imagery {
     pub fn new(reader: Box<dyn TileReader>, max_zoom: u8, name: &str) -> Self {
         Self {
             reader,
-            max_zoom,
+            // A file's metadata may say anything; no imagery is finer than zoom 24 (1 cm).
+            max_zoom: max_zoom.min(24),
             name: name.to_string(),
             tiles: std::sync::Mutex::new(HashMap::new()),
         }
@@ -514,7 +517,7 @@ struct Pose {
 }
 
 /// Pearson correlation of the samples' values with the photo at `pose`; `None` when fewer
-/// than half the samples fall on the photo.
+/// than a tenth of the samples (or 20) fall on the photo.
 fn point_score(samples: &[GroundSample], map: &Raster, pose: Pose) -> Option<f64> {
     let (s, c) = pose.yaw.sin_cos();
     let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
@@ -912,6 +915,8 @@ pub fn align(
         )));
     }
     let (lat, lon) = options.near;
+    tiepoint_core::geodesy::check_lat_lon_h(lat, lon, Some(options.ground_h_m))
+        .map_err(|m| AlignError::Input(format!("the place to search near: {m}")))?;
     let frame = LocalFrame::new(Geodetic::lat_lon_h(lat, lon, options.ground_h_m));
     // Where to look and which headings: everywhere within the radius, or near a prior.
     let (centre, radius, yaws): ((f64, f64), f64, Vec<f64>) = match options.prior {
@@ -945,7 +950,11 @@ pub fn align(
     };
     let reach = coarse_reach(samples);
     let near_samples = within(samples, reach);
-    let res0 = (reach / 60.0).clamp(0.5, 4.0);
+    // Coarse enough that the photo's window stays within MAX_COARSE_PX pixels a side (the
+    // FFTs' memory grows with its square).
+    let res0 = (reach / 60.0)
+        .clamp(0.5, 4.0)
+        .max(2.0 * (reach + radius) / MAX_COARSE_PX as f64);
     let wt = (2.0 * reach / res0).ceil() as usize + 2;
     let wm = wt + (2.0 * radius / res0).ceil() as usize;
     let half = (wm / 2) as f64 * res0;
@@ -1015,12 +1024,18 @@ pub fn align(
         ) else {
             continue;
         };
+        if progress(yaws.len() + k, 2 * yaws.len()).is_break() {
+            return Err(AlignError::Cancelled);
+        }
         let wb = (2.0 * pad / res1).ceil() as usize;
         let map_b = imagery.raster(&frame, c.pose.e - pad, c.pose.n + pad, (wb, wb), res1)?;
         let Some((p1, _, _)) = refine(&stage_b, &map_b, p1, 0.1f64.to_radians(), res1 / 2.0, 3)
         else {
             continue;
         };
+        if progress(yaws.len() + k, 2 * yaws.len()).is_break() {
+            return Err(AlignError::Cancelled);
+        }
         // The whole cloud at the finest scale it supports.
         let pad2 = far + 2.0;
         let res2 = fine.max(2.0 * pad2 / 6_000.0);
@@ -1085,7 +1100,17 @@ pub fn align(
     // peaks of about the same score. And it must have been a peak of the coarse search near
     // its best, not a weak one that refining happened to lift.
     let runner = refined.next();
-    let runner_up = runner.as_ref().map_or(0.0, |r| r.2.max(0.0));
+    // No other candidate refined: the best coarse peak away from the answer stands in (a
+    // coarse score runs higher than a refined one, so this errs towards refusing).
+    let runner_up = runner.as_ref().map_or_else(
+        || {
+            peaks
+                .iter()
+                .find(|p| apart(&p.pose, &pose))
+                .map_or(0.0, |p| p.score.max(0.0))
+        },
+        |r| r.2.max(0.0),
+    );
     let separation = (score - runner_up) / (1.0 - runner_up).max(1e-6);
     let coarse_best = candidates[0].score;
     let coarse_ok = candidates[from].score >= coarse_best - 0.1 * (1.0 - coarse_best).max(0.1);
@@ -1200,7 +1225,8 @@ pub struct AlignResult {
     pub alignment: Alignment,
     /// The level found from the ground (when asked for).
     pub level: Option<tiepoint_core::level::Level>,
-    /// The user's pairs followed by the image pairs.
+    /// The user's pairs (less any earlier alignment's image pairs) followed by the new
+    /// image pairs.
     pub pairs: Vec<tiepoint_core::pairs::Pair>,
     /// The horizontal model's fit of `pairs`.
     pub fitted: crate::table_fit::TableFitted,
@@ -1278,15 +1304,23 @@ pub fn align_clouds(
         .ground
         .and_then(|g| g.ellipsoidal_at(job.near.0, job.near.1))
         .unwrap_or(0.0);
+    // An earlier alignment's image pairs are neither evidence for this one nor a place to
+    // search around: they are replaced.
+    let given: Vec<tiepoint_core::pairs::Pair> = job
+        .pairs
+        .iter()
+        .filter(|p| p.source != tiepoint_core::pairs::Source::Image)
+        .cloned()
+        .collect();
     let options = AlignOptions {
         near: job.near,
         radius_m: job.radius_m,
-        prior: prior_from(&job.pairs, level.clone()),
+        prior: prior_from(&given, level.clone()),
         ground_h_m: ground_h,
     };
     let alignment = align(&samples, imagery, &options, progress)
         .map_err(|e| anyhow::anyhow!("{name} on {}: {e}", imagery.name))?;
-    let mut pairs = job.pairs.clone();
+    let mut pairs = given;
     pairs.extend(image_pairs(
         &alignment,
         &samples,
