@@ -218,6 +218,24 @@ fn edited_pairs(dir: &Path, name: &str, id: &str, column: &str, value: &str) -> 
 }
 
 fn pair_cases(dir: &Path, cases: &mut Vec<Case>) {
+    // Issue 39, item 5: one reference for several LiDAR points: `analyze` said the fit
+    // "scales the LiDAR by NaN".
+    let one_place = dir.join("one-place.csv");
+    std::fs::write(
+        &one_place,
+        "id,label,x,y,z,lat,lon,h,source,enabled\n\
+         A,,1,2,-3,39.5446,-119.8089,1370,gnss,true\n\
+         B,,14,5,-3,39.5446,-119.8089,1370,gnss,true\n\
+         C,,7,-11,-2,39.5446,-119.8089,1370,gnss,true\n",
+    )
+    .unwrap();
+    cases.push(Case {
+        family: "pairs",
+        name: "analyze: three LiDAR points, one reference".into(),
+        args: vec!["analyze".into(), "--pairs".into(), s(&one_place)],
+        expect: Expect::Returns,
+        outputs: vec![],
+    });
     let nonsense = [
         ("lon 200", "NE03", "lon", "200"),
         ("lon 360", "NE03", "lon", "360"),
@@ -607,6 +625,23 @@ fn cloud_cases(dir: &Path, cases: &mut Vec<Case>) {
             "LAS 4e9 points claimed".into(),
             patched("many.las", 107, &u32::MAX.to_le_bytes()),
             Expect::Refused("many.las"),
+        ),
+        // Issue 39, items 5 and 6: a header of 0 bytes was taken; a record length of 65,535
+        // made extract allocate 7 GB before failing.
+        (
+            "LAS header size 0".into(),
+            patched("header0.las", 94, &0u16.to_le_bytes()),
+            Expect::Refused("bytes long"),
+        ),
+        (
+            "LAS point records of 65535 bytes".into(),
+            patched("record65535.las", 105, &u16::MAX.to_le_bytes()),
+            Expect::Refused("point records are 65535 bytes"),
+        ),
+        (
+            "LAS point format 42".into(),
+            patched("format42.las", 104, &[42u8]),
+            Expect::Refused("not a LAS point format"),
         ),
         (
             "LAS cut in half".into(),
@@ -1040,4 +1075,23 @@ fn a_240_character_output_name_is_written() {
     }
     // Nothing else is left in the folder (no temporary files).
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+}
+
+/// Issue 39, item 5: a CSV of a header and no rows was extracted as an empty cloud, exit 0.
+#[test]
+fn a_cloud_file_of_a_header_alone_is_not_extracted() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("header-only.csv");
+    std::fs::write(&input, "x,y,z,intensity\n").unwrap();
+    for ext in ["las", "csv"] {
+        let out = dir.path().join(format!("out.{ext}"));
+        let (code, _, stderr) =
+            run_guarded(&["extract".into(), s(&input), "-o".into(), s(&out)]).expect("returns");
+        assert_eq!(code, Some(1), "{stderr}");
+        assert!(
+            stderr.contains("holds no points") && stderr.contains("header-only.csv"),
+            "{stderr}"
+        );
+        assert!(!out.exists(), "an empty {ext} was written");
+    }
 }

@@ -41,13 +41,21 @@ pub fn run(args: &ExtractArgs) -> anyhow::Result<()> {
     }
     // Chunk by chunk from the reader to the writer: memory is bounded by a chunk, not by
     // the cloud.
+    let is_capture = source.is_capture();
+    let input = args.input.file.display().to_string();
     let mut chunks = source.chunks(args.frame, &options.decode, DEFAULT_CHUNK)?;
     let count = via_partial(&args.output, |tmp| {
         let mut w = CloudWriter::create(tmp, &ext)?;
         while let Some(chunk) = chunks.next_chunk()? {
             w.write(chunk)?;
         }
-        Ok(w.finish()?)
+        let count = w.finish()?;
+        // A cloud file of a header and nothing else is no cloud (a capture's frame may be
+        // empty: the sensor saw nothing).
+        if count == 0 && !is_capture {
+            bail!("{input} holds no points (a header and nothing else): nothing was written");
+        }
+        Ok(count)
     })?;
     drop(chunks);
     for w in source.read_warnings() {

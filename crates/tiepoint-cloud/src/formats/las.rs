@@ -40,6 +40,28 @@ fn num(v: f64) -> String {
     }
 }
 
+/// A point record's extra bytes beyond its format's are at most this many (real files add
+/// tens).
+const MAX_EXTRA_BYTES: u32 = 1024;
+
+/// The bytes of a LAS point format's record (LAS 1.4, table 7 ff.); `None` for no format.
+fn point_record_bytes(format: u8) -> Option<u32> {
+    Some(match format {
+        0 => 20,
+        1 => 28,
+        2 => 26,
+        3 => 34,
+        4 => 57,
+        5 => 63,
+        6 => 30,
+        7 => 36,
+        8 => 38,
+        9 => 59,
+        10 => 67,
+        _ => return None,
+    })
+}
+
 /// The `las` and `laz` crates allocate by two sizes read from the file: the first EVLR's
 /// length and a LAZ chunk table's entry count. Both are checked against the file here, so
 /// a hostile file is refused instead of aborting the program for lack of memory.
@@ -129,6 +151,46 @@ impl LasReader {
         let file_len = file.metadata().map(|m| m.len()).unwrap_or(0);
         let raw = las::raw::Header::read_from(std::io::BufReader::new(file))
             .map_err(|x| e(Location::None, format!("the header cannot be read: {x}")))?;
+        // The header's own size (byte 94) and the point record's (byte 105), against what
+        // the version and the point format need: a header of 0 bytes was taken, and a
+        // record of 65,535 bytes had `extract` allocate 7 GB before it failed.
+        let least = match (raw.version.major, raw.version.minor) {
+            (1, 0..=2) => 227u16,
+            (1, 3) => 235,
+            _ => 375,
+        };
+        if raw.header_size < least || u32::from(raw.header_size) > raw.offset_to_point_data {
+            return Err(e(
+                Location::Byte(94),
+                format!(
+                    "the header says it is {} bytes long, but a LAS {}.{} header is at least {least} bytes and ends before the points (byte {}): the file is damaged",
+                    raw.header_size, raw.version.major, raw.version.minor, raw.offset_to_point_data
+                ),
+            ));
+        }
+        let base = point_record_bytes(raw.point_data_record_format & 0x3f);
+        let record = u32::from(raw.point_data_record_length);
+        match base {
+            None => {
+                return Err(e(
+                    Location::Byte(104),
+                    format!(
+                        "point format {} is not a LAS point format (0–10)",
+                        raw.point_data_record_format & 0x3f
+                    ),
+                ));
+            }
+            Some(b) if record < b || record > b + MAX_EXTRA_BYTES => {
+                return Err(e(
+                    Location::Byte(105),
+                    format!(
+                        "the point records are {record} bytes, but point format {} takes {b} bytes and at most {MAX_EXTRA_BYTES} extra: the file is damaged",
+                        raw.point_data_record_format & 0x3f
+                    ),
+                ));
+            }
+            Some(_) => {}
+        }
         // Scale and offset: byte offsets of the fields in the public header block.
         let axes = [
             ("x", raw.x_scale_factor, raw.x_offset, 131, 155),

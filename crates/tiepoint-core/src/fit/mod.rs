@@ -225,9 +225,7 @@ pub enum FitError {
         what: &'static str,
     },
     /// The fitted scale is outside [`SCALE_RANGE`]: some coordinate is wrong.
-    #[error(
-        "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres scales by close to 1, and a scale outside 0.5 to 2 is not one, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
-    )]
+    #[error("{}", scale_sentence(*model, *scale))]
     ImplausibleScale {
         /// The model fitted.
         model: Model,
@@ -282,6 +280,19 @@ pub fn solve(
         return Err(FitError::ImplausibleScale { model, scale });
     }
     Ok(t)
+}
+
+/// [`FitError::ImplausibleScale`] in words; a scale that is no number (references all at
+/// one place: 0/0) says so rather than "scales the LiDAR by NaN".
+fn scale_sentence(model: Model, scale: f64) -> String {
+    if !scale.is_finite() || scale <= 1e-9 {
+        return format!(
+            "the {model} fit finds no scale: the references (or the LiDAR points) lie at one place or on one line; check the pairs' coordinates (two LiDAR points given one reference?)"
+        );
+    }
+    format!(
+        "the {model} fit scales the LiDAR by {scale:.4}: a sensor measuring metres scales by close to 1, and a scale outside 0.5 to 2 is not one, so a pair's coordinates are wrong (or the LiDAR points are not in metres)"
+    )
 }
 
 /// How far a linear part may be from its model's form (documents carry 17 digits).
