@@ -27,21 +27,40 @@ impl App {
             Ask::SaveAs => Request::new(
                 "Save the project",
                 Pick::SaveFile {
-                    name: "project.json".into(),
+                    name: self.save_as_name(),
                 },
             )
             .filter("tiepoint projects", &["json"]),
             Ask::ImportSurvey => Request::new("Import a GNSS survey", Pick::OpenFile)
                 .filter("survey CSV (PAIRS.csv)", &["csv"]),
         };
-        // Start where the work is: the project's folder, else the capture's.
-        let here = self.session.folder().or_else(|| {
-            self.loader
-                .as_ref()
-                .and_then(|l| l.path.parent().map(Path::to_path_buf))
-        });
+        // Start where the work is: the project's folder, else the capture's — but never the
+        // bundled sample site's, which stays as shipped (the home folder instead).
+        let bundled = crate::sample_site::find().and_then(|d| d.canonicalize().ok());
+        let here = self
+            .session
+            .folder()
+            .or_else(|| {
+                self.loader
+                    .as_ref()
+                    .and_then(|l| l.path.parent().map(Path::to_path_buf))
+            })
+            .filter(|d| d.canonicalize().ok() != bundled || bundled.is_none())
+            .or_else(tiepoint_core::dirs::home);
         let request = request.starting_in(here);
         self.asking = Some((what, Chooser::open(request, ctx)));
+    }
+
+    /// The name *Save as…* proposes: the project's own file name, else one made from the
+    /// project's name ("autzen_sensor.json").
+    fn save_as_name(&self) -> String {
+        if let Some(name) = self.session.path().and_then(|p| p.file_name()) {
+            return name.to_string_lossy().into_owned();
+        }
+        match tiepoint_core::export::name_part(&self.project().name) {
+            n if n.is_empty() => "project.json".into(),
+            n => format!("{n}.json"),
+        }
     }
 
     pub(super) fn poll_dialog(&mut self, ctx: &egui::Context) {

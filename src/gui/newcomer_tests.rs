@@ -547,3 +547,39 @@ fn an_unreachable_basemap_is_one_line_that_says_what_to_do() {
         "{line}"
     );
 }
+
+/// Issue 37, item 11: the first Ctrl+S on the bundled sample site offered its own folder
+/// (`sample_data/site/project.json`), and *Save as* always proposed `project.json`.
+#[test]
+fn the_first_save_of_the_sample_site_offers_a_folder_of_the_users_and_a_real_name() {
+    crate::gui::file_chooser::use_builtin_only();
+    let bundled = crate::sample_site::find().expect("the sample site");
+    let Some(mut h) = harness(Start::Sample(bundled.clone())) else {
+        return;
+    };
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.step();
+    assert!(h.state().asking.is_some(), "Ctrl+S asks where to save");
+    for _ in 0..100 {
+        if h.query_by_label("folder").is_some() {
+            break;
+        }
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let value = |h: &Harness<'static, App>, label: &str| {
+        h.get_by_label(label)
+            .accesskit_node()
+            .value()
+            .unwrap_or_default()
+            .to_string()
+    };
+    let folder = std::path::PathBuf::from(value(&h, "folder"));
+    assert_ne!(
+        folder.canonicalize().ok(),
+        bundled.canonicalize().ok(),
+        "the sample site's own folder was offered"
+    );
+    let name = value(&h, "file name");
+    assert!(name.ends_with(".json") && name != "project.json", "{name}");
+}
