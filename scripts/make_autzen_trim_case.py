@@ -17,12 +17,16 @@ Needs pyproj (3.7.2), laspy (2.7.0) with lazrs, numpy. Deterministic.
 """
 import argparse
 import json
-import math
 import os
+import sys
 
 import laspy
 import numpy as np
 import pyproj
+
+# One convention for both scenarios: the fixture script's rotations.
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from make_autzen_scenario import rot_enu_from_ecef, rot_enu_from_lidar  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(os.path.dirname(HERE), "tests", "fixtures", "autzen_trim_sensor")
@@ -32,25 +36,6 @@ FT = 0.3048
 POLE_SPOT_LAT, POLE_SPOT_LON = 44.05075, -123.07120
 MOUNT_HEIGHT_M = 1.96
 YAW_DEG, PITCH_DEG, ROLL_DEG = 118.0, -1.2, 0.8
-
-
-def rot_enu_from_lidar(yaw_deg, pitch_deg, roll_deg):
-    y, p, r = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
-    rz = np.array([[math.cos(y), -math.sin(y), 0.0], [math.sin(y), math.cos(y), 0.0], [0.0, 0.0, 1.0]])
-    ry = np.array([[math.cos(p), 0.0, math.sin(p)], [0.0, 1.0, 0.0], [-math.sin(p), 0.0, math.cos(p)]])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(r), -math.sin(r)], [0.0, math.sin(r), math.cos(r)]])
-    return rz @ ry @ rx
-
-
-def rot_enu_from_ecef(lat_deg, lon_deg):
-    la, lo = math.radians(lat_deg), math.radians(lon_deg)
-    return np.array(
-        [
-            [-math.sin(lo), math.cos(lo), 0.0],
-            [-math.sin(la) * math.cos(lo), -math.sin(la) * math.sin(lo), math.cos(la)],
-            [math.cos(la) * math.cos(lo), math.cos(la) * math.sin(lo), math.sin(la)],
-        ]
-    )
 
 
 def main():

@@ -574,24 +574,12 @@ fn fit(
             )));
         }
     };
-    if ground_orthometric.is_some() && ground_ellipsoidal.is_some() {
-        return Err(TiepointError::new_err(
-            "give ground_orthometric or ground_ellipsoidal, not both",
-        ));
-    }
     if origin.is_some() && (ground_orthometric.is_some() || ground_ellipsoidal.is_some()) {
         return Err(TiepointError::new_err(
             "give origin or a ground height, not both: the origin's height is the frame's",
         ));
     }
-    let ground = match (ground_orthometric, ground_ellipsoidal) {
-        (Some(h_m), _) => Some(GroundHeight::Orthometric {
-            h_m,
-            geoid: GeoidModel::Egm96,
-        }),
-        (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
-        (None, None) => None,
-    };
+    let ground = ground_height(ground_orthometric, ground_ellipsoidal)?;
     let table = TableFit {
         model,
         origin: origin.map(|(lat, lon, h)| Geodetic::lat_lon_h(lat, lon, h)),
@@ -645,6 +633,27 @@ fn fit(
     Ok(Calibration::of(fitted.map_err(error)?.document))
 }
 
+/// The ground's height as `fit` and `align` take it: above sea level (EGM96) or above the
+/// ellipsoid, not both.
+fn ground_height(
+    orthometric: Option<f64>,
+    ellipsoidal: Option<f64>,
+) -> PyResult<Option<GroundHeight>> {
+    Ok(match (orthometric, ellipsoidal) {
+        (Some(_), Some(_)) => {
+            return Err(TiepointError::new_err(
+                "give ground_orthometric or ground_ellipsoidal, not both",
+            ));
+        }
+        (Some(h_m), None) => Some(GroundHeight::Orthometric {
+            h_m,
+            geoid: GeoidModel::Egm96,
+        }),
+        (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
+        (None, None) => None,
+    })
+}
+
 /// The sensor's level from the ground in a capture's frames (ten spread over it) or a cloud.
 fn level_from(py: Python<'_>, path: &std::path::Path) -> PyResult<tiepoint_core::level::Level> {
     let (mut source, options, _) = open_source(py, path, &OpenChoices::default())?;
@@ -685,19 +694,7 @@ fn align<'py>(
     stop: Option<usize>,
 ) -> PyResult<(Calibration, Bound<'py, PyDict>)> {
     use tiepoint_workflow::align::{AlignJob, Imagery, align_clouds};
-    if ground_orthometric.is_some() && ground_ellipsoidal.is_some() {
-        return Err(TiepointError::new_err(
-            "give ground_orthometric or ground_ellipsoidal, not both",
-        ));
-    }
-    let ground = match (ground_orthometric, ground_ellipsoidal) {
-        (Some(h_m), _) => Some(GroundHeight::Orthometric {
-            h_m,
-            geoid: GeoidModel::Egm96,
-        }),
-        (None, Some(h)) => Some(GroundHeight::Ellipsoidal(h)),
-        (None, None) => None,
-    };
+    let ground = ground_height(ground_orthometric, ground_ellipsoidal)?;
     let given = match pairs {
         Some(p) => py
             .detach(|| tiepoint_core::pairs::read_pairs_csv(&p))

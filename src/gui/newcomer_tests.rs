@@ -58,9 +58,9 @@ fn shot(h: &mut Harness<'static, App>, name: &str) {
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
 }
 
-#[test]
-fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
-    crate::gui::file_chooser::use_builtin_only();
+/// The Autzen scenario copied into a folder of its own, as a newcomer has it: the cloud, the
+/// orthophoto's MBTiles file, and the scenario's truth.
+fn autzen_job() -> (tempfile::TempDir, PathBuf, PathBuf, serde_json::Value) {
     let work = tempfile::tempdir().unwrap();
     let cloud = work.path().join("autzen_sensor.las");
     std::fs::copy(fixtures().join("autzen_sensor/cloud.las"), &cloud).unwrap();
@@ -74,6 +74,13 @@ fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
         &std::fs::read_to_string(fixtures().join("autzen_sensor/truth.json")).unwrap(),
     )
     .unwrap();
+    (work, cloud, mbtiles, truth)
+}
+
+#[test]
+fn a_newcomer_calibrates_a_cloud_with_no_position_on_a_real_orthophoto() {
+    crate::gui::file_chooser::use_builtin_only();
+    let (work, cloud, mbtiles, truth) = autzen_job();
     let Some(mut h) = harness(Start::Capture(cloud)) else {
         return;
     };
@@ -354,19 +361,7 @@ fn the_map_only_job_is_aligned_for_the_user_with_go_to_align_and_accept() {
     #[allow(dead_code)]
     mod align_cases;
     crate::gui::file_chooser::use_builtin_only();
-    let work = tempfile::tempdir().unwrap();
-    let cloud = work.path().join("autzen_sensor.las");
-    std::fs::copy(fixtures().join("autzen_sensor/cloud.las"), &cloud).unwrap();
-    let mbtiles = work.path().join("autzen.mbtiles");
-    std::fs::copy(
-        fixtures().join("autzen/autzen_ortho_z14-18.mbtiles"),
-        &mbtiles,
-    )
-    .unwrap();
-    let truth: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(fixtures().join("autzen_sensor/truth.json")).unwrap(),
-    )
-    .unwrap();
+    let (work, cloud, mbtiles, truth) = autzen_job();
     let Some(mut h) = harness(Start::Capture(cloud)) else {
         return;
     };
