@@ -448,12 +448,22 @@ pub(crate) fn least_squares(
         return Err(FitError::NotFinite);
     }
     let svd = a
+        .clone()
         .try_svd(true, true, f64::EPSILON, MAX_SOLVER_ITERATIONS)
         .ok_or(FitError::NoConvergence { what })?;
     let largest = svd.singular_values.max();
-    let x = svd
-        .solve(b, eps * largest)
-        .map_err(|_| FitError::NoConvergence { what })?;
+    let solve = |rhs: &DVector<f64>| {
+        svd.solve(rhs, eps * largest)
+            .map_err(|_| FitError::NoConvergence { what })
+    };
+    let mut x = solve(b)?;
+    // nalgebra's SVD stops short of full precision when singular values lie close together
+    // (seen: 4e-8 relative error at condition 30); two steps of iterative refinement on the
+    // residual bring the solution to rounding, as a QR solve would.
+    for _ in 0..2 {
+        let residual = b - &a * &x;
+        x += solve(&residual)?;
+    }
     if x.iter().all(|v| v.is_finite()) {
         Ok(x)
     } else {

@@ -34,7 +34,7 @@ pub(super) fn solve(obs: &[Observation], with_scale: bool) -> Result<Transform, 
     // Reflection guard: a proper rotation even when the best orthogonal fit is a mirror.
     let d = (u * v_t).determinant().signum();
     let guard = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
-    let mut rotation = u * guard * v_t;
+    let mut rotation = polish(u * guard * v_t, &cross);
     let mut scale = if with_scale {
         (singular_values.component_mul(&Vector3::new(1.0, 1.0, d))).sum() / var_lidar
     } else {
@@ -61,6 +61,31 @@ pub(super) fn solve(obs: &[Observation], with_scale: bool) -> Result<Transform, 
         scale,
         condition_number: condition,
     })
+}
+
+/// One Newton step on tr(Rᵀ·C) about the SVD's rotation. The iterative SVD leaves Rᵀ·C
+/// asymmetric by ~1e-11 (a 1e-9 m pose error 50 m out); at the optimum it is symmetric,
+/// and this step restores that to rounding. A step that would not be a small correction
+/// (a degenerate or mirrored optimum) is not taken.
+fn polish(rotation: Matrix3<f64>, cross: &Matrix3<f64>) -> Matrix3<f64> {
+    let k = rotation.transpose() * cross;
+    let g = Vector3::new(
+        k[(1, 2)] - k[(2, 1)],
+        k[(2, 0)] - k[(0, 2)],
+        k[(0, 1)] - k[(1, 0)],
+    );
+    let hessian = 0.5 * (k + k.transpose()) - Matrix3::identity() * k.trace();
+    match hessian.try_inverse() {
+        Some(inv) => {
+            let delta = inv * g;
+            if delta.iter().all(|v| v.is_finite()) && delta.norm() < 1e-6 {
+                rotation * Rotation3::new(delta).matrix()
+            } else {
+                rotation
+            }
+        }
+        None => rotation,
+    }
 }
 
 /// Gauss-Newton on Σ (rᵢᵀ Wᵢ rᵢ), rᵢ = s·R·xᵢ + t − yᵢ, Wᵢ = diag(w_h, w_h, w_v). The step
