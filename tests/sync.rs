@@ -4,21 +4,22 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::process::Command;
 
-use tiepoint_cloud::velodyne::{FrameIndex, synchronise};
-use tiepoint_cloud::{CloudSource, OpenOptions, open_path};
+use tiepoint_cloud::sync::{FrameClock, synchronise};
+use tiepoint_cloud::{OpenOptions, open_path};
 
-fn index(name: &str) -> FrameIndex {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("sample_data/site")
-        .join(name);
-    match open_path(&p, &OpenOptions::default(), &mut |_| {
+/// A capture's frame times, the path relative to the repository.
+fn clocks_of(relative: &str) -> Vec<FrameClock> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(relative);
+    open_path(&p, &OpenOptions::default(), &mut |_| {
         ControlFlow::Continue(())
     })
     .unwrap()
-    {
-        CloudSource::Capture { capture, .. } => capture.index,
-        _ => panic!("not a capture"),
-    }
+    .frame_clocks()
+    .expect("a capture")
+}
+
+fn index(name: &str) -> Vec<FrameClock> {
+    clocks_of(&format!("sample_data/site/{name}"))
 }
 
 #[test]
@@ -41,7 +42,7 @@ fn recovers_the_clock_offset_and_matches_frames() {
         r.offset_spread_us.unwrap()
     );
     assert!((r.offset_us - want).abs() < 50.0, "{} µs", r.offset_us);
-    assert_eq!(r.matches.len(), ne.frames.len());
+    assert_eq!(r.matches.len(), ne.len());
     // Frames of the same rotation pair up: the sensors spin unsynchronised, so starts differ
     // by their phase (here 49.5 ms), never by more than half a rotation.
     for m in &r.matches {
@@ -84,9 +85,69 @@ fn sync_cli_prints_json_and_refuses_clouds() {
         .output()
         .unwrap();
     assert!(
-        !out.status.success()
-            && String::from_utf8_lossy(&out.stderr).contains("needs packet timestamps")
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("not a capture")
     );
+}
+
+/// Every capture kind synchronises, not only Velodyne's: a Hesai bag against itself matches
+/// frame for frame at offset 0; Hesai against Ouster, and a Hesai bag against another, run
+/// from the command line.
+#[test]
+fn hesai_and_ouster_captures_synchronise_too() {
+    let xt32 = clocks_of("tests/fixtures/hesai/xt32");
+    assert!(!xt32.is_empty());
+    let r = synchronise(&xt32, &xt32, None).unwrap();
+    assert_eq!(r.offset_us, 0.0);
+    assert_eq!(r.matches.len(), xt32.len());
+    for (k, m) in r.matches.iter().enumerate() {
+        assert_eq!((m.a, m.b, m.start_dt_us, m.end_dt_us), (k, k, 0, 0));
+    }
+    // This sensor's clock says 2019 and the recorder's 2023: the lag is years, but one lag,
+    // steady to within the recorder's jitter (≤ 0.1 s here), which is what the offset needs.
+    let lags: Vec<f64> = xt32.iter().map(|c| c.host_lag_us).collect();
+    let spread = lags.iter().cloned().fold(f64::MIN, f64::max)
+        - lags.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread < 1e5, "{lags:?}");
+    let ouster = clocks_of("tests/fixtures/ouster/OS-1-32-G_v2.1.1_1024x10.pcap");
+    assert!(ouster.iter().all(|c| c.host_lag_us.is_finite()));
+
+    let root = env!("CARGO_MANIFEST_DIR");
+    for (a, b, extra) in [
+        (
+            "tests/fixtures/hesai/xt32",
+            "tests/fixtures/hesai/40p",
+            None,
+        ),
+        (
+            "tests/fixtures/hesai/xt32",
+            "tests/fixtures/ouster/OS-1-32-G_v2.1.1_1024x10.pcap",
+            Some("--offset-us=1500"),
+        ),
+    ] {
+        let mut args = vec![
+            "sync".to_string(),
+            format!("{root}/{a}"),
+            format!("{root}/{b}"),
+            "--json".into(),
+        ];
+        args.extend(extra.map(String::from));
+        let out = Command::new(env!("CARGO_BIN_EXE_tiepoint"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{a} {b}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let frames_a = clocks_of(a).len();
+        assert_eq!(v["matches"].as_array().unwrap().len(), frames_a, "{a} {b}");
+        if extra.is_some() {
+            assert_eq!(v["offset_source"], "given");
+            assert_eq!(v["offset_us"], 1500.0);
+        }
+    }
 }
 
 /// Runs the binary; panics with its stderr when it fails.

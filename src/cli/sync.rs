@@ -4,8 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::bail;
 use clap::Args;
-use tiepoint_cloud::CloudSource;
-use tiepoint_cloud::velodyne::synchronise;
+use tiepoint_cloud::sync::synchronise;
 
 use super::cloud_args::open_with_progress;
 
@@ -61,14 +60,10 @@ fn motion_offset(
 pub fn run(args: &SyncArgs) -> anyhow::Result<()> {
     let options = tiepoint_cloud::OpenOptions::default();
     let open = |p: &PathBuf| -> anyhow::Result<_> {
-        match open_with_progress(p, &options)? {
-            CloudSource::Capture { capture, .. } => Ok(capture.index),
-            CloudSource::Ouster { .. } => bail!(
-                "{}: an Ouster capture; time synchronisation reads Velodyne captures (GPS and packet clocks) so far",
-                p.display()
-            ),
-            _ => bail!(
-                "{}: not a capture; time synchronisation needs packet timestamps",
+        match open_with_progress(p, &options)?.frame_clocks() {
+            Some(clocks) => Ok(clocks),
+            None => bail!(
+                "{}: a point-cloud file, not a capture; time synchronisation needs a capture's frame times (a pcap or a ROS 2 bag)",
                 p.display()
             ),
         }

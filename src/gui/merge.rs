@@ -8,7 +8,7 @@ use std::sync::Arc;
 use eframe::egui;
 use nalgebra::{Matrix4, Point3};
 use tiepoint_cloud::PointCloud;
-use tiepoint_cloud::velodyne::nearest_frame;
+use tiepoint_cloud::sync::nearest_frame;
 use tiepoint_render::{ColourMode, Layer, PackedPoints};
 
 use super::App;

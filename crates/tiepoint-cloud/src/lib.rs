@@ -32,6 +32,7 @@ pub mod live;
 pub mod open;
 pub mod ouster;
 pub mod pcap;
+pub mod sync;
 pub mod time;
 pub mod velodyne;
 

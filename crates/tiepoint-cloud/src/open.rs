@@ -307,6 +307,17 @@ impl CloudSource {
         }
     }
 
+    /// A capture's frame times (for synchronising two sensors); `None` for a cloud file.
+    pub fn frame_clocks(&self) -> Option<Vec<crate::sync::FrameClock>> {
+        match self {
+            CloudSource::Capture { capture, .. } => Some(capture.index.frame_clocks()),
+            CloudSource::Ouster { capture, .. } => Some(capture.index.frame_clocks()),
+            CloudSource::BagClouds { clouds, .. } => Some(clouds.frame_clocks()),
+            CloudSource::Hesai { capture, .. } => Some(capture.index.frame_clocks()),
+            CloudSource::Cloud { .. } => None,
+        }
+    }
+
     /// A capture's points per frame, as its index counted them; `None` for a cloud file.
     pub fn frame_points(&self) -> Option<Vec<u32>> {
         match self {

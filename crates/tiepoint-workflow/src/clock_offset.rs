@@ -209,16 +209,16 @@ pub fn host_clock_offset(a: &Path, b: &Path) -> Result<f64, String> {
     let index = |p: &Path| match open_path(p, &OpenOptions::default(), &mut |_| {
         ControlFlow::Continue(())
     }) {
-        Ok(tiepoint_cloud::CloudSource::Capture { capture, .. }) => Ok(capture.index),
-        Ok(tiepoint_cloud::CloudSource::Ouster { .. }) => Err(format!(
-            "{} is an Ouster capture; clock offsets are read from Velodyne captures so far",
-            p.display()
-        )),
-        Ok(_) => Err(format!("{} is not a capture", p.display())),
+        Ok(source) => source.frame_clocks().ok_or_else(|| {
+            format!(
+                "{} is a point-cloud file, not a capture: it has no frame times",
+                p.display()
+            )
+        }),
         Err(e) => Err(e.to_string()),
     };
     let (ia, ib) = (index(a)?, index(b)?);
-    tiepoint_cloud::velodyne::clock_offset_us(&ia, &ib)
+    tiepoint_cloud::sync::clock_offset_us(&ia, &ib)
         .map(|(o, _)| o)
         .map_err(|e| e.to_string())
 }

@@ -548,6 +548,19 @@ impl BagClouds {
         })
     }
 
+    /// Every frame's times, for synchronisation: the message's header stamp against the
+    /// recorder's log time.
+    pub fn frame_clocks(&self) -> Vec<crate::sync::FrameClock> {
+        self.frames
+            .iter()
+            .map(|f| crate::sync::FrameClock {
+                start_time_us: f.stamp_ns.div_euclid(1000),
+                end_time_us: f.stamp_ns.div_euclid(1000),
+                host_lag_us: (f.stamp_ns - f.timestamp_ns) as f64 / 1e3,
+            })
+            .collect()
+    }
+
     /// Frame `k`'s metadata.
     pub fn frame_meta(&self, k: usize) -> FrameMeta {
         let f = &self.frames[k];

@@ -46,6 +46,9 @@ pub struct HesaiFrameEntry {
     pub start_time_us: i64,
     /// Time of the last block, µs since the Unix epoch.
     pub end_time_us: i64,
+    /// The recording host's time of the packet holding the first block, µs since the Unix
+    /// epoch (pcap record, or the bag message's log time).
+    pub start_host_us: i64,
 }
 
 /// Everything one pass over a Hesai capture learns.
@@ -73,6 +76,18 @@ pub struct HesaiIndex {
 }
 
 impl HesaiIndex {
+    /// Every frame's times, for synchronisation.
+    pub fn frame_clocks(&self) -> Vec<crate::sync::FrameClock> {
+        self.frames
+            .iter()
+            .map(|f| crate::sync::FrameClock {
+                start_time_us: f.start_time_us,
+                end_time_us: f.end_time_us,
+                host_lag_us: (f.start_time_us - f.start_host_us) as f64,
+            })
+            .collect()
+    }
+
     /// Frame `k`'s metadata (panics if `k` is out of range).
     pub fn frame_meta(&self, k: usize) -> FrameMeta {
         let e = &self.frames[k];
@@ -314,6 +329,7 @@ pub fn build_hesai_index<R: Read + Seek>(
                 points: 0,
                 start_time_us: block_us,
                 end_time_us: block_us,
+                start_host_us: host_ns.div_euclid(1000),
             });
             let key = (e.start_offset, e.start_group);
             if counted_in != Some(key) {

@@ -47,6 +47,9 @@ pub struct OusterFrameEntry {
     pub start_time_us: i64,
     /// Absolute time of the last valid column, µs since the Unix epoch.
     pub end_time_us: i64,
+    /// The recording host's time of the packet holding the first valid column, µs since
+    /// the Unix epoch.
+    pub start_host_us: i64,
 }
 
 /// How sensor timestamps become absolute times.
@@ -96,6 +99,18 @@ pub struct OusterIndex {
 }
 
 impl OusterIndex {
+    /// Every frame's times, for synchronisation.
+    pub fn frame_clocks(&self) -> Vec<crate::sync::FrameClock> {
+        self.frames
+            .iter()
+            .map(|f| crate::sync::FrameClock {
+                start_time_us: f.start_time_us,
+                end_time_us: f.end_time_us,
+                host_lag_us: (f.start_time_us - f.start_host_us) as f64,
+            })
+            .collect()
+    }
+
     /// Frame `k`'s metadata for its decoded cloud (panics if `k` is out of range).
     pub fn frame_meta(&self, k: usize) -> FrameMeta {
         let e = &self.frames[k];
@@ -254,6 +269,7 @@ pub fn build_ouster_index<R: Read + Seek>(
                     end_sensor_ns: 0,
                     start_time_us: 0,
                     end_time_us: 0,
+                    start_host_us: host_us,
                 },
                 vec![false; width],
             )
@@ -282,7 +298,10 @@ pub fn build_ouster_index<R: Read + Seek>(
                 seen[mid] = true;
                 entry.columns += 1;
             }
-            entry.start_sensor_ns = entry.start_sensor_ns.min(ts);
+            if ts < entry.start_sensor_ns {
+                entry.start_sensor_ns = ts;
+                entry.start_host_us = host_us;
+            }
             entry.end_sensor_ns = entry.end_sensor_ns.max(ts);
             entry.start_time_us = clock.absolute_us(entry.start_sensor_ns);
             entry.end_time_us = clock.absolute_us(entry.end_sensor_ns);

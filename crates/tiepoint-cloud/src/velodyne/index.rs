@@ -172,6 +172,23 @@ pub struct FrameIndex {
 }
 
 impl FrameIndex {
+    /// Every frame's times, for synchronisation. The lag is the sensor time of the frame's
+    /// first packet (its first firing less that firing's place in the packet) against the
+    /// host's time of that packet.
+    pub fn frame_clocks(&self) -> Vec<crate::sync::FrameClock> {
+        let period = self.model.block_period_us();
+        self.frames
+            .iter()
+            .map(|f| crate::sync::FrameClock {
+                start_time_us: f.start_time_us,
+                end_time_us: f.end_time_us,
+                host_lag_us: f.start_time_us as f64
+                    - f64::from(f.start_firing) * period
+                    - f.start_host_us as f64,
+            })
+            .collect()
+    }
+
     /// Frame `k`'s metadata for its decoded cloud (panics if `k` is out of range).
     pub fn frame_meta(&self, k: usize) -> FrameMeta {
         let e = &self.frames[k];

@@ -16,7 +16,6 @@ mod decode;
 pub(crate) mod index;
 mod nmea;
 pub(crate) mod packet;
-mod sync;
 mod tables;
 
 pub use decode::{Convention, DecodeOptions, FrameDecoder, TableMismatch, decode_frame};
@@ -26,9 +25,6 @@ pub use index::{
 };
 pub use nmea::{GgaFix, GstFix, NmeaError, NmeaSentence, RmcFix, parse_nmea};
 pub use packet::{DATA_PACKET_BYTES, DataPacket, POSITION_PACKET_BYTES, PositionPacket, PpsStatus};
-pub use sync::{
-    FrameMatch, SyncError, SyncReport, clock_offset_us, match_frames, nearest_frame, synchronise,
-};
 pub use tables::{LaserTable, TableError};
 
 use serde::Serialize;

@@ -1,15 +1,30 @@
 //! Time synchronisation of two captures (dissertation §3.4): frames matched by their start
-//! (and end) times, after the clock offset between the sensors is taken out.
+//! (and end) times, after the clock offset between the sensors is taken out. Any capture
+//! kind takes part (Velodyne, Ouster, Hesai, a bag's clouds): each gives its frames'
+//! [`FrameClock`]s ([`crate::CloudSource::frame_clocks`]).
 //!
 //! The offset is estimated from the data: both captures were recorded by host clocks, and
-//! each frame carries the sensor's time of its first firing and the host's time of its first
-//! packet. With one recording host (or hosts on NTP) the host clock is common, so
-//! median(sensor − host) of B minus that of A is B's clock offset against A's, whatever the
-//! sensors' own clocks do (PPS-locked or free-running). A given offset overrides it.
+//! each frame carries the sensor's time of its first firing and the host's time of the packet
+//! (or message) that held it. With one recording host (or hosts on NTP) the host clock is
+//! common, so median(sensor − host) of B minus that of A is B's clock offset against A's,
+//! whatever the sensors' own clocks do (PPS-locked or free-running). Sensors of different
+//! makers send a packet at different points of its firings, so across makers the estimate
+//! carries up to one packet's duration (≈ 1.5 ms for an Ouster at 1024 × 10) of bias; a given
+//! offset, or one from moving objects, overrides it.
 
 use serde::Serialize;
 
-use super::FrameIndex;
+/// A frame's times, as every capture kind gives them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FrameClock {
+    /// The frame's first firing, µs (since the Unix epoch when the capture tells the date).
+    pub start_time_us: i64,
+    /// The frame's last firing, µs (as `start_time_us`).
+    pub end_time_us: i64,
+    /// The sensor's clock minus the recording host's at the frame's first packet, µs:
+    /// the first firing's time against the host's timestamp of the packet holding it.
+    pub host_lag_us: f64,
+}
 
 /// A frame of capture A and the frame of capture B closest to it in time.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -55,21 +70,17 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// (sensor − host) per frame, µs: the sensor time of the frame's first packet (its first
-/// firing minus that firing's place in the packet) against the host's time of that packet.
-fn lags(index: &FrameIndex) -> Vec<f64> {
-    let period = index.model.block_period_us();
-    index
-        .frames
+/// (sensor − host) per frame, µs.
+fn lags(frames: &[FrameClock]) -> Vec<f64> {
+    frames
         .iter()
-        .map(|f| {
-            f.start_time_us as f64 - f64::from(f.start_firing) * period - f.start_host_us as f64
-        })
+        .map(|f| f.host_lag_us)
+        .filter(|v| v.is_finite())
         .collect()
 }
 
 /// B's clock minus A's from the common host clock, with the spread of the estimate.
-pub fn clock_offset_us(a: &FrameIndex, b: &FrameIndex) -> Result<(f64, f64), SyncError> {
+pub fn clock_offset_us(a: &[FrameClock], b: &[FrameClock]) -> Result<(f64, f64), SyncError> {
     let (mut la, mut lb) = (lags(a), lags(b));
     if la.is_empty() {
         return Err(SyncError::NoFrames("A"));
@@ -86,7 +97,6 @@ pub fn clock_offset_us(a: &FrameIndex, b: &FrameIndex) -> Result<(f64, f64), Syn
     Ok((mb - ma, median(&mut dev)))
 }
 
-/// Matches every frame of A with the frame of B whose corrected start is nearest.
 /// The frame of B whose start (B's clock less `offset_us`) is nearest `start_a_us`.
 pub fn nearest_frame(starts_b_us: &[i64], start_a_us: i64, offset_us: f64) -> Option<usize> {
     let shift = offset_us.round() as i64;
@@ -95,15 +105,14 @@ pub fn nearest_frame(starts_b_us: &[i64], start_a_us: i64, offset_us: f64) -> Op
 
 /// Pairs each frame of `a` with the frame of `b` nearest in time, with B's clock
 /// shifted by `offset_us` (B minus A).
-pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<FrameMatch> {
+pub fn match_frames(a: &[FrameClock], b: &[FrameClock], offset_us: f64) -> Vec<FrameMatch> {
     let shift = offset_us.round() as i64;
-    let starts_b: Vec<i64> = b.frames.iter().map(|f| f.start_time_us).collect();
-    a.frames
-        .iter()
+    let starts_b: Vec<i64> = b.iter().map(|f| f.start_time_us).collect();
+    a.iter()
         .enumerate()
         .filter_map(|(i, fa)| {
             let j = nearest_frame(&starts_b, fa.start_time_us, offset_us)?;
-            let fb = &b.frames[j];
+            let fb = &b[j];
             Some(FrameMatch {
                 a: i,
                 b: j,
@@ -117,8 +126,8 @@ pub fn match_frames(a: &FrameIndex, b: &FrameIndex, offset_us: f64) -> Vec<Frame
 /// The clock offset between two captures (given, or from the host clocks) and their
 /// frame matches.
 pub fn synchronise(
-    a: &FrameIndex,
-    b: &FrameIndex,
+    a: &[FrameClock],
+    b: &[FrameClock],
     given_offset_us: Option<f64>,
 ) -> Result<SyncReport, SyncError> {
     let (offset_us, offset_source, offset_spread_us) = match given_offset_us {
