@@ -46,8 +46,25 @@ fn autzen_clouds_at_three_places_land_within_a_metre_with_no_pair() {
                 );
                 assert!(s.horizontal_median_m <= 1.0, "{}", case.name);
                 assert!(s.horizontal_p95_m <= 2.0, "{}", case.name);
-                assert!(s.vertical_median_m <= 0.5, "{}", case.name);
-                assert!(s.tilt_err_deg <= 0.3, "{}", case.name);
+                // Heights hold, or the levelling says it cannot level this ground (a bank)
+                // and its σ covers the tilt's error.
+                let level = r.level.as_ref().unwrap();
+                let uncertain = r
+                    .warnings
+                    .iter()
+                    .any(|w| w.contains("levelling is uncertain"));
+                assert_eq!(
+                    uncertain,
+                    level.sigma_deg > tiepoint_core::calibrate::LEVEL_UNCERTAIN_DEG,
+                    "{}",
+                    case.name
+                );
+                if uncertain {
+                    assert!(s.tilt_err_deg <= 2.0 * level.sigma_deg, "{}", case.name);
+                } else {
+                    assert!(s.vertical_median_m <= 0.5, "{}", case.name);
+                    assert!(s.tilt_err_deg <= 0.3, "{}", case.name);
+                }
                 placed += 1;
             }
             // A refusal is allowed (never a confident wrong answer), but only in words.
@@ -58,8 +75,9 @@ fn autzen_clouds_at_three_places_land_within_a_metre_with_no_pair() {
             }
         }
     }
-    // The thin cloud at its three places and poses must be placed.
-    assert!(placed >= 3, "only {placed} of {} placed", cases.len());
+    // The thin cloud at its three places and poses, and the trim's colours (taken from other
+    // imagery: matched at the coarse scale) in the car park and on the bank, must be placed.
+    assert!(placed >= 5, "only {placed} of {} placed", cases.len());
 }
 
 fn tiepoint(args: &[&str]) -> (Option<i32>, String, String) {

@@ -478,7 +478,18 @@ pub enum FitWarning {
         /// The height above the ground the levelling found, m.
         levelled_m: f64,
     },
+    /// The levelling's tilt is uncertain beyond [`LEVEL_UNCERTAIN_DEG`]: the ground around
+    /// the sensor is not one level plane (a slope, a bank), so heights away from it are not
+    /// to be trusted.
+    LevelUncertain {
+        /// One-sigma of the tilt, degrees.
+        sigma_deg: f64,
+    },
 }
+
+/// A levelling less certain than this (one-sigma of the tilt, degrees) is said: 1° is
+/// 0.9 m of height 50 m from the sensor.
+pub const LEVEL_UNCERTAIN_DEG: f64 = 1.0;
 
 /// A given sensor height and the levelling's disagree beyond this, m: one of them is not the
 /// LiDAR's height above the ground it stands on.
@@ -549,6 +560,11 @@ impl std::fmt::Display for FitWarning {
             } => write!(
                 f,
                 "the sensor's height was given as {given_m:.2} m, but the levelling finds the ground {levelled_m:.2} m below it: one of them is not the LiDAR's height above the ground it stands on (a kerb, a verge, a slope); {given_m:.2} m is used — check the height typed, or leave it out to take the levelling's"
+            ),
+            Self::LevelUncertain { sigma_deg } => write!(
+                f,
+                "the levelling is uncertain (tilt ± {sigma_deg:.1}°, {:.1} m of height 50 m from the sensor): the ground around the sensor is not one level plane (a slope, a bank); heights away from the sensor follow that tilt — give pairs with heights (a survey) to fit the tilt instead",
+                50.0 * sigma_deg.to_radians().tan()
             ),
             Self::AffineHeightless { pairs } => write!(
                 f,
@@ -902,6 +918,14 @@ fn transform_warnings(
         warnings.push(FitWarning::HeightDisagrees {
             given_m,
             levelled_m: level.above_ground_m,
+        });
+    }
+    if model == Model::Horizontal
+        && let Some(level) = &options.level
+        && level.sigma_deg > LEVEL_UNCERTAIN_DEG
+    {
+        warnings.push(FitWarning::LevelUncertain {
+            sigma_deg: level.sigma_deg,
         });
     }
     // With the ground's height given, where the sensor's comes from is no doubt: the

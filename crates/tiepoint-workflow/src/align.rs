@@ -50,6 +50,14 @@ const MIN_SEPARATION: f64 = 0.12;
 const HOLD: f64 = 0.5;
 /// The lowest correlation taken as a match at all.
 const MIN_SCORE: f64 = 0.2;
+/// Where the fine scale does not hold, the coarse match is still taken (placed to its own
+/// cells) when its best peak takes this share of the correlation that the best pose placing
+/// the cloud elsewhere leaves, and scores at least [`COARSE_ONLY_SCORE`]. Measured here: 0.38
+/// and 0.72 for `autzen_trim`'s colours (taken from other imagery than the basemap's), 0.02
+/// for its intensities, which the photo does not show.
+const COARSE_ONLY_SEPARATION: f64 = 0.25;
+/// See [`COARSE_ONLY_SEPARATION`].
+const COARSE_ONLY_SCORE: f64 = 0.4;
 /// The coarse search's photo window is at most this many pixels a side.
 const MAX_COARSE_PX: usize = 1_500;
 /// The last stage compares the ground within this range of the sensor, m.
@@ -119,6 +127,12 @@ pub struct Alignment {
     pub zoom: u8,
     /// The photo's pixel there, m.
     pub pixel_m: f64,
+    /// The cells the cloud was matched at, m: the photo's pixel when the match holds at the
+    /// fine scale, the coarse search's cell when only the coarse match holds (a cloud
+    /// coloured from other imagery); then σ is no better than half of it.
+    pub matched_cell_m: f64,
+    /// Whether only the coarse search's match held (see [`Alignment::matched_cell_m`]).
+    pub coarse_only: bool,
 }
 
 /// Why there is no alignment; each a sentence.
@@ -1081,12 +1095,33 @@ pub fn align(
     }
     // The coarse search's best peak must hold at the fine scale: where it collapses, the
     // coarse surface was shaped by blur, not by the place (colours taken from other imagery,
-    // intensities the photo does not show), and its other peaks cannot be trusted either.
+    // intensities the photo does not show). Then only a coarse peak that stands out from
+    // every pose placing the cloud elsewhere is taken, to its own cells' precision.
     let held = refined.iter().find(|r| r.0 == 0).map_or(0.0, |r| r.2);
+    let probes = thinned(&near_samples, 400);
+    let elsewhere = (5.0 * res0).max(8.0);
+    let other = peaks
+        .iter()
+        .find(|p| cloud_displacement(&probes, &p.pose, &candidates[0].pose) > elsewhere)
+        .map_or(0.0, |p| p.score.max(0.0));
+    let best = candidates[0].score;
+    let coarse_separation = (best - other) / (1.0 - other).max(1e-6);
+    let coarse_is_clear = coarse_separation >= COARSE_ONLY_SEPARATION && best >= COARSE_ONLY_SCORE;
+    let fall_back = || {
+        coarse_only(
+            &near_samples,
+            &map0,
+            candidates[0].pose,
+            (other, coarse_separation),
+            &frame,
+        )
+    };
     if held < HOLD * candidates[0].score {
+        if coarse_is_clear {
+            return fall_back();
+        }
         return Err(AlignError::Input(format!(
-            "the cloud matches the imagery only when blurred: the best coarse match (score {:.2} at {:.1} m cells) falls to {held:.2} at the photo's {fine:.2} m pixels, so the place cannot be told from others — the cloud's colours may come from other imagery, or its intensities may not show what the photo does; give two map pairs",
-            candidates[0].score, res0
+            "the cloud matches the imagery only when blurred: the best coarse match (score {best:.2} at {res0:.1} m cells) falls to {held:.2} at the photo's {fine:.2} m pixels, and another place scores {other:.2} (the best takes {coarse_separation:.2} of the correlation it leaves; {COARSE_ONLY_SEPARATION} is needed), so the place cannot be told from others — the cloud's colours may come from other imagery, or its intensities may not show what the photo does; give two map pairs"
         )));
     }
     let mut refined = refined.into_iter();
@@ -1115,6 +1150,11 @@ pub fn align(
     let coarse_best = candidates[0].score;
     let coarse_ok = candidates[from].score >= coarse_best - 0.1 * (1.0 - coarse_best).max(0.1);
     if separation < MIN_SEPARATION || score < MIN_SCORE || !coarse_ok {
+        // Fine peaks of about one score where the coarse one is clear: the detail differs
+        // (other imagery), the place does not.
+        if coarse_is_clear {
+            return fall_back();
+        }
         let away = runner.as_ref().map_or_else(String::new, |r| {
             let dyaw = ((r.1.yaw - pose.yaw).to_degrees() + 180.0).rem_euclid(360.0) - 180.0;
             format!(
@@ -1131,10 +1171,33 @@ pub fn align(
         });
     }
     let all = stage_c;
-    // σ from the peak: the pose at which the score falls by its own noise level. The score's
-    // noise for n samples about r: (1 − r²)/√n_eff, n_eff counting photo pixels, not points.
-    let n_eff = (all.len() as f64)
-        .min(area_pixels(&all, map.pixel_m.max(map.res)))
+    // No better than half the photo's pixel: the photo's own drawing (its resampling, what
+    // leans) is not in the score's noise. Measured errors are 0.5–1 of this σ on the cases
+    // of benches/align.rs.
+    let (se, sn, sy) = peak_sigmas(&all, &map, score, curv, map.pixel_m / 2.0);
+    finish(
+        &frame,
+        pose,
+        (se, sn, sy),
+        (score, runner_up, separation),
+        all.len(),
+        &map,
+        (map.pixel_m, false),
+    )
+}
+
+/// σ of (east m, north m, yaw °) from the peak's curvatures: the pose at which the score
+/// falls by its own noise level, (1 − r²)/√n_eff for n_eff independent photo pixels; no
+/// better than `floor_m` horizontally.
+fn peak_sigmas(
+    samples: &[GroundSample],
+    map: &Raster,
+    score: f64,
+    curv: [f64; 3],
+    floor_m: f64,
+) -> (f64, f64, f64) {
+    let n_eff = (samples.len() as f64)
+        .min(area_pixels(samples, map.pixel_m.max(map.res)))
         .max(1.0);
     let delta = (1.0 - score * score).max(0.01) / n_eff.sqrt();
     let sigma = |k: f64, floor: f64| {
@@ -1144,14 +1207,72 @@ pub fn align(
             f64::INFINITY
         }
     };
-    // No better than half the photo's pixel: the photo's own drawing (its resampling, what
-    // leans) is not in the score's noise. Measured errors are 0.5–1 of this σ on the cases
-    // of benches/align.rs.
-    let (se, sn, sy) = (
-        sigma(curv[1], map.pixel_m / 2.0),
-        sigma(curv[2], map.pixel_m / 2.0),
+    (
+        sigma(curv[1], floor_m),
+        sigma(curv[2], floor_m),
         sigma(curv[0], 1e-4).to_degrees(),
-    );
+    )
+}
+
+/// The mean distance between where two poses put the cloud's `probes`, m: poses that turn
+/// about a point of the cloud place it alike though the sensors lie metres apart.
+fn cloud_displacement(probes: &[GroundSample], a: &Pose, b: &Pose) -> f64 {
+    let (sa, ca) = a.yaw.sin_cos();
+    let (sb, cb) = b.yaw.sin_cos();
+    let total: f64 = probes
+        .iter()
+        .map(|p| {
+            let (x, y) = (p.xy[0], p.xy[1]);
+            let de = (ca * x - sa * y + a.e) - (cb * x - sb * y + b.e);
+            let dn = (sa * x + ca * y + a.n) - (sb * x + cb * y + b.n);
+            de.hypot(dn)
+        })
+        .sum();
+    total / probes.len().max(1) as f64
+}
+
+/// The coarse match, refined on the coarse search's own cells (a parabola gives the
+/// sub-cell place), with σ no better than half a cell.
+fn coarse_only(
+    samples: &[GroundSample],
+    map: &Raster,
+    start: Pose,
+    (runner_up, separation): (f64, f64),
+    frame: &LocalFrame,
+) -> Result<Alignment, AlignError> {
+    let cells = aggregate(samples, map.res);
+    let flat = || {
+        AlignError::Input(
+            "the match with the imagery has no peak at the coarse scale either: give two map pairs"
+                .into(),
+        )
+    };
+    let (p1, _, _) =
+        refine(&cells, map, start, 0.5f64.to_radians(), map.res / 2.0, 3).ok_or_else(flat)?;
+    let (pose, score, curv) =
+        refine(&cells, map, p1, 0.2f64.to_radians(), map.res / 4.0, 2).ok_or_else(flat)?;
+    let sigmas = peak_sigmas(&cells, map, score, curv, map.res / 2.0);
+    finish(
+        frame,
+        pose,
+        sigmas,
+        (score, runner_up, separation),
+        cells.len(),
+        map,
+        (map.res, true),
+    )
+}
+
+/// The alignment from a refined pose and its σ; refused where the score has no peak.
+fn finish(
+    frame: &LocalFrame,
+    pose: Pose,
+    (se, sn, sy): (f64, f64, f64),
+    (score, runner_up, separation): (f64, f64, f64),
+    samples: usize,
+    map: &Raster,
+    matched_cell_m: (f64, bool),
+) -> Result<Alignment, AlignError> {
     if !(se.is_finite() && sn.is_finite() && sy.is_finite()) {
         return Err(AlignError::Input(format!(
             "the match with the imagery has no peak along {}: the score is flat there (a featureless place, or not the place the basemap shows); give two map pairs",
@@ -1175,9 +1296,11 @@ pub fn align(
         score,
         runner_up,
         separation,
-        samples: all.len(),
+        samples,
         zoom: map.zoom,
         pixel_m: map.pixel_m,
+        matched_cell_m: matched_cell_m.0,
+        coarse_only: matched_cell_m.1,
     })
 }
 
@@ -1352,11 +1475,19 @@ pub fn align_clouds(
         &mut |_, _| ControlFlow::Continue(()),
     )
     .map_err(|e| anyhow::anyhow!("{}", e.sentence))?;
+    let mut warnings = fitted.document.warnings.clone();
+    if alignment.coarse_only {
+        warnings.push(format!(
+            "the cloud matched the photo only at {:.1} m cells, not pixel by pixel (its colours or intensities differ from the photo in detail, as when taken from other imagery): it is placed to about ±{:.1} m; add two map pairs on sharp features to tighten it",
+            alignment.matched_cell_m,
+            2.0 * alignment.sigma_east_m.max(alignment.sigma_north_m)
+        ));
+    }
     Ok(AlignResult {
         alignment,
         level,
         pairs,
-        warnings: fitted.document.warnings.clone(),
+        warnings,
         fitted,
     })
 }
