@@ -109,7 +109,7 @@ impl Default for ExportDialog {
 }
 
 /// The file (or folder) name an export is offered under. One sensor's carry its name, as
-/// its file in an export of all sensors does (`ne_calibration.json`, `ne_pdal_pipeline.json`),
+/// its file in an export of all sensors does (`ne_calibration.json`, `ne_pdal.json`),
 /// so that another sensor's export never lands on it.
 fn default_name(format: ExportFormat, scope: Scope, files: &[ExportFile], sensor: &str) -> String {
     let folder = !matches!(files, [one] if one.name.is_empty());

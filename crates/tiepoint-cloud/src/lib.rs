@@ -14,7 +14,7 @@
 //!   decoding.
 //! - [`hesai`]: Hesai Pandar packets, angle tables, frame index and decoding.
 //! - [`formats`]: PCD, LAS/LAZ, PLY, CSV/XYZ readers and writers, and format detection.
-//! - [`bag`]: ROS 2 bags (SQLite): topics, CDR packet scans and point clouds.
+//! - [`bag`]: ROS 2 bags (SQLite or MCAP storage): topics, CDR packet scans and point clouds.
 //! - [`open`]: one entry point that opens any supported file by content.
 //! - [`live`]: a sensor's packets received live, a capture replayed, a GNSS rover's NMEA.
 //! - [`background`]: static background against moving objects over several frames.

@@ -1,5 +1,5 @@
 //! The calibration document: versioned JSON that the exporters, the CLI and other tools
-//! read. Field names are part of the format (see the README); numbers are written in their
+//! read. Field names are part of the format (see docs/reference.md); numbers are written in their
 //! shortest exact form and read back bit for bit.
 
 use serde::{Deserialize, Serialize};

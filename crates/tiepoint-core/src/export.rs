@@ -2,7 +2,7 @@
 //! Autoware, GeoJSON, KML, a V2X sensor configuration, and the pairs back as CSV.
 //!
 //! Every exporter takes the calibration document and returns files (name suffix, text); they
-//! never refit. Angles follow the README's conventions; frames say where they are.
+//! never refit. Angles follow the conventions of docs/reference.md; frames say where they are.
 
 use std::fmt::Write as _;
 

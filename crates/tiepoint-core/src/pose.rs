@@ -1,6 +1,6 @@
 //! The sensor's pose read off a fitted `enu_from_lidar`.
 //!
-//! Conventions (also in the README):
+//! Conventions (also in docs/reference.md):
 //! - The attitude is relative to the local level at the sensor itself: the ENU frame whose
 //!   origin is the LiDAR origin (not the fit's frame origin, whose axes differ by the
 //!   meridian convergence, ~1e-5° per metre of distance).

@@ -76,7 +76,7 @@ pub enum PairsCsvError {
     },
 }
 
-/// Reads a pairs CSV (header with at least the required columns; see the README).
+/// Reads a pairs CSV (header with at least the required columns; see docs/reference.md).
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, PairsCsvError> {
     read_pairs_csv_with_lines(path).map(|(pairs, _)| pairs)
 }
