@@ -24,7 +24,8 @@ use std::path::Path;
 use nalgebra::{Matrix4, Vector3, Vector4};
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{OpenOptions, PointCloud, open_path};
-use tiepoint_render::{Camera, CornerHeight, PackedPoints, SnapMode, Viewport, pick, snap};
+use tiepoint_pick::{CornerHeight, PackedPoints, SnapMode, snap};
+use tiepoint_render::{Camera, Viewport, pick};
 
 const CLICKS: usize = 50;
 const PICK_RADIUS_PX: f64 = 6.0;

@@ -51,7 +51,7 @@ fn velodyne_packets_in(storage: &str, file: &str) {
     ] {
         let mut bag = open(&path, &OpenOptions::default()).unwrap();
         assert_eq!(bag.format(), Format::Ros2Bag);
-        let CloudSource::Capture { capture, .. } = &bag else {
+        let CloudSource::Velodyne { capture, .. } = &bag else {
             panic!("{}: not a capture", path.display())
         };
         let origin = capture.bag.as_ref().unwrap();

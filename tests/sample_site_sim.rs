@@ -100,7 +100,7 @@ fn a_small_site_decodes_where_the_truth_says_and_its_survey_recovers_the_pose() 
     for (k, sensor) in truth["sensors"].as_array().unwrap().iter().enumerate() {
         let name = sensor["name"].as_str().unwrap();
         let mut source = open(&dir.path().join(sensor["capture"].as_str().unwrap()));
-        let CloudSource::Capture { capture, .. } = &source else {
+        let CloudSource::Velodyne { capture, .. } = &source else {
             panic!()
         };
         assert_eq!(capture.index.model, SensorModel::Vlp32c);
@@ -284,7 +284,7 @@ fn bundled_captures_cross_the_top_of_the_hour_seamlessly() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/site");
     for name in ["ne.pcap", "sw.pcap"] {
         let source = open(&dir.join(name));
-        let CloudSource::Capture { capture, .. } = &source else {
+        let CloudSource::Velodyne { capture, .. } = &source else {
             panic!()
         };
         let f = &capture.index.frames;

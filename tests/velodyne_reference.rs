@@ -45,7 +45,7 @@ fn best_frame(source: &mut CloudSource, reference: &PointCloud) -> (usize, Point
 #[test]
 fn vlp32c_matches_nebula_reference_scan() {
     let mut source = open("vlp32c_5_half_scans.pcap");
-    let CloudSource::Capture { capture, .. } = &source else {
+    let CloudSource::Velodyne { capture, .. } = &source else {
         panic!("not a capture")
     };
     assert_eq!(capture.index.model, SensorModel::Vlp32c);
@@ -77,7 +77,7 @@ fn vlp32c_matches_nebula_reference_scan() {
 #[test]
 fn vlp16_dual_matches_nebula_reference_scan() {
     let mut source = open("vlp16_dual_4scans.pcap");
-    let CloudSource::Capture { capture, .. } = &source else {
+    let CloudSource::Velodyne { capture, .. } = &source else {
         panic!("not a capture")
     };
     assert_eq!(capture.index.model, SensorModel::Vlp16);
@@ -104,7 +104,7 @@ fn vlp16_dual_matches_nebula_reference_scan() {
 #[test]
 fn hdl32e_capture_gives_its_gprmc_fixes_and_utc_frames() {
     let source = open("hdl32e_moving_gprmc.pcap");
-    let CloudSource::Capture { capture, .. } = &source else {
+    let CloudSource::Velodyne { capture, .. } = &source else {
         panic!("not a capture")
     };
     let index = &capture.index;
@@ -150,7 +150,7 @@ fn hdl32e_capture_gives_its_gprmc_fixes_and_utc_frames() {
 #[test]
 fn old_vlp16_firmware_is_told_apart_by_its_packet_period() {
     let source = open("vlp16_600rpm.pcap");
-    let CloudSource::Capture { capture, .. } = &source else {
+    let CloudSource::Velodyne { capture, .. } = &source else {
         panic!("not a capture")
     };
     assert_eq!(capture.index.product_byte, 0x21);

@@ -759,11 +759,103 @@ fn align<'py>(
     info.set_item("samples", a.samples)?;
     info.set_item("zoom", a.zoom)?;
     info.set_item("pixel_m", a.pixel_m)?;
+    info.set_item("matched_cell_m", a.matched_cell_m)?;
+    info.set_item("coarse_only", a.coarse_only)?;
     info.set_item("warnings", PyList::new(py, &result.warnings)?)?;
     let mut csv = Vec::new();
     tiepoint_core::pairs::write_pairs_csv_to(&mut csv, &result.pairs).map_err(error)?;
     info.set_item("pairs_csv", String::from_utf8_lossy(&csv).into_owned())?;
     Ok((Calibration::of(result.fitted.document), info))
+}
+
+/// The survey's features found in a capture from a few pairs (see `tiepoint.autopair`): a
+/// dict with every pair (given and found) as `pairs_csv` and what was found, as
+/// `tiepoint autopair --json` prints it.
+#[pyfunction]
+#[pyo3(signature = (path, *, pairs, survey, start=None, stop=None, min_confidence=tiepoint_pick::autopair::DEFAULT_MIN_CONFIDENCE, fit_model="rigid"))]
+// The arguments are Python's keywords.
+#[allow(clippy::too_many_arguments)]
+fn autopair<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    pairs: PathBuf,
+    survey: PathBuf,
+    start: Option<usize>,
+    stop: Option<usize>,
+    min_confidence: f64,
+    fit_model: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    use tiepoint_pick::autopair::{MAX_ROUNDS, Proposal, SEARCH_FRAMES, autopair, search_points};
+    if !(0.0..=1.0).contains(&min_confidence) {
+        return Err(TiepointError::new_err(format!(
+            "min_confidence={min_confidence} is not between 0 and 1"
+        )));
+    }
+    let model = Model::parse(fit_model).ok_or_else(|| {
+        TiepointError::new_err(format!(
+            "unknown fit_model `{fit_model}`; choose rigid, similarity, affine or horizontal"
+        ))
+    })?;
+    let (given, surveyed) = py
+        .detach(|| -> anyhow::Result<_> {
+            Ok((
+                tiepoint_core::pairs::read_pairs_csv(&pairs)?,
+                tiepoint_core::pairs::read_pairs_csv(&survey)?,
+            ))
+        })
+        .map_err(error)?;
+    let (mut source, options, _) = open_source(py, &path, &OpenChoices::default())?;
+    let count = source.frame_count();
+    let from = start.unwrap_or(0).min(count);
+    let to = stop.map_or_else(|| (from + SEARCH_FRAMES).min(count), |s| s.min(count));
+    let name = path.display().to_string();
+    let out = py
+        .detach(|| -> anyhow::Result<_> {
+            let points = search_points(&mut source, from..to, &options.decode)
+                .map_err(|e| anyhow::anyhow!("{name}, {e}"))?;
+            let fit = tiepoint_core::calibrate::CalibrateOptions::new(model);
+            autopair(&points, &given, &surveyed, &fit, min_confidence, MAX_ROUNDS).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: the pairs cannot be fitted to search from: {e}",
+                    pairs.display()
+                )
+            })
+        })
+        .map_err(error)?;
+    let proposal = |p: &Proposal| -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("id", &p.pair.id)?;
+        d.set_item("label", &p.pair.label)?;
+        d.set_item("lidar_m", p.pair.point_in_lidar)?;
+        d.set_item("confidence", p.confidence)?;
+        d.set_item("offset_m", p.offset_m)?;
+        d.set_item("predicted_sigma_m", p.predicted_sigma_m)?;
+        d.set_item("search_radius_m", p.search_radius_m)?;
+        d.set_item("rival_offset_m", p.rival_offset_m)?;
+        d.set_item("loo_gain_m", p.loo_gain_m)?;
+        d.set_item("snap", p.mode.name())?;
+        d.set_item("how", &p.how)?;
+        Ok(d)
+    };
+    let list = |ps: &[Proposal]| -> PyResult<Bound<'py, PyList>> {
+        PyList::new(py, ps.iter().map(proposal).collect::<PyResult<Vec<_>>>()?)
+    };
+    let info = PyDict::new(py);
+    info.set_item("rounds", out.rounds)?;
+    info.set_item("accepted", list(&out.accepted)?)?;
+    info.set_item("below_confidence", list(&out.below)?)?;
+    let misses = PyList::empty(py);
+    for m in &out.misses {
+        let d = PyDict::new(py);
+        d.set_item("id", &m.id)?;
+        d.set_item("why", &m.why)?;
+        misses.append(d)?;
+    }
+    info.set_item("not_found", misses)?;
+    let mut csv = Vec::new();
+    tiepoint_core::pairs::write_pairs_csv_to(&mut csv, &out.pairs).map_err(error)?;
+    info.set_item("pairs_csv", String::from_utf8_lossy(&csv).into_owned())?;
+    Ok(info)
 }
 
 /// Maps a capture, a cloud or a track table through a calibration into a file (see
@@ -882,6 +974,7 @@ fn _tiepoint(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(open, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(align, m)?)?;
+    m.add_function(wrap_pyfunction!(autopair, m)?)?;
     m.add_function(wrap_pyfunction!(apply, m)?)?;
     Ok(())
 }

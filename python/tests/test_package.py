@@ -273,3 +273,25 @@ def test_fit_levels_from_a_capture_as_the_cli_does(cli, tmp_path):
     )
     assert ours["levelling"]["roll_deg"] == pytest.approx(theirs["levelling"]["roll_deg"], abs=1e-12)
     assert ours["enu_from_lidar"] == theirs["enu_from_lidar"]
+
+
+def test_autopair_finds_what_tiepoint_autopair_finds(cli, tmp_path):
+    """`tiepoint.autopair` on the sample site's NE capture from its five starter pairs: the
+    CLI's finds, to the same confidences, and pairs that fit."""
+    starters, survey = SITE / "ne_starter_pairs.csv", SITE / "survey.csv"
+    out = tmp_path / "found.csv"
+    theirs = json.loads(
+        cli("autopair", "--pairs", starters, "--survey", survey, SITE / "ne.pcap", "-o", out,
+            "--json").stdout
+    )
+    ours = tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey)
+    assert len(ours["accepted"]) >= 30
+    assert [p["id"] for p in ours["accepted"]] == [p["id"] for p in theirs["accepted"]]
+    for a, b in zip(ours["accepted"], theirs["accepted"]):
+        assert a["confidence"] == pytest.approx(b["confidence"], abs=1e-12)
+        assert a["lidar_m"] == pytest.approx(b["lidar_m"], abs=1e-9)
+    assert ours["pairs_csv"] == out.read_text()
+    cal = json.loads(tiepoint.fit(ours["pairs_csv"]).to_json())
+    assert len(cal["pairs"]) == 5 + len(ours["accepted"])
+    with pytest.raises(tiepoint.TiepointError, match="between 0 and 1"):
+        tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, min_confidence=2)

@@ -21,6 +21,7 @@ from typing import Any, Callable, Optional, Union
 from ._tiepoint import Calibration, Source, TiepointError, __version__
 from ._tiepoint import align as _align
 from ._tiepoint import apply as _apply
+from ._tiepoint import autopair as _autopair
 from ._tiepoint import fit as _fit
 from ._tiepoint import open as _open
 
@@ -30,6 +31,7 @@ __all__ = [
     "TiepointError",
     "align",
     "apply",
+    "autopair",
     "fit",
     "frame_table",
     "open",
@@ -165,6 +167,35 @@ def align(
         level=level,
         start=start,
         stop=stop,
+    )
+
+
+def autopair(
+    path: PathLike,
+    *,
+    pairs: PathLike,
+    survey: PathLike,
+    frames: Any = None,
+    min_confidence: float = 0.5,
+    fit_model: str = "rigid",
+) -> dict:
+    """Find the survey's features in a capture from a few pairs, as ``tiepoint autopair``.
+
+    ``pairs``: the pairs so far (a pairs CSV, at least three); ``survey``: the surveyed
+    points (a pairs CSV, LiDAR columns empty). ``frames``: those to search (default the
+    first 10). Returns a dict as ``tiepoint autopair --json`` prints it — ``accepted``,
+    ``below_confidence``, ``not_found`` and ``rounds`` — with every pair (given and found,
+    source ``auto`` with a ``confidence``) as ``pairs_csv``, for ``fit(text=...)``.
+    """
+    start, stop = _frame_range(frames)
+    return _autopair(
+        os.fspath(path),
+        pairs=os.fspath(pairs),
+        survey=os.fspath(survey),
+        start=start,
+        stop=stop,
+        min_confidence=min_confidence,
+        fit_model=fit_model,
     )
 
 

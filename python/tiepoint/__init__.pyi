@@ -97,6 +97,15 @@ def align(
     level: bool = True,
     frames: Any = None,
 ) -> Tuple[Calibration, Dict[str, Any]]: ...
+def autopair(
+    path: PathLike,
+    *,
+    pairs: PathLike,
+    survey: PathLike,
+    frames: Any = None,
+    min_confidence: float = 0.5,
+    fit_model: str = "rigid",
+) -> Dict[str, Any]: ...
 def apply(
     calibration: Union[Calibration, PathLike],
     input: PathLike,

@@ -8,7 +8,7 @@ use clap::Args;
 use tiepoint_core::calibrate::CalibrateOptions;
 use tiepoint_core::fit::Model;
 use tiepoint_core::pairs::{read_pairs_csv, write_pairs_csv};
-use tiepoint_render::autopair::{
+use tiepoint_pick::autopair::{
     DEFAULT_MIN_CONFIDENCE, MAX_ROUNDS, Outcome, SEARCH_FRAMES, autopair, search_points,
 };
 
@@ -92,7 +92,7 @@ pub fn run(args: &AutopairArgs) -> anyhow::Result<()> {
 }
 
 fn json(out: &Outcome) -> serde_json::Value {
-    let proposal = |p: &tiepoint_render::autopair::Proposal| {
+    let proposal = |p: &tiepoint_pick::autopair::Proposal| {
         serde_json::json!({
             "id": p.pair.id,
             "label": p.pair.label,
@@ -132,7 +132,7 @@ fn table(out: &Outcome, args: &AutopairArgs) -> String {
         "{:<6} {:<28} {:>5} {:>10} {:>8}  snapped by",
         "id", "label", "conf", "offset [m]", "σ [m]"
     );
-    let row = |s: &mut String, p: &tiepoint_render::autopair::Proposal, mark: &str| {
+    let row = |s: &mut String, p: &tiepoint_pick::autopair::Proposal, mark: &str| {
         let label: String = p.pair.label.chars().take(28).collect();
         let _ = writeln!(
             s,

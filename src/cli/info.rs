@@ -64,7 +64,7 @@ fn cloud_summary(c: &CloudStats) -> serde_json::Value {
 
 pub fn info_json(source: &CloudSource, stats: Option<&CloudStats>) -> serde_json::Value {
     match source {
-        CloudSource::Capture {
+        CloudSource::Velodyne {
             format, capture, ..
         } => {
             let i = &capture.index;
@@ -243,7 +243,7 @@ pub fn info_text(source: &CloudSource, stats: Option<&CloudStats>) -> String {
         source.format().name()
     );
     match source {
-        CloudSource::Capture { capture, .. } => {
+        CloudSource::Velodyne { capture, .. } => {
             let i = &capture.index;
             if let Some(b) = &capture.bag {
                 let _ = writeln!(

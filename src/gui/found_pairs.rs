@@ -8,7 +8,7 @@ use std::ops::ControlFlow;
 
 use eframe::egui;
 use tiepoint_cloud::{OpenOptions, open_path};
-use tiepoint_render::autopair::{
+use tiepoint_pick::autopair::{
     DEFAULT_MIN_CONFIDENCE, Proposal, Round, SEARCH_FRAMES, find, search_points,
 };
 use tiepoint_workflow::jobs::Job;

@@ -16,7 +16,7 @@ use std::time::Instant;
 use eframe::egui;
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{Decimation, FrameMeta, OpenOptions, PointCloud, open_path};
-use tiepoint_render::PackedPoints;
+use tiepoint_pick::PackedPoints;
 
 /// The most points of a cloud file the view holds: above it, every k-th point is shown
 /// (k = the smallest power of two that fits), and the frame line says so. About 1.2 GB of

@@ -16,7 +16,7 @@ use tiepoint_cloud::live::rover::{Rover, quality_name};
 use tiepoint_cloud::live::serial::{BAUD_RATES, looks_like_port};
 use tiepoint_cloud::live::{ListenOptions, Listener};
 use tiepoint_core::pairs::{Pair, Role, Source};
-use tiepoint_render::{Layer, PackedPoints};
+use tiepoint_pick::{Layer, PackedPoints};
 
 use super::App;
 use super::merge::transformed;

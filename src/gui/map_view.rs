@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use nalgebra::{Matrix4, Vector3, Vector4};
-use tiepoint_render::PackedPoints;
+use tiepoint_pick::PackedPoints;
 
 use super::map_tools::SourceDialog;
 use super::waker;
@@ -978,7 +978,7 @@ impl MapView {
                     .sqrt();
                     MapPoint {
                         enu: [q.x as f32, q.y as f32, q.z as f32],
-                        intensity: tiepoint_render::points::intensity_of(attributes),
+                        intensity: tiepoint_pick::points::intensity_of(attributes),
                         rgb: [rgb[0], rgb[1], rgb[2]],
                         attributes,
                         range_m: range,

@@ -9,7 +9,8 @@ use eframe::egui;
 use nalgebra::{Matrix4, Point3};
 use tiepoint_cloud::PointCloud;
 use tiepoint_cloud::sync::nearest_frame;
-use tiepoint_render::{ColourMode, Layer, PackedPoints};
+use tiepoint_pick::{Layer, PackedPoints};
+use tiepoint_render::ColourMode;
 
 use super::App;
 use super::frames::{FrameLoader, FrameRequest, ground_height};

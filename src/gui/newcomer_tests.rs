@@ -7,7 +7,7 @@ use eframe::egui;
 use egui_kittest::kittest::Queryable;
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::geodesy::{Geodetic, geodesic_distance_m};
-use tiepoint_render::SnapMode;
+use tiepoint_pick::SnapMode;
 use tiepoint_tiles::request_budget;
 
 use super::*;

@@ -11,11 +11,12 @@ use std::sync::Arc;
 use eframe::egui::{self, Color32, Pos2, Rect, Sense, Stroke, Vec2};
 use eframe::egui_wgpu::{self, wgpu};
 use nalgebra::Vector3;
+use tiepoint_pick::{PackedPoints, SnapMode, Snapped, snap};
 use tiepoint_render::colour::{self, ColourMode};
 use tiepoint_render::overlay::{self, Overlay};
 use tiepoint_render::{
-    Camera, GpuLines, GpuPoints, LineVertex, PackedPoints, Pick, PointStyle, Projection, Renderer,
-    SnapMode, Snapped, Targets, Viewport, pick, snap,
+    Camera, GpuLines, GpuPoints, LineVertex, Pick, PointStyle, Projection, Renderer, Targets,
+    Viewport, pick,
 };
 
 /// A reference pair drawn in the view, in the LiDAR frame.
@@ -46,13 +47,13 @@ pub(super) const SNAP_MODES: [SnapMode; 7] = [
     SnapMode::Pole { at_ground: true },
     SnapMode::Pole { at_ground: false },
     SnapMode::Corner {
-        height: tiepoint_render::CornerHeight::Ground,
+        height: tiepoint_pick::CornerHeight::Ground,
     },
     SnapMode::Corner {
-        height: tiepoint_render::CornerHeight::Top,
+        height: tiepoint_pick::CornerHeight::Top,
     },
     SnapMode::Corner {
-        height: tiepoint_render::CornerHeight::Clicked,
+        height: tiepoint_pick::CornerHeight::Clicked,
     },
     SnapMode::Highest,
     SnapMode::Nearest,
@@ -175,7 +176,7 @@ impl PointView {
     #[cfg(test)]
     pub fn has_sensor(&self, k: usize) -> bool {
         self.points.as_ref().is_some_and(|p| {
-            (0..p.len()).any(|i| tiepoint_render::points::sensor_of(p.attributes(i)) == k)
+            (0..p.len()).any(|i| tiepoint_pick::points::sensor_of(p.attributes(i)) == k)
         })
     }
 
@@ -634,8 +635,8 @@ impl PointView {
         let hidden = self.style.hidden_sensors;
         let hide_moving = self.style.hide_moving;
         move |a: u32| {
-            let sensor = tiepoint_render::points::sensor_of(a);
-            let moving = tiepoint_render::points::is_moving(a);
+            let sensor = tiepoint_pick::points::sensor_of(a);
+            let moving = tiepoint_pick::points::is_moving(a);
             hidden & (1 << sensor) == 0 && !(hide_moving && moving)
         }
     }
@@ -794,7 +795,7 @@ impl PointView {
             f64::from(q[0]) + o[0],
             f64::from(q[1]) + o[1],
             f64::from(q[2]) + o[2],
-            tiepoint_render::points::intensity_of(p.attributes(h.index)),
+            tiepoint_pick::points::intensity_of(p.attributes(h.index)),
         );
         let galley = painter.layout_no_wrap(text, egui::FontId::proportional(12.0), Color32::WHITE);
         // Beside the point, pushed back inside the view where it would leave it.
@@ -1065,7 +1066,7 @@ fn intensity_top(p: &PackedPoints) -> f32 {
     let step = n.div_ceil(20_000).max(1);
     let mut v: Vec<f32> = (0..n)
         .step_by(step)
-        .map(|i| tiepoint_render::points::intensity_of(p.attributes(i)))
+        .map(|i| tiepoint_pick::points::intensity_of(p.attributes(i)))
         .filter(|v| v.is_finite())
         .collect();
     if v.is_empty() {
@@ -1102,7 +1103,7 @@ mod tests {
             let points = (0..1000)
                 .map(|i| {
                     let v = top * i as f32 / 999.0;
-                    let a = tiepoint_render::points::pack_attributes(v, None, 0, 0, false);
+                    let a = tiepoint_pick::points::pack_attributes(v, None, 0, 0, false);
                     [i as f32, 0.0, 0.0, f32::from_bits(a)]
                 })
                 .collect();

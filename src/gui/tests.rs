@@ -923,14 +923,14 @@ fn live_frames_from_two_replayed_sensors_reach_the_3d_view_merged() {
     // Accumulated, the traffic is told from the static scene, as for a capture.
     wait(&mut h, "moving points in the live view", |app| {
         app.view.packed().is_some_and(|p| {
-            (0..p.len()).any(|i| tiepoint_render::points::is_moving(p.attributes(i)))
+            (0..p.len()).any(|i| tiepoint_pick::points::is_moving(p.attributes(i)))
         })
     });
     // SW's points brought into NE's frame: some lie on NE's light pole F20.
     let pole = lidar_of(h.state(), "F20");
     let pts = h.state().view.packed().unwrap();
     let sw_on_pole = (0..pts.len())
-        .filter(|&i| tiepoint_render::points::sensor_of(pts.attributes(i)) == 1)
+        .filter(|&i| tiepoint_pick::points::sensor_of(pts.attributes(i)) == 1)
         .map(|i| pts.position(i))
         .filter(|q| {
             let x = f64::from(q[0]) + pts.origin[0] - pole[0];
@@ -1115,7 +1115,7 @@ fn a_second_sensor_with_its_own_pairs_merges_into_the_first_ones_frame() {
     let pts = h.state().view.packed().unwrap();
     let on = |pole: [f64; 3], k: usize| {
         (0..pts.len())
-            .filter(|&i| tiepoint_render::points::sensor_of(pts.attributes(i)) == k)
+            .filter(|&i| tiepoint_pick::points::sensor_of(pts.attributes(i)) == k)
             .map(|i| pts.position(i))
             .filter(|q| {
                 let (x, y) = (
@@ -1462,7 +1462,7 @@ fn find_pairs_from_five_starters_pairs_the_survey() {
     assert!(h.state().pairs().len() < before);
 }
 
-const DEFAULT_CONFIDENCE: f64 = tiepoint_render::autopair::DEFAULT_MIN_CONFIDENCE;
+const DEFAULT_CONFIDENCE: f64 = tiepoint_pick::autopair::DEFAULT_MIN_CONFIDENCE;
 
 /// *Level from the ground* on NE (horizontal model): the roll and pitch the site planted
 /// (0.9°, −1.6°), within 0.05°, in the project as one undo step.

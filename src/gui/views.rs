@@ -445,7 +445,7 @@ impl App {
             let mut returns = [[0usize; 4]; 3];
             let o = points.origin;
             for i in (0..points.len()).step_by(STRIDE) {
-                if tiepoint_render::points::sensor_of(points.attributes(i)) != 0 {
+                if tiepoint_pick::points::sensor_of(points.attributes(i)) != 0 {
                     continue;
                 }
                 let q = points.position(i);

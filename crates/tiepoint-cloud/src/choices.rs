@@ -102,7 +102,7 @@ impl OpenChoices {
     /// `spell` writes a choice's name as the caller's user types it (`--metadata`,
     /// `metadata=`).
     pub fn unused(&self, source: &CloudSource, spell: impl Fn(&str) -> String) -> Option<String> {
-        let velodyne = matches!(source, CloudSource::Capture { .. });
+        let velodyne = matches!(source, CloudSource::Velodyne { .. });
         let hesai = matches!(source, CloudSource::Hesai { .. });
         let ouster = matches!(source, CloudSource::Ouster { .. });
         let what = if velodyne {

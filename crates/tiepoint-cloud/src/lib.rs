@@ -24,6 +24,7 @@
 
 pub mod background;
 pub mod bag;
+pub mod capture;
 pub mod choices;
 pub mod cloud;
 pub mod formats;
@@ -36,9 +37,13 @@ pub mod sync;
 pub mod time;
 pub mod velodyne;
 
+pub use capture::{Capture, CaptureError};
 pub use choices::{ChoiceError, OpenChoices};
 pub use cloud::{FrameMeta, PointCloud, ReturnType};
+pub use hesai::HesaiCapture;
 pub use open::{
     ChunkReader, CloudSource, CloudStats, DEFAULT_CHUNK, Decimation, Format, FrameChunks,
-    OpenError, OpenOptions, OusterCapture, open_path,
+    OpenError, OpenOptions, open_path,
 };
+pub use ouster::OusterCapture;
+pub use velodyne::VelodyneCapture;

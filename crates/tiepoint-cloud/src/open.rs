@@ -9,18 +9,18 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use crate::bag::{BagClouds, BagError, BagTopic, PacketMessage, Ros2Bag, Spool, TopicKind};
+use crate::bag::{BagClouds, BagError, BagOrigin, PacketMessage, Ros2Bag, TopicKind};
+use crate::capture::Capture;
 use crate::cloud::{FrameMeta, PointCloud};
 use crate::formats::chunk::append;
 use crate::formats::{Attributes, CloudHeader, FormatError, csv, las, pcd, ply};
 use crate::hesai::{
-    HesaiAngles, HesaiCalibration, HesaiIndex, HesaiModel, build_hesai_index, decode_hesai_frame,
-    sniff_hesai,
+    HesaiAngles, HesaiCalibration, HesaiCapture, HesaiModel, build_hesai_index, sniff_hesai,
 };
-use crate::ouster::{OusterIndex, OusterMetadata, XyzLut, build_ouster_index, decode_ouster_frame};
+use crate::ouster::{OusterCapture, OusterMetadata, XyzLut, build_ouster_index};
 use crate::pcap::{CaptureFormat, PcapReader};
 use crate::velodyne::{
-    DecodeOptions, FrameIndex, IndexError, IndexOptions, Progress, build_index, decode_frame,
+    DecodeOptions, IndexError, IndexOptions, Progress, VelodyneCapture, build_index,
 };
 
 /// A file format [`open_path`] recognises by content.
@@ -90,6 +90,15 @@ pub enum OpenErrorKind {
     NotOneBag(String),
 }
 
+impl From<crate::capture::CaptureError> for OpenErrorKind {
+    fn from(e: crate::capture::CaptureError) -> Self {
+        match e {
+            crate::capture::CaptureError::Packets(e) => OpenErrorKind::Capture(e),
+            crate::capture::CaptureError::Bag(e) => OpenErrorKind::Bag(e),
+        }
+    }
+}
+
 /// An error opening or reading a file, naming it.
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {kind}", path.display())]
@@ -116,66 +125,16 @@ pub struct OpenOptions {
     pub hesai_calibration: Option<PathBuf>,
 }
 
-/// An open capture: the reader and its frame index.
-pub struct Capture {
-    /// The capture, seekable to any frame.
-    pub reader: PcapReader<BufReader<File>>,
-    /// Where every frame lies in it.
-    pub index: FrameIndex,
-    /// The bag topic the packets came from, when they came from a ROS 2 bag.
-    pub bag: Option<BagOrigin>,
-}
-
-/// Where a capture's packets came from when it is a ROS 2 bag's packet topic.
-pub struct BagOrigin {
-    /// The topic.
-    pub topic: BagTopic,
-    /// Packets spooled from it.
-    pub packets: u64,
-    /// What choosing the topic noticed.
-    pub notes: Vec<String>,
-    /// The spooled pcap (dropped after the reader).
-    _spool: Spool,
-}
-
-/// An open Ouster capture: the reader, its frame index and the sensor's XYZ table.
-pub struct OusterCapture {
-    /// The capture, seekable to any frame.
-    pub reader: PcapReader<BufReader<File>>,
-    /// Where every frame lies in it, and the metadata it was read with.
-    pub index: OusterIndex,
-    /// The metadata used: its file, or the bag and topic it came from.
-    pub metadata_path: PathBuf,
-    /// Direction and offset of every pixel.
-    pub lut: XyzLut,
-    /// The bag topic the packets came from, when they came from a ROS 2 bag.
-    pub bag: Option<BagOrigin>,
-}
-
-/// An open Hesai capture: the reader, its frame index and the angle table.
-pub struct HesaiCapture {
-    /// The capture (or a bag's packets spooled to one), seekable to any frame.
-    pub reader: PcapReader<BufReader<File>>,
-    /// Where every frame lies in it.
-    pub index: HesaiIndex,
-    /// The angle table's source: a file, or "built in (nebula's PandarXT32.csv)".
-    pub table: String,
-    /// The table's angles.
-    pub angles: HesaiAngles,
-    /// The bag topic the packets came from, when they came from a ROS 2 bag.
-    pub bag: Option<BagOrigin>,
-}
-
 /// An opened file, ready to give clouds.
 pub enum CloudSource {
     /// A Velodyne capture of many frames.
-    Capture {
+    Velodyne {
         /// The file.
         path: PathBuf,
         /// Pcap or pcapng.
         format: Format,
         /// The reader and its index.
-        capture: Box<Capture>,
+        capture: Box<VelodyneCapture>,
     },
     /// An Ouster capture of many frames.
     Ouster {
@@ -251,7 +210,7 @@ impl CloudSource {
     /// The file's format.
     pub fn format(&self) -> Format {
         match self {
-            CloudSource::Capture { format, .. }
+            CloudSource::Velodyne { format, .. }
             | CloudSource::Ouster { format, .. }
             | CloudSource::Hesai { format, .. }
             | CloudSource::Cloud { format, .. } => *format,
@@ -262,7 +221,7 @@ impl CloudSource {
     /// The file opened.
     pub fn path(&self) -> &Path {
         match self {
-            CloudSource::Capture { path, .. }
+            CloudSource::Velodyne { path, .. }
             | CloudSource::Ouster { path, .. }
             | CloudSource::Hesai { path, .. }
             | CloudSource::BagClouds { path, .. }
@@ -272,13 +231,7 @@ impl CloudSource {
 
     /// Frames: a capture's count, 1 for a cloud file.
     pub fn frame_count(&self) -> usize {
-        match self {
-            CloudSource::Capture { capture, .. } => capture.index.frames.len(),
-            CloudSource::Ouster { capture, .. } => capture.index.frames.len(),
-            CloudSource::BagClouds { clouds, .. } => clouds.frames.len(),
-            CloudSource::Hesai { capture, .. } => capture.index.frames.len(),
-            CloudSource::Cloud { .. } => 1,
-        }
+        self.capture().map_or(1, |c| c.frame_count())
     }
 
     /// What the last read of a cloud noticed: points left out (non-finite coordinates),
@@ -298,47 +251,39 @@ impl CloudSource {
     /// What indexing a capture read past (damage, a cut end, a second sensor); empty for a
     /// cloud file.
     pub fn index_warnings(&self) -> &[String] {
-        match self {
-            CloudSource::Capture { capture, .. } => &capture.index.warnings,
-            CloudSource::Ouster { capture, .. } => &capture.index.warnings,
-            CloudSource::BagClouds { clouds, .. } => &clouds.bag.notes,
-            CloudSource::Hesai { capture, .. } => &capture.index.warnings,
-            CloudSource::Cloud { .. } => &[],
-        }
+        self.capture().map_or(&[], |c| c.warnings())
     }
 
     /// A capture's frame times (for synchronising two sensors); `None` for a cloud file.
     pub fn frame_clocks(&self) -> Option<Vec<crate::sync::FrameClock>> {
+        self.capture().map(|c| c.frame_clocks())
+    }
+
+    /// The capture behind a source, whatever its kind; `None` for a cloud file.
+    pub fn capture(&self) -> Option<&dyn Capture> {
         match self {
-            CloudSource::Capture { capture, .. } => Some(capture.index.frame_clocks()),
-            CloudSource::Ouster { capture, .. } => Some(capture.index.frame_clocks()),
-            CloudSource::BagClouds { clouds, .. } => Some(clouds.frame_clocks()),
-            CloudSource::Hesai { capture, .. } => Some(capture.index.frame_clocks()),
+            CloudSource::Velodyne { capture, .. } => Some(capture.as_ref()),
+            CloudSource::Ouster { capture, .. } => Some(capture.as_ref()),
+            CloudSource::Hesai { capture, .. } => Some(capture.as_ref()),
+            CloudSource::BagClouds { clouds, .. } => Some(clouds.as_ref()),
+            CloudSource::Cloud { .. } => None,
+        }
+    }
+
+    /// As [`Self::capture`], to decode with.
+    pub fn capture_mut(&mut self) -> Option<&mut dyn Capture> {
+        match self {
+            CloudSource::Velodyne { capture, .. } => Some(capture.as_mut()),
+            CloudSource::Ouster { capture, .. } => Some(capture.as_mut()),
+            CloudSource::Hesai { capture, .. } => Some(capture.as_mut()),
+            CloudSource::BagClouds { clouds, .. } => Some(clouds.as_mut()),
             CloudSource::Cloud { .. } => None,
         }
     }
 
     /// A capture's points per frame, as its index counted them; `None` for a cloud file.
     pub fn frame_points(&self) -> Option<Vec<u32>> {
-        match self {
-            CloudSource::Capture { capture, .. } => {
-                Some(capture.index.frames.iter().map(|f| f.points).collect())
-            }
-            CloudSource::Ouster { capture, .. } => {
-                Some(capture.index.frames.iter().map(|f| f.points).collect())
-            }
-            CloudSource::BagClouds { clouds, .. } => Some(
-                clouds
-                    .frames
-                    .iter()
-                    .map(|f| f.points.min(u64::from(u32::MAX)) as u32)
-                    .collect(),
-            ),
-            CloudSource::Hesai { capture, .. } => {
-                Some(capture.index.frames.iter().map(|f| f.points).collect())
-            }
-            CloudSource::Cloud { .. } => None,
-        }
+        self.capture().map(|c| c.frame_points())
     }
 
     fn no_such_frame(&self, k: usize) -> OpenError {
@@ -375,74 +320,33 @@ impl CloudSource {
         if k >= self.frame_count() {
             return Err(self.no_such_frame(k));
         }
-        match self {
-            CloudSource::Capture { path, capture, .. } => {
-                let Capture { reader, index, .. } = capture.as_mut();
-                let frame = decode_frame(reader, index, k, options).map_err(|e| OpenError {
-                    path: path.clone(),
-                    kind: e.into(),
-                })?;
-                Ok(FrameChunks {
-                    inner: Chunks::One(Some(Box::new(frame))),
-                    max_points,
-                })
-            }
-            CloudSource::Hesai { path, capture, .. } => {
-                let HesaiCapture {
-                    reader,
-                    index,
-                    angles,
-                    ..
-                } = capture.as_mut();
-                let frame = decode_hesai_frame(reader, index, angles, k, options).map_err(|e| {
-                    OpenError {
-                        path: path.clone(),
-                        kind: e.into(),
-                    }
-                })?;
-                Ok(FrameChunks {
-                    inner: Chunks::One(Some(Box::new(frame))),
-                    max_points,
-                })
-            }
-            CloudSource::BagClouds { path, clouds } => {
-                let frame = clouds.frame(k).map_err(|e| OpenError {
-                    path: path.clone(),
-                    kind: e.into(),
-                })?;
-                Ok(FrameChunks {
-                    inner: Chunks::One(Some(Box::new(frame))),
-                    max_points,
-                })
-            }
-            CloudSource::Ouster { path, capture, .. } => {
-                let OusterCapture {
-                    reader, index, lut, ..
-                } = capture.as_mut();
-                let frame =
-                    decode_ouster_frame(reader, index, lut, k, options).map_err(|e| OpenError {
-                        path: path.clone(),
-                        kind: e.into(),
-                    })?;
-                Ok(FrameChunks {
-                    inner: Chunks::One(Some(Box::new(frame))),
-                    max_points,
-                })
-            }
-            CloudSource::Cloud {
+        let path = self.path().to_path_buf();
+        if let Some(capture) = self.capture_mut() {
+            let frame = capture.decode(k, options).map_err(|e| OpenError {
                 path,
-                format,
-                warnings,
-                ..
-            } => {
-                let reader = Box::new(ChunkReader::open(path, *format)?);
-                warnings.clear();
-                Ok(FrameChunks {
-                    inner: Chunks::Reader { reader, warnings },
-                    max_points,
-                })
-            }
+                kind: e.into(),
+            })?;
+            return Ok(FrameChunks {
+                inner: Chunks::One(Some(Box::new(frame))),
+                max_points,
+            });
         }
+        let CloudSource::Cloud {
+            path,
+            format,
+            warnings,
+            ..
+        } = self
+        else {
+            // Every other kind is a capture, read above.
+            return Err(self.no_such_frame(k));
+        };
+        let reader = Box::new(ChunkReader::open(path, *format)?);
+        warnings.clear();
+        Ok(FrameChunks {
+            inner: Chunks::Reader { reader, warnings },
+            max_points,
+        })
     }
 
     /// Frame `k`, thinned to at most `budget` points for display: every k-th point of a
@@ -546,20 +450,9 @@ impl CloudSource {
 
     /// Frame `k`'s metadata; `None` past the last frame.
     pub fn frame_meta(&self, k: usize) -> Option<FrameMeta> {
-        match self {
-            CloudSource::Capture { capture, .. } => {
-                (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
-            }
-            CloudSource::Ouster { capture, .. } => {
-                (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
-            }
-            CloudSource::BagClouds { clouds, .. } => {
-                (k < clouds.frames.len()).then(|| clouds.frame_meta(k))
-            }
-            CloudSource::Hesai { capture, .. } => {
-                (k < capture.index.frames.len()).then(|| capture.index.frame_meta(k))
-            }
-            CloudSource::Cloud { .. } => (k == 0).then(FrameMeta::default),
+        match self.capture() {
+            Some(c) => (k < c.frame_count()).then(|| c.frame_meta(k)),
+            None => (k == 0).then(FrameMeta::default),
         }
     }
 }
@@ -804,10 +697,10 @@ pub fn open_path(
                     e => e.into(),
                 })
             })?;
-            Ok(CloudSource::Capture {
+            Ok(CloudSource::Velodyne {
                 path: path_buf,
                 format,
-                capture: Box::new(Capture {
+                capture: Box::new(VelodyneCapture {
                     reader,
                     index,
                     bag: None,
@@ -897,10 +790,10 @@ fn open_bag(
                     let mut index = build_index(&mut reader, &options.index, progress)
                         .map_err(|e| fail(e.into()))?;
                     index.warnings.splice(0..0, origin.notes.iter().cloned());
-                    Ok(CloudSource::Capture {
+                    Ok(CloudSource::Velodyne {
                         path: path.to_path_buf(),
                         format: Format::Ros2Bag,
-                        capture: Box::new(Capture {
+                        capture: Box::new(VelodyneCapture {
                             reader,
                             index,
                             bag: Some(origin),
@@ -912,14 +805,14 @@ fn open_bag(
                         Some(given) => (
                             given.clone(),
                             OusterMetadata::load(given)
-                                .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?,
+                                .map_err(|e| fail(IndexError::Sensor(e.to_string()).into()))?,
                         ),
                         None => {
                             let Some((text, topic)) =
                                 bag.ouster_metadata_text().map_err(|e| fail(e.into()))?
                             else {
                                 return Err(fail(
-                                    IndexError::Ouster(format!(
+                                    IndexError::Sensor(format!(
                                         "topic {} holds Ouster packets, and the bag has no metadata topic: give the sensor's metadata JSON with --metadata",
                                         origin.topic.name
                                     ))
@@ -930,7 +823,7 @@ fn open_bag(
                             (
                                 PathBuf::from(&name),
                                 OusterMetadata::parse(&text, &name)
-                                    .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?,
+                                    .map_err(|e| fail(IndexError::Sensor(e.to_string()).into()))?,
                             )
                         }
                     };
@@ -999,7 +892,7 @@ fn open_hesai(
         Some(p) => {
             let text = std::fs::read_to_string(p).map_err(|e| {
                 fail(
-                    IndexError::Ouster(format!(
+                    IndexError::Sensor(format!(
                         "cannot read the Hesai angle table {}: {e}",
                         p.display()
                     ))
@@ -1007,7 +900,7 @@ fn open_hesai(
                 )
             })?;
             let t = HesaiCalibration::parse(&text, &p.display().to_string())
-                .map_err(|e| fail(IndexError::Ouster(e.to_string()).into()))?;
+                .map_err(|e| fail(IndexError::Sensor(e.to_string()).into()))?;
             (t, p.display().to_string())
         }
         None => (
@@ -1053,7 +946,7 @@ fn ouster_metadata(
 ) -> Result<Option<(PathBuf, OusterMetadata)>, OpenError> {
     let fail = |e: String| OpenError {
         path: capture.to_path_buf(),
-        kind: IndexError::Ouster(e).into(),
+        kind: IndexError::Sensor(e).into(),
     };
     if let Some(given) = &options.ouster_metadata {
         let m = OusterMetadata::load(given).map_err(|e| fail(e.to_string()))?;

@@ -200,7 +200,7 @@ fn a_recording_reopens_with_the_same_packets_and_frames() {
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.positions, y.positions);
     }
-    let CloudSource::Capture { capture, .. } =
+    let CloudSource::Velodyne { capture, .. } =
         open_path(&out, &OpenOptions::default(), &mut |_| {
             ControlFlow::Continue(())
         })
@@ -304,7 +304,7 @@ fn datagrams_are_recorded_whole_and_garbage_of_the_right_size_is_not_data() {
         assert_eq!((*incl, *orig), (42 + d.len() as u32, 42 + d.len() as u32));
     }
     // And the recording opens: the one data packet is its only frame.
-    let CloudSource::Capture { capture, .. } =
+    let CloudSource::Velodyne { capture, .. } =
         open_path(&out, &OpenOptions::default(), &mut |_| {
             ControlFlow::Continue(())
         })

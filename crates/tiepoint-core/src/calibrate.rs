@@ -4,14 +4,19 @@
 use std::ops::ControlFlow;
 
 use nalgebra::{Matrix4, Vector3};
-use serde::{Deserialize, Serialize};
 
+use crate::calibration::{
+    CalibrationDocument, FORMAT, LidarFrame, PairRecord, VERSION, VerticalRecord, finite_or_max,
+    rows,
+};
 use crate::fit::{self, FitError, Model, Observation, SolveOptions, Transform};
 use crate::geodesy::GeoidModel;
 use crate::geodesy::{Geodetic, LocalFrame};
 use crate::level::Level;
 use crate::pairs::{Pair, Role, Source};
 use crate::pose::SensorPose;
+
+pub use crate::accuracy::{CheckStats, Residual, Rmse, Vertical, VerticalSource};
 
 /// The outlier rule: a pair is flagged when its leave-one-out offset exceeds
 /// `OUTLIER_FACTOR` × the median leave-one-out offset of the fit pairs, `OUTLIER_FACTOR` ×
@@ -85,66 +90,6 @@ impl GroundHeight {
     }
 }
 
-/// Where a calibration's heights come from: the document's `vertical`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum VerticalSource {
-    /// Fit pairs with ellipsoidal heights.
-    Pairs,
-    /// The frame origin's height, given by the user.
-    Origin,
-    /// The ground's height, given by the user, plus the sensor's height above it.
-    Ground,
-    /// Nothing: heights are relative to h = 0 m and wrong by the site's height.
-    Unknown,
-}
-
-impl VerticalSource {
-    /// The name in documents.
-    pub fn name(self) -> &'static str {
-        match self {
-            VerticalSource::Pairs => "pairs",
-            VerticalSource::Origin => "origin",
-            VerticalSource::Ground => "ground",
-            VerticalSource::Unknown => "unknown",
-        }
-    }
-
-    /// Reads [`Self::name`].
-    pub fn parse(text: &str) -> Option<Self> {
-        [Self::Pairs, Self::Origin, Self::Ground, Self::Unknown]
-            .into_iter()
-            .find(|v| v.name() == text)
-    }
-}
-
-/// How a calibration got its heights.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Vertical {
-    /// Where they come from.
-    pub source: VerticalSource,
-    /// The ground's ellipsoidal height used, m ([`VerticalSource::Ground`]).
-    pub ground_ellipsoidal_m: Option<f64>,
-    /// The ground's orthometric height as given, m, and its geoid.
-    pub ground_orthometric_m: Option<f64>,
-    /// The geoid that related the two.
-    pub geoid: Option<GeoidModel>,
-    /// The sensor's height above the ground, m (the horizontal model without heights).
-    pub sensor_height_m: Option<f64>,
-}
-
-impl Vertical {
-    /// Heights from the fit pairs.
-    pub fn from_pairs() -> Self {
-        Self {
-            source: VerticalSource::Pairs,
-            ground_ellipsoidal_m: None,
-            ground_orthometric_m: None,
-            geoid: None,
-            sensor_height_m: None,
-        }
-    }
-}
-
 /// The pairs as the fit uses them: with [`CalibrateOptions::heightless_as_check`] and a
 /// model that needs heights, fit pairs without a height become check pairs (borrowed
 /// unchanged otherwise). The document records these roles, so it says what was done.
@@ -170,40 +115,6 @@ pub fn effective_pairs<'a>(
     )
 }
 
-/// An offset transformed-LiDAR minus reference, in ENU metres; `u` is `None` when the
-/// reference has no height.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Residual {
-    /// East offset, m.
-    pub e: f64,
-    /// North offset, m.
-    pub n: f64,
-    /// Up offset, m; `None` when the reference has no height.
-    pub u: Option<f64>,
-}
-
-impl Residual {
-    /// Length of the East/North offset, m.
-    pub fn horizontal_m(&self) -> f64 {
-        self.e.hypot(self.n)
-    }
-
-    /// 3-D length, m; `None` without a height.
-    pub fn total_m(&self) -> Option<f64> {
-        self.u.map(|u| self.e.hypot(self.n).hypot(u))
-    }
-
-    /// The 3-D length where a height exists, else the horizontal length.
-    pub fn offset_m(&self) -> f64 {
-        self.total_m().unwrap_or_else(|| self.horizontal_m())
-    }
-
-    /// [e, n, u] in metres, `u` possibly `None` (the document's `residual_enu_m`).
-    pub fn to_array(&self) -> [Option<f64>; 3] {
-        [Some(self.e), Some(self.n), self.u]
-    }
-}
-
 /// The fit's verdict on one pair with a LiDAR point.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairResult {
@@ -217,59 +128,6 @@ pub struct PairResult {
     pub loo_residual: Option<Residual>,
     /// Flagged by the outlier rule ([`OUTLIER_FACTOR`], [`OUTLIER_FLOOR_M`]): a likely mis-click.
     pub outlier: bool,
-}
-
-/// Root-mean-square offsets in metres. `vertical` and `total` are `None` with no heights.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Rmse {
-    /// RMS of the East/North offsets, m.
-    pub horizontal: f64,
-    /// RMS of the Up offsets, m (pairs with a height only).
-    pub vertical: Option<f64>,
-    /// √(horizontal² + vertical²), m.
-    pub total: Option<f64>,
-}
-
-impl Rmse {
-    /// RMSE over `residuals`; `None` when there are none.
-    pub fn of<'a>(residuals: impl Iterator<Item = &'a Residual>) -> Option<Self> {
-        let (mut h2, mut nh, mut v2, mut nv) = (0.0, 0usize, 0.0, 0usize);
-        for r in residuals {
-            h2 += r.e * r.e + r.n * r.n;
-            nh += 1;
-            if let Some(u) = r.u {
-                v2 += u * u;
-                nv += 1;
-            }
-        }
-        if nh == 0 {
-            return None;
-        }
-        let horizontal = (h2 / nh as f64).sqrt();
-        let vertical = (nv > 0).then(|| (v2 / nv as f64).sqrt());
-        Some(Self {
-            horizontal,
-            vertical,
-            total: vertical.map(|v| horizontal.hypot(v)),
-        })
-    }
-}
-
-/// Offsets of the check points (role `check`, not used by the fit).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CheckStats {
-    /// Number of check pairs.
-    pub count: usize,
-    /// RMSE over the check pairs, m.
-    pub rmse_m: Rmse,
-    /// Mean East/North offset, m.
-    pub mean_horizontal_m: f64,
-    /// Largest East/North offset, m.
-    pub max_horizontal_m: f64,
-    /// Mean offset, m (3-D where heights exist).
-    pub mean_offset_m: f64,
-    /// Largest offset, m (3-D where heights exist).
-    pub max_offset_m: f64,
 }
 
 /// A fitted calibration: the transform, the sensor pose and how well the pairs agree.
@@ -1271,5 +1129,89 @@ impl Calibration {
             .enu_from_lidar
             .fixed_view::<3, 1>(0, 3)
             .into()
+    }
+}
+
+/// The document of a fit: written here, beside the fit, so that the document module needs
+/// nothing of this one.
+impl CalibrationDocument {
+    /// The document for `calibration` and its `pairs`; `generator` names the writing program
+    /// (e.g. "tiepoint 0.1.0").
+    pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
+        Self::with_frame(calibration, pairs, generator, LidarFrame::Velodyne)
+    }
+
+    /// As [`Self::new`], in the given LiDAR frame convention.
+    pub fn with_frame(
+        calibration: &Calibration,
+        pairs: &[Pair],
+        generator: &str,
+        lidar_frame: LidarFrame,
+    ) -> Self {
+        // Fit pairs the fit checked instead (no height) are recorded as what they were.
+        let checked: Vec<&String> = calibration
+            .warnings
+            .iter()
+            .filter_map(|w| match w {
+                FitWarning::HeightlessChecked { ids, .. } => Some(ids),
+                _ => None,
+            })
+            .flatten()
+            .collect();
+        let pairs = pairs
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let r = calibration.pairs.iter().find(|r| r.index == i);
+                PairRecord {
+                    id: p.id.clone(),
+                    label: p.label.clone(),
+                    enabled: p.enabled,
+                    role: if checked.contains(&&p.id) {
+                        Role::Check
+                    } else {
+                        p.role
+                    },
+                    source: p.source,
+                    lidar_m: p.point_in_lidar,
+                    lat_deg: p.lat_deg,
+                    lon_deg: p.lon_deg,
+                    h_m: p.h_m,
+                    sigma_h_m: p.sigma_h_m,
+                    sigma_v_m: p.sigma_v_m,
+                    residual_enu_m: r.map(|r| r.residual.to_array()),
+                    loo_residual_enu_m: r.and_then(|r| r.loo_residual.map(|l| l.to_array())),
+                    outlier: r.is_some_and(|r| r.outlier),
+                }
+            })
+            .collect();
+        Self {
+            format: FORMAT.to_string(),
+            version: VERSION,
+            generator: generator.to_string(),
+            sensor_name: None,
+            model: calibration.model,
+            lidar_frame,
+            origin: calibration.frame.origin(),
+            ecef_from_lidar: rows(&calibration.ecef_from_lidar),
+            enu_from_lidar: rows(&calibration.transform.enu_from_lidar),
+            sensor: calibration.sensor,
+            scale: calibration.transform.scale,
+            condition_number: finite_or_max(calibration.transform.condition_number),
+            weighted: calibration.weighted,
+            rmse_m: calibration.rmse,
+            loo_rmse_m: calibration.loo_rmse,
+            check_m: calibration.check,
+            warnings: calibration
+                .warnings
+                .iter()
+                .map(ToString::to_string)
+                .collect(),
+            pairs,
+            refinement: None,
+            fit_origin: None,
+            vertical: Some(VerticalRecord::of(&calibration.vertical)),
+            levelling: calibration.level.clone(),
+        }
     }
 }

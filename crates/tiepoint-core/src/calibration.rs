@@ -4,10 +4,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::{Calibration, CheckStats, FitWarning, Rmse, Vertical, VerticalSource};
+use crate::accuracy::{CheckStats, Rmse, Vertical, VerticalSource};
 use crate::fit::Model;
 use crate::geodesy::Geodetic;
-use crate::pairs::{Pair, Role, Source};
+use crate::pairs::{Role, Source};
 use crate::pose::SensorPose;
 
 /// The document's `format` value.
@@ -316,91 +316,11 @@ const MAX_ELEMENT: f64 = 1e8;
 /// How far (relative) `scale` may be from the scale of the document's matrices.
 const SCALE_TOLERANCE: f64 = 1e-6;
 
-fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
+pub(crate) fn rows(m: &nalgebra::Matrix4<f64>) -> Matrix4Rows {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
 impl CalibrationDocument {
-    /// The document for `calibration` and its `pairs`; `generator` names the writing program
-    /// (e.g. "tiepoint 0.1.0").
-    pub fn new(calibration: &Calibration, pairs: &[Pair], generator: &str) -> Self {
-        Self::with_frame(calibration, pairs, generator, LidarFrame::Velodyne)
-    }
-
-    /// As [`Self::new`], in the given LiDAR frame convention.
-    pub fn with_frame(
-        calibration: &Calibration,
-        pairs: &[Pair],
-        generator: &str,
-        lidar_frame: LidarFrame,
-    ) -> Self {
-        // Fit pairs the fit checked instead (no height) are recorded as what they were.
-        let checked: Vec<&String> = calibration
-            .warnings
-            .iter()
-            .filter_map(|w| match w {
-                FitWarning::HeightlessChecked { ids, .. } => Some(ids),
-                _ => None,
-            })
-            .flatten()
-            .collect();
-        let pairs = pairs
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let r = calibration.pairs.iter().find(|r| r.index == i);
-                PairRecord {
-                    id: p.id.clone(),
-                    label: p.label.clone(),
-                    enabled: p.enabled,
-                    role: if checked.contains(&&p.id) {
-                        Role::Check
-                    } else {
-                        p.role
-                    },
-                    source: p.source,
-                    lidar_m: p.point_in_lidar,
-                    lat_deg: p.lat_deg,
-                    lon_deg: p.lon_deg,
-                    h_m: p.h_m,
-                    sigma_h_m: p.sigma_h_m,
-                    sigma_v_m: p.sigma_v_m,
-                    residual_enu_m: r.map(|r| r.residual.to_array()),
-                    loo_residual_enu_m: r.and_then(|r| r.loo_residual.map(|l| l.to_array())),
-                    outlier: r.is_some_and(|r| r.outlier),
-                }
-            })
-            .collect();
-        Self {
-            format: FORMAT.to_string(),
-            version: VERSION,
-            generator: generator.to_string(),
-            sensor_name: None,
-            model: calibration.model,
-            lidar_frame,
-            origin: calibration.frame.origin(),
-            ecef_from_lidar: rows(&calibration.ecef_from_lidar),
-            enu_from_lidar: rows(&calibration.transform.enu_from_lidar),
-            sensor: calibration.sensor,
-            scale: calibration.transform.scale,
-            condition_number: finite_or_max(calibration.transform.condition_number),
-            weighted: calibration.weighted,
-            rmse_m: calibration.rmse,
-            loo_rmse_m: calibration.loo_rmse,
-            check_m: calibration.check,
-            warnings: calibration
-                .warnings
-                .iter()
-                .map(ToString::to_string)
-                .collect(),
-            pairs,
-            refinement: None,
-            fit_origin: None,
-            vertical: Some(VerticalRecord::of(&calibration.vertical)),
-            levelling: calibration.level.clone(),
-        }
-    }
-
     /// The same document naming the sensor it calibrates.
     pub fn named(mut self, sensor: &str) -> Self {
         self.sensor_name = (!sensor.trim().is_empty()).then(|| sensor.to_string());
@@ -705,7 +625,7 @@ fn check_place(field: &str, g: &Geodetic) -> Result<(), (String, String)> {
 }
 
 /// JSON has no infinity: a degenerate-looking condition number is written as f64::MAX.
-fn finite_or_max(v: f64) -> f64 {
+pub(crate) fn finite_or_max(v: f64) -> f64 {
     if v.is_finite() { v } else { f64::MAX }
 }
 

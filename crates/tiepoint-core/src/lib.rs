@@ -29,6 +29,7 @@
 
 #![warn(missing_docs)]
 
+pub mod accuracy;
 pub mod calibrate;
 pub mod calibration;
 pub mod dirs;

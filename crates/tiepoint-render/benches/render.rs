@@ -15,11 +15,10 @@ use std::time::Instant;
 
 use tiepoint_cloud::velodyne::DecodeOptions;
 use tiepoint_cloud::{OpenOptions, PointCloud, open_path};
+use tiepoint_pick::{Layer, PackedPoints};
 use tiepoint_render::gpu::{COLOUR_FORMAT, DEPTH_FORMAT, GpuPoints, Targets, shader_module};
 use tiepoint_render::offscreen::Offscreen;
-use tiepoint_render::{
-    AdapterChoice, Camera, ColourMode, GpuLines, Layer, PackedPoints, PointStyle, Viewport, pick,
-};
+use tiepoint_render::{AdapterChoice, Camera, ColourMode, GpuLines, PointStyle, Viewport, pick};
 
 const SIZE: [u32; 2] = [1280, 720];
 

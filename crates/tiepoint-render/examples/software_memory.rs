@@ -30,9 +30,10 @@
 //! `edl.wgsl` shades from the grown depth) instead of one shader that searched five times.
 //! Bisected with this example: swap a shader, `DRAWS=200`, watch the RSS.
 
+use tiepoint_pick::PackedPoints;
+use tiepoint_pick::points::pack_attributes;
 use tiepoint_render::offscreen::{AdapterChoice, Offscreen};
-use tiepoint_render::points::pack_attributes;
-use tiepoint_render::{Camera, GpuLines, PackedPoints, PointStyle};
+use tiepoint_render::{Camera, GpuLines, PointStyle};
 
 fn rss_mb() -> u64 {
     std::fs::read_to_string("/proc/self/status")

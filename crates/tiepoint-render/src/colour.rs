@@ -182,7 +182,7 @@ mod tests {
     /// does: ring, return and sensor as categories, ramps over their range, RGB as stored.
     #[test]
     fn a_point_is_coloured_on_the_cpu_as_the_shader_colours_it() {
-        let a = crate::points::pack_attributes(40.0, Some(7), 2, 3, false);
+        let a = tiepoint_pick::points::pack_attributes(40.0, Some(7), 2, 3, false);
         let solid = [0.1, 0.2, 0.3];
         let rgb = [10, 128, 255];
         let of = |m| of_point(m, a, 5.0, (0.0, 10.0), rgb, solid);

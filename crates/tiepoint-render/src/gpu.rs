@@ -7,7 +7,7 @@ use wgpu::util::DeviceExt;
 
 use crate::camera::{Camera, Projection, Viewport, to_gpu};
 use crate::colour::ColourMode;
-use crate::points::PackedPoints;
+use tiepoint_pick::points::PackedPoints;
 
 /// Colour target of a view. Colours are in display (gamma) space end to end, like egui's.
 pub const COLOUR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;

@@ -1,32 +1,27 @@
-//! The 3-D point view of tiepoint, without the UI: camera, colour maps, point packing,
-//! GPU rendering (wgpu), picking and snapping. The app connects it to egui through one
+//! The 3-D point view of tiepoint, without the UI: camera, colour maps, GPU rendering
+//! (wgpu) and picking. The app connects it to egui through one
 //! paint callback; tests and benchmarks render offscreen on a CPU adapter.
 //!
 //! Render draws with wgpu only: it must not import egui (or any other UI toolkit), so the
-//! app owns windows and input and hands this crate a render pass. It reads clouds from
-//! `tiepoint-cloud` and does no fitting (no `tiepoint-core`). Coordinates are in the
+//! app owns windows and input and hands this crate a render pass. It draws the points
+//! `tiepoint-pick` packs (and snaps) and does no fitting (no `tiepoint-core`). Coordinates are in the
 //! LiDAR frame, metres, packed relative to a cloud origin as f32.
 //!
 //! - [`camera`]: the orbit camera (perspective or orthographic) and viewport.
 //! - [`colour`]: colour maps (height, intensity, ring, RGB, …).
-//! - [`points`]: clouds packed for the GPU.
 //! - [`gpu`]: the wgpu pipelines for points and lines.
 //! - [`overlay`]: lines and labels drawn over the points (zone rings, pairs, residuals).
 //! - [`offscreen`]: rendering to a texture without a window.
-//! - [`pick`](mod@pick), [`snap`](mod@snap), [`spatial`]: the point under the cursor and snapping to features.
+//! - [`pick`](mod@pick): the point under the cursor.
 
 #![warn(missing_docs)]
 
-pub mod autopair;
 pub mod camera;
 pub mod colour;
 pub mod gpu;
 pub mod offscreen;
 pub mod overlay;
 pub mod pick;
-pub mod points;
-pub mod snap;
-pub mod spatial;
 
 pub use camera::{Camera, Projection, Viewport};
 pub use colour::ColourMode;
@@ -36,5 +31,3 @@ pub use gpu::{
 pub use offscreen::{AdapterChoice, AdapterError, Offscreen};
 pub use overlay::Overlay;
 pub use pick::{Pick, pick};
-pub use points::{Layer, PackedPoints};
-pub use snap::{CornerHeight, SnapError, SnapMode, Snapped, snap};

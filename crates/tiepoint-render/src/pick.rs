@@ -6,7 +6,7 @@
 use nalgebra::{Matrix4, Vector4};
 
 use crate::camera::{Camera, Viewport};
-use crate::points::PackedPoints;
+use tiepoint_pick::points::PackedPoints;
 
 /// The point under the cursor.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -107,7 +107,7 @@ fn choose(points: &PackedPoints, view: &Matrix4<f64>, near: &[(usize, f32)]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::points::pack_attributes;
+    use tiepoint_pick::points::pack_attributes;
 
     fn packed(ps: &[[f32; 3]]) -> PackedPoints {
         PackedPoints::from_points(

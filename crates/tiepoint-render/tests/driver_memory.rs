@@ -5,8 +5,9 @@
 
 mod common;
 
-use tiepoint_render::points::pack_attributes;
-use tiepoint_render::{Camera, GpuLines, PackedPoints, PointStyle};
+use tiepoint_pick::PackedPoints;
+use tiepoint_pick::points::pack_attributes;
+use tiepoint_render::{Camera, GpuLines, PointStyle};
 
 fn rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")

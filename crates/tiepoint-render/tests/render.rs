@@ -4,10 +4,11 @@
 mod common;
 
 use nalgebra::Vector3;
+use tiepoint_pick::PackedPoints;
+use tiepoint_pick::points::pack_attributes;
 use tiepoint_render::colour::{self, ColourMode};
 use tiepoint_render::offscreen::Image;
-use tiepoint_render::points::pack_attributes;
-use tiepoint_render::{Camera, GpuLines, Overlay, PackedPoints, PointStyle, Viewport};
+use tiepoint_render::{Camera, GpuLines, Overlay, PointStyle, Viewport};
 
 const W: u32 = 320;
 const H: u32 = 200;

@@ -3,10 +3,9 @@
 
 use nalgebra::Vector3;
 use tiepoint_cloud::velodyne::{LaserTable, SensorModel};
-use tiepoint_render::points::pack_attributes;
-use tiepoint_render::{
-    Camera, CornerHeight, PackedPoints, SnapError, SnapMode, Viewport, pick, snap,
-};
+use tiepoint_pick::points::pack_attributes;
+use tiepoint_pick::{CornerHeight, PackedPoints, SnapError, SnapMode, snap};
+use tiepoint_render::{Camera, Viewport, pick};
 
 const GROUND_Z: f64 = -2.7;
 

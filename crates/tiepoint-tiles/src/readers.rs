@@ -11,6 +11,44 @@ use tiepoint_core::geodesy::TileId;
 use crate::coverage::{Bounds, Coverage};
 use crate::source::{TileSource, expand_template};
 
+// Here, not in source.rs, because checking what was typed opens the file with a reader.
+impl TileSource {
+    /// The source the user typed, or why it cannot be one (`what` names it in the sentences:
+    /// "a basemap"): a URL template needs {z}, {x} and {y}; a file must be an `.mbtiles` file that exists; a
+    /// folder must exist.
+    pub fn from_text(text: &str, what: &str) -> Result<TileSource, String> {
+        let text = text.trim();
+        if Self::is_url(text) {
+            let has = |k: &str| text.contains(k);
+            if !(has("{z}") && has("{x}") && (has("{y}") || has("{-y}"))) {
+                return Err(format!(
+                    "{text}: a tile URL needs {{z}}, {{x}} and {{y}} (or {{-y}}) in it, e.g. https://tiles.example.org/{{z}}/{{x}}/{{y}}.png."
+                ));
+            }
+            return Ok(TileSource::custom(text));
+        }
+        let path = std::path::Path::new(text);
+        if path.is_dir() {
+            return Ok(TileSource::custom(text));
+        }
+        if path.is_file() {
+            return if text.to_ascii_lowercase().ends_with(".mbtiles") {
+                // A renamed or damaged file is refused here, before the map lets go of its source.
+                MbtilesReader::open(path)
+                    .map(|_| TileSource::custom(text))
+                    .map_err(|e| format!("{e}."))
+            } else {
+                Err(format!(
+                    "{text} is a file, but not an .mbtiles file: {what} is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL."
+                ))
+            };
+        }
+        Err(format!(
+            "{text}: no such file or folder ({what} is an .mbtiles file, a folder of {{z}}/{{x}}/{{y}} tiles or a tile URL)."
+        ))
+    }
+}
+
 /// Tiles are small; anything bigger is not a tile.
 const MAX_TILE_BYTES: u64 = 8 << 20;
 

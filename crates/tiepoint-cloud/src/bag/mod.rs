@@ -9,6 +9,7 @@
 //! they are, one per message, read on demand.
 
 pub mod cdr;
+mod frames;
 pub mod mcap_storage;
 pub mod sqlite;
 
@@ -439,6 +440,18 @@ fn temp_file() -> Result<(File, Spool), BagError> {
         path: dir.display().to_string(),
         reason: "no free name for a temporary file".into(),
     })
+}
+
+/// Where a capture's packets came from when it is a ROS 2 bag's packet topic.
+pub struct BagOrigin {
+    /// The topic.
+    pub topic: BagTopic,
+    /// Packets spooled from it.
+    pub packets: u64,
+    /// What choosing the topic noticed.
+    pub notes: Vec<String>,
+    /// The spooled pcap (dropped after the reader).
+    pub(crate) _spool: Spool,
 }
 
 /// Where one point-cloud message lies.

@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use super::calibration::HesaiCalibration;
 use super::model::{HesaiModel, HesaiPacket};
+use crate::capture::RecordScan;
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
 use crate::velodyne::{Convention, DataSource, DecodeOptions, IndexError, Progress};
@@ -199,7 +200,6 @@ pub fn build_hesai_index<R: Read + Seek>(
     min_range_m: f64,
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<HesaiIndex, IndexError> {
-    let total = reader.file_len();
     let layout = model.layout();
     let range_m = (layout.range_m.0.max(min_range_m), layout.range_m.1);
     let mut index = HesaiIndex {
@@ -219,40 +219,9 @@ pub fn build_hesai_index<R: Read + Seek>(
     let mut current: Option<HesaiFrameEntry> = None;
     let mut prev_rel: Option<i32> = None;
     let mut prev_t_ns: Option<i64> = None;
-    let mut last_report = 0u64;
-    loop {
-        let rec = match reader.next_record() {
-            Ok(Some(r)) => r,
-            Ok(None) => break,
-            Err(PcapError::Truncated { offset }) => {
-                index.warnings.extend(reader.take_warnings());
-                index.warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
-                break;
-            }
-            Err(PcapError::Unreadable {
-                offset,
-                bytes,
-                reason,
-            }) => {
-                index.warnings.extend(reader.take_warnings());
-                index.warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
-                break;
-            }
-            Err(e) => return Err(e.into()),
-        };
+    let mut scan = RecordScan::new(reader);
+    while let Some(rec) = scan.next(index.frames.len(), progress)? {
         let offset = rec.offset;
-        if offset - last_report >= 4 << 20 {
-            last_report = offset;
-            if progress(Progress {
-                bytes_done: offset,
-                bytes_total: total,
-                frames: index.frames.len(),
-            })
-            .is_break()
-            {
-                return Err(IndexError::Cancelled);
-            }
-        }
         let host_ns = rec.timestamp_ns;
         let Some(udp) = udp_datagram(rec.link, rec.data) else {
             index.other_packets += 1;
@@ -343,10 +312,10 @@ pub fn build_hesai_index<R: Read + Seek>(
             }
         }
     }
+    scan.finish(&mut index.warnings);
     if let Some(done) = current.take() {
         index.frames.push(done);
     }
-    index.warnings.extend(reader.take_warnings());
     index.source = used.unwrap_or(source);
     if index.frames.is_empty() {
         return Err(IndexError::NoData(format!(
@@ -392,7 +361,7 @@ impl HesaiAngles {
     pub fn new(model: HesaiModel, table: &HesaiCalibration) -> Result<Self, IndexError> {
         let channels = model.layout().channels;
         if table.channels() != channels {
-            return Err(IndexError::Ouster(format!(
+            return Err(IndexError::Sensor(format!(
                 "the Hesai angle table has {} channels, but the capture is from a {}, which has {channels}: give this sensor's own table (or none, for the built-in one)",
                 table.channels(),
                 model.name()

@@ -4,6 +4,7 @@
 
 mod calibration;
 mod capture;
+mod frames;
 mod model;
 
 pub use calibration::{CalibrationError, HesaiCalibration};
@@ -11,4 +12,5 @@ pub use capture::{
     HesaiAngles, HesaiFrameEntry, HesaiIndex, HesaiSplitter, build_hesai_index, decode_hesai_frame,
     sniff_hesai,
 };
+pub use frames::HesaiCapture;
 pub use model::{HesaiModel, HesaiPacket, Layout};

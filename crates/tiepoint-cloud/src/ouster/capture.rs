@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use super::metadata::OusterMetadata;
 use super::packet::{LidarPacket, Profile};
+use crate::capture::RecordScan;
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
 use crate::velodyne::{DataSource, DecodeOptions, IndexError, Progress};
@@ -149,7 +150,6 @@ pub fn build_ouster_index<R: Read + Seek>(
     source: DataSource,
     progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
 ) -> Result<OusterIndex, IndexError> {
-    let total = reader.file_len();
     let expected = metadata.lidar_packet_bytes();
     let wanted = DataSource {
         src_ip: source.src_ip,
@@ -170,7 +170,6 @@ pub fn build_ouster_index<R: Read + Seek>(
     let mut sizes: BTreeMap<(usize, u16), u64> = BTreeMap::new();
     let mut bad_columns = 0u64;
     let mut init_ids: Option<u32> = None;
-    let mut last_report = 0u64;
     let mut used_source: Option<DataSource> = None;
     let mut other_sources = false;
     let finish = |frames: &mut Vec<OusterFrameEntry>,
@@ -183,39 +182,9 @@ pub fn build_ouster_index<R: Read + Seek>(
             frames.push(e);
         }
     };
-    loop {
-        let rec = match reader.next_record() {
-            Ok(Some(r)) => r,
-            Ok(None) => break,
-            Err(PcapError::Truncated { offset }) => {
-                warnings.extend(reader.take_warnings());
-                warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
-                break;
-            }
-            Err(PcapError::Unreadable {
-                offset,
-                bytes,
-                reason,
-            }) => {
-                warnings.extend(reader.take_warnings());
-                warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
-                break;
-            }
-            Err(e) => return Err(e.into()),
-        };
+    let mut scan = RecordScan::new(reader);
+    while let Some(rec) = scan.next(frames.len(), progress)? {
         let offset = rec.offset;
-        if offset - last_report >= 4 << 20 {
-            last_report = offset;
-            if progress(Progress {
-                bytes_done: offset,
-                bytes_total: total,
-                frames: frames.len(),
-            })
-            .is_break()
-            {
-                return Err(IndexError::Cancelled);
-            }
-        }
         let host_us = rec.timestamp_ns.div_euclid(1000);
         let Some(udp) = udp_datagram(rec.link, rec.data) else {
             other += 1;
@@ -318,8 +287,8 @@ pub fn build_ouster_index<R: Read + Seek>(
             }
         }
     }
+    scan.finish(&mut warnings);
     finish(&mut frames, &mut missing, current.take());
-    warnings.extend(reader.take_warnings());
     if frames.is_empty() {
         let seen: Vec<String> = sizes
             .iter()
@@ -330,7 +299,7 @@ pub fn build_ouster_index<R: Read + Seek>(
         let port = wanted
             .port
             .map_or(String::new(), |p| format!(" on port {p}"));
-        return Err(IndexError::Ouster(format!(
+        return Err(IndexError::Sensor(format!(
             "the capture holds no lidar packets that fit its Ouster metadata ({} {} packets of {expected} bytes for {} beams × {} columns{port}); it holds {}: is the metadata this sensor's, from the time of the capture?",
             metadata.model_name(),
             metadata.profile.name(),

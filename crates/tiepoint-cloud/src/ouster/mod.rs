@@ -9,6 +9,7 @@
 //! are counted and skipped.
 
 mod capture;
+mod frames;
 mod metadata;
 mod packet;
 
@@ -16,5 +17,6 @@ pub use capture::{
     Clock, OusterFrameEntry, OusterIndex, OusterSplitter, RawFrame, XyzLut, build_ouster_index,
     decode_ouster_frame, raw_ouster_frame,
 };
+pub use frames::OusterCapture;
 pub use metadata::{MetadataError, OusterMetadata};
 pub use packet::{LidarPacket, Profile, Return};

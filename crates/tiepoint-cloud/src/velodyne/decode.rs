@@ -4,7 +4,7 @@ use std::io::{Read, Seek};
 
 use super::index::{FrameIndex, IndexError};
 use super::packet::{BLOCKS, DataPacket, SLOTS};
-use super::{LaserTable, ReturnMode, SensorModel};
+use super::{LaserTable, ReturnMode, SensorModel, TableMismatch};
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
 
@@ -27,20 +27,6 @@ pub struct DecodeOptions {
     pub table: Option<LaserTable>,
     /// Drop returns closer than this, metres (0 keeps every non-zero distance).
     pub min_range_m: f64,
-}
-
-/// A laser table that does not fit the capture's sensor.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "the laser table has {table_lasers} lasers, but the capture is from a {}, which has {}: give this sensor's own table (or none, for the built-in one)",
-    model.name(),
-    model.lasers()
-)]
-pub struct TableMismatch {
-    /// Lasers in the table given.
-    pub table_lasers: usize,
-    /// The capture's sensor.
-    pub model: SensorModel,
 }
 
 /// What a data slot's returns share: its laser's calibration and its firing time.

@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::nmea::{NmeaSentence, parse_nmea};
 use super::packet::{BLOCKS, DataPacket, PositionPacket, PpsStatus, SLOTS};
 use super::{ReturnMode, SensorModel};
+use crate::capture::RecordScan;
 use crate::cloud::FrameMeta;
 use crate::pcap::{PcapError, PcapReader, UdpDatagram, udp_datagram};
 
@@ -56,10 +57,11 @@ pub enum IndexError {
     },
     /// The laser table given does not fit the capture's sensor.
     #[error(transparent)]
-    Table(#[from] super::decode::TableMismatch),
-    /// An Ouster capture that its metadata does not fit, or metadata that cannot be used.
+    Table(#[from] super::TableMismatch),
+    /// A capture its sensor's description does not fit (Ouster metadata, a Hesai angle
+    /// table), or a description that cannot be used.
     #[error("{0}")]
-    Ouster(String),
+    Sensor(String),
     /// The progress callback returned `Break`.
     #[error("indexing was cancelled")]
     Cancelled,
@@ -426,9 +428,7 @@ pub fn build_index<R: Read + Seek>(
     let mut warnings = prescan_warnings(&pre, model);
     let total = reader.file_len();
     let mut pass = Pass::new(&pre, model, mode);
-    pass.run(reader, total, &mut warnings, progress)?;
-    // Damage read past in the middle of the capture.
-    warnings.extend(reader.take_warnings());
+    pass.run(reader, &mut warnings, progress)?;
     let Pass {
         mut frames,
         gps,
@@ -562,48 +562,16 @@ impl Pass {
     }
 
     /// Reads every record to the end (or to damage nothing readable follows), reporting
-    /// progress every 4 MiB of the `total` bytes.
+    /// progress; what it read past goes into `warnings`.
     fn run<R: Read + Seek>(
         &mut self,
         reader: &mut PcapReader<R>,
-        total: u64,
         warnings: &mut Vec<String>,
         progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
     ) -> Result<(), IndexError> {
-        let mut last_report = 0u64;
-        loop {
-            let rec = match reader.next_record() {
-                Ok(Some(r)) => r,
-                Ok(None) => break,
-                Err(PcapError::Truncated { offset }) => {
-                    warnings.extend(reader.take_warnings());
-                    warnings.push(format!("the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"));
-                    break;
-                }
-                Err(PcapError::Unreadable {
-                    offset,
-                    bytes,
-                    reason,
-                }) => {
-                    warnings.extend(reader.take_warnings());
-                    warnings.push(format!("byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"));
-                    break;
-                }
-                Err(e) => return Err(e.into()),
-            };
+        let mut scan = RecordScan::new(reader);
+        while let Some(rec) = scan.next(self.frames.len(), progress)? {
             let offset = rec.offset;
-            if offset - last_report >= 4 << 20 {
-                last_report = offset;
-                if progress(Progress {
-                    bytes_done: offset,
-                    bytes_total: total,
-                    frames: self.frames.len(),
-                })
-                .is_break()
-                {
-                    return Err(IndexError::Cancelled);
-                }
-            }
             let host_us = rec.timestamp_ns.div_euclid(1000);
             let Some(udp) = udp_datagram(rec.link, rec.data) else {
                 self.other_packets += 1;
@@ -621,6 +589,7 @@ impl Pass {
             };
             self.data_packet(&p, offset, host_us);
         }
+        scan.finish(warnings);
         if let Some(done) = self.current.take() {
             self.frames.push(done);
         }

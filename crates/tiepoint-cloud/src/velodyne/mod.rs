@@ -13,19 +13,21 @@
 //! −90° about z.
 
 mod decode;
+mod frames;
 pub(crate) mod index;
 mod nmea;
 pub(crate) mod packet;
 mod tables;
 
-pub use decode::{Convention, DecodeOptions, FrameDecoder, TableMismatch, decode_frame};
+pub use decode::{Convention, DecodeOptions, FrameDecoder, decode_frame};
+pub use frames::VelodyneCapture;
 pub use index::{
     DataSource, FrameEntry, FrameIndex, GpsFix, IndexError, IndexOptions, Progress,
     absolute_time_us, build_index,
 };
 pub use nmea::{GgaFix, GstFix, NmeaError, NmeaSentence, RmcFix, parse_nmea};
 pub use packet::{DATA_PACKET_BYTES, DataPacket, POSITION_PACKET_BYTES, PositionPacket, PpsStatus};
-pub use tables::{LaserTable, TableError};
+pub use tables::{LaserTable, TableError, TableMismatch};
 
 use serde::Serialize;
 

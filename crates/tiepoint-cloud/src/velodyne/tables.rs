@@ -7,6 +7,20 @@ use serde::Deserialize;
 
 use super::SensorModel;
 
+/// A laser table that does not fit the capture's sensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the laser table has {table_lasers} lasers, but the capture is from a {}, which has {}: give this sensor's own table (or none, for the built-in one)",
+    model.name(),
+    model.lasers()
+)]
+pub struct TableMismatch {
+    /// Lasers in the table given.
+    pub table_lasers: usize,
+    /// The capture's sensor.
+    pub model: SensorModel,
+}
+
 const BUILT_IN: &str = include_str!("../../tables/laser_tables_degrees.txt");
 
 #[derive(Clone, Debug, PartialEq)]

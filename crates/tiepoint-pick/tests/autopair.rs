@@ -12,8 +12,8 @@ use tiepoint_core::calibrate::{CalibrateOptions, calibrate};
 use tiepoint_core::fit::Model;
 use tiepoint_core::geodesy::{Geodetic, LocalFrame};
 use tiepoint_core::pairs::{Source, read_pairs_csv};
-use tiepoint_render::PackedPoints;
-use tiepoint_render::autopair::{DEFAULT_MIN_CONFIDENCE, MAX_ROUNDS, autopair};
+use tiepoint_pick::PackedPoints;
+use tiepoint_pick::autopair::{DEFAULT_MIN_CONFIDENCE, MAX_ROUNDS, autopair};
 
 fn site() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/site")

@@ -1,0 +1,51 @@
+//! An opened Velodyne capture: its frames, decoded on demand ([`crate::Capture`]).
+
+use std::fs::File;
+use std::io::BufReader;
+
+use super::{DecodeOptions, FrameIndex, decode_frame};
+use crate::bag::BagOrigin;
+use crate::capture::{Capture, CaptureError};
+use crate::cloud::{FrameMeta, PointCloud};
+use crate::pcap::PcapReader;
+use crate::sync::FrameClock;
+
+/// An open Velodyne capture: the reader and its frame index.
+pub struct VelodyneCapture {
+    /// The capture, seekable to any frame.
+    pub reader: PcapReader<BufReader<File>>,
+    /// Where every frame lies in it.
+    pub index: FrameIndex,
+    /// The bag topic the packets came from, when they came from a ROS 2 bag.
+    pub bag: Option<BagOrigin>,
+}
+
+impl Capture for VelodyneCapture {
+    fn kind(&self) -> &'static str {
+        "Velodyne"
+    }
+
+    fn frame_count(&self) -> usize {
+        self.index.frames.len()
+    }
+
+    fn frame_meta(&self, k: usize) -> FrameMeta {
+        self.index.frame_meta(k)
+    }
+
+    fn frame_points(&self) -> Vec<u32> {
+        self.index.frames.iter().map(|f| f.points).collect()
+    }
+
+    fn frame_clocks(&self) -> Vec<FrameClock> {
+        self.index.frame_clocks()
+    }
+
+    fn warnings(&self) -> &[String] {
+        &self.index.warnings
+    }
+
+    fn decode(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, CaptureError> {
+        Ok(decode_frame(&mut self.reader, &self.index, k, options)?)
+    }
+}
