@@ -17,7 +17,7 @@ fn fixture(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-fn go(_: tiepoint_cloud::velodyne::Progress) -> ControlFlow<()> {
+fn go(_: tiepoint_cloud::Progress) -> ControlFlow<()> {
     ControlFlow::Continue(())
 }
 

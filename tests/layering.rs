@@ -114,7 +114,10 @@ fn every_crate_depends_only_on_the_layers_below_it() {
 }
 
 /// A crate's modules (by path, `a/b` for `src/a/b.rs` or `src/a/b/mod.rs`) and the modules
-/// each names through `crate::` or `super::` outside comments and its test module.
+/// each names through `crate::` or `super::` outside comments and its test module. A name a
+/// `mod.rs` re-exports (`pub use child::{A, B}`) counts as the child that defines it; a
+/// module and its own ancestors (a child using its parent's items, a `mod.rs` its children's)
+/// are not counted: that is how a Rust module is built.
 fn module_graph(src: &std::path::Path) -> BTreeMap<String, Vec<String>> {
     fn walk(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
         for e in std::fs::read_dir(dir).unwrap().flatten() {
@@ -126,6 +129,7 @@ fn module_graph(src: &std::path::Path) -> BTreeMap<String, Vec<String>> {
             }
         }
     }
+    let ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
     let mut files = Vec::new();
     walk(src, &mut files);
     let name = |p: &std::path::Path| {
@@ -139,42 +143,109 @@ fn module_graph(src: &std::path::Path) -> BTreeMap<String, Vec<String>> {
         }
         parts.join("/")
     };
+    // Code only: comments and the test module cut.
     let modules: Vec<(String, String)> = files
         .iter()
-        .map(|p| (name(p), std::fs::read_to_string(p).unwrap()))
+        .map(|p| {
+            let text = std::fs::read_to_string(p).unwrap();
+            let code = text
+                .split("#[cfg(test)]\nmod tests")
+                .next()
+                .unwrap()
+                .lines()
+                .map(|l| l.split("//").next().unwrap())
+                .collect::<Vec<_>>()
+                .join("\n");
+            (name(p), code)
+        })
         .collect();
     let known: std::collections::BTreeSet<&str> = modules.iter().map(|(m, _)| m.as_str()).collect();
-    let mut graph = BTreeMap::new();
-    for (m, text) in &modules {
-        let code: String = text
-            .split("#[cfg(test)]\nmod tests")
-            .next()
-            .unwrap()
-            .lines()
-            .map(|l| l.split("//").next().unwrap())
-            .collect::<Vec<_>>()
-            .join("\n");
-        let mut refs = Vec::new();
-        let parent: Vec<&str> = m.split('/').filter(|s| !s.is_empty()).collect();
-        let parent = &parent[..parent.len().saturating_sub(1)];
-        for (prefix, base) in [("crate::", Vec::new()), ("super::", parent.to_vec())] {
-            for (at, _) in code.match_indices(prefix) {
-                let path: Vec<&str> = code[at + prefix.len()..]
-                    .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == ':'))
+    let join = |parent: &str, child: &str| {
+        if parent.is_empty() {
+            child.to_string()
+        } else {
+            format!("{parent}/{child}")
+        }
+    };
+    // (module, name) → the child module a `pub use child::…` takes the name from.
+    let mut reexports: BTreeMap<(String, String), String> = BTreeMap::new();
+    for (m, code) in &modules {
+        for (at, _) in code.match_indices("pub use ") {
+            let rest = &code[at + 8..];
+            let child: String = rest.chars().take_while(|&c| ident(c)).collect();
+            let full = join(m, &child);
+            if !known.contains(full.as_str()) {
+                continue;
+            }
+            let after = &rest[child.len()..];
+            let Some(after) = after.strip_prefix("::") else {
+                continue;
+            };
+            let names: Vec<String> = if let Some(group) = after.strip_prefix('{') {
+                group
+                    .split('}')
                     .next()
                     .unwrap()
-                    .split("::")
-                    .collect();
-                // The longest prefix of the path that is a module.
-                for k in (1..=path.len()).rev() {
-                    let mut full = base.clone();
-                    full.extend(&path[..k]);
-                    let target = full.join("/");
-                    if known.contains(target.as_str()) {
-                        if &target != m && !refs.contains(&target) {
-                            refs.push(target);
+                    .split(',')
+                    .map(|n| n.trim().chars().take_while(|&c| ident(c)).collect())
+                    .collect()
+            } else {
+                vec![after.chars().take_while(|&c| ident(c)).collect()]
+            };
+            for n in names.into_iter().filter(|n: &String| !n.is_empty()) {
+                reexports.insert((m.clone(), n), full.clone());
+            }
+        }
+    }
+    let related = |a: &str, b: &str| {
+        a.is_empty()
+            || b.is_empty()
+            || a.starts_with(&format!("{b}/"))
+            || b.starts_with(&format!("{a}/"))
+    };
+    let mut graph = BTreeMap::new();
+    for (m, code) in &modules {
+        let mut refs: Vec<String> = Vec::new();
+        let parent = m.rsplit_once('/').map_or("", |(p, _)| p).to_string();
+        for (prefix, base) in [("crate::", String::new()), ("super::", parent)] {
+            for (at, _) in code.match_indices(prefix) {
+                if at > 0 && code[..at].ends_with(|c: char| ident(c) || c == '$') {
+                    continue; // `tiepoint_crate::`, `$crate::`
+                }
+                let rest = &code[at + prefix.len()..];
+                let path: String = rest.chars().take_while(|&c| ident(c) || c == ':').collect();
+                let mut segments: Vec<&str> = path.split("::").filter(|s| !s.is_empty()).collect();
+                // A group `…::{A, B}`: each of its names is a last segment of its own.
+                let group: Vec<String> = match rest[path.len()..].strip_prefix('{') {
+                    Some(g) => g
+                        .split('}')
+                        .next()
+                        .unwrap()
+                        .split(',')
+                        .map(|n| n.trim().chars().take_while(|&c| ident(c)).collect())
+                        .collect(),
+                    None => vec![segments.pop().unwrap_or_default().to_string()],
+                };
+                for last in &group {
+                    let mut module = base.clone();
+                    let mut parts: Vec<&str> = segments.clone();
+                    parts.push(last);
+                    // Walk down the modules the path names, then through a re-export.
+                    for part in parts {
+                        let next = join(&module, part);
+                        if known.contains(next.as_str()) {
+                            module = next;
+                        } else if let Some(child) =
+                            reexports.get(&(module.clone(), part.to_string()))
+                        {
+                            module = child.clone();
+                            break;
+                        } else {
+                            break;
                         }
-                        break;
+                    }
+                    if !related(&module, m) && &module != m && !refs.contains(&module) {
+                        refs.push(module);
                     }
                 }
             }

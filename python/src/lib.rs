@@ -806,9 +806,18 @@ fn autopair<'py>(
         .map_err(error)?;
     let (mut source, options, _) = open_source(py, &path, &OpenChoices::default())?;
     let count = source.frame_count();
-    let from = start.unwrap_or(0).min(count);
-    let to = stop.map_or_else(|| (from + SEARCH_FRAMES).min(count), |s| s.min(count));
     let name = path.display().to_string();
+    // As `tiepoint autopair --frames`: the first ten by default, else the range given,
+    // which must lie within the capture.
+    let (from, to) = match (start, stop) {
+        (None, None) => (0, count.min(SEARCH_FRAMES)),
+        (a, b) => (a.unwrap_or(0), b.unwrap_or(count)),
+    };
+    if from >= to || to > count {
+        return Err(TiepointError::new_err(format!(
+            "{name}: frames {from}..{to} are not within its {count} frames (0..{count})"
+        )));
+    }
     let out = py
         .detach(|| -> anyhow::Result<_> {
             let points = search_points(&mut source, from..to, &options.decode)

@@ -295,3 +295,5 @@ def test_autopair_finds_what_tiepoint_autopair_finds(cli, tmp_path):
     assert len(cal["pairs"]) == 5 + len(ours["accepted"])
     with pytest.raises(tiepoint.TiepointError, match="between 0 and 1"):
         tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, min_confidence=2)
+    with pytest.raises(tiepoint.TiepointError, match="not within its"):
+        tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, frames="5000..")

@@ -183,9 +183,11 @@ def autopair(
 
     ``pairs``: the pairs so far (a pairs CSV, at least three); ``survey``: the surveyed
     points (a pairs CSV, LiDAR columns empty). ``frames``: those to search (default the
-    first 10). Returns a dict as ``tiepoint autopair --json`` prints it — ``accepted``,
-    ``below_confidence``, ``not_found`` and ``rounds`` — with every pair (given and found,
-    source ``auto`` with a ``confidence``) as ``pairs_csv``, for ``fit(text=...)``.
+    first 10; ``"5.."`` from 5 to the end, as ``--frames``). Returns a dict as ``tiepoint
+    autopair --json`` prints it — ``accepted``, ``below_confidence``, ``not_found`` and
+    ``rounds`` — with every pair (given and found, source ``auto`` with a ``confidence``)
+    as ``pairs_csv``, which ``fit(info["pairs_csv"])`` takes. The capture is read with the
+    default options (the sensor's own tables and metadata beside it).
     """
     start, stop = _frame_range(frames)
     return _autopair(

@@ -186,8 +186,19 @@ pub fn run(args: &AlignArgs) -> anyhow::Result<()> {
             a.sigma_yaw_deg
         );
         println!(
-            "score {:.3} (the best other pose {:.3}; the peak takes {:.2} of the correlation it leaves), {} ground returns on zoom {} ({:.2} m pixels), {:.1} s",
-            a.score, a.runner_up, a.separation, a.samples, a.zoom, a.pixel_m, seconds
+            "score {:.3} (the best other pose {:.3}; the peak takes {:.2} of the correlation it leaves), {} ground {} on zoom {} ({:.2} m pixels), {:.1} s",
+            a.score,
+            a.runner_up,
+            a.separation,
+            a.samples,
+            if a.coarse_only {
+                format!("cells of {:.1} m", a.matched_cell_m)
+            } else {
+                "returns".to_string()
+            },
+            a.zoom,
+            a.pixel_m,
+            seconds
         );
         let cal = &result.fitted.calibration;
         println!(

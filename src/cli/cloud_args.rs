@@ -73,7 +73,7 @@ pub fn open_with_progress(path: &Path, options: &OpenOptions) -> anyhow::Result<
         .map(|m| m.len() > 256 << 20)
         .unwrap_or(false);
     let started = std::time::Instant::now();
-    let mut report = |p: tiepoint_cloud::velodyne::Progress| {
+    let mut report = |p: tiepoint_cloud::Progress| {
         if big && p.bytes_total > 0 {
             eprint!(
                 "\rindexing {}: {:5.1} % ({} frames, {:.0} s)",

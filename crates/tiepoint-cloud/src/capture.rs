@@ -7,14 +7,11 @@
 //! A new capture kind implements this trait in its own folder (as `velodyne/`, `ouster/`,
 //! `hesai/`) and gets its arm in `open.rs`' `CloudSource` and its sniffing in `open_path`.
 
-use std::io::{Read, Seek};
-use std::ops::ControlFlow;
-
 use crate::bag::BagError;
 use crate::cloud::{FrameMeta, PointCloud};
-use crate::pcap::{PcapError, PcapReader, Record};
+use crate::indexing::IndexError;
 use crate::sync::FrameClock;
-use crate::velodyne::{DecodeOptions, IndexError, Progress};
+use crate::velodyne::DecodeOptions;
 
 /// Why a frame of a capture could not be decoded.
 #[derive(Debug, thiserror::Error)]
@@ -43,80 +40,4 @@ pub trait Capture {
     fn warnings(&self) -> &[String];
     /// Frame `k` decoded (`k` < [`Capture::frame_count`]).
     fn decode(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, CaptureError>;
-}
-
-/// The one pass over a capture's records that every kind's index makes: each record in
-/// turn, progress every 4 MiB (and cancel), and the end — the file's, or damage that
-/// nothing readable follows — said once in the warnings by [`RecordScan::finish`].
-pub struct RecordScan<'r, R> {
-    reader: &'r mut PcapReader<R>,
-    total: u64,
-    last_report: u64,
-    ended: Option<String>,
-}
-
-/// Progress is reported each time this many more bytes were read.
-const REPORT_EVERY_BYTES: u64 = 4 << 20;
-
-impl<'r, R: Read + Seek> RecordScan<'r, R> {
-    /// A scan from the reader's position.
-    pub fn new(reader: &'r mut PcapReader<R>) -> Self {
-        let total = reader.file_len();
-        Self {
-            reader,
-            total,
-            last_report: 0,
-            ended: None,
-        }
-    }
-
-    /// The next record; `None` at the end. `frames`: the frames indexed so far, for the
-    /// progress report.
-    pub fn next(
-        &mut self,
-        frames: usize,
-        progress: &mut dyn FnMut(Progress) -> ControlFlow<()>,
-    ) -> Result<Option<Record<'_>>, IndexError> {
-        match self.reader.next_record() {
-            Ok(Some(rec)) => {
-                if rec.offset - self.last_report >= REPORT_EVERY_BYTES {
-                    self.last_report = rec.offset;
-                    let report = Progress {
-                        bytes_done: rec.offset,
-                        bytes_total: self.total,
-                        frames,
-                    };
-                    if progress(report).is_break() {
-                        return Err(IndexError::Cancelled);
-                    }
-                }
-                Ok(Some(rec))
-            }
-            Ok(None) => Ok(None),
-            Err(PcapError::Truncated { offset }) => {
-                self.ended = Some(format!(
-                    "the capture ends mid-record at byte {offset} (cut off while recording?); the partial packet is ignored"
-                ));
-                Ok(None)
-            }
-            Err(PcapError::Unreadable {
-                offset,
-                bytes,
-                reason,
-            }) => {
-                self.ended = Some(format!(
-                    "byte {offset}: {reason}, and nothing readable follows: the last {bytes} bytes of the capture are ignored"
-                ));
-                Ok(None)
-            }
-            Err(e) => Err(e.into()),
-        }
-    }
-
-    /// What the scan read past: the reader's damage notes, then how the capture ended when
-    /// it did not end cleanly.
-    pub fn finish(self, warnings: &mut Vec<String>) {
-        warnings.extend(self.reader.take_warnings());
-        warnings.extend(self.ended);
-    }
 }

@@ -29,6 +29,7 @@ pub mod choices;
 pub mod cloud;
 pub mod formats;
 pub mod hesai;
+pub mod indexing;
 pub mod live;
 pub mod open;
 pub mod ouster;
@@ -41,6 +42,7 @@ pub use capture::{Capture, CaptureError};
 pub use choices::{ChoiceError, OpenChoices};
 pub use cloud::{FrameMeta, PointCloud, ReturnType};
 pub use hesai::HesaiCapture;
+pub use indexing::{IndexError, Progress, RecordScan};
 pub use open::{
     ChunkReader, CloudSource, CloudStats, DEFAULT_CHUNK, Decimation, Format, FrameChunks,
     OpenError, OpenOptions, open_path,

@@ -17,11 +17,10 @@ use crate::formats::{Attributes, CloudHeader, FormatError, csv, las, pcd, ply};
 use crate::hesai::{
     HesaiAngles, HesaiCalibration, HesaiCapture, HesaiModel, build_hesai_index, sniff_hesai,
 };
+use crate::indexing::{IndexError, Progress};
 use crate::ouster::{OusterCapture, OusterMetadata, XyzLut, build_ouster_index};
 use crate::pcap::{CaptureFormat, PcapReader};
-use crate::velodyne::{
-    DecodeOptions, IndexError, IndexOptions, Progress, VelodyneCapture, build_index,
-};
+use crate::velodyne::{DecodeOptions, IndexOptions, VelodyneCapture, build_index};
 
 /// A file format [`open_path`] recognises by content.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

@@ -7,9 +7,10 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use tiepoint_cloud::PointCloud;
+use tiepoint_cloud::Progress;
 use tiepoint_cloud::pcap::{PcapReader, PcapWriter};
 use tiepoint_cloud::velodyne::{
-    DecodeOptions, FrameIndex, IndexOptions, Progress, build_index, decode_frame,
+    DecodeOptions, FrameIndex, IndexOptions, build_index, decode_frame,
 };
 
 fn fixture(rel: &str) -> PathBuf {

@@ -14,7 +14,7 @@ use tiepoint_cloud::{
     ChunkReader, CloudSource, Format, OpenOptions, PointCloud, ReturnType, open_path,
 };
 
-fn go(_: tiepoint_cloud::velodyne::Progress) -> ControlFlow<()> {
+fn go(_: tiepoint_cloud::Progress) -> ControlFlow<()> {
     ControlFlow::Continue(())
 }
 

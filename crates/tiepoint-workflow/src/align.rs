@@ -118,8 +118,9 @@ pub struct Alignment {
     /// The score of the best pose elsewhere (another place or heading).
     pub runner_up: f64,
     /// How far the peak stands above the runner-up: (s − s₂)/(1 − s₂), the share of the
-    /// correlation the runner-up leaves that the peak takes (≥ [`MIN_SEPARATION`] is taken;
-    /// the search refuses below).
+    /// correlation the runner-up leaves that the peak takes (≥ [`MIN_SEPARATION`] is taken
+    /// at the fine scale, ≥ [`COARSE_ONLY_SEPARATION`] at the coarse one; the search refuses
+    /// below). Score, runner-up and separation are of the scale matched at.
     pub separation: f64,
     /// Ground samples compared at the last stage.
     pub samples: usize,
@@ -1100,13 +1101,24 @@ pub fn align(
     let held = refined.iter().find(|r| r.0 == 0).map_or(0.0, |r| r.2);
     let probes = thinned(&near_samples, 400);
     let elsewhere = (5.0 * res0).max(8.0);
+    let away = |p: &Pose| cloud_displacement(&probes, p, &candidates[0].pose) > elsewhere;
+    // The best coarse pose placing the cloud elsewhere; with none among the peaks kept (a
+    // search narrowed by pairs) there is nothing to judge the coarse peak against.
     let other = peaks
         .iter()
-        .find(|p| cloud_displacement(&probes, &p.pose, &candidates[0].pose) > elsewhere)
-        .map_or(0.0, |p| p.score.max(0.0));
+        .find(|p| away(&p.pose))
+        .map(|p| p.score.max(0.0));
     let best = candidates[0].score;
-    let coarse_separation = (best - other) / (1.0 - other).max(1e-6);
-    let coarse_is_clear = coarse_separation >= COARSE_ONLY_SEPARATION && best >= COARSE_ONLY_SCORE;
+    let coarse_separation = other.map_or(0.0, |o| (best - o) / (1.0 - o).max(1e-6));
+    // Evidence from the fine scale against the coarse best: another place whose match holds.
+    let elsewhere_holds = refined
+        .iter()
+        .any(|r| r.0 != 0 && away(&candidates[r.0].pose) && r.2 >= HOLD * candidates[r.0].score);
+    let coarse_is_clear = other.is_some()
+        && !elsewhere_holds
+        && coarse_separation >= COARSE_ONLY_SEPARATION
+        && best >= COARSE_ONLY_SCORE;
+    let other = other.unwrap_or(0.0);
     let fall_back = || {
         coarse_only(
             &near_samples,
@@ -1150,9 +1162,9 @@ pub fn align(
     let coarse_best = candidates[0].score;
     let coarse_ok = candidates[from].score >= coarse_best - 0.1 * (1.0 - coarse_best).max(0.1);
     if separation < MIN_SEPARATION || score < MIN_SCORE || !coarse_ok {
-        // Fine peaks of about one score where the coarse one is clear: the detail differs
-        // (other imagery), the place does not.
-        if coarse_is_clear {
+        // Fine peaks of about one score around the coarse best, which is clear: the detail
+        // differs (other imagery), the place does not.
+        if coarse_is_clear && from == 0 {
             return fall_back();
         }
         let away = runner.as_ref().map_or_else(String::new, |r| {
@@ -1475,9 +1487,9 @@ pub fn align_clouds(
         &mut |_, _| ControlFlow::Continue(()),
     )
     .map_err(|e| anyhow::anyhow!("{}", e.sentence))?;
-    let mut warnings = fitted.document.warnings.clone();
+    let mut fitted = fitted;
     if alignment.coarse_only {
-        warnings.push(format!(
+        fitted.document.warnings.push(format!(
             "the cloud matched the photo only at {:.1} m cells, not pixel by pixel (its colours or intensities differ from the photo in detail, as when taken from other imagery): it is placed to about ±{:.1} m; add two map pairs on sharp features to tighten it",
             alignment.matched_cell_m,
             2.0 * alignment.sigma_east_m.max(alignment.sigma_north_m)
@@ -1487,7 +1499,7 @@ pub fn align_clouds(
         alignment,
         level,
         pairs,
-        warnings,
+        warnings: fitted.document.warnings.clone(),
         fitted,
     })
 }

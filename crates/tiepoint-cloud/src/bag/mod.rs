@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::cloud::{FrameMeta, PointCloud};
+use crate::indexing::Progress;
 use crate::pcap::PcapWriter;
 use crate::pcap::ethernet_udp_frame;
-use crate::velodyne::Progress;
 pub use cdr::{CdrError, PacketMessage, PointCloud2, PointField, ScanPacket};
 pub use mcap_storage::McapBag;
 pub use sqlite::{BagError, BagMessage, BagTopic, SqliteBag};

@@ -9,10 +9,10 @@ use serde::Serialize;
 
 use super::calibration::HesaiCalibration;
 use super::model::{HesaiModel, HesaiPacket};
-use crate::capture::RecordScan;
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
+use crate::indexing::{IndexError, Progress, RecordScan};
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
-use crate::velodyne::{Convention, DataSource, DecodeOptions, IndexError, Progress};
+use crate::velodyne::{Convention, DataSource, DecodeOptions};
 
 /// A frame ends where the azimuth falls back by more than this (0.01°).
 const WRAP_SLACK_CDEG: i32 = 1000;

@@ -10,10 +10,10 @@ use serde::Serialize;
 
 use super::metadata::OusterMetadata;
 use super::packet::{LidarPacket, Profile};
-use crate::capture::RecordScan;
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
+use crate::indexing::{IndexError, Progress, RecordScan};
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
-use crate::velodyne::{DataSource, DecodeOptions, IndexError, Progress};
+use crate::velodyne::{DataSource, DecodeOptions};
 
 /// Packets after which a frame is cut even if its frame id stays (a stuck id, a damaged
 /// capture): four rotations' worth, so that memory stays bounded by a frame.

@@ -2,10 +2,11 @@
 
 use std::io::{Read, Seek};
 
-use super::index::{FrameIndex, IndexError};
+use super::index::FrameIndex;
 use super::packet::{BLOCKS, DataPacket, SLOTS};
 use super::{LaserTable, ReturnMode, SensorModel, TableMismatch};
 use crate::cloud::{FrameMeta, PointCloud, ReturnType};
+use crate::indexing::IndexError;
 use crate::pcap::{PcapError, PcapReader, udp_datagram};
 
 /// The Cartesian frame points are written in (see the module documentation).

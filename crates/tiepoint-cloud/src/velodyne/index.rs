@@ -10,8 +10,8 @@ use serde::Serialize;
 use super::nmea::{NmeaSentence, parse_nmea};
 use super::packet::{BLOCKS, DataPacket, PositionPacket, PpsStatus, SLOTS};
 use super::{ReturnMode, SensorModel};
-use crate::capture::RecordScan;
 use crate::cloud::FrameMeta;
+use crate::indexing::{IndexError, Progress, RecordScan};
 use crate::pcap::{PcapError, PcapReader, UdpDatagram, udp_datagram};
 
 const HOUR_US: i64 = 3_600_000_000;
@@ -21,51 +21,6 @@ const PRESCAN_PACKETS: usize = 3000;
 const MAX_GAP_US: f64 = 500_000.0;
 /// At most this many GPS sentences are kept (one per second is ~3 days).
 const MAX_FIXES: usize = 250_000;
-
-/// Why a capture could not be indexed (or a frame not found in it).
-#[derive(Debug, thiserror::Error)]
-pub enum IndexError {
-    /// The capture file itself is unreadable (not pcap, damaged header).
-    #[error(transparent)]
-    Pcap(#[from] PcapError),
-    /// Reading the capture failed.
-    #[error("cannot read the capture: {0}")]
-    Io(#[from] std::io::Error),
-    /// No Velodyne data packet in the capture; the text says what was read instead.
-    #[error("the capture holds no Velodyne data packets (1206-byte UDP payloads); {0}")]
-    NoData(String),
-    /// The model could not be detected; give it in [`IndexOptions::model`].
-    #[error(
-        "the sensor model cannot be told from product byte {product:#04x} and a packet period of {period} µs; give the model explicitly"
-    )]
-    UnknownModel {
-        /// The packets' product byte (1205).
-        product: u8,
-        /// The median packet period, µs, or "unknown".
-        period: String,
-    },
-    /// The packets' return-mode byte (1204) is none of 0x37, 0x38, 0x39.
-    #[error("return mode byte {0:#04x} is unknown (expected 0x37 strongest, 0x38 last, 0x39 dual)")]
-    UnknownReturnMode(u8),
-    /// A frame number past the end of the index.
-    #[error("frame {frame} does not exist: the capture has {frames} frames (0..{})", frames.saturating_sub(1))]
-    NoSuchFrame {
-        /// The frame asked for.
-        frame: usize,
-        /// Frames in the capture.
-        frames: usize,
-    },
-    /// The laser table given does not fit the capture's sensor.
-    #[error(transparent)]
-    Table(#[from] super::TableMismatch),
-    /// A capture its sensor's description does not fit (Ouster metadata, a Hesai angle
-    /// table), or a description that cannot be used.
-    #[error("{0}")]
-    Sensor(String),
-    /// The progress callback returned `Break`.
-    #[error("indexing was cancelled")]
-    Cancelled,
-}
 
 /// Which sensor's packets to use: the first data source seen unless given.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -90,17 +45,6 @@ pub struct IndexOptions {
     pub model: Option<SensorModel>,
     /// Whose packets to index.
     pub source: DataSource,
-}
-
-/// How far [`build_index`] has got.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Progress {
-    /// Bytes of the capture read.
-    pub bytes_done: u64,
-    /// Size of the capture, bytes.
-    pub bytes_total: u64,
-    /// Frames found so far.
-    pub frames: usize,
 }
 
 /// Where one frame (one rotation, cut at [`FrameIndex::cut_azimuth_cdeg`]) lies in the capture.

@@ -22,8 +22,7 @@ mod tables;
 pub use decode::{Convention, DecodeOptions, FrameDecoder, decode_frame};
 pub use frames::VelodyneCapture;
 pub use index::{
-    DataSource, FrameEntry, FrameIndex, GpsFix, IndexError, IndexOptions, Progress,
-    absolute_time_us, build_index,
+    DataSource, FrameEntry, FrameIndex, GpsFix, IndexOptions, absolute_time_us, build_index,
 };
 pub use nmea::{GgaFix, GstFix, NmeaError, NmeaSentence, RmcFix, parse_nmea};
 pub use packet::{DATA_PACKET_BYTES, DataPacket, POSITION_PACKET_BYTES, PositionPacket, PpsStatus};

@@ -2,13 +2,13 @@
 
 use super::*;
 
-pub(super) const PLANE_TOLERANCE_M: f64 = 0.04;
+const PLANE_TOLERANCE_M: f64 = 0.04;
 
 /// A vertical (within a few degrees) wall: the offset e of a point from it, along the
 /// horizontal normal n, is a + b s + c z about the centroid m (s along the wall, t its
 /// direction), with the covariance of (a, b, c).
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Wall {
+struct Wall {
     pub(super) m: Vector3<f64>,
     pub(super) n: nalgebra::Vector2<f64>,
     pub(super) t: nalgebra::Vector2<f64>,
@@ -61,7 +61,7 @@ impl Wall {
 }
 
 /// Least squares for a wall through `q` whose rough normal is `n`.
-pub(super) fn fit_wall(q: &[Vector3<f64>], n: nalgebra::Vector2<f64>) -> Option<Wall> {
+fn fit_wall(q: &[Vector3<f64>], n: nalgebra::Vector2<f64>) -> Option<Wall> {
     let len = q.len() as f64;
     let m = q.iter().sum::<Vector3<f64>>() / len;
     let n = n.try_normalize(1e-12)?;
@@ -101,7 +101,7 @@ pub(super) fn fit_wall(q: &[Vector3<f64>], n: nalgebra::Vector2<f64>) -> Option<
 
 /// The vertical plane with most points within the tolerance (seeded RANSAC on pairs of
 /// points, the plane through them and up), refined by least squares with its lean.
-pub(super) fn ransac_wall(
+fn ransac_wall(
     q: &[Vector3<f64>],
     rng: &mut u64,
     lean: Option<(f64, f64)>,
@@ -294,13 +294,13 @@ pub(super) fn corner(
 }
 
 /// Horizontal distance of `p` from the sensor that took point `i` (20 m when unknown).
-pub(super) fn range_of(points: &PackedPoints, i: usize, p: &Vector3<f64>) -> f64 {
+fn range_of(points: &PackedPoints, i: usize, p: &Vector3<f64>) -> f64 {
     sensor_at(points, i).map_or(20.0, |s| (p.xy() - s.xy()).norm())
 }
 
 /// What is known around a click: the ground height, the sensor, the ground's lean.
 #[derive(Clone, Copy)]
-pub(super) struct Around {
+struct Around {
     pub(super) ground: f64,
     pub(super) sensor: Option<Vector3<f64>>,
     pub(super) lean: Option<(f64, f64)>,
@@ -309,7 +309,7 @@ pub(super) struct Around {
 /// One wall only (the other face turned away from the sensor): the wall's end nearest the
 /// click, when it is clear (nothing in front of the wall beyond it that could hide more of
 /// it) and the click is near it.
-pub(super) fn wall_end(
+fn wall_end(
     points: &PackedPoints,
     p: &Vector3<f64>,
     (wall, inliers): (&Wall, &[Vector3<f64>]),

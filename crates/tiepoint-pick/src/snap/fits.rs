@@ -27,9 +27,9 @@ pub(super) fn robust_circle(xy: &[[f64; 2]]) -> Option<(Circle, usize)> {
     Some((c, kept_n))
 }
 
-pub(super) const CIRCLE_TOLERANCE_M: f64 = 0.03;
+const CIRCLE_TOLERANCE_M: f64 = 0.03;
 
-pub(super) fn ransac_circle_inliers(xy: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
+fn ransac_circle_inliers(xy: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
     if xy.len() < MIN_POLE_POINTS {
         return None;
     }
@@ -170,7 +170,7 @@ pub(super) fn intersect(a: &Line, b: &Line) -> [f64; 2] {
 }
 
 #[cfg(test)]
-pub(super) const LINE_TOLERANCE_M: f64 = 0.04;
+const LINE_TOLERANCE_M: f64 = 0.04;
 
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Line {

@@ -157,7 +157,7 @@ pub(super) fn ground_at(
 /// The height at the axis (0, 0) of a plane through the returns of one level (within 7 cm
 /// of `z0`, `reach` m around) when they lie on both sides of it, with its sigma: an
 /// interpolation, not a reach outward. None when they lie to one side or are too few.
-pub(super) fn level_between(around: &[(f64, f64, f64)], z0: f64, reach: f64) -> Option<(f64, f64)> {
+fn level_between(around: &[(f64, f64, f64)], z0: f64, reach: f64) -> Option<(f64, f64)> {
     let on: Vec<&(f64, f64, f64)> = around
         .iter()
         .filter(|a| (a.2 - z0).abs() < 0.07 && a.0.hypot(a.1) < reach)

@@ -4,18 +4,18 @@
 use super::*;
 
 /// Search radius around the click for a pole, metres (poles up to 0.5 m across).
-pub(super) const POLE_SEARCH_M: f64 = 0.8;
+const POLE_SEARCH_M: f64 = 0.8;
 /// Street furniture is no wider than this (radius, m); the sensor's ground ring or a sign
 /// plate fits a circle of metres.
-pub(super) const MAX_POLE_RADIUS_M: f64 = 0.5;
+const MAX_POLE_RADIUS_M: f64 = 0.5;
 /// Below this radius the points of a ring are too few and too close for a circle: the thin
 /// post fit takes over.
-pub(super) const THIN_POST_M: f64 = 0.06;
+const THIN_POST_M: f64 = 0.06;
 
 /// A pole's axis as a line: centre (cx, cy) at height zm, leaning by (ax, ay) metres per
 /// metre, with the covariance of (cx, ax) and of (cy, ay) to evaluate its sigma at a height.
 #[derive(Clone, Copy, Debug)]
-pub(super) struct Axis {
+struct Axis {
     pub(super) cx: f64,
     pub(super) cy: f64,
     pub(super) zm: f64,
@@ -45,7 +45,7 @@ impl Axis {
 }
 
 /// What the pole fit found, before the height is chosen.
-pub(super) struct PoleFit {
+struct PoleFit {
     pub(super) axis: Axis,
     /// Systematic horizontal sigma on top of the axis' own (set-back, beam spacing), m.
     pub(super) sigma_sys: f64,
@@ -179,7 +179,7 @@ pub(super) fn pole(
 
 /// The pole in the band lo..hi of the column around `p`: a circle where the pole is wide
 /// enough, else the thin-post fit.
-pub(super) fn pole_in_band(
+fn pole_in_band(
     points: &PackedPoints,
     p: &Vector3<f64>,
     (lo, hi): (f64, f64),
@@ -376,7 +376,7 @@ pub(super) fn pole_in_band(
 
 /// The upright axis through a circle, with the lean unknown (its sigma grows with the
 /// distance from the band's middle).
-pub(super) fn upright(q: &[Vector3<f64>], c: &Circle) -> Axis {
+fn upright(q: &[Vector3<f64>], c: &Circle) -> Axis {
     let zm = q.iter().map(|p| p.z).sum::<f64>() / q.len().max(1) as f64;
     Axis {
         cx: c.cx,
@@ -393,7 +393,7 @@ pub(super) fn upright(q: &[Vector3<f64>], c: &Circle) -> Axis {
 /// Rays of the same sensor that went past the pole at the heights it was seen at (their
 /// returns lie well behind it): its edges lie inside them. Horizontal unit directions from
 /// the sensor, levelled like the pole's returns.
-pub(super) fn passing_rays(
+fn passing_rays(
     points: &PackedPoints,
     sensor_index: usize,
     s: Vector3<f64>,
@@ -452,7 +452,7 @@ pub(super) fn passing_rays(
 }
 
 /// A cylinder's centre and radius refined with the sensor's own noise model.
-pub(super) struct RangeFit {
+struct RangeFit {
     pub(super) cx: f64,
     pub(super) cy: f64,
     pub(super) r: f64,
@@ -468,7 +468,7 @@ pub(super) struct RangeFit {
 /// of sight, radius), the depth along it is solved for; the result is the posterior mean
 /// under flat priors, with no return allowed outside the cylinder, and its covariance.
 /// None when the grid cannot hold the answer (the circle fit stays).
-pub(super) fn range_refine(
+fn range_refine(
     q: &[Vector3<f64>],
     passing: &[nalgebra::Vector2<f64>],
     s: Vector3<f64>,
@@ -623,7 +623,7 @@ pub(super) fn range_refine(
 /// Fits a leaning cylinder of one radius to the pole's points (Gauss-Newton on the centre at
 /// mid-height, the lean and the radius), starting from the upright circle. None when the
 /// band is too short to tell a lean, or the lean is not a pole's (over 6°).
-pub(super) fn leaning_axis(q: &[Vector3<f64>], c: &Circle) -> Option<Axis> {
+fn leaning_axis(q: &[Vector3<f64>], c: &Circle) -> Option<Axis> {
     let (zmin, zmax) = q
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
@@ -683,7 +683,7 @@ pub(super) fn leaning_axis(q: &[Vector3<f64>], c: &Circle) -> Option<Axis> {
 /// ground, a neighbour lie aside), moved away from the sensor by the mean depth of a
 /// cylinder's visible face (π/4 of its radius, the radius from the points' spread across
 /// the line of sight).
-pub(super) fn thin_post(
+fn thin_post(
     points: &PackedPoints,
     used: &[usize],
     sensor: Option<Vector3<f64>>,
@@ -811,7 +811,7 @@ pub(super) fn thin_post(
 /// pole's lean (the ground is level where the pole is upright). None of the pole's own
 /// points count, so a pole whose foot the sensor cannot see takes the ground from the
 /// surface around (and says so) rather than a height half-way up.
-pub(super) fn foot_height(
+fn foot_height(
     points: &PackedPoints,
     fit: &PoleFit,
     visible: &dyn Fn(u32) -> bool,
