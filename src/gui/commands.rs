@@ -112,6 +112,26 @@ pub enum Command {
     SetVertical(VerticalEdit),
     /// Fit the active sensor with this model.
     SetModel(tiepoint_core::fit::Model),
+    /// The map origin of the exports (None: the first sensor's), from the export dialog.
+    SetMapOrigin(Option<tiepoint_core::geodesy::Geodetic>),
+    /// The project's basemap: chosen on the map, or a tile source dropped on the window.
+    SetBasemap(tiepoint_tiles::TileSource),
+    /// Sensor `sensor`'s clock offset, µs (typed, or estimated by a job); `merging` joins
+    /// the step before of the same name (typing).
+    SetClockOffset {
+        sensor: usize,
+        offset_us: f64,
+        what: String,
+        merging: bool,
+    },
+    /// Sensor `sensor`'s ICP refinement: a job's result, or `None` to discard it.
+    SetRefinement {
+        sensor: usize,
+        refined: Option<Box<tiepoint_workflow::project::Refinement>>,
+        what: String,
+    },
+    /// A point the GNSS rover recorded, added to the survey.
+    RecordSurveyPoint(Box<Pair>),
 }
 
 impl App {
@@ -280,6 +300,44 @@ impl App {
                         }
                     }
                 });
+            }
+            Command::SetBasemap(source) => {
+                self.edit("basemap", |p| p.basemap = Some(source));
+            }
+            Command::SetClockOffset {
+                sensor,
+                offset_us,
+                what,
+                merging,
+            } => {
+                let set = |p: &mut tiepoint_workflow::project::Project| {
+                    if let Some(s) = p.sensors.get_mut(sensor) {
+                        s.clock_offset_us = offset_us;
+                    }
+                };
+                if merging {
+                    self.edit_merging(&what, set);
+                } else {
+                    self.edit(&what, set);
+                }
+            }
+            Command::SetRefinement {
+                sensor,
+                refined,
+                what,
+            } => {
+                self.edit(&what, |p| {
+                    if let Some(s) = p.sensors.get_mut(sensor) {
+                        s.refined = refined.map(|r| *r);
+                    }
+                });
+            }
+            Command::RecordSurveyPoint(point) => {
+                let what = format!("record {}", point.id);
+                self.edit(&what, |d| d.survey.push(*point));
+            }
+            Command::SetMapOrigin(origin) => {
+                super::export_dialog::set_map_origin(&mut self.session, origin);
             }
             Command::SetModel(model) => {
                 let active = self.session.active();

@@ -10,6 +10,7 @@ use std::sync::Arc;
 
 use eframe::egui;
 
+use super::commands::Command;
 use super::file_chooser::{Chooser, Pick, Request};
 use tiepoint_core::calibration::CalibrationDocument;
 use tiepoint_core::export::{
@@ -34,6 +35,16 @@ const SIZE: egui::Vec2 = egui::vec2(760.0, 560.0);
 const ACTIONS_HEIGHT: f32 = 58.0;
 /// The undo step an origin edit is (a drag of the numbers is one step).
 const ORIGIN_EDIT: &str = "Change the map origin";
+
+/// The map origin the dialog asked for ([`Command::SetMapOrigin`]), carried out: an origin
+/// typed is one undoable step however many numbers are typed; `None` goes back to the first
+/// sensor's.
+pub(super) fn set_map_origin(session: &mut Session, origin: Option<Geodetic>) {
+    match origin {
+        Some(o) => session.edit_merging(ORIGIN_EDIT, |p| p.origin = Some(o)),
+        None => session.edit("Use the first sensor's map origin", |p| p.origin = None),
+    };
+}
 
 /// What the preview was made from: it is remade only when one of these changes.
 struct PreviewOf {
@@ -293,7 +304,13 @@ impl ExportDialog {
         self.picking.is_some()
     }
 
-    pub fn ui(&mut self, ctx: &egui::Context, session: &mut Session, project_dir: Option<&Path>) {
+    pub fn ui(
+        &mut self,
+        ctx: &egui::Context,
+        session: &Session,
+        project_dir: Option<&Path>,
+        commands: &mut Vec<Command>,
+    ) {
         if let Some((format, files, of, chooser)) = &mut self.picking
             && let Some(picked) = chooser.ui(ctx)
         {
@@ -351,7 +368,7 @@ impl ExportDialog {
                     .show_separator_line(true)
                     .show(ui, |ui| self.actions_ui(ui, ctx, session, project_dir));
                 egui::CentralPanel::default().show(ui, |ui| {
-                    self.choices_ui(ui, session, origin, chosen.is_some());
+                    self.choices_ui(ui, session, origin, chosen.is_some(), commands);
                     ui.separator();
                     self.preview_ui(ui);
                 });
@@ -369,9 +386,10 @@ impl ExportDialog {
     fn choices_ui(
         &mut self,
         ui: &mut egui::Ui,
-        session: &mut Session,
+        session: &Session,
         origin: Option<Geodetic>,
         origin_chosen: bool,
+        commands: &mut Vec<Command>,
     ) {
         let active_name = session
             .project()
@@ -430,7 +448,7 @@ impl ExportDialog {
                 ui.end_row();
 
                 ui.label("Map origin:");
-                self.origin_ui(ui, session, origin, origin_chosen);
+                self.origin_ui(ui, origin, origin_chosen, commands);
                 ui.end_row();
             });
     }
@@ -440,9 +458,9 @@ impl ExportDialog {
     fn origin_ui(
         &mut self,
         ui: &mut egui::Ui,
-        session: &mut Session,
         origin: Option<Geodetic>,
         origin_chosen: bool,
+        commands: &mut Vec<Command>,
     ) {
         ui.horizontal(|ui| {
             let Some(o) = origin else {
@@ -473,7 +491,7 @@ impl ExportDialog {
                 changed |= r.changed();
             }
             if changed && edited != o {
-                session.edit_merging(ORIGIN_EDIT, |p| p.origin = Some(edited));
+                commands.push(Command::SetMapOrigin(Some(edited)));
             }
             let first = self
                 .sensors
@@ -489,7 +507,7 @@ impl ExportDialog {
                 ))
                 .clicked()
             {
-                session.edit("Use the first sensor's map origin", |p| p.origin = None);
+                commands.push(Command::SetMapOrigin(None));
             }
         });
     }
@@ -722,7 +740,14 @@ mod tests {
                     s.session.poll();
                     let ctx = ui.ctx().clone();
                     let dir = s.dir.path().to_path_buf();
-                    s.dialog.ui(&ctx, &mut s.session, Some(&dir));
+                    let mut commands = Vec::new();
+                    s.dialog.ui(&ctx, &s.session, Some(&dir), &mut commands);
+                    // What the window's command handling does with the dialog's commands.
+                    for c in commands {
+                        if let Command::SetMapOrigin(o) = c {
+                            set_map_origin(&mut s.session, o);
+                        }
+                    }
                 },
                 state,
             );

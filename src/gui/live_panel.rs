@@ -19,6 +19,7 @@ use tiepoint_core::pairs::{Pair, Role, Source};
 use tiepoint_pick::{Layer, PackedPoints};
 
 use super::App;
+use super::commands::Command;
 use super::merge::transformed;
 
 /// Live frames accumulated at most (the 3-D view's "accumulate", capped: a dual-return
@@ -438,7 +439,8 @@ impl App {
                 role: Role::Fit,
                 confidence: None,
             };
-            self.edit(&format!("record {id}"), |d| d.survey.push(point));
+            self.commands
+                .push(Command::RecordSurveyPoint(Box::new(point)));
             let recorded = format!(
                 "{id} recorded from {} fixes (σ {:.3} m, {} rejected){}{}",
                 p.fixes,

@@ -13,6 +13,7 @@ use tiepoint_pick::{Layer, PackedPoints};
 use tiepoint_render::ColourMode;
 
 use super::App;
+use super::commands::Command;
 use super::frames::{FrameLoader, FrameRequest, ground_height};
 use tiepoint_workflow::clock_offset::{OffsetEstimate, estimate_offset};
 use tiepoint_workflow::jobs::Job;
@@ -286,8 +287,10 @@ impl App {
                         " (not converged)"
                     }
                 )));
-                self.edit(&format!("refine {name}"), |p| {
-                    p.sensors[k].refined = Some(refined)
+                self.commands.push(Command::SetRefinement {
+                    sensor: k,
+                    refined: Some(Box::new(refined)),
+                    what: format!("refine {name}"),
                 });
             }
             Err(e) => {
@@ -311,8 +314,11 @@ impl App {
                 source: how,
             }) => {
                 let own = self.session.project().sensors[self.session.active()].clock_offset_us;
-                self.edit("clock offset", |p| {
-                    p.sensors[k].clock_offset_us = own + offset
+                self.commands.push(Command::SetClockOffset {
+                    sensor: k,
+                    offset_us: own + offset,
+                    what: "clock offset".into(),
+                    merging: false,
                 });
                 self.merge.shown.clear();
                 self.merge.status = Some(Ok(format!(
@@ -392,10 +398,12 @@ impl App {
         });
         if let Some((k, ms)) = offset_edit {
             let own = self.session.project().sensors[self.session.active()].clock_offset_us;
-            self.edit_merging(
-                &format!("clock offset {}", self.session.project().sensors[k].name),
-                |p| p.sensors[k].clock_offset_us = own + ms * 1e3,
-            );
+            self.commands.push(Command::SetClockOffset {
+                sensor: k,
+                offset_us: own + ms * 1e3,
+                what: format!("clock offset {}", self.session.project().sensors[k].name),
+                merging: true,
+            });
             self.merge.shown.clear();
         }
         if let Some(k) = estimate {
@@ -406,8 +414,10 @@ impl App {
         }
         if let Some(k) = discard {
             let name = self.session.project().sensors[k].name.clone();
-            self.edit(&format!("discard {name}'s ICP"), |p| {
-                p.sensors[k].refined = None
+            self.commands.push(Command::SetRefinement {
+                sensor: k,
+                refined: None,
+                what: format!("discard {name}'s ICP"),
             });
         }
         if self.merge.refining.is_some() {

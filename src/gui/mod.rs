@@ -648,7 +648,8 @@ impl eframe::App for App {
         // changes, so they get a cheap handle.
         let doc = self.session.document();
         let folder = self.session.folder();
-        self.export.ui(&ctx, &mut self.session, folder.as_deref());
+        self.export
+            .ui(&ctx, &self.session, folder.as_deref(), &mut self.commands);
         let capture = self.loader.as_ref().map(|l| (l.path.clone(), l.frames));
         self.map.ui(
             &ctx,

@@ -504,7 +504,7 @@ impl App {
                 self.open_project(&path, ctx);
             } else if ext == "mbtiles" || (path.is_dir() && !bag) {
                 let s = map_view::custom_source(&path.to_string_lossy());
-                self.edit("basemap", |p| p.basemap = Some(s.clone()));
+                self.commands.push(Command::SetBasemap(s.clone()));
                 self.map_view.choose_source(s, ctx);
             } else if ext == "csv" && tiepoint_core::pairs::read_pairs_csv(&path).is_ok() {
                 self.import_survey(&path);
@@ -520,7 +520,7 @@ impl App {
         let project_tiles = self.session.project().basemap.clone();
         // A source chosen on the map is the project's from now on (saved with it).
         if let Some(s) = self.map_view.toolbar_ui(ui, project_tiles.as_ref()) {
-            self.edit("basemap", |p| p.basemap = Some(s));
+            self.commands.push(Command::SetBasemap(s));
         }
         if let Some(e) = self.map_view.notice() {
             ui.colored_label(ui.visuals().warn_fg_color, e);
