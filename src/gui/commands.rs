@@ -5,7 +5,9 @@
 
 use std::path::PathBuf;
 
+use tiepoint_core::geodesy::Geodetic;
 use tiepoint_core::pairs::Pair;
+use tiepoint_workflow::session::Session;
 
 use super::{App, Ask, Layout};
 
@@ -20,6 +22,18 @@ pub enum VerticalEdit {
     Scale(bool),
     /// The horizontal model's level from the ground (None: taken as level).
     Level(Option<Box<tiepoint_core::level::Level>>),
+}
+
+/// The step name of typing a map origin: one step however many numbers are typed.
+const ORIGIN_EDIT: &str = "Change the map origin";
+/// The map origin the dialog asked for ([`Command::SetMapOrigin`], from the export dialog), carried out: an origin
+/// typed is one undoable step however many numbers are typed; `None` goes back to the first
+/// sensor's.
+pub(super) fn set_map_origin(session: &mut Session, origin: Option<Geodetic>) {
+    match origin {
+        Some(o) => session.edit_merging(ORIGIN_EDIT, |p| p.origin = Some(o)),
+        None => session.edit("Use the first sensor's map origin", |p| p.origin = None),
+    };
 }
 
 /// One thing to do.
@@ -337,7 +351,7 @@ impl App {
                 self.edit(&what, |d| d.survey.push(*point));
             }
             Command::SetMapOrigin(origin) => {
-                super::export_dialog::set_map_origin(&mut self.session, origin);
+                set_map_origin(&mut self.session, origin);
             }
             Command::SetModel(model) => {
                 let active = self.session.active();

@@ -33,18 +33,6 @@ pub enum Scope {
 const SIZE: egui::Vec2 = egui::vec2(760.0, 560.0);
 /// The bottom panel's height: the buttons and one status line.
 const ACTIONS_HEIGHT: f32 = 58.0;
-/// The undo step an origin edit is (a drag of the numbers is one step).
-const ORIGIN_EDIT: &str = "Change the map origin";
-
-/// The map origin the dialog asked for ([`Command::SetMapOrigin`]), carried out: an origin
-/// typed is one undoable step however many numbers are typed; `None` goes back to the first
-/// sensor's.
-pub(super) fn set_map_origin(session: &mut Session, origin: Option<Geodetic>) {
-    match origin {
-        Some(o) => session.edit_merging(ORIGIN_EDIT, |p| p.origin = Some(o)),
-        None => session.edit("Use the first sensor's map origin", |p| p.origin = None),
-    };
-}
 
 /// What the preview was made from: it is remade only when one of these changes.
 struct PreviewOf {
@@ -745,7 +733,7 @@ mod tests {
                     // What the window's command handling does with the dialog's commands.
                     for c in commands {
                         if let Command::SetMapOrigin(o) = c {
-                            set_map_origin(&mut s.session, o);
+                            super::super::commands::set_map_origin(&mut s.session, o);
                         }
                     }
                 },
