@@ -20,7 +20,7 @@ use super::{parse_origin, write_output};
 #[command(allow_negative_numbers = true)]
 pub struct FitArgs {
     /// Reference pairs: CSV with header id,label,x,y,z,lat,lon,h,source,enabled
-    /// [,sigma_h,sigma_v,role].
+    /// (plus sigma_h, sigma_v, role).
     #[arg(long)]
     pub pairs: PathBuf,
     /// Transform model.

@@ -650,7 +650,7 @@ impl ExportDialog {
     }
 }
 
-/// [`write`] into the project's `exports/` folder, made when missing.
+/// [`write()`] into the project's `exports/` folder, made when missing.
 fn save_into(
     format: ExportFormat,
     files: &[ExportFile],

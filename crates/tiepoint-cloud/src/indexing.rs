@@ -34,7 +34,7 @@ pub enum IndexError {
     /// No Velodyne data packet in the capture; the text says what was read instead.
     #[error("the capture holds no Velodyne data packets (1206-byte UDP payloads); {0}")]
     NoData(String),
-    /// The model could not be detected; give it in [`IndexOptions::model`].
+    /// The model could not be detected; give it in [`crate::velodyne::IndexOptions::model`].
     #[error(
         "the sensor model cannot be told from product byte {product:#04x} and a packet period of {period} µs; give the model explicitly"
     )]

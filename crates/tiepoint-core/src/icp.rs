@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 /// A static 3-D KD-tree over points (indices into the caller's slice).
 ///
 /// Flat and cache-friendly: the points are copied in tree order (an implicit balanced tree,
-/// the median of each range at its middle), ranges of up to [`LEAF`] points are scanned
+/// the median of each range at its middle), ranges of up to `LEAF` points are scanned
 /// without further splitting, and the searches walk it with a small stack instead of
 /// recursing through the caller's slice.
 pub struct KdTree<'a> {

@@ -161,7 +161,7 @@ const SHRINK_BELOW: usize = 4;
 /// writes each new frame into it ([`Renderer::update_points`]): the buffers are made again
 /// only when a frame does not fit, so stepping through frames does not make (and leave the
 /// driver to free) a buffer per frame. GPU memory for a view's points is bounded by
-/// [`HEADROOM_QUARTERS`]/4 of the largest frame shown (at most [`POINTS_PER_CHUNK`] per
+/// `HEADROOM_QUARTERS`/4 of the largest frame shown (at most [`POINTS_PER_CHUNK`] per
 /// chunk).
 pub struct GpuPoints {
     chunks: Vec<Chunk>,
@@ -642,7 +642,7 @@ impl Renderer {
     }
 
     /// Shows `points` in `gpu`: written into its buffers where they have room, new buffers
-    /// (with [`HEADROOM_QUARTERS`] room) only where they do not, or are far too large. Once
+    /// (with `HEADROOM_QUARTERS` room) only where they do not, or are far too large. Once
     /// per loaded frame (not per UI frame).
     pub fn update_points(
         &self,

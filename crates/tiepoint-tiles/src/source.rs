@@ -132,7 +132,7 @@ impl TileSource {
 
     /// What the source's own settings say it covers (a tile server's declared zooms and
     /// area; a folder's stated zooms). What the file or folder itself holds is the reader's
-    /// [`crate::TileReader::coverage`], which comes first.
+    /// [`crate::readers::own_coverage`], which comes first.
     pub fn declared_coverage(&self) -> Coverage {
         match self {
             Self::Xyz {

@@ -35,7 +35,7 @@ use tiepoint_tiles::TileReader;
 const MIN_RANGE_M: f64 = 2.0;
 /// A return this far above the local ground (the lowest return of the cells around it) is
 /// not ground: what stands high leans in a photo, m.
-const LOW_M: f64 = 0.35;
+pub const LOW_M: f64 = 0.35;
 /// Side of the cells the local ground is taken from, m.
 const GROUND_CELL_M: f64 = 3.0;
 /// Ground samples the coarse search wants within its reach.
@@ -43,7 +43,7 @@ const COARSE_SAMPLES: usize = 4_000;
 /// The peak must take this share of the correlation the best other candidate leaves,
 /// (s − s₂)/(1 − s₂). Measured here: 0.30–0.72 on the sample site and the Autzen cases, 0.18
 /// on the blurrier colours of `autzen_trim`, 0.06 for a cloud on the imagery of another place.
-const MIN_SEPARATION: f64 = 0.12;
+pub const MIN_SEPARATION: f64 = 0.12;
 /// The coarse best peak's score must keep this share of itself at the fine scale. Measured
 /// here: 0.72–0.99 on the sample site and the thin Autzen cloud, 0.31 on `autzen_trim`'s
 /// blurrier colours, 0.02 on its intensities alone.
@@ -55,9 +55,9 @@ const MIN_SCORE: f64 = 0.2;
 /// the cloud elsewhere leaves, and scores at least [`COARSE_ONLY_SCORE`]. Measured here: 0.38
 /// and 0.72 for `autzen_trim`'s colours (taken from other imagery than the basemap's), 0.02
 /// for its intensities, which the photo does not show.
-const COARSE_ONLY_SEPARATION: f64 = 0.25;
+pub const COARSE_ONLY_SEPARATION: f64 = 0.25;
 /// See [`COARSE_ONLY_SEPARATION`].
-const COARSE_ONLY_SCORE: f64 = 0.4;
+pub const COARSE_ONLY_SCORE: f64 = 0.4;
 /// The coarse search's photo window is at most this many pixels a side.
 const MAX_COARSE_PX: usize = 1_500;
 /// The last stage compares the ground within this range of the sensor, m.
