@@ -163,6 +163,26 @@ impl OusterMetadata {
             .split('x')
             .next()
             .and_then(|c| c.parse::<usize>().ok());
+        // A count given must be a count: `-1` or `"x"` is not left to fall back on the mode.
+        for key in [
+            "columns_per_frame",
+            "pixels_per_column",
+            "columns_per_packet",
+        ] {
+            if format.get(key).is_some() && count(format, key).is_none() {
+                return Err(bad(format!(
+                    "`{key}` is {}, not a count",
+                    format.get(key).map_or(String::new(), Value::to_string)
+                )));
+            }
+        }
+        if let (Some(given), Some(mode)) = (count(format, "columns_per_frame"), mode_columns)
+            && given != mode
+        {
+            return Err(bad(format!(
+                "`columns_per_frame` is {given}, but the lidar mode {lidar_mode} has {mode} columns"
+            )));
+        }
         let columns_per_frame = count(format, "columns_per_frame")
             .or(mode_columns)
             .ok_or_else(|| {
@@ -201,11 +221,19 @@ impl OusterMetadata {
                 let a = w[0].as_u64().map(|n| n as usize);
                 let b = w[1].as_u64().map(|n| n as usize);
                 match (a, b) {
-                    (Some(a), Some(b)) if a < columns_per_frame && b < columns_per_frame => [a, b],
+                    // At least one packet's columns (a window wraps past the last column).
+                    (Some(a), Some(b))
+                        if a < columns_per_frame
+                            && b < columns_per_frame
+                            && (b + columns_per_frame - a) % columns_per_frame + 1
+                                >= columns_per_packet =>
+                    {
+                        [a, b]
+                    }
                     _ => {
-                        return Err(bad(
-                            "`column_window` is not two column numbers within the frame".into(),
-                        ));
+                        return Err(bad(format!(
+                            "`column_window` is not two column numbers within the frame at least one packet ({columns_per_packet} columns) apart"
+                        )));
                     }
                 }
             }
@@ -255,15 +283,23 @@ impl OusterMetadata {
                 // The flat layout gives only the distance from the lidar origin to the beam
                 // origin, along x.
                 let mut m = identity;
-                m[3] = beams
-                    .get("lidar_origin_to_beam_origin_mm")
-                    .and_then(Value::as_f64)
-                    .filter(|v| v.is_finite())
-                    .unwrap_or(0.0);
+                m[3] = match beams.get("lidar_origin_to_beam_origin_mm") {
+                    None => 0.0,
+                    Some(v) => v
+                        .as_f64()
+                        .filter(|mm| mm.is_finite() && mm.abs() <= MAX_OFFSET_MM)
+                        .ok_or_else(|| {
+                            bad(format!(
+                                "`lidar_origin_to_beam_origin_mm` is {v}; a beam origin lies within {MAX_OFFSET_MM} mm of the lidar's"
+                            ))
+                        })?,
+                };
                 m
             }
         };
         let lidar_to_sensor = matrix(lidar, "lidar_to_sensor_transform")?.unwrap_or(identity);
+        check_transform("beam_to_lidar_transform", &beam_to_lidar).map_err(bad)?;
+        check_transform("lidar_to_sensor_transform", &lidar_to_sensor).map_err(bad)?;
         let port = |v: &Value| {
             v.get("udp_port_lidar")
                 .and_then(Value::as_u64)
@@ -315,6 +351,48 @@ impl OusterMetadata {
             &self.prod_line
         }
     }
+}
+
+/// An offset inside one sensor (beam origin to lidar, lidar to sensor housing) is within
+/// this, mm: the real ones are 12–40 mm.
+const MAX_OFFSET_MM: f64 = 1_000.0;
+
+/// A row-major 4 × 4 (translation in mm) that is a sensor's internal rigid transform: a
+/// rotation (orthonormal to 1e-3, not a mirror), last row 0 0 0 1, a translation within
+/// [`MAX_OFFSET_MM`]. Anything else would put every point somewhere absurd.
+fn check_transform(key: &str, m: &[f64; 16]) -> Result<(), String> {
+    let r = |i: usize, j: usize| m[4 * i + j];
+    for i in 0..3 {
+        for j in 0..3 {
+            let dot: f64 = (0..3).map(|k| r(k, i) * r(k, j)).sum();
+            let want = if i == j { 1.0 } else { 0.0 };
+            if !dot.is_finite() || (dot - want).abs() > 1e-3 {
+                return Err(format!(
+                    "`{key}` does not hold a rotation (its columns {} and {} have a dot product of {dot:.4}, not {want})",
+                    i + 1,
+                    j + 1
+                ));
+            }
+        }
+    }
+    let det = r(0, 0) * (r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1))
+        - r(0, 1) * (r(1, 0) * r(2, 2) - r(1, 2) * r(2, 0))
+        + r(0, 2) * (r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0));
+    if det < 0.0 {
+        return Err(format!(
+            "`{key}` mirrors the points (its rotation's determinant is {det:.3})"
+        ));
+    }
+    if [m[12], m[13], m[14], m[15]] != [0.0, 0.0, 0.0, 1.0] {
+        return Err(format!("`{key}` does not end in the row 0 0 0 1"));
+    }
+    let t = (m[3] * m[3] + m[7] * m[7] + m[11] * m[11]).sqrt();
+    if !t.is_finite() || t > MAX_OFFSET_MM {
+        return Err(format!(
+            "`{key}` moves the points by {t:.3e} mm; a sensor's parts lie within {MAX_OFFSET_MM} mm of each other"
+        ));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -388,5 +466,47 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("not JSON"), "{e}");
+    }
+
+    /// Numbers JSON allows but no sensor has (issue 39: 1e308 wrote NaN and infinite points,
+    /// a 1e12 mm translation was taken) are refused, each naming the file and the field.
+    #[test]
+    fn hostile_numbers_in_the_metadata_are_refused_in_words() {
+        let cases = [
+            ("0,0,1,36.18", "0,0,1,1e308", "lidar_to_sensor_transform"),
+            ("0,0,1,36.18", "0,0,1,1e12", "lidar_to_sensor_transform"),
+            ("[-1,0,0,0,", "[-3,0,0,0,", "does not hold a rotation"),
+            ("[-1,0,0,0, 0,-1,0,0,", "[-1,0,0,0, 0,1,0,0,", "mirrors"),
+            ("0,0,0,1]", "0,0,1,1]", "0 0 0 1"),
+            ("12.5,", "1e15,", "lidar_origin_to_beam_origin_mm"),
+            ("12.5,", "\"x\",", "lidar_origin_to_beam_origin_mm"),
+            (
+                "\"columns_per_frame\": 512",
+                "\"columns_per_frame\": -1",
+                "not a count",
+            ),
+            (
+                "\"columns_per_frame\": 512",
+                "\"columns_per_frame\": 2048",
+                "lidar mode 512x20 has 512",
+            ),
+            ("[0, 511]", "[7, 7]", "at least one packet"),
+        ];
+        for (from, to, said) in cases {
+            let text = flat().replace(from, to);
+            assert_ne!(text, flat(), "{from}");
+            let e = OusterMetadata::parse(&text, "x.json")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("x.json") && e.contains(said), "{to}: {e}");
+        }
+        // A window that wraps past the last column is one.
+        let text = flat().replace("[0, 511]", "[500, 20]");
+        assert_eq!(
+            OusterMetadata::parse(&text, "x.json")
+                .unwrap()
+                .column_window,
+            [500, 20]
+        );
     }
 }
