@@ -1055,7 +1055,13 @@ pub fn align(
         let pad2 = far + 2.0;
         let res2 = fine.max(2.0 * pad2 / 6_000.0);
         let w2 = (2.0 * pad2 / res2).ceil() as usize;
-        let map2 = imagery.raster(&frame, p1.e - pad2, p1.n + pad2, (w2, w2), res2)?;
+        // On a lattice fixed in the frame, so that two starts sample the photo at the same
+        // places (a raster shifted by part of a pixel resamples it differently: ~1 cm here).
+        let (e2, n2) = (
+            ((p1.e - pad2) / res2).floor() * res2,
+            ((p1.n + pad2) / res2).ceil() * res2,
+        );
+        let map2 = imagery.raster(&frame, e2, n2, (w2 + 1, w2 + 1), res2)?;
         let step_yaw = (0.3 * map2.res / far.max(10.0))
             .atan()
             .max(0.005f64.to_radians());
@@ -1163,8 +1169,9 @@ pub fn align(
     let coarse_ok = candidates[from].score >= coarse_best - 0.1 * (1.0 - coarse_best).max(0.1);
     if separation < MIN_SEPARATION || score < MIN_SCORE || !coarse_ok {
         // Fine peaks of about one score around the coarse best, which is clear: the detail
-        // differs (other imagery), the place does not.
-        if coarse_is_clear && from == 0 {
+        // differs (other imagery), the place does not — so the best fine candidate must be
+        // of the coarse best's place, not one elsewhere.
+        if coarse_is_clear && !away(&candidates[from].pose) {
             return fall_back();
         }
         let away = runner.as_ref().map_or_else(String::new, |r| {
