@@ -13,6 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::geodesy::Geodetic;
 
+/// LiDAR coordinates beyond this are not metres from a roadside sensor (VLP-32C: 200 m):
+/// what the pairs CSV and the project reader refuse.
+pub const MAX_LIDAR_RANGE_M: f64 = 1_000.0;
 /// Where the reference (Earth) half of a pair came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

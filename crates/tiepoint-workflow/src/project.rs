@@ -201,6 +201,21 @@ impl Project {
             if !p.point_in_lidar.iter().flatten().all(|v| v.is_finite()) {
                 bail!("{whose} pair `{}`: its LiDAR point is not finite", p.id);
             }
+            // Finite but beyond any sensor's range (1e308 overflows the fit): kept, off.
+            if let Some(v) = p
+                .point_in_lidar
+                .iter()
+                .flatten()
+                .find(|v| v.abs() > tiepoint_core::pairs::MAX_LIDAR_RANGE_M)
+                && p.enabled
+            {
+                p.enabled = false;
+                warnings.push(format!(
+                    "{whose} pair `{}`: its LiDAR coordinate {v:e} m is beyond any sensor's range ({} m); it was turned off: correct it in the pair editor",
+                    p.id,
+                    tiepoint_core::pairs::MAX_LIDAR_RANGE_M
+                ));
+            }
             // A height set aside comes back when h is ticked: it must be one too.
             if let Some(h) = p.held_h_m
                 && let Err(m) = tiepoint_core::geodesy::check_lat_lon_h(0.0, 0.0, Some(h))
@@ -236,19 +251,31 @@ impl Project {
                     s.name
                 );
             }
-            if let Some(r) = &s.refined
-                && !r.ecef_from_lidar.iter().flatten().all(|v| v.is_finite())
-            {
-                bail!(
-                    "sensor `{}`: its ICP refinement holds a non-finite number",
-                    s.name
-                );
-            }
         }
         for p in &mut self.survey {
             check_pair(p, "survey")?;
         }
         for s in &mut self.sensors {
+            // Derived data: one that is not a rigid placement on the Earth is dropped, said,
+            // and made again by refining.
+            if let Some(r) = &s.refined
+                && let Err(m) = check_refinement(&r.ecef_from_lidar)
+            {
+                s.refined = None;
+                warnings.push(format!(
+                    "sensor `{}`: its ICP refinement {m}; it was dropped: refine again",
+                    s.name
+                ));
+            }
+            if let Some(l) = &s.level
+                && let Err(m) = check_level(l)
+            {
+                s.level = None;
+                warnings.push(format!(
+                    "sensor `{}`: its level from the ground {m}; it was dropped: level it again",
+                    s.name
+                ));
+            }
             if let Some(h) = s.sensor_height_m
                 && let Err(m) = check_sensor_height(h)
             {
@@ -541,6 +568,50 @@ impl Sensor {
     }
 }
 
+/// A refinement's ECEF ← LiDAR matrix is a rigid placement on the Earth: a rotation (to
+/// 1e-6, not a mirror), last row 0 0 0 1, the sensor within 100 km of the ellipsoid's
+/// surface; else what is wrong, as the end of a sentence.
+fn check_refinement(m: &[[f64; 4]; 4]) -> Result<(), String> {
+    if !m.iter().flatten().all(|v| v.is_finite()) {
+        return Err("holds a number that is not finite".into());
+    }
+    let r = nalgebra::Matrix3::from_fn(|i, j| m[i][j]);
+    let off = (r.transpose() * r - nalgebra::Matrix3::identity())
+        .abs()
+        .max();
+    if off > 1e-6 || r.determinant() < 0.0 {
+        return Err(format!(
+            "is not a rotation and a shift (its 3 × 3 part is {off:.1e} from orthonormal)"
+        ));
+    }
+    if m[3] != [0.0, 0.0, 0.0, 1.0] {
+        return Err("does not end in the row 0 0 0 1".into());
+    }
+    let t = nalgebra::Vector3::new(m[0][3], m[1][3], m[2][3]).norm();
+    if !(6_256_000.0..=6_479_000.0).contains(&t) {
+        return Err(format!(
+            "puts the sensor {:.0} km from the Earth's centre, not on the Earth",
+            t / 1e3
+        ));
+    }
+    Ok(())
+}
+
+/// A level is a tilt a roadside mount can have (within 45°) with a finite σ and height.
+fn check_level(l: &tiepoint_core::level::Level) -> Result<(), String> {
+    let tilt_ok = |d: f64| d.is_finite() && d.abs() <= 45.0;
+    if !(tilt_ok(l.roll_deg) && tilt_ok(l.pitch_deg)) {
+        return Err(format!(
+            "has roll {} and pitch {}; a level is within 45° of the ground",
+            l.roll_deg, l.pitch_deg
+        ));
+    }
+    if !(l.sigma_deg.is_finite() && l.sigma_deg >= 0.0 && l.above_ground_m.is_finite()) {
+        return Err("holds a number that is not finite".into());
+    }
+    check_sensor_height(l.above_ground_m).map(|_| ())
+}
+
 /// The ground's height above sea level as a fit takes it: the Dead Sea shore to the highest
 /// roads; beyond is a typing error (or feet).
 pub fn check_ground_height(h_m: f64) -> Result<f64, String> {
@@ -652,6 +723,67 @@ mod tests {
                 .replacen("\"point_in_lidar\": [", "\"point_in_lidar\": [1e999, ", 1);
         std::fs::write(&path, text).unwrap();
         assert!(Project::open(&path).is_err());
+    }
+
+    /// Numbers JSON allows but no project can hold (issue 39): a LiDAR x of 1e308 (the fit
+    /// overflowed to `"rmse_m": null`), a level's roll of 1e308 (exported as a roll of
+    /// 103.84°), an ICP matrix that is no placement on the Earth. Each is turned off or
+    /// dropped, and said; the rest of the project opens.
+    #[test]
+    fn numbers_no_project_can_hold_are_turned_off_or_dropped_and_said() {
+        let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../sample_data/site");
+        let p = Project::open(&site.join("project.json")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.json");
+        let mut bad = p.clone();
+        bad.sensors[0].pairs[1].point_in_lidar = Some([1e308, 0.0, 0.0]);
+        bad.sensors[0].level = Some(tiepoint_core::level::Level {
+            from: "ne.pcap".into(),
+            roll_deg: 1e308,
+            pitch_deg: 0.5,
+            sigma_deg: 0.1,
+            above_ground_m: 2.9,
+            cells: 300,
+            spread_m: 0.02,
+            reach_m: 40.0,
+        });
+        let mut m = [[0.0; 4]; 4];
+        for (i, row) in m.iter_mut().enumerate() {
+            row[i] = 1e5; // a scale of 100,000
+        }
+        m[3][3] = 1.0;
+        bad.sensors[1].refined = Some(Refinement {
+            ecef_from_lidar: m,
+            against: "NE".into(),
+            method: "ICP".into(),
+            rms_before_m: 0.1,
+            rms_after_m: 0.05,
+            inlier_fraction: 0.9,
+            iterations: 10,
+            converged: true,
+        });
+        std::fs::write(&path, bad.to_json(&path)).unwrap();
+        let back = Project::open(&path).unwrap();
+        let said = back.load_warnings.join("\n");
+        assert!(!back.sensors[0].pairs[1].enabled, "{said}");
+        assert!(back.sensors[0].pairs[0].enabled);
+        assert!(
+            said.contains(&p.sensors[0].pairs[1].id) && said.contains("beyond any sensor's range"),
+            "{said}"
+        );
+        assert_eq!(back.sensors[0].level, None);
+        assert!(said.contains("level from the ground has roll"), "{said}");
+        assert_eq!(back.sensors[1].refined, None);
+        assert!(said.contains("ICP refinement is not a rotation"), "{said}");
+        // A level and a refinement that are real are kept.
+        let mut good = p.clone();
+        good.sensors[0].level = bad.sensors[0].level.clone().map(|mut l| {
+            l.roll_deg = 0.8;
+            l
+        });
+        std::fs::write(&path, good.to_json(&path)).unwrap();
+        let back = Project::open(&path).unwrap();
+        assert!(back.sensors[0].level.is_some(), "{:?}", back.load_warnings);
     }
 
     #[test]

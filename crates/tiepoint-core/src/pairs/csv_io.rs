@@ -14,8 +14,7 @@ use super::{Pair, Role, Source};
 const REQUIRED: [&str; 10] = [
     "id", "label", "x", "y", "z", "lat", "lon", "h", "source", "enabled",
 ];
-/// LiDAR coordinates beyond this are not metres from a roadside sensor (VLP-32C: 200 m).
-const MAX_LIDAR_RANGE_M: f64 = 1_000.0;
+use super::MAX_LIDAR_RANGE_M;
 
 /// Why a pairs CSV could not be read or written.
 #[derive(Debug, thiserror::Error)]
