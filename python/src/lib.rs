@@ -676,7 +676,7 @@ fn level_from(py: Python<'_>, path: &std::path::Path) -> PyResult<tiepoint_core:
 /// Places a capture or a cloud on aerial imagery without pairs (see `tiepoint.align`): the
 /// calibration, and what the search found as a dict.
 #[pyfunction]
-#[pyo3(signature = (path, *, basemap, near, radius_m=50.0, pairs=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, level=true, start=None, stop=None))]
+#[pyo3(signature = (path, *, basemap, near, radius_m=50.0, pairs=None, sensor_height=None, ground_orthometric=None, ground_ellipsoidal=None, level=true, start=None, stop=None, model=None, laser_table=None, port=None, ros=false, metadata=None, topic=None))]
 // The arguments are Python's keywords.
 #[allow(clippy::too_many_arguments)]
 fn align<'py>(
@@ -692,6 +692,12 @@ fn align<'py>(
     level: bool,
     start: Option<usize>,
     stop: Option<usize>,
+    model: Option<&str>,
+    laser_table: Option<PathBuf>,
+    port: Option<u16>,
+    ros: bool,
+    metadata: Option<PathBuf>,
+    topic: Option<String>,
 ) -> PyResult<(Calibration, Bound<'py, PyDict>)> {
     use tiepoint_workflow::align::{AlignJob, Imagery, align_clouds};
     let ground = ground_height(ground_orthometric, ground_ellipsoidal)?;
@@ -701,7 +707,8 @@ fn align<'py>(
             .map_err(error)?,
         None => Vec::new(),
     };
-    let (mut source, options, _) = open_source(py, &path, &OpenChoices::default())?;
+    let choices = choices(model, laser_table, port, ros, metadata, topic)?;
+    let (mut source, options, _) = open_source(py, &path, &choices)?;
     let count = source.frame_count();
     let range = start.unwrap_or(0).min(count)..stop.unwrap_or(count).min(count);
     let name = path.display().to_string();
@@ -772,7 +779,7 @@ fn align<'py>(
 /// dict with every pair (given and found) as `pairs_csv` and what was found, as
 /// `tiepoint autopair --json` prints it.
 #[pyfunction]
-#[pyo3(signature = (path, *, pairs, survey, start=None, stop=None, min_confidence=tiepoint_pick::autopair::DEFAULT_MIN_CONFIDENCE, fit_model="rigid"))]
+#[pyo3(signature = (path, *, pairs, survey, start=None, stop=None, min_confidence=tiepoint_pick::autopair::DEFAULT_MIN_CONFIDENCE, fit_model="rigid", model=None, laser_table=None, port=None, ros=false, metadata=None, topic=None))]
 // The arguments are Python's keywords.
 #[allow(clippy::too_many_arguments)]
 fn autopair<'py>(
@@ -784,6 +791,12 @@ fn autopair<'py>(
     stop: Option<usize>,
     min_confidence: f64,
     fit_model: &str,
+    model: Option<&str>,
+    laser_table: Option<PathBuf>,
+    port: Option<u16>,
+    ros: bool,
+    metadata: Option<PathBuf>,
+    topic: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use tiepoint_pick::autopair::{MAX_ROUNDS, Proposal, SEARCH_FRAMES, autopair, search_points};
     if !(0.0..=1.0).contains(&min_confidence) {
@@ -791,7 +804,7 @@ fn autopair<'py>(
             "min_confidence={min_confidence} is not between 0 and 1"
         )));
     }
-    let model = Model::parse(fit_model).ok_or_else(|| {
+    let fit_model_parsed = Model::parse(fit_model).ok_or_else(|| {
         TiepointError::new_err(format!(
             "unknown fit_model `{fit_model}`; choose rigid, similarity, affine or horizontal"
         ))
@@ -804,7 +817,8 @@ fn autopair<'py>(
             ))
         })
         .map_err(error)?;
-    let (mut source, options, _) = open_source(py, &path, &OpenChoices::default())?;
+    let choices = choices(model, laser_table, port, ros, metadata, topic)?;
+    let (mut source, options, _) = open_source(py, &path, &choices)?;
     let count = source.frame_count();
     let name = path.display().to_string();
     // As `tiepoint autopair --frames`: the first ten by default, else the range given,
@@ -822,7 +836,7 @@ fn autopair<'py>(
         .detach(|| -> anyhow::Result<_> {
             let points = search_points(&mut source, from..to, &options.decode)
                 .map_err(|e| anyhow::anyhow!("{name}, {e}"))?;
-            let fit = tiepoint_core::calibrate::CalibrateOptions::new(model);
+            let fit = tiepoint_core::calibrate::CalibrateOptions::new(fit_model_parsed);
             autopair(&points, &given, &surveyed, &fit, min_confidence, MAX_ROUNDS).map_err(|e| {
                 anyhow::anyhow!(
                     "{}: the pairs cannot be fitted to search from: {e}",

@@ -297,3 +297,9 @@ def test_autopair_finds_what_tiepoint_autopair_finds(cli, tmp_path):
         tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, min_confidence=2)
     with pytest.raises(tiepoint.TiepointError, match="not within its"):
         tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, frames="5000..")
+    # The capture options of `open`: the model given is the one detected, so the same finds;
+    # one that does not fit the capture is a sentence.
+    same = tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, model="VLP-32C")
+    assert [p["id"] for p in same["accepted"]] == [p["id"] for p in ours["accepted"]]
+    with pytest.raises(tiepoint.TiepointError):
+        tiepoint.autopair(SITE / "ne.pcap", pairs=starters, survey=survey, model="no-such")

@@ -142,6 +142,12 @@ def align(
     ground_ellipsoidal: Optional[float] = None,
     level: bool = True,
     frames: Any = None,
+    model: Optional[str] = None,
+    laser_table: Optional[PathLike] = None,
+    port: Optional[int] = None,
+    ros: bool = False,
+    metadata: Optional[PathLike] = None,
+    topic: Optional[str] = None,
 ) -> tuple:
     """Place a capture or a cloud on aerial imagery without pairs, as ``tiepoint align``.
 
@@ -167,6 +173,12 @@ def align(
         level=level,
         start=start,
         stop=stop,
+        model=model,
+        laser_table=None if laser_table is None else os.fspath(laser_table),
+        port=port,
+        ros=ros,
+        metadata=None if metadata is None else os.fspath(metadata),
+        topic=topic,
     )
 
 
@@ -178,6 +190,12 @@ def autopair(
     frames: Any = None,
     min_confidence: float = 0.5,
     fit_model: str = "rigid",
+    model: Optional[str] = None,
+    laser_table: Optional[PathLike] = None,
+    port: Optional[int] = None,
+    ros: bool = False,
+    metadata: Optional[PathLike] = None,
+    topic: Optional[str] = None,
 ) -> dict:
     """Find the survey's features in a capture from a few pairs, as ``tiepoint autopair``.
 
@@ -186,8 +204,8 @@ def autopair(
     first 10; ``"5.."`` from 5 to the end, as ``--frames``). Returns a dict as ``tiepoint
     autopair --json`` prints it — ``accepted``, ``below_confidence``, ``not_found`` and
     ``rounds`` — with every pair (given and found, source ``auto`` with a ``confidence``)
-    as ``pairs_csv``, which ``fit(info["pairs_csv"])`` takes. The capture is read with the
-    default options (the sensor's own tables and metadata beside it).
+    as ``pairs_csv``, which ``fit(info["pairs_csv"])`` takes. ``model``, ``laser_table``,
+    ``port``, ``ros``, ``metadata`` and ``topic`` read the capture as ``open`` does.
     """
     start, stop = _frame_range(frames)
     return _autopair(
@@ -198,6 +216,12 @@ def autopair(
         stop=stop,
         min_confidence=min_confidence,
         fit_model=fit_model,
+        model=model,
+        laser_table=None if laser_table is None else os.fspath(laser_table),
+        port=port,
+        ros=ros,
+        metadata=None if metadata is None else os.fspath(metadata),
+        topic=topic,
     )
 
 

@@ -96,6 +96,12 @@ def align(
     ground_ellipsoidal: Optional[float] = None,
     level: bool = True,
     frames: Any = None,
+    model: Optional[str] = None,
+    laser_table: Optional[PathLike] = None,
+    port: Optional[int] = None,
+    ros: bool = False,
+    metadata: Optional[PathLike] = None,
+    topic: Optional[str] = None,
 ) -> Tuple[Calibration, Dict[str, Any]]: ...
 def autopair(
     path: PathLike,
@@ -105,6 +111,12 @@ def autopair(
     frames: Any = None,
     min_confidence: float = 0.5,
     fit_model: str = "rigid",
+    model: Optional[str] = None,
+    laser_table: Optional[PathLike] = None,
+    port: Optional[int] = None,
+    ros: bool = False,
+    metadata: Optional[PathLike] = None,
+    topic: Optional[str] = None,
 ) -> Dict[str, Any]: ...
 def apply(
     calibration: Union[Calibration, PathLike],
