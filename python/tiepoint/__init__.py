@@ -63,12 +63,7 @@ def open(
     """
     return _open(
         os.fspath(path),
-        model=model,
-        laser_table=None if laser_table is None else os.fspath(laser_table),
-        port=port,
-        ros=ros,
-        metadata=None if metadata is None else os.fspath(metadata),
-        topic=topic,
+        **_capture_options(model, laser_table, port, ros, metadata, topic),
     )
 
 
@@ -173,12 +168,7 @@ def align(
         level=level,
         start=start,
         stop=stop,
-        model=model,
-        laser_table=None if laser_table is None else os.fspath(laser_table),
-        port=port,
-        ros=ros,
-        metadata=None if metadata is None else os.fspath(metadata),
-        topic=topic,
+        **_capture_options(model, laser_table, port, ros, metadata, topic),
     )
 
 
@@ -216,13 +206,20 @@ def autopair(
         stop=stop,
         min_confidence=min_confidence,
         fit_model=fit_model,
-        model=model,
-        laser_table=None if laser_table is None else os.fspath(laser_table),
-        port=port,
-        ros=ros,
-        metadata=None if metadata is None else os.fspath(metadata),
-        topic=topic,
+        **_capture_options(model, laser_table, port, ros, metadata, topic),
     )
+
+
+def _capture_options(model, laser_table, port, ros, metadata, topic) -> dict:
+    """How to read a capture, as ``open`` takes it: the keywords every reading function passes on."""
+    return {
+        "model": model,
+        "laser_table": None if laser_table is None else os.fspath(laser_table),
+        "port": port,
+        "ros": ros,
+        "metadata": None if metadata is None else os.fspath(metadata),
+        "topic": topic,
+    }
 
 
 def _frame_range(frames: Any) -> tuple:
@@ -285,11 +282,6 @@ def apply(
         stop=stop,
         crs=crs,
         progress=progress,
-        model=model,
-        laser_table=None if laser_table is None else os.fspath(laser_table),
-        port=port,
-        ros=ros,
-        metadata=None if metadata is None else os.fspath(metadata),
-        topic=topic,
+        **_capture_options(model, laser_table, port, ros, metadata, topic),
     )
 

@@ -41,3 +41,31 @@ pub trait Capture {
     /// Frame `k` decoded (`k` < [`Capture::frame_count`]).
     fn decode(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, CaptureError>;
 }
+
+/// The [`Capture`] methods a packet capture answers from its index (`self.index`: `frames`
+/// with their `points`, `frame_meta`, `frame_clocks`, `warnings`) — the same for every
+/// maker, so written once; `kind` and `decode` are each kind's own.
+macro_rules! answered_by_the_index {
+    () => {
+        fn frame_count(&self) -> usize {
+            self.index.frames.len()
+        }
+
+        fn frame_meta(&self, k: usize) -> $crate::cloud::FrameMeta {
+            self.index.frame_meta(k)
+        }
+
+        fn frame_points(&self) -> Vec<u32> {
+            self.index.frames.iter().map(|f| f.points).collect()
+        }
+
+        fn frame_clocks(&self) -> Vec<$crate::sync::FrameClock> {
+            self.index.frame_clocks()
+        }
+
+        fn warnings(&self) -> &[String] {
+            &self.index.warnings
+        }
+    };
+}
+pub(crate) use answered_by_the_index;

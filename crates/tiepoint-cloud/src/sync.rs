@@ -26,6 +26,18 @@ pub struct FrameClock {
     pub host_lag_us: f64,
 }
 
+impl FrameClock {
+    /// A frame whose first firing (at `start_time_us`) came in a packet the host stamped
+    /// `start_host_us`.
+    pub fn stamped(start_time_us: i64, end_time_us: i64, start_host_us: i64) -> Self {
+        Self {
+            start_time_us,
+            end_time_us,
+            host_lag_us: (start_time_us - start_host_us) as f64,
+        }
+    }
+}
+
 /// A frame of capture A and the frame of capture B closest to it in time.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct FrameMatch {

@@ -6,9 +6,8 @@ use std::io::BufReader;
 use super::{HesaiAngles, HesaiIndex, decode_hesai_frame};
 use crate::bag::BagOrigin;
 use crate::capture::{Capture, CaptureError};
-use crate::cloud::{FrameMeta, PointCloud};
+use crate::cloud::PointCloud;
 use crate::pcap::PcapReader;
-use crate::sync::FrameClock;
 use crate::velodyne::DecodeOptions;
 
 /// An open Hesai capture: the reader, its frame index and the angle table.
@@ -30,25 +29,7 @@ impl Capture for HesaiCapture {
         "Hesai"
     }
 
-    fn frame_count(&self) -> usize {
-        self.index.frames.len()
-    }
-
-    fn frame_meta(&self, k: usize) -> FrameMeta {
-        self.index.frame_meta(k)
-    }
-
-    fn frame_points(&self) -> Vec<u32> {
-        self.index.frames.iter().map(|f| f.points).collect()
-    }
-
-    fn frame_clocks(&self) -> Vec<FrameClock> {
-        self.index.frame_clocks()
-    }
-
-    fn warnings(&self) -> &[String] {
-        &self.index.warnings
-    }
+    crate::capture::answered_by_the_index!();
 
     fn decode(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, CaptureError> {
         Ok(decode_hesai_frame(

@@ -104,10 +104,8 @@ impl OusterIndex {
     pub fn frame_clocks(&self) -> Vec<crate::sync::FrameClock> {
         self.frames
             .iter()
-            .map(|f| crate::sync::FrameClock {
-                start_time_us: f.start_time_us,
-                end_time_us: f.end_time_us,
-                host_lag_us: (f.start_time_us - f.start_host_us) as f64,
+            .map(|f| {
+                crate::sync::FrameClock::stamped(f.start_time_us, f.end_time_us, f.start_host_us)
             })
             .collect()
     }

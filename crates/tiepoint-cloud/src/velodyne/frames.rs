@@ -6,9 +6,8 @@ use std::io::BufReader;
 use super::{DecodeOptions, FrameIndex, decode_frame};
 use crate::bag::BagOrigin;
 use crate::capture::{Capture, CaptureError};
-use crate::cloud::{FrameMeta, PointCloud};
+use crate::cloud::PointCloud;
 use crate::pcap::PcapReader;
-use crate::sync::FrameClock;
 
 /// An open Velodyne capture: the reader and its frame index.
 pub struct VelodyneCapture {
@@ -25,25 +24,7 @@ impl Capture for VelodyneCapture {
         "Velodyne"
     }
 
-    fn frame_count(&self) -> usize {
-        self.index.frames.len()
-    }
-
-    fn frame_meta(&self, k: usize) -> FrameMeta {
-        self.index.frame_meta(k)
-    }
-
-    fn frame_points(&self) -> Vec<u32> {
-        self.index.frames.iter().map(|f| f.points).collect()
-    }
-
-    fn frame_clocks(&self) -> Vec<FrameClock> {
-        self.index.frame_clocks()
-    }
-
-    fn warnings(&self) -> &[String] {
-        &self.index.warnings
-    }
+    crate::capture::answered_by_the_index!();
 
     fn decode(&mut self, k: usize, options: &DecodeOptions) -> Result<PointCloud, CaptureError> {
         Ok(decode_frame(&mut self.reader, &self.index, k, options)?)
